@@ -1,0 +1,1 @@
+"""Command-line interface (click).  Parsing only: arithmetic lives in the packages below."""

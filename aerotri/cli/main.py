@@ -1,0 +1,90 @@
+"""The ``aerotri`` click group.
+
+Each command lives in its own module and is imported lazily, so that ``aerotri --help``
+and ``aerotri info`` never pay for gtsam.  User errors (:class:`AerotriError`) become a
+one-line message and exit code 1; bad options exit 2 (click); ``--debug`` shows the
+traceback.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import sys
+
+import click
+
+from aerotri import __version__
+from aerotri.errors import AerotriError
+
+COMMANDS = {
+    "info": ("aerotri.cli.info", "info", "Validate a block and summarise it."),
+    "simulate": ("aerotri.cli.simulate", "simulate", "Write a seeded synthetic block with truth."),
+    "ro": ("aerotri.cli.ro", "ro", "Relative orientation of every model."),
+    "strip": ("aerotri.cli.strip", "strip", "Strip networks (single networks) to their own control."),
+    "block": ("aerotri.cli.block", "block", "Block adjustment to ground control (gtsam)."),
+    "report": ("aerotri.cli.report", "report", "Reports across blocks (the paper's Table 4)."),
+    "study": ("aerotri.cli.study", "study", "Rerun the paper's experiments."),
+}
+
+
+class LazyGroup(click.Group):
+    """A group whose sub-commands are imported on first use."""
+
+    def list_commands(self, ctx):
+        return list(COMMANDS)
+
+    def get_command(self, ctx, name):
+        if name not in COMMANDS:
+            return None
+        module, attr, _ = COMMANDS[name]
+        try:
+            return getattr(importlib.import_module(module), attr)
+        except (ImportError, AttributeError) as e:  # command not built yet
+            help_text = COMMANDS[name][2]
+
+            @click.command(name=name, help=f"{help_text} (not available: {e})",
+                           context_settings={"ignore_unknown_options": True})
+            @click.argument("args", nargs=-1, type=click.UNPROCESSED)
+            def missing(args):
+                raise AerotriError(f"'aerotri {name}' is not available in this build ({e})")
+
+            return missing
+
+    def format_commands(self, ctx, formatter):
+        rows = [(name, COMMANDS[name][2]) for name in COMMANDS]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+    def invoke(self, ctx):
+        debug = ctx.params.get("debug", False) or "--debug" in sys.argv
+        try:
+            return super().invoke(ctx)
+        except AerotriError as e:
+            if debug:
+                raise
+            click.echo(f"aerotri: error: {e}", err=True)
+            ctx.exit(1)
+        except KeyboardInterrupt:
+            click.echo("aerotri: interrupted", err=True)
+            ctx.exit(130)
+
+
+@click.group(cls=LazyGroup)
+@click.version_option(__version__, prog_name="aerotri")
+@click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
+@click.option("-q", "--quiet", count=True, help="Less log output.")
+@click.option("--debug", is_flag=True, help="Show tracebacks of errors.")
+@click.pass_context
+def cli(ctx, verbose, quiet, debug):
+    """aerotri: aerial triangulation by rigorous relative orientation, model chaining and
+    gtsam block adjustment, with check-point accuracy reports."""
+    level = logging.WARNING - 10 * verbose + 10 * quiet
+    logging.basicConfig(level=max(logging.DEBUG, min(logging.CRITICAL, level)),
+                        format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    ctx.ensure_object(dict)
+    ctx.obj["debug"] = debug or verbose >= 2
+
+
+def main():  # pragma: no cover - console entry point alias
+    cli(obj={})

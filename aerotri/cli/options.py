@@ -1,0 +1,37 @@
+"""Options shared by several commands (after rasterio's ``rio`` options module)."""
+
+from __future__ import annotations
+
+import click
+
+block_arg = click.argument("block", type=click.Path(exists=True, file_okay=False))
+
+json_opt = click.option("--json", "json_path", type=click.Path(allow_dash=True), default=None,
+                        help="Write the result as JSON to PATH ('-' for stdout).")
+csv_opt = click.option("--csv", "csv_path", type=click.Path(), default=None,
+                       help="Write the per-point table as CSV to PATH.")
+
+
+def ro_options(f):
+    """The relative-orientation options of ``aerotri ro``, also taken by ``strip`` and
+    ``block``.  Defaults: lpi, independent, propagated, tolerance, dorozhinsky."""
+    opts = [
+        click.option("--method", "ro_method", type=click.Choice(["lpi", "lobanov", "small-angle"]),
+                     default="lpi", show_default=True, help="Relative orientation method."),
+        click.option("--system", "ro_system", type=click.Choice(["independent", "dependent"]),
+                     default="independent", show_default=True,
+                     help="System of elements: independent (1st) or dependent (2nd)."),
+        click.option("--weights", "ro_weights",
+                     type=click.Choice(["equal", "antipov", "propagated"]),
+                     default="propagated", show_default=True, help="Weights of the y-parallaxes."),
+        click.option("--reject", "ro_reject", type=click.Choice(["none", "tolerance", "snooping"]),
+                     default="tolerance", show_default=True, help="Automatic point rejection."),
+        click.option("--tolerance", "ro_tolerance_mm", type=float, default=None,
+                     help="Rejection tolerance of a residual parallax, mm "
+                          "(default: 3 sigma of a y-parallax)."),
+        click.option("--init", "ro_init", type=click.Choice(["zero", "dorozhinsky", "closed-form"]),
+                     default="dorozhinsky", show_default=True, help="Initial values."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f

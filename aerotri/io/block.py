@@ -1,0 +1,442 @@
+"""Value objects of a block (FORMAT v1), frozen and validated on creation.
+
+A :class:`Block` is what the reader returns and the writer takes.  Bulk numbers are
+read-only numpy arrays; look-ups go through index maps, never dicts of dicts.
+
+Units: image coordinates mm, ground coordinates metres, angles radians.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Mapping
+
+import numpy as np
+
+ROLES = ("control", "horizontal", "vertical", "check", "tie")
+"""Ground-point roles.  ``tie`` is never in a file: it is the role of a measured point
+that has no ground coordinates."""
+
+
+def _frozen_array(a, dtype=float, shape_tail=None, name="array"):
+    arr = np.array(a, dtype=dtype, copy=True)
+    if shape_tail is not None and arr.shape[1:] != shape_tail:
+        if arr.size == 0:
+            arr = arr.reshape((0,) + shape_tail)
+        else:
+            raise ValueError(f"{name} must have shape (n, {', '.join(map(str, shape_tail))}), "
+                             f"got {arr.shape}")
+    arr.flags.writeable = False
+    return arr
+
+
+@dataclass(frozen=True)
+class Camera:
+    """Interior orientation of a metric camera.
+
+    Attributes
+    ----------
+    id : str
+    f_mm : float
+        Camera constant (principal distance), mm, > 0.
+    x0_mm, y0_mm : float
+        Principal point offset, mm; image coordinates are reduced by it on reading
+        (see :meth:`Block.image_xy_reduced`).
+    format_mm : tuple of float or None
+        Frame size (width along x, height along y), mm.
+    sigma_mm : float
+        Precision of one measured image coordinate, mm.
+    """
+
+    id: str
+    f_mm: float
+    x0_mm: float = 0.0
+    y0_mm: float = 0.0
+    format_mm: tuple[float, float] | None = None
+    sigma_mm: float = 0.005
+
+    def __post_init__(self):
+        for name in ("f_mm", "x0_mm", "y0_mm", "sigma_mm"):
+            v = getattr(self, name)
+            if not np.isfinite(v):
+                raise ValueError(f"camera {self.id}: {name} must be finite, got {v}")
+        if self.f_mm <= 0:
+            raise ValueError(f"camera {self.id}: f must be > 0 mm, got {self.f_mm}")
+        if self.sigma_mm <= 0:
+            raise ValueError(f"camera {self.id}: sigma must be > 0 mm, got {self.sigma_mm}")
+        if self.format_mm is not None:
+            fm = tuple(float(v) for v in self.format_mm)
+            if len(fm) != 2 or not all(np.isfinite(v) and v > 0 for v in fm):
+                raise ValueError(f"camera {self.id}: format must be two positive sizes in mm")
+            object.__setattr__(self, "format_mm", fm)
+
+
+@dataclass(frozen=True)
+class Model:
+    """A stereo model: two successive photos of a strip.
+
+    Attributes
+    ----------
+    strip : str
+    index : int
+        0-based position of the model in its strip.
+    left, right : str
+        Photo ids in flight order.
+    """
+
+    strip: str
+    index: int
+    left: str
+    right: str
+
+
+@dataclass(frozen=True)
+class Strip:
+    """A flight line: photos in flight order; successive photos form the models."""
+
+    id: str
+    photos: tuple[str, ...]
+
+    def __post_init__(self):
+        object.__setattr__(self, "photos", tuple(str(p) for p in self.photos))
+        if len(set(self.photos)) != len(self.photos):
+            raise ValueError(f"strip {self.id}: a photo is listed twice")
+
+    @property
+    def models(self) -> tuple[Model, ...]:
+        return tuple(Model(self.id, i, a, b)
+                     for i, (a, b) in enumerate(zip(self.photos[:-1], self.photos[1:])))
+
+
+@dataclass(frozen=True)
+class ImageObservations:
+    """Measured image coordinates, one row per (photo, point).
+
+    Attributes
+    ----------
+    photo_ids : tuple of str, shape (n_photos,)
+        Photos in first-seen order; ``photo_idx`` indexes it.
+    point_ids : tuple of str, shape (n_points,)
+        Points in first-seen order; ``point_idx`` indexes it.
+    photo_idx, point_idx : ndarray of int, shape (n,)
+    xy_mm : ndarray, shape (n, 2), mm
+        As measured (not yet reduced to the principal point).
+    line : ndarray of int, shape (n,)
+        Source line in image_points.csv (0 when not read from a file).
+    """
+
+    photo_ids: tuple[str, ...]
+    point_ids: tuple[str, ...]
+    photo_idx: np.ndarray
+    point_idx: np.ndarray
+    xy_mm: np.ndarray
+    line: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "photo_ids", tuple(map(str, self.photo_ids)))
+        object.__setattr__(self, "point_ids", tuple(map(str, self.point_ids)))
+        pi = _frozen_array(self.photo_idx, dtype=np.int64, name="photo_idx")
+        qi = _frozen_array(self.point_idx, dtype=np.int64, name="point_idx")
+        xy = _frozen_array(self.xy_mm, shape_tail=(2,), name="xy_mm")
+        n = len(xy)
+        if pi.shape != (n,) or qi.shape != (n,):
+            raise ValueError("photo_idx, point_idx and xy_mm must have the same length")
+        if n and (pi.min() < 0 or pi.max() >= len(self.photo_ids)
+                  or qi.min() < 0 or qi.max() >= len(self.point_ids)):
+            raise ValueError("observation index out of range")
+        if not np.all(np.isfinite(xy)):
+            raise ValueError("image coordinates must be finite")
+        line = np.zeros(n, np.int64) if self.line is None else self.line
+        object.__setattr__(self, "photo_idx", pi)
+        object.__setattr__(self, "point_idx", qi)
+        object.__setattr__(self, "xy_mm", xy)
+        object.__setattr__(self, "line", _frozen_array(line, dtype=np.int64, name="line"))
+        object.__setattr__(self, "_photo_pos", {p: i for i, p in enumerate(self.photo_ids)})
+        object.__setattr__(self, "_point_pos", {p: i for i, p in enumerate(self.point_ids)})
+
+    def __len__(self):
+        return len(self.xy_mm)
+
+    def photo_index(self, photo: str) -> int:
+        """Index of a photo id in ``photo_ids`` (KeyError if never measured)."""
+        return self._photo_pos[photo]
+
+    def point_index(self, point: str) -> int:
+        return self._point_pos[point]
+
+    def rows_of_photo(self, photo: str) -> np.ndarray:
+        """Row numbers of the observations on one photo, ordered by point index."""
+        if photo not in self._photo_pos:
+            return np.zeros(0, np.int64)
+        rows = np.flatnonzero(self.photo_idx == self._photo_pos[photo])
+        return rows[np.argsort(self.point_idx[rows], kind="stable")]
+
+    def rays_per_point(self) -> np.ndarray:
+        """Number of photos each point is measured on, shape (n_points,)."""
+        return np.bincount(self.point_idx, minlength=len(self.point_ids))
+
+    def common_points(self, left: str, right: str):
+        """Points measured on both photos of a pair.
+
+        Returns
+        -------
+        point_idx : ndarray of int, shape (k,)
+            Indexes into ``point_ids``, ascending.
+        rows_left, rows_right : ndarray of int, shape (k,)
+            Observation rows on the left and the right photo.
+        """
+        rl, rr = self.rows_of_photo(left), self.rows_of_photo(right)
+        common, il, ir = np.intersect1d(self.point_idx[rl], self.point_idx[rr],
+                                        assume_unique=True, return_indices=True)
+        return common, rl[il], rr[ir]
+
+
+@dataclass(frozen=True)
+class GroundPoints:
+    """Control and check points on the ground.
+
+    Attributes
+    ----------
+    ids : tuple of str, shape (n,)
+    roles : tuple of str, shape (n,)
+        One of ``control``, ``horizontal``, ``vertical``, ``check``.
+    XYZ_m : ndarray, shape (n, 3), metres
+        In the ground CRS (easting, northing, height); NaN where the role ignores a
+        coordinate (Z of a horizontal point, X and Y of a vertical one).
+    sigma_m : ndarray, shape (n, 3), metres
+        Precision of each coordinate (the block's defaults unless given per point).
+    line : ndarray of int, shape (n,)
+        Source line in ground_points.csv (0 when not read from a file).
+    """
+
+    ids: tuple[str, ...]
+    roles: tuple[str, ...]
+    XYZ_m: np.ndarray
+    sigma_m: np.ndarray
+    line: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "ids", tuple(map(str, self.ids)))
+        object.__setattr__(self, "roles", tuple(map(str, self.roles)))
+        xyz = _frozen_array(self.XYZ_m, shape_tail=(3,), name="XYZ_m")
+        sig = _frozen_array(self.sigma_m, shape_tail=(3,), name="sigma_m")
+        n = len(self.ids)
+        if len(self.roles) != n or xyz.shape[0] != n or sig.shape[0] != n:
+            raise ValueError("ids, roles, XYZ_m and sigma_m must have the same length")
+        if len(set(self.ids)) != n:
+            raise ValueError("a ground point is listed twice")
+        for r in self.roles:
+            if r not in ROLES[:-1]:
+                raise ValueError(f"unknown role {r!r}; valid: {', '.join(ROLES[:-1])}")
+        used = self.used_mask()
+        if not np.all(np.isfinite(xyz[used])):
+            raise ValueError("a used ground coordinate is not finite")
+        if not np.all(np.isfinite(sig[used]) & (sig[used] > 0)):
+            raise ValueError("a used ground sigma is not finite and > 0")
+        line = np.zeros(n, np.int64) if self.line is None else self.line
+        object.__setattr__(self, "XYZ_m", xyz)
+        object.__setattr__(self, "sigma_m", sig)
+        object.__setattr__(self, "line", _frozen_array(line, dtype=np.int64, name="line"))
+        object.__setattr__(self, "_pos", {p: i for i, p in enumerate(self.ids)})
+
+    def __len__(self):
+        return len(self.ids)
+
+    def index(self, point: str) -> int:
+        return self._pos[point]
+
+    def get(self, point: str):
+        """Row of a point or None."""
+        return self._pos.get(point)
+
+    def used_mask(self) -> np.ndarray:
+        """Which coordinates the role says are known, shape (n, 3) bool.
+
+        ``check`` points count as known here (they are compared, never adjusted to).
+        """
+        r = np.array(self.roles, dtype=object)
+        m = np.zeros((len(r), 3), bool)
+        full = (r == "control") | (r == "check")
+        m[full] = True
+        m[r == "horizontal", :2] = True
+        m[r == "vertical", 2] = True
+        return m
+
+    def with_role(self, *roles: str) -> np.ndarray:
+        """Row numbers of the points whose role is one of ``roles``."""
+        return np.flatnonzero(np.isin(np.array(self.roles, dtype=object), roles))
+
+
+@dataclass(frozen=True)
+class Exterior:
+    """Known or approximate exterior orientation (exterior.csv).
+
+    Attributes
+    ----------
+    photo_ids : tuple of str, shape (n,)
+    XYZ_m : ndarray, shape (n, 3)
+        Projection centres, metres, ground CRS.
+    opk_rad : ndarray, shape (n, 3)
+        (omega, phi, kappa), radians; ``R = Rx(omega) Ry(phi) Rz(kappa)`` maps photo to
+        ground (see :mod:`aerotri.rotations`).  The file stores degrees.
+    """
+
+    photo_ids: tuple[str, ...]
+    XYZ_m: np.ndarray
+    opk_rad: np.ndarray
+    line: np.ndarray | None = None
+
+    def __post_init__(self):
+        object.__setattr__(self, "photo_ids", tuple(map(str, self.photo_ids)))
+        xyz = _frozen_array(self.XYZ_m, shape_tail=(3,), name="XYZ_m")
+        opk = _frozen_array(self.opk_rad, shape_tail=(3,), name="opk_rad")
+        n = len(self.photo_ids)
+        if xyz.shape[0] != n or opk.shape[0] != n:
+            raise ValueError("photo_ids, XYZ_m and opk_rad must have the same length")
+        if len(set(self.photo_ids)) != n:
+            raise ValueError("a photo is listed twice in the exterior orientation")
+        if not (np.all(np.isfinite(xyz)) and np.all(np.isfinite(opk))):
+            raise ValueError("exterior orientation values must be finite")
+        line = np.zeros(n, np.int64) if self.line is None else self.line
+        object.__setattr__(self, "XYZ_m", xyz)
+        object.__setattr__(self, "opk_rad", opk)
+        object.__setattr__(self, "line", _frozen_array(line, dtype=np.int64, name="line"))
+        object.__setattr__(self, "_pos", {p: i for i, p in enumerate(self.photo_ids)})
+
+    def get(self, photo: str):
+        return self._pos.get(photo)
+
+
+@dataclass(frozen=True)
+class Block:
+    """A block of aerial photographs with its measurements (FORMAT v1).
+
+    Attributes
+    ----------
+    name, description : str
+    cameras : mapping of str to Camera
+    photo_camera : mapping of str to str
+        Camera id of every photo in a strip.
+    strips : tuple of Strip
+    image : ImageObservations
+    ground : GroundPoints or None
+    exterior : Exterior or None
+    crs : str or None
+        ``[ground] crs`` as written (any pyproj user input); None = local Cartesian.
+    sigma_xy_m, sigma_z_m : float
+        Default ground-point precisions, metres.
+    path : str or None
+        Directory the block was read from.
+    """
+
+    name: str
+    cameras: Mapping[str, Camera]
+    photo_camera: Mapping[str, str]
+    strips: tuple[Strip, ...]
+    image: ImageObservations
+    ground: GroundPoints | None = None
+    exterior: Exterior | None = None
+    description: str = ""
+    crs: str | None = None
+    sigma_xy_m: float = 0.05
+    sigma_z_m: float = 0.05
+    path: str | None = field(default=None, compare=False)
+
+    def __post_init__(self):
+        object.__setattr__(self, "cameras", MappingProxyType(dict(self.cameras)))
+        object.__setattr__(self, "photo_camera", MappingProxyType(dict(self.photo_camera)))
+        object.__setattr__(self, "strips", tuple(self.strips))
+        ids = [s.id for s in self.strips]
+        if len(set(ids)) != len(ids):
+            raise ValueError("two strips have the same id")
+        for s in self.strips:
+            for p in s.photos:
+                cam = self.photo_camera.get(p)
+                if cam is None or cam not in self.cameras:
+                    raise ValueError(f"photo {p} of strip {s.id} has no camera")
+
+    # -- look-ups ---------------------------------------------------------------------
+    @property
+    def photos(self) -> tuple[str, ...]:
+        """Every photo of every strip, in strip and flight order (a photo in two strips
+        appears twice)."""
+        return tuple(p for s in self.strips for p in s.photos)
+
+    @property
+    def models(self) -> tuple[Model, ...]:
+        return tuple(m for s in self.strips for m in s.models)
+
+    def strip(self, strip_id: str) -> Strip:
+        for s in self.strips:
+            if s.id == strip_id:
+                return s
+        raise KeyError(f"no strip {strip_id!r}; strips: {', '.join(s.id for s in self.strips)}")
+
+    def camera_of(self, photo: str) -> Camera:
+        return self.cameras[self.photo_camera[photo]]
+
+    def image_xy_reduced(self, rows=None) -> np.ndarray:
+        """Image coordinates reduced to the principal point, shape (n, 2), mm."""
+        rows = np.arange(len(self.image)) if rows is None else np.asarray(rows)
+        xy = self.image.xy_mm[rows].copy()
+        pp = np.array([[self.camera_of(p).x0_mm, self.camera_of(p).y0_mm]
+                       for p in self.image.photo_ids]).reshape(-1, 2)
+        if np.any(pp != 0):
+            xy -= pp[self.image.photo_idx[rows]]
+        return xy
+
+    def pair(self, left: str, right: str):
+        """Common points of a photo pair, reduced to the principal point.
+
+        Returns
+        -------
+        point_ids : tuple of str, shape (k,)
+        xy_left_mm, xy_right_mm : ndarray, shape (k, 2)
+        """
+        common, rl, rr = self.image.common_points(left, right)
+        return (tuple(self.image.point_ids[i] for i in common),
+                self.image_xy_reduced(rl), self.image_xy_reduced(rr))
+
+    def point_role(self, point: str) -> str:
+        """Role of a point: its ground role, or ``tie`` when it has no ground entry."""
+        if self.ground is None:
+            return "tie"
+        i = self.ground.get(point)
+        return "tie" if i is None else self.ground.roles[i]
+
+    def equals(self, other: "Block", atol: float = 0.0) -> bool:
+        """Content equality (arrays compared with ``atol``), ignoring ``path``."""
+        def arr_eq(a, b):
+            a, b = np.asarray(a), np.asarray(b)
+            if a.shape != b.shape:
+                return False
+            if a.dtype.kind == "f":
+                return bool(np.all((np.abs(a - b) <= atol) | (np.isnan(a) & np.isnan(b))))
+            return bool(np.array_equal(a, b))
+
+        if (self.name, self.description, self.crs, dict(self.cameras), dict(self.photo_camera),
+                self.strips) != (other.name, other.description, other.crs, dict(other.cameras),
+                                 dict(other.photo_camera), other.strips):
+            return False
+        if (self.sigma_xy_m, self.sigma_z_m) != (other.sigma_xy_m, other.sigma_z_m):
+            return False
+        a, b = self.image, other.image
+        if (a.photo_ids, a.point_ids) != (b.photo_ids, b.point_ids):
+            return False
+        if not (arr_eq(a.photo_idx, b.photo_idx) and arr_eq(a.point_idx, b.point_idx)
+                and arr_eq(a.xy_mm, b.xy_mm)):
+            return False
+        for ga, gb, keys in ((self.ground, other.ground, ("XYZ_m", "sigma_m")),
+                             (self.exterior, other.exterior, ("XYZ_m", "opk_rad"))):
+            if (ga is None) != (gb is None):
+                return False
+            if ga is None:
+                continue
+            ida = ga.ids if hasattr(ga, "ids") else ga.photo_ids
+            idb = gb.ids if hasattr(gb, "ids") else gb.photo_ids
+            if ida != idb or getattr(ga, "roles", None) != getattr(gb, "roles", None):
+                return False
+            if not all(arr_eq(getattr(ga, k), getattr(gb, k)) for k in keys):
+                return False
+        return True
