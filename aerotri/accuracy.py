@@ -1,0 +1,153 @@
+"""Check-point and control-point statistics: differences adjusted minus known.
+
+The numbers of the paper's Table 4 are the RMS errors m_x, m_y, m_z of check points,
+points never used in any estimate whose adjusted coordinates are compared with their
+known ground coordinates.  The same statistics of control points are their residuals.
+
+Conventions
+-----------
+* ``d = adjusted - known`` in metres, in the ground CRS.
+* A coordinate the role does not know (Z of a ``horizontal`` point, X and Y of a
+  ``vertical`` one) gives NaN and is left out of that axis' statistics; ``n`` counts
+  points, ``n_x``, ``n_y``, ``n_z`` the coordinates that entered each axis.
+* RMS is about zero (``m = sqrt(mean(d**2))``), not about the mean, as in the paper.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+CHECK_ROLES = ("check",)
+CONTROL_ROLES = ("control", "horizontal", "vertical")
+
+
+@dataclass(frozen=True)
+class PointDifferences:
+    """Adjusted and known coordinates of a set of ground points.
+
+    Attributes
+    ----------
+    ids : tuple of str, shape (j,)
+    roles : tuple of str, shape (j,)
+        Ground role of each point (``check``, ``control``, ``horizontal``, ``vertical``).
+    XYZ_m : ndarray, shape (j, 3)
+        Adjusted coordinates, metres.
+    known_m : ndarray, shape (j, 3)
+        Known coordinates, NaN where the role ignores a coordinate.
+    dXYZ_m : ndarray, shape (j, 3)
+        ``XYZ_m - known_m`` (NaN where unknown).
+    """
+
+    ids: tuple[str, ...]
+    roles: tuple[str, ...]
+    XYZ_m: np.ndarray
+    known_m: np.ndarray
+    dXYZ_m: np.ndarray
+
+    def __post_init__(self):
+        object.__setattr__(self, "ids", tuple(map(str, self.ids)))
+        object.__setattr__(self, "roles", tuple(map(str, self.roles)))
+        n = len(self.ids)
+        for name in ("XYZ_m", "known_m", "dXYZ_m"):
+            a = np.array(getattr(self, name), float).reshape(-1, 3)
+            if len(a) != n:
+                raise ValueError(f"{name} must have shape ({n}, 3), got {a.shape}")
+            a.flags.writeable = False
+            object.__setattr__(self, name, a)
+        if len(self.roles) != n:
+            raise ValueError("ids and roles must have the same length")
+
+    def __len__(self):
+        return len(self.ids)
+
+    def select(self, roles: Sequence[str]) -> PointDifferences:
+        """The subset of points whose role is one of ``roles``."""
+        keep = np.isin(np.array(self.roles, dtype=object), tuple(roles))
+        return PointDifferences(tuple(np.array(self.ids, dtype=object)[keep]),
+                                tuple(np.array(self.roles, dtype=object)[keep]),
+                                self.XYZ_m[keep], self.known_m[keep], self.dXYZ_m[keep])
+
+
+def point_differences(point_ids, XYZ_adjusted_m, ground, roles=CHECK_ROLES) -> PointDifferences:
+    """Differences adjusted minus known of the points that have a ground role in ``roles``.
+
+    Parameters
+    ----------
+    point_ids : sequence of str, shape (k,)
+    XYZ_adjusted_m : array_like, shape (k, 3)
+        Adjusted coordinates, metres, ground CRS.
+    ground : aerotri.io.block.GroundPoints or None
+    roles : sequence of str
+        Ground roles to keep (``("check",)`` by default).
+
+    Returns
+    -------
+    PointDifferences
+        One row per point of ``point_ids`` found in ``ground`` with one of ``roles``, in
+        the order of ``point_ids``.  Known coordinates the role ignores are NaN.
+    """
+    ids = [str(p) for p in point_ids]
+    XYZ = np.asarray(XYZ_adjusted_m, float).reshape(-1, 3)
+    if len(XYZ) != len(ids):
+        raise ValueError("point_ids and XYZ_adjusted_m must have the same length")
+    if ground is None or not ids:
+        e = np.zeros((0, 3))
+        return PointDifferences((), (), e, e, e)
+    rows = np.array([ground.get(p) if ground.get(p) is not None else -1 for p in ids], int)
+    has = rows >= 0
+    g_roles = np.array(ground.roles, dtype=object)
+    keep = has.copy()
+    keep[has] = np.isin(g_roles[rows[has]], tuple(roles))
+    r = rows[keep]
+    known = np.where(ground.used_mask()[r], ground.XYZ_m[r], np.nan)
+    adj = XYZ[keep]
+    return PointDifferences(tuple(np.array(ids, dtype=object)[keep]), tuple(g_roles[r]),
+                            adj, known, adj - known)
+
+
+def concat(parts: Sequence[PointDifferences]) -> PointDifferences:
+    """Stack several PointDifferences (e.g. of every strip) into one.
+
+    A point present in several parts stays once per part: this is how a check point seen
+    in several strips counts once per strip in the overall statistics.
+    """
+    parts = list(parts)
+    if not parts:
+        e = np.zeros((0, 3))
+        return PointDifferences((), (), e, e, e)
+    return PointDifferences(sum((p.ids for p in parts), ()), sum((p.roles for p in parts), ()),
+                            np.vstack([p.XYZ_m for p in parts]),
+                            np.vstack([p.known_m for p in parts]),
+                            np.vstack([p.dXYZ_m for p in parts]))
+
+
+def _nan_stat(fn, a):
+    a = a[np.isfinite(a)]
+    return float(fn(a)) if a.size else float("nan")
+
+
+def summarize(d: PointDifferences) -> dict:
+    """Statistics of differences, metres.
+
+    Returns
+    -------
+    dict
+        ``n`` (points), ``n_x``, ``n_y``, ``n_z`` (coordinates entering each axis),
+        ``m_x``, ``m_y``, ``m_z`` (RMS about zero), ``mean_x``, ``mean_y``, ``mean_z``,
+        ``max_xy`` (largest horizontal distance sqrt(dX^2 + dY^2)) and ``max_z`` (largest
+        |dZ|).  A statistic with no data is NaN.
+    """
+    dx = np.asarray(d.dXYZ_m, float).reshape(-1, 3)
+    out = {"n": len(dx)}
+    for j, ax in enumerate("xyz"):
+        out[f"n_{ax}"] = int(np.isfinite(dx[:, j]).sum())
+    for j, ax in enumerate("xyz"):
+        out[f"m_{ax}"] = _nan_stat(lambda a: np.sqrt(np.mean(a * a)), dx[:, j])
+    for j, ax in enumerate("xyz"):
+        out[f"mean_{ax}"] = _nan_stat(np.mean, dx[:, j])
+    out["max_xy"] = _nan_stat(np.max, np.hypot(dx[:, 0], dx[:, 1]))
+    out["max_z"] = _nan_stat(np.max, np.abs(dx[:, 2]))
+    return out
