@@ -328,6 +328,9 @@ class Block:
         Default ground-point precisions, metres.
     path : str or None
         Directory the block was read from.
+    warnings : tuple of str
+        Problems found on reading that do not stop processing (a point measured once, a
+        model with fewer than 6 common points).
     """
 
     name: str
@@ -342,8 +345,10 @@ class Block:
     sigma_xy_m: float = 0.05
     sigma_z_m: float = 0.05
     path: str | None = field(default=None, compare=False)
+    warnings: tuple[str, ...] = field(default=(), compare=False)
 
     def __post_init__(self):
+        object.__setattr__(self, "warnings", tuple(self.warnings))
         object.__setattr__(self, "cameras", MappingProxyType(dict(self.cameras)))
         object.__setattr__(self, "photo_camera", MappingProxyType(dict(self.photo_camera)))
         object.__setattr__(self, "strips", tuple(self.strips))

@@ -1,0 +1,511 @@
+"""Strict reader of the FORMAT v1 block directory.
+
+Every problem is reported with the file, the line (1-based; the CSV header is line 1)
+and the field, and reading goes on far enough to report all problems of a file at once:
+:class:`BlockFormatError` carries them in ``problems``.  Problems that do not stop
+processing (a point measured on one photo only, a model with fewer than 6 common points)
+become :attr:`Block.warnings` and are logged.
+
+Extra columns and keys are ignored; missing required ones are errors.
+"""
+
+from __future__ import annotations
+
+import csv
+import logging
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from aerotri.errors import BlockFormatError
+from aerotri.io.block import (Block, Camera, Exterior, GroundPoints, ImageObservations,
+                              Strip)
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+log = logging.getLogger(__name__)
+
+FILE_ROLES = ("control", "horizontal", "vertical", "check")
+MIN_MODEL_POINTS = 6
+
+
+class _Problems:
+    """Collects format problems; raises them all together."""
+
+    def __init__(self):
+        self.items: list[BlockFormatError] = []
+
+    def add(self, message, file=None, line=None, field=None):
+        self.items.append(BlockFormatError(message, file=file, line=line, field=field))
+
+    def raise_if_any(self):
+        if self.items:
+            first = self.items[0]
+            err = BlockFormatError(first.detail, first.file, first.line, first.field)
+            err.problems = list(self.items)
+            if len(self.items) > 1:
+                err.args = (str(first) + f" (and {len(self.items) - 1} more problem"
+                            + ("s" if len(self.items) > 2 else "") + ")",)
+            raise err
+
+
+# --------------------------------------------------------------------------------------
+# block.toml
+# --------------------------------------------------------------------------------------
+
+def _num(value, problems, file, field, *, positive=False, default=None):
+    if value is None:
+        return default
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        problems.add(f"expected a number, got {value!r}", file, field=field)
+        return default
+    v = float(value)
+    if not math.isfinite(v):
+        problems.add(f"expected a finite number, got {value!r}", file, field=field)
+        return default
+    if positive and v <= 0:
+        problems.add(f"must be > 0, got {value!r}", file, field=field)
+        return default
+    return v
+
+
+def _camera(cid, table, problems, file, key):
+    if not isinstance(table, dict):
+        problems.add("expected a table with f, x0, y0, format, sigma", file, field=key)
+        return None
+    if "f" not in table:
+        problems.add("missing camera constant f (mm)", file, field=f"{key}.f")
+        return None
+    f = _num(table.get("f"), problems, file, f"{key}.f", positive=True)
+    x0 = _num(table.get("x0", 0.0), problems, file, f"{key}.x0", default=0.0)
+    y0 = _num(table.get("y0", 0.0), problems, file, f"{key}.y0", default=0.0)
+    sigma = _num(table.get("sigma", 0.005), problems, file, f"{key}.sigma", positive=True,
+                 default=0.005)
+    fmt = table.get("format")
+    if fmt is not None:
+        if (not isinstance(fmt, list) or len(fmt) != 2
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                           and math.isfinite(v) and v > 0 for v in fmt)):
+            problems.add(f"expected [width, height] in mm, both > 0, got {fmt!r}", file,
+                         field=f"{key}.format")
+            fmt = None
+        else:
+            fmt = (float(fmt[0]), float(fmt[1]))
+    if f is None:
+        return None
+    return Camera(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma)
+
+
+def _read_toml(path: Path, problems: _Problems):
+    file = str(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        problems.add("missing required file block.toml", file)
+        problems.raise_if_any()
+    except (OSError, UnicodeDecodeError) as e:
+        problems.add(f"cannot read: {e}", file)
+        problems.raise_if_any()
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        line = getattr(e, "lineno", None)
+        msg = str(e)
+        if line is None:
+            import re
+            m = re.search(r"line (\d+)", msg)
+            line = int(m.group(1)) if m else None
+        problems.add(f"not valid TOML: {msg}", file, line)
+        problems.raise_if_any()
+
+    cameras: dict[str, Camera] = {}
+    if "cameras" in doc:
+        if not isinstance(doc["cameras"], dict) or not doc["cameras"]:
+            problems.add("[cameras] must hold one table per camera id", file, field="cameras")
+        else:
+            for cid, table in doc["cameras"].items():
+                cam = _camera(str(cid), table, problems, file, f"cameras.{cid}")
+                if cam is not None:
+                    cameras[cam.id] = cam
+    if "camera" in doc:
+        cam = _camera("camera", doc["camera"], problems, file, "camera")
+        if cam is not None:
+            cameras.setdefault(cam.id, cam)
+    if "camera" not in doc and "cameras" not in doc:
+        problems.add("missing [camera] table (f, x0, y0, format, sigma)", file, field="camera")
+
+    strips: list[Strip] = []
+    raw_strips = doc.get("strips")
+    if raw_strips is None:
+        problems.add("missing [[strips]] (id and photos of each flight line)", file,
+                     field="strips")
+        raw_strips = []
+    elif not isinstance(raw_strips, list):
+        problems.add("expected an array of tables [[strips]]", file, field="strips")
+        raw_strips = []
+    seen_ids = set()
+    for k, st in enumerate(raw_strips):
+        key = f"strips[{k}]"
+        if not isinstance(st, dict):
+            problems.add("expected a table with id and photos", file, field=key)
+            continue
+        if "id" not in st:
+            problems.add("missing strip id", file, field=f"{key}.id")
+            continue
+        sid = str(st["id"])
+        if sid in seen_ids:
+            problems.add(f"strip id {sid!r} is used twice", file, field=f"{key}.id")
+        seen_ids.add(sid)
+        photos = st.get("photos")
+        if (not isinstance(photos, list) or not photos
+                or not all(isinstance(p, (str, int)) and not isinstance(p, bool) for p in photos)):
+            problems.add(f"strip {sid}: photos must be a non-empty list of photo ids", file,
+                         field=f"{key}.photos")
+            continue
+        photos = [str(p) for p in photos]
+        if len(set(photos)) != len(photos):
+            dup = sorted({p for p in photos if photos.count(p) > 1})
+            problems.add(f"strip {sid}: photo {', '.join(dup)} listed twice", file,
+                         field=f"{key}.photos")
+            continue
+        strips.append(Strip(sid, tuple(photos)))
+
+    # photo -> camera
+    photo_camera: dict[str, str] = {}
+    mapping = doc.get("photos", {})
+    if not isinstance(mapping, dict):
+        problems.add("[photos] must map photo ids to camera ids", file, field="photos")
+        mapping = {}
+    for pid, v in mapping.items():
+        cid = v.get("camera") if isinstance(v, dict) else v
+        if not isinstance(cid, str):
+            problems.add("expected a camera id (string)", file, field=f"photos.{pid}")
+            continue
+        if cameras and cid not in cameras:
+            problems.add(f"unknown camera {cid!r}; cameras: {', '.join(sorted(cameras))}",
+                         file, field=f"photos.{pid}")
+            continue
+        photo_camera[str(pid)] = cid
+    for s in strips:
+        for p in s.photos:
+            if p in photo_camera:
+                continue
+            if len(cameras) == 1:
+                photo_camera[p] = next(iter(cameras))
+            elif cameras:
+                problems.add(f"photo {p} has no camera; give it in [photos] "
+                             f"(cameras: {', '.join(sorted(cameras))})", file, field="photos")
+
+    ground = doc.get("ground", {})
+    if not isinstance(ground, dict):
+        problems.add("[ground] must be a table", file, field="ground")
+        ground = {}
+    crs = ground.get("crs")
+    if crs is not None and not isinstance(crs, str):
+        problems.add(f"expected a CRS string, got {crs!r}", file, field="ground.crs")
+        crs = None
+    sxy = _num(ground.get("sigma_xy", 0.05), problems, file, "ground.sigma_xy",
+               positive=True, default=0.05)
+    sz = _num(ground.get("sigma_z", 0.05), problems, file, "ground.sigma_z",
+              positive=True, default=0.05)
+    name = doc.get("name", path.parent.name)
+    desc = doc.get("description", "")
+    return dict(name=str(name), description=str(desc), cameras=cameras, strips=tuple(strips),
+                photo_camera=photo_camera, crs=crs, sigma_xy_m=sxy, sigma_z_m=sz)
+
+
+# --------------------------------------------------------------------------------------
+# CSV
+# --------------------------------------------------------------------------------------
+
+def _read_csv(path: Path, required, problems: _Problems, optional=()):
+    """Rows of a CSV file as columns of stripped strings.
+
+    Returns
+    -------
+    cols : dict of str to list of str, or None if the file could not be parsed
+    lines : ndarray of int, the 1-based line of every row
+    """
+    file = str(path)
+    try:
+        fh = open(path, newline="", encoding="utf-8-sig")
+    except FileNotFoundError:
+        problems.add(f"missing file {path.name}", file)
+        return None, None
+    except OSError as e:
+        problems.add(f"cannot read: {e}", file)
+        return None, None
+    with fh:
+        reader = csv.reader(fh)
+        try:
+            header = next(reader)
+        except StopIteration:
+            problems.add(f"empty file; expected the header {','.join(required)}", file, 1)
+            return None, None
+        except (csv.Error, UnicodeDecodeError) as e:
+            problems.add(f"not a CSV file: {e}", file, 1)
+            return None, None
+        header = [h.strip() for h in header]
+        missing = [c for c in required if c not in header]
+        if missing:
+            for c in missing:
+                problems.add(f"missing column '{c}' (header must have {','.join(required)})",
+                             file, 1, c)
+            return None, None
+        names = list(required) + [c for c in optional if c in header]
+        pos = {c: header.index(c) for c in names}
+        width = max(pos.values()) + 1
+        cols = {c: [] for c in names}
+        lines = []
+        try:
+            for row in reader:
+                ln = reader.line_num
+                if not row or all(not v.strip() for v in row):
+                    continue
+                if len(row) < width:
+                    row = row + [""] * (width - len(row))
+                for c in names:
+                    cols[c].append(row[pos[c]].strip())
+                lines.append(ln)
+        except (csv.Error, UnicodeDecodeError) as e:
+            problems.add(f"cannot parse CSV: {e}", file, reader.line_num)
+            return None, None
+    return cols, np.array(lines, dtype=np.int64)
+
+
+def _floats(values, lines, problems, file, field, *, allow_empty=False, limit=20):
+    """Convert a column of strings to floats, vectorised; report bad cells by line.
+
+    Returns
+    -------
+    out : ndarray, shape (n,)
+        NaN where the cell is empty or bad.
+    empty : ndarray of bool, shape (n,)
+    """
+    arr = np.array(values, dtype=object)
+    empty = arr == ""
+    nonnum = np.zeros(len(arr), bool)
+    try:
+        out = np.where(empty, "nan", arr).astype(float)
+    except ValueError:  # slow path only when something is wrong
+        out = np.full(len(arr), np.nan)
+        for i, v in enumerate(values):
+            if v:
+                try:
+                    out[i] = float(v)
+                except ValueError:
+                    nonnum[i] = True
+    for i in np.flatnonzero(nonnum)[:limit]:
+        problems.add(f"expected a number, got {values[i]!r}", file, int(lines[i]), field)
+    for i in np.flatnonzero(~np.isfinite(out) & ~empty & ~nonnum)[:limit]:
+        problems.add(f"expected a finite number, got {values[i]!r}", file, int(lines[i]), field)
+    if not allow_empty:
+        for i in np.flatnonzero(empty)[:limit]:
+            problems.add("missing value", file, int(lines[i]), field)
+    out[nonnum] = np.nan
+    return out, empty
+
+
+def _ids(values, lines, problems, file, field, limit=20):
+    arr = np.array(values, dtype=object)
+    for i in np.flatnonzero(arr == "")[:limit]:
+        problems.add("missing id", file, int(lines[i]), field)
+    return arr
+
+
+def _read_image(path: Path, problems: _Problems):
+    file = str(path)
+    cols, lines = _read_csv(path, ("photo", "point", "x", "y"), problems)
+    if cols is None:
+        return None
+    photo = _ids(cols["photo"], lines, problems, file, "photo")
+    point = _ids(cols["point"], lines, problems, file, "point")
+    x, _ = _floats(cols["x"], lines, problems, file, "x")
+    y, _ = _floats(cols["y"], lines, problems, file, "y")
+    if len(photo) == 0:
+        problems.add("no measurements (only a header)", file, 1)
+        return None
+    photo_ids, photo_idx = _first_seen_codes(photo)
+    point_ids, point_idx = _first_seen_codes(point)
+    key = photo_idx.astype(np.int64) * (len(point_ids) + 1) + point_idx
+    order = np.argsort(key, kind="stable")
+    dup = np.flatnonzero(key[order][1:] == key[order][:-1])
+    for d in dup[:20]:
+        i, j = order[d], order[d + 1]
+        problems.add(f"duplicate measurement of point {point[j]} on photo {photo[j]} "
+                     f"(first on line {lines[i]})", file, int(lines[j]), "point")
+    return dict(photo=photo, point=point, photo_ids=photo_ids, point_ids=point_ids,
+                photo_idx=photo_idx, point_idx=point_idx, xy=np.column_stack([x, y]),
+                lines=lines)
+
+
+def _first_seen_codes(values):
+    """Unique values in first-seen order and the code of every element."""
+    uniq, first, inv = np.unique(values.astype(str), return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return tuple(uniq[order].tolist()), rank[inv.ravel()]
+
+
+def _read_ground(path: Path, problems: _Problems, sxy, sz):
+    file = str(path)
+    cols, lines = _read_csv(path, ("point", "role", "X", "Y", "Z"), problems,
+                            optional=("sigma_x", "sigma_y", "sigma_z"))
+    if cols is None:
+        return None
+    n0 = len(problems.items)
+    ids = _ids(cols["point"], lines, problems, file, "point")
+    roles = np.array(cols["role"], dtype=object)
+    bad_role = ~np.isin(roles, FILE_ROLES)
+    for i in np.flatnonzero(bad_role)[:20]:
+        problems.add(f"unknown role {roles[i]!r}; valid roles: {', '.join(FILE_ROLES)}", file,
+                     int(lines[i]), "role")
+    xyz = np.full((len(ids), 3), np.nan)
+    for k, c in enumerate("XYZ"):
+        vals, empty = _floats(cols[c], lines, problems, file, c, allow_empty=True)
+        xyz[:, k] = vals
+        need = (np.isin(roles, ("control", "check"))
+                | ((roles == "horizontal") & (k < 2)) | ((roles == "vertical") & (k == 2)))
+        for i in np.flatnonzero(need & empty)[:20]:
+            problems.add(f"missing {c} for a {roles[i]} point", file, int(lines[i]), c)
+    sig = np.empty((len(ids), 3))
+    sig[:, :2] = sxy
+    sig[:, 2] = sz
+    for k, c in enumerate(("sigma_x", "sigma_y", "sigma_z")):
+        if c in cols:
+            vals, empty = _floats(cols[c], lines, problems, file, c, allow_empty=True)
+            for i in np.flatnonzero(~empty & np.isfinite(vals) & (vals <= 0))[:20]:
+                problems.add(f"sigma must be > 0, got {cols[c][i]!r}", file, int(lines[i]), c)
+            sig[~empty, k] = vals[~empty]
+    # ignored coordinates are NaN whatever the file says
+    xyz[roles == "horizontal", 2] = np.nan
+    xyz[roles == "vertical", :2] = np.nan
+    seen = {}
+    for i, p in enumerate(ids):
+        if p in seen:
+            problems.add(f"point {p} listed twice (first on line {seen[p]})", file,
+                         int(lines[i]), "point")
+        else:
+            seen[p] = int(lines[i])
+    if len(problems.items) > n0:
+        return None
+    return GroundPoints(ids=tuple(ids.tolist()), roles=tuple(roles.tolist()), XYZ_m=xyz,
+                        sigma_m=sig, line=lines)
+
+
+def _read_exterior(path: Path, problems: _Problems):
+    file = str(path)
+    cols, lines = _read_csv(path, ("photo", "X", "Y", "Z", "omega", "phi", "kappa"), problems)
+    if cols is None:
+        return None
+    n0 = len(problems.items)
+    ids = _ids(cols["photo"], lines, problems, file, "photo")
+    vals = [_floats(cols[c], lines, problems, file, c)[0]
+            for c in ("X", "Y", "Z", "omega", "phi", "kappa")]
+    seen = {}
+    for i, p in enumerate(ids):
+        if p in seen:
+            problems.add(f"photo {p} listed twice (first on line {seen[p]})", file,
+                         int(lines[i]), "photo")
+        else:
+            seen[p] = int(lines[i])
+    if len(problems.items) > n0:
+        return None
+    return Exterior(photo_ids=tuple(ids.tolist()), XYZ_m=np.column_stack(vals[:3]),
+                    opk_rad=np.radians(np.column_stack(vals[3:])), line=lines)
+
+
+# --------------------------------------------------------------------------------------
+
+def read_block(path) -> Block:
+    """Read and validate a FORMAT v1 block directory.
+
+    Parameters
+    ----------
+    path : str or Path
+        The block directory (holding block.toml and image_points.csv).
+
+    Returns
+    -------
+    Block
+
+    Raises
+    ------
+    BlockFormatError
+        With file, line and field of the first problem; ``err.problems`` lists all.
+    """
+    root = Path(path)
+    problems = _Problems()
+    if not root.is_dir():
+        problems.add("not a block directory (expected block.toml and image_points.csv in it)",
+                     str(root))
+        problems.raise_if_any()
+    meta = _read_toml(root / "block.toml", problems)
+    image = _read_image(root / "image_points.csv", problems)
+    ground = None
+    if (root / "ground_points.csv").exists():
+        ground = _read_ground(root / "ground_points.csv", problems, meta["sigma_xy_m"],
+                              meta["sigma_z_m"])
+    exterior = None
+    if (root / "exterior.csv").exists():
+        exterior = _read_exterior(root / "exterior.csv", problems)
+    problems.raise_if_any()
+
+    img_file = str(root / "image_points.csv")
+    toml_file = str(root / "block.toml")
+    strip_photos = {p for s in meta["strips"] for p in s.photos}
+    measured = set(image["photo_ids"])
+    for pid in image["photo_ids"]:
+        if pid not in strip_photos:
+            first = int(image["lines"][np.flatnonzero(image["photo"] == pid)[0]])
+            problems.add(f"photo {pid} is measured but in no strip; add it to a [[strips]] "
+                         f"photos list in block.toml", img_file, first, "photo")
+    for k, s in enumerate(meta["strips"]):
+        for p in s.photos:
+            if p not in measured:
+                problems.add(f"photo {p} of strip {s.id} has no measurements in "
+                             f"image_points.csv", toml_file, None, f"strips[{k}].photos")
+    if exterior is not None:
+        ext_file = str(root / "exterior.csv")
+        for i, p in enumerate(exterior.photo_ids):
+            if p not in strip_photos:
+                problems.add(f"photo {p} is in no strip", ext_file, int(exterior.line[i]),
+                             "photo")
+    problems.raise_if_any()
+
+    obs = ImageObservations(photo_ids=image["photo_ids"], point_ids=image["point_ids"],
+                            photo_idx=image["photo_idx"], point_idx=image["point_idx"],
+                            xy_mm=image["xy"], line=image["lines"])
+    warns = []
+    rays = obs.rays_per_point()
+    once = np.flatnonzero(rays == 1)
+    if len(once):
+        names = [obs.point_ids[i] for i in once[:10]]
+        more = f" and {len(once) - 10} more" if len(once) > 10 else ""
+        warns.append(f"{img_file}: {len(once)} point(s) measured on one photo only, unusable: "
+                     f"{', '.join(names)}{more}")
+    blk = Block(name=meta["name"], description=meta["description"], cameras=meta["cameras"],
+                photo_camera=meta["photo_camera"], strips=meta["strips"], image=obs,
+                ground=ground, exterior=exterior, crs=meta["crs"],
+                sigma_xy_m=meta["sigma_xy_m"], sigma_z_m=meta["sigma_z_m"], path=str(root))
+    for m in blk.models:
+        k = len(obs.common_points(m.left, m.right)[0])
+        if k < MIN_MODEL_POINTS:
+            warns.append(f"{toml_file}: model {m.left}-{m.right} of strip {m.strip} has only "
+                         f"{k} common point(s); relative orientation needs at least 6")
+    if ground is not None:
+        gfile = str(root / "ground_points.csv")
+        unmeasured = [p for p in ground.ids if p not in obs._point_pos]
+        if unmeasured:
+            warns.append(f"{gfile}: {len(unmeasured)} ground point(s) measured on no photo: "
+                         f"{', '.join(unmeasured[:10])}" + (" ..." if len(unmeasured) > 10 else ""))
+    for w in warns:
+        log.warning(w)
+    object.__setattr__(blk, "warnings", tuple(warns))
+    return blk
