@@ -42,12 +42,13 @@ class LazyGroup(click.Group):
             return getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as e:  # command not built yet
             help_text = COMMANDS[name][2]
+            reason = str(e)
 
-            @click.command(name=name, help=f"{help_text} (not available: {e})",
+            @click.command(name=name, help=f"{help_text} (not available: {reason})",
                            context_settings={"ignore_unknown_options": True})
             @click.argument("args", nargs=-1, type=click.UNPROCESSED)
             def missing(args):
-                raise AerotriError(f"'aerotri {name}' is not available in this build ({e})")
+                raise AerotriError(f"'aerotri {name}' is not available in this build ({reason})")
 
             return missing
 
@@ -63,7 +64,9 @@ class LazyGroup(click.Group):
         except AerotriError as e:
             if debug:
                 raise
-            click.echo(f"aerotri: error: {e}", err=True)
+            problems = getattr(e, "problems", None) or [e]
+            for p in problems:
+                click.echo(f"aerotri: error: {p}", err=True)
             ctx.exit(1)
         except KeyboardInterrupt:
             click.echo("aerotri: interrupted", err=True)

@@ -1,0 +1,80 @@
+"""``aerotri info BLOCK``: validate a block and summarise it."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from aerotri.cli.options import block_arg
+
+
+@click.command("info")
+@block_arg
+@click.option("--json", "as_json", is_flag=True, help="Print the summary as JSON.")
+def info(block, as_json):
+    """Validate BLOCK and summarise it: photos, strips, models, points by role, rays per
+    point, common points per model and overlaps."""
+    from aerotri.io.reader import read_block
+    from aerotri.summary import summarise
+
+    blk = read_block(block)
+    s = summarise(blk)
+    if as_json:
+        click.echo(json.dumps(s, indent=2))
+        return
+    click.echo(format_summary(s))
+    for w in blk.warnings:
+        click.echo(f"warning: {w}", err=True)
+
+
+def _row(cells, widths, aligns):
+    return "  ".join(c.ljust(w) if a == "<" else c.rjust(w) for c, w, a in zip(cells, widths, aligns))
+
+
+def table(header, rows, aligns=None):
+    """Aligned plain-text table."""
+    aligns = aligns or ["<"] + [">"] * (len(header) - 1)
+    widths = [max(len(str(r[i])) for r in [header] + rows) for i in range(len(header))]
+    out = [_row([str(h) for h in header], widths, aligns),
+           _row(["-" * w for w in widths], widths, aligns)]
+    out += [_row([str(c) for c in r], widths, aligns) for r in rows]
+    return "\n".join(out)
+
+
+def format_summary(s) -> str:
+    lines = [f"block      {s['name']}" + (f"  ({s['description']})" if s["description"] else ""),
+             f"path       {s['path']}",
+             f"crs        {s['crs'] or 'local Cartesian (metres)'}"]
+    for c in s["cameras"]:
+        fmt = "x".join(f"{v:g}" for v in c["format_mm"]) + " mm" if c["format_mm"] else "-"
+        lines.append(f"camera     {c['id']}: f = {c['f_mm']:g} mm, principal point "
+                     f"({c['x0_mm']:g}, {c['y0_mm']:g}) mm, format {fmt}, "
+                     f"sigma {c['sigma_mm'] * 1000:g} um")
+    lines.append(f"photos     {s['photos']} in {len(s['strips'])} strip(s), "
+                 f"{s['models']} model(s)")
+    lines.append(f"points     {s['points']} measured, {s['observations']} image observations")
+    roles = ", ".join(f"{k} {v}" for k, v in s["roles"].items())
+    lines.append(f"roles      {roles}")
+    rays = ", ".join(f"{k} rays: {v}" for k, v in s["rays_per_point"].items())
+    lines.append(f"rays       {rays}")
+    if s["ground_extent"]:
+        e = s["ground_extent"]
+        lines.append(f"extent     X {e['X'][0]:.1f} .. {e['X'][1]:.1f}, Y {e['Y'][0]:.1f} .. "
+                     f"{e['Y'][1]:.1f}, Z {e['Z'][0]:.1f} .. {e['Z'][1]:.1f} m (ground points)")
+    lines.append("")
+    rows = []
+    for st in s["strips"]:
+        cp = st["common_points"]
+        ov = st["forward_overlap"]
+        rows.append([st["id"], str(st["photos"]), str(st["models"]),
+                     f"{min(cp)}..{max(cp)}" if cp else "-",
+                     f"{min(ov) * 100:.0f}..{max(ov) * 100:.0f} %" if ov else "-",
+                     str(st["control"]), str(st["check"])])
+    lines.append(table(["strip", "photos", "models", "common pts/model", "fwd overlap",
+                        "control", "check"], rows))
+    weak = [m for st in s["strips"] for m in st["weak_models"]]
+    if weak:
+        lines.append("")
+        lines.append("models with fewer than 6 common points: " + ", ".join(weak))
+    return "\n".join(lines)

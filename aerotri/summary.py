@@ -1,0 +1,71 @@
+"""Summary of a block (what ``aerotri info`` shows): counts, roles, rays, overlaps."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from aerotri.io.block import Block
+
+
+def summarise(block: Block) -> dict:
+    """Counts and geometry indicators of a block, as plain JSON-ready values.
+
+    The forward overlap of a model is estimated from the image x-parallax of its common
+    points: ``1 - median(x_left - x_right) / width`` (the photo base over the frame width,
+    exact for vertical photos over flat ground); width is the camera format or, without
+    one, the extent of the measured x on the left photo.
+    """
+    obs = block.image
+    rays = obs.rays_per_point()
+    roles = Counter(block.point_role(p) for p in obs.point_ids)
+    if block.ground is not None:
+        unmeasured = [r for p, r in zip(block.ground.ids, block.ground.roles)
+                      if p not in obs._point_pos]
+        for r in unmeasured:
+            roles[f"{r} (not measured)"] += 1
+    strip_points = {}
+    strips = []
+    for s in block.strips:
+        common, overlap, weak = [], [], []
+        ctrl = chk = 0
+        pts = set()
+        for p in s.photos:
+            pts.update(obs.point_idx[obs.rows_of_photo(p)].tolist())
+        for m in s.models:
+            idx, xl, xr = block.pair(m.left, m.right)
+            common.append(len(idx))
+            if len(idx) < 6:
+                weak.append(f"{m.left}-{m.right} ({len(idx)})")
+            if len(idx):
+                cam = block.camera_of(m.left)
+                xs = block.image_xy_reduced(obs.rows_of_photo(m.left))[:, 0]
+                width = cam.format_mm[0] if cam.format_mm else float(np.ptp(xs)) or 1.0
+                overlap.append(float(1.0 - np.median(xl[:, 0] - xr[:, 0]) / width))
+        for i in pts:
+            r = block.point_role(obs.point_ids[i])
+            ctrl += r in ("control", "horizontal", "vertical")
+            chk += r == "check"
+        strip_points[s.id] = pts
+        strips.append(dict(id=s.id, photos=len(s.photos), models=len(s.models),
+                           common_points=common, forward_overlap=overlap, weak_models=weak,
+                           control=ctrl, check=chk, points=len(pts)))
+    in_strips = Counter(i for pts in strip_points.values() for i in pts)
+    extent = None
+    if block.ground is not None and len(block.ground):
+        xyz = block.ground.XYZ_m
+        extent = {c: [float(np.nanmin(xyz[:, k])), float(np.nanmax(xyz[:, k]))]
+                  for k, c in enumerate("XYZ") if np.any(np.isfinite(xyz[:, k]))} or None
+        if extent is not None and len(extent) < 3:
+            extent = None
+    return dict(
+        name=block.name, description=block.description, path=block.path, crs=block.crs,
+        cameras=[dict(id=c.id, f_mm=c.f_mm, x0_mm=c.x0_mm, y0_mm=c.y0_mm,
+                      format_mm=list(c.format_mm) if c.format_mm else None,
+                      sigma_mm=c.sigma_mm) for c in block.cameras.values()],
+        photos=len(set(block.photos)), models=len(block.models), points=len(obs.point_ids),
+        observations=len(obs), roles=dict(sorted(roles.items())),
+        rays_per_point={str(k): int(v) for k, v in sorted(Counter(rays.tolist()).items())},
+        points_in_several_strips=int(sum(1 for v in in_strips.values() if v > 1)),
+        ground_extent=extent, strips=strips, warnings=list(block.warnings))

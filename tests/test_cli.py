@@ -1,0 +1,60 @@
+"""CLI skeleton: version, help, exit codes of user errors and bad options."""
+
+from __future__ import annotations
+
+from click.testing import CliRunner
+
+import aerotri
+from aerotri.cli.main import cli
+
+
+def test_version():
+    res = CliRunner().invoke(cli, ["--version"])
+    assert res.exit_code == 0 and aerotri.__version__ in res.output
+
+
+def test_help_lists_commands():
+    res = CliRunner().invoke(cli, ["--help"])
+    assert res.exit_code == 0
+    for name in ("info", "simulate", "ro", "strip", "block"):
+        assert name in res.output
+
+
+def test_bad_option_exit_2(tmp_path):
+    res = CliRunner().invoke(cli, ["info", str(tmp_path), "--no-such-option"])
+    assert res.exit_code == 2
+
+
+def test_missing_directory_exit_2(tmp_path):
+    res = CliRunner().invoke(cli, ["info", str(tmp_path / "absent")])
+    assert res.exit_code == 2
+
+
+def test_user_error_one_line_no_traceback(tmp_path):
+    res = CliRunner().invoke(cli, ["info", str(tmp_path)])  # empty dir: no block.toml
+    assert res.exit_code == 1
+    assert "Traceback" not in res.output
+    assert "block.toml" in res.output
+
+
+def test_debug_shows_traceback(tmp_path):
+    res = CliRunner().invoke(cli, ["--debug", "info", str(tmp_path)])
+    assert res.exit_code != 0 and res.exception is not None
+
+
+def test_info_summary(tmp_path):
+    import json
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).parent / "blockio"))
+    from test_reader import make_block
+
+    d = make_block(tmp_path)
+    res = CliRunner().invoke(cli, ["info", str(d)])
+    assert res.exit_code == 0, res.output
+    assert "3 in 1 strip(s), 2 model(s)" in res.output
+    assert "control 1" in res.output and "check 1" in res.output
+    res = CliRunner().invoke(cli, ["info", "--json", str(d)])
+    s = json.loads(res.output)
+    assert s["models"] == 2 and s["strips"][0]["common_points"] == [8, 8]
+    assert s["roles"]["horizontal"] == 1 and s["rays_per_point"] == {"3": 8}
