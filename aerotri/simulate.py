@@ -1,0 +1,786 @@
+"""Seeded synthetic blocks with truth, image noise, blunders and systematic image errors.
+
+A simulated block is flown over a smooth random terrain in ``n_strips`` parallel strips
+along the ground X axis (easting), strip 1 in the south.  Strips are flown alternately
+east and west (kappa near 0 and near pi) unless ``alternate`` is off.  Photo ``j`` of a
+strip (physical order, west to east) has its nominal projection centre at
+``X0 + j * B``, the strip ``s`` at ``Y0 + s * A``, at the height ``Z_terrain + H``, with the
+base ``B = (1 - forward_overlap) * format_x * H / f`` and the strip spacing
+``A = (1 - side_overlap) * format_y * H / f``.
+
+Points sit in the standard (von Gruber) positions of every model: columns at the nadir
+points of the two photos (fractions 0 and 1 of the base) and in between (1/2 for 9
+points; 1/3 and 2/3 for 12 and 16), rows on the strip axis and at ``+-d`` with
+``d = A / 2``, i.e. in the middle of the side overlap (16 points: rows at ``+-d`` and
+``+-d/3``).  The nadir columns lie in the triple overlap and are shared by neighbouring
+models (models chain through them); the rows at ``+-d`` are shared by neighbouring strips
+(the tie points in the side overlap, measured on up to six photos).  Every point is
+moved off its standard position by a uniform random offset of at most ``jitter_mm``
+(image scale) and gets the terrain height there.
+
+Image coordinates are the collinearity projection in the convention of
+:mod:`aerotri.rotations`: the ray of (x, y) is (x, y, -f) in the photo frame and
+``R = Rx(omega) Ry(phi) Rz(kappa)`` maps it to the ground, so with ``v = R^T (X - C)``,
+``x = -f v_x / v_z`` and ``y = -f v_y / v_z``.  Then, in this order:
+
+1. systematic errors: radial distortion ``x += x k1 r^2`` (``k1_per_mm2``), film
+   deformation ``x' = (1 + film_affinity + e_x) x + (film_shear + e_s) y``,
+   ``y' = (1 + e_y) y`` with per-photo random ``e`` of standard deviation ``film_sigma``;
+2. only points inside the frame format (after step 1) are measured;
+3. Gaussian noise of ``sigma_mm`` on x and y;
+4. blunders: ``round(blunder_rate * n)`` observations get a displacement of length
+   ``blunder_mm`` in a random direction; every one is recorded.
+
+Each ingredient draws from its own random stream (``numpy.random.SeedSequence(seed)``
+spawned), so changing the noise does not move the photos, and a noise-free run with the
+same seed has the same geometry and blunders as the noisy one.
+
+:func:`simulate` is pure (no files); :func:`write_simulation` writes the block
+(:func:`aerotri.io.writer.write_block`) and ``truth/``; :func:`load_truth` reads
+``truth/`` back for tests and studies.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+
+import numpy as np
+
+from aerotri.errors import AerotriError, BlockFormatError
+from aerotri.io.block import Block, Camera, Exterior, GroundPoints, ImageObservations, Strip
+from aerotri.rotations import opk_to_matrix, wrap_angle
+
+TIE_PATTERNS = {
+    # n points: (columns as fractions of the base, rows as fractions of d)
+    6: ((0.0, 1.0), (-1.0, 0.0, 1.0)),
+    9: ((0.0, 0.5, 1.0), (-1.0, 0.0, 1.0)),
+    12: ((0.0, 1 / 3, 2 / 3, 1.0), (-1.0, 0.0, 1.0)),
+    16: ((0.0, 1 / 3, 2 / 3, 1.0), (-1.0, -1 / 3, 1 / 3, 1.0)),
+}
+CONTROL_LAYOUTS = ("strip", "block", "none")
+EXTERIOR_CHOICES = ("none", "nominal", "true")
+CAMERA_SIGMA_FLOOR_MM = 0.001
+"""Camera sigma written when the simulated noise is 0 (a sigma must be > 0)."""
+
+_STREAMS = ("terrain", "exterior", "points", "check", "film", "noise", "blunders", "control")
+
+
+class SimulationError(AerotriError, ValueError):
+    """Impossible simulation parameters (says which and what is allowed)."""
+
+
+@dataclass(frozen=True)
+class SimulationConfig:
+    """Parameters of a synthetic block.  Lengths in metres unless ``_mm``; angles in
+    degrees (``_deg``), converted to radians inside.
+
+    Attributes
+    ----------
+    name, description : str
+        Written to block.toml (an empty description is generated).
+    seed : int
+        Seed of every random stream.
+    n_strips, photos_per_strip : int
+    f_mm : float
+        Camera constant.
+    format_mm : (float, float)
+        Frame size along x (flight) and y.
+    H_m : float
+        Flying height above the mean terrain.
+    forward_overlap, side_overlap : float
+        Fractions of the frame (0.6 and 0.3: 60 % / 30 %).
+    terrain_Z_m, relief_m : float
+        Mean terrain height and amplitude of the smooth random relief (max |Z - mean|).
+    origin_m : (float, float)
+        Nominal projection centre of the first photo of strip 1 (X, Y).
+    tilt_sigma_deg : float
+        Standard deviation of omega and phi.
+    kappa_sigma_deg, kappa_max_deg : float
+        Swing: heading (0 or 180 deg) + normal(kappa_sigma) + uniform(-kappa_max, kappa_max).
+    position_sigma_m, height_sigma_m : float
+        Deviation of the projection centres from the flight plan, horizontal and vertical.
+    alternate : bool
+        Fly even strips westward (kappa near pi).
+    tie_points : int
+        Standard positions per model: 6, 9, 12 or 16.
+    jitter_mm : float
+        Maximum offset of a point from its standard position, image mm.
+    control : str
+        ``strip``: full control at both ends and the middle of every strip (two points
+        each, in the side-overlap rows, shared by neighbouring strips), so every strip
+        can be adjusted alone; ``block``: horizontal control on the block perimeter every
+        ``block_xy_every`` bases, vertical-control chains across the strips every
+        ``block_z_every`` bases (full control where they meet); ``none``.
+    n_check : int
+        Exact number of check points, chosen among the measured points not used as
+        control.
+    sigma_mm : float
+        Image noise per coordinate.
+    blunder_rate, blunder_mm : float
+        Fraction of observations with a blunder, and its size.
+    k1_per_mm2, film_affinity, film_shear, film_sigma : float
+        Systematic image errors (see the module docstring).
+    control_sigma_xy_m, control_sigma_z_m : float
+        Precisions written for the ground points.
+    control_noise : bool
+        Add normal noise of those sigmas to the written control coordinates (the truth
+        stays exact).  Check points are always exact truth.
+    exterior : str
+        ``none``, ``nominal`` (flight plan: nominal centres, zero tilts, heading) or
+        ``true`` written as exterior.csv.
+    """
+
+    name: str = "simulated"
+    description: str = ""
+    seed: int = 0
+    n_strips: int = 2
+    photos_per_strip: int = 6
+    f_mm: float = 100.0
+    format_mm: tuple[float, float] = (180.0, 180.0)
+    H_m: float = 800.0
+    forward_overlap: float = 0.6
+    side_overlap: float = 0.3
+    terrain_Z_m: float = 100.0
+    relief_m: float = 20.0
+    origin_m: tuple[float, float] = (10000.0, 20000.0)
+    tilt_sigma_deg: float = 1.0
+    kappa_sigma_deg: float = 1.0
+    kappa_max_deg: float = 0.0
+    position_sigma_m: float = 5.0
+    height_sigma_m: float = 5.0
+    alternate: bool = True
+    tie_points: int = 9
+    jitter_mm: float = 2.0
+    control: str = "strip"
+    block_xy_every: int = 2
+    block_z_every: int = 4
+    n_check: int = 10
+    sigma_mm: float = 0.005
+    blunder_rate: float = 0.0
+    blunder_mm: float = 0.05
+    k1_per_mm2: float = 0.0
+    film_affinity: float = 0.0
+    film_shear: float = 0.0
+    film_sigma: float = 0.0
+    control_sigma_xy_m: float = 0.05
+    control_sigma_z_m: float = 0.05
+    control_noise: bool = False
+    exterior: str = "none"
+
+    def __post_init__(self):
+        object.__setattr__(self, "format_mm", tuple(float(v) for v in self.format_mm))
+        object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
+        bad = []
+        if self.n_strips < 1:
+            bad.append(f"n_strips must be >= 1, got {self.n_strips}")
+        if self.photos_per_strip < 2:
+            bad.append(f"photos_per_strip must be >= 2, got {self.photos_per_strip}")
+        for name in ("f_mm", "H_m", "blunder_mm", "control_sigma_xy_m", "control_sigma_z_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                bad.append(f"{name} must be > 0, got {v}")
+        if len(self.format_mm) != 2 or not all(math.isfinite(v) and v > 0
+                                               for v in self.format_mm):
+            bad.append(f"format_mm must be two sizes > 0, got {self.format_mm}")
+        for name in ("forward_overlap", "side_overlap"):
+            v = getattr(self, name)
+            if not (0.0 <= v < 1.0):
+                bad.append(f"{name} must be in [0, 1), got {v}")
+        if not 0.5 <= self.forward_overlap:
+            bad.append("forward_overlap must be >= 0.5 so that successive models share "
+                       f"the nadir points, got {self.forward_overlap}")
+        for name in ("relief_m", "tilt_sigma_deg", "kappa_sigma_deg", "kappa_max_deg",
+                     "position_sigma_m", "height_sigma_m", "jitter_mm", "sigma_mm",
+                     "film_sigma"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0):
+                bad.append(f"{name} must be >= 0, got {v}")
+        if not 0.0 <= self.blunder_rate <= 1.0:
+            bad.append(f"blunder_rate must be in [0, 1], got {self.blunder_rate}")
+        for name in ("k1_per_mm2", "film_affinity", "film_shear", "terrain_Z_m"):
+            if not math.isfinite(getattr(self, name)):
+                bad.append(f"{name} must be finite")
+        if self.tie_points not in TIE_PATTERNS:
+            bad.append(f"tie_points must be one of {', '.join(map(str, TIE_PATTERNS))}, "
+                       f"got {self.tie_points}")
+        if self.control not in CONTROL_LAYOUTS:
+            bad.append(f"control must be one of {', '.join(CONTROL_LAYOUTS)}, "
+                       f"got {self.control!r}")
+        if self.exterior not in EXTERIOR_CHOICES:
+            bad.append(f"exterior must be one of {', '.join(EXTERIOR_CHOICES)}, "
+                       f"got {self.exterior!r}")
+        if self.block_xy_every < 1 or self.block_z_every < 1:
+            bad.append("block_xy_every and block_z_every must be >= 1")
+        if self.n_check < 0:
+            bad.append(f"n_check must be >= 0, got {self.n_check}")
+        if self.relief_m >= 0.5 * self.H_m:
+            bad.append(f"relief_m ({self.relief_m}) must be below half the flying height")
+        if bad:
+            raise SimulationError("bad simulation parameters: " + "; ".join(bad))
+
+    @property
+    def scale(self) -> float:
+        """Photo scale number H / f (ground metres per image metre)."""
+        return self.H_m / (self.f_mm * 1e-3)
+
+    @property
+    def base_m(self) -> float:
+        return (1.0 - self.forward_overlap) * self.format_mm[0] * 1e-3 * self.scale
+
+    @property
+    def strip_spacing_m(self) -> float:
+        return (1.0 - self.side_overlap) * self.format_mm[1] * 1e-3 * self.scale
+
+
+@dataclass(frozen=True)
+class Blunder:
+    """A gross error added to one image observation (mm)."""
+
+    photo: str
+    point: str
+    dx_mm: float
+    dy_mm: float
+
+
+@dataclass(frozen=True)
+class Truth:
+    """True values of a simulated block.
+
+    Attributes
+    ----------
+    photo_ids : tuple of str, shape (n,)
+        Every photo, in strip and flight order.
+    C_m : ndarray, shape (n, 3)
+        Projection centres.
+    opk_rad : ndarray, shape (n, 3)
+        (omega, phi, kappa); ``R = opk_to_matrix(*opk.T)`` maps photo to ground.
+    point_ids : tuple of str, shape (k,)
+        Every measured point (tie, control and check).
+    XYZ_m : ndarray, shape (k, 3)
+    blunders : tuple of Blunder
+    """
+
+    photo_ids: tuple[str, ...]
+    C_m: np.ndarray
+    opk_rad: np.ndarray
+    point_ids: tuple[str, ...]
+    XYZ_m: np.ndarray
+    blunders: tuple[Blunder, ...] = ()
+
+    @property
+    def R_photo_to_ground(self) -> np.ndarray:
+        """shape (n, 3, 3)."""
+        return opk_to_matrix(self.opk_rad[:, 0], self.opk_rad[:, 1], self.opk_rad[:, 2])
+
+    def point_xyz(self, ids) -> np.ndarray:
+        """True XYZ of the given point ids, shape (len(ids), 3)."""
+        pos = {p: i for i, p in enumerate(self.point_ids)}
+        return self.XYZ_m[[pos[p] for p in ids]]
+
+    def photo_pose(self, photo: str):
+        """(R (3, 3), C (3,)) of one photo."""
+        i = self.photo_ids.index(photo)
+        return self.R_photo_to_ground[i], self.C_m[i]
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """What :func:`simulate` returns.
+
+    Attributes
+    ----------
+    config : SimulationConfig
+    block : Block
+        The simulated measurements (noise, systematic errors, blunders included).
+    truth : Truth
+    xy_exact_mm : ndarray, shape (n_obs, 2)
+        Error-free collinearity projection of every observation row of ``block.image``.
+    xy_systematic_mm : ndarray, shape (n_obs, 2)
+        ``xy_exact_mm`` with the systematic errors only (before noise and blunders).
+    """
+
+    config: SimulationConfig
+    block: Block
+    truth: Truth
+    xy_exact_mm: np.ndarray = field(repr=False)
+    xy_systematic_mm: np.ndarray = field(repr=False)
+
+
+# --------------------------------------------------------------------------------------
+# geometry
+# --------------------------------------------------------------------------------------
+
+def _terrain(rng, cfg: SimulationConfig, extent_m):
+    """A smooth random surface: a sum of plane waves with wavelengths of 1/3 to 1.5 times
+    the block size, scaled so that its maximum over the block is ``relief_m``.  Returns a
+    function (X, Y) -> Z."""
+    n = 8
+    size = max(extent_m)
+    wavelength = size * rng.uniform(1 / 3, 1.5, n)
+    direction = rng.uniform(0.0, np.pi, n)
+    phase = rng.uniform(0.0, 2 * np.pi, n)
+    amp = rng.uniform(0.5, 1.0, n)
+    kx = 2 * np.pi / wavelength * np.cos(direction)
+    ky = 2 * np.pi / wavelength * np.sin(direction)
+    X0, Y0 = cfg.origin_m
+    pad = 0.1 * size
+
+    def raw(X, Y):
+        X = np.asarray(X, float)[..., None] - X0
+        Y = np.asarray(Y, float)[..., None] - Y0
+        return np.sum(amp * np.cos(kx * X + ky * Y + phase), axis=-1)
+
+    # normalise on a grid over the block so that max |Z - mean| = relief
+    gx = np.linspace(X0 - pad, X0 + extent_m[0] + pad, 61)
+    gy = np.linspace(Y0 - pad, Y0 + extent_m[1] + pad, 61)
+    g = raw(*np.meshgrid(gx, gy))
+    mean, peak = g.mean(), np.abs(g - g.mean()).max()
+    k = cfg.relief_m / peak if peak > 0 else 0.0
+
+    def surface(X, Y):
+        return cfg.terrain_Z_m + k * (raw(X, Y) - mean)
+
+    return surface
+
+
+def photo_id(strip: int, number: int) -> str:
+    """Id of the ``number``-th photo (1-based, flight order) of strip ``strip`` (1-based)."""
+    return f"{strip}{number:03d}"
+
+
+def point_id(row: int, col: int) -> str:
+    """Id of the grid point in row ``row`` (1 = south) and column ``col`` (1 = west)."""
+    return f"{row:02d}{col:03d}"
+
+
+def _grid(cfg: SimulationConfig):
+    """Standard positions of the whole block.
+
+    Returns
+    -------
+    row_keys : ndarray of int, shape (r,)
+        Row positions in units of d/3 from strip 1's axis (strip s axis = 6 s).
+    col_keys : ndarray of int, shape (c,)
+        Column positions in units of B/6 from the first nadir point.
+    """
+    cols, rows = TIE_PATTERNS[cfg.tie_points]
+    n_models = cfg.photos_per_strip - 1
+    col_keys = sorted({6 * j + round(6 * c) for j in range(n_models) for c in cols})
+    row_keys = sorted({6 * s + round(3 * r) for s in range(cfg.n_strips) for r in rows})
+    return np.array(row_keys), np.array(col_keys)
+
+
+def _roles(cfg: SimulationConfig, row_keys, col_keys):
+    """Ground role of every grid node, shape (r, c) of str ('' = tie)."""
+    roles = np.full((len(row_keys), len(col_keys)), "", dtype=object)
+    if cfg.control == "none":
+        return roles
+    n = cfg.photos_per_strip
+    nadir = {j: np.flatnonzero(col_keys == 6 * j)[0] for j in range(n)}
+    # the side-overlap rows (+-d of a strip axis), shared by neighbouring strips
+    edge_rows = [i for i, k in enumerate(row_keys) if (k - 3) % 6 == 0]
+    if cfg.control == "strip":
+        # both ends and the middle of every strip, in its two side-overlap rows
+        for j in (0, (n - 1) // 2, n - 1):
+            roles[edge_rows, nadir[j]] = "control"
+        return roles
+    # block: horizontal control on the perimeter every k bases, vertical chains across
+    # the strips every m bases; full control where a chain meets the perimeter
+    outer = [edge_rows[0], edge_rows[-1]]
+    xy_cols = sorted({*range(0, n, cfg.block_xy_every), n - 1})
+    z_cols = sorted({*range(0, n, cfg.block_z_every), n - 1})
+    xy = np.zeros(roles.shape, bool)
+    z = np.zeros(roles.shape, bool)
+    for j in xy_cols:
+        xy[outer, nadir[j]] = True
+    xy[edge_rows, nadir[0]] = True
+    xy[edge_rows, nadir[n - 1]] = True
+    for j in z_cols:
+        z[edge_rows, nadir[j]] = True
+    roles[xy & ~z] = "horizontal"
+    roles[z & ~xy] = "vertical"
+    roles[xy & z] = "control"
+    return roles
+
+
+def project(R, C, XYZ, f_mm):
+    """Collinearity projection of ground points into photos.
+
+    Parameters
+    ----------
+    R : ndarray, shape (p, 3, 3)
+        Photo-to-ground rotations.
+    C : ndarray, shape (p, 3)
+        Projection centres, m.
+    XYZ : ndarray, shape (n, 3)
+        Ground points, m.
+    f_mm : float
+
+    Returns
+    -------
+    xy_mm : ndarray, shape (p, n, 2)
+        Image coordinates (ray (x, y, -f)).
+    in_front : ndarray of bool, shape (p, n)
+        The point is below the camera (v_z < 0).
+    """
+    v = np.einsum("pji,pnj->pni", R, XYZ[None, :, :] - C[:, None, :])
+    in_front = v[..., 2] < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = -f_mm * v[..., :2] / v[..., 2:3]
+    return xy, in_front
+
+
+def _systematic(xy, k1, affinity, shear, film):
+    """Radial distortion then film deformation.  xy (n, 2) mm; film (n, 3) per-row
+    random (e_x, e_y, e_s)."""
+    r2 = np.sum(xy * xy, axis=1, keepdims=True)
+    d = xy * (1.0 + k1 * r2)
+    x = (1.0 + affinity + film[:, 0]) * d[:, 0] + (shear + film[:, 2]) * d[:, 1]
+    y = (1.0 + film[:, 1]) * d[:, 1]
+    return np.column_stack([x, y])
+
+
+def simulate(cfg: SimulationConfig) -> Simulation:
+    """Simulate a block.
+
+    Parameters
+    ----------
+    cfg : SimulationConfig
+
+    Returns
+    -------
+    Simulation
+        Block, truth, blunders, and the error-free image coordinates.
+
+    Raises
+    ------
+    SimulationError
+        When the requested check points do not fit (more than the free points).
+    """
+    streams = dict(zip(_STREAMS, (np.random.default_rng(s) for s in
+                                  np.random.SeedSequence(cfg.seed).spawn(len(_STREAMS)))))
+    ns, n = cfg.n_strips, cfg.photos_per_strip
+    B, A = cfg.base_m, cfg.strip_spacing_m
+    X0, Y0 = cfg.origin_m
+    extent = ((n - 1) * B, max((ns - 1) * A, A))
+    surface = _terrain(streams["terrain"], cfg, extent)
+
+    # -- exterior orientation, strip and flight order --------------------------------
+    strips, photo_ids, C_nom, heading = [], [], [], []
+    for s in range(ns):
+        west = cfg.alternate and s % 2 == 1
+        order = range(n - 1, -1, -1) if west else range(n)
+        ids = [photo_id(s + 1, k + 1) for k in range(n)]
+        strips.append(Strip(id=str(s + 1), photos=tuple(ids)))
+        photo_ids += ids
+        C_nom += [(X0 + j * B, Y0 + s * A, cfg.terrain_Z_m + cfg.H_m) for j in order]
+        heading += [np.pi if west else 0.0] * n
+    C_nom = np.array(C_nom)
+    heading = np.array(heading)
+    p = len(photo_ids)
+    rng = streams["exterior"]
+    tilt = np.radians(cfg.tilt_sigma_deg) * rng.standard_normal((p, 2))
+    swing = (np.radians(cfg.kappa_sigma_deg) * rng.standard_normal(p)
+             + np.radians(cfg.kappa_max_deg) * rng.uniform(-1.0, 1.0, p))
+    dC = rng.standard_normal((p, 3)) * np.array([cfg.position_sigma_m, cfg.position_sigma_m,
+                                                 cfg.height_sigma_m])
+    opk = np.column_stack([tilt, wrap_angle(heading + swing)])
+    C = C_nom + dC
+    R = opk_to_matrix(opk[:, 0], opk[:, 1], opk[:, 2])
+
+    # -- ground points ------------------------------------------------------------------
+    row_keys, col_keys = _grid(cfg)
+    roles_grid = _roles(cfg, row_keys, col_keys)
+    d = A / 2
+    rr, cc = np.meshgrid(np.arange(len(row_keys)), np.arange(len(col_keys)), indexing="ij")
+    rr, cc = rr.ravel(), cc.ravel()
+    jitter = cfg.jitter_mm * 1e-3 * cfg.scale
+    XY = np.column_stack([X0 + col_keys[cc] * B / 6, Y0 + row_keys[rr] * d / 3])
+    XY = XY + streams["points"].uniform(-jitter, jitter, XY.shape)
+    XYZ = np.column_stack([XY, surface(XY[:, 0], XY[:, 1])])
+    pids = np.array([point_id(r + 1, c + 1) for r, c in zip(rr, cc)], dtype=object)
+    role = roles_grid[rr, cc]
+
+    # -- image coordinates (vectorised over photos x points) ---------------------------
+    xy_all, in_front = project(R, C, XYZ, cfg.f_mm)
+    frng = streams["film"]
+    film = cfg.film_sigma * frng.standard_normal((p, 3))
+    pi_all, qi_all = np.meshgrid(np.arange(p), np.arange(len(pids)), indexing="ij")
+    flat = xy_all.reshape(-1, 2)
+    sysx = np.full_like(flat, np.nan)
+    ok = in_front.ravel()
+    sysx[ok] = _systematic(flat[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
+                           film[pi_all.ravel()[ok]])
+    half = np.array(cfg.format_mm) / 2
+    with np.errstate(invalid="ignore"):
+        inside = ok & np.all(np.abs(sysx) <= half, axis=1)
+    inside = inside.reshape(p, -1)
+    rays = inside.sum(axis=0)
+    keep = rays >= 2                      # a point on one photo only carries no geometry
+    inside &= keep[None, :]
+
+    # observation rows: photo order (strip, flight), then point id
+    pts_order = np.argsort(pids, kind="stable")
+    inside_sorted = inside[:, pts_order]
+    op, oq_sorted = np.nonzero(inside_sorted)
+    oq = pts_order[oq_sorted]
+    xy_exact = xy_all[op, oq]
+    xy_sys = sysx.reshape(p, -1, 2)[op, oq]
+    n_obs = len(op)
+    xy_obs = xy_sys + cfg.sigma_mm * streams["noise"].standard_normal((n_obs, 2))
+    brng = streams["blunders"]
+    n_bl = int(round(cfg.blunder_rate * n_obs))
+    bl_rows = np.sort(brng.choice(n_obs, n_bl, replace=False)) if n_bl else np.zeros(0, int)
+    ang = brng.uniform(0.0, 2 * np.pi, n_bl)
+    bl_d = cfg.blunder_mm * np.column_stack([np.cos(ang), np.sin(ang)])
+    xy_obs[bl_rows] += bl_d
+    blunders = tuple(Blunder(photo_ids[op[r]], str(pids[oq[r]]), float(dx), float(dy))
+                     for r, (dx, dy) in zip(bl_rows, bl_d))
+
+    # index maps in first-seen order (what the reader rebuilds from the file)
+    used_pts, first = np.unique(oq, return_index=True)
+    seen = used_pts[np.argsort(first)]
+    pos = np.full(len(pids), -1)
+    pos[seen] = np.arange(len(seen))
+    image = ImageObservations(photo_ids=tuple(photo_ids), point_ids=tuple(pids[seen]),
+                              photo_idx=op, point_idx=pos[oq], xy_mm=xy_obs)
+
+    # -- ground points: control (roles of the layout) and check points --------------------
+    measured = np.zeros(len(pids), bool)
+    measured[used_pts] = True
+    ctl = measured & (role != "")
+    missing = np.flatnonzero((role != "") & ~measured)
+    if len(missing):
+        raise SimulationError(f"control points {', '.join(pids[missing])} fall outside the "
+                              "photos; reduce the tilts, the swing or the jitter")
+    free = np.flatnonzero(measured & (role == ""))
+    free = free[np.argsort(pids[free], kind="stable")]
+    if cfg.n_check > len(free):
+        raise SimulationError(f"{cfg.n_check} check points requested but only {len(free)} "
+                              "measured points are not control; lower n_check or use more "
+                              "photos or tie_points")
+    chk = np.sort(streams["check"].choice(free, cfg.n_check, replace=False)) \
+        if cfg.n_check else np.zeros(0, int)
+    role = role.copy()
+    role[chk] = "check"
+    g_idx = np.flatnonzero(ctl | np.isin(np.arange(len(pids)), chk))
+    g_idx = g_idx[np.argsort(pids[g_idx], kind="stable")]
+    g_roles = role[g_idx]
+    g_xyz = XYZ[g_idx].copy()
+    sig = np.tile([cfg.control_sigma_xy_m, cfg.control_sigma_xy_m, cfg.control_sigma_z_m],
+                  (len(g_idx), 1))
+    noise = sig * streams["control"].standard_normal(sig.shape)
+    if cfg.control_noise:
+        g_xyz[g_roles != "check"] += noise[g_roles != "check"]
+    g_xyz[g_roles == "horizontal", 2] = np.nan
+    g_xyz[g_roles == "vertical", :2] = np.nan
+    ground = GroundPoints(ids=tuple(pids[g_idx]), roles=tuple(g_roles), XYZ_m=g_xyz,
+                          sigma_m=sig)
+
+    exterior = None
+    if cfg.exterior == "true":
+        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C, opk_rad=opk)
+    elif cfg.exterior == "nominal":
+        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_nom,
+                            opk_rad=np.column_stack([np.zeros((p, 2)), wrap_angle(heading)]))
+
+    camera = Camera(id="camera", f_mm=float(cfg.f_mm), format_mm=cfg.format_mm,
+                    sigma_mm=float(cfg.sigma_mm) if cfg.sigma_mm > 0 else CAMERA_SIGMA_FLOOR_MM)
+    description = cfg.description or (
+        f"simulated: {ns} strips x {n} photos, f = {cfg.f_mm:g} mm, H = {cfg.H_m:g} m, "
+        f"seed {cfg.seed}")
+    block = Block(name=cfg.name, description=description, cameras={"camera": camera},
+                  photo_camera={pid: "camera" for pid in photo_ids}, strips=tuple(strips),
+                  image=image, ground=ground, exterior=exterior,
+                  sigma_xy_m=float(cfg.control_sigma_xy_m),
+                  sigma_z_m=float(cfg.control_sigma_z_m))
+    truth_pts = np.sort(np.flatnonzero(measured))
+    truth_pts = truth_pts[np.argsort(pids[truth_pts], kind="stable")]
+    truth = Truth(photo_ids=tuple(photo_ids), C_m=C, opk_rad=opk,
+                  point_ids=tuple(pids[truth_pts]), XYZ_m=XYZ[truth_pts], blunders=blunders)
+    return Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
+                      xy_systematic_mm=xy_sys)
+
+
+# --------------------------------------------------------------------------------------
+# presets (the paper's Table 4 areas and the demo)
+# --------------------------------------------------------------------------------------
+
+_AREA_COMMON = dict(f_mm=100.0, format_mm=(180.0, 180.0), forward_overlap=0.6,
+                    side_overlap=0.3, control="strip", tie_points=9, photos_per_strip=12)
+
+PRESETS: dict[str, SimulationConfig] = {
+    "demo": SimulationConfig(name="demo", seed=7, n_strips=2, photos_per_strip=6,
+                             H_m=800.0, relief_m=30.0, n_check=8, sigma_mm=0.005,
+                             description="demo: 2 strips x 6 photos, f = 100 mm, H = 800 m"),
+    "area1": SimulationConfig(name="area1", seed=101, n_strips=8, H_m=800.0, relief_m=40.0,
+                              n_check=102, sigma_mm=0.012, k1_per_mm2=2e-9,
+                              film_affinity=5e-5, film_sigma=2e-5, **_AREA_COMMON,
+                              description="Table 4 area 1: 8 strips, f = 100 mm, H = 800 m"),
+    "area2": SimulationConfig(name="area2", seed=102, n_strips=8, H_m=800.0, relief_m=60.0,
+                              n_check=100, sigma_mm=0.016, k1_per_mm2=4e-9,
+                              film_affinity=1e-4, film_sigma=4e-5, **_AREA_COMMON,
+                              description="Table 4 area 2: 8 strips, f = 100 mm, H = 800 m"),
+    "area3": SimulationConfig(name="area3", seed=103, n_strips=8, H_m=800.0, relief_m=50.0,
+                              n_check=116, sigma_mm=0.014, k1_per_mm2=3e-9,
+                              film_affinity=8e-5, film_sigma=3e-5, **_AREA_COMMON,
+                              description="Table 4 area 3: 8 strips, f = 100 mm, H = 800 m"),
+    "area4": SimulationConfig(name="area4", seed=104, n_strips=8, H_m=800.0, relief_m=80.0,
+                              n_check=110, sigma_mm=0.020, k1_per_mm2=6e-9,
+                              film_affinity=1.5e-4, film_sigma=6e-5, **_AREA_COMMON,
+                              description="Table 4 area 4: 8 strips, f = 100 mm, H = 800 m"),
+    "area5": SimulationConfig(name="area5", seed=105, n_strips=6, H_m=400.0, relief_m=20.0,
+                              n_check=55, sigma_mm=0.012, k1_per_mm2=2e-9,
+                              film_affinity=5e-5, film_sigma=2e-5, **_AREA_COMMON,
+                              description="Table 4 area 5: 6 strips, f = 100 mm, H = 400 m"),
+    "area6": SimulationConfig(name="area6", seed=106, n_strips=6, H_m=400.0, relief_m=30.0,
+                              n_check=50, sigma_mm=0.018, k1_per_mm2=4e-9,
+                              film_affinity=1e-4, film_sigma=4e-5, **_AREA_COMMON,
+                              description="Table 4 area 6: 6 strips, f = 100 mm, H = 400 m"),
+}
+
+
+def preset(name: str, **overrides) -> SimulationConfig:
+    """A preset configuration, optionally with some fields replaced."""
+    if name not in PRESETS:
+        raise SimulationError(f"unknown preset {name!r}; valid: {', '.join(PRESETS)}")
+    return replace(PRESETS[name], **overrides) if overrides else PRESETS[name]
+
+
+# --------------------------------------------------------------------------------------
+# files: the block and truth/
+# --------------------------------------------------------------------------------------
+
+def _r(v) -> str:
+    return repr(float(v))
+
+
+def _truth_exterior_csv(t: Truth) -> str:
+    deg = np.degrees(t.opk_rad)
+    lines = ["photo,X,Y,Z,omega,phi,kappa"]
+    lines += [",".join([pid, *map(_r, t.C_m[i]), *map(_r, deg[i])])
+              for i, pid in enumerate(t.photo_ids)]
+    return "\n".join(lines) + "\n"
+
+
+def _truth_points_csv(t: Truth) -> str:
+    lines = ["point,X,Y,Z"]
+    lines += [",".join([pid, *map(_r, t.XYZ_m[i])]) for i, pid in enumerate(t.point_ids)]
+    return "\n".join(lines) + "\n"
+
+
+def _blunders_csv(t: Truth) -> str:
+    lines = ["photo,point,dx,dy"]
+    lines += [f"{b.photo},{b.point},{_r(b.dx_mm)},{_r(b.dy_mm)}" for b in t.blunders]
+    return "\n".join(lines) + "\n"
+
+
+def truth_readme(sim: Simulation, command: str | None = None) -> str:
+    """Text of truth/README: how the block was made."""
+    cfg, t, blk = sim.config, sim.truth, sim.block
+    roles = {}
+    for r in blk.ground.roles:
+        roles[r] = roles.get(r, 0) + 1
+    out = [f"Simulated block {cfg.name!r} (aerotri.simulate).", ""]
+    if command:
+        out += ["Made by (run in the directory that holds the block):", f"    {command}", ""]
+    out += [f"Seed: {cfg.seed}",
+            f"Image noise: {cfg.sigma_mm!r} mm per coordinate (normal, independent)",
+            f"Systematic image errors: radial distortion k1 = {cfg.k1_per_mm2!r} mm^-2 "
+            "(x += x k1 r^2); film deformation: affinity "
+            f"{cfg.film_affinity!r}, shear {cfg.film_shear!r}, per-photo random sigma "
+            f"{cfg.film_sigma!r} (x' = (1 + affinity + e_x) x + (shear + e_s) y, "
+            "y' = (1 + e_y) y)",
+            f"Blunders: rate {cfg.blunder_rate!r}, size {cfg.blunder_mm!r} mm, "
+            f"{len(t.blunders)} injected (listed below and in blunders.csv)",
+            f"Control: layout {cfg.control!r}, "
+            + ("noisy" if cfg.control_noise else "exact truth")
+            + f" (sigma_xy {cfg.control_sigma_xy_m!r} m, sigma_z {cfg.control_sigma_z_m!r} m); "
+            "check points exact truth",
+            "Ground points by role: " + ", ".join(f"{k} {v}" for k, v in sorted(roles.items())),
+            f"Photos: {len(t.photo_ids)}, measured points: {len(t.point_ids)}, "
+            f"observations: {len(blk.image)}",
+            f"Base {cfg.base_m!r} m, strip spacing {cfg.strip_spacing_m!r} m, "
+            f"photo scale 1:{cfg.scale:g}",
+            "",
+            "Conventions: photo x along the flight, y left, ray (x, y, -f) mm; "
+            "R = Rx(omega) Ry(phi) Rz(kappa) maps photo to ground (aerotri/rotations.py); "
+            "angles in exterior.csv in degrees.",
+            "",
+            "Files: exterior.csv (photo,X,Y,Z,omega,phi,kappa), points.csv (point,X,Y,Z of "
+            "every measured point), blunders.csv (photo,point,dx,dy mm).",
+            "",
+            "All parameters:"]
+    out += [f"    {f.name} = {getattr(cfg, f.name)!r}" for f in fields(cfg)]
+    out += ["", "Injected blunders (photo point dx_mm dy_mm):"]
+    out += [f"    {b.photo} {b.point} {b.dx_mm!r} {b.dy_mm!r}" for b in t.blunders] or ["    none"]
+    return "\n".join(out) + "\n"
+
+
+def write_simulation(sim: Simulation, path, command: str | None = None) -> Path:
+    """Write the block (FORMAT v1) and ``truth/`` to the directory ``path``.
+
+    Parameters
+    ----------
+    sim : Simulation
+    path : str or Path
+    command : str, optional
+        The ``aerotri simulate`` command that made it, recorded in truth/README.
+
+    Returns
+    -------
+    Path of the directory.  Same simulation, same bytes.
+    """
+    from aerotri.io.atomic import atomic_write_text
+    from aerotri.io.writer import write_block
+
+    root = write_block(sim.block, path)
+    truth = root / "truth"
+    atomic_write_text(truth / "exterior.csv", _truth_exterior_csv(sim.truth))
+    atomic_write_text(truth / "points.csv", _truth_points_csv(sim.truth))
+    atomic_write_text(truth / "blunders.csv", _blunders_csv(sim.truth))
+    atomic_write_text(truth / "README", truth_readme(sim, command))
+    return root
+
+
+def _read_rows(path: Path, header):
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as e:
+        raise BlockFormatError(f"cannot read truth file ({e.strerror or e})", str(path)) from e
+    if not rows or [c.strip() for c in rows[0][:len(header)]] != list(header):
+        raise BlockFormatError(f"expected the header {','.join(header)}", str(path), 1)
+    return rows[1:]
+
+
+def load_truth(block_dir) -> Truth:
+    """Read ``truth/`` of a simulated block.
+
+    Parameters
+    ----------
+    block_dir : str or Path
+
+    Returns
+    -------
+    Truth
+        Angles converted from the file's degrees to radians.
+    """
+    t = Path(block_dir) / "truth"
+    ext = _read_rows(t / "exterior.csv", ("photo", "X", "Y", "Z", "omega", "phi", "kappa"))
+    pts = _read_rows(t / "points.csv", ("point", "X", "Y", "Z"))
+    bl = _read_rows(t / "blunders.csv", ("photo", "point", "dx", "dy")) \
+        if (t / "blunders.csv").exists() else []
+    e = np.array([[float(v) for v in r[1:7]] for r in ext]).reshape(-1, 6)
+    q = np.array([[float(v) for v in r[1:4]] for r in pts]).reshape(-1, 3)
+    return Truth(photo_ids=tuple(r[0] for r in ext), C_m=e[:, :3],
+                 opk_rad=np.radians(e[:, 3:]), point_ids=tuple(r[0] for r in pts), XYZ_m=q,
+                 blunders=tuple(Blunder(r[0], r[1], float(r[2]), float(r[3])) for r in bl))
+
+
+def config_as_dict(cfg: SimulationConfig) -> dict:
+    """Plain dict of the parameters (tuples as lists), e.g. for JSON."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()}
