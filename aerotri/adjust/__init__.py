@@ -1,0 +1,12 @@
+"""gtsam factor-graph adjustments: bundle and independent models (see docs/adjustment.md).
+
+gtsam is imported inside the functions that need it, so importing this package is cheap.
+"""
+
+from aerotri.adjust.bundle import adjust_bundle, strip_bundle
+from aerotri.adjust.independent import (ModelCoordinates, adjust_independent_models,
+                                        models_from_block)
+from aerotri.adjust.result import AdjustmentResult, Rejection
+
+__all__ = ["adjust_bundle", "strip_bundle", "adjust_independent_models", "models_from_block",
+           "ModelCoordinates", "AdjustmentResult", "Rejection"]

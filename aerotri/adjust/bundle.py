@@ -1,0 +1,340 @@
+"""Bundle block adjustment with gtsam.
+
+The factor graph:
+
+* variables: a ``Pose3`` per photo (key ``x<i>``; camera-to-ground in gtsam's camera frame,
+  converted in :mod:`aerotri.adjust.frames`) and a ``Point3`` per point (key ``l<j>``,
+  ground metres);
+* one ``GenericProjectionFactorCal3_S2`` per image observation, with ``Cal3_S2(f, f, 0, 0,
+  0)`` of the photo's camera so that the measurement is in mm (gtsam (u, v) = (x, -y)) and
+  the noise is the camera's ``sigma_mm`` (isotropic), optionally under a robust kernel;
+* control priors by role (:mod:`aerotri.adjust.noise`): they fix the datum -- seven
+  degrees of freedom of a similarity are otherwise free;
+* optional projection-centre priors from ``exterior.csv`` (``PoseTranslationPrior3D``).
+
+Levenberg-Marquardt with an explicit points-first elimination ordering (the Schur
+complement of photogrammetry: points eliminated first leave the reduced camera system) and
+the chaining network as initial values, so a few iterations suffice.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from aerotri.adjust import frames, noise
+from aerotri.adjust.covariance import marginal_sigmas
+from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
+from aerotri.adjust.robust import ROBUST_KERNELS, normalised_residuals, robustify, worst_per_point
+from aerotri.errors import DegenerateGeometryError
+from aerotri.network import Network
+
+_X = ord("x") << 56
+_L = ord("l") << 56
+
+
+def pose_key(i: int) -> int:
+    """gtsam key of photo i (``gtsam.symbol('x', i)``)."""
+    return _X + int(i)
+
+
+def point_key(j: int) -> int:
+    """gtsam key of point j (``gtsam.symbol('l', j)``)."""
+    return _L + int(j)
+
+
+def _photo_strip(block):
+    out = {}
+    for s in block.strips:
+        for p in s.photos:
+            out.setdefault(p, s.id)
+    return out
+
+
+def _select_points_for_covariance(covariance, point_ids, block):
+    if covariance is None or covariance == "none":
+        return []
+    if covariance == "all":
+        return list(range(len(point_ids)))
+    if covariance == "check":
+        if block.ground is None:
+            return []
+        return [j for j, p in enumerate(point_ids) if block.point_role(p) == "check"]
+    wanted = set(map(str, covariance))
+    return [j for j, p in enumerate(point_ids) if p in wanted]
+
+
+class _Problem:
+    """The observations and unknowns of one bundle adjustment, as flat numpy arrays."""
+
+    def __init__(self, block, initial: Network, photos, warnings):
+        img = block.image
+        photo_set = [p for p in dict.fromkeys(photos)]
+        have = set(initial.photo_ids)
+        missing = [p for p in photo_set if p not in have]
+        if missing:
+            warnings.append(f"photos without initial values left out: {', '.join(missing)}")
+        self.photo_ids = tuple(p for p in photo_set if p in have)
+        if not self.photo_ids:
+            raise DegenerateGeometryError("no photo of the adjustment has initial values")
+        pmap = {p: i for i, p in enumerate(self.photo_ids)}
+        photo_of_img = np.array([pmap.get(p, -1) for p in img.photo_ids], int)
+        op = photo_of_img[img.photo_idx] if len(img) else np.zeros(0, int)
+        init_pts = set(initial.point_ids)
+        in_init = np.array([p in init_pts for p in img.point_ids], bool)
+        rows = np.flatnonzero((op >= 0) & in_init[img.point_idx])
+        # points: those measured on the adjustment's photos and present in the initial values
+        used_pts, inv = np.unique(img.point_idx[rows], return_inverse=True)
+        pt_ids = [img.point_ids[q] for q in used_pts]
+        rays = np.bincount(inv, minlength=len(used_pts))
+        ctrl_all = noise.control_rows(block.ground, pt_ids)
+        has_prior = np.zeros(len(pt_ids), bool)
+        has_prior[[r[0] for r in ctrl_all]] = True
+        keep = (rays >= 2) | (has_prior & (rays >= 1))
+        dropped = [p for p, k in zip(pt_ids, keep) if not k]
+        not_init = sorted({img.point_ids[q] for q in img.point_idx[(op >= 0) & ~in_init[img.point_idx]]})
+        if not_init:
+            warnings.append(f"{len(not_init)} point(s) without initial values left out: "
+                            f"{', '.join(not_init[:10])}{' ...' if len(not_init) > 10 else ''}")
+        if dropped:
+            warnings.append(f"{len(dropped)} point(s) on a single photo left out: "
+                            f"{', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}")
+        new_index = np.cumsum(keep) - 1
+        rows = rows[keep[inv]]
+        inv = new_index[inv[keep[inv]]]
+        self.point_ids = tuple(p for p, k in zip(pt_ids, keep) if k)
+        self.rows = rows                       # rows of block.image
+        self.obs_photo = op[rows]
+        self.obs_point = inv
+        self.xy_mm = block.image_xy_reduced(rows) if len(rows) else np.zeros((0, 2))
+        cams = [block.camera_of(p) for p in self.photo_ids]
+        self.photo_f = np.array([c.f_mm for c in cams])
+        self.photo_sigma = np.array([c.sigma_mm for c in cams])
+        self.photo_cam = [c.id for c in cams]
+        self.control = noise.control_rows(block.ground, self.point_ids)
+        self.R0 = np.array([initial.R_photo_to_frame[initial.photo_index(p)]
+                            for p in self.photo_ids])
+        self.C0 = np.array([initial.C_m[initial.photo_index(p)] for p in self.photo_ids])
+        self.X0 = np.array([initial.XYZ_m[initial.point_index(p)] for p in self.point_ids]) \
+            .reshape(-1, 3)
+
+
+def _centre_priors(block, photo_ids, centre_sigma_m):
+    if centre_sigma_m is None or block.exterior is None:
+        return []
+    out = []
+    for i, p in enumerate(photo_ids):
+        e = block.exterior.get(p)
+        if e is not None:
+            out.append((i, np.asarray(block.exterior.XYZ_m[e], float)))
+    return out
+
+
+def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
+    import gtsam
+
+    graph = gtsam.NonlinearFactorGraph()
+    cam_K, cam_noise = {}, {}
+    for cid, f, s in zip(prob.photo_cam, prob.photo_f, prob.photo_sigma):
+        if cid not in cam_K:
+            cam_K[cid] = gtsam.Cal3_S2(float(f), float(f), 0.0, 0.0, 0.0)
+            # one measured image coordinate has sigma_mm of the camera (isotropic in x, y)
+            cam_noise[cid] = robustify(noise.image_noise(s), robust)
+    K_of_photo = [cam_K[c] for c in prob.photo_cam]
+    nm_of_photo = [cam_noise[c] for c in prob.photo_cam]
+    rows = np.flatnonzero(active)
+    uv = frames.mm_to_gtsam_uv(prob.xy_mm[rows])
+    op = prob.obs_photo[rows].tolist()
+    pk = (_X + prob.obs_photo[rows]).tolist()
+    lk = (_L + prob.obs_point[rows]).tolist()
+    F = gtsam.GenericProjectionFactorCal3_S2
+    add = graph.add
+    for m, i, a, b in zip(uv, op, pk, lk):
+        add(F(m, nm_of_photo[i], a, b, K_of_photo[i]))
+    for j, role, known, sigma in prob.control:
+        # control priors fix the datum (shift, rotation, scale of the block)
+        graph.add(noise.control_prior(point_key(j), role, known, sigma))
+    if centre_priors:
+        nc = gtsam.noiseModel.Isotropic.Sigma(3, float(centre_sigma_m))
+        for i, C in centre_priors:
+            graph.add(gtsam.PoseTranslationPrior3D(pose_key(i), C, nc))
+    return graph
+
+
+def _values(R, C, X):
+    import gtsam
+
+    v = gtsam.Values()
+    for i in range(len(R)):
+        v.insert(pose_key(i), frames.pose3(R[i], C[i]))
+    for j in range(len(X)):
+        v.insertPoint3(point_key(j), X[j])
+    return v
+
+
+def _unpack(values, n_photos, n_points):
+    R = np.empty((n_photos, 3, 3))
+    C = np.empty((n_photos, 3))
+    for i in range(n_photos):
+        R[i], C[i] = frames.from_pose3(values.atPose3(pose_key(i)))
+    X = np.array([values.atPoint3(point_key(j)) for j in range(n_points)], float).reshape(-1, 3)
+    return R, C, X
+
+
+def _ordering(n_photos, n_points):
+    import gtsam
+
+    o = gtsam.Ordering()
+    # points first: eliminating them leaves the reduced camera system (Schur complement)
+    for j in range(n_points):
+        o.push_back(point_key(j))
+    for i in range(n_photos):
+        o.push_back(pose_key(i))
+    return o
+
+
+def _optimise(graph, values, n_photos, n_points, max_iter):
+    import gtsam
+
+    params = gtsam.LevenbergMarquardtParams()
+    params.setMaxIterations(int(max_iter))
+    params.setRelativeErrorTol(1e-10)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setOrdering(_ordering(n_photos, n_points))
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    e0 = graph.error(values)
+    result = opt.optimize()
+    return result, int(opt.iterations()), float(e0), float(graph.error(result))
+
+
+def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
+                  reject_threshold: float | None = None, max_reject_rounds: int = 10,
+                  covariance="check", centre_sigma_m: float | None = None,
+                  max_iter: int = 50) -> AdjustmentResult:
+    """Bundle adjustment of a block (or of some of its photos) to its ground control.
+
+    Parameters
+    ----------
+    block : aerotri.io.block.Block
+    initial : Network
+        Initial values in the ground frame (photos and points), e.g. from
+        :func:`aerotri.chaining.assemble_block`.  Points missing from it are left out.
+    photos : sequence of str, optional
+        Photos to adjust (default: every photo of the block).
+    robust : {"none", "huber", "cauchy"}
+        M-estimator on the image observations.
+    reject_threshold : float, optional
+        Normalised-residual threshold of the adjust-then-reject loop (None: no rejection).
+    max_reject_rounds : int
+    covariance : "check" | "all" | "none" | sequence of point ids
+        Points whose marginal covariance gives the predicted sigmas.
+    centre_sigma_m : float, optional
+        Sigma of projection-centre priors from ``block.exterior`` (None: no such priors).
+    max_iter : int
+        Levenberg-Marquardt iterations per adjustment.
+
+    Returns
+    -------
+    AdjustmentResult
+        ``residuals`` are image residuals (measured - computed), mm, shape (n, 2).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        When control does not fix the datum of some strips (named in the message).
+    """
+    t0 = time.perf_counter()
+    if robust not in ROBUST_KERNELS:
+        raise ValueError(f"unknown robust kernel {robust!r}; valid: {', '.join(ROBUST_KERNELS)}")
+    warnings: list[str] = []
+    photos = tuple(dict.fromkeys(block.photos)) if photos is None else tuple(photos)
+    prob = _Problem(block, initial, photos, warnings)
+    strip_of = _photo_strip(block)
+    cpriors = _centre_priors(block, prob.photo_ids, centre_sigma_m)
+    check_datum(prob.photo_ids, [strip_of.get(p, "?") for p in prob.photo_ids],
+                prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
+                [i for i, _ in cpriors])
+
+    n_ph, n_pt = len(prob.photo_ids), len(prob.point_ids)
+    active = np.ones(len(prob.rows), bool)
+    R, C, X = prob.R0, prob.C0, prob.X0
+    rejected: list[Rejection] = []
+    total_iter = 0
+    rounds = max_reject_rounds if reject_threshold is not None else 0
+    for rnd in range(rounds + 1):
+        graph = _build_graph(prob, active, robust, cpriors, centre_sigma_m)
+        values, iters, e0, e1 = _optimise(graph, _values(R, C, X), n_ph, n_pt, max_iter)
+        total_iter += iters
+        R, C, X = _unpack(values, n_ph, n_pt)
+        op, oq = prob.obs_photo, prob.obs_point
+        v = prob.xy_mm - frames.project_mm(R[op], C[op], X[oq], prob.photo_f[op])
+        vw = v / prob.photo_sigma[op][:, None]
+        n_prior = noise.n_prior_components(prob.control) + 3 * len(cpriors)
+        redundancy = int(2 * active.sum() + n_prior - 6 * n_ph - 3 * n_pt)
+        if rnd == rounds:
+            break
+        w = normalised_residuals(vw, redundancy)
+        bad = worst_per_point(w, oq, active, reject_threshold)
+        if bad.size == 0:
+            break
+        for r in bad:
+            rejected.append(Rejection(prob.photo_ids[op[r]], prob.point_ids[oq[r]],
+                                      float(w[r]), rnd + 1))
+        active[bad] = False
+        rays = np.bincount(oq[active], minlength=n_pt)
+        thin = np.flatnonzero(rays < 2)
+        has_prior = {r[0] for r in prob.control}
+        thin = [j for j in thin if j not in has_prior or rays[j] == 0]
+        if thin:
+            warnings.append("points left with one ray after rejection (kept, weakly "
+                            f"determined): {', '.join(prob.point_ids[j] for j in thin[:10])}")
+    chi2 = float(np.sum(vw[active] ** 2) + np.sum(noise.prior_residuals(X, prob.control) ** 2))
+    if cpriors:
+        chi2 += float(sum(np.sum((C[i] - c) ** 2) for i, c in cpriors) / centre_sigma_m ** 2)
+    sigma0 = float(np.sqrt(chi2 / redundancy)) if redundancy > 0 else float("nan")
+    converged = iters < max_iter
+    if not converged:
+        warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
+    cov_idx = _select_points_for_covariance(covariance, prob.point_ids, block)
+    sig, _ = marginal_sigmas(graph, values, [point_key(j) for j in cov_idx])
+    if np.isnan(sig).any():
+        warnings.append("marginal covariances are indeterminate (weak geometry)")
+    v_out = np.where(active[:, None], v, np.nan)
+    net = Network(prob.photo_ids, R, C, prob.point_ids, X, frame="ground")
+    return AdjustmentResult(
+        method="bundle", network=net, iterations=iters, initial_error=e0, final_error=e1,
+        sigma0=sigma0, redundancy=redundancy, n_observations=int(active.sum()),
+        converged=converged, robust=robust, rejected=tuple(rejected),
+        predicted_ids=tuple(prob.point_ids[j] for j in cov_idx), predicted_sigma_m=sig,
+        residuals=v_out, residual_photo=tuple(prob.photo_ids[i] for i in prob.obs_photo),
+        residual_point=tuple(prob.point_ids[j] for j in prob.obs_point),
+        iterations_total=total_iter, warnings=tuple(warnings),
+        elapsed_s=time.perf_counter() - t0)
+
+
+def strip_bundle(block, strip_id: str, initial: Network, **kwargs) -> AdjustmentResult:
+    """Bundle adjustment of one strip alone, to the control measured in it.
+
+    Parameters
+    ----------
+    block : Block
+    strip_id : str
+    initial : Network
+        Initial values of (at least) the strip's photos and points in the ground frame.
+    **kwargs
+        As :func:`adjust_bundle` (except ``photos``).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        When the strip has no control, or not enough to fix its datum (message names it).
+    """
+    strip = block.strip(strip_id)
+    rows = np.concatenate([block.image.rows_of_photo(p) for p in strip.photos])
+    pts = sorted({block.image.point_ids[q] for q in block.image.point_idx[rows]})
+    if not noise.control_rows(block.ground, pts):
+        raise DegenerateGeometryError(
+            f"strip {strip_id} has no control point; a single strip needs its own control "
+            "(at least 2 points in plan and 3 in height)")
+    return adjust_bundle(block, initial, photos=strip.photos, **kwargs)

@@ -1,0 +1,426 @@
+"""Independent-model block adjustment with gtsam.
+
+Each stereo model (relative orientation + space intersection, :mod:`aerotri.model`) is a
+rigid set of model coordinates in its own frame and scale.  The block adjustment finds a
+seven-parameter similarity per model and ground coordinates of every point:
+
+* variables: a ``Similarity3`` per model (key ``s<m>``), mapping ground to model
+  coordinates, ``m = s (R X + t)`` (gtsam's ``transformFrom``); a ``Point3`` per point
+  (key ``l<j>``) and per projection centre (key ``c<i>``), ground metres;
+* one custom factor per model point and per projection centre of the model ("the
+  similarity maps the ground point to the model point"), error
+  ``e = S.transformFrom(X) - m`` in model units, with the point's model covariance from
+  space intersection (:func:`intersection_covariance`) -- projection centres are tie
+  points between successive models of a strip;
+* control priors by role (:mod:`aerotri.adjust.noise`), which fix the datum.
+
+The factor's analytic Jacobians (:func:`similarity_point_error`) are those of gtsam's
+right-multiplicative retraction of ``Similarity3`` (tangent (omega, u, lambda)):
+``S (+) xi = S Exp(xi)`` gives ``de/dxi = s R [-[X]x, I, X]`` and ``de/dX = s R``.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerotri.adjust import noise
+from aerotri.adjust.covariance import marginal_sigmas
+from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
+from aerotri.adjust.robust import ROBUST_KERNELS, normalised_residuals, robustify, worst_per_point
+from aerotri.errors import DegenerateGeometryError
+from aerotri.network import Network
+
+_S = ord("s") << 56
+_L = ord("l") << 56
+_C = ord("c") << 56
+
+
+@dataclass(frozen=True)
+class ModelCoordinates:
+    """One stereo model as the independent-model adjustment uses it.
+
+    Attributes
+    ----------
+    strip : str
+    index : int
+    left, right : str
+        Photo ids.
+    point_ids : tuple of str, shape (n,)
+    XYZ : ndarray, shape (n, 3)
+        Model coordinates (model frame, model units).
+    cov : ndarray, shape (n, 3, 3)
+        Their covariance, model units squared.
+    C_left, C_right : ndarray, shape (3,)
+        Projection centres in the model frame.
+    R_left, R_right : ndarray, shape (3, 3)
+        Photo-to-model rotations.
+    centre_sigma : float
+        Sigma of the projection centres in the model, model units (isotropic).
+    """
+
+    strip: str
+    index: int
+    left: str
+    right: str
+    point_ids: tuple
+    XYZ: np.ndarray
+    cov: np.ndarray
+    C_left: np.ndarray
+    C_right: np.ndarray
+    R_left: np.ndarray
+    R_right: np.ndarray
+    centre_sigma: float
+
+    @property
+    def name(self) -> str:
+        return f"{self.strip}:{self.index}"
+
+
+def _skew(v):
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def similarity_point_error(R, t, s, X, m):
+    """Error and analytic Jacobians of the "similarity maps ground point to model point"
+    factor.
+
+    Parameters
+    ----------
+    R : ndarray, shape (3, 3); t : ndarray, shape (3,); s : float
+        The similarity ``X -> s (R X + t)`` (gtsam ``Similarity3(R, t, s)``).
+    X : ndarray, shape (3,)
+        Ground point.
+    m : ndarray, shape (3,)
+        Measured model point.
+
+    Returns
+    -------
+    e : ndarray, shape (3,)
+        ``s (R X + t) - m``.
+    J_S : ndarray, shape (3, 7)
+        Derivative with respect to the tangent (omega, u, lambda) of gtsam's retraction
+        ``S Exp(xi)``: ``s R [-[X]x, I, X]`` (first-order ``Exp(xi) X = X + omega x X + u
+        + lambda X``).
+    J_X : ndarray, shape (3, 3)
+        ``s R``.
+    """
+    sR = s * R
+    e = sR @ X + s * t - m
+    J_S = np.hstack([-sR @ _skew(X), sR, (sR @ X)[:, None]])
+    return e, J_S, sR
+
+
+def _factor_error(m, this, values, jacobians):
+    k = this.keys()
+    S = values.atSimilarity3(k[0])
+    X = np.asarray(values.atPoint3(k[1]), float)
+    e, JS, JX = similarity_point_error(S.rotation().matrix(), np.asarray(S.translation()),
+                                       S.scale(), X, m)
+    if jacobians is not None:
+        jacobians[0] = JS
+        jacobians[1] = JX
+    return e
+
+
+def similarity_factor(sim_key: int, point_key: int, m, noise_model):
+    """gtsam ``CustomFactor``: the similarity ``sim_key`` maps ground point ``point_key``
+    to the model point ``m`` (3,)."""
+    import gtsam
+
+    return gtsam.CustomFactor(noise_model, [sim_key, point_key],
+                              functools.partial(_factor_error, np.asarray(m, float).copy()))
+
+
+def intersection_covariance(R_left, R_right, C_left, C_right, XYZ, f_mm, sigma_mm):
+    """Covariance of intersected model points from the image-coordinate precision.
+
+    The relative orientation is held fixed (its own error is common to all points of a
+    model and is left out); the four collinearity equations of the point are linearised
+    in its coordinates, ``cov = sigma^2 (A^T A)^-1``.
+
+    Parameters
+    ----------
+    R_left, R_right : ndarray, shape (3, 3)
+        Photo-to-model rotations.
+    C_left, C_right : ndarray, shape (3,)
+    XYZ : ndarray, shape (n, 3)
+    f_mm, sigma_mm : float
+
+    Returns
+    -------
+    cov : ndarray, shape (n, 3, 3), model units squared
+    """
+    XYZ = np.asarray(XYZ, float).reshape(-1, 3)
+    blocks = []
+    for R, C in ((R_left, C_left), (R_right, C_right)):
+        R = np.asarray(R, float)
+        v = (XYZ - np.asarray(C, float)) @ R            # v = R^T (X - C), rows
+        z = v[:, 2]
+        # d(x, y)/dv of x = -f v0/v2, y = -f v1/v2; then dv/dX = R^T
+        dxdv = np.zeros((len(v), 2, 3))
+        dxdv[:, 0, 0] = -f_mm / z
+        dxdv[:, 1, 1] = -f_mm / z
+        dxdv[:, 0, 2] = f_mm * v[:, 0] / z ** 2
+        dxdv[:, 1, 2] = f_mm * v[:, 1] / z ** 2
+        blocks.append(dxdv @ R.T)
+    A = np.concatenate(blocks, axis=1)                  # (n, 4, 3)
+    N = np.einsum("nki,nkj->nij", A, A) / sigma_mm ** 2
+    return np.linalg.inv(N)
+
+
+def fit_similarity(src, dst):
+    """Least-squares similarity ``dst = s R src + t`` (Umeyama), src, dst (n, 3), n >= 3.
+
+    Returns (R (3, 3), t (3,), s).
+    """
+    src, dst = np.asarray(src, float), np.asarray(dst, float)
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    U, D, Vt = np.linalg.svd(b.T @ a / len(src))
+    E = np.eye(3)
+    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
+        E[2, 2] = -1
+    R = U @ E @ Vt
+    var = np.sum(a ** 2) / len(src)
+    s = float(np.trace(np.diag(D) @ E) / var)
+    return R, md - s * R @ ms, s
+
+
+def models_from_block(block, ro_options, base_length: float = 1.0):
+    """Relative orientation and space intersection of every model of a block.
+
+    Returns
+    -------
+    models : list of ModelCoordinates
+    warnings : list of str
+        One line per model that failed (it is left out).
+    """
+    from aerotri.model import form_model
+    from aerotri.relative import solve_pair
+
+    models, warnings = [], []
+    for mdl in block.models:
+        pids, xl, xr = block.pair(mdl.left, mdl.right)
+        cam = block.camera_of(mdl.left)
+        name = f"model {mdl.strip}:{mdl.index} ({mdl.left}-{mdl.right})"
+        if len(pids) < 5:
+            warnings.append(f"{name}: only {len(pids)} common points, left out")
+            continue
+        res = solve_pair(xl, xr, cam.f_mm, ro_options, point_ids=list(pids))
+        if not res.ok:
+            warnings.append(f"{name}: relative orientation failed ({res.reason}), left out")
+            continue
+        mc = form_model(xl, xr, cam.f_mm, res, base_length=base_length)
+        used = np.asarray(mc.used, bool)
+        XYZ = np.asarray(mc.XYZ, float)[used]
+        cov = intersection_covariance(mc.R_left, mc.R_right, mc.C_left, mc.C_right, XYZ,
+                                      cam.f_mm, cam.sigma_mm)
+        models.append(ModelCoordinates(
+            mdl.strip, mdl.index, mdl.left, mdl.right,
+            tuple(p for p, u in zip(pids, used) if u), XYZ, cov,
+            np.asarray(mc.C_left, float), np.asarray(mc.C_right, float),
+            np.asarray(mc.R_left, float), np.asarray(mc.R_right, float),
+            float(np.sqrt(np.median(cov[:, 0, 0])))))
+    return models, warnings
+
+
+def _chol_whiten(cov, r):
+    L = np.linalg.cholesky(cov)
+    return np.linalg.solve(L, r[..., None])[..., 0]
+
+
+def adjust_independent_models(block, models, initial: Network, *, robust: str = "none",
+                              reject_threshold: float | None = None,
+                              max_reject_rounds: int = 10, covariance="check",
+                              max_iter: int = 50) -> AdjustmentResult:
+    """Independent-model adjustment of a block to its ground control.
+
+    Parameters
+    ----------
+    block : Block
+        For the ground control, strip names and covariance selection.
+    models : sequence of ModelCoordinates
+        E.g. from :func:`models_from_block`.
+    initial : Network
+        Initial ground coordinates of the points (and projection centres) from chaining;
+        each model's initial similarity is fitted to them.
+    robust, reject_threshold, max_reject_rounds, covariance, max_iter
+        As :func:`aerotri.adjust.bundle.adjust_bundle`.
+
+    Returns
+    -------
+    AdjustmentResult
+        ``residuals`` are model residuals ``S(X) - m`` (model units), shape (n, 3), rows
+        of model points then projection centres, ``residual_photo`` the model names.
+    """
+    import gtsam
+
+    t0 = time.perf_counter()
+    if robust not in ROBUST_KERNELS:
+        raise ValueError(f"unknown robust kernel {robust!r}; valid: {', '.join(ROBUST_KERNELS)}")
+    warnings: list[str] = []
+    models = list(models)
+    if not models:
+        raise DegenerateGeometryError("no model to adjust")
+    init_pts = set(initial.point_ids)
+    # points: ids seen in a model and present in the initial values
+    all_ids = list(dict.fromkeys(p for mc in models for p in mc.point_ids if p in init_pts))
+    pindex = {p: j for j, p in enumerate(all_ids)}
+    n_in_models = np.zeros(len(all_ids), int)
+    for mc in models:
+        for p in mc.point_ids:
+            if p in pindex:
+                n_in_models[pindex[p]] += 1
+    photo_ids = list(dict.fromkeys(p for mc in models for p in (mc.left, mc.right)))
+    ctrl_all = noise.control_rows(block.ground, all_ids)
+    has_prior = np.zeros(len(all_ids), bool)
+    has_prior[[r[0] for r in ctrl_all]] = True
+    # a point in one model only is determined (no redundancy): kept, check points need it
+    keep_pt = (n_in_models >= 1) | has_prior
+    dropped = [p for p, k in zip(all_ids, keep_pt) if not k]
+    if dropped:
+        warnings.append(f"{len(dropped)} point(s) in no model left out: "
+                        f"{', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}")
+    point_ids = [p for p, k in zip(all_ids, keep_pt) if k]
+    pindex = {p: j for j, p in enumerate(point_ids)}
+    cindex = {p: i for i, p in enumerate(photo_ids)}
+    n_pt, n_c, n_m = len(point_ids), len(photo_ids), len(models)
+
+    # flat observation table: model, unknown (point j or n_pt + centre i), m, cov
+    obs_model, obs_unknown, obs_m, obs_cov = [], [], [], []
+    for k, mc in enumerate(models):
+        for p, xyz, cv in zip(mc.point_ids, mc.XYZ, mc.cov):
+            j = pindex.get(p)
+            if j is not None:
+                obs_model.append(k), obs_unknown.append(j), obs_m.append(xyz), obs_cov.append(cv)
+        for ph, Cm in ((mc.left, mc.C_left), (mc.right, mc.C_right)):
+            obs_model.append(k), obs_unknown.append(n_pt + cindex[ph]), obs_m.append(Cm)
+            # projection centre in its model: isotropic, the model's planimetric sigma
+            obs_cov.append(np.eye(3) * mc.centre_sigma ** 2)
+    obs_model = np.array(obs_model, int)
+    obs_unknown = np.array(obs_unknown, int)
+    obs_m = np.array(obs_m, float).reshape(-1, 3)
+    obs_cov = np.array(obs_cov, float).reshape(-1, 3, 3)
+    control = noise.control_rows(block.ground, point_ids)
+    check_datum([mc.name for mc in models], [mc.strip for mc in models], obs_model,
+                obs_unknown, point_ids + [f"centre {p}" for p in photo_ids], control)
+
+    # initial values: ground points and centres from the chaining network; similarities
+    # fitted to them model by model
+    X = np.array([initial.XYZ_m[initial.point_index(p)] for p in point_ids]).reshape(-1, 3)
+    have_c = set(initial.photo_ids)
+    Cg = np.array([initial.C_m[initial.photo_index(p)] if p in have_c else np.full(3, np.nan)
+                   for p in photo_ids]).reshape(-1, 3)
+    U = np.vstack([X, Cg])
+    sims = []
+    for k, mc in enumerate(models):
+        rows = np.flatnonzero(obs_model == k)
+        ok = np.all(np.isfinite(U[obs_unknown[rows]]), axis=1)
+        if ok.sum() < 3:
+            raise DegenerateGeometryError(f"model {mc.name}: fewer than 3 points with initial "
+                                          "values; cannot start the adjustment")
+        R, t, s = fit_similarity(U[obs_unknown[rows[ok]]], obs_m[rows[ok]])
+        sims.append((R, t / s, s))
+    # centres without initial values: from their first model's similarity
+    for i in np.flatnonzero(~np.all(np.isfinite(Cg), axis=1)):
+        r = np.flatnonzero(obs_unknown == n_pt + i)[0]
+        R, t, s = sims[obs_model[r]]
+        U[n_pt + i] = R.T @ (obs_m[r] / s - t)
+
+    def key_of_unknown(u):
+        return _L + u if u < n_pt else _C + (u - n_pt)
+
+    active = np.ones(len(obs_m), bool)
+    rejected: list[Rejection] = []
+    total_iter = 0
+    rounds = max_reject_rounds if reject_threshold is not None else 0
+    for rnd in range(rounds + 1):
+        graph = gtsam.NonlinearFactorGraph()
+        for r in np.flatnonzero(active):
+            nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs_cov[r]), robust)
+            graph.add(similarity_factor(_S + int(obs_model[r]), key_of_unknown(int(obs_unknown[r])),
+                                        obs_m[r], nm))
+        for j, role, known, sigma in control:
+            # control priors fix the datum of the block
+            graph.add(noise.control_prior(_L + j, role, known, sigma))
+        values = gtsam.Values()
+        for k, (R, t, s) in enumerate(sims):
+            values.insert(_S + k, gtsam.Similarity3(gtsam.Rot3(R), t, s))
+        for u in range(n_pt + n_c):
+            values.insertPoint3(key_of_unknown(u), U[u])
+        params = gtsam.LevenbergMarquardtParams()
+        params.setMaxIterations(int(max_iter))
+        params.setRelativeErrorTol(1e-10)
+        params.setAbsoluteErrorTol(1e-12)
+        o = gtsam.Ordering()
+        # points first (each touches only its models), then the similarities
+        for u in range(n_pt + n_c):
+            o.push_back(key_of_unknown(u))
+        for k in range(n_m):
+            o.push_back(_S + k)
+        params.setOrdering(o)
+        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+        e0 = float(graph.error(values))
+        values = opt.optimize()
+        iters = int(opt.iterations())
+        total_iter += iters
+        e1 = float(graph.error(values))
+        sims = []
+        for k in range(n_m):
+            S = values.atSimilarity3(_S + k)
+            sims.append((S.rotation().matrix(), np.asarray(S.translation(), float), S.scale()))
+        U = np.array([values.atPoint3(key_of_unknown(u)) for u in range(n_pt + n_c)])
+        Rs = np.array([s[0] for s in sims])
+        ts = np.array([s[1] for s in sims])
+        ss = np.array([s[2] for s in sims])
+        v = (ss[obs_model, None] * (np.einsum("nij,nj->ni", Rs[obs_model], U[obs_unknown])
+                                    + ts[obs_model]) - obs_m)
+        vw = _chol_whiten(obs_cov, v)
+        redundancy = int(3 * active.sum() + noise.n_prior_components(control)
+                         - 7 * n_m - 3 * (n_pt + n_c))
+        if rnd == rounds:
+            break
+        w = normalised_residuals(vw, redundancy)
+        bad = worst_per_point(w, obs_unknown, active, reject_threshold)
+        if bad.size == 0:
+            break
+        for r in bad:
+            u = obs_unknown[r]
+            rejected.append(Rejection(models[obs_model[r]].name,
+                                      point_ids[u] if u < n_pt else f"centre {photo_ids[u - n_pt]}",
+                                      float(w[r]), rnd + 1))
+        active[bad] = False
+    chi2 = float(np.sum(vw[active] ** 2)
+                 + np.sum(noise.prior_residuals(U[:n_pt], control) ** 2))
+    sigma0 = float(np.sqrt(chi2 / redundancy)) if redundancy > 0 else float("nan")
+    converged = iters < max_iter
+    if not converged:
+        warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
+    from aerotri.adjust.bundle import _select_points_for_covariance
+
+    cov_idx = _select_points_for_covariance(covariance, point_ids, block)
+    sig, _ = marginal_sigmas(graph, values, [_L + j for j in cov_idx])
+    # photo rotations: model-to-ground is R_S^T; from the first model holding the photo
+    R_ph = np.empty((n_c, 3, 3))
+    done = np.zeros(n_c, bool)
+    for k, mc in enumerate(models):
+        for ph, Rm in ((mc.left, mc.R_left), (mc.right, mc.R_right)):
+            i = cindex[ph]
+            if not done[i]:
+                R_ph[i], done[i] = Rs[k].T @ Rm, True
+    net = Network(photo_ids, R_ph, U[n_pt:], point_ids, U[:n_pt], frame="ground")
+    return AdjustmentResult(
+        method="independent-models", network=net, iterations=iters, initial_error=e0,
+        final_error=e1, sigma0=sigma0, redundancy=redundancy,
+        n_observations=int(active.sum()), converged=converged, robust=robust,
+        rejected=tuple(rejected), predicted_ids=tuple(point_ids[j] for j in cov_idx),
+        predicted_sigma_m=sig, residuals=np.where(active[:, None], v, np.nan),
+        residual_photo=tuple(models[k].name for k in obs_model),
+        residual_point=tuple(point_ids[u] if u < n_pt else f"centre {photo_ids[u - n_pt]}"
+                             for u in obs_unknown),
+        iterations_total=total_iter, warnings=tuple(warnings),
+        elapsed_s=time.perf_counter() - t0)

@@ -1,0 +1,186 @@
+"""What an adjustment returns, and the checks both methods share (datum, connectivity)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aerotri.errors import DegenerateGeometryError
+from aerotri.network import Network
+
+
+@dataclass(frozen=True)
+class Rejection:
+    """One observation removed by the adjust-then-reject loop.
+
+    ``photo`` is the photo of an image observation (bundle) or the model ``strip:index``
+    (independent models); ``w`` its normalised residual when it was removed.
+    """
+
+    photo: str
+    point: str
+    w: float
+    round: int
+
+
+@dataclass(frozen=True)
+class AdjustmentResult:
+    """Result of a gtsam adjustment.
+
+    Attributes
+    ----------
+    method : str
+        ``"bundle"`` or ``"independent-models"``.
+    network : Network
+        Adjusted photos (rotation, projection centre) and points in the ground frame.
+    iterations : int
+        Levenberg-Marquardt iterations of the last adjustment (all rounds in
+        ``iterations_total``).
+    initial_error, final_error : float
+        gtsam graph error (0.5 sum of squared whitened, robustified residuals) before and
+        after the last adjustment.
+    sigma0 : float
+        A-posteriori standard deviation of unit weight, ``sqrt(chi2 / redundancy)`` with the
+        plain (non-robust) squared whitened residuals of the observations kept.
+    redundancy : int
+        Number of observation components minus number of unknowns.
+    n_observations : int
+        Observations in the last adjustment (image points or model points).
+    converged : bool
+    robust : str
+    rejected : tuple of Rejection
+    predicted_ids : tuple of str
+        Points whose marginal covariance was computed.
+    predicted_sigma_m : ndarray, shape (k, 3)
+        A-priori predicted sigma_X, sigma_Y, sigma_Z (metres) of those points, from the
+        marginal covariances (multiply by sigma0 for a-posteriori values).
+    residuals : ndarray, shape (n, d)
+        Residuals of the observations (image mm for the bundle, model units for
+        independent models), NaN for rejected ones.
+    residual_photo, residual_point : tuple of str, shape (n,)
+        Which photo (or model) and point each residual row belongs to.
+    warnings : tuple of str
+    elapsed_s : float
+    """
+
+    method: str
+    network: Network
+    iterations: int
+    initial_error: float
+    final_error: float
+    sigma0: float
+    redundancy: int
+    n_observations: int
+    converged: bool
+    robust: str = "none"
+    rejected: tuple = ()
+    predicted_ids: tuple = ()
+    predicted_sigma_m: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
+    residuals: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    residual_photo: tuple = ()
+    residual_point: tuple = ()
+    iterations_total: int = 0
+    warnings: tuple = ()
+    elapsed_s: float = 0.0
+
+    def summary(self) -> dict:
+        """The ``adjustment`` section of the JSON output."""
+        return {
+            "method": self.method,
+            "iterations": int(self.iterations),
+            "iterations_total": int(self.iterations_total or self.iterations),
+            "initial_error": float(self.initial_error),
+            "final_error": float(self.final_error),
+            "sigma0": float(self.sigma0),
+            "redundancy": int(self.redundancy),
+            "observations": int(self.n_observations),
+            "converged": bool(self.converged),
+            "robust": self.robust,
+            "rejected": [{"photo": r.photo, "point": r.point, "w": float(r.w), "round": r.round}
+                         for r in self.rejected],
+            "warnings": list(self.warnings),
+            "elapsed_s": float(self.elapsed_s),
+        }
+
+    def predicted(self) -> dict:
+        """The ``predicted`` section: a-priori sigmas of the points asked for, metres."""
+        s = np.asarray(self.predicted_sigma_m, float).reshape(-1, 3)
+        out = {"note": "a-priori marginal sigmas (metres); multiply by sigma0 for a-posteriori",
+               "points": [{"point": p, "sigma_X": float(a), "sigma_Y": float(b),
+                           "sigma_Z": float(c)} for p, (a, b, c) in zip(self.predicted_ids, s)]}
+        if len(s):
+            rms = np.sqrt(np.nanmean(s ** 2, axis=0))
+            out.update(sigma_X=float(rms[0]), sigma_Y=float(rms[1]), sigma_Z=float(rms[2]))
+        return out
+
+
+def components(n_photos: int, obs_photo, obs_point, n_points: int):
+    """Connected components of photos linked by common points.
+
+    Returns
+    -------
+    labels : ndarray of int, shape (n_photos,)
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    obs_photo = np.asarray(obs_photo, int)
+    obs_point = np.asarray(obs_point, int) + n_photos
+    n = n_photos + n_points
+    A = coo_matrix((np.ones(len(obs_photo)), (obs_photo, obs_point)), shape=(n, n))
+    _, labels = connected_components(A, directed=False)
+    return labels[:n_photos]
+
+
+def check_datum(photo_ids, photo_strip, obs_photo, obs_point, point_ids, control_rows,
+                centre_prior_photos=()):
+    """Raise :class:`DegenerateGeometryError` naming the strips of a part of the block
+    that control does not fix.
+
+    Each connected part needs at least two points known in plan and three in height
+    (control priors), unless projection-centre priors fix it (three photos).
+
+    Parameters
+    ----------
+    photo_ids : sequence of str, shape (n,)
+    photo_strip : sequence of str, shape (n,)
+        Strip id of each photo.
+    obs_photo, obs_point : ndarray of int
+        Photo and point index of each observation.
+    point_ids : sequence of str
+    control_rows : list of (j, role, known, sigma) (see :func:`noise.control_rows`)
+    centre_prior_photos : sequence of int
+        Photos with a projection-centre prior.
+    """
+    labels = components(len(photo_ids), obs_photo, obs_point, len(point_ids))
+    # component of each point: that of any photo it is seen on
+    pt_label = np.full(len(point_ids), -1)
+    pt_label[np.asarray(obs_point, int)] = labels[np.asarray(obs_photo, int)]
+    n_comp = labels.max() + 1 if len(labels) else 0
+    plan = np.zeros(n_comp, int)
+    height = np.zeros(n_comp, int)
+    for j, role, _, _ in control_rows:
+        c = pt_label[j]
+        if c < 0:
+            continue
+        plan[c] += role in ("control", "horizontal")
+        height[c] += role in ("control", "vertical")
+    centres = np.bincount(labels[list(centre_prior_photos)], minlength=n_comp) \
+        if len(centre_prior_photos) else np.zeros(n_comp, int)
+    strips_all = list(dict.fromkeys(photo_strip))
+    for c in range(n_comp):
+        if (plan[c] >= 2 and height[c] >= 3) or centres[c] >= 3:
+            continue
+        strips = list(dict.fromkeys(s for s, lab in zip(photo_strip, labels) if lab == c))
+        others = [s for s in strips_all if s not in strips]
+        what = (f"{plan[c]} point(s) known in plan and {height[c]} in height; at least 2 and 3 "
+                "are needed")
+        if others:
+            raise DegenerateGeometryError(
+                f"strip {', '.join(strips)} has no tie point with the other strips "
+                f"({', '.join(others)}) and not enough control of its own ({what}); "
+                "measure tie points between the strips or add control")
+        raise DegenerateGeometryError(
+            f"strip {', '.join(strips)}: not enough control to fix the datum ({what}); "
+            "add control points")
