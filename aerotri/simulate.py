@@ -610,36 +610,41 @@ def simulate(cfg: SimulationConfig) -> Simulation:
 # --------------------------------------------------------------------------------------
 
 _AREA_COMMON = dict(f_mm=100.0, format_mm=(180.0, 180.0), forward_overlap=0.6,
-                    side_overlap=0.3, control="strip", tie_points=9, photos_per_strip=12)
+                    side_overlap=0.3, control="strip", tie_points=9, photos_per_strip=12,
+                    blunder_rate=0.003, blunder_mm=0.1)
+
+
+def _area(k, n_strips, H_m, n_check, **kw):
+    """An area of the paper's Table 4: f = 100 mm, 180 x 180 mm, 60/30 % overlap, 12
+    photos per strip, control at the ends and the middle of every strip, 9 points per
+    model."""
+    # a few blunders (0.3 % of the observations, 0.1 mm: about 10 sigma) for the rejection
+    return SimulationConfig(name=f"area{k}", seed=100 + k, n_strips=n_strips, H_m=H_m,
+                            n_check=n_check, **_AREA_COMMON, **kw,
+                            description=f"Table 4 area {k}: {n_strips} strips, f = 100 mm, "
+                                        f"H = {H_m:g} m")
+
 
 PRESETS: dict[str, SimulationConfig] = {
     "demo": SimulationConfig(name="demo", seed=7, n_strips=2, photos_per_strip=6,
                              H_m=800.0, relief_m=30.0, n_check=8, sigma_mm=0.005,
                              description="demo: 2 strips x 6 photos, f = 100 mm, H = 800 m"),
-    "area1": SimulationConfig(name="area1", seed=101, n_strips=8, H_m=800.0, relief_m=40.0,
-                              n_check=102, sigma_mm=0.012, k1_per_mm2=2e-9,
-                              film_affinity=5e-5, film_sigma=2e-5, **_AREA_COMMON,
-                              description="Table 4 area 1: 8 strips, f = 100 mm, H = 800 m"),
-    "area2": SimulationConfig(name="area2", seed=102, n_strips=8, H_m=800.0, relief_m=60.0,
-                              n_check=100, sigma_mm=0.016, k1_per_mm2=4e-9,
-                              film_affinity=1e-4, film_sigma=4e-5, **_AREA_COMMON,
-                              description="Table 4 area 2: 8 strips, f = 100 mm, H = 800 m"),
-    "area3": SimulationConfig(name="area3", seed=103, n_strips=8, H_m=800.0, relief_m=50.0,
-                              n_check=116, sigma_mm=0.014, k1_per_mm2=3e-9,
-                              film_affinity=8e-5, film_sigma=3e-5, **_AREA_COMMON,
-                              description="Table 4 area 3: 8 strips, f = 100 mm, H = 800 m"),
-    "area4": SimulationConfig(name="area4", seed=104, n_strips=8, H_m=800.0, relief_m=80.0,
-                              n_check=110, sigma_mm=0.020, k1_per_mm2=6e-9,
-                              film_affinity=1.5e-4, film_sigma=6e-5, **_AREA_COMMON,
-                              description="Table 4 area 4: 8 strips, f = 100 mm, H = 800 m"),
-    "area5": SimulationConfig(name="area5", seed=105, n_strips=6, H_m=400.0, relief_m=20.0,
-                              n_check=55, sigma_mm=0.012, k1_per_mm2=2e-9,
-                              film_affinity=5e-5, film_sigma=2e-5, **_AREA_COMMON,
-                              description="Table 4 area 5: 6 strips, f = 100 mm, H = 400 m"),
-    "area6": SimulationConfig(name="area6", seed=106, n_strips=6, H_m=400.0, relief_m=30.0,
-                              n_check=50, sigma_mm=0.018, k1_per_mm2=4e-9,
-                              film_affinity=1e-4, film_sigma=4e-5, **_AREA_COMMON,
-                              description="Table 4 area 6: 6 strips, f = 100 mm, H = 400 m"),
+    # image noise 0.010-0.012 mm, a little radial distortion and film deformation (mostly
+    # per-photo random, which bends the strips in planimetry): check-point errors of single
+    # strips of some tens of cm at H = 800 m and 10-20 cm at H = 400 m, as in Table 4
+    "area1": _area(1, 8, 800.0, 102, relief_m=40.0, sigma_mm=0.010, k1_per_mm2=1.0e-9,
+                   film_affinity=1.0e-4, film_sigma=2.5e-4),
+    "area2": _area(2, 8, 800.0, 100, relief_m=60.0, sigma_mm=0.011, k1_per_mm2=1.5e-9,
+                   film_affinity=1.5e-4, film_sigma=3.5e-4, tilt_sigma_deg=1.5),
+    "area3": _area(3, 8, 800.0, 116, relief_m=50.0, sigma_mm=0.010, k1_per_mm2=1.2e-9,
+                   film_affinity=1.2e-4, film_sigma=3.0e-4),
+    "area4": _area(4, 8, 800.0, 110, relief_m=80.0, sigma_mm=0.012, k1_per_mm2=2.0e-9,
+                   film_affinity=2.0e-4, film_sigma=5.0e-4, tilt_sigma_deg=1.5,
+                   kappa_sigma_deg=2.0),
+    "area5": _area(5, 6, 400.0, 55, relief_m=20.0, sigma_mm=0.010, k1_per_mm2=1.0e-9,
+                   film_affinity=1.0e-4, film_sigma=2.0e-4),
+    "area6": _area(6, 6, 400.0, 50, relief_m=30.0, sigma_mm=0.012, k1_per_mm2=2.0e-9,
+                   film_affinity=2.0e-4, film_sigma=4.0e-4, tilt_sigma_deg=1.5),
 }
 
 
@@ -738,6 +743,8 @@ def write_simulation(sim: Simulation, path, command: str | None = None) -> Path:
     from aerotri.io.writer import write_block
 
     root = write_block(sim.block, path)
+    if sim.block.exterior is None and (root / "exterior.csv").exists():
+        (root / "exterior.csv").unlink()  # left from an earlier block in the same place
     truth = root / "truth"
     atomic_write_text(truth / "exterior.csv", _truth_exterior_csv(sim.truth))
     atomic_write_text(truth / "points.csv", _truth_points_csv(sim.truth))

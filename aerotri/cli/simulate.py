@@ -1,0 +1,136 @@
+"""``aerotri simulate [OPTIONS] OUTPUT``: write a seeded synthetic block with truth/.
+
+Every :class:`aerotri.simulate.SimulationConfig` field has an option; ``--preset`` starts
+from a preset (``area1``..``area6``, ``demo``) and the options given replace its values.
+The canonical command (preset, then the options given, then the output directory's name)
+is recorded in ``truth/README``, so ``aerotri simulate --preset area1 area1`` run in
+``sample_blocks/`` reproduces the shipped block byte for byte.
+"""
+
+from __future__ import annotations
+
+import shlex
+from pathlib import Path
+
+import click
+
+from aerotri.errors import AerotriError
+
+# (config field, option, click type, help); the option value None means "not given"
+_OPTIONS = [
+    ("name", "--name", str, "Block name (default: the preset's, else the OUTPUT name)."),
+    ("description", "--description", str, "Description for block.toml."),
+    ("seed", "--seed", int, "Seed of every random stream."),
+    ("n_strips", "--strips", int, "Number of strips."),
+    ("photos_per_strip", "--photos", int, "Photos per strip."),
+    ("f_mm", "--f", float, "Camera constant, mm."),
+    ("format_mm", "--format", (float, float), "Frame size along x and y, mm."),
+    ("H_m", "--height", float, "Flying height above the mean terrain, m."),
+    ("forward_overlap", "--forward-overlap", float, "Forward overlap, fraction (0.6)."),
+    ("side_overlap", "--side-overlap", float, "Side overlap, fraction (0.3)."),
+    ("terrain_Z_m", "--terrain-z", float, "Mean terrain height, m."),
+    ("relief_m", "--relief", float, "Amplitude of the random terrain relief, m."),
+    ("origin_m", "--origin", (float, float), "X, Y of the first photo of strip 1, m."),
+    ("tilt_sigma_deg", "--tilt-sigma", float, "Sigma of omega and phi, degrees."),
+    ("kappa_sigma_deg", "--kappa-sigma", float, "Sigma of the swing about the heading, deg."),
+    ("kappa_max_deg", "--kappa-max", float,
+     "Extra swing uniform in [-max, max], degrees (e.g. 25 for large kappa)."),
+    ("position_sigma_m", "--position-sigma", float,
+     "Horizontal deviation of the projection centres from the flight plan, m."),
+    ("height_sigma_m", "--height-sigma", float, "Variation of the flying height, m."),
+    ("alternate", "--alternate/--no-alternate", bool,
+     "Fly strips alternately east and west (kappa ~ pi on westward strips)."),
+    ("tie_points", "--tie-points", click.Choice(["6", "9", "12", "16"]),
+     "Standard point positions per model."),
+    ("jitter_mm", "--jitter", float, "Max offset of a point from its standard position, mm."),
+    ("control", "--control", click.Choice(["strip", "block", "none"]),
+     "Control layout: strip (ends and middle of every strip), block (perimeter "
+     "planimetry and height chains), none."),
+    ("block_xy_every", "--block-xy-every", int,
+     "Block layout: planimetric control on the perimeter every k bases."),
+    ("block_z_every", "--block-z-every", int,
+     "Block layout: height-control chains across the strips every m bases."),
+    ("n_check", "--check", int, "Exact number of check points."),
+    ("sigma_mm", "--sigma", float, "Image noise per coordinate, mm."),
+    ("blunder_rate", "--blunder-rate", float, "Fraction of observations with a blunder."),
+    ("blunder_mm", "--blunder-size", float, "Blunder size, mm."),
+    ("k1_per_mm2", "--k1", float, "Radial distortion k1, mm^-2 (x += x k1 r^2)."),
+    ("film_affinity", "--film-affinity", float, "Film affinity (x scale 1 + a)."),
+    ("film_shear", "--film-shear", float, "Film shear."),
+    ("film_sigma", "--film-sigma", float, "Per-photo random film deformation, sigma."),
+    ("control_sigma_xy_m", "--control-sigma-xy", float, "Control precision X, Y, m."),
+    ("control_sigma_z_m", "--control-sigma-z", float, "Control precision Z, m."),
+    ("control_noise", "--control-noise/--exact-control", bool,
+     "Add noise of the control sigmas to the written control coordinates."),
+    ("exterior", "--exterior", click.Choice(["none", "nominal", "true"]),
+     "Write exterior.csv: none, nominal (flight plan) or true."),
+]
+
+
+def _param_name(field: str) -> str:
+    return "opt_" + field
+
+
+def _add_options(f):
+    for field, opt, typ, help_text in reversed(_OPTIONS):
+        if typ is bool:
+            f = click.option(opt, _param_name(field), default=None, help=help_text)(f)
+        elif isinstance(typ, tuple):
+            f = click.option(opt, _param_name(field), type=typ, default=None,
+                             help=help_text)(f)
+        else:
+            f = click.option(opt, _param_name(field), type=typ, default=None,
+                             help=help_text)(f)
+    return f
+
+
+def _option_text(opt: str, value) -> str:
+    """The canonical command-line text of one given option."""
+    if "/" in opt:
+        on, off = opt.split("/")
+        return on if value else off
+    if isinstance(value, tuple):
+        return f"{opt} " + " ".join(repr(float(v)) for v in value)
+    if isinstance(value, float):
+        return f"{opt} {value!r}"
+    return f"{opt} {shlex.quote(str(value))}"
+
+
+@click.command("simulate")
+@click.argument("output", type=click.Path(file_okay=False))
+@click.option("--preset", type=click.Choice(["demo", "area1", "area2", "area3", "area4",
+                                             "area5", "area6"]), default=None,
+              help="Start from a preset: the paper's Table 4 areas or the demo block.")
+@click.option("--force", is_flag=True, help="Overwrite an existing non-empty OUTPUT.")
+@_add_options
+def simulate(output, preset, force, **opts):
+    """Write a seeded synthetic block with its truth/ to the directory OUTPUT."""
+    from aerotri.simulate import SimulationConfig, preset as get_preset, simulate as run
+    from aerotri.simulate import write_simulation
+
+    out = Path(output)
+    if out.exists() and any(out.iterdir()) and not force:
+        raise AerotriError(f"{output} exists and is not empty; use --force to overwrite it")
+    given = {}
+    parts = ["aerotri", "simulate"] + (["--preset", preset] if preset else [])
+    for field, opt, typ, _ in _OPTIONS:
+        v = opts[_param_name(field)]
+        if v is None:
+            continue
+        if field == "tie_points":
+            v = int(v)
+        given[field] = v
+        parts.append(_option_text(opt.split(" ")[0], v))
+    if preset is None and "name" not in given:
+        given["name"] = out.resolve().name or "simulated"
+    try:
+        cfg = get_preset(preset, **given) if preset else SimulationConfig(**given)
+    except TypeError as e:  # pragma: no cover - options and fields are kept in step
+        raise AerotriError(f"bad simulation option: {e}") from e
+    sim = run(cfg)
+    parts.append(shlex.quote(out.resolve().name))
+    write_simulation(sim, out, command=" ".join(parts))
+    b = sim.block
+    click.echo(f"wrote {output}: {len(b.photos)} photos in {len(b.strips)} strips, "
+               f"{len(b.image.point_ids)} points ({len(b.ground)} control/check), "
+               f"{len(b.image)} observations, {len(sim.truth.blunders)} blunders")
