@@ -1,0 +1,299 @@
+"""Strip formation by successive connection of models.
+
+Every model of a strip comes in its own frame (origin at its left projection centre, x
+along the base, z up, base length 1).  The first model fixes the strip frame; each next
+model ``k`` is brought into it by a 7-parameter spatial similarity estimated from
+
+* the points common to models ``k-1`` and ``k`` (the triple-overlap zone: seen on the
+  three photos of the two models), and
+* the shared projection centre (the right photo of model ``k-1`` is the left photo of
+  model ``k``), which is exact in both model frames (it is fixed by the definition of
+  each model frame, not intersected), hence given a large weight.
+
+The scale of model ``k`` relative to ``k-1`` is thus transferred through the distances
+of the triple-overlap points from the shared centre.  The similarity is estimated with
+Huber reweighting when there are enough points to tell a bad one; the residuals of each
+connection are reported.
+
+A point's strip coordinates are the mean over the models it was used in; a photo's
+projection centre and rotation the mean over its (one or two) models.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aerotri.chaining.similarity import Similarity, fit_similarity
+from aerotri.errors import DegenerateGeometryError
+from aerotri.network import Network
+
+PC_WEIGHT = 100.0
+"""Weight of the shared projection centre relative to a triple-overlap point: the centre
+is exact in both model frames, the points carry intersection errors."""
+
+
+@dataclass(frozen=True)
+class ModelPoints:
+    """One model in its own frame (what model formation hands to strip formation).
+
+    Attributes
+    ----------
+    strip : str
+    index : int
+        Position in the strip, 0-based.
+    left, right : str
+        Photo ids.
+    point_ids : tuple of str, shape (n,)
+        The points used downstream (RO-rejected points are not here).
+    XYZ : ndarray, shape (n, 3)
+        Model coordinates (model units, base length 1 unless stated).
+    C_left, C_right : ndarray, shape (3,)
+        Projection centres in the model frame.
+    R_left, R_right : ndarray, shape (3, 3)
+        Photo-to-model rotations.
+    rejected : tuple of str
+        Points rejected in relative orientation.
+    y_parallax_mm : ndarray, shape (n,)
+        Residual y-parallaxes of the used points.
+    sigma0_mm : float
+        RO standard error of unit weight (NaN if unknown).
+    """
+
+    strip: str
+    index: int
+    left: str
+    right: str
+    point_ids: tuple[str, ...]
+    XYZ: np.ndarray
+    C_left: np.ndarray
+    C_right: np.ndarray
+    R_left: np.ndarray
+    R_right: np.ndarray
+    rejected: tuple[str, ...] = ()
+    y_parallax_mm: np.ndarray | None = None
+    sigma0_mm: float = float("nan")
+
+    def __post_init__(self):
+        object.__setattr__(self, "point_ids", tuple(map(str, self.point_ids)))
+        object.__setattr__(self, "rejected", tuple(map(str, self.rejected)))
+        X = np.array(self.XYZ, float).reshape(-1, 3)
+        if len(X) != len(self.point_ids):
+            raise ValueError("point_ids and XYZ must have the same length")
+        object.__setattr__(self, "XYZ", X)
+        for k in ("C_left", "C_right"):
+            object.__setattr__(self, k, np.array(getattr(self, k), float).reshape(3))
+        for k in ("R_left", "R_right"):
+            object.__setattr__(self, k, np.array(getattr(self, k), float).reshape(3, 3))
+        yp = np.zeros(len(X)) if self.y_parallax_mm is None else self.y_parallax_mm
+        object.__setattr__(self, "y_parallax_mm", np.array(yp, float).reshape(len(X)))
+
+    @property
+    def label(self) -> str:
+        return f"model {self.index + 1} ({self.left}-{self.right})"
+
+
+@dataclass(frozen=True)
+class Connection:
+    """How model ``index`` was connected to model ``index - 1``.
+
+    Attributes
+    ----------
+    index : int
+    left, right : str
+        Photos of the connected model.
+    points : tuple of str
+        Common points used.
+    residuals : ndarray, shape (k, 3)
+        Similarity residuals of the common points, strip units.
+    rms : float
+        RMS of those residuals (all axes), strip units.
+    scale : float
+        Scale factor model -> strip.
+    downweighted : tuple of str
+        Points the robust estimation gave a weight below 0.5.
+    """
+
+    index: int
+    left: str
+    right: str
+    points: tuple[str, ...]
+    residuals: np.ndarray
+    rms: float
+    scale: float
+    downweighted: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class StripNetwork:
+    """A strip in its own frame (the frame of its first model).
+
+    Attributes
+    ----------
+    strip : str
+    network : Network
+        Photos and points in the strip frame (``frame="strip"``).
+    models : tuple of ModelPoints
+    connections : tuple of Connection
+        One per model after the first.
+    transforms : tuple of Similarity
+        Model frame -> strip frame, one per model.
+    """
+
+    strip: str
+    network: Network
+    models: tuple[ModelPoints, ...]
+    connections: tuple[Connection, ...]
+    transforms: tuple[Similarity, ...]
+    warnings: list = field(default_factory=list)
+
+    @property
+    def rejected(self) -> tuple[tuple[int, str], ...]:
+        """(model index, point id) of every point rejected in relative orientation."""
+        return tuple((m.index, p) for m in self.models for p in m.rejected)
+
+
+def _mean_rotation(Rs):
+    """Closest rotation to the mean of rotations, shape (k, 3, 3) -> (3, 3)."""
+    U, _, Vt = np.linalg.svd(np.mean(Rs, axis=0))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    return U @ D @ Vt
+
+
+def connect_models(strip_id: str, models, *, min_common: int = 2,
+                   pc_weight: float = PC_WEIGHT) -> StripNetwork:
+    """Chain the models of a strip into the frame of its first model.
+
+    Parameters
+    ----------
+    strip_id : str
+    models : sequence of ModelPoints
+        In flight order; model ``k``'s left photo must be model ``k-1``'s right photo.
+    min_common : int
+        Fewest triple-overlap points (besides the shared projection centre) a connection
+        may use.
+    pc_weight : float
+        Weight of the shared projection centre relative to a point.
+
+    Returns
+    -------
+    StripNetwork
+
+    Raises
+    ------
+    DegenerateGeometryError
+        Naming the strip and the two models when they share too few points or the
+        connection is undetermined.
+    """
+    models = list(models)
+    if not models:
+        raise DegenerateGeometryError(f"strip {strip_id}: no models")
+    transforms = [Similarity.identity()]
+    connections = []
+    prev_xyz = dict(zip(models[0].point_ids, models[0].XYZ))
+    for k in range(1, len(models)):
+        a, b = models[k - 1], models[k]
+        if a.right != b.left:
+            raise DegenerateGeometryError(
+                f"strip {strip_id}: {a.label} and {b.label} do not share a photo")
+        pos_b = {p: i for i, p in enumerate(b.point_ids)}
+        common = [p for p in a.point_ids if p in pos_b]
+        if len(common) < min_common:
+            raise DegenerateGeometryError(
+                f"strip {strip_id}: {a.label} and {b.label} share {len(common)} usable "
+                f"point(s) in the triple overlap (need {min_common} besides the projection "
+                f"centre of photo {b.left}); measure more points on photos {a.left}, "
+                f"{a.right} and {b.right}")
+        src = np.vstack([b.XYZ[[pos_b[p] for p in common]], b.C_left])
+        dst = np.vstack([np.array([prev_xyz[p] for p in common]),
+                         transforms[k - 1].apply(a.C_right)])
+        w = np.r_[np.ones(len(common)), pc_weight]
+        fit = fit_similarity(src, dst, w, robust="huber" if len(common) >= 4 else "none")
+        if not fit.ok:
+            raise DegenerateGeometryError(
+                f"strip {strip_id}: cannot connect {b.label} to {a.label}: {fit.reason}")
+        transforms.append(fit.transform)
+        res = fit.residuals[:-1]
+        rw = fit.robust_weights[:-1]
+        connections.append(Connection(
+            b.index, b.left, b.right, tuple(common), res,
+            float(np.sqrt(np.mean(res ** 2))), fit.transform.scale,
+            tuple(p for p, r in zip(common, rw) if r < 0.5)))
+        prev_xyz = dict(zip(b.point_ids, fit.transform.apply(b.XYZ)))
+    # points: mean of the connected models
+    sums, counts = {}, {}
+    for m, t in zip(models, transforms):
+        for p, X in zip(m.point_ids, t.apply(m.XYZ)):
+            sums[p] = sums.get(p, 0.0) + X
+            counts[p] = counts.get(p, 0) + 1
+    point_ids = tuple(sums)
+    XYZ = np.array([sums[p] / counts[p] for p in point_ids]).reshape(-1, 3)
+    # photos: the left photo of model k and the right photo of model k-1 coincide
+    photos = [models[0].left] + [m.right for m in models]
+    C = {p: [] for p in photos}
+    R = {p: [] for p in photos}
+    for m, t in zip(models, transforms):
+        for p, c, r in ((m.left, m.C_left, m.R_left), (m.right, m.C_right, m.R_right)):
+            C[p].append(t.apply(c))
+            R[p].append(t.rotate(r))
+    net = Network(tuple(photos), np.array([_mean_rotation(np.array(R[p])) for p in photos]),
+                  np.array([np.mean(C[p], axis=0) for p in photos]), point_ids, XYZ,
+                  frame="strip")
+    return StripNetwork(strip_id, net, tuple(models), tuple(connections), tuple(transforms))
+
+
+def form_models(block, strip_id: str, ro_options):
+    """Relative orientation and model formation of every model of a strip.
+
+    Uses :func:`aerotri.relative.solve_pair` with the user's options and
+    :func:`aerotri.model.form_model` (space intersection, base length 1).
+
+    Returns
+    -------
+    list of ModelPoints
+        Only the points RO kept; the rejected ones are listed in ``rejected``.
+
+    Raises
+    ------
+    DegenerateGeometryError
+        Naming the strip and model when its relative orientation fails.
+    """
+    from aerotri.model import form_model
+    from aerotri.relative import solve_pair
+
+    strip = block.strip(strip_id)
+    out = []
+    for m in strip.models:
+        ids, xy_l, xy_r = block.pair(m.left, m.right)
+        label = f"model {m.index + 1} ({m.left}-{m.right})"
+        f_l = block.camera_of(m.left).f_mm
+        if block.camera_of(m.right).f_mm != f_l:
+            raise DegenerateGeometryError(
+                f"strip {strip_id}: {label}: the two photos have different cameras")
+        if len(ids) < 6:
+            raise DegenerateGeometryError(
+                f"strip {strip_id}: {label} has {len(ids)} common points; relative "
+                "orientation needs at least 6")
+        res = solve_pair(xy_l, xy_r, f_l, ro_options, point_ids=list(ids))
+        if not res.ok:
+            raise DegenerateGeometryError(
+                f"strip {strip_id}: relative orientation of {label} failed: {res.reason}")
+        mc = form_model(xy_l, xy_r, f_l, res, base_length=1.0)
+        used = np.asarray(mc.used, bool)
+        keep = [p for p, u in zip(ids, used) if u]
+        out.append(ModelPoints(
+            strip_id, m.index, m.left, m.right, tuple(keep), np.asarray(mc.XYZ)[used],
+            mc.C_left, mc.C_right, mc.R_left, mc.R_right,
+            rejected=tuple(p for p, u in zip(ids, used) if not u),
+            y_parallax_mm=np.asarray(mc.y_parallax_mm)[used],
+            sigma0_mm=float(getattr(res, "sigma0_mm", float("nan")))))
+    return out
+
+
+def build_strip(block, strip_id: str, ro_options, **kw) -> StripNetwork:
+    """Models of a strip by relative orientation, chained into the strip frame."""
+    strip = block.strip(strip_id)
+    if len(strip.photos) < 2:
+        raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model")
+    return connect_models(strip_id, form_models(block, strip_id, ro_options), **kw)
