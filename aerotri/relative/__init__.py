@@ -1,0 +1,16 @@
+"""Relative orientation of stereo pairs (the method's LPI, Lobanov's coplanarity and the
+classical small-angle equation), in both systems of elements.
+
+Public API (``notes/ro_api.md``)::
+
+    from aerotri.relative import ROOptions, ROResult, solve_pair, solve_batch
+"""
+
+from aerotri.relative.elements import (NAMES, convert, dependent_to_independent,
+                                       independent_to_dependent)
+from aerotri.relative.rectify import matrix_to_soviet, rectify, soviet_matrix
+from aerotri.relative.solve import METHODS, ROOptions, ROResult, solve_batch, solve_pair
+
+__all__ = ["ROOptions", "ROResult", "solve_pair", "solve_batch", "METHODS", "NAMES",
+           "convert", "dependent_to_independent", "independent_to_dependent",
+           "soviet_matrix", "matrix_to_soviet", "rectify"]

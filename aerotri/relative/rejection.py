@@ -1,0 +1,79 @@
+"""Automatic point rejection: the author's tolerance scheme and Baarda's data snooping.
+
+Both reject one point per round (the worst), re-solve and repeat, never leaving fewer than
+:data:`MIN_POINTS` points.
+
+* ``tolerance``: the point with the largest ratio |residual y-parallax| / tolerance is
+  rejected when the ratio exceeds 1 (the worst residual when the tolerance is one number);
+  the tolerance is ``tolerance_mm`` if given, else ``tolerance_k * sigma0_mm`` if given, else
+  3 a-priori sigmas of that point's y-parallax (sigma_q = sigma * sqrt(sum of squared
+  partials), about 3 * sqrt(2) * sigma near the vertical).
+* ``snooping``: the largest |w| is rejected when it exceeds the two-sided critical value
+  of alpha_0 = 0.001 (3.29), with ``w_i = v_i / sigma(v_i)``, ``sigma(v)^2 =
+  diag(M C M^T)``, ``M = I - A N^-1 A^T P`` and C the a-priori covariance of the
+  conditions (diagonal).  Redundancy numbers r_i = M_ii; the minimal detectable blunder
+  of a y-parallax is ``delta_0 sigma(v_i) / r_i`` with delta_0 = 4.13
+  (alpha_0 = 0.001, power 0.80).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+REJECTS = ("none", "tolerance", "snooping")
+MIN_POINTS = 6
+ALPHA0 = 0.001
+W_CRIT = 3.2905267314918945     # scipy.stats.norm.isf(ALPHA0 / 2)
+DELTA0 = 4.130                  # non-centrality for alpha_0 = 0.001, beta_0 = 0.20
+
+
+def residual_statistics(A, P, v, sigma_cond, used, Ninv):
+    """Redundancy numbers, sigma of residuals and w statistics of the used points.
+
+    Parameters
+    ----------
+    A : (m, n, 5) design; P : (m, n) weights (0 for unused); v : (m, n) residuals;
+    sigma_cond : (m, n) a-priori sigma of each condition; used : (m, n) bool;
+    Ninv : (m, 5, 5)
+
+    Returns
+    -------
+    r, sigma_v, w : ndarray, shape (m, n); NaN for unused points.
+    """
+    n = A.shape[1]
+    H = np.einsum("mik,mkl,mjl->mij", A, Ninv, A) * P[:, None, :]
+    M = np.eye(n)[None] - H
+    C = np.where(used, sigma_cond ** 2, 0.0)
+    var_v = np.einsum("mij,mj->mi", M * M, C)
+    r = np.einsum("mii->mi", M)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma_v = np.sqrt(np.maximum(var_v, 0.0))
+        w = v / sigma_v
+    nan = np.full_like(v, np.nan)
+    return np.where(used, r, nan), np.where(used, sigma_v, nan), np.where(used, w, nan)
+
+
+def choose_rejection(kind, used, v_mm, w, sigma_q_mm, sigma0_mm, tolerance_mm, tolerance_k):
+    """Index of the point to reject in each model, -1 for none, shape (m,)."""
+    m = used.shape[0]
+    out = np.full(m, -1)
+    if kind == "none":
+        return out
+    can = used.sum(1) > MIN_POINTS
+    if kind == "tolerance":
+        if tolerance_mm is not None:
+            tol = np.full(used.shape, float(tolerance_mm))
+        elif tolerance_k is not None:
+            tol = np.broadcast_to(tolerance_k * sigma0_mm[:, None], used.shape)
+        else:
+            tol = 3.0 * sigma_q_mm
+        with np.errstate(invalid="ignore", divide="ignore"):
+            score = np.where(used & np.isfinite(v_mm), np.abs(v_mm) / tol, -np.inf)
+        exceed = score > 1.0
+    else:
+        score = np.where(used & np.isfinite(w), np.abs(w), -np.inf)
+        exceed = score > W_CRIT
+    worst = np.argmax(score, axis=1)
+    hit = can & exceed[np.arange(m), worst]
+    out[hit] = worst[hit]
+    return out

@@ -1,0 +1,66 @@
+"""The classical small-angle equation (11) of the method, iterated with re-rectification.
+
+At each iteration both images are rectified with the current elements (formulas (4); in
+the 2nd system into the frame with the base along x), the free term is the exact
+y-parallax of the rectified images, and the coefficients are those of (11) evaluated at
+the rectified coordinates (x, y) and (x', y'):
+
+    (x y / f) d alpha_l + x d kappa_l - (x' y' / f) d alpha_r - (f + y'^2 / f) d omega_r
+    - x' d kappa_r + q = 0,       q = y - y'.
+
+In the 2nd system the left terms are replaced by the base terms of the same linearisation
+(a turn of both rays about z by -d b_y and about y by d b_z):
+``-(x - x') d b_y - (x y - x' y') / f d b_z``.
+
+The corrections are applied by :func:`update`.  (11) is the exact Jacobian at zero elements,
+so the iteration converges to the exact solution of noise-free data; with noise its fixed
+point differs from the rigorous LPI solution by terms of order (tilt x noise).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aerotri.relative.common import E_X, y_of
+from aerotri.relative.elements import base_frame
+from aerotri.relative.lpi import _rectified_vectors
+from aerotri.relative.rectify import matrix_to_soviet, soviet_matrix
+from aerotri.rotations import rot_y, rot_z
+
+
+def residual_jacobian(theta, X, f, system):
+    """phi = q (m, n) and the coefficients of (11) at the rectified points (m, n, 5)."""
+    _, _, U_l, U_r = _rectified_vectors(theta, X, f, system)
+    yl = y_of(U_l, f)[0]
+    yr = y_of(U_r, f)[0]
+    xl = -f * U_l[..., 0] / U_l[..., 2]
+    xr = -f * U_r[..., 0] / U_r[..., 2]
+    cols_r = [-xr * yr / f, -(f + yr * yr / f), -xr]
+    if system == "independent":
+        cols = [xl * yl / f, xl] + cols_r
+    else:
+        cols = cols_r + [-(xl - xr), -(xl * yl - xr * yr) / f]
+    return yl - yr, np.stack(cols, -1)
+
+
+def update(theta, delta, system):
+    """Apply the corrections of (11) to the elements, shape (m, 5).
+
+    1st system: added to the elements (the rectified and the element axes differ by the
+    tilts only, so the iteration contracts fast).  2nd system: composed in the rectified
+    frame, where (11) holds -- the base turns by ``Q_b = Rz(-d b_y) Ry(d b_z)`` and the
+    right image by ``Q_r = Ry(-d alpha) Rx(d omega) Rz(d kappa)`` after it, so that
+    ``b' = T^T Q_b^T e_x`` and ``R_r' = T^T Q_b^T Q_r Q_b T R_r`` (an additive update
+    would mix the swing of the base into the right image's tilts).
+    """
+    if system == "independent":
+        return theta + delta
+    T = base_frame(theta[:, 3], theta[:, 4])
+    Qb = rot_z(-delta[:, 3]) @ rot_y(delta[:, 4])
+    Qr = soviet_matrix(delta[:, 0], delta[:, 1], delta[:, 2])
+    Tt = np.swapaxes(T, -1, -2)
+    QbT = np.swapaxes(Qb, -1, -2)
+    b = np.einsum("mij,mj->mi", Tt @ QbT, np.broadcast_to(E_X, (len(theta), 3)))
+    R_r = Tt @ QbT @ Qr @ Qb @ T @ soviet_matrix(theta[:, 0], theta[:, 1], theta[:, 2])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.column_stack([matrix_to_soviet(R_r), b[:, 1] / b[:, 0], b[:, 2] / b[:, 0]])

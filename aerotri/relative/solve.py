@@ -1,0 +1,463 @@
+"""Relative orientation of stereo pairs: options, result, and the batched solver.
+
+One code path solves a stack of m models of up to n points: every iteration evaluates the
+condition equations of all active models and points at once, forms the normal equations
+with ``np.einsum`` and solves the (m, 5, 5) systems with ``np.linalg.solve``; converged
+models drop out of the active set.  :func:`solve_pair` is :func:`solve_batch` with m = 1.
+
+Sequence per model: initial values -> Gauss-Newton iterations (with the Dorozhinsky reset
+after the first one if asked) -> statistics -> rejection of the worst point -> re-solve
+from the current values, until no point is rejected.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from aerotri.relative import initial as _initial
+from aerotri.relative import lobanov, lpi, small_angle
+from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
+from aerotri.relative.rejection import (MIN_POINTS, REJECTS, DELTA0, choose_rejection,
+                                        residual_statistics)
+from aerotri.relative.weights import (WEIGHTS, antipov_weights, condition_sigma,
+                                      propagated_weights)
+
+METHODS = ("lpi", "lobanov", "small-angle")
+_CONDITIONS = {"lpi": lpi, "lobanov": lobanov, "small-angle": small_angle}
+_OBS_PARTIALS = {"lpi": lpi.obs_partials, "lobanov": lobanov.obs_partials,
+                 "small-angle": lpi.obs_partials}
+
+
+@dataclass(frozen=True)
+class ROOptions:
+    """Options of a relative orientation.
+
+    Attributes
+    ----------
+    method : "lpi" | "lobanov" | "small-angle"
+    system : "independent" (1st) | "dependent" (2nd)
+    weights : "equal" | "antipov" | "propagated"
+    reject : "none" | "tolerance" | "snooping"
+    tolerance_mm : float or None
+        Rejection tolerance of a residual y-parallax, mm; None = 3 a-priori sigmas of
+        each point's y-parallax (or ``tolerance_k * sigma0_mm`` when that is given).
+    tolerance_k : float or None
+        Tolerance as a multiple of the a-posteriori sigma0 (used when tolerance_mm is None).
+    init : "zero" | "dorozhinsky" | "closed-form"
+    threshold_deg : float
+        Threshold of the Dorozhinsky strategy, degrees.
+    sigma_mm : float
+        Precision of one measured image coordinate, mm.
+    max_iter : int
+    tol : float
+        Convergence: every correction below ``tol`` (radians; fractions of b_x).
+    """
+
+    method: str = "lpi"
+    system: str = "independent"
+    weights: str = "propagated"
+    reject: str = "tolerance"
+    tolerance_mm: float | None = None
+    init: str = "dorozhinsky"
+    sigma_mm: float = 0.005
+    max_iter: int = 30
+    tol: float = 1e-10
+    tolerance_k: float | None = None
+    threshold_deg: float = _initial.THRESHOLD_DEG
+
+    def __post_init__(self):
+        for name, valid in (("method", METHODS), ("weights", WEIGHTS), ("reject", REJECTS),
+                            ("init", _initial.INITS)):
+            if getattr(self, name) not in valid:
+                raise ValueError(f"unknown {name} {getattr(self, name)!r}; "
+                                 f"valid: {', '.join(valid)}")
+        check_system(self.system)
+        if not (self.sigma_mm > 0 and math.isfinite(self.sigma_mm)):
+            raise ValueError(f"sigma_mm must be finite and > 0, got {self.sigma_mm}")
+        if self.tolerance_mm is not None and not self.tolerance_mm > 0:
+            raise ValueError(f"tolerance_mm must be > 0, got {self.tolerance_mm}")
+        if self.max_iter < 1:
+            raise ValueError("max_iter must be >= 1")
+
+
+@dataclass
+class ROResult:
+    """Relative orientation of one model (see ``notes/ro_api.md``).
+
+    Angles in radians, b_y and b_z as fractions of b_x, residuals in mm (y-parallax).
+    """
+
+    ok: bool
+    reason: str
+    method: str
+    system: str
+    elements: dict
+    sigmas: dict
+    covariance: np.ndarray
+    correlation: np.ndarray
+    R_left: np.ndarray
+    R_right: np.ndarray
+    base_mm_dir: np.ndarray
+    used: np.ndarray
+    rejected: list
+    residuals_mm: np.ndarray
+    sigma0_mm: float
+    iterations: int
+    converged: bool
+    redundancy: int
+    warnings: list = field(default_factory=list)
+    point_ids: tuple = ()
+    theta: np.ndarray | None = None
+    """Element vector in the order of ``aerotri.relative.elements.NAMES[system]``."""
+    rejected_residuals_mm: dict = field(default_factory=dict)
+    """Residual y-parallax of each rejected point (at the final solution), mm."""
+    redundancy_numbers: np.ndarray | None = None
+    w_statistics: np.ndarray | None = None
+    mdb_mm: np.ndarray | None = None
+    """Minimal detectable blunder of each used point's y-parallax (Baarda, alpha_0 = 0.001,
+    power 0.80), mm; NaN for rejected points."""
+    first_iteration: dict = field(default_factory=dict)
+    """Elements after the first iteration (before any Dorozhinsky reset)."""
+    reset: bool = False
+    """True when the Dorozhinsky strategy reset the first-iteration values."""
+    rounds: int = 1
+
+    def __bool__(self):
+        return bool(self.ok)
+
+
+# ---------------------------------------------------------------------------------------
+def _weights(kind, method, system, theta, X, f, used, sigma_mm):
+    if kind == "equal":
+        p = np.ones(used.shape)
+    elif kind == "antipov":
+        p = antipov_weights(X, used)
+    else:
+        p = propagated_weights(_OBS_PARTIALS[method](theta, X, f, system), sigma_mm)
+    return np.where(used, p, 0.0)
+
+
+def _solve_normal(N, g):
+    """Solve the (m, 5, 5) systems after Jacobi scaling; NaN rows where singular."""
+    d = np.sqrt(np.einsum("mii->mi", N))
+    good = np.all(np.isfinite(d) & (d > 0), 1)
+    d = np.where(good[:, None], d, 1.0)
+    Ns = N / (d[:, :, None] * d[:, None, :])
+    gs = g / d
+    Ns = np.where(good[:, None, None], Ns, np.eye(5))
+    try:
+        x = np.linalg.solve(Ns, gs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        x = np.full_like(gs, np.nan)
+        for i in range(len(Ns)):          # rare path: find the singular models
+            try:
+                x[i] = np.linalg.solve(Ns[i], gs[i])
+            except np.linalg.LinAlgError:
+                pass
+    x = x / d
+    x[~good] = np.nan
+    return x
+
+
+def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
+    """Iterate the models in place.  Returns iterations, converged, diverged, first-iteration
+    values and reset flags, all per model."""
+    m = theta.shape[0]
+    cond = _CONDITIONS[opts.method]
+    update = getattr(cond, "update", None)
+    iters = np.zeros(m, int)
+    conv = np.zeros(m, bool)
+    bad = np.zeros(m, bool)
+    first = np.full_like(theta, np.nan)
+    reset = np.zeros(m, bool)
+    active = np.arange(m)
+    big = np.where(ANGLE_MASK[opts.system], 1.5, 10.0)     # divergence limits
+    for it in range(1, opts.max_iter + 1):
+        if active.size == 0:
+            break
+        th, Xa, fa, ua = theta[active], X[active], f[active], used[active]
+        phi, J = cond.residual_jacobian(th, Xa, fa, opts.system)
+        p = _weights(opts.weights, opts.method, opts.system, th, Xa, fa, ua, opts.sigma_mm)
+        phi = np.where(ua, phi, 0.0)
+        J = np.where(ua[..., None], J, 0.0)
+        N = np.einsum("mni,mn,mnj->mij", J, p, J)
+        g = np.einsum("mni,mn,mn->mi", J, p, phi)
+        delta = -_solve_normal(N, g)
+        th = update(th, delta, opts.system) if update is not None else th + delta
+        iters[active] += 1
+        if it == 1:
+            first[active] = th
+            if dorozhinsky:
+                th, r = _initial.dorozhinsky_reset(
+                    th, opts.system, np.deg2rad(opts.threshold_deg))
+                reset[active] = r
+        finite = np.all(np.isfinite(th), 1)
+        div = ~finite | np.any(np.abs(np.where(finite[:, None], th, 0.0)) > big, 1)
+        done = np.all(np.abs(delta) < opts.tol, 1) & ~div
+        if dorozhinsky and it == 1:
+            done &= ~reset[active]
+        theta[active] = np.where(finite[:, None], th, theta[active])
+        conv[active] = done
+        bad[active] = div
+        active = active[~(done | div)]
+    return iters, conv, bad, first, reset
+
+
+def _statistics(theta, X, f, used, opts):
+    """Final residuals, covariance and test statistics of every model."""
+    cond = _CONDITIONS[opts.method]
+    phi, J = cond.residual_jacobian(theta, X, f, opts.system)
+    if opts.method == "lobanov":
+        v_mm = lpi.residual(theta, X, f, opts.system)
+    else:
+        v_mm = phi
+    D = _OBS_PARTIALS[opts.method](theta, X, f, opts.system)
+    D_lpi = D if opts.method != "lobanov" else lpi.obs_partials(theta, X, f, opts.system)
+    sig_cond = condition_sigma(D, opts.sigma_mm)
+    sig_q = condition_sigma(D_lpi, opts.sigma_mm)
+    p = _weights(opts.weights, opts.method, opts.system, theta, X, f, used, opts.sigma_mm)
+    v = np.where(used, phi, 0.0)
+    A = np.where(used[..., None], J, 0.0)
+    N = np.einsum("mni,mn,mnj->mij", A, p, A)
+    n_used = used.sum(1)
+    dof = n_used - 5
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s2 = np.einsum("mn,mn,mn->m", p, v, v) / dof
+        s2 = np.where(dof > 0, s2, np.nan)
+        dN = np.sqrt(np.einsum("mii->mi", N))
+        Ns = N / (dN[:, :, None] * dN[:, None, :])
+    okN = np.all(np.isfinite(Ns), (1, 2))
+    Ns_safe = np.where(okN[:, None, None], Ns, np.eye(5))
+    cond_num = np.where(okN, np.linalg.cond(Ns_safe), np.inf)
+    invertible = cond_num < 1e12
+    Ninv = np.linalg.inv(np.where(invertible[:, None, None], Ns_safe, np.eye(5)))
+    Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
+    Ninv[~invertible] = np.nan
+    cov = s2[:, None, None] * Ninv
+    r_num, sigma_v, w = residual_statistics(A, p, v, sig_cond, used, Ninv)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        scale = sig_q / sig_cond           # y-parallax mm per condition unit
+        mdb_mm = DELTA0 * sigma_v / r_num * scale
+        # weights of the y-parallaxes, normalised to a mean of 1 over the used points
+        if opts.weights == "equal":
+            wq = np.ones_like(v_mm)
+        elif opts.weights == "antipov":
+            wq = antipov_weights(X, used)
+        else:
+            wq = 1.0 / sig_q ** 2
+        wq = np.where(used, wq, 0.0)
+        wq = wq / (wq.sum(1, keepdims=True) / np.maximum(n_used, 1)[:, None])
+        sigma0_mm = np.sqrt(np.einsum("mn,mn,mn->m", wq, np.where(used, v_mm, 0.0),
+                                      np.where(used, v_mm, 0.0)) / dof)
+        sigma0_mm = np.where(dof > 0, sigma0_mm, np.nan)
+    return dict(v_mm=v_mm, cov=cov, cond=cond_num, invertible=invertible, r=r_num,
+                w=w, mdb_mm=mdb_mm, sigma0_mm=sigma0_mm, sig_q=sig_q, dof=dof)
+
+
+def _near_line(X, used):
+    """Ratio of the small to the large spread of the used left-image points, (m,)."""
+    w = used.astype(float)
+    cnt = np.maximum(w.sum(1), 1.0)
+    xy = X[..., :2]
+    mean = (xy * w[..., None]).sum(1) / cnt[:, None]
+    d = (xy - mean[:, None, :]) * w[..., None]
+    C = np.einsum("mni,mnj->mij", d, d) / cnt[:, None, None]
+    ev = np.linalg.eigvalsh(C)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.sqrt(np.maximum(ev[:, 0], 0.0) / ev[:, 1])
+
+
+def _as_batch(xy_left_mm, xy_right_mm, f_mm, mask):
+    xl = np.asarray(xy_left_mm, float)
+    xr = np.asarray(xy_right_mm, float)
+    if xl.ndim != 3 or xl.shape[-1] != 2 or xl.shape != xr.shape:
+        raise ValueError(f"xy_left_mm and xy_right_mm must both have shape (m, n, 2), got "
+                         f"{xl.shape} and {xr.shape}")
+    m, n = xl.shape[:2]
+    f = np.broadcast_to(np.asarray(f_mm, float), (m,)).reshape(m, 1).copy()
+    if not np.all(np.isfinite(f) & (f > 0)):
+        raise ValueError("the camera constant f_mm must be finite and > 0")
+    mask = np.ones((m, n), bool) if mask is None else np.asarray(mask, bool)
+    if mask.shape != (m, n):
+        raise ValueError(f"mask must have shape {(m, n)}, got {mask.shape}")
+    return np.concatenate([xl, xr], -1), f, mask
+
+
+def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, mask=None,
+                point_ids=None) -> list[ROResult]:
+    """Relative orientation of a stack of models.
+
+    Parameters
+    ----------
+    xy_left_mm, xy_right_mm : array_like, shape (m, n, 2), mm
+        Image coordinates of the n (padded) common points, reduced to the principal point.
+    f_mm : float or array_like, shape (m,)
+    opts : ROOptions
+    mask : array_like of bool, shape (m, n), optional
+        False for padding (those rows may hold anything, NaN included).
+    point_ids : sequence of str (n,) or sequence of m such sequences, optional
+
+    Returns
+    -------
+    list of ROResult, one per model.  A model with NaN in a used coordinate, fewer than 5
+    points, a singular normal matrix or no convergence comes back with ``ok = False`` and
+    the reason.
+    """
+    opts = ROOptions() if opts is None else opts
+    X, f, mask = _as_batch(xy_left_mm, xy_right_mm, f_mm, mask)
+    m, n = mask.shape
+    nan_model = np.any(mask & ~np.all(np.isfinite(X), -1), 1)
+    X = np.where(np.isfinite(X), X, 0.0)
+    used = mask.copy()
+    few = used.sum(1) < 5
+    skip = nan_model | few
+    used[skip] = False
+
+    theta = np.zeros((m, 5))
+    if opts.init == "closed-form":
+        ok_rows = ~skip
+        if ok_rows.any():
+            theta[ok_rows] = _initial.closed_form(X[ok_rows], f[ok_rows], used[ok_rows],
+                                                  opts.system)
+        theta[~np.all(np.isfinite(theta), 1)] = 0.0
+
+    iters = np.zeros(m, int)
+    conv = np.zeros(m, bool)
+    bad = np.zeros(m, bool)
+    first = np.full((m, 5), np.nan)
+    reset = np.zeros(m, bool)
+    rounds = np.zeros(m, int)
+    rejected = [[] for _ in range(m)]
+    todo = np.flatnonzero(~skip)
+    first_round = True
+    while todo.size:
+        th = theta[todo].copy()
+        it, cv, bd, fi, rs = _gauss_newton(th, X[todo], f[todo], used[todo], opts,
+                                           dorozhinsky=(opts.init == "dorozhinsky"
+                                                        and first_round))
+        theta[todo] = th
+        iters[todo] += it
+        conv[todo] = cv
+        bad[todo] |= bd
+        rounds[todo] += 1
+        if first_round:
+            first[todo] = fi
+            reset[todo] = rs
+        first_round = False
+        if opts.reject == "none":
+            break
+        live = todo[cv & ~bd]
+        if live.size == 0:
+            break
+        st = _statistics(theta[live], X[live], f[live], used[live], opts)
+        pick = choose_rejection(opts.reject, used[live], st["v_mm"], st["w"], st["sig_q"],
+                                st["sigma0_mm"], opts.tolerance_mm, opts.tolerance_k)
+        hit = pick >= 0
+        for i, j in zip(live[hit], pick[hit]):
+            used[i, j] = False
+            rejected[i].append(int(j))
+        todo = live[hit]
+
+    st = _statistics(theta, X, f, used, opts)
+    near_line = _near_line(X, used)
+    return [_result(i, theta, X, f, used, mask, opts, st, iters, conv, bad, first, reset,
+                    rounds, rejected, nan_model, few, near_line, point_ids)
+            for i in range(m)]
+
+
+def _ids_of(point_ids, i, n):
+    if point_ids is None:
+        return tuple(str(j) for j in range(n))
+    if len(point_ids) and not isinstance(point_ids[0], str) and hasattr(point_ids[0], "__len__"):
+        ids = tuple(str(p) for p in point_ids[i])
+    else:
+        ids = tuple(str(p) for p in point_ids)
+    if len(ids) < n:
+        ids = ids + tuple(str(j) for j in range(len(ids), n))
+    return ids
+
+
+def _result(i, theta, X, f, used, mask, opts, st, iters, conv, bad, first, reset, rounds,
+            rejected, nan_model, few, near_line, point_ids) -> ROResult:
+    names = NAMES[opts.system]
+    n = mask.shape[1]
+    ids = _ids_of(point_ids, i, n)
+    nan5 = np.full((5, 5), np.nan)
+    warnings = []
+    reason = ""
+    n_used = int(used[i].sum())
+    if nan_model[i]:
+        bad_ids = [ids[j] for j in np.flatnonzero(mask[i] & ~np.all(np.isfinite(X[i]), -1))]
+        reason = f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
+    elif few[i]:
+        reason = (f"only {int(mask[i].sum())} common points: relative orientation needs at "
+                  f"least 5 (6 for any check)")
+    elif bad[i]:
+        reason = "the iteration diverged (elements became unreasonably large or undefined)"
+    elif not st["invertible"][i]:
+        reason = ("degenerate geometry: singular normal equations (points on a line, too "
+                  "few points or a critical configuration)")
+    elif not conv[i]:
+        reason = f"did not converge in {opts.max_iter} iterations"
+    ok = reason == ""
+    if ok:
+        if n_used == 5:
+            warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
+        elif n_used < MIN_POINTS + 1:
+            warnings.append(f"only {n_used} points: weak redundancy")
+        if near_line[i] < 0.1:
+            warnings.append(f"points near a line (spread ratio {near_line[i]:.3f})")
+        if st["cond"][i] > 1e6:
+            warnings.append(f"weak geometry: condition number of the normal equations "
+                            f"{st['cond'][i]:.1e} (near-critical configuration)")
+        if iters[i] > 15:
+            warnings.append(f"slow convergence ({int(iters[i])} iterations)")
+    th = theta[i] if ok else np.full(5, np.nan)
+    cov = st["cov"][i] if ok else nan5
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sig = np.sqrt(np.diag(cov))
+        corr = cov / np.outer(sig, sig)
+    if ok and np.any(np.abs(corr[~np.eye(5, dtype=bool)]) > 0.99):
+        warnings.append("elements nearly dependent (a correlation above 0.99)")
+    R_l, R_r, b = geometry(th[None], opts.system)
+    v_mm = np.where(mask[i], st["v_mm"][i], np.nan) if ok else np.full(n, np.nan)
+    rej_ids = [ids[j] for j in rejected[i]]
+    return ROResult(
+        ok=ok, reason=reason, method=opts.method, system=opts.system,
+        elements=dict(zip(names, map(float, th))), sigmas=dict(zip(names, map(float, sig))),
+        covariance=cov, correlation=corr, R_left=R_l[0], R_right=R_r[0],
+        base_mm_dir=b[0] / np.linalg.norm(b[0]), used=used[i].copy(), rejected=rej_ids,
+        residuals_mm=v_mm, sigma0_mm=float(st["sigma0_mm"][i]) if ok else float("nan"),
+        iterations=int(iters[i]), converged=bool(conv[i]), redundancy=max(n_used - 5, 0),
+        warnings=warnings, point_ids=ids, theta=th.copy(),
+        rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rejected[i]},
+        redundancy_numbers=np.where(mask[i], st["r"][i], np.nan),
+        w_statistics=np.where(mask[i], st["w"][i], np.nan),
+        mdb_mm=np.where(mask[i], st["mdb_mm"][i], np.nan),
+        first_iteration=dict(zip(names, map(float, first[i]))), reset=bool(reset[i]),
+        rounds=int(rounds[i]))
+
+
+def solve_pair(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None,
+               point_ids=None) -> ROResult:
+    """Relative orientation of one stereo pair (the batch code with m = 1).
+
+    Parameters
+    ----------
+    xy_left_mm, xy_right_mm : array_like, shape (n, 2), mm
+        Common points, reduced to the principal point, in the same order.
+    f_mm : float
+    opts : ROOptions
+    point_ids : sequence of str, shape (n,), optional
+    """
+    xl = np.asarray(xy_left_mm, float)
+    xr = np.asarray(xy_right_mm, float)
+    if xl.ndim != 2 or xl.shape[-1] != 2 or xl.shape != xr.shape:
+        raise ValueError(f"xy_left_mm and xy_right_mm must both have shape (n, 2), got "
+                         f"{xl.shape} and {xr.shape}")
+    if point_ids is not None and len(point_ids) != len(xl):
+        raise ValueError(f"{len(point_ids)} point ids for {len(xl)} points")
+    return solve_batch(xl[None], xr[None], f_mm, opts, point_ids=point_ids)[0]
