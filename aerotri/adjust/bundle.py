@@ -26,7 +26,8 @@ import numpy as np
 from aerotri.adjust import frames, noise
 from aerotri.adjust.covariance import marginal_sigmas
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
-from aerotri.adjust.robust import ROBUST_KERNELS, normalised_residuals, robustify, worst_per_point
+from aerotri.adjust.robust import (ROBUST_KERNELS, local_redundancy, normalised_residuals,
+                                   robustify, worst_per_point)
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -262,6 +263,13 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     rejected: list[Rejection] = []
     total_iter = 0
     rounds = max_reject_rounds if reject_threshold is not None else 0
+    if robust != "none":
+        # far from the solution every residual looks like a blunder and Cauchy's cost is
+        # not convex: start the robust adjustment from the least-squares one
+        g_ls = _build_graph(prob, active, "none", cpriors, centre_sigma_m)
+        v_ls, it_ls, _, _ = _optimise(g_ls, _values(R, C, X), n_ph, n_pt, max_iter)
+        R, C, X = _unpack(v_ls, n_ph, n_pt)
+        total_iter += it_ls
     for rnd in range(rounds + 1):
         graph = _build_graph(prob, active, robust, cpriors, centre_sigma_m)
         values, iters, e0, e1 = _optimise(graph, _values(R, C, X), n_ph, n_pt, max_iter)
@@ -274,8 +282,13 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         redundancy = int(2 * active.sum() + n_prior - 6 * n_ph - 3 * n_pt)
         if rnd == rounds:
             break
-        w = normalised_residuals(vw, redundancy)
-        bad = worst_per_point(w, oq, active, reject_threshold)
+        A = frames.project_jacobian_point(R[op], C[op], X[oq], prob.photo_f[op]) \
+            / prob.photo_sigma[op][:, None, None]
+        r_i = local_redundancy(A[active], oq[active], n_pt, redundancy,
+                               noise.prior_information(prob.control, n_pt))
+        w = np.zeros(len(vw))
+        w[active] = normalised_residuals(vw[active], r_i)
+        bad = worst_per_point(w, oq, active, reject_threshold, op)
         if bad.size == 0:
             break
         for r in bad:

@@ -103,3 +103,20 @@ def project_mm(R_photo_to_ground, C_m, XYZ_m, f_mm):
                   np.asarray(XYZ_m, float) - np.asarray(C_m, float))
     f = np.asarray(f_mm, float).reshape(-1, 1) if np.ndim(f_mm) else float(f_mm)
     return -f * v[:, :2] / v[:, 2:3]
+
+
+def project_jacobian_point(R_photo_to_ground, C_m, XYZ_m, f_mm):
+    """Jacobian of :func:`project_mm` with respect to the ground point, shape (n, 2, 3).
+
+    ``d(x, y)/dX = d(x, y)/dv R^T`` with ``x = -f v0 / v2``, ``y = -f v1 / v2``.
+    """
+    R = np.asarray(R_photo_to_ground, float)
+    v = np.einsum("nji,nj->ni", R, np.asarray(XYZ_m, float) - np.asarray(C_m, float))
+    f = np.broadcast_to(np.asarray(f_mm, float), (len(v),))
+    z = v[:, 2]
+    d = np.zeros((len(v), 2, 3))
+    d[:, 0, 0] = -f / z
+    d[:, 1, 1] = -f / z
+    d[:, 0, 2] = f * v[:, 0] / z ** 2
+    d[:, 1, 2] = f * v[:, 1] / z ** 2
+    return d @ np.swapaxes(R, 1, 2)

@@ -30,7 +30,8 @@ import numpy as np
 from aerotri.adjust import noise
 from aerotri.adjust.covariance import marginal_sigmas
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
-from aerotri.adjust.robust import ROBUST_KERNELS, normalised_residuals, robustify, worst_per_point
+from aerotri.adjust.robust import (ROBUST_KERNELS, local_redundancy, normalised_residuals,
+                                   robustify, worst_per_point)
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -338,10 +339,14 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     rejected: list[Rejection] = []
     total_iter = 0
     rounds = max_reject_rounds if reject_threshold is not None else 0
-    for rnd in range(rounds + 1):
+    # with a robust kernel, a least-squares pass first (rnd = -1): far from the solution
+    # every residual looks like a blunder and Cauchy's cost is not convex
+    for rnd in range(-1 if robust != "none" else 0, rounds + 1):
+        kernel = "none" if rnd < 0 else robust
         graph = gtsam.NonlinearFactorGraph()
         for r in np.flatnonzero(active):
-            nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs_cov[r]), robust)
+            # model point: its intersection covariance (model units squared)
+            nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs_cov[r]), kernel)
             graph.add(similarity_factor(_S + int(obs_model[r]), key_of_unknown(int(obs_unknown[r])),
                                         obs_m[r], nm))
         for j, role, known, sigma in control:
@@ -382,10 +387,18 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         vw = _chol_whiten(obs_cov, v)
         redundancy = int(3 * active.sum() + noise.n_prior_components(control)
                          - 7 * n_m - 3 * (n_pt + n_c))
+        if rnd < 0:
+            continue
         if rnd == rounds:
             break
-        w = normalised_residuals(vw, redundancy)
-        bad = worst_per_point(w, obs_unknown, active, reject_threshold)
+        L = np.linalg.cholesky(obs_cov)
+        A = np.linalg.solve(L, ss[obs_model, None, None] * Rs[obs_model])
+        prior = np.zeros((n_pt + n_c, 3, 3))
+        prior[:n_pt] = noise.prior_information(control, n_pt)
+        r_i = local_redundancy(A[active], obs_unknown[active], n_pt + n_c, redundancy, prior)
+        w = np.zeros(len(vw))
+        w[active] = normalised_residuals(vw[active], r_i)
+        bad = worst_per_point(w, obs_unknown, active, reject_threshold, obs_model)
         if bad.size == 0:
             break
         for r in bad:

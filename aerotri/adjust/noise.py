@@ -118,3 +118,12 @@ def prior_residuals(XYZ_m, rows):
 
 def n_prior_components(rows) -> int:
     return int(sum(len(AXES_OF_ROLE[r[1]]) for r in rows))
+
+
+def prior_information(rows, n_points: int):
+    """Information (inverse covariance) of the control priors per point, (n_points, 3, 3)."""
+    info = np.zeros((n_points, 3, 3))
+    for j, role, _, sigma in rows:
+        for a in AXES_OF_ROLE[role]:
+            info[j, a, a] = 1.0 / sigma[a] ** 2
+    return info

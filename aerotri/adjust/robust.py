@@ -6,12 +6,14 @@ Two tools against blunders:
   inside k = 1.345, linear outside) or ``cauchy`` (k = 2.3849); both at 95 % efficiency for
   Gaussian data.  The kernel acts on the whitened residual, i.e. in units of sigma.
 * an adjust-then-reject loop: after each adjustment the observation with the largest
-  normalised residual ``w = |v| / (sigma sqrt(r))`` above ``threshold`` is removed, one per
-  point and round, and the block is adjusted again.  ``r`` is the mean redundancy number
-  (redundancy / number of observation components) -- the per-observation redundancy
-  numbers would need the full covariance of the residuals, which gtsam does not give
-  cheaply; the mean is exact for a homogeneous network and a fair approximation in a
-  block, and it is stated in the report.
+  normalised residual ``w = |v| / (sigma sqrt(r_i))`` above ``threshold`` is removed, one per
+  point and round, and the block is adjusted again.  ``r_i`` is the redundancy number of
+  the component.  The exact ones need the full covariance of the residuals, which gtsam
+  does not give cheaply; :func:`local_redundancy` computes them from the point's own
+  normal equations (photos or models held fixed: the hat matrix of the point's
+  intersection), then scales them so that they sum to the redundancy of the whole
+  adjustment.  This is what tells a blunder along the base (absorbed in part by the
+  point's height) from the good rays of the same point.
 """
 
 from __future__ import annotations
@@ -38,32 +40,62 @@ def robustify(noise, kind: str):
     return gtsam.noiseModel.Robust.Create(m, noise)
 
 
-def normalised_residuals(v_whitened, redundancy: int):
-    """Normalised residual of each observation.
+def local_redundancy(A_whitened, point_idx, n_points: int, redundancy: int,
+                     prior_information=None):
+    """Redundancy numbers of the observation components, point by point.
+
+    Parameters
+    ----------
+    A_whitened : ndarray, shape (n, d, 3)
+        Whitened Jacobian of each observation (d components) with respect to its point.
+    point_idx : ndarray of int, shape (n,)
+    n_points : int
+    redundancy : int
+        Redundancy of the whole adjustment (the local numbers are scaled to sum to it).
+    prior_information : ndarray, shape (n_points, 3, 3), optional
+        Information of control priors on the points.
+
+    Returns
+    -------
+    r : ndarray, shape (n, d), in (0, 1]
+        ``1 - diag(A (N_j)^-1 A^T)`` with ``N_j`` the point's normal matrix.
+    """
+    A = np.asarray(A_whitened, float)
+    N = np.zeros((n_points, 3, 3)) if prior_information is None else \
+        np.array(prior_information, float, copy=True)
+    np.add.at(N, point_idx, np.einsum("nki,nkj->nij", A, A))
+    N += np.eye(3) * 1e-12 * np.trace(N, axis1=1, axis2=2)[:, None, None].clip(1e-30)
+    Ninv = np.linalg.inv(N)
+    h = np.einsum("nki,nij,nkj->nk", A, Ninv[point_idx], A)
+    r = np.clip(1.0 - h, 0.0, 1.0)
+    total = r.sum()
+    if total > 0 and redundancy > 0:
+        r = r * min(redundancy / total, 1.0)
+    return np.clip(r, 1e-3, 1.0)
+
+
+def normalised_residuals(v_whitened, r):
+    """Normalised residual of each observation, ``max_d |v| / sqrt(r)``, shape (n,).
 
     Parameters
     ----------
     v_whitened : ndarray, shape (n, d)
-        Residuals divided by their a-priori sigma (d components per observation).
-    redundancy : int
-        Degrees of freedom of the adjustment.
-
-    Returns
-    -------
-    w : ndarray, shape (n,)
-        ``max_d |v| / sqrt(r_mean)`` with ``r_mean = redundancy / (n d)``.
+        Residuals divided by their a-priori sigma.
+    r : ndarray, shape (n, d)
+        Redundancy numbers (:func:`local_redundancy`).
     """
     v = np.asarray(v_whitened, float)
-    if v.ndim == 1:
-        v = v[:, None]
-    n_comp = v.size
-    r_mean = redundancy / n_comp if n_comp and redundancy > 0 else 1.0
-    r_mean = min(max(r_mean, 1e-3), 1.0)
-    return np.max(np.abs(v), axis=1) / np.sqrt(r_mean)
+    return np.max(np.abs(v) / np.sqrt(np.asarray(r, float)), axis=1)
 
 
-def worst_per_point(w, point_idx, active, threshold: float):
-    """Observations to reject this round: w above threshold, the largest of its point.
+def worst_per_point(w, point_idx, active, threshold: float, group_idx=None,
+                    ratio: float = 0.5):
+    """Observations to reject this round.
+
+    A blunder pulls the photo (or model) it is on, so its neighbours' residuals grow too.
+    Rejecting only the largest is safe but slow when there are many blunders; we reject,
+    per round, the observations whose ``w`` exceeds ``threshold`` and ``ratio`` times the
+    largest ``w``, at most one per point and one per photo (or model).
 
     Parameters
     ----------
@@ -72,16 +104,26 @@ def worst_per_point(w, point_idx, active, threshold: float):
     active : ndarray of bool, shape (n,)
         Observations still in the adjustment.
     threshold : float
+    group_idx : ndarray of int, shape (n,), optional
+        Photo (or model) of each observation.
+    ratio : float
 
     Returns
     -------
     rows : ndarray of int
-        Rows to reject (at most one per point).
+        Rows to reject, ascending.
     """
     w = np.where(active, w, -np.inf)
-    cand = np.flatnonzero(w > threshold)
+    if not np.any(np.isfinite(w)):
+        return np.zeros(0, int)
+    cut = max(threshold, ratio * float(np.max(w)))
+    cand = np.flatnonzero(w > cut)
     if cand.size == 0:
         return cand
     order = cand[np.argsort(-w[cand], kind="stable")]
     _, first = np.unique(point_idx[order], return_index=True)
-    return np.sort(order[first])
+    order = order[np.sort(first)]
+    if group_idx is not None:
+        _, first = np.unique(np.asarray(group_idx)[order], return_index=True)
+        order = order[np.sort(first)]
+    return np.sort(order)

@@ -1,0 +1,145 @@
+"""Independent-model adjustment: the custom factor's Jacobians, noise-free recovery,
+agreement with the bundle within the predicted precision."""
+
+import gtsam
+import numpy as np
+import pytest
+
+from adjust_synth import make_block, perturb, truth_models
+from aerotri.adjust import adjust_bundle, adjust_independent_models
+from aerotri.adjust.independent import (fit_similarity, intersection_covariance,
+                                        similarity_factor, similarity_point_error)
+from aerotri.errors import DegenerateGeometryError
+from aerotri.rotations import opk_to_matrix
+
+
+def _central_differences(S, X, m, h=1e-6):
+    """Numerical Jacobians through gtsam's own retractions (Similarity3 and Point3)."""
+    JS = np.zeros((3, 7))
+    for k in range(7):
+        d = np.zeros(7)
+        d[k] = h
+        JS[:, k] = (S.retract(d).transformFrom(X) - S.retract(-d).transformFrom(X)) / (2 * h)
+    JX = np.zeros((3, 3))
+    for k in range(3):
+        d = np.zeros(3)
+        d[k] = 1e-2   # the error is linear in X: a large step has no truncation error
+        JX[:, k] = (S.transformFrom(X + d) - S.transformFrom(X - d)) / (2 * d[k])
+    return JS, JX
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_analytic_jacobians_equal_numerical(seed):
+    rng = np.random.default_rng(seed)
+    R = opk_to_matrix(*rng.uniform(-np.pi, np.pi, 3))
+    t = rng.normal(0, 100, 3)
+    s = float(rng.uniform(1e-3, 2.0))
+    X = rng.normal(0, 500, 3)
+    m = rng.normal(0, 1, 3)
+    S = gtsam.Similarity3(gtsam.Rot3(R), t, s)
+    e, JS, JX = similarity_point_error(R, t, s, X, m)
+    np.testing.assert_allclose(e, S.transformFrom(X) - m, atol=1e-9)
+    nJS, nJX = _central_differences(S, X, m)
+    np.testing.assert_allclose(JS, nJS, rtol=1e-6, atol=1e-6 * np.abs(nJS).max())
+    np.testing.assert_allclose(JX, nJX, rtol=1e-9, atol=1e-10)
+
+
+def test_custom_factor_linearises_to_the_analytic_jacobians():
+    R = opk_to_matrix(0.1, 0.2, 0.3)
+    t, s = np.array([1.0, -2.0, 3.0]), 0.01
+    X, m = np.array([100.0, 200.0, 10.0]), np.array([0.5, 1.0, -0.2])
+    f = similarity_factor(1, 2, m, gtsam.noiseModel.Unit.Create(3))
+    v = gtsam.Values()
+    v.insert(1, gtsam.Similarity3(gtsam.Rot3(R), t, s))
+    v.insertPoint3(2, X)
+    A, b = f.linearize(v).jacobian()
+    e, JS, JX = similarity_point_error(R, t, s, X, m)
+    np.testing.assert_allclose(A, np.hstack([JS, JX]), atol=1e-12)
+    np.testing.assert_allclose(b, -e, atol=1e-12)
+
+
+def test_fit_similarity_exact():
+    rng = np.random.default_rng(0)
+    R = opk_to_matrix(0.3, -0.1, 2.0)
+    src = rng.normal(0, 10, (6, 3))
+    dst = 0.3 * src @ R.T + [1, 2, 3]
+    R2, t2, s2 = fit_similarity(src, dst)
+    np.testing.assert_allclose(R2, R, atol=1e-12)
+    assert s2 == pytest.approx(0.3)
+    np.testing.assert_allclose(t2, [1, 2, 3], atol=1e-10)
+
+
+def test_intersection_covariance_normal_case():
+    # vertical photos, base b along x: sigma_X = sigma_Y ~ (H/f) sigma / sqrt(2) at the
+    # nadir of the midpoint, sigma_Z = sqrt(2) (H/f)(H/b) sigma  (normal-case formulas)
+    f, sigma, H, b = 100.0, 0.005, 1.0, 0.6
+    X = np.array([[b / 2, 0.0, -H]])
+    cov = intersection_covariance(np.eye(3), np.eye(3), np.zeros(3), np.array([b, 0, 0]), X,
+                                  f, sigma)
+    sz = np.sqrt(cov[0, 2, 2])
+    sy = np.sqrt(cov[0, 1, 1])
+    assert sy == pytest.approx(H / f * sigma / np.sqrt(2), rel=1e-9)
+    assert sz == pytest.approx(np.sqrt(2) * H / f * H / b * sigma, rel=0.01)
+
+
+def test_noise_free_block_recovered_to_1mm():
+    syn = make_block(n_strips=3, n_photos=5, west_east=True)
+    res = adjust_independent_models(syn.block, truth_models(syn), perturb(syn.truth),
+                                    covariance="none")
+    net = res.network
+    X = np.array([syn.truth.XYZ_m[syn.truth.point_index(p)] for p in net.point_ids])
+    assert np.abs(net.XYZ_m - X).max() < 1e-3
+    C = np.array([syn.truth.C_m[syn.truth.photo_index(p)] for p in net.photo_ids])
+    R = np.array([syn.truth.R_photo_to_frame[syn.truth.photo_index(p)] for p in net.photo_ids])
+    assert np.abs(net.C_m - C).max() < 1e-3
+    assert np.abs(net.R_photo_to_frame - R).max() < 1e-8
+    assert res.sigma0 < 1e-6
+
+
+def test_bundle_and_independent_models_agree_within_predicted_precision():
+    syn = make_block(n_strips=3, n_photos=5, sigma_mm=0.005, seed=4, sigma_ctrl_m=0.001)
+    init = perturb(syn.truth)
+    rb = adjust_bundle(syn.block, init, covariance="all")
+    ri = adjust_independent_models(syn.block, truth_models(syn, noisy=True), init,
+                                   covariance="all")
+    common = [p for p in rb.predicted_ids if p in set(ri.predicted_ids)]
+    assert len(common) > 100
+    xb = rb.network.XYZ_m[[rb.network.point_index(p) for p in common]]
+    xi = ri.network.XYZ_m[[ri.network.point_index(p) for p in common]]
+    sb = rb.predicted_sigma_m[[rb.predicted_ids.index(p) for p in common]]
+    si = ri.predicted_sigma_m[[ri.predicted_ids.index(p) for p in common]]
+    # normalised differences: RMS about 1 or less (the two share the image noise, so
+    # their difference is smaller than either error)
+    z = (xb - xi) / np.sqrt(sb ** 2 + si ** 2)
+    assert np.sqrt(np.mean(z ** 2)) < 1.0
+    assert np.abs(z).max() < 4.5
+    assert 0.7 < ri.sigma0 < 1.3 and 0.7 < rb.sigma0 < 1.3
+
+
+def test_model_blunder_rejected():
+    syn = make_block(n_strips=2, n_photos=5, sigma_mm=0.005, seed=5, sigma_ctrl_m=0.001)
+    models = truth_models(syn, noisy=True)
+    mc = models[1]
+    # a point that is in three models
+    count = {}
+    for m in models:
+        for p in m.point_ids:
+            count[p] = count.get(p, 0) + 1
+    k = next(i for i, p in enumerate(mc.point_ids) if count[p] >= 3)
+    XYZ = mc.XYZ.copy()
+    XYZ[k, 1] += 40 * np.sqrt(mc.cov[k, 1, 1])
+    from dataclasses import replace
+    models[1] = replace(mc, XYZ=XYZ)
+    res = adjust_independent_models(syn.block, models, perturb(syn.truth), reject_threshold=4.0,
+                                    covariance="none")
+    assert [(r.photo, r.point) for r in res.rejected] == [(mc.name, mc.point_ids[k])]
+
+
+def test_no_control_named():
+    syn = make_block(n_strips=2, n_photos=4)
+    from aerotri.io.block import Block, GroundPoints
+    b = syn.block
+    g = GroundPoints((), (), np.zeros((0, 3)), np.zeros((0, 3)))
+    b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g)
+    with pytest.raises(DegenerateGeometryError, match="strip 1, 2: not enough control"):
+        adjust_independent_models(b2, truth_models(syn), syn.truth)
