@@ -406,6 +406,26 @@ def _roles(cfg: SimulationConfig, row_keys, col_keys):
     return roles
 
 
+def _move_lost_control(role, measured, n_cols, reach=3):
+    """A control node that no two photos see (large swing or tilt at a strip end) hands
+    its role to the nearest measured tie node of its row, up to ``reach`` columns toward
+    the middle of the block.  role, measured : shape (rows * cols,), row-major."""
+    lost = np.flatnonzero((role != "") & ~measured)
+    for k in lost:
+        r, c = divmod(int(k), n_cols)
+        step = 1 if c < n_cols / 2 else -1
+        for dc in range(1, reach + 1):
+            j = r * n_cols + c + step * dc
+            if 0 <= c + step * dc < n_cols and measured[j] and role[j] == "":
+                role[j] = role[k]
+                break
+        else:
+            raise SimulationError(f"control point {point_id(r + 1, c + 1)} falls outside the "
+                                  "photos; reduce the tilts, the swing or the jitter")
+        role[k] = ""
+    return role
+
+
 def project(R, C, XYZ, f_mm):
     """Collinearity projection of ground points into photos.
 
@@ -508,12 +528,12 @@ def simulate(cfg: SimulationConfig) -> Simulation:
     xy_all, in_front = project(R, C, XYZ, cfg.f_mm)
     frng = streams["film"]
     film = cfg.film_sigma * frng.standard_normal((p, 3))
-    pi_all, qi_all = np.meshgrid(np.arange(p), np.arange(len(pids)), indexing="ij")
+    photo_of_flat = np.repeat(np.arange(p), len(pids))     # row-major (photo, point)
     flat = xy_all.reshape(-1, 2)
     sysx = np.full_like(flat, np.nan)
     ok = in_front.ravel()
     sysx[ok] = _systematic(flat[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
-                           film[pi_all.ravel()[ok]])
+                           film[photo_of_flat[ok]])
     half = np.array(cfg.format_mm) / 2
     with np.errstate(invalid="ignore"):
         inside = ok & np.all(np.abs(sysx) <= half, axis=1)
@@ -532,7 +552,7 @@ def simulate(cfg: SimulationConfig) -> Simulation:
     n_obs = len(op)
     xy_obs = xy_sys + cfg.sigma_mm * streams["noise"].standard_normal((n_obs, 2))
     brng = streams["blunders"]
-    n_bl = int(round(cfg.blunder_rate * n_obs))
+    n_bl = round(cfg.blunder_rate * n_obs)
     bl_rows = np.sort(brng.choice(n_obs, n_bl, replace=False)) if n_bl else np.zeros(0, int)
     ang = brng.uniform(0.0, 2 * np.pi, n_bl)
     bl_d = cfg.blunder_mm * np.column_stack([np.cos(ang), np.sin(ang)])
@@ -551,11 +571,8 @@ def simulate(cfg: SimulationConfig) -> Simulation:
     # -- ground points: control (roles of the layout) and check points --------------------
     measured = np.zeros(len(pids), bool)
     measured[used_pts] = True
+    role = _move_lost_control(role.copy(), measured, len(col_keys))
     ctl = measured & (role != "")
-    missing = np.flatnonzero((role != "") & ~measured)
-    if len(missing):
-        raise SimulationError(f"control points {', '.join(pids[missing])} fall outside the "
-                              "photos; reduce the tilts, the swing or the jitter")
     free = np.flatnonzero(measured & (role == ""))
     free = free[np.argsort(pids[free], kind="stable")]
     if cfg.n_check > len(free):
@@ -609,9 +626,9 @@ def simulate(cfg: SimulationConfig) -> Simulation:
 # presets (the paper's Table 4 areas and the demo)
 # --------------------------------------------------------------------------------------
 
-_AREA_COMMON = dict(f_mm=100.0, format_mm=(180.0, 180.0), forward_overlap=0.6,
-                    side_overlap=0.3, control="strip", tie_points=9, photos_per_strip=12,
-                    blunder_rate=0.003, blunder_mm=0.1)
+_AREA_COMMON = {"f_mm": 100.0, "format_mm": (180.0, 180.0), "forward_overlap": 0.6,
+                "side_overlap": 0.3, "control": "strip", "tie_points": 9,
+                "photos_per_strip": 12, "blunder_rate": 0.003, "blunder_mm": 0.1}
 
 
 def _area(k, n_strips, H_m, n_check, **kw):
@@ -694,29 +711,29 @@ def truth_readme(sim: Simulation, command: str | None = None) -> str:
         out += ["Made by (run in the directory that holds the block):", f"    {command}", ""]
     out += [f"Seed: {cfg.seed}",
             f"Image noise: {cfg.sigma_mm!r} mm per coordinate (normal, independent)",
-            f"Systematic image errors: radial distortion k1 = {cfg.k1_per_mm2!r} mm^-2 "
+            (f"Systematic image errors: radial distortion k1 = {cfg.k1_per_mm2!r} mm^-2 "
             "(x += x k1 r^2); film deformation: affinity "
             f"{cfg.film_affinity!r}, shear {cfg.film_shear!r}, per-photo random sigma "
             f"{cfg.film_sigma!r} (x' = (1 + affinity + e_x) x + (shear + e_s) y, "
-            "y' = (1 + e_y) y)",
-            f"Blunders: rate {cfg.blunder_rate!r}, size {cfg.blunder_mm!r} mm, "
-            f"{len(t.blunders)} injected (listed below and in blunders.csv)",
+            "y' = (1 + e_y) y)"),
+            (f"Blunders: rate {cfg.blunder_rate!r}, size {cfg.blunder_mm!r} mm, "
+            f"{len(t.blunders)} injected (listed below and in blunders.csv)"),
             f"Control: layout {cfg.control!r}, "
             + ("noisy" if cfg.control_noise else "exact truth")
             + f" (sigma_xy {cfg.control_sigma_xy_m!r} m, sigma_z {cfg.control_sigma_z_m!r} m); "
             "check points exact truth",
             "Ground points by role: " + ", ".join(f"{k} {v}" for k, v in sorted(roles.items())),
-            f"Photos: {len(t.photo_ids)}, measured points: {len(t.point_ids)}, "
-            f"observations: {len(blk.image)}",
-            f"Base {cfg.base_m!r} m, strip spacing {cfg.strip_spacing_m!r} m, "
-            f"photo scale 1:{cfg.scale:g}",
+            (f"Photos: {len(t.photo_ids)}, measured points: {len(t.point_ids)}, "
+            f"observations: {len(blk.image)}"),
+            (f"Base {cfg.base_m!r} m, strip spacing {cfg.strip_spacing_m!r} m, "
+            f"photo scale 1:{cfg.scale:g}"),
             "",
-            "Conventions: photo x along the flight, y left, ray (x, y, -f) mm; "
+            ("Conventions: photo x along the flight, y left, ray (x, y, -f) mm; "
             "R = Rx(omega) Ry(phi) Rz(kappa) maps photo to ground (aerotri/rotations.py); "
-            "angles in exterior.csv in degrees.",
+            "angles in exterior.csv in degrees."),
             "",
-            "Files: exterior.csv (photo,X,Y,Z,omega,phi,kappa), points.csv (point,X,Y,Z of "
-            "every measured point), blunders.csv (photo,point,dx,dy mm).",
+            ("Files: exterior.csv (photo,X,Y,Z,omega,phi,kappa), points.csv (point,X,Y,Z of "
+            "every measured point), blunders.csv (photo,point,dx,dy mm)."),
             "",
             "All parameters:"]
     out += [f"    {f.name} = {getattr(cfg, f.name)!r}" for f in fields(cfg)]

@@ -44,8 +44,8 @@ _OPTIONS = [
      "Standard point positions per model."),
     ("jitter_mm", "--jitter", float, "Max offset of a point from its standard position, mm."),
     ("control", "--control", click.Choice(["strip", "block", "none"]),
-     "Control layout: strip (ends and middle of every strip), block (perimeter "
-     "planimetry and height chains), none."),
+     ("Control layout: strip (ends and middle of every strip), block (perimeter "
+     "planimetry and height chains), none.")),
     ("block_xy_every", "--block-xy-every", int,
      "Block layout: planimetric control on the perimeter every k bases."),
     ("block_z_every", "--block-z-every", int,
@@ -105,8 +105,9 @@ def _option_text(opt: str, value) -> str:
 @_add_options
 def simulate(output, preset, force, **opts):
     """Write a seeded synthetic block with its truth/ to the directory OUTPUT."""
-    from aerotri.simulate import SimulationConfig, preset as get_preset, simulate as run
-    from aerotri.simulate import write_simulation
+    from aerotri.simulate import SimulationConfig, write_simulation
+    from aerotri.simulate import preset as get_preset
+    from aerotri.simulate import simulate as run
 
     out = Path(output)
     if out.exists() and any(out.iterdir()) and not force:
