@@ -280,7 +280,8 @@ def form_models(block, strip_id: str, ro_options):
             raise DegenerateGeometryError(
                 f"strip {strip_id}: relative orientation of {label} failed: {res.reason}")
         mc = form_model(xy_l, xy_r, f_l, res, base_length=1.0)
-        used = np.asarray(mc.used, bool)
+        # a point whose rays do not meet in front of the cameras cannot be used either
+        used = np.asarray(mc.used, bool) & np.all(np.isfinite(mc.XYZ), axis=1)
         keep = [p for p, u in zip(ids, used) if u]
         out.append(ModelPoints(
             strip_id, m.index, m.left, m.right, tuple(keep), np.asarray(mc.XYZ)[used],

@@ -1,0 +1,196 @@
+"""Load -> compute -> result objects, for whole blocks (no click, no printing).
+
+:func:`run_strips` is ``aerotri strip``: every strip (or those named) built by relative
+orientation and successive connection of its models, oriented on its own control as a
+single network, and compared with its check points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+from aerotri.accuracy import CHECK_ROLES, CONTROL_ROLES, PointDifferences, point_differences
+from aerotri.errors import AerotriError
+from aerotri.io.report import GroupDifferences, differences_report
+from aerotri.network import Network
+
+STRIP_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
+
+
+def ro_options_for(block, strip_id=None, **options):
+    """:class:`aerotri.relative.ROOptions` from user options, with the image precision of
+    the block's camera (of the strip's first photo) unless ``sigma_mm`` is given.
+
+    ``options`` may use the CLI names (``ro_method``, ``ro_system``, ``ro_weights``,
+    ``ro_reject``, ``ro_tolerance_mm``, ``ro_init``) or the ROOptions names; None values
+    are left at their defaults (except ``tolerance_mm``, where None is meaningful).
+    """
+    from aerotri.relative import ROOptions
+
+    kw = {}
+    for k, v in options.items():
+        name = k.removeprefix("ro_")
+        if v is not None or name == "tolerance_mm":
+            kw[name] = v
+    if "sigma_mm" not in kw:
+        photos = block.strip(strip_id).photos if strip_id is not None else block.photos
+        if photos:
+            kw["sigma_mm"] = block.camera_of(photos[0]).sigma_mm
+    return ROOptions(**kw)
+
+
+@dataclass(frozen=True)
+class StripRun:
+    """One strip of ``aerotri strip``.
+
+    Attributes
+    ----------
+    strip : str
+    models : int
+    rejected : tuple of (int, str)
+        (model number 1-based, point) rejected in relative orientation.
+    connection_rms : tuple of float
+        RMS residual of each model connection, strip units (base of the first model = 1).
+    method : str
+    network : Network or None
+        The strip in the ground frame (None when it failed).
+    check, control : PointDifferences
+        Adjusted minus known.
+    error : str
+        Why the strip failed ("" when it did not).
+    warnings : tuple of str
+    """
+
+    strip: str
+    models: int
+    rejected: tuple[tuple[int, str], ...]
+    connection_rms: tuple[float, ...]
+    method: str
+    network: Network | None
+    check: PointDifferences
+    control: PointDifferences
+    error: str = ""
+    warnings: tuple[str, ...] = ()
+
+    @property
+    def ok(self) -> bool:
+        return not self.error
+
+    def group(self) -> GroupDifferences:
+        extra = {"models": self.models, "method": self.method,
+                 "rejected": [f"{m}:{p}" for m, p in self.rejected],
+                 "connection_rms": list(self.connection_rms)}
+        if self.error:
+            extra["error"] = self.error
+        if self.warnings:
+            extra["warnings"] = list(self.warnings)
+        return GroupDifferences(self.strip, self.check, self.control, extra)
+
+
+@dataclass(frozen=True)
+class StripsResult:
+    """All strips of a block as single networks."""
+
+    block: str
+    method: str
+    runs: tuple[StripRun, ...]
+    ro_options: dict = field(default_factory=dict)
+
+    @property
+    def failed(self) -> tuple[StripRun, ...]:
+        return tuple(r for r in self.runs if not r.ok)
+
+    def groups(self) -> list[GroupDifferences]:
+        return [r.group() for r in self.runs]
+
+    def report(self) -> dict:
+        """The JSON layout of issue 4 (see :mod:`aerotri.io.report`)."""
+        return differences_report(self.groups(), extra={
+            "block": self.block, "method": self.method, "ro_options": dict(self.ro_options)})
+
+
+def _empty():
+    import numpy as np
+
+    e = np.zeros((0, 3))
+    return PointDifferences((), (), e, e, e)
+
+
+def run_strip(block, strip_id: str, method: str = "similarity", ro_options=None) -> StripRun:
+    """Build one strip, orient it on its own control and compare its check points.
+
+    Raises
+    ------
+    AerotriError
+        When the strip cannot be built or oriented (message names strip and models).
+    """
+    from aerotri.chaining.orient import orient_strip
+    from aerotri.chaining.strip import build_strip
+
+    if method not in STRIP_METHODS:
+        raise ValueError(f"unknown method {method!r}; valid: {', '.join(STRIP_METHODS)}")
+    opts = ro_options if ro_options is not None else ro_options_for(block, strip_id)
+    sn = build_strip(block, strip_id, opts)
+    oriented = orient_strip(sn, block.ground, "similarity" if method == "bundle" else method)
+    net = oriented.network
+    warnings = ()
+    if method == "bundle":
+        try:
+            from aerotri.adjust import strip_bundle
+        except ImportError as e:
+            raise AerotriError(f"strip {strip_id}: method 'bundle' is not available in this "
+                               f"build ({e}); use similarity, polynomial2 or polynomial3") from None
+        res = strip_bundle(block, strip_id, net)
+        net = res.network
+        warnings = tuple(res.warnings)
+    return StripRun(strip_id, len(sn.models), tuple((m + 1, p) for m, p in sn.rejected),
+                    tuple(c.rms for c in sn.connections), method, net,
+                    point_differences(net.point_ids, net.XYZ_m, block.ground, CHECK_ROLES),
+                    point_differences(net.point_ids, net.XYZ_m, block.ground, CONTROL_ROLES),
+                    warnings=warnings)
+
+
+def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> StripsResult:
+    """Every strip (or those named) as a single network on its own control.
+
+    A strip that fails is kept in the result with its error (the others carry on).
+
+    Parameters
+    ----------
+    block : Block
+    strip_ids : sequence of str, optional
+    method : {"similarity", "polynomial2", "polynomial3", "bundle"}
+    **ro
+        RO options (see :func:`ro_options_for`).
+    """
+    ids = [s.id for s in block.strips] if not strip_ids else list(strip_ids)
+    known = {s.id for s in block.strips}
+    bad = [s for s in ids if s not in known]
+    if bad:
+        raise AerotriError(f"no strip {', '.join(bad)} in block {block.name}; strips: "
+                           f"{', '.join(s.id for s in block.strips)}")
+    if block.ground is None:
+        raise AerotriError(f"block {block.name} has no ground_points.csv: strips cannot be "
+                           "oriented without control")
+    runs = []
+    for sid in ids:
+        opts = ro_options_for(block, sid, **ro)
+        try:
+            runs.append(run_strip(block, sid, method, opts))
+        except AerotriError as e:
+            runs.append(StripRun(sid, len(block.strip(sid).models), (), (), method, None,
+                                 _empty(), _empty(), error=str(e)))
+    return StripsResult(block.name, method, tuple(runs),
+                        asdict(ro_options_for(block, ids[0], **ro)))
+
+
+def load_and_run_strips(path, strip_ids=None, method: str = "similarity", **ro) -> StripsResult:
+    """Read a block directory and run :func:`run_strips` on it."""
+    from aerotri.io.reader import read_block
+
+    block = read_block(path)
+    return run_strips(block, strip_ids, method, **ro)
+
+
+__all__ = ["STRIP_METHODS", "StripRun", "StripsResult", "load_and_run_strips",
+           "ro_options_for", "run_strip", "run_strips"]
