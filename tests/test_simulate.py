@@ -12,6 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from aerotri.cli.main import cli
 from aerotri.io.reader import read_block
@@ -337,3 +339,38 @@ def test_presets_are_valid_configs():
     assert set(PRESETS) == {"demo", *(f"area{k}" for k in range(1, 7))}
     for name, cfg in PRESETS.items():
         assert cfg.name == name
+
+
+def test_shift_of_the_ground_frame_leaves_the_images_alone(small):
+    """The terrain and the flight plan move with the origin: same image coordinates."""
+    a = simulate(replace(small, **EXACT))
+    b = simulate(replace(small, **EXACT, origin_m=(500000.0, 6000000.0)))
+    np.testing.assert_allclose(b.block.image.xy_mm, a.block.image.xy_mm, rtol=0, atol=1e-7)
+    shift = np.array([500000.0 - small.origin_m[0], 6000000.0 - small.origin_m[1], 0.0])
+    np.testing.assert_allclose(b.truth.XYZ_m - a.truth.XYZ_m,
+                               np.tile(shift, (len(a.truth.XYZ_m), 1)), rtol=0, atol=1e-6)
+
+
+@settings(max_examples=15, deadline=None)
+@given(seed=st.integers(0, 2**31), n_strips=st.integers(1, 4), photos=st.integers(2, 8),
+       pattern=st.sampled_from(sorted(TIE_PATTERNS)), control=st.sampled_from(["strip", "block",
+                                                                              "none"]),
+       kappa_max=st.floats(0.0, 25.0), n_check=st.integers(0, 6))
+def test_invariants_of_random_configurations(seed, n_strips, photos, pattern, control,
+                                             kappa_max, n_check):
+    cfg = SimulationConfig(seed=seed, n_strips=n_strips, photos_per_strip=photos,
+                           tie_points=pattern, control=control, kappa_max_deg=kappa_max,
+                           n_check=n_check, blunder_rate=0.01)
+    try:
+        sim = simulate(cfg)
+    except SimulationError as e:          # only for impossible requests, said clearly
+        assert "check points requested" in str(e) or "falls outside" in str(e)
+        return
+    b = sim.block
+    assert b.image.rays_per_point().min() >= 2
+    assert np.all(np.abs(sim.xy_systematic_mm) <= 90.0)
+    assert b.ground.roles.count("check") == n_check
+    assert set(b.ground.ids) <= set(b.image.point_ids)
+    assert len(sim.truth.blunders) == round(0.01 * len(b.image))
+    again = simulate(cfg)
+    assert np.array_equal(again.block.image.xy_mm, b.image.xy_mm)
