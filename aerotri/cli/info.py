@@ -7,6 +7,7 @@ import json
 import click
 
 from aerotri.cli.options import block_arg
+from aerotri.io.tables import table
 
 
 @click.command("info")
@@ -26,20 +27,6 @@ def info(block, as_json):
     click.echo(format_summary(s))
     for w in blk.warnings:
         click.echo(f"warning: {w}", err=True)
-
-
-def _row(cells, widths, aligns):
-    return "  ".join(c.ljust(w) if a == "<" else c.rjust(w) for c, w, a in zip(cells, widths, aligns))
-
-
-def table(header, rows, aligns=None):
-    """Aligned plain-text table."""
-    aligns = aligns or ["<"] + [">"] * (len(header) - 1)
-    widths = [max(len(str(r[i])) for r in [header] + rows) for i in range(len(header))]
-    out = [_row([str(h) for h in header], widths, aligns),
-           _row(["-" * w for w in widths], widths, aligns)]
-    out += [_row([str(c) for c in r], widths, aligns) for r in rows]
-    return "\n".join(out)
 
 
 def format_summary(s) -> str:
