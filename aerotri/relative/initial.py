@@ -19,15 +19,20 @@
   (b) a 2-D similarity z_l = a z_r + t between the two images (complex coordinates),
       exact for vertical photos of flat ground: kappa_r - kappa_l = arg(a),
       kappa_l = -arg(t), tilts 0.  This is the fallback below 8 points.
-  Both are converted to the chosen system (:mod:`aerotri.relative.elements`).
+  Both are converted to the chosen system (:mod:`aerotri.relative.elements`), and each is
+  also refined by one linear least-squares solve of the small-angle equation (11) on the
+  images rectified with it (:func:`linear_refinement`: the tilts left once the swings
+  are known are small, so (11) is then a direct linear estimate); of these four
+  candidates the one with the smallest sum of squared y-parallaxes is the start.  The
+  iteration counts reported are those of the chosen method after this start.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from aerotri.relative import lpi
-from aerotri.relative.elements import convert, independent_to_dependent
+from aerotri.relative import lpi, small_angle
+from aerotri.relative.elements import convert
 from aerotri.relative.rectify import matrix_to_soviet
 
 INITS = ("zero", "dorozhinsky", "closed-form")
@@ -84,20 +89,43 @@ def similarity_estimate(X, used):
 
 
 def essential_estimate(X, f, used):
-    """Dependent-system elements (m, 5) from the 8-point essential matrix, and a flag of
-    the models where the estimate exists (>= 8 points, a valid decomposition)."""
+    """Dependent-system elements (m, 5) from the normalised 8-point essential matrix, and
+    a flag of the models where the estimate exists (>= 8 points, a valid decomposition).
+
+    The rays (-x/f, -y/f, 1) of each image are centred and scaled to a mean distance of
+    sqrt(2) (Hartley's normalisation) before the linear solve, and transformed back."""
     m, n = used.shape
-    rl = np.stack([X[..., 0] / f, X[..., 1] / f, -np.ones_like(X[..., 0])], -1)
-    rr = np.stack([X[..., 2] / f, X[..., 3] / f, -np.ones_like(X[..., 0])], -1)
-    D = (rl[..., :, None] * rr[..., None, :]).reshape(m, n, 9) * used[..., None]
+    w = used.astype(float)
+    cnt = np.maximum(w.sum(1), 1.0)[:, None]
+
+    def normaliser(x, y):
+        mx = (x * w).sum(1, keepdims=True) / cnt
+        my = (y * w).sum(1, keepdims=True) / cnt
+        d = (np.sqrt((x - mx) ** 2 + (y - my) ** 2) * w).sum(1, keepdims=True) / cnt
+        s = np.sqrt(2.0) / np.maximum(d, 1e-300)
+        Tn = np.zeros((m, 3, 3))
+        Tn[:, 0, 0] = Tn[:, 1, 1] = s[:, 0]
+        Tn[:, 0, 2] = -s[:, 0] * mx[:, 0]
+        Tn[:, 1, 2] = -s[:, 0] * my[:, 0]
+        Tn[:, 2, 2] = 1.0
+        return Tn, np.stack([(x - mx) * s, (y - my) * s, np.ones_like(x)], -1)
+
+    # homogeneous image rays h = (-x/f, -y/f, 1) = -(x, y, -f)/f: same epipolar constraint
+    Tl, hl = normaliser(-X[..., 0] / f, -X[..., 1] / f)
+    Tr, hr = normaliser(-X[..., 2] / f, -X[..., 3] / f)
+    D = (hl[..., :, None] * hr[..., None, :]).reshape(m, n, 9) * used[..., None]
     ok = used.sum(1) >= 8
     _, _, Vt = np.linalg.svd(D, full_matrices=True)
-    E = Vt[:, -1, :].reshape(m, 3, 3)
+    En = Vt[:, -1, :].reshape(m, 3, 3)
+    E = np.swapaxes(Tl, -1, -2) @ En @ Tr
+    rl = np.stack([X[..., 0] / f, X[..., 1] / f, -np.ones_like(X[..., 0])], -1)
+    rr = np.stack([X[..., 2] / f, X[..., 3] / f, -np.ones_like(X[..., 0])], -1)
     U, _, Vt = np.linalg.svd(E)
     U = U * np.sign(np.linalg.det(U))[:, None, None]
     Vt = Vt * np.sign(np.linalg.det(Vt))[:, None, None]
     W = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-    # E ~ [b]x R with rl^T E rr = 0: b ~ +-U[:, :, 2], R = U W Vt or U W^T Vt
+    # E ~ [b]x R with rl^T E rr = 0: b ~ +-U[:, :, 2] (b_x > 0 chosen), R = U W Vt or
+    # U W^T Vt, whichever puts most points in front of both photos
     b = U[:, :, 2] * np.where(U[:, 0, 2] < 0, -1.0, 1.0)[:, None]
     best = np.full(m, -1)
     best_count = np.full(m, -1)
@@ -122,6 +150,22 @@ def essential_estimate(X, f, used):
     return np.where(ok[:, None], theta2, 0.0), ok
 
 
+def linear_refinement(theta, X, f, used, system):
+    """One linear least-squares solve of the small-angle equation (11) on the images
+    rectified with ``theta`` (equal weights): the direct estimate of the remaining small
+    tilts once the large swings are known."""
+    phi, J = small_angle.residual_jacobian(theta, X, f, system)
+    phi = np.where(used, phi, 0.0)
+    J = np.where(used[..., None], J, 0.0)
+    N = np.einsum("mni,mnj->mij", J, J)
+    g = np.einsum("mni,mn->mi", J, phi)
+    good = np.linalg.matrix_rank(N) == 5
+    delta = np.zeros_like(theta)
+    if good.any():
+        delta[good] = -np.linalg.solve(N[good], g[good][..., None])[..., 0]
+    return small_angle.update(theta, delta, system)
+
+
 def closed_form(X, f, used, system):
     """Closed-form initial values (m, 5) in ``system``; see the module docstring."""
     sim1 = similarity_estimate(X, used)
@@ -135,9 +179,8 @@ def closed_form(X, f, used, system):
         return np.where(used & np.isfinite(phi), phi * phi, 0.0).sum(1) + np.where(
             np.all(np.isfinite(theta), 1), 0.0, np.inf)
 
-    return np.where((cost(ess) < cost(sim))[:, None], ess, sim)
-
-
-__all__ = ["INITS", "THRESHOLD_DEG", "angle_equivalents", "dorozhinsky_reset",
-           "similarity_estimate", "essential_estimate", "closed_form",
-           "independent_to_dependent"]
+    cands = [sim, ess, linear_refinement(sim, X, f, used, system),
+             linear_refinement(ess, X, f, used, system)]
+    costs = np.stack([cost(c) for c in cands], 0)
+    best = np.argmin(np.where(np.isfinite(costs), costs, np.inf), 0)
+    return np.stack(cands, 0)[best, np.arange(len(best))]

@@ -3,9 +3,14 @@
 Both reject one point per round (the worst), re-solve and repeat, never leaving fewer than
 :data:`MIN_POINTS` points.
 
-* ``tolerance``: the point with the largest ratio |residual y-parallax| / tolerance is
-  rejected when the ratio exceeds 1 (the worst residual when the tolerance is one number);
-  the tolerance is ``tolerance_mm`` if given, else ``tolerance_k * sigma0_mm`` if given, else
+* ``tolerance``: when a residual y-parallax exceeds the tolerance, one point is rejected:
+  by default (``pick = "deletion"``) the point whose deletion lowers the weighted sum of
+  squared residuals most (p v^2 / r, r the redundancy number), with ``pick = "largest"``
+  the literal rule, the point with the largest |residual| / tolerance.  The literal rule
+  often rejects a neighbour of a blunder at a low-redundancy corner (a corner residual is
+  only ~0.37 of its blunder, its neighbours' residuals are nearly as large), which then
+  hides the blunder; see ``docs/relative-orientation.md`` for the measured rates.  The
+  tolerance is ``tolerance_mm`` if given, else ``tolerance_k * sigma0_mm`` if given, else
   3 a-priori sigmas of that point's y-parallax (sigma_q = sigma * sqrt(sum of squared
   partials), about 3 * sqrt(2) * sigma near the vertical).
 * ``snooping``: the largest |w| is rejected when it exceeds the two-sided critical value
@@ -53,8 +58,14 @@ def residual_statistics(A, P, v, sigma_cond, used, Ninv):
     return np.where(used, r, nan), np.where(used, sigma_v, nan), np.where(used, w, nan)
 
 
-def choose_rejection(kind, used, v_mm, w, sigma_q_mm, sigma0_mm, tolerance_mm, tolerance_k):
-    """Index of the point to reject in each model, -1 for none, shape (m,)."""
+def choose_rejection(kind, used, v_mm, w, sigma_q_mm, sigma0_mm, tolerance_mm, tolerance_k,
+                     gain=None, pick="deletion"):
+    """Index of the point to reject in each model, -1 for none, shape (m,).
+
+    ``gain`` (m, n): decrease of the weighted sum of squared residuals if the point were
+    deleted, p_i v_i^2 / r_i; with ``pick = "deletion"`` the tolerance scheme rejects the
+    exceeding model's point of largest gain, with ``pick = "largest"`` the point of
+    largest |v| / tolerance (the literal rule)."""
     m = used.shape[0]
     out = np.full(m, -1)
     if kind == "none":
@@ -70,6 +81,13 @@ def choose_rejection(kind, used, v_mm, w, sigma_q_mm, sigma0_mm, tolerance_mm, t
         with np.errstate(invalid="ignore", divide="ignore"):
             score = np.where(used & np.isfinite(v_mm), np.abs(v_mm) / tol, -np.inf)
         exceed = score > 1.0
+        if pick == "deletion" and gain is not None:
+            any_exceed = np.any(exceed, axis=1)
+            g = np.where(used & np.isfinite(gain), gain, -np.inf)
+            worst = np.argmax(g, axis=1)
+            hit = can & any_exceed
+            out[hit] = worst[hit]
+            return out
     else:
         score = np.where(used & np.isfinite(w), np.abs(w), -np.inf)
         exceed = score > W_CRIT

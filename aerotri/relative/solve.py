@@ -49,6 +49,9 @@ class ROOptions:
     init : "zero" | "dorozhinsky" | "closed-form"
     threshold_deg : float
         Threshold of the Dorozhinsky strategy, degrees.
+    tolerance_pick : "deletion" | "largest"
+        Which point the tolerance scheme rejects: the one whose deletion lowers the
+        weighted sum of squares most (default) or the largest residual (literal rule).
     sigma_mm : float
         Precision of one measured image coordinate, mm.
     max_iter : int
@@ -67,6 +70,7 @@ class ROOptions:
     tol: float = 1e-10
     tolerance_k: float | None = None
     threshold_deg: float = _initial.THRESHOLD_DEG
+    tolerance_pick: str = "deletion"
 
     def __post_init__(self):
         for name, valid in (("method", METHODS), ("weights", WEIGHTS), ("reject", REJECTS),
@@ -75,6 +79,9 @@ class ROOptions:
                 raise ValueError(f"unknown {name} {getattr(self, name)!r}; "
                                  f"valid: {', '.join(valid)}")
         check_system(self.system)
+        if self.tolerance_pick not in ("deletion", "largest"):
+            raise ValueError(f"unknown tolerance_pick {self.tolerance_pick!r}; "
+                             f"valid: deletion, largest")
         if not (self.sigma_mm > 0 and math.isfinite(self.sigma_mm)):
             raise ValueError(f"sigma_mm must be finite and > 0, got {self.sigma_mm}")
         if self.tolerance_mm is not None and not self.tolerance_mm > 0:
@@ -253,7 +260,9 @@ def _statistics(theta, X, f, used, opts):
         sigma0_mm = np.sqrt(np.einsum("mn,mn,mn->m", wq, np.where(used, v_mm, 0.0),
                                       np.where(used, v_mm, 0.0)) / dof)
         sigma0_mm = np.where(dof > 0, sigma0_mm, np.nan)
-    return dict(v_mm=v_mm, cov=cov, cond=cond_num, invertible=invertible, r=r_num,
+    with np.errstate(invalid="ignore", divide="ignore"):
+        gain = p * v * v / r_num
+    return dict(v_mm=v_mm, gain=gain, cov=cov, cond=cond_num, invertible=invertible, r=r_num,
                 w=w, mdb_mm=mdb_mm, sigma0_mm=sigma0_mm, sig_q=sig_q, dof=dof)
 
 
@@ -354,7 +363,8 @@ def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, ma
             break
         st = _statistics(theta[live], X[live], f[live], used[live], opts)
         pick = choose_rejection(opts.reject, used[live], st["v_mm"], st["w"], st["sig_q"],
-                                st["sigma0_mm"], opts.tolerance_mm, opts.tolerance_k)
+                                st["sigma0_mm"], opts.tolerance_mm, opts.tolerance_k,
+                                gain=st["gain"], pick=opts.tolerance_pick)
         hit = pick >= 0
         for i, j in zip(live[hit], pick[hit]):
             used[i, j] = False
