@@ -1,0 +1,18 @@
+"""Model -> strip -> block connection: similarity, strip polynomials, block assembly.
+
+Public API (``notes/chain_api.md``)::
+
+    from aerotri.chaining import assemble_block, build_strip, orient_strip
+"""
+
+from aerotri.chaining.block import BlockAssembly, assemble_block, assemble_block_detailed
+from aerotri.chaining.orient import METHODS, OrientedStrip, orient_strip
+from aerotri.chaining.polynomial import StripPolynomial, fit_polynomial
+from aerotri.chaining.similarity import Similarity, SimilarityFit, fit_similarity
+from aerotri.chaining.strip import (Connection, ModelPoints, StripNetwork, build_strip,
+                                    connect_models, form_models)
+
+__all__ = ["BlockAssembly", "Connection", "METHODS", "ModelPoints", "OrientedStrip",
+           "Similarity", "SimilarityFit", "StripNetwork", "StripPolynomial", "assemble_block",
+           "assemble_block_detailed", "build_strip", "connect_models", "fit_polynomial",
+           "fit_similarity", "form_models", "orient_strip"]

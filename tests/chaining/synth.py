@@ -95,6 +95,11 @@ def make_block(n_strips=1, n_photos=7, f_mm=100.0, H_m=800.0, sigma_mm=0.0, seed
         for i in (2 * s, 2 * s + 1, 2 * s + 2):
             for j in cs:
                 ctrl.add(i * len(cols) + j)
+    # a strip without control sees none, not even its neighbours' in the side overlap
+    strip_of = np.repeat(np.arange(n_strips), n_photos)
+    for q in list(ctrl):
+        if any(strip_of[a] in no_control for a, qq in zip(obs_photo, obs_point) if qq == q):
+            ctrl.discard(q)
     roles = ["control" if q in ctrl else "check" for q in measured]
     gp = GroundPoints([pids[q] for q in measured], roles, P[measured],
                       np.full((len(measured), 3), sigma_ctrl_m))

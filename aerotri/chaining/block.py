@@ -1,0 +1,169 @@
+"""Block assembly from strips: the initial values of the block adjustment.
+
+1. every strip is built on its own (relative orientation, successive connection);
+2. every strip with enough control of its own is oriented on it by the weighted
+   similarity (:func:`aerotri.chaining.orient.orient_strip`);
+3. a strip without (enough) control is attached to the strips already in the ground
+   frame through the tie points in the side overlap: a similarity on those points, whose
+   ground coordinates are the oriented neighbours' (their mean when several), together
+   with whatever control the strip has; strips are attached greedily, the one with the
+   most ties first, so a chain of uncontrolled strips hangs on its controlled neighbours;
+4. the block network is the union: a photo takes its strip's pose, a point the mean of
+   its coordinates over the strips it is in.
+
+Tie points enter step 3 with a sigma of ``2 m_b sigma_img`` in each axis (m_b the photo
+scale number from the oriented neighbour): a loose weight next to control, whose sigma
+is cm-level, because a tie's ground coordinates carry the neighbour's strip errors.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerotri.chaining.orient import control_of, orient_strip
+from aerotri.chaining.similarity import fit_similarity
+from aerotri.chaining.strip import build_strip
+from aerotri.errors import DegenerateGeometryError
+from aerotri.network import Network
+
+MIN_TIES = 3
+
+
+@dataclass(frozen=True)
+class BlockAssembly:
+    """What :func:`assemble_block_detailed` returns.
+
+    Attributes
+    ----------
+    network : Network
+        The block in the ground frame.
+    strips : dict of str to Network
+        Each strip in the ground frame.
+    attached : dict of str to str
+        How each strip reached the ground: ``"control"`` or ``"ties to 1, 3"``.
+    rejected : tuple of (str, int, str)
+        (strip, model number, point) rejected in relative orientation.
+    """
+
+    network: Network
+    strips: dict
+    attached: dict
+    rejected: tuple
+
+
+def _scale_number(net: Network, block) -> float:
+    H = float(np.median(net.C_m[:, 2]) - np.median(net.XYZ_m[:, 2]))
+    f = block.camera_of(net.photo_ids[0]).f_mm / 1000.0
+    return abs(H) / f
+
+
+def assemble_block_detailed(block, ro_options=None) -> BlockAssembly:
+    """Strips -> block in the ground frame (see the module docstring).
+
+    Parameters
+    ----------
+    block : Block
+    ro_options : aerotri.relative.ROOptions, optional
+        Default: :func:`aerotri.pipeline.ro_options_for` (the defaults, with the camera's
+        image precision).
+
+    Raises
+    ------
+    DegenerateGeometryError
+        Naming the strip (and its models) that cannot be built, or that has neither
+        control nor enough tie points to the others.
+    """
+    if ro_options is None:
+        from aerotri.pipeline import ro_options_for
+
+        ro_options = ro_options_for(block)
+    built = {s.id: build_strip(block, s.id, ro_options) for s in block.strips}
+    ground_nets, attached, reasons = {}, {}, {}
+    for sid, sn in built.items():
+        try:
+            ground_nets[sid] = orient_strip(sn, block.ground, "similarity").network
+            attached[sid] = "control"
+        except DegenerateGeometryError as e:
+            reasons[sid] = str(e)
+    if not ground_nets:
+        raise DegenerateGeometryError(
+            "no strip of the block can be oriented on its own control: "
+            + "; ".join(reasons.values()))
+    pending = [sid for sid in built if sid not in ground_nets]
+    while pending:
+        best = None
+        for sid in pending:
+            sn = built[sid].network
+            pos = {}
+            for oid, onet in ground_nets.items():
+                for i, p in enumerate(onet.point_ids):
+                    pos.setdefault(p, []).append((oid, onet.XYZ_m[i]))
+            ties = [i for i, p in enumerate(sn.point_ids) if p in pos]
+            if best is None or len(ties) > len(best[1]):
+                best = (sid, ties, pos)
+        sid, ties, pos = best
+        sn = built[sid]
+        if len(ties) < MIN_TIES:
+            labels = ", ".join(m.label for m in sn.models)
+            raise DegenerateGeometryError(
+                f"strip {sid} ({labels}) cannot be put into the block: "
+                f"{reasons[sid]}; and it shares {len(ties)} tie point(s) with the oriented "
+                f"strips (need {MIN_TIES}). Add control to strip {sid} or measure tie "
+                "points in its side overlap")
+        net = sn.network
+        tie_ids = [net.point_ids[i] for i in ties]
+        tgt = np.array([np.mean([x for _, x in pos[p]], axis=0) for p in tie_ids])
+        neighbours = sorted({o for p in tie_ids for o, _ in pos[p]})
+        m_b = _scale_number(ground_nets[neighbours[0]], block)
+        sig = 2.0 * m_b * block.camera_of(net.photo_ids[0]).sigma_mm / 1000.0
+        rows_c, known_c, W_c = control_of(net.point_ids, block.ground)
+        tie_set = set(ties)
+        keep = [k for k, r in enumerate(rows_c) if r not in tie_set]
+        src = np.vstack([net.XYZ_m[ties], net.XYZ_m[rows_c[keep]]])
+        dst = np.vstack([tgt, known_c[keep]])
+        W = np.vstack([np.full((len(ties), 3), 1.0 / sig ** 2), W_c[keep]])
+        fit = fit_similarity(src, dst, W, robust="huber" if len(ties) >= 5 else "none")
+        if not fit.ok:
+            raise DegenerateGeometryError(
+                f"strip {sid}: cannot attach it to strip(s) {', '.join(neighbours)} through "
+                f"its {len(ties)} tie points: {fit.reason}")
+        t = fit.transform
+        ground_nets[sid] = Network(net.photo_ids, t.rotate(net.R_photo_to_frame),
+                                   t.apply(net.C_m), net.point_ids, t.apply(net.XYZ_m))
+        attached[sid] = f"ties to {', '.join(neighbours)}"
+        pending.remove(sid)
+    # union in block order
+    photos, R, C = [], [], []
+    seen = set()
+    for s in block.strips:
+        gn = ground_nets[s.id]
+        for p in s.photos:
+            if p in seen:
+                continue
+            seen.add(p)
+            i = gn.photo_index(p)
+            photos.append(p)
+            R.append(gn.R_photo_to_frame[i])
+            C.append(gn.C_m[i])
+    sums, counts = {}, {}
+    for s in block.strips:
+        gn = ground_nets[s.id]
+        for p, X in zip(gn.point_ids, gn.XYZ_m):
+            sums[p] = sums.get(p, 0.0) + X
+            counts[p] = counts.get(p, 0) + 1
+    pids = tuple(sums)
+    net = Network(tuple(photos), np.array(R), np.array(C), pids,
+                  np.array([sums[p] / counts[p] for p in pids]).reshape(-1, 3), frame="ground")
+    rejected = tuple((sid, m + 1, p) for sid, sn in built.items() for m, p in sn.rejected)
+    return BlockAssembly(net, ground_nets, attached, rejected)
+
+
+def assemble_block(block, ro_options=None) -> Network:
+    """The block in the ground frame: every photo's ``R_photo_to_frame`` and ``C_m`` and
+    every measured point's ``XYZ_m``, the initial values of the block adjustment.
+
+    See :func:`assemble_block_detailed`.
+    """
+    return assemble_block_detailed(block, ro_options).network

@@ -1,0 +1,67 @@
+"""Block assembly from strips (real RO, synthetic blocks)."""
+
+import numpy as np
+import pytest
+
+from aerotri.chaining import assemble_block, assemble_block_detailed
+from aerotri.errors import DegenerateGeometryError
+from aerotri.io.block import GroundPoints
+from aerotri.rotations import matrix_to_opk
+
+from .synth import make_block
+
+
+def _truth_errors(syn, net):
+    tr = syn.truth
+    X = tr.XYZ_m[[tr.point_index(p) for p in net.point_ids]]
+    idx = [tr.photo_index(p) for p in net.photo_ids]
+    dR = np.einsum("nji,njk->nik", tr.R_photo_to_frame[idx], net.R_photo_to_frame)
+    return (np.abs(net.XYZ_m - X).max(), np.abs(net.C_m - tr.C_m[idx]).max(),
+            np.abs(matrix_to_opk(dR)).max())
+
+
+def test_noise_free_block_with_an_uncontrolled_strip_attached_by_ties():
+    syn = make_block(n_strips=3, n_photos=5, westward=(1,), no_control=(1,))
+    a = assemble_block_detailed(syn.block)
+    assert a.attached["1"] == "control" and a.attached["3"] == "control"
+    assert a.attached["2"].startswith("ties to")
+    net = a.network
+    assert set(net.photo_ids) == set(syn.block.photos)
+    in_models = {p for m in syn.block.models for p in syn.block.pair(m.left, m.right)[0]}
+    assert set(net.point_ids) == in_models
+    dx, dc, dr = _truth_errors(syn, net)
+    assert dx < 1e-6 and dc < 1e-6 and dr < 1e-9
+
+
+def test_noisy_block_initial_values_are_close():
+    syn = make_block(n_strips=2, n_photos=6, sigma_mm=0.005, no_control=(0,), seed=3)
+    net = assemble_block(syn.block)
+    dx, dc, dr = _truth_errors(syn, net)
+    # inside the convergence basin of a Gauss-Newton bundle: a few per cent of the flying
+    # height in position, a few hundredths of a radian in rotation.  (Strip 1 hangs on one
+    # row of ties, nearly a line: its roll about that row is weakly determined.)
+    H = 800.0
+    assert dx < 0.02 * H and dc < 0.02 * H and dr < 0.02
+
+
+def test_strip_without_control_or_ties_is_named():
+    syn = make_block(n_strips=2, n_photos=4, no_control=(1,))
+    blk = syn.block
+    g = blk.ground
+    # strip 2 keeps only points that strip 1 does not see: drop the shared row's points
+    s1 = {blk.image.point_ids[q] for p in blk.strip("1").photos
+          for q in blk.image.point_idx[blk.image.rows_of_photo(p)]}
+    keep = np.array([not (blk.image.point_ids[q] in s1 and
+                          blk.image.photo_ids[ph] in blk.strip("2").photos)
+                     for ph, q in zip(blk.image.photo_idx, blk.image.point_idx)])
+    from dataclasses import replace
+
+    from aerotri.io.block import ImageObservations
+    img = ImageObservations(blk.image.photo_ids, blk.image.point_ids,
+                            blk.image.photo_idx[keep], blk.image.point_idx[keep],
+                            blk.image.xy_mm[keep])
+    blk2 = replace(blk, image=img, ground=GroundPoints(g.ids, g.roles, g.XYZ_m, g.sigma_m))
+    with pytest.raises(DegenerateGeometryError) as e:
+        assemble_block(blk2)
+    msg = str(e.value)
+    assert "strip 2" in msg and "0 tie point" in msg and "model 1 (201-202)" in msg
