@@ -9,10 +9,31 @@ from aerotri.chaining.block import BlockAssembly, assemble_block, assemble_block
 from aerotri.chaining.orient import METHODS, OrientedStrip, orient_strip
 from aerotri.chaining.polynomial import StripPolynomial, fit_polynomial
 from aerotri.chaining.similarity import Similarity, SimilarityFit, fit_similarity
-from aerotri.chaining.strip import (Connection, ModelPoints, StripNetwork, build_strip,
-                                    connect_models, form_models)
+from aerotri.chaining.strip import (
+                                    Connection,
+                                    ModelPoints,
+                                    StripNetwork,
+                                    build_strip,
+                                    connect_models,
+                                    form_models,
+)
 
-__all__ = ["BlockAssembly", "Connection", "METHODS", "ModelPoints", "OrientedStrip",
-           "Similarity", "SimilarityFit", "StripNetwork", "StripPolynomial", "assemble_block",
-           "assemble_block_detailed", "build_strip", "connect_models", "fit_polynomial",
-           "fit_similarity", "form_models", "orient_strip"]
+__all__ = [
+                                    "METHODS",
+                                    "BlockAssembly",
+                                    "Connection",
+                                    "ModelPoints",
+                                    "OrientedStrip",
+                                    "Similarity",
+                                    "SimilarityFit",
+                                    "StripNetwork",
+                                    "StripPolynomial",
+                                    "assemble_block",
+                                    "assemble_block_detailed",
+                                    "build_strip",
+                                    "connect_models",
+                                    "fit_polynomial",
+                                    "fit_similarity",
+                                    "form_models",
+                                    "orient_strip",
+]
