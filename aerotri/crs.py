@@ -74,8 +74,8 @@ import numpy as np
 from aerotri.errors import AerotriError
 from aerotri.rotations import matrix_to_opk, opk_to_matrix, rot_z
 
-__all__ = ["CRSError", "resolve_crs", "describe_crs", "LocalFrame", "localize",
-           "georeference_truth", "block_origin", "curvature_drop_m"]
+__all__ = ["CRSError", "LocalFrame", "block_origin", "curvature_drop_m", "describe_crs",
+           "georeference_truth", "localize", "resolve_crs"]
 
 
 class CRSError(AerotriError, ValueError):
@@ -137,19 +137,18 @@ def describe_crs(user_input) -> dict:
     crs = resolve_crs(user_input)
     if crs is None:
         return {"name": None, "type": "local Cartesian", "units": ["metre"] * 3}
-    c3 = _to_3d(crs)
+    axes = _axes_xy(crs)
     ell = crs.ellipsoid
     return {
         "name": crs.name,
-        "input": str(user_input) if not hasattr(user_input, "to_wkt") else crs.to_string(),
         "epsg": crs.to_epsg(),
         "type": crs.type_name,
         "datum": crs.datum.name if crs.datum is not None else crs.geodetic_crs.datum.name,
         "ellipsoid": None if ell is None else {
             "name": ell.name, "a_m": ell.semi_major_metre,
             "inverse_flattening": ell.inverse_flattening},
-        "axes": [a.name for a in c3.axis_info],
-        "units": [a.unit_name for a in c3.axis_info],
+        "axes": [a.name for a in axes],
+        "units": [a.unit_name for a in axes],
         "vertical": (crs.sub_crs_list[1].name if crs.is_compound and len(crs.sub_crs_list) > 1
                      else "ellipsoidal height"),
     }
@@ -162,6 +161,14 @@ def _to_3d(crs):
     if crs.is_compound or len(crs.axis_info) >= 3:
         return crs
     return crs.to_3d()
+
+
+def _axes_xy(crs):
+    """Axis descriptions in aerotri's order (east/longitude, north/latitude, height)."""
+    axes = list(_to_3d(crs).axis_info)
+    if axes[0].direction.lower() in ("north", "south"):
+        axes[0], axes[1] = axes[1], axes[0]
+    return axes
 
 
 def _geocentric_of(geodetic):
@@ -182,6 +189,7 @@ def _geocentric_of(geodetic):
 
 def _missing_grid_message(crs, src, dst):
     """Explain why no exact transformation from ``src`` to ``dst`` is available."""
+    from pyproj.exceptions import ProjError
     from pyproj.transformer import TransformerGroup
 
     with warnings.catch_warnings():
@@ -189,7 +197,7 @@ def _missing_grid_message(crs, src, dst):
         try:
             group = TransformerGroup(src, dst, always_xy=True)
             unavailable = group.unavailable_operations
-        except Exception:  # pragma: no cover - pyproj failing to even list operations
+        except ProjError:  # pragma: no cover - pyproj failing to even list operations
             unavailable = []
     grids = []
     for op in unavailable:
@@ -199,14 +207,15 @@ def _missing_grid_message(crs, src, dst):
     horiz = crs.sub_crs_list[0] if crs.is_compound else crs
     horiz_code = horiz.to_epsg()
     horiz_txt = f"'EPSG:{horiz_code}'" if horiz_code else f"'{horiz.name}'"
-    vert = crs.sub_crs_list[1].name if crs.is_compound and len(crs.sub_crs_list) > 1 else "its"
+    vert = (f"heights above {crs.sub_crs_list[1].name}"
+            if crs.is_compound and len(crs.sub_crs_list) > 1 else "its heights")
     if grids:
         uniq = list(dict.fromkeys(grids))
-        return (f"CRS {crs.name!r}: converting {vert} heights to ellipsoidal heights needs the "
+        return (f"CRS {crs.name!r}: converting {vert} to ellipsoidal heights needs the "
                 f"grid {' or '.join(uniq)}, which this PROJ installation does not have; "
                 "install it (e.g. `projsync --file <grid>` or PROJ_NETWORK=ON), or give "
                 f"ellipsoidal heights with the horizontal CRS {horiz_txt}")
-    return (f"CRS {crs.name!r}: PROJ knows no transformation from {vert} heights to heights "
+    return (f"CRS {crs.name!r}: PROJ knows no transformation from {vert} to heights "
             f"over the ellipsoid of {crs.geodetic_crs.name}; give ellipsoidal heights with the "
             f"horizontal CRS {horiz_txt} (heights above the geoid used as ellipsoidal heights "
             "are off by the geoid undulation, whose constant part is harmless but whose slope "
@@ -356,11 +365,11 @@ class LocalFrame:
         return self.crs is not None and not self.crs.is_projected and self._units()[0] == "degree"
 
     def _units(self):
-        return [a.unit_name for a in _to_3d(self.crs).axis_info]
+        return [a.unit_name for a in _axes_xy(self.crs)]
 
     def _unit_factors(self):
         """Metres (or radians for angular axes) per CRS unit, shape (3,)."""
-        return np.array([a.unit_conversion_factor for a in _to_3d(self.crs).axis_info], float)
+        return np.array([a.unit_conversion_factor for a in _axes_xy(self.crs)], float)
 
     def __repr__(self):
         if self.crs is None:
@@ -443,13 +452,13 @@ class LocalFrame:
 
         XYZ_crs : array_like, shape (n, 3) (Z may be NaN).  Zero for a geographic CRS and
         without a CRS.  Computed from the CRS's own transformation by a central difference
-        along the meridian (1e-7 rad of latitude, error < 1e-9 rad).
+        along the meridian (1e-6 rad of latitude, error ~1e-10 rad).
         """
         xyz = _as_points(XYZ_crs, "XYZ_crs")
         if self.crs is None or self.is_geographic:
             return np.zeros(len(xyz))
         llh = self.geodetic(np.column_stack([xyz[:, :2], np.nan_to_num(xyz[:, 2])]))
-        d = np.degrees(1e-7)
+        d = np.degrees(1e-6)
         x1, y1, _ = self._geo.transform(llh[:, 0], llh[:, 1] - d, llh[:, 2], direction="INVERSE")
         x2, y2, _ = self._geo.transform(llh[:, 0], llh[:, 1] + d, llh[:, 2], direction="INVERSE")
         # grid azimuth of true north is -gamma
@@ -469,7 +478,7 @@ class LocalFrame:
         if self.is_geographic:
             raise CRSError(f"{self.crs.name!r} is geographic: it has no grid scale factor")
         llh = self.geodetic(np.column_stack([xyz[:, :2], np.zeros(len(xyz))]))
-        dlon = 1e-7  # radians
+        dlon = 1e-6  # radians
         d = np.degrees(dlon)
         x1, y1, _ = self._geo.transform(llh[:, 0] - d, llh[:, 1], 0.0 * llh[:, 2],
                                         direction="INVERSE")
