@@ -84,6 +84,14 @@ class _Problem:
         op = photo_of_img[img.photo_idx] if len(img) else np.zeros(0, int)
         init_pts = set(initial.point_ids)
         in_init = np.array([p in init_pts for p in img.point_ids], bool)
+        # points the initial network lacks (rejected in RO, outside every model) get
+        # initial values by intersecting their rays from the initial photos
+        self.extra_X = _intersect_missing(block, initial, self.photo_ids, op, in_init)
+        if self.extra_X:
+            warnings.append(f"{len(self.extra_X)} point(s) without initial values from "
+                            "chaining started from a multi-ray intersection")
+            in_init = in_init.copy()
+            in_init[list(self.extra_X)] = True
         rows = np.flatnonzero((op >= 0) & in_init[img.point_idx])
         # points: those measured on the adjustment's photos and present in the initial values
         used_pts, inv = np.unique(img.point_idx[rows], return_inverse=True)
@@ -117,8 +125,40 @@ class _Problem:
         self.R0 = np.array([initial.R_photo_to_frame[initial.photo_index(p)]
                             for p in self.photo_ids])
         self.C0 = np.array([initial.C_m[initial.photo_index(p)] for p in self.photo_ids])
-        self.X0 = np.array([initial.XYZ_m[initial.point_index(p)] for p in self.point_ids]) \
-            .reshape(-1, 3)
+        extra = {img.point_ids[q]: X for q, X in self.extra_X.items()}
+        self.X0 = np.array([extra[p] if p in extra else initial.XYZ_m[initial.point_index(p)]
+                            for p in self.point_ids]).reshape(-1, 3)
+
+
+def _intersect_missing(block, initial, photo_ids, obs_photo, in_init):
+    """Least-squares intersection of the rays of points missing from ``initial``.
+
+    Returns dict: point index in ``block.image`` -> XYZ (3,), for points on two or more
+    photos of the adjustment whose rays are not near-parallel.
+    """
+    img = block.image
+    cand = np.flatnonzero((obs_photo >= 0) & ~in_init[img.point_idx])
+    if cand.size == 0:
+        return {}
+    q, inv = np.unique(img.point_idx[cand], return_inverse=True)
+    ph = [photo_ids[i] for i in obs_photo[cand]]
+    R = np.array([initial.R_photo_to_frame[initial.photo_index(p)] for p in ph])
+    C = np.array([initial.C_m[initial.photo_index(p)] for p in ph])
+    f = np.array([block.camera_of(p).f_mm for p in ph])
+    xy = block.image_xy_reduced(cand)
+    d = np.einsum("nij,nj->ni", R, np.column_stack([xy, -f]))
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    P = np.eye(3) - d[:, :, None] * d[:, None, :]
+    A = np.zeros((len(q), 3, 3))
+    b = np.zeros((len(q), 3))
+    np.add.at(A, inv, P)
+    np.add.at(b, inv, np.einsum("nij,nj->ni", P, C))
+    n = np.bincount(inv, minlength=len(q))
+    ev = np.linalg.eigvalsh(A)
+    ok = (n >= 2) & (ev[:, 0] > 1e-6 * n)
+    X = np.full((len(q), 3), np.nan)
+    X[ok] = np.linalg.solve(A[ok], b[ok][..., None])[..., 0]
+    return {int(qq): X[k] for k, qq in enumerate(q) if ok[k]}
 
 
 def _centre_priors(block, photo_ids, centre_sigma_m):
@@ -163,46 +203,48 @@ def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
     return graph
 
 
-def _values(R, C, X):
+def _values(R, C, X, alive):
     import gtsam
 
     v = gtsam.Values()
     for i in range(len(R)):
         v.insert(pose_key(i), frames.pose3(R[i], C[i]))
-    for j in range(len(X)):
+    for j in np.flatnonzero(alive):
         v.insertPoint3(point_key(j), X[j])
     return v
 
 
-def _unpack(values, n_photos, n_points):
+def _unpack(values, n_photos, alive, X_prev):
     R = np.empty((n_photos, 3, 3))
     C = np.empty((n_photos, 3))
     for i in range(n_photos):
         R[i], C[i] = frames.from_pose3(values.atPose3(pose_key(i)))
-    X = np.array([values.atPoint3(point_key(j)) for j in range(n_points)], float).reshape(-1, 3)
+    X = np.array(X_prev, float, copy=True)
+    for j in np.flatnonzero(alive):
+        X[j] = values.atPoint3(point_key(j))
     return R, C, X
 
 
-def _ordering(n_photos, n_points):
+def _ordering(n_photos, alive):
     import gtsam
 
     o = gtsam.Ordering()
     # points first: eliminating them leaves the reduced camera system (Schur complement)
-    for j in range(n_points):
+    for j in np.flatnonzero(alive):
         o.push_back(point_key(j))
     for i in range(n_photos):
         o.push_back(pose_key(i))
     return o
 
 
-def _optimise(graph, values, n_photos, n_points, max_iter):
+def _optimise(graph, values, n_photos, alive, max_iter):
     import gtsam
 
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(max_iter))
     params.setRelativeErrorTol(1e-10)
     params.setAbsoluteErrorTol(1e-12)
-    params.setOrdering(_ordering(n_photos, n_points))
+    params.setOrdering(_ordering(n_photos, alive))
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     e0 = graph.error(values)
     result = opt.optimize()
@@ -259,6 +301,7 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
 
     n_ph, n_pt = len(prob.photo_ids), len(prob.point_ids)
     active = np.ones(len(prob.rows), bool)
+    alive = np.ones(n_pt, bool)
     R, C, X = prob.R0, prob.C0, prob.X0
     rejected: list[Rejection] = []
     total_iter = 0
@@ -267,19 +310,19 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         # far from the solution every residual looks like a blunder and Cauchy's cost is
         # not convex: start the robust adjustment from the least-squares one
         g_ls = _build_graph(prob, active, "none", cpriors, centre_sigma_m)
-        v_ls, it_ls, _, _ = _optimise(g_ls, _values(R, C, X), n_ph, n_pt, max_iter)
-        R, C, X = _unpack(v_ls, n_ph, n_pt)
+        v_ls, it_ls, _, _ = _optimise(g_ls, _values(R, C, X, alive), n_ph, alive, max_iter)
+        R, C, X = _unpack(v_ls, n_ph, alive, X)
         total_iter += it_ls
     for rnd in range(rounds + 1):
         graph = _build_graph(prob, active, robust, cpriors, centre_sigma_m)
-        values, iters, e0, e1 = _optimise(graph, _values(R, C, X), n_ph, n_pt, max_iter)
+        values, iters, e0, e1 = _optimise(graph, _values(R, C, X, alive), n_ph, alive, max_iter)
         total_iter += iters
-        R, C, X = _unpack(values, n_ph, n_pt)
+        R, C, X = _unpack(values, n_ph, alive, X)
         op, oq = prob.obs_photo, prob.obs_point
         v = prob.xy_mm - frames.project_mm(R[op], C[op], X[oq], prob.photo_f[op])
         vw = v / prob.photo_sigma[op][:, None]
         n_prior = noise.n_prior_components(prob.control) + 3 * len(cpriors)
-        redundancy = int(2 * active.sum() + n_prior - 6 * n_ph - 3 * n_pt)
+        redundancy = int(2 * active.sum() + n_prior - 6 * n_ph - 3 * alive.sum())
         if rnd == rounds:
             break
         A = frames.project_jacobian_point(R[op], C[op], X[oq], prob.photo_f[op]) \
@@ -291,17 +334,24 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         bad = worst_per_point(w, oq, active, reject_threshold, op)
         if bad.size == 0:
             break
-        for r in bad:
+        active[bad] = False
+        # a tie point left with one ray is undetermined: its blunder cannot be assigned to
+        # a photo (two rays have a single redundancy), so the whole point goes
+        rays = np.bincount(oq[active], minlength=n_pt)
+        has_prior = np.zeros(n_pt, bool)
+        has_prior[[c[0] for c in prob.control]] = True
+        lone = (rays == 1) & ~has_prior
+        extra = np.flatnonzero(active & lone[oq])
+        active[extra] = False
+        # points without any observation or prior leave the adjustment
+        alive = (np.bincount(oq[active], minlength=n_pt) > 0) | has_prior
+        for r in np.sort(np.concatenate([bad, extra])):
             rejected.append(Rejection(prob.photo_ids[op[r]], prob.point_ids[oq[r]],
                                       float(w[r]), rnd + 1))
-        active[bad] = False
-        rays = np.bincount(oq[active], minlength=n_pt)
-        thin = np.flatnonzero(rays < 2)
-        has_prior = {r[0] for r in prob.control}
-        thin = [j for j in thin if j not in has_prior or rays[j] == 0]
-        if thin:
-            warnings.append("points left with one ray after rejection (kept, weakly "
-                            f"determined): {', '.join(prob.point_ids[j] for j in thin[:10])}")
+        if extra.size:
+            warnings.append("points removed whole (a blunder on a point with two rays cannot "
+                            "be assigned to one photo): "
+                            + ", ".join(sorted({prob.point_ids[oq[r]] for r in extra})))
     chi2 = float(np.sum(vw[active] ** 2) + np.sum(noise.prior_residuals(X, prob.control) ** 2))
     if cpriors:
         chi2 += float(sum(np.sum((C[i] - c) ** 2) for i, c in cpriors) / centre_sigma_m ** 2)
@@ -309,12 +359,15 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     converged = iters < max_iter
     if not converged:
         warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
-    cov_idx = _select_points_for_covariance(covariance, prob.point_ids, block)
+    cov_idx = [j for j in _select_points_for_covariance(covariance, prob.point_ids, block)
+               if alive[j]]
     sig, _ = marginal_sigmas(graph, values, [point_key(j) for j in cov_idx])
     if np.isnan(sig).any():
         warnings.append("marginal covariances are indeterminate (weak geometry)")
     v_out = np.where(active[:, None], v, np.nan)
-    net = Network(prob.photo_ids, R, C, prob.point_ids, X, frame="ground")
+    keep = np.flatnonzero(alive)
+    net = Network(prob.photo_ids, R, C, [prob.point_ids[j] for j in keep], X[keep],
+                  frame="ground")
     return AdjustmentResult(
         method="bundle", network=net, iterations=iters, initial_error=e0, final_error=e1,
         sigma0=sigma0, redundancy=redundancy, n_observations=int(active.sum()),
@@ -336,7 +389,8 @@ def strip_bundle(block, strip_id: str, initial: Network, **kwargs) -> Adjustment
     initial : Network
         Initial values of (at least) the strip's photos and points in the ground frame.
     **kwargs
-        As :func:`adjust_bundle` (except ``photos``).
+        As :func:`adjust_bundle` (except ``photos``); ``reject_threshold`` defaults to 4
+        here (``aerotri strip --method bundle`` has no option for it).
 
     Raises
     ------
@@ -350,4 +404,12 @@ def strip_bundle(block, strip_id: str, initial: Network, **kwargs) -> Adjustment
         raise DegenerateGeometryError(
             f"strip {strip_id} has no control point; a single strip needs its own control "
             "(at least 2 points in plan and 3 in height)")
-    return adjust_bundle(block, initial, photos=strip.photos, **kwargs)
+    kwargs.setdefault("reject_threshold", 4.0)
+    res = adjust_bundle(block, initial, photos=strip.photos, **kwargs)
+    if res.rejected:
+        from dataclasses import replace
+
+        note = "rejected in the bundle: " + ", ".join(f"{r.point} on {r.photo} (w {r.w:.1f})"
+                                                      for r in res.rejected)
+        res = replace(res, warnings=res.warnings + (note,))
+    return res

@@ -216,7 +216,7 @@ def models_from_block(block, ro_options, base_length: float = 1.0):
             warnings.append(f"{name}: relative orientation failed ({res.reason}), left out")
             continue
         mc = form_model(xl, xr, cam.f_mm, res, base_length=base_length)
-        used = np.asarray(mc.used, bool)
+        used = np.asarray(mc.used, bool) & np.all(np.isfinite(mc.XYZ), axis=1)
         XYZ = np.asarray(mc.XYZ, float)[used]
         cov = intersection_covariance(mc.R_left, mc.R_right, mc.C_left, mc.C_right, XYZ,
                                       cam.f_mm, cam.sigma_mm)

@@ -1,0 +1,215 @@
+"""One block adjustment from a Block to a report dict (orchestration; no file access).
+
+``aerotri block`` reads the block, calls :func:`run_block` and writes what it returns;
+``aerotri report table4`` calls it once per configuration.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerotri.adjust.result import AdjustmentResult
+
+METHODS = ("bundle", "independent-models")
+
+
+@dataclass(frozen=True)
+class BlockRun:
+    """A block adjustment and its accuracy.
+
+    Attributes
+    ----------
+    block_name : str
+    method : str
+    result : AdjustmentResult
+    check, control : aerotri.accuracy.PointDifferences
+        Adjusted minus known, check points and control points.
+    initial_warnings : tuple of str
+        Warnings of the initial values (chaining) and of model formation.
+    """
+
+    block_name: str
+    method: str
+    result: AdjustmentResult
+    check: object
+    control: object
+    initial_warnings: tuple = ()
+
+    def group(self):
+        from aerotri.io.report import GroupDifferences
+
+        return GroupDifferences(self.block_name, self.check, self.control,
+                                {"method": self.method,
+                                 "rejected": [f"{r.point}@{r.photo}" for r in self.result.rejected]})
+
+    def report(self, extra: dict | None = None) -> dict:
+        """JSON-ready report: the keys of ``aerotri strip`` (check_points, control_points,
+        points) plus ``adjustment``, ``predicted`` and ``photos``."""
+        from aerotri.io.report import differences_report
+
+        out = differences_report([self.group()], group_key="blocks", group_field="block",
+                                 extra={"block": self.block_name, "method": self.method,
+                                        **(extra or {})})
+        pred = self.result.predicted()
+        sig = {p["point"]: p for p in pred["points"]}
+        for row in out["points"]:
+            s = sig.get(row["point"])
+            if s is not None:
+                row.update(sigma_X=_num(s["sigma_X"]), sigma_Y=_num(s["sigma_Y"]),
+                           sigma_Z=_num(s["sigma_Z"]))
+        out["adjustment"] = {k: _num(v) for k, v in self.result.summary().items()}
+        out["adjustment"]["initial_warnings"] = list(self.initial_warnings)
+        out["predicted"] = {k: (_num(v) if not isinstance(v, list) else v)
+                            for k, v in pred.items() if k != "points"}
+        out["predicted"]["n"] = len(pred["points"])
+        out["photos"] = photo_rows(self.result.network)
+        return out
+
+
+def _num(v):
+    if isinstance(v, float) and not math.isfinite(v):
+        return None
+    return v
+
+
+def photo_rows(net) -> list[dict]:
+    """Adjusted exterior orientation: X, Y, Z (m) and omega, phi, kappa (degrees)."""
+    from aerotri.rotations import matrix_to_opk
+
+    opk = np.degrees(matrix_to_opk(net.R_photo_to_frame)) if len(net.photo_ids) else []
+    return [{"photo": p, "X": float(C[0]), "Y": float(C[1]), "Z": float(C[2]),
+             "omega": float(a[0]), "phi": float(a[1]), "kappa": float(a[2])}
+            for p, C, a in zip(net.photo_ids, net.C_m, opk)]
+
+
+def initial_network(block, ro_options):
+    """Initial values of a block adjustment: the chained and oriented block network.
+
+    Returns (Network, warnings).  Errors of chaining (a strip without tie or control)
+    propagate as :class:`aerotri.errors.AerotriError` naming the strip.
+    """
+    from aerotri.chaining import assemble_block
+
+    net = assemble_block(block, ro_options)
+    return net, tuple(getattr(net, "warnings", ()) or ())
+
+
+def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "none",
+              reject_threshold: float | None = 4.0, covariance="check",
+              centre_sigma_m: float | None = None, initial=None) -> BlockRun:
+    """Adjust a block by ``method`` and compare with its check and control points.
+
+    Parameters
+    ----------
+    block : Block
+    method : {"bundle", "independent-models"}
+    ro_options : aerotri.relative.ROOptions, optional
+        Relative orientation options (initial values; the models of the
+        independent-model method).  Default ``ROOptions()``.
+    robust, reject_threshold, covariance, centre_sigma_m
+        See :func:`aerotri.adjust.bundle.adjust_bundle`.
+    initial : Network, optional
+        Initial values; default :func:`initial_network`.
+    """
+    from aerotri.accuracy import CONTROL_ROLES, point_differences
+    from aerotri.adjust.bundle import adjust_bundle
+    from aerotri.adjust.independent import adjust_independent_models, models_from_block
+
+    if method not in METHODS:
+        raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
+    if ro_options is None:
+        from aerotri.relative import ROOptions
+
+        ro_options = ROOptions()
+    warnings: tuple = ()
+    if initial is None:
+        initial, warnings = initial_network(block, ro_options)
+    if method == "bundle":
+        res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
+                            covariance=covariance, centre_sigma_m=centre_sigma_m)
+    else:
+        models, mw = models_from_block(block, ro_options)
+        warnings = tuple(warnings) + tuple(mw)
+        res = adjust_independent_models(block, models, initial, robust=robust,
+                                        reject_threshold=reject_threshold,
+                                        covariance=covariance)
+    net = res.network
+    if block.ground is None:
+        from aerotri.errors import DegenerateGeometryError
+
+        raise DegenerateGeometryError(f"block {block.name} has no ground points")
+    check = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=("check",))
+    control = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=CONTROL_ROLES)
+    return BlockRun(block.name, method, res, check, control, tuple(warnings))
+
+
+def format_point_table(run: BlockRun) -> str:
+    """Per-point residual table (check points, then control): adjusted minus known and
+    the predicted sigmas, centimetres."""
+    pred = {p: s for p, s in zip(run.result.predicted_ids, run.result.predicted_sigma_m)}
+    head = (f"{'point':<10} {'role':<10} {'X':>12} {'Y':>12} {'Z':>9} {'dX':>7} {'dY':>7} "
+            f"{'dZ':>7} {'sX':>6} {'sY':>6} {'sZ':>6}")
+    lines = ["adjusted minus known (cm); sX, sY, sZ: predicted a-priori sigmas (cm)", head,
+             "-" * len(head)]
+
+    def cm(v, w):
+        return f"{'-':>{w}}" if not np.isfinite(v) else f"{100 * v:{w}.1f}"
+
+    for d in (run.check, run.control):
+        for i, p in enumerate(d.ids):
+            X, dX = d.XYZ_m[i], d.dXYZ_m[i]
+            s = pred.get(p, np.full(3, np.nan))
+            lines.append(f"{p:<10} {d.roles[i]:<10} {X[0]:12.3f} {X[1]:12.3f} {X[2]:9.3f} "
+                         f"{cm(dX[0], 7)} {cm(dX[1], 7)} {cm(dX[2], 7)} "
+                         f"{cm(s[0], 6)} {cm(s[1], 6)} {cm(s[2], 6)}")
+    return "\n".join(lines) + "\n"
+
+
+def format_summary(run: BlockRun, title: str = "") -> str:
+    """Table-4 style summary of one block run plus the adjustment figures."""
+    from aerotri.io.report import format_table
+
+    r = run.result
+    text = format_table([run.group()], title=title, group_label="block",
+                        columns=("rejected",))
+    pred = r.predicted()
+    lines = [text.rstrip("\n"),
+             f"adjustment: {r.method}, {r.iterations} iterations "
+             f"({r.iterations_total or r.iterations} in all), error {r.initial_error:.6g} -> "
+             f"{r.final_error:.6g}, sigma0 {r.sigma0:.3f}, redundancy {r.redundancy}, "
+             f"{r.n_observations} observations, {r.elapsed_s:.2f} s"]
+    if "sigma_X" in pred:
+        lines.append(f"predicted check-point sigmas (RMS, a priori, cm): "
+                     f"{100 * pred['sigma_X']:.1f} {100 * pred['sigma_Y']:.1f} "
+                     f"{100 * pred['sigma_Z']:.1f}")
+    for rj in r.rejected:
+        lines.append(f"rejected: point {rj.point} on {rj.photo} (w = {rj.w:.1f}, round "
+                     f"{rj.round})")
+    for w in tuple(run.initial_warnings) + tuple(r.warnings):
+        lines.append(f"warning: {w}")
+    return "\n".join(lines) + "\n"
+
+
+def footprints(block, net, Z_m: float | None = None):
+    """Ground outline of every adjusted photo (frame corners projected to height Z).
+
+    Returns
+    -------
+    photo_ids : tuple of str
+    corners : ndarray, shape (n, 4, 2)
+        X, Y of the four frame corners, metres (format from the camera, 180 mm if absent).
+    """
+    if Z_m is None:
+        Z_m = float(np.nanmedian(net.XYZ_m[:, 2])) if len(net.point_ids) else 0.0
+    out = []
+    for p, R, C in zip(net.photo_ids, net.R_photo_to_frame, net.C_m):
+        cam = block.camera_of(p)
+        w, h = cam.format_mm or (180.0, 180.0)
+        rays = np.array([[sx * w / 2, sy * h / 2, -cam.f_mm]
+                         for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]) @ R.T
+        lam = (Z_m - C[2]) / rays[:, 2]
+        out.append(C[:2] + lam[:, None] * rays[:, :2])
+    return net.photo_ids, np.array(out).reshape(-1, 4, 2)

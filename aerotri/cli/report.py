@@ -1,0 +1,52 @@
+"""``aerotri report``: reports across blocks (``table4``: the paper's Table 4)."""
+
+from __future__ import annotations
+
+import click
+
+
+@click.group("report")
+def report():
+    """Reports across blocks."""
+
+
+@report.command("table4")
+@click.argument("blocks", nargs=-1, required=True,
+                type=click.Path(exists=True, file_okay=False))
+@click.option("--strip-method", type=click.Choice(["similarity", "polynomial2", "polynomial3",
+                                                   "bundle"]),
+              default="polynomial2", show_default=True,
+              help="How single strips are oriented to their own control.")
+@click.option("--block-method", type=click.Choice(["bundle", "independent-models"]),
+              default="bundle", show_default=True, help="Block adjustment.")
+@click.option("--reject-threshold", type=float, default=4.0, show_default=True,
+              help="Normalised-residual threshold of the block adjustment (0 = none).")
+@click.option("--json", "json_path", type=click.Path(allow_dash=True), default=None,
+              help="Write the table as JSON to PATH ('-' for stdout).")
+def table4(blocks, strip_method, block_method, reject_threshold, json_path):
+    """Single strips and the block of every BLOCK, with (propagated) and without (equal)
+    parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4."""
+    from dataclasses import asdict
+
+    from aerotri.adjust.table4 import format_table4, table4_row
+    from aerotri.io.reader import read_block
+    from aerotri.io.report import to_json_text, write_json
+
+    rows = []
+    for path in blocks:
+        b = read_block(path)
+        click.echo(f"{b.name}: running ...", err=True)
+        rows.append(table4_row(b, strip_method=strip_method, block_method=block_method,
+                               reject_threshold=reject_threshold if reject_threshold > 0
+                               else None))
+    to_stdout = json_path == "-"
+    title = (f"Table 4: check-point RMS errors (cm); single strips by {strip_method}, "
+             f"block by {block_method}; with = propagated parallax weights, without = equal")
+    click.echo(format_table4(rows, title=title), nl=False, err=to_stdout)
+    if json_path is not None:
+        rep = {"strip_method": strip_method, "block_method": block_method,
+               "rows": [asdict(r) for r in rows]}
+        if to_stdout:
+            click.echo(to_json_text(rep), nl=False)
+        else:
+            write_json(rep, json_path)
