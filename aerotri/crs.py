@@ -438,6 +438,39 @@ class LocalFrame:
         self._check_finite(out, "to_crs")
         return _renan(out, mh, mv)
 
+    def local_at_height(self, EN_local, Z_crs, tol_m=1e-7, max_iter=20):
+        """Local points at given local east, north whose CRS height is ``Z_crs``.
+
+        For a simulator that models terrain as heights (over the ellipsoid, or over the
+        vertical datum of a compound CRS) on a local E, N grid: the ground 11 km from the
+        origin then lies 9.5 m below the frame's plane, as on the earth.
+
+        Parameters
+        ----------
+        EN_local : array_like, shape (n, 2), metres
+        Z_crs : array_like, shape (n,)
+            Target heights in the CRS's Z.
+
+        Returns
+        -------
+        ndarray, shape (n, 3)
+            (E, N, U) with ``to_crs(...)[:, 2] == Z_crs`` to ``tol_m`` (Newton steps along
+            the local up axis, whose slope to the height is cos(d/R) ~ 1).
+        """
+        en = np.asarray(EN_local, float).reshape(-1, 2)
+        z = np.asarray(Z_crs, float).reshape(-1)
+        if len(z) != len(en):
+            raise ValueError("EN_local and Z_crs must have the same length")
+        if self.crs is None:
+            return np.column_stack([en, z])
+        enu = np.column_stack([en, z - self.origin_crs[2]])
+        for _ in range(max_iter):
+            dz = z - self.to_crs(enu)[:, 2]
+            enu[:, 2] += dz
+            if np.max(np.abs(dz), initial=0.0) < tol_m:
+                return enu
+        raise CRSError("local_at_height did not converge (points outside the CRS's domain?)")
+
     def geodetic(self, XYZ_crs):
         """CRS coordinates to (lon deg, lat deg, ellipsoidal height m), shape (n, 3)."""
         xyz = _as_points(XYZ_crs, "XYZ_crs")

@@ -522,3 +522,66 @@ def test_compound_crs_with_a_grid_is_honoured(tmp_path):
     np.testing.assert_allclose(a[:, :2], b[:, :2], atol=1e-6)
     np.testing.assert_allclose(a[:, 2] + 30.0, b[:, 2], atol=1e-6)
     np.testing.assert_allclose(fc.to_local(a), enu, atol=1e-6)
+
+
+def test_local_at_height_drapes_on_the_ellipsoid():
+    f = _gk_frame()
+    en = np.array([[0.0, 0.0], [11_000.0, 0.0], [-7_000.0, 8_000.0]])
+    h = np.array([150.0, 150.0, 300.0])
+    enu = f.local_at_height(en, h)
+    np.testing.assert_allclose(enu[:, :2], en, atol=0)
+    np.testing.assert_allclose(f.to_crs(enu)[:, 2], h, atol=1e-8)
+    assert abs(enu[1, 2] + 9.5) < 0.1 and abs(enu[0, 2]) < 1e-8
+    ident = LocalFrame.identity().local_at_height(en, h)
+    np.testing.assert_array_equal(ident, np.column_stack([en, h]))
+
+
+def test_20_km_block_oriented_on_control_local_vs_map_as_cartesian():
+    """A rigid 20 km x 20 km block (the model of an ideal triangulation, noise 5 cm)
+    oriented on perimeter control by a 7-parameter similarity.  In the local frame the
+    check points come out at the noise level, in Gauss-Krueger coordinates (CRS axes);
+    read as Cartesian, the map coordinates leave metres in height (curvature) and
+    decimetres in plan (variation of the grid scale factor)."""
+    crs, o = "EPSG:28404", (23.5, 55.0, 100.0)
+    sim = LocalFrame.from_geodetic(crs, o)
+    rng = np.random.default_rng(11)
+    g = np.linspace(-10_000.0, 10_000.0, 11)
+    E, N = (a.ravel() for a in np.meshgrid(g, g))
+    h = 100.0 + 40.0 * np.sin(E / 3000.0) * np.cos(N / 4000.0)
+    truth = sim.local_at_height(np.column_stack([E, N]), h)       # ground on the earth
+    XYZ_crs = sim.to_crs(truth)
+    perimeter = (np.abs(E) == 10_000.0) | (np.abs(N) == 10_000.0)
+    control, check = np.flatnonzero(perimeter), np.flatnonzero(~perimeter)
+    sigma = 0.05
+    # the block's own (model) frame: arbitrary rotation, scale, shift, plus noise
+    Rm = opk_to_matrix(0.3, -0.2, 1.1)
+    model = 1e-3 * (truth + rng.normal(0.0, sigma, truth.shape)) @ Rm.T + [5.0, -3.0, 1.0]
+
+    def orient(model_pts, target):
+        p = similarity_fit(model_pts[control], target[control])
+        return p(model_pts)
+
+    # correct: in the local frame of the block, differences back in the CRS's axes
+    frame = LocalFrame.at(crs, block_centre(XYZ_crs))
+    local_ctrl = frame.to_local(XYZ_crs)
+    adjusted_local = orient(model, local_ctrl)
+    d_ok = frame.differences(adjusted_local[check], XYZ_crs[check])
+    rms_ok = np.sqrt(np.mean(d_ok ** 2, axis=0))
+    assert np.all(rms_ok < 1.5 * sigma) and np.all(rms_ok > 0.5 * sigma)
+    # wrong: map coordinates as Cartesian
+    d_bad = orient(model, XYZ_crs)[check] - XYZ_crs[check]
+    rms_bad = np.sqrt(np.mean(d_bad ** 2, axis=0))
+    assert rms_bad[2] > 2.0 > 40 * rms_ok[2]              # curvature: metres in height
+    assert np.max(np.abs(d_bad[:, 2])) > 5.0
+    assert np.hypot(rms_bad[0], rms_bad[1]) > 0.1         # scale variation: decimetres
+
+
+def similarity_fit(src, dst):
+    """Least-squares similarity src -> dst (Umeyama); returns the transformation."""
+    ms, md = src.mean(0), dst.mean(0)
+    a, b = src - ms, dst - md
+    U, S, Vt = np.linalg.svd(b.T @ a / len(a))
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
+    R = U @ D @ Vt
+    s = np.trace(np.diag(S) @ D) / np.mean(np.sum(a ** 2, 1))
+    return lambda p: md + s * (np.asarray(p) - ms) @ R.T
