@@ -1,0 +1,119 @@
+"""Strips through the real relative orientation and model formation (aerotri.relative,
+aerotri.model), on blocks of aerotri.simulate and of tests/chaining/synth.py."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from aerotri.accuracy import summarize
+from aerotri.chaining import build_strip
+from aerotri.io.block import ImageObservations
+from aerotri.pipeline import ro_options_for, run_strip, run_strips
+from aerotri.simulate import SimulationConfig, simulate
+
+from .synth import make_block
+
+
+@pytest.fixture(scope="module")
+def noise_free_sim():
+    # strip 2 is flown westward (kappa near 180 deg)
+    return simulate(SimulationConfig(n_strips=2, photos_per_strip=6, sigma_mm=0.0,
+                                     n_check=12, tilt_sigma_deg=1.0, kappa_sigma_deg=2.0))
+
+
+@pytest.mark.parametrize("method", ["similarity", "polynomial2"])
+def test_noise_free_simulated_strips_below_1_mm(noise_free_sim, method):
+    sim = noise_free_sim
+    kappa = np.degrees(sim.truth.opk_rad[:, 2])
+    assert np.all(np.abs(np.abs(kappa[6:]) - 180) < 10)       # westward strip
+    res = run_strips(sim.block, method=method)
+    assert not res.failed
+    for run in res.runs:
+        s = summarize(run.check)
+        assert s["n"] >= 3
+        assert max(s["max_xy"], s["max_z"]) < 1e-3, run.strip
+        assert summarize(run.control)["max_z"] < 1e-3
+        # the photos of the strip are recovered too
+        for p in run.network.photo_ids:
+            R, C = sim.truth.photo_pose(p)
+            i = run.network.photo_index(p)
+            assert np.abs(run.network.C_m[i] - C).max() < 1e-3
+            assert np.abs(run.network.R_photo_to_frame[i] - R).max() < 1e-8
+
+
+def test_noise_free_synthetic_westward_strip():
+    syn = make_block(n_photos=6, westward=(0,))
+    run = run_strip(syn.block, "1")
+    s = summarize(run.check)
+    assert s["n"] > 20 and max(s["max_xy"], s["max_z"]) < 1e-3
+
+
+def test_rejected_points_are_listed_and_not_used():
+    sim = simulate(SimulationConfig(n_strips=1, photos_per_strip=6, sigma_mm=0.003,
+                                    blunder_rate=0.03, blunder_mm=0.2, n_check=8, seed=5,
+                                    tie_points=12))
+    assert sim.truth.blunders
+    run = run_strip(sim.block, "1")
+    assert run.rejected, "RO should reject the 0.2 mm blunders"
+    sn = build_strip(sim.block, "1", ro_options_for(sim.block, "1"))
+    assert tuple((m + 1, p) for m, p in sn.rejected) == run.rejected
+    for model_no, point in run.rejected:
+        assert point not in sn.models[model_no - 1].point_ids    # not used downstream
+    blundered = {(b.photo, b.point) for b in sim.truth.blunders}
+    strip = sim.block.strip("1")
+    caught = [(m, p) for m, p in run.rejected
+              if {(strip.models[m - 1].left, p), (strip.models[m - 1].right, p)} & blundered]
+    assert caught
+
+
+def _with_xy(block, xy):
+    img = block.image
+    return replace(block, image=ImageObservations(img.photo_ids, img.point_ids, img.photo_idx,
+                                                  img.point_idx, xy))
+
+
+def test_check_rms_is_consistent_with_the_image_noise():
+    """The band comes from the noise: first-order propagation of the image noise through
+    the whole chain (RO, intersection, connection, similarity), by finite differences on a
+    noise-free strip, gives the check-point errors as a linear function e = J n of the
+    noise n ~ N(0, sigma^2 I).  Their sum of squares is a Gaussian quadratic form with
+    mean sigma^2 tr(J'J) and variance 2 sigma^4 tr((J'J)^2); with the Welch-Satterthwaite
+    approximation g chi2(nu) it must lie within the 0.05 % .. 99.95 % quantiles.  As a
+    physical floor, the predicted RMS of a coordinate is at least that of a point
+    intersected from three rays, m_b sigma / sqrt(3)."""
+    sigma = 0.010
+    syn = make_block(n_photos=4, seed=11)
+    blk = syn.block
+    opts = ro_options_for(blk, "1", reject="none", sigma_mm=sigma)
+    x0 = blk.image.xy_mm.copy()
+    base = run_strip(blk, "1", ro_options=opts).check
+    ids = base.ids
+    h = 1e-4                                            # mm: deep in the linear range
+    cols = []
+    for k in range(x0.size):
+        x = x0.copy().reshape(-1)
+        x[k] += h
+        d = run_strip(_with_xy(blk, x.reshape(-1, 2)), "1", ro_options=opts).check
+        assert d.ids == ids
+        cols.append((d.dXYZ_m - base.dXYZ_m).reshape(-1) / h)
+    J = np.array(cols).T.reshape(len(ids), 3, -1)       # (check, axis, observation)
+    rng = np.random.default_rng(2024)
+    noisy = run_strip(_with_xy(blk, x0 + rng.normal(0, sigma, x0.shape)), "1",
+                      ro_options=opts).check
+    assert noisy.ids == ids
+    for axes in ((0, 1), (2,)):
+        A = J[:, list(axes), :].reshape(-1, J.shape[2])
+        M = A.T @ A
+        mean = sigma ** 2 * np.trace(M)
+        var = 2 * sigma ** 4 * np.sum(M * M)
+        g, nu = var / (2 * mean), 2 * mean ** 2 / var
+        lo, hi = g * stats.chi2.ppf(0.0005, nu), g * stats.chi2.ppf(0.9995, nu)
+        S = float(np.sum(noisy.dXYZ_m[:, list(axes)] ** 2))
+        assert lo < S < hi, (axes, lo, S, hi)
+        rms_pred = np.sqrt(mean / A.shape[0])
+        assert rms_pred > syn.scale_number * sigma / 1000 / np.sqrt(3)
+    # the realized RMS in metres, for the record: ~ m_b sigma = 0.08 m at 1:8000
+    s = summarize(noisy)
+    assert 0.01 < s["m_x"] < 1.0
