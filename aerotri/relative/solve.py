@@ -241,7 +241,8 @@ def _statistics(theta, X, f, used, opts):
     cond_num = np.where(okN, np.linalg.cond(Ns_safe), np.inf)
     invertible = cond_num < 1e12
     Ninv = np.linalg.inv(np.where(invertible[:, None, None], Ns_safe, np.eye(5)))
-    Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
     Ninv[~invertible] = np.nan
     cov = s2[:, None, None] * Ninv
     r_num, sigma_v, w = residual_statistics(A, p, v, sig_cond, used, Ninv)
@@ -318,7 +319,8 @@ def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, ma
     opts = ROOptions() if opts is None else opts
     X, f, mask = _as_batch(xy_left_mm, xy_right_mm, f_mm, mask)
     m, n = mask.shape
-    nan_model = np.any(mask & ~np.all(np.isfinite(X), -1), 1)
+    nan_points = mask & ~np.all(np.isfinite(X), -1)
+    nan_model = np.any(nan_points, 1)
     X = np.where(np.isfinite(X), X, 0.0)
     used = mask.copy()
     few = used.sum(1) < 5
@@ -374,7 +376,7 @@ def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, ma
     st = _statistics(theta, X, f, used, opts)
     near_line = _near_line(X, used)
     return [_result(i, theta, X, f, used, mask, opts, st, iters, conv, bad, first, reset,
-                    rounds, rejected, nan_model, few, near_line, point_ids)
+                    rounds, rejected, nan_points, few, near_line, point_ids)
             for i in range(m)]
 
 
@@ -391,7 +393,7 @@ def _ids_of(point_ids, i, n):
 
 
 def _result(i, theta, X, f, used, mask, opts, st, iters, conv, bad, first, reset, rounds,
-            rejected, nan_model, few, near_line, point_ids) -> ROResult:
+            rejected, nan_points, few, near_line, point_ids) -> ROResult:
     names = NAMES[opts.system]
     n = mask.shape[1]
     ids = _ids_of(point_ids, i, n)
@@ -399,17 +401,17 @@ def _result(i, theta, X, f, used, mask, opts, st, iters, conv, bad, first, reset
     warnings = []
     reason = ""
     n_used = int(used[i].sum())
-    if nan_model[i]:
-        bad_ids = [ids[j] for j in np.flatnonzero(mask[i] & ~np.all(np.isfinite(X[i]), -1))]
+    if nan_points[i].any():
+        bad_ids = [ids[j] for j in np.flatnonzero(nan_points[i])]
         reason = f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
     elif few[i]:
         reason = (f"only {int(mask[i].sum())} common points: relative orientation needs at "
                   f"least 5 (6 for any check)")
-    elif bad[i]:
-        reason = "the iteration diverged (elements became unreasonably large or undefined)"
     elif not st["invertible"][i]:
         reason = ("degenerate geometry: singular normal equations (points on a line, too "
                   "few points or a critical configuration)")
+    elif bad[i]:
+        reason = "the iteration diverged (elements became unreasonably large or undefined)"
     elif not conv[i]:
         reason = f"did not converge in {opts.max_iter} iterations"
     ok = reason == ""

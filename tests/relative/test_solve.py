@@ -1,0 +1,166 @@
+"""The solver on synthetic pairs: recovery, method agreement, sigmas, initial values."""
+
+import numpy as np
+import pytest
+
+from aerotri.relative import ROOptions, convert, solve_batch, solve_pair
+
+from .synth import make_pair, random_theta1
+
+ARCSEC = np.pi / 180 / 3600
+F = 100.0
+
+
+def _stack(thetas, n=12, seed=0, noise=0.0):
+    rng = np.random.default_rng(seed)
+    L, R = [], []
+    for th in thetas:
+        xl, xr, _ = make_pair(th, n=n, rng=rng)
+        L.append(xl)
+        R.append(xr)
+    L, R = np.array(L), np.array(R)
+    if noise:
+        L = L + rng.normal(0, noise, L.shape)
+        R = R + rng.normal(0, noise, R.shape)
+    return L, R
+
+
+def _large_kappa(rng, m):
+    t = np.deg2rad(2.0)
+    out = []
+    for _ in range(m):
+        k = np.deg2rad(rng.uniform(20, 25, 2)) * rng.choice([-1, 1], 2)
+        out.append([rng.uniform(-t, t), k[0], rng.uniform(-t, t), rng.uniform(-t, t), k[1]])
+    return np.array(out)
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+@pytest.mark.parametrize("method", ["lpi", "lobanov", "small-angle"])
+@pytest.mark.parametrize("init", ["zero", "dorozhinsky", "closed-form"])
+def test_noise_free_recovery(method, system, init):
+    """Tilts up to 10 deg, kappa up to 30 deg, recovered to 1e-8 rad."""
+    rng = np.random.default_rng(42)
+    TH = np.array([random_theta1(rng, 10.0, 30.0) for _ in range(25)])
+    L, R = _stack(TH, seed=1)
+    res = solve_batch(L, R, F, ROOptions(method=method, system=system, init=init,
+                                         reject="none"))
+    truth = convert(TH, "independent", system)
+    assert all(r.ok and r.converged for r in res)
+    err = np.abs(np.array([r.theta for r in res]) - truth)
+    assert err.max() < 1e-8
+    assert max(np.abs(r.residuals_mm).max() for r in res) < 1e-6     # 1e-8 rad x f
+
+
+def test_pair_equals_batch_and_padding():
+    rng = np.random.default_rng(3)
+    TH = np.array([random_theta1(rng, 3, 10) for _ in range(4)])
+    L, R = _stack(TH, seed=3, noise=0.005)
+    batch = solve_batch(L, R, F, ROOptions())
+    for i in range(4):
+        one = solve_pair(L[i], R[i], F, ROOptions())
+        np.testing.assert_allclose(one.theta, batch[i].theta, atol=1e-13)
+    # padding with NaN rows behind a mask changes nothing
+    Lp = np.concatenate([L, np.full((4, 3, 2), np.nan)], 1)
+    Rp = np.concatenate([R, np.full((4, 3, 2), np.nan)], 1)
+    mask = np.concatenate([np.ones((4, 12), bool), np.zeros((4, 3), bool)], 1)
+    padded = solve_batch(Lp, Rp, F, ROOptions(), mask=mask)
+    for a, b in zip(batch, padded):
+        np.testing.assert_allclose(a.theta, b.theta, atol=1e-13)
+        assert np.all(np.isnan(b.residuals_mm[12:]))
+
+
+def test_point_order_invariance():
+    rng = np.random.default_rng(4)
+    th = random_theta1(rng, 3, 10)
+    L, R = _stack([th], seed=4, noise=0.005)
+    perm = rng.permutation(12)
+    a = solve_pair(L[0], R[0], F, ROOptions(reject="none"))
+    b = solve_pair(L[0][perm], R[0][perm], F, ROOptions(reject="none"))
+    np.testing.assert_allclose(a.theta, b.theta, atol=1e-12)
+    np.testing.assert_allclose(a.residuals_mm[perm], b.residuals_mm, atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def noisy100():
+    rng = np.random.default_rng(5)
+    TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(100)])
+    return TH, _stack(TH, seed=5, noise=0.005)
+
+
+@pytest.mark.parametrize("weights", ["equal", "propagated"])
+def test_lpi_and_lobanov_agree(noisy100, weights):
+    """5 um noise, 12 points, near-vertical: <= 5 arc seconds RMS over 100 pairs."""
+    _, (L, R) = noisy100
+    T = {}
+    for method in ("lpi", "lobanov", "small-angle"):
+        res = solve_batch(L, R, F, ROOptions(method=method, weights=weights, reject="none"))
+        assert all(r.ok for r in res)
+        T[method] = np.array([r.theta for r in res])
+    rms = np.sqrt(np.mean((T["lpi"] - T["lobanov"]) ** 2, 0)) / ARCSEC
+    assert np.all(rms <= 5.0)
+    assert np.all(rms > 0)                       # different scaling, different solution
+    rms_sa = np.sqrt(np.mean((T["lpi"] - T["small-angle"]) ** 2, 0)) / ARCSEC
+    assert np.all(rms_sa <= 0.05)
+
+
+@pytest.mark.parametrize("method", ["lpi", "lobanov"])
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+def test_sigmas_match_empirical_scatter(method, system):
+    """Reported sigmas within 20 % of the scatter over repeated noise draws."""
+    rng = np.random.default_rng(6)
+    th = random_theta1(rng, 2.0, 10.0)
+    xl, xr, _ = make_pair(th, n=12, rng=rng)
+    K = 400
+    L = xl[None] + rng.normal(0, 0.005, (K, 12, 2))
+    R = xr[None] + rng.normal(0, 0.005, (K, 12, 2))
+    res = solve_batch(L, R, F, ROOptions(method=method, system=system, reject="none"))
+    T = np.array([r.theta for r in res])
+    S = np.array([list(r.sigmas.values()) for r in res])
+    ratio = T.std(0) / np.sqrt(np.mean(S ** 2, 0))
+    assert np.all(np.abs(ratio - 1) < 0.2), ratio
+    truth = convert(th[None], "independent", system)[0]
+    assert np.all(np.abs(T.mean(0) - truth) < 4 * T.std(0) / np.sqrt(K))
+    s0 = np.array([r.sigma0_mm for r in res])
+    assert 0.9 < np.mean(s0 ** 2) / (2 * 0.005 ** 2) < 1.1     # y-parallax sigma ~ sqrt 2 sigma
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+def test_large_kappa_all_inits_agree(system):
+    """kappa 20-25 deg, tilts <= 2 deg: zero, dorozhinsky and closed-form reach the same
+    solution (0.01"); closed-form needs <= 3 iterations on average with 12 points."""
+    rng = np.random.default_rng(7)
+    TH = _large_kappa(rng, 60)
+    L, R = _stack(TH, seed=7, noise=0.005)
+    T, its = {}, {}
+    for init in ("zero", "dorozhinsky", "closed-form"):
+        res = solve_batch(L, R, F, ROOptions(system=system, init=init, reject="none"))
+        assert all(r.ok for r in res)
+        T[init] = np.array([r.theta for r in res])
+        its[init] = np.array([r.iterations for r in res])
+        if init == "dorozhinsky":
+            assert all(r.reset for r in res)      # swings > 5 deg after iteration 1
+    scale = np.where(np.arange(5) < (5 if system == "independent" else 3), ARCSEC, 1e-7)
+    for init in ("dorozhinsky", "closed-form"):
+        assert np.all(np.abs(T[init] - T["zero"]) < 0.01 * scale)
+    assert its["closed-form"].mean() <= 3.0
+    assert its["closed-form"].mean() < its["zero"].mean()
+
+
+def test_closed_form_nine_points():
+    rng = np.random.default_rng(8)
+    TH = np.array([random_theta1(rng, 5.0, 30.0) for _ in range(60)])
+    L, R = _stack(TH, n=9, seed=8, noise=0.005)
+    res = solve_batch(L, R, F, ROOptions(init="closed-form", reject="none"))
+    assert all(r.ok for r in res)
+    assert np.mean([r.iterations for r in res]) <= 3.5
+
+
+def test_first_iteration_leaks_kappa_into_tilts():
+    """The paper's effect: from zero, one iteration gives tilts far from the truth when
+    only the swing is large (six points, kappa_r = 30 deg, b ~ f)."""
+    th = np.array([0.0, 0.0, 0.0, 0.0, np.deg2rad(30.0)])
+    L, R = _stack([th], n=6, seed=9)
+    r = solve_pair(L[0], R[0], F, ROOptions(init="zero", reject="none"))
+    first = np.array(list(r.first_iteration.values()))
+    assert np.max(np.abs(first[[0, 2, 3]])) > np.deg2rad(2.0)
+    assert r.ok and np.abs(r.theta - th).max() < 1e-8
