@@ -13,7 +13,7 @@ from aerotri.cli.main import cli
 from aerotri.errors import BlockFormatError
 from aerotri.io import read_block, write_block
 
-REALDATA = Path(__file__).resolve().parents[2].parent / "shared" / "realdata"
+from conftest import REALDATA
 
 TOML = """name = "t"
 [camera]
