@@ -28,6 +28,7 @@ from aerotri.adjust.covariance import marginal_sigmas
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import (ROBUST_KERNELS, local_redundancy, normalised_residuals,
                                    robustify, worst_per_point)
+from aerotri.adjust.robust import sigma0_of as _sigma0_of
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -330,7 +331,10 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         r_i = local_redundancy(A[active], oq[active], n_pt, redundancy,
                                noise.prior_information(prob.control, n_pt))
         w = np.zeros(len(vw))
-        w[active] = normalised_residuals(vw[active], r_i)
+        # Pope's tau: scaled by the a-posteriori sigma0 when it exceeds 1 (unmodelled
+        # systematic errors must not turn every large residual into a blunder)
+        s0 = _sigma0_of(vw, active, redundancy)
+        w[active] = normalised_residuals(vw[active], r_i) / max(1.0, s0)
         bad = worst_per_point(w, oq, active, reject_threshold, op)
         if bad.size == 0:
             break

@@ -32,6 +32,7 @@ from aerotri.adjust.covariance import marginal_sigmas
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import (ROBUST_KERNELS, local_redundancy, normalised_residuals,
                                    robustify, worst_per_point)
+from aerotri.adjust.robust import sigma0_of as _sigma0_of
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -397,7 +398,10 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         prior[:n_pt] = noise.prior_information(control, n_pt)
         r_i = local_redundancy(A[active], obs_unknown[active], n_pt + n_c, redundancy, prior)
         w = np.zeros(len(vw))
-        w[active] = normalised_residuals(vw[active], r_i)
+        # Pope's tau: scaled by the a-posteriori sigma0 when it exceeds 1 (unmodelled
+        # systematic errors must not turn every large residual into a blunder)
+        s0 = _sigma0_of(vw, active, redundancy)
+        w[active] = normalised_residuals(vw[active], r_i) / max(1.0, s0)
         bad = worst_per_point(w, obs_unknown, active, reject_threshold, obs_model)
         if bad.size == 0:
             break

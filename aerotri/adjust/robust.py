@@ -7,7 +7,8 @@ Two tools against blunders:
   Gaussian data.  The kernel acts on the whitened residual, i.e. in units of sigma.
 * an adjust-then-reject loop: after each adjustment the observation with the largest
   normalised residual ``w = |v| / (sigma sqrt(r_i))`` above ``threshold`` is removed, one per
-  point and round, and the block is adjusted again.  ``r_i`` is the redundancy number of
+  point and round, and the block is adjusted again (Pope's tau: w is divided by the
+  a-posteriori sigma0 when that exceeds 1).  ``r_i`` is the redundancy number of
   the component.  The exact ones need the full covariance of the residuals, which gtsam
   does not give cheaply; :func:`local_redundancy` computes them from the point's own
   normal equations (photos or models held fixed: the hat matrix of the point's
@@ -127,3 +128,11 @@ def worst_per_point(w, point_idx, active, threshold: float, group_idx=None,
         _, first = np.unique(np.asarray(group_idx)[order], return_index=True)
         order = order[np.sort(first)]
     return np.sort(order)
+
+
+def sigma0_of(v_whitened, active, redundancy: int) -> float:
+    """A-posteriori sigma0 of the image (or model) observations alone, for the rejection
+    rule: ``sqrt(sum v^2 / redundancy)`` over the active rows (1 when undetermined)."""
+    if redundancy <= 0:
+        return 1.0
+    return float(np.sqrt(np.sum(np.asarray(v_whitened)[active] ** 2) / redundancy))

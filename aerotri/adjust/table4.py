@@ -91,7 +91,7 @@ def _paper3(v):
 
 def format_table4(rows, *, title: str = "") -> str:
     """The paper's Table 4 layout, cm, each block with the paper's numbers below it."""
-    w = 18
+    w = 20
     head = f"{'area':<10}{'check':>6}{'strips':>7} |" + "|".join(f"{c:^{w}}" for c in COLUMNS)
     sub = f"{'':<10}{'':>6}{'':>7} |" + "|".join(f"{'m_x   m_y   m_z':>{w - 1}} " for _ in COLUMNS)
     lines = ([title] if title else []) + [head, sub, "-" * len(head)]

@@ -1,0 +1,134 @@
+"""`aerotri block` and `aerotri report table4` end to end (click's CliRunner)."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from adjust_synth import make_block
+from aerotri.cli.main import cli
+
+ROOT = Path(__file__).resolve().parents[2]
+RC30 = Path("/work/shared/realdata/thai_rc30_62_63/block_6tp")
+SAMPLES = ROOT / "sample_blocks"
+
+# published bundle results (PROVENANCE.md, README at 1088dda): X, Y, Z (m), omega, phi,
+# kappa (degrees); tie points are the block's check points
+RC30_EO = {"p62_15": (3708.694, 2100.753, 2258.511, 2.195264, -0.433633, -2.216406),
+           "p63_15": (4908.025, 2089.883, 2257.377, 2.401673, -0.309957, -1.771746)}
+RC30_SIGMA_TP = {"t1": (0.037, 0.043, 0.102), "t4": (0.030, 0.032, 0.101)}
+
+
+def _run(args):
+    res = CliRunner().invoke(cli, args, catch_exceptions=False)
+    return res
+
+
+@pytest.mark.skipif(not RC30.is_dir(), reason="real data not present")
+def test_rc30_pair_reproduces_published_bundle(tmp_path):
+    out = tmp_path / "rc30.json"
+    res = _run(["block", str(RC30), "--method", "bundle", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    rep = json.loads(out.read_text())
+    eo = {p["photo"]: p for p in rep["photos"]}
+    for ph, (X, Y, Z, om, phi, ka) in RC30_EO.items():
+        e = eo[ph]
+        # published to 1 mm and 1e-6 degree; GCP sigma 1 mm here instead of fixed
+        assert abs(e["X"] - X) < 3e-3 and abs(e["Y"] - Y) < 3e-3 and abs(e["Z"] - Z) < 3e-3
+        for a, b in ((e["omega"], om), (e["phi"], phi), (e["kappa"], ka)):
+            assert abs(a - b) < 3e-5   # 0.1"
+    # tie points (check points here) within a few mm of the published ones
+    chk = [p for p in rep["points"] if p["role"] == "check"]
+    assert len(chk) == 6
+    assert max(abs(p[k]) for p in chk for k in ("dX", "dY", "dZ")) < 3e-3
+    # a-posteriori sigma0 of the author: 0.00288 mm with 0.003 mm a priori
+    s0 = rep["adjustment"]["sigma0"]
+    assert abs(s0 * 0.003 - 0.00288) < 0.00005
+    assert rep["adjustment"]["redundancy"] == 18
+    # published standard deviations of tie points = a-priori marginals x sigma0
+    for p in chk:
+        if p["point"] in RC30_SIGMA_TP:
+            pub = RC30_SIGMA_TP[p["point"]]
+            got = [s0 * p[k] for k in ("sigma_X", "sigma_Y", "sigma_Z")]
+            np.testing.assert_allclose(got, pub, atol=1.5e-3)
+
+
+def _write(block, path):
+    from aerotri.io.writer import write_block
+
+    write_block(block, path)
+    return str(path)
+
+
+def test_block_command_on_synthetic_block_with_report(tmp_path):
+    syn = make_block(n_strips=2, n_photos=5, sigma_mm=0.005, seed=7, sigma_ctrl_m=0.01)
+    path = _write(syn.block, tmp_path / "blk")
+    res = _run(["block", path, "--json", str(tmp_path / "o.json"), "--csv",
+                str(tmp_path / "o.csv"), "--report", str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "o.json").read_text())
+    for key in ("check_points", "control_points", "points", "adjustment", "predicted"):
+        assert key in rep
+    assert {"X", "Y", "Z", "dX", "dY", "dZ"} <= set(rep["points"][0])
+    assert rep["check_points"]["n"] == syn.block.ground.roles.count("check")
+    # noise 5 um at scale 1:8000 gives a few cm; the chaining start converged
+    assert rep["check_points"]["m_x"] < 0.1 and rep["check_points"]["m_z"] < 0.2
+    assert 0.7 < rep["adjustment"]["sigma0"] < 1.3
+    for f in ("summary.txt", "points.txt", "report.json", "points.csv", "residuals.png"):
+        assert (tmp_path / "rep" / f).stat().st_size > 0
+    assert (tmp_path / "rep" / "residuals.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "m_x" in (tmp_path / "rep" / "summary.txt").read_text()
+    assert (tmp_path / "o.csv").read_text().startswith("point,role,block,X,Y,Z,dX,dY,dZ")
+
+
+@pytest.mark.parametrize("method", ["bundle", "independent-models"])
+def test_block_command_noise_free_recovered(tmp_path, method):
+    syn = make_block(n_strips=2, n_photos=5, seed=8)
+    path = _write(syn.block, tmp_path / "blk")
+    res = _run(["block", path, "--method", method, "--json", str(tmp_path / "o.json")])
+    assert res.exit_code == 0, res.output
+    rep = json.loads((tmp_path / "o.json").read_text())
+    d = np.array([[p["dX"], p["dY"], p["dZ"]] for p in rep["points"] if p["role"] == "check"])
+    assert np.abs(d).max() < 1e-3
+
+
+def test_block_with_untied_strip_fails_naming_it(tmp_path):
+    syn = make_block(n_strips=3, n_photos=4, tie_between=False)
+    b = syn.block
+    from aerotri.io.block import Block, GroundPoints
+
+    on3 = {b.image.point_ids[q] for q, ph in zip(b.image.point_idx, b.image.photo_idx)
+           if b.image.photo_ids[ph].startswith("3")}
+    keep = [i for i, p in enumerate(b.ground.ids) if p not in on3]
+    g = GroundPoints(tuple(b.ground.ids[i] for i in keep), tuple(b.ground.roles[i] for i in keep),
+                     b.ground.XYZ_m[keep], b.ground.sigma_m[keep])
+    path = _write(Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g), tmp_path / "b")
+    res = CliRunner().invoke(cli, ["block", path])
+    assert res.exit_code == 1
+    assert "strip 3" in res.output
+
+
+@pytest.mark.skipif(not (SAMPLES / "area5").is_dir(), reason="sample blocks not present")
+def test_block_beats_single_strips_on_sample_area():
+    from aerotri.adjust.table4 import table4_row, format_table4
+    from aerotri.io.reader import read_block
+
+    row = table4_row(read_block(SAMPLES / "area5"))
+    text = format_table4([row])
+    assert "paper" in text
+    for w in ("with weights", "without"):
+        s, b = row.cells[f"single, {w}"], row.cells[f"block, {w}"]
+        assert np.hypot(b["m_x"], b["m_y"]) < np.hypot(s["m_x"], s["m_y"])
+        assert b["m_z"] < s["m_z"]
+
+
+def test_report_table4_command_runs(tmp_path):
+    if not (SAMPLES / "demo").is_dir():
+        pytest.skip("sample blocks not present")
+    res = _run(["report", "table4", str(SAMPLES / "demo"), "--json", str(tmp_path / "t.json")])
+    assert res.exit_code == 0, res.output
+    assert "single, with weights" in res.output
+    rep = json.loads((tmp_path / "t.json").read_text())
+    assert rep["rows"][0]["block"] == "demo"
