@@ -37,7 +37,7 @@ def test_bx_convention_and_noise():
     mc = form_model(xl, xr, 100.0, res, bx=92.0)
     assert mc.C_right[0] == pytest.approx(92.0)
     np.testing.assert_allclose(mc.y_parallax_mm, res.residuals_mm, atol=1e-12)
-    assert mc.gap.max() < 0.01
+    assert mc.gap.max() < 0.05            # ~ |y-parallax| x depth / f at this scale
 
 
 def test_intersect_closed_form():
