@@ -11,6 +11,8 @@ How the pipeline uses it (two lines)::
     ...  # every adjustment runs on local_block (crs=None, ENU metres)
     XYZ_crs = frame.to_crs(XYZ_local)                 # (n, 3) results back in the CRS
     dXYZ_m = frame.differences(XYZ_local, XYZ_known)  # check points, CRS axes, metres
+    # or, with aerotri.accuracy: d = point_differences(ids, XYZ_local, local_block.ground)
+    d = frame.crs_point_differences(d, block.ground)  # same object, in the CRS
 
 Without a CRS ``localize`` returns the block unchanged and an identity frame, so the same
 code serves local blocks.  For the simulator, :func:`georeference_truth` writes true local
@@ -583,10 +585,27 @@ class LocalFrame:
         d[np.isnan(known)] = np.nan
         return d
 
+    def crs_point_differences(self, d_local, ground_crs):
+        """A :class:`aerotri.accuracy.PointDifferences` computed on the localized block,
+        restated in the CRS: ``XYZ_m`` adjusted coordinates in the CRS (degrees for X, Y of
+        a geographic CRS), ``known_m`` the CRS values of ``ground_crs`` (the original
+        block's ground points), ``dXYZ_m`` from :meth:`differences` (metres, CRS axes).
+        The identity frame returns ``d_local`` itself."""
+        if self.crs is None:
+            return d_local
+        from aerotri.accuracy import PointDifferences
+
+        if len(d_local) == 0:
+            return d_local
+        rows = np.array([ground_crs.index(p) for p in d_local.ids], int)
+        known = np.where(ground_crs.used_mask()[rows], ground_crs.XYZ_m[rows], np.nan)
+        return PointDifferences(d_local.ids, d_local.roles, self.to_crs(d_local.XYZ_m), known,
+                                self.differences(d_local.XYZ_m, known))
+
 
 # -- blocks -----------------------------------------------------------------------------
 
-def block_origin(block, crs=None):
+def block_origin(block):
     """Centre of a block in CRS coordinates, shape (3,): the middle of the extent of the
     ground points' X, Y (projection centres when no ground point has X, Y) and the mean of
     their known Z (0 when none).  None when the block has no ground coordinates."""
@@ -637,7 +656,7 @@ def localize(block, crs_override=None, origin=None, approx=None):
     crs = resolve_crs(user)
     if crs is None:
         return block, LocalFrame.identity()
-    o = block_origin(block, crs) if origin is None else np.asarray(origin, float)
+    o = block_origin(block) if origin is None else np.asarray(origin, float)
     if o is None:
         # nothing in the block is in the CRS (relative orientation only)
         return dataclasses.replace(block, crs=None), LocalFrame.identity()

@@ -585,3 +585,43 @@ def similarity_fit(src, dst):
     R = U @ D @ Vt
     s = np.trace(np.diag(S) @ D) / np.mean(np.sum(a ** 2, 1))
     return lambda p: md + s * (np.asarray(p) - ms) @ R.T
+
+
+def test_crs_point_differences_restates_accuracy_rows():
+    from aerotri.accuracy import point_differences, summarize
+
+    crs, o = "EPSG:32637", ORIGINS["EPSG:32637"]
+    rng = np.random.default_rng(12)
+    G = rng.uniform(-9_000, 9_000, (6, 3))
+    G[:, 2] = 50.0
+    roles = ("control", "check", "check", "vertical", "check", "horizontal")
+    xyz = georeference_truth(G, crs, o)
+    blk = small_block(crs, xyz, georeference_truth([[0, 0, 900.0], [500, 0, 900.0]], crs, o),
+                      roles=roles)
+    loc, frame = localize(blk)
+    err = np.array([0.03, -0.02, 0.04])
+    adjusted = frame.to_local(xyz) + err          # every point off by 3, -2, 4 cm in ENU
+    d_loc = point_differences(loc.ground.ids, adjusted, loc.ground, roles=("check",))
+    d = frame.crs_point_differences(d_loc, blk.ground)
+    assert d.ids == ("g1", "g2", "g4")
+    np.testing.assert_allclose(d.known_m, xyz[[1, 2, 4]], atol=0)
+    np.testing.assert_allclose(d.XYZ_m, frame.to_crs(adjusted[[1, 2, 4]]), atol=0)
+    # the ENU error seen in the CRS's axes at each point (tilted by d/R from the origin's,
+    # turned by the convergence), horizontal in grid metres: times k R / (R + h)
+    Rp = frame.rotation_crs_to_local(xyz[[1, 2, 4]])
+    in_axes = np.einsum("nji,j->ni", Rp, err)
+    k = frame.scale_factor(xyz[[1, 2, 4]])
+    llh = frame.geodetic(xyz[[1, 2, 4]])
+    M, N = radii(crs, llh[:, 1])
+    k = k * np.sqrt(M * N) / (np.sqrt(M * N) + llh[:, 2])
+    np.testing.assert_allclose(d.dXYZ_m[:, :2], in_axes[:, :2] * k[:, None], atol=1e-7)
+    np.testing.assert_allclose(d.dXYZ_m[:, 2], in_axes[:, 2], atol=1e-7)
+    assert np.max(np.abs(in_axes[:, 0] - err[0])) > 1e-4   # the turn is visible
+    assert summarize(d)["n"] == 3
+    ctrl = frame.crs_point_differences(
+        point_differences(loc.ground.ids, adjusted, loc.ground, roles=("vertical",
+                                                                       "horizontal")),
+        blk.ground)
+    assert np.all(np.isnan(ctrl.dXYZ_m[0, :2])) and np.isnan(ctrl.dXYZ_m[1, 2])
+    ident = LocalFrame.identity()
+    assert ident.crs_point_differences(d_loc, blk.ground) is d_loc
