@@ -7,7 +7,7 @@ single network, and compared with its check points.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 from aerotri.accuracy import CHECK_ROLES, CONTROL_ROLES, PointDifferences, point_differences
 from aerotri.errors import AerotriError
@@ -53,7 +53,9 @@ class StripRun:
         RMS residual of each model connection, strip units (base of the first model = 1).
     method : str
     network : Network or None
-        The strip in the ground frame (None when it failed).
+        The strip in the ground frame (None when it failed); with a ground CRS, in the
+        block's local topocentric frame (:func:`aerotri.crs.localize`), while ``check``
+        and ``control`` are in the CRS.
     check, control : PointDifferences
         Adjusted minus known.
     error : str
@@ -172,16 +174,38 @@ def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> Strip
     if block.ground is None:
         raise AerotriError(f"block {block.name} has no ground_points.csv: strips cannot be "
                            "oriented without control")
+    from aerotri.crs import localize
+
+    # map coordinates are not Cartesian (earth curvature, projection scale): compute in
+    # the local topocentric frame, report in the CRS
+    local, frame = localize(block)
     runs = []
     for sid in ids:
         opts = ro_options_for(block, sid, **ro)
         try:
-            runs.append(run_strip(block, sid, method, opts))
+            run = run_strip(local, sid, method, opts)
+            if not frame.is_identity:
+                run = replace(run, check=_to_crs(run.check, frame, block.ground),
+                              control=_to_crs(run.control, frame, block.ground))
+            runs.append(run)
         except AerotriError as e:
             runs.append(StripRun(sid, len(block.strip(sid).models), (), (), method, None,
                                  _empty(), _empty(), error=str(e)))
     return StripsResult(block.name, method, tuple(runs),
                         asdict(ro_options_for(block, ids[0], **ro)))
+
+
+def _to_crs(d: PointDifferences, frame, ground) -> PointDifferences:
+    """Differences computed in the local frame, expressed in the ground CRS: adjusted
+    coordinates converted back, known ones as in the file, d in the CRS axes (metres)."""
+    import numpy as np
+
+    if not len(d):
+        return d
+    rows = [ground.index(p) for p in d.ids]
+    known = np.where(ground.used_mask()[rows], ground.XYZ_m[rows], np.nan)
+    return PointDifferences(d.ids, d.roles, frame.to_crs(d.XYZ_m), known,
+                            frame.differences(d.XYZ_m, known))
 
 
 def load_and_run_strips(path, strip_ids=None, method: str = "similarity", **ro) -> StripsResult:

@@ -117,3 +117,24 @@ def test_check_rms_is_consistent_with_the_image_noise():
     # the realized RMS in metres, for the record: ~ m_b sigma = 0.08 m at 1:8000
     s = summarize(noisy)
     assert 0.01 < s["m_x"] < 1.0
+
+
+def test_ground_crs_is_handled_through_the_local_frame():
+    """Control in UTM: a noise-free strip 4.6 km long still closes below 1 mm, because the
+    computation runs in the local topocentric frame (the curvature drop alone is about
+    0.4 m at the strip ends, far more than a similarity can absorb)."""
+    from aerotri.crs import georeference_truth
+
+    syn = make_block(n_photos=9, seed=2)
+    g = syn.block.ground
+    crs = "EPSG:32637"
+    XYZ = georeference_truth(g.XYZ_m, crs, (39.0, 55.0, 150.0))
+    blk = replace(syn.block, crs=crs, ground=type(g)(g.ids, g.roles, XYZ, g.sigma_m))
+    res = run_strips(blk)
+    s = summarize(res.runs[0].check)
+    assert s["n"] > 30 and max(s["max_xy"], s["max_z"]) < 1e-3
+    np.testing.assert_allclose(res.runs[0].check.XYZ_m, res.runs[0].check.known_m, atol=1e-3)
+    assert res.runs[0].check.XYZ_m[0, 0] > 1e5                 # reported in UTM metres
+    # the same data taken as Cartesian map coordinates do not close
+    naive = run_strips(replace(blk, crs=None))
+    assert summarize(naive.runs[0].check)["max_z"] > 0.05
