@@ -30,8 +30,13 @@ import numpy as np
 from aerotri.adjust import noise
 from aerotri.adjust.covariance import marginal_sigmas
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
-from aerotri.adjust.robust import (ROBUST_KERNELS, local_redundancy, normalised_residuals,
-                                   robustify, worst_per_point)
+from aerotri.adjust.robust import (
+    ROBUST_KERNELS,
+    local_redundancy,
+    normalised_residuals,
+    robustify,
+    worst_per_point,
+)
 from aerotri.adjust.robust import sigma0_of as _sigma0_of
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network

@@ -177,10 +177,10 @@ def format_summary(run: BlockRun, title: str = "") -> str:
                         columns=("rejected",))
     pred = r.predicted()
     lines = [text.rstrip("\n"),
-             f"adjustment: {r.method}, {r.iterations} iterations "
-             f"({r.iterations_total or r.iterations} in all), error {r.initial_error:.6g} -> "
-             f"{r.final_error:.6g}, sigma0 {r.sigma0:.3f}, redundancy {r.redundancy}, "
-             f"{r.n_observations} observations, {r.elapsed_s:.2f} s"]
+             (f"adjustment: {r.method}, {r.iterations} iterations "
+              f"({r.iterations_total or r.iterations} in all), error {r.initial_error:.6g} -> "
+              f"{r.final_error:.6g}, sigma0 {r.sigma0:.3f}, redundancy {r.redundancy}, "
+              f"{r.n_observations} observations, {r.elapsed_s:.2f} s")]
     if "sigma_X" in pred:
         lines.append(f"predicted check-point sigmas (RMS, a priori, cm): "
                      f"{100 * pred['sigma_X']:.1f} {100 * pred['sigma_Y']:.1f} "

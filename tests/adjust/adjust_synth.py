@@ -109,7 +109,7 @@ def truth_models(syn: Synthetic, seed=2, noisy=False):
     """Model coordinates of every model of the synthetic block, made from the truth by an
     arbitrary similarity per model (base length 1).  With ``noisy``, the points are
     re-intersected from the noisy image coordinates with the true orientations."""
-    from aerotri.adjust.independent import ModelCoordinates, fit_similarity, intersection_covariance
+    from aerotri.adjust.independent import ModelCoordinates, intersection_covariance
     from aerotri.rotations import opk_to_matrix
 
     rng = np.random.default_rng(seed)

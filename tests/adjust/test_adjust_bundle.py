@@ -3,8 +3,8 @@ predicted against empirical precision."""
 
 import numpy as np
 import pytest
-
 from adjust_synth import make_block, perturb
+
 from aerotri.adjust import adjust_bundle, strip_bundle
 from aerotri.adjust import noise as adj_noise
 from aerotri.errors import DegenerateGeometryError
@@ -59,7 +59,7 @@ def test_partial_prior_error_and_jacobian():
     # error 0.5 * ((0.5 / 0.1)^2 + (-1 / 0.2)^2), Z has no influence
     assert f.error(v) == pytest.approx(0.5 * (25.0 + 25.0))
     lin = f.linearize(v)
-    A, b = lin.jacobian()
+    A, _ = lin.jacobian()
     np.testing.assert_allclose(A, np.diag([10.0, 5.0]) @ np.eye(3)[:2])
 
 

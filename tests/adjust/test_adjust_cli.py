@@ -5,9 +5,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from adjust_synth import make_block
 from click.testing import CliRunner
 
-from adjust_synth import make_block
 from aerotri.cli.main import cli
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -112,7 +112,7 @@ def test_block_with_untied_strip_fails_naming_it(tmp_path):
 
 @pytest.mark.skipif(not (SAMPLES / "area5").is_dir(), reason="sample blocks not present")
 def test_block_beats_single_strips_on_sample_area():
-    from aerotri.adjust.table4 import table4_row, format_table4
+    from aerotri.adjust.table4 import format_table4, table4_row
     from aerotri.io.reader import read_block
 
     row = table4_row(read_block(SAMPLES / "area5"))

@@ -4,11 +4,15 @@ agreement with the bundle within the predicted precision."""
 import gtsam
 import numpy as np
 import pytest
-
 from adjust_synth import make_block, perturb, truth_models
+
 from aerotri.adjust import adjust_bundle, adjust_independent_models
-from aerotri.adjust.independent import (fit_similarity, intersection_covariance,
-                                        similarity_factor, similarity_point_error)
+from aerotri.adjust.independent import (
+    fit_similarity,
+    intersection_covariance,
+    similarity_factor,
+    similarity_point_error,
+)
 from aerotri.errors import DegenerateGeometryError
 from aerotri.rotations import opk_to_matrix
 
