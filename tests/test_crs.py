@@ -625,3 +625,65 @@ def test_crs_point_differences_restates_accuracy_rows():
     assert np.all(np.isnan(ctrl.dXYZ_m[0, :2])) and np.isnan(ctrl.dXYZ_m[1, 2])
     ident = LocalFrame.identity()
     assert ident.crs_point_differences(d_loc, blk.ground) is d_loc
+
+
+# -- end to end through the strip pipeline --------------------------------------------------
+
+def _simulated_in_crs(crs, origin):
+    """A 21.6 km strip (21 photos, f 100 mm, H 1500 m, noise 5 um) simulated in a local
+    frame, and the same block with its ground points written in ``crs``: the simulated
+    local coordinates are the true ENU geometry at ``origin`` (lon, lat, h)."""
+    from dataclasses import replace
+
+    from aerotri.simulate import SimulationConfig, simulate
+
+    blk = simulate(SimulationConfig(seed=5, n_strips=1, photos_per_strip=21, H_m=1500.0,
+                                    n_check=20, control="strip")).block
+    g = blk.ground
+    centre = np.r_[0.5 * (g.XYZ_m[:, :2].min(0) + g.XYZ_m[:, :2].max(0)), 0.0]
+    known = np.isfinite(g.XYZ_m)
+    xyz = georeference_truth(np.where(known, g.XYZ_m, 0.0) - centre, crs, origin)
+    xyz[~known] = np.nan
+    return blk, replace(blk, ground=GroundPoints(g.ids, g.roles, xyz, g.sigma_m), crs=crs)
+
+
+def test_strip_of_21_km_in_gauss_krueger_adjusts_as_in_the_local_frame():
+    """Same check-point accuracy in EPSG:28404 as in the local frame; the map coordinates
+    read as Cartesian fail in height (curvature)."""
+    from dataclasses import replace
+
+    from aerotri.accuracy import summarize
+    from aerotri.pipeline import run_strips
+
+    local, in_crs = _simulated_in_crs("EPSG:28404", (23.5, 55.0, 0.0))
+    assert np.ptp(local.ground.XYZ_m[:, 0]) > 20_000.0
+    s_loc = summarize(run_strips(local).runs[0].check)
+    s_crs = summarize(run_strips(in_crs).runs[0].check)
+    s_cart = summarize(run_strips(replace(in_crs, crs=None)).runs[0].check)
+    assert s_loc["n"] == s_crs["n"] == s_cart["n"] == 20
+    # the CRS run is the local run seen in grid axes (turned by ~1.6 degrees)
+    assert abs(s_crs["m_z"] - s_loc["m_z"]) < 2e-3
+    assert abs(s_crs["max_xy"] - s_loc["max_xy"]) < 2e-3
+    assert abs(np.hypot(s_crs["m_x"], s_crs["m_y"]) - np.hypot(s_loc["m_x"], s_loc["m_y"])) \
+        < 2e-3
+    # Cartesian map coordinates: the curvature (d^2/2R = 9 m at the strip ends) shows
+    assert s_cart["m_z"] > 3.0 * s_loc["m_z"] and s_cart["m_z"] > 2.0
+    assert s_cart["mean_z"] - s_loc["mean_z"] > 2.0
+
+
+def test_strip_in_utm_and_in_geographic_gives_the_same_points():
+    from aerotri.pipeline import run_strips
+
+    o = (40.2, 45.0, 100.0)
+    _, utm = _simulated_in_crs("EPSG:32637", o)
+    _, geo = _simulated_in_crs("EPSG:4326", o)
+    cu = run_strips(utm).runs[0].check
+    cg = run_strips(geo).runs[0].check
+    assert cu.ids == cg.ids and len(cu) == 20
+    lon, lat, h = Transformer.from_crs("EPSG:32637", "EPSG:4326",
+                                       always_xy=True).transform(*cu.XYZ_m.T)
+    _, _, dist = Geod(ellps="WGS84").inv(lon, lat, cg.XYZ_m[:, 0], cg.XYZ_m[:, 1])
+    assert np.max(dist) < 1e-3 and np.max(np.abs(h - cg.XYZ_m[:, 2])) < 1e-3
+    # differences: UTM grid metres, geographic metres on the ground: same size
+    np.testing.assert_allclose(np.linalg.norm(cu.dXYZ_m, axis=1),
+                               np.linalg.norm(cg.dXYZ_m, axis=1), rtol=1e-3, atol=1e-3)
