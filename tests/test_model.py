@@ -31,7 +31,7 @@ def test_noise_free_model(system):
 def test_bx_convention_and_noise():
     rng = np.random.default_rng(22)
     th = random_theta1(rng, 2.0, 5.0)
-    xl, xr, P = make_pair(th, rng=rng)
+    xl, xr, _ = make_pair(th, rng=rng)
     xl = xl + rng.normal(0, 0.005, xl.shape)
     res = solve_pair(xl, xr, 100.0, ROOptions(system="dependent", reject="none"))
     mc = form_model(xl, xr, 100.0, res, bx=92.0)

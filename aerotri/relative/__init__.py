@@ -6,11 +6,26 @@ Public API (``notes/ro_api.md``)::
     from aerotri.relative import ROOptions, ROResult, solve_pair, solve_batch
 """
 
-from aerotri.relative.elements import (NAMES, convert, dependent_to_independent,
-                                       independent_to_dependent)
+from aerotri.relative.elements import (
+                                       NAMES,
+                                       convert,
+                                       dependent_to_independent,
+                                       independent_to_dependent,
+)
 from aerotri.relative.rectify import matrix_to_soviet, rectify, soviet_matrix
 from aerotri.relative.solve import METHODS, ROOptions, ROResult, solve_batch, solve_pair
 
-__all__ = ["ROOptions", "ROResult", "solve_pair", "solve_batch", "METHODS", "NAMES",
-           "convert", "dependent_to_independent", "independent_to_dependent",
-           "soviet_matrix", "matrix_to_soviet", "rectify"]
+__all__ = [
+                                       "METHODS",
+                                       "NAMES",
+                                       "ROOptions",
+                                       "ROResult",
+                                       "convert",
+                                       "dependent_to_independent",
+                                       "independent_to_dependent",
+                                       "matrix_to_soviet",
+                                       "rectify",
+                                       "solve_batch",
+                                       "solve_pair",
+                                       "soviet_matrix",
+]

@@ -47,7 +47,7 @@ def angle_equivalents(theta, system):
     return a
 
 
-def dorozhinsky_reset(theta, system, threshold_rad=np.deg2rad(THRESHOLD_DEG)):
+def dorozhinsky_reset(theta, system, threshold_rad=THRESHOLD_DEG * np.pi / 180.0):
     """The author's rule applied to first-iteration values theta (m, 5).
 
     Returns the new starting values (m, 5) and which models were reset (m,).

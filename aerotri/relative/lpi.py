@@ -47,7 +47,7 @@ def partials_7_9(rec, f_mm, alpha_rad, omega_rad):
 
 def _rectified_vectors(theta, X, f, system):
     """Model vectors of both rays in the ideal-case frame, shapes (m, n, 3)."""
-    R_l, R_r, b = geometry(theta, system)
+    R_l, R_r, _ = geometry(theta, system)
     if system == "dependent":
         alpha_b, kappa_b = base_angles(theta[:, 3], theta[:, 4])[:2]
         T = rot_y(-alpha_b) @ rot_z(kappa_b)

@@ -20,10 +20,14 @@ import numpy as np
 from aerotri.relative import initial as _initial
 from aerotri.relative import lobanov, lpi, small_angle
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
-from aerotri.relative.rejection import (MIN_POINTS, REJECTS, DELTA0, choose_rejection,
-                                        residual_statistics)
-from aerotri.relative.weights import (WEIGHTS, antipov_weights, condition_sigma,
-                                      propagated_weights)
+from aerotri.relative.rejection import (
+    DELTA0,
+    MIN_POINTS,
+    REJECTS,
+    choose_rejection,
+    residual_statistics,
+)
+from aerotri.relative.weights import WEIGHTS, antipov_weights, condition_sigma, propagated_weights
 
 METHODS = ("lpi", "lobanov", "small-angle")
 _CONDITIONS = {"lpi": lpi, "lobanov": lobanov, "small-angle": small_angle}
@@ -263,8 +267,9 @@ def _statistics(theta, X, f, used, opts):
         sigma0_mm = np.where(dof > 0, sigma0_mm, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         gain = p * v * v / r_num
-    return dict(v_mm=v_mm, gain=gain, cov=cov, cond=cond_num, invertible=invertible, r=r_num,
-                w=w, mdb_mm=mdb_mm, sigma0_mm=sigma0_mm, sig_q=sig_q, dof=dof)
+    return {"v_mm": v_mm, "gain": gain, "cov": cov, "cond": cond_num,
+            "invertible": invertible, "r": r_num, "w": w, "mdb_mm": mdb_mm,
+            "sigma0_mm": sigma0_mm, "sig_q": sig_q, "dof": dof}
 
 
 def _near_line(X, used):
@@ -318,7 +323,7 @@ def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, ma
     """
     opts = ROOptions() if opts is None else opts
     X, f, mask = _as_batch(xy_left_mm, xy_right_mm, f_mm, mask)
-    m, n = mask.shape
+    m = mask.shape[0]
     nan_points = mask & ~np.all(np.isfinite(X), -1)
     nan_model = np.any(nan_points, 1)
     X = np.where(np.isfinite(X), X, 0.0)

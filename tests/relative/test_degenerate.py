@@ -74,7 +74,6 @@ def test_bad_arguments_raise():
 
 
 def test_divergence_or_nonconvergence_is_reported():
-    xl, xr = _pair()
     rng = np.random.default_rng(2)
     r = solve_pair(rng.uniform(-90, 90, (12, 2)), rng.uniform(-90, 90, (12, 2)), F,
                    ROOptions(reject="none", init="zero", max_iter=5))

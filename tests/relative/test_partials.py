@@ -54,7 +54,7 @@ def test_jacobian(mod, system):
     for seed in range(3):
         t, X, f = _setup(seed, system)
         _, J = mod.residual_jacobian(t, X, f, system)
-        Jn = _fd(lambda q: mod.residual_jacobian(q, X, f, system)[0], t, 1e-6)
+        Jn = _fd(lambda q, X=X, f=f: mod.residual_jacobian(q, X, f, system)[0], t, 1e-6)
         assert _rel_err(J, Jn) < 1e-6
 
 
@@ -72,8 +72,8 @@ def test_observation_partials(mod, system):
 def test_base_angle_derivatives():
     by, bz, h = 0.3, -0.15, 1e-7
     _, _, da_dby, da_dbz, dk_dby = base_angles(by, bz)
-    a = lambda y, z: base_angles(y, z)[0]  # noqa: E731
-    k = lambda y, z: base_angles(y, z)[1]  # noqa: E731
+    a = lambda y, z: base_angles(y, z)[0]
+    k = lambda y, z: base_angles(y, z)[1]
     assert da_dby == pytest.approx((a(by + h, bz) - a(by - h, bz)) / (2 * h), rel=1e-6)
     assert da_dbz == pytest.approx((a(by, bz + h) - a(by, bz - h)) / (2 * h), rel=1e-6)
     assert dk_dby == pytest.approx((k(by + h, bz) - k(by - h, bz)) / (2 * h), rel=1e-6)

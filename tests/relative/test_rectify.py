@@ -5,8 +5,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aerotri.relative import (convert, dependent_to_independent, independent_to_dependent,
-                              matrix_to_soviet, rectify, soviet_matrix)
+from aerotri.relative import (
+    convert,
+    dependent_to_independent,
+    independent_to_dependent,
+    matrix_to_soviet,
+    rectify,
+    soviet_matrix,
+)
 from aerotri.relative.elements import base_frame
 from aerotri.rotations import rot_x, rot_y, rot_z
 

@@ -1,0 +1,73 @@
+"""``aerotri ro`` end to end (click's CliRunner) on the demo block, against its truth."""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from aerotri.cli.main import cli
+from aerotri.relative import convert, matrix_to_soviet
+from aerotri.rotations import opk_to_matrix
+
+DEMO = Path(__file__).resolve().parents[2] / "sample_blocks" / "demo"
+pytestmark = pytest.mark.skipif(not DEMO.exists(), reason="sample block missing")
+
+
+def true_elements(left, right, system):
+    """RO elements of a pair from the true exterior orientation (ground frame)."""
+    with open(DEMO / "truth" / "exterior.csv") as fh:
+        eo = {r["photo"]: r for r in csv.DictReader(fh)}
+
+    def pose(p):
+        r = eo[p]
+        C = np.array([float(r["X"]), float(r["Y"]), float(r["Z"])])
+        return C, opk_to_matrix(*np.deg2rad([float(r["omega"]), float(r["phi"]),
+                                             float(r["kappa"])]))
+    C_l, R_l = pose(left)
+    C_r, R_r = pose(right)
+    b = R_l.T @ (C_r - C_l)
+    t2 = np.concatenate([matrix_to_soviet(R_l.T @ R_r), [b[1] / b[0], b[2] / b[0]]])
+    return convert(t2, "dependent", system)
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+def test_ro_json_against_truth(tmp_path, system):
+    out = tmp_path / "ro.json"
+    res = CliRunner().invoke(cli, ["ro", str(DEMO), "--system", system, "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "alpha_r" in res.output and "sigma0" in res.output
+    doc = json.loads(out.read_text())
+    assert len(doc["models"]) == 10
+    for m in doc["models"]:
+        assert m["ok"] and m["converged"] and m["system"] == system
+        est = np.array(list(m["elements"].values()))
+        sig = np.array(list(m["sigmas"].values()))
+        truth = true_elements(m["left"], m["right"], system)
+        assert np.all(np.abs(est - truth) < 5 * sig), (m["left"], est - truth, sig)
+        assert set(m["residuals_mm"]) and 0.002 < m["sigma0_mm"] < 0.012
+
+
+def test_ro_pair_strip_and_stdout():
+    r = CliRunner().invoke(cli, ["ro", str(DEMO), "--pair", "1001", "1002", "--json", "-",
+                                 "--method", "lobanov", "--init", "closed-form"])
+    assert r.exit_code == 0
+    doc = json.loads(r.stdout)
+    assert [(m["left"], m["right"], m["strip"]) for m in doc["models"]] == [("1001", "1002",
+                                                                              "1")]
+    r = CliRunner().invoke(cli, ["ro", str(DEMO), "--strip", "2", "--angles", "arcsec"])
+    assert r.exit_code == 0
+    assert sum(line.startswith("2 ") for line in r.output.splitlines()) == 5
+
+
+def test_ro_errors():
+    r = CliRunner().invoke(cli, ["ro", str(DEMO), "--strip", "nope"])
+    assert r.exit_code == 1 and "no strip" in r.output
+    r = CliRunner().invoke(cli, ["ro", str(DEMO), "--pair", "1001", "9999"])
+    assert r.exit_code == 1 and "9999" in r.output
+    r = CliRunner().invoke(cli, ["ro", str(DEMO), "--method", "bogus"])
+    assert r.exit_code == 2
+    r = CliRunner().invoke(cli, ["ro", str(DEMO), "--tolerance", "-1"])
+    assert r.exit_code == 2
