@@ -244,6 +244,18 @@ def _geodetic_transformer(crs):
     return t
 
 
+def _run(transformer, crs, *coords, inverse=False):
+    """``transformer.transform`` with errcheck; PROJ failures become CRSError."""
+    from pyproj.exceptions import ProjError
+
+    try:
+        return transformer.transform(*coords, direction="INVERSE" if inverse else "FORWARD",
+                                     errcheck=True)
+    except ProjError as e:
+        raise CRSError(f"cannot convert coordinates in {crs.name!r}: {e} (a point outside "
+                       "the CRS's area or its grid?)") from e
+
+
 def _enu_rows(lon_rad, lat_rad):
     """Rotation geocentric -> ENU at (lon, lat): rows east, north, up. Shape (..., 3, 3)."""
     sl, cl = np.sin(lon_rad), np.cos(lon_rad)
@@ -318,10 +330,10 @@ class LocalFrame:
             o = np.asarray(origin_crs, float).reshape(3)
             if not np.all(np.isfinite(o)):
                 raise CRSError(f"the local frame origin must be finite, got {o.tolist()}")
-            lon, lat, h = self._geo.transform(o[0], o[1], o[2], errcheck=True)
+            lon, lat, h = _run(self._geo, crs, o[0], o[1], o[2])
             self.origin_crs = o
             self.origin_lonlat_h = np.array([lon, lat, h], float)
-            self._xyz0 = np.array(self._cart.transform(lon, lat, h, errcheck=True), float)
+            self._xyz0 = np.array(_run(self._cart, crs, lon, lat, h), float)
             self._R0 = _enu_rows(np.radians(lon), np.radians(lat))
         for a in (self.origin_crs, self.origin_lonlat_h, self._R0, self._xyz0):
             a.flags.writeable = False
@@ -354,7 +366,7 @@ class LocalFrame:
             raise CRSError("a geographic origin needs a CRS")
         o = np.asarray(origin_lonlat_h, float).reshape(3)
         geo = _geodetic_transformer(crs)
-        x, y, z = geo.transform(o[0], o[1], o[2], direction="INVERSE", errcheck=True)
+        x, y, z = _run(geo, crs, o[0], o[1], o[2], inverse=True)
         return cls.at(crs, [x, y, z])
 
     @property
@@ -382,7 +394,7 @@ class LocalFrame:
 
     # points
     def _crs_to_geodetic(self, xyz):
-        lon, lat, h = self._geo.transform(xyz[:, 0], xyz[:, 1], xyz[:, 2], errcheck=True)
+        lon, lat, h = _run(self._geo, self.crs, xyz[:, 0], xyz[:, 1], xyz[:, 2])
         return np.column_stack([lon, lat, h])
 
     def _check_finite(self, out, what):
@@ -416,8 +428,7 @@ class LocalFrame:
             return filled
         llh = self._crs_to_geodetic(filled)
         self._check_finite(llh, "to_local")
-        g = np.column_stack(self._cart.transform(llh[:, 0], llh[:, 1], llh[:, 2],
-                                                 errcheck=True))
+        g = np.column_stack(_run(self._cart, self.crs, llh[:, 0], llh[:, 1], llh[:, 2]))
         return _renan((g - self._xyz0) @ self._R0.T, mh, mv)
 
     def to_crs(self, XYZ_local, fill=None):
@@ -433,9 +444,8 @@ class LocalFrame:
         if len(filled) == 0:
             return filled
         g = self._xyz0 + filled @ self._R0
-        lon, lat, h = self._cart.transform(g[:, 0], g[:, 1], g[:, 2], direction="INVERSE",
-                                           errcheck=True)
-        x, y, z = self._geo.transform(lon, lat, h, direction="INVERSE", errcheck=True)
+        lon, lat, h = _run(self._cart, self.crs, g[:, 0], g[:, 1], g[:, 2], inverse=True)
+        x, y, z = _run(self._geo, self.crs, lon, lat, h, inverse=True)
         out = np.column_stack([x, y, z])
         self._check_finite(out, "to_crs")
         return _renan(out, mh, mv)
@@ -494,8 +504,8 @@ class LocalFrame:
             return np.zeros(len(xyz))
         llh = self.geodetic(np.column_stack([xyz[:, :2], np.nan_to_num(xyz[:, 2])]))
         d = np.degrees(1e-6)
-        x1, y1, _ = self._geo.transform(llh[:, 0], llh[:, 1] - d, llh[:, 2], direction="INVERSE")
-        x2, y2, _ = self._geo.transform(llh[:, 0], llh[:, 1] + d, llh[:, 2], direction="INVERSE")
+        x1, y1, _ = _run(self._geo, self.crs, llh[:, 0], llh[:, 1] - d, llh[:, 2], inverse=True)
+        x2, y2, _ = _run(self._geo, self.crs, llh[:, 0], llh[:, 1] + d, llh[:, 2], inverse=True)
         # grid azimuth of true north is -gamma
         return -np.arctan2(np.asarray(x2) - x1, np.asarray(y2) - y1)
 
@@ -515,10 +525,9 @@ class LocalFrame:
         llh = self.geodetic(np.column_stack([xyz[:, :2], np.zeros(len(xyz))]))
         dlon = 1e-6  # radians
         d = np.degrees(dlon)
-        x1, y1, _ = self._geo.transform(llh[:, 0] - d, llh[:, 1], 0.0 * llh[:, 2],
-                                        direction="INVERSE")
-        x2, y2, _ = self._geo.transform(llh[:, 0] + d, llh[:, 1], 0.0 * llh[:, 2],
-                                        direction="INVERSE")
+        zero = np.zeros(len(llh))
+        x1, y1, _ = _run(self._geo, self.crs, llh[:, 0] - d, llh[:, 1], zero, inverse=True)
+        x2, y2, _ = _run(self._geo, self.crs, llh[:, 0] + d, llh[:, 1], zero, inverse=True)
         grid_m = np.hypot(np.asarray(x2) - x1, np.asarray(y2) - y1) * self._unit_factors()[0]
         ell = self.crs.ellipsoid
         a, e2 = ell.semi_major_metre, 1.0 - (ell.semi_minor_metre / ell.semi_major_metre) ** 2

@@ -522,6 +522,10 @@ def test_compound_crs_with_a_grid_is_honoured(tmp_path):
     np.testing.assert_allclose(a[:, :2], b[:, :2], atol=1e-6)
     np.testing.assert_allclose(a[:, 2] + 30.0, b[:, 2], atol=1e-6)
     np.testing.assert_allclose(fc.to_local(a), enu, atol=1e-6)
+    # outside the grid (it covers 34-44 E, 40-50 N): a clear error, not a silent height
+    with pytest.raises(CRSError, match="outside"):
+        fc.to_local(Transformer.from_crs("EPSG:4326", "EPSG:32637", always_xy=True)
+                    .transform(30.0, 45.0) + (100.0,))
 
 
 def test_local_at_height_drapes_on_the_ellipsoid():
