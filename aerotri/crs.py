@@ -16,7 +16,9 @@ How the pipeline uses it (two lines)::
 
 Without a CRS ``localize`` returns the block unchanged and an identity frame, so the same
 code serves local blocks.  For the simulator, :func:`georeference_truth` writes true local
-coordinates of a simulated block in a real CRS (and :meth:`LocalFrame.opk_to_crs` its angles).
+coordinates of a simulated block in a real CRS (and :meth:`LocalFrame.opk_to_crs` its
+angles); :meth:`LocalFrame.local_at_height` puts terrain heights on the curved earth.
+``describe_crs`` is what ``aerotri info`` shows (name, datum, ellipsoid, axes, units).
 
 The local frame (exact, no linear approximation)
 ------------------------------------------------
