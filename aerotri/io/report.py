@@ -146,7 +146,7 @@ def format_table(groups: Sequence[GroupDifferences], *, title: str = "",
     """
     groups = list(groups)
     head1 = (f"{'':<8}" + "".join(f"{'':>9}" for _ in columns)
-             + f" | {'control residuals (cm)':^27} | {'check points (cm)':^41}")
+             + f" | {'control residuals (cm)':^26} | {'check points (cm)':^41}")
     head2 = (f"{group_label:<8}" + "".join(f"{c:>9}" for c in columns)
              + f" | {'n':>4} {'m_x':>6} {'m_y':>6} {'m_z':>6}"
              + f"  | {'n':>4} {'m_x':>6} {'m_y':>6} {'m_z':>6} {'max_xy':>6} {'max_z':>6}")

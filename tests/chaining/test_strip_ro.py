@@ -138,3 +138,46 @@ def test_ground_crs_is_handled_through_the_local_frame():
     # the same data taken as Cartesian map coordinates do not close
     naive = run_strips(replace(blk, crs=None))
     assert summarize(naive.runs[0].check)["max_z"] > 0.05
+
+
+def test_models_without_common_points_fail_naming_strip_and_models():
+    """Drop the triple-overlap points of photo 103 from photo 104: models 2 and 3 then
+    share no point (RO of model 3 still has the other common points)."""
+    syn = make_block(n_photos=5)
+    blk = syn.block
+    img = blk.image
+    on = lambda photo: {img.point_ids[q] for q in img.point_idx[img.rows_of_photo(photo)]}
+    triple = on("102") & on("103") & on("104")
+    drop = np.array([img.photo_ids[a] == "104" and img.point_ids[q] in triple
+                     for a, q in zip(img.photo_idx, img.point_idx)])
+    keep = ~drop
+    blk2 = replace(blk, image=ImageObservations(img.photo_ids, img.point_ids,
+                                                img.photo_idx[keep], img.point_idx[keep],
+                                                img.xy_mm[keep]))
+    res = run_strips(blk2)
+    err = res.runs[0].error
+    assert "strip 1" in err and "model 2 (102-103)" in err and "model 3 (103-104)" in err
+
+
+def test_bundle_method_uses_the_strip_adjustment(noise_free_sim):
+    res = run_strips(noise_free_sim.block, ["2"], method="bundle")
+    assert not res.failed
+    s = summarize(res.runs[0].check)
+    assert max(s["max_xy"], s["max_z"]) < 1e-3
+
+
+def test_check_differences_follow_a_similarity_of_the_ground_frame():
+    """Rotating (about Z) and shifting the whole ground frame rotates the check-point
+    differences with it: m_xy and m_z are invariant."""
+    from aerotri.rotations import rot_z
+
+    syn = make_block(n_photos=5, sigma_mm=0.005, seed=8)
+    blk = syn.block
+    g = blk.ground
+    R = rot_z(0.7)
+    t = np.array([4.5e5, 6.2e6, 120.0])
+    g2 = type(g)(g.ids, g.roles, g.XYZ_m @ R.T + t, g.sigma_m)
+    a = run_strip(blk, "1").check
+    b = run_strip(replace(blk, ground=g2), "1").check
+    assert a.ids == b.ids
+    np.testing.assert_allclose(b.dXYZ_m, a.dXYZ_m @ R.T, atol=1e-6)
