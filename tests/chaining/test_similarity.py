@@ -152,3 +152,20 @@ def test_inverse_and_compose():
     u = Similarity.from_opk(0.5, 0.3, -0.2, 1.0, [1, 2, 3])
     np.testing.assert_allclose(t.inverse().apply(t.apply(x)), x, atol=1e-9)
     np.testing.assert_allclose(t.compose(u).apply(x), t.apply(u.apply(x)), atol=1e-6)
+
+
+def test_jacobian_against_finite_differences():
+    from aerotri.chaining.similarity import _jacobian
+
+    rng = np.random.default_rng(5)
+    x = rng.normal(size=(4, 3))
+    p = np.array([1.0, -2.0, 3.0, 0.3, -0.2, 2.5, 1.7])
+
+    def f(q):
+        return Similarity.from_opk(q[6], q[3], q[4], q[5], q[:3]).apply(x)
+
+    J, R = _jacobian(x, p[6], p[3:6])
+    np.testing.assert_allclose(R, opk_to_matrix(*p[3:6]), atol=1e-15)
+    h = 1e-6
+    num = np.stack([(f(p + h * e) - f(p - h * e)) / (2 * h) for e in np.eye(7)], axis=-1)
+    np.testing.assert_allclose(J, num, atol=1e-8)
