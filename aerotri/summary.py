@@ -59,8 +59,13 @@ def summarise(block: Block) -> dict:
                   for k, c in enumerate("XYZ") if np.any(np.isfinite(xyz[:, k]))} or None
         if extent is not None and len(extent) < 3:
             extent = None
+    crs_info = None
+    if block.crs is not None:
+        from aerotri.crs import describe_crs
+        crs_info = describe_crs(block.crs)
     return dict(
         name=block.name, description=block.description, path=block.path, crs=block.crs,
+        crs_info=crs_info,
         cameras=[dict(id=c.id, f_mm=c.f_mm, x0_mm=c.x0_mm, y0_mm=c.y0_mm,
                       format_mm=list(c.format_mm) if c.format_mm else None,
                       sigma_mm=c.sigma_mm) for c in block.cameras.values()],

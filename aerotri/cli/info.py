@@ -33,6 +33,14 @@ def format_summary(s) -> str:
     lines = [f"block      {s['name']}" + (f"  ({s['description']})" if s["description"] else ""),
              f"path       {s['path']}",
              f"crs        {s['crs'] or 'local Cartesian (metres)'}"]
+    ci = s.get("crs_info")
+    if ci:
+        lines[-1] += f"  = {ci['name']}" + (f" (EPSG:{ci['epsg']})" if ci.get("epsg") else "")
+        ell = ci.get("ellipsoid") or {}
+        lines.append(f"           {ci['type']}; datum {ci['datum']}"
+                     + (f", ellipsoid {ell['name']}" if ell else "")
+                     + f"; axes {', '.join(f'{a} [{u}]' for a, u in zip(ci['axes'], ci['units']))}"
+                     + f"; heights: {ci['vertical']}")
     for c in s["cameras"]:
         fmt = "x".join(f"{v:g}" for v in c["format_mm"]) + " mm" if c["format_mm"] else "-"
         lines.append(f"camera     {c['id']}: f = {c['f_mm']:g} mm, principal point "
@@ -48,7 +56,8 @@ def format_summary(s) -> str:
     if s["ground_extent"]:
         e = s["ground_extent"]
         lines.append(f"extent     X {e['X'][0]:.1f} .. {e['X'][1]:.1f}, Y {e['Y'][0]:.1f} .. "
-                     f"{e['Y'][1]:.1f}, Z {e['Z'][0]:.1f} .. {e['Z'][1]:.1f} m (ground points)")
+                     f"{e['Y'][1]:.1f}, Z {e['Z'][0]:.1f} .. {e['Z'][1]:.1f} (ground points, "
+                     f"{'CRS units' if s['crs'] else 'm'})")
     lines.append("")
     rows = []
     for st in s["strips"]:

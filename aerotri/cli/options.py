@@ -35,3 +35,7 @@ def ro_options(f):
     for o in reversed(opts):
         f = o(f)
     return f
+
+crs_opt = click.option("--crs", "crs", default=None, metavar="CRS",
+                       help="Ground CRS of the block (anything pyproj accepts, e.g. EPSG:28404); "
+                            "overrides [ground] crs of block.toml.")

@@ -101,6 +101,14 @@ def _camera(cid, table, problems, file, key):
     return Camera(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma)
 
 
+def _line_of(text: str, key: str):
+    """First line that assigns ``key`` in a TOML text (for messages), or None."""
+    for i, ln in enumerate(text.splitlines(), 1):
+        if ln.strip().startswith(key) and ln.strip()[len(key):].lstrip().startswith("="):
+            return i
+    return None
+
+
 def _read_toml(path: Path, problems: _Problems):
     file = str(path)
     try:
@@ -209,6 +217,13 @@ def _read_toml(path: Path, problems: _Problems):
     if crs is not None and not isinstance(crs, str):
         problems.add(f"expected a CRS string, got {crs!r}", file, field="ground.crs")
         crs = None
+    elif crs is not None:
+        from aerotri.crs import CRSError, resolve_crs
+        try:
+            resolve_crs(crs)
+        except CRSError as e:
+            problems.add(str(e), file, _line_of(text, "crs"), "ground.crs")
+            crs = None
     sxy = _num(ground.get("sigma_xy", 0.05), problems, file, "ground.sigma_xy",
                positive=True, default=0.05)
     sz = _num(ground.get("sigma_z", 0.05), problems, file, "ground.sigma_z",

@@ -247,3 +247,16 @@ def test_weak_model_warns(tmp_path):
 def test_not_a_directory(tmp_path):
     with pytest.raises(BlockFormatError, match="not a block directory"):
         read_block(tmp_path / "nope")
+
+
+def test_bad_crs_names_it(tmp_path):
+    d = make_block(tmp_path, toml=TOML.replace("[ground]", '[ground]\ncrs = "EPSG:99999"'))
+    expect_error(d, "unknown or malformed CRS 'EPSG:99999'", file="block.toml", line=7,
+                 field="ground.crs")
+
+
+def test_crs_shown_by_info(tmp_path):
+    d = make_block(tmp_path, toml=TOML.replace("[ground]", '[ground]\ncrs = "EPSG:32637"'))
+    assert read_block(d).crs == "EPSG:32637"
+    res = run_info(d)
+    assert res.exit_code == 0 and "UTM zone 37N" in res.output and "WGS 84" in res.output
