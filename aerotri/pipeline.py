@@ -61,6 +61,10 @@ class StripRun:
     error : str
         Why the strip failed ("" when it did not).
     warnings : tuple of str
+    model_details : tuple of dict
+        Per model: photos, points used, points rejected in RO, RO sigma0 (mm), RMS
+        residual y-parallax of the used points (mm), and the RMS residual and the points
+        of its connection to the previous model (strip units; None for the first).
     """
 
     strip: str
@@ -73,6 +77,7 @@ class StripRun:
     control: PointDifferences
     error: str = ""
     warnings: tuple[str, ...] = ()
+    model_details: tuple[dict, ...] = ()
 
     @property
     def ok(self) -> bool:
@@ -81,7 +86,8 @@ class StripRun:
     def group(self) -> GroupDifferences:
         extra = {"models": self.models, "method": self.method,
                  "rejected": [f"{m}:{p}" for m, p in self.rejected],
-                 "connection_rms": list(self.connection_rms)}
+                 "connection_rms": list(self.connection_rms),
+                 "model_details": [dict(d) for d in self.model_details]}
         if self.error:
             extra["error"] = self.error
         if self.warnings:
@@ -149,7 +155,24 @@ def run_strip(block, strip_id: str, method: str = "similarity", ro_options=None)
                     tuple(c.rms for c in sn.connections), method, net,
                     point_differences(net.point_ids, net.XYZ_m, block.ground, CHECK_ROLES),
                     point_differences(net.point_ids, net.XYZ_m, block.ground, CONTROL_ROLES),
-                    warnings=warnings)
+                    warnings=warnings, model_details=_model_details(sn))
+
+
+def _model_details(sn) -> tuple[dict, ...]:
+    import numpy as np
+
+    conn = {c.index: c for c in sn.connections}
+    out = []
+    for m in sn.models:
+        c = conn.get(m.index)
+        yp = np.asarray(m.y_parallax_mm, float)
+        out.append({"model": m.index + 1, "left": m.left, "right": m.right,
+                    "points": len(m.point_ids), "rejected": list(m.rejected),
+                    "sigma0_mm": float(m.sigma0_mm),
+                    "y_parallax_rms_mm": float(np.sqrt(np.mean(yp ** 2))) if yp.size else None,
+                    "connection_rms": None if c is None else c.rms,
+                    "connection_points": None if c is None else list(c.points)})
+    return tuple(out)
 
 
 def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> StripsResult:

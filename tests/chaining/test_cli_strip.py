@@ -38,6 +38,10 @@ def test_strip_json_csv_and_table(tmp_path):
     assert set(rep) >= {"check_points", "control_points", "strips", "points"}
     assert [s["id"] for s in rep["strips"]] == ["1", "2"]
     assert rep["strips"][0]["models"] == 4
+    md = rep["strips"][0]["model_details"]
+    assert [d["model"] for d in md] == [1, 2, 3, 4] and md[0]["connection_rms"] is None
+    assert len(md[1]["connection_points"]) == 3 and md[1]["connection_rms"] < 1e-9
+    assert md[0]["y_parallax_rms_mm"] < 1e-6
     for k in ("n", "m_x", "m_y", "m_z", "mean_x", "max_xy", "max_z"):
         assert k in rep["check_points"]
     assert rep["check_points"]["max_xy"] < 1e-3            # noise-free
