@@ -65,9 +65,9 @@ def assemble_block_detailed(block, ro_options=None) -> BlockAssembly:
     Parameters
     ----------
     block : Block
-    ro_options : aerotri.relative.ROOptions, optional
-        Default: :func:`aerotri.pipeline.ro_options_for` (the defaults, with the camera's
-        image precision).
+    ro_options : aerotri.relative.ROOptions or dict, optional
+        A dict (CLI names ``ro_method``... or ROOptions names) or None goes through
+        :func:`aerotri.pipeline.ro_options_for` (defaults, the camera's image precision).
 
     Raises
     ------
@@ -75,10 +75,10 @@ def assemble_block_detailed(block, ro_options=None) -> BlockAssembly:
         Naming the strip (and its models) that cannot be built, or that has neither
         control nor enough tie points to the others.
     """
-    if ro_options is None:
+    if ro_options is None or isinstance(ro_options, dict):
         from aerotri.pipeline import ro_options_for
 
-        ro_options = ro_options_for(block)
+        ro_options = ro_options_for(block, **(ro_options or {}))
     built = {s.id: build_strip(block, s.id, ro_options) for s in block.strips}
     ground_nets, attached, reasons = {}, {}, {}
     for sid, sn in built.items():

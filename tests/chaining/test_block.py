@@ -65,3 +65,13 @@ def test_strip_without_control_or_ties_is_named():
         assemble_block(blk2)
     msg = str(e.value)
     assert "strip 2" in msg and "0 tie point" in msg and "model 1 (201-202)" in msg
+
+
+def test_ro_options_as_dict_or_object_give_the_same_network():
+    from aerotri.pipeline import ro_options_for
+
+    syn = make_block(n_strips=2, n_photos=4, sigma_mm=0.004, seed=6)
+    a = assemble_block(syn.block, {"ro_weights": "equal", "ro_reject": "none"})
+    b = assemble_block(syn.block, ro_options_for(syn.block, weights="equal", reject="none"))
+    np.testing.assert_allclose(a.XYZ_m, b.XYZ_m, atol=1e-9)
+    assert a.photo_ids == tuple(dict.fromkeys(syn.block.photos))
