@@ -1,0 +1,55 @@
+"""End to end on the project's simulator: RO, chaining initial values, both adjustments."""
+
+import numpy as np
+import pytest
+
+from aerotri.adjust.run import run_block
+from aerotri.pipeline import ro_options_for
+from aerotri.simulate import SimulationConfig, simulate
+
+
+def _sim(seed, sigma_mm, n_strips=3, photos=6):
+    cfg = SimulationConfig(seed=seed, n_strips=n_strips, photos_per_strip=photos,
+                           sigma_mm=sigma_mm, n_check=20, control_sigma_xy_m=0.01,
+                           control_sigma_z_m=0.01)
+    return simulate(cfg)
+
+
+@pytest.mark.parametrize("method", ["bundle", "independent-models"])
+def test_noise_free_simulated_block_recovered_to_1mm(method):
+    sim = _sim(3, 0.0)
+    run = run_block(sim.block, method, ro_options_for(sim.block), covariance="none",
+                    reject_threshold=None)
+    net = run.result.network
+    assert len(net.point_ids) == len(sim.truth.point_ids)
+    assert np.abs(net.XYZ_m - sim.truth.point_xyz(net.point_ids)).max() < 1e-3
+    pos = {p: i for i, p in enumerate(sim.truth.photo_ids)}
+    C = sim.truth.C_m[[pos[p] for p in net.photo_ids]]
+    assert np.abs(net.C_m - C).max() < 1e-3
+    assert run.check.dXYZ_m.shape[0] == 20
+
+
+def _ratio(seeds, method, **kw):
+    d2, s2 = [], []
+    for seed in seeds:
+        sim = _sim(seed, 0.005, **kw)
+        b = sim.block
+        ties = [p for p in b.image.point_ids if b.point_role(p) in ("tie", "check")]
+        run = run_block(b, method, ro_options_for(b), covariance=ties, reject_threshold=None)
+        net, ids = run.result.network, run.result.predicted_ids
+        d = net.XYZ_m[[net.point_index(p) for p in ids]] - sim.truth.point_xyz(ids)
+        d2.append(d ** 2)
+        s2.append(run.result.predicted_sigma_m ** 2)
+    return np.sqrt(np.mean(np.vstack(d2), 0)) / np.sqrt(np.mean(np.vstack(s2), 0))
+
+
+def test_empirical_rms_matches_predicted_bundle_small():
+    r = _ratio((1, 2), "bundle")
+    assert np.all(np.abs(r - 1) < 0.35), r
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["bundle", "independent-models"])
+def test_empirical_rms_matches_predicted_within_25_percent(method):
+    r = _ratio(range(1, 7), method, n_strips=3, photos=8)
+    assert np.all(np.abs(r - 1) < 0.25), r
