@@ -181,3 +181,29 @@ def test_check_differences_follow_a_similarity_of_the_ground_frame():
     b = run_strip(replace(blk, ground=g2), "1").check
     assert a.ids == b.ids
     np.testing.assert_allclose(b.dXYZ_m, a.dXYZ_m @ R.T, atol=1e-6)
+
+
+def test_classical_behaviour_with_image_noise():
+    """Through the real RO, image noise 0.01 mm: errors grow along a strip controlled at
+    its ends only (largest in the middle), intermediate control with a 2nd/3rd degree
+    polynomial reduces them (RMS over 4 seeds)."""
+    def errs(control_photos, method):
+        out = []
+        for seed in range(4):
+            syn = make_block(n_photos=13, sigma_mm=0.01, seed=seed,
+                             control_photos=control_photos)
+            d = run_strip(syn.block, "1", method).check
+            u = d.known_m[:, 0] / (12 * syn.base_m)
+            out.append((u, np.linalg.norm(d.dXYZ_m, axis=1)))
+        u = np.concatenate([o[0] for o in out])
+        e = np.concatenate([o[1] for o in out])
+        return u, e
+
+    u, e = errs(None, "similarity")
+    rms = lambda m: float(np.sqrt(np.mean(e[m] ** 2)))
+    assert rms((u > 0.3) & (u < 0.7)) > 1.5 * rms((u < 0.15) | (u > 0.85))
+    _, e2 = errs((0, 6, 12), "polynomial2")
+    _, e3 = errs((0, 4, 8, 12), "polynomial3")
+    base = np.sqrt(np.mean(e ** 2))
+    assert np.sqrt(np.mean(e2 ** 2)) < 0.8 * base
+    assert np.sqrt(np.mean(e3 ** 2)) < 0.8 * base
