@@ -165,3 +165,24 @@ def test_predicted_sigmas_match_empirical_rms_small():
 def test_predicted_sigmas_match_empirical_rms_within_25_percent():
     m, s = _empirical_vs_predicted(range(8), 3, 6)
     assert np.all(np.abs(m / s - 1) < 0.25), (m, s)
+
+
+def test_projection_centre_priors_fix_the_datum_without_control():
+    from aerotri.io.block import Exterior, GroundPoints
+    from aerotri.rotations import matrix_to_opk
+
+    syn = make_block(n_strips=2, n_photos=5)
+    b, t = syn.block, syn.truth
+    ext = Exterior(t.photo_ids, t.C_m, matrix_to_opk(t.R_photo_to_frame))
+    # keep only the check points: no control at all
+    chk = b.ground.with_role("check")
+    g = GroundPoints(tuple(b.ground.ids[i] for i in chk), tuple(b.ground.roles[i] for i in chk),
+                     b.ground.XYZ_m[chk], b.ground.sigma_m[chk])
+    b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g, ext)
+    with pytest.raises(DegenerateGeometryError):
+        adjust_bundle(b2, perturb(t), covariance="none")
+    res = adjust_bundle(b2, perturb(t), covariance="none", centre_sigma_m=0.05)
+    assert np.abs(res.network.XYZ_m - _truth_xyz(syn, res.network.point_ids)).max() < 1e-3
+    n_prior = 3 * len(t.photo_ids)
+    assert res.redundancy == (2 * res.n_observations + n_prior - 6 * len(t.photo_ids)
+                              - 3 * len(res.network.point_ids))

@@ -132,3 +132,14 @@ def test_report_table4_command_runs(tmp_path):
     assert "single, with weights" in res.output
     rep = json.loads((tmp_path / "t.json").read_text())
     assert rep["rows"][0]["block"] == "demo"
+
+
+@pytest.mark.parametrize("robust", ["huber", "cauchy"])
+def test_block_command_robust_kernels(tmp_path, robust):
+    syn = make_block(n_strips=2, n_photos=5, sigma_mm=0.005, seed=9, sigma_ctrl_m=0.01)
+    path = _write(syn.block, tmp_path / "blk")
+    res = _run(["block", path, "--robust", robust, "--json", "-"])
+    assert res.exit_code == 0, res.output
+    rep = json.loads(res.stdout)
+    assert rep["adjustment"]["robust"] == robust
+    assert rep["check_points"]["m_z"] < 0.2
