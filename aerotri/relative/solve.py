@@ -301,26 +301,118 @@ def _as_batch(xy_left_mm, xy_right_mm, f_mm, mask):
     return np.concatenate([xl, xr], -1), f, mask
 
 
-def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, mask=None,
-                point_ids=None) -> list[ROResult]:
-    """Relative orientation of a stack of models.
+@dataclass
+class BatchSolution:
+    """Array form of a batch of relative orientations (no per-model objects).
 
-    Parameters
-    ----------
-    xy_left_mm, xy_right_mm : array_like, shape (m, n, 2), mm
-        Image coordinates of the n (padded) common points, reduced to the principal point.
-    f_mm : float or array_like, shape (m,)
-    opts : ROOptions
-    mask : array_like of bool, shape (m, n), optional
-        False for padding (those rows may hold anything, NaN included).
-    point_ids : sequence of str (n,) or sequence of m such sequences, optional
-
-    Returns
-    -------
-    list of ROResult, one per model.  A model with NaN in a used coordinate, fewer than 5
-    points, a singular normal matrix or no convergence comes back with ``ok = False`` and
-    the reason.
+    Shapes: m models, n (padded) points.  ``theta`` (m, 5) in the order of
+    ``NAMES[system]`` (NaN for failed models), ``sigmas`` (m, 5), ``covariance`` and
+    ``correlation`` (m, 5, 5), ``R_left``/``R_right`` (m, 3, 3), ``base_dir`` (m, 3),
+    ``ok``/``converged`` (m,), ``reason_code`` (m,) (0 ok; see ``REASONS``),
+    ``iterations`` (m,), ``used``/``mask`` (m, n), ``residuals_mm`` (m, n),
+    ``sigma0_mm`` (m,), ``redundancy_numbers``/``w``/``mdb_mm`` (m, n),
+    ``rejected`` (list of m lists of point indices, in rejection order).
+    :meth:`result` builds the :class:`ROResult` of one model.
     """
+
+    opts: ROOptions
+    theta: np.ndarray
+    sigmas: np.ndarray
+    covariance: np.ndarray
+    correlation: np.ndarray
+    R_left: np.ndarray
+    R_right: np.ndarray
+    base_dir: np.ndarray
+    ok: np.ndarray
+    converged: np.ndarray
+    reason_code: np.ndarray
+    iterations: np.ndarray
+    rounds: np.ndarray
+    used: np.ndarray
+    mask: np.ndarray
+    residuals_mm: np.ndarray
+    sigma0_mm: np.ndarray
+    redundancy_numbers: np.ndarray
+    w: np.ndarray
+    mdb_mm: np.ndarray
+    first_iteration: np.ndarray
+    reset: np.ndarray
+    rejected: list
+    nan_points: np.ndarray
+    cond: np.ndarray
+    near_line: np.ndarray
+    max_corr: np.ndarray
+
+    def __len__(self):
+        return len(self.theta)
+
+    def result(self, i: int, point_ids=None) -> ROResult:
+        """The ROResult of model i; ``point_ids`` as in :func:`solve_batch`."""
+        opts = self.opts
+        names = NAMES[opts.system]
+        n = self.mask.shape[1]
+        ids = _ids_of(point_ids, i, n)
+        code = int(self.reason_code[i])
+        n_used = int(self.used[i].sum())
+        if code == 1:
+            bad_ids = [ids[j] for j in np.flatnonzero(self.nan_points[i])]
+            reason = f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
+        elif code == 2:
+            reason = (f"only {int(self.mask[i].sum())} common points: relative orientation "
+                      f"needs at least 5 (6 for any check)")
+        elif code == 5:
+            reason = f"did not converge in {opts.max_iter} iterations"
+        else:
+            reason = REASONS[code]
+        warnings = []
+        if code == 0:
+            if n_used == 5:
+                warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
+            elif n_used < MIN_POINTS + 1:
+                warnings.append(f"only {n_used} points: weak redundancy")
+            if self.near_line[i] < 0.1:
+                warnings.append(f"points near a line (spread ratio {self.near_line[i]:.3f})")
+            if self.cond[i] > 1e6:
+                warnings.append(f"weak geometry: condition number of the normal equations "
+                                f"{self.cond[i]:.1e} (near-critical configuration)")
+            if self.max_corr[i] > 0.99:
+                warnings.append("elements nearly dependent (a correlation above 0.99)")
+            if self.iterations[i] > 15:
+                warnings.append(f"slow convergence ({int(self.iterations[i])} iterations)")
+        th = self.theta[i]
+        v_mm = self.residuals_mm[i]
+        rej = self.rejected[i]
+        return ROResult(
+            ok=code == 0, reason=reason, method=opts.method, system=opts.system,
+            elements=dict(zip(names, th.tolist())),
+            sigmas=dict(zip(names, self.sigmas[i].tolist())),
+            covariance=self.covariance[i], correlation=self.correlation[i],
+            R_left=self.R_left[i], R_right=self.R_right[i], base_mm_dir=self.base_dir[i],
+            used=self.used[i].copy(), rejected=[ids[j] for j in rej], residuals_mm=v_mm,
+            sigma0_mm=float(self.sigma0_mm[i]), iterations=int(self.iterations[i]),
+            converged=bool(self.converged[i]), redundancy=max(n_used - 5, 0),
+            warnings=warnings, point_ids=ids, theta=th.copy(),
+            rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rej},
+            redundancy_numbers=self.redundancy_numbers[i], w_statistics=self.w[i],
+            mdb_mm=self.mdb_mm[i], first_iteration=dict(zip(names, self.first_iteration[i]
+                                                              .tolist())),
+            reset=bool(self.reset[i]), rounds=int(self.rounds[i]))
+
+
+REASONS = {
+    0: "",
+    1: "NaN in the image coordinates",
+    2: "fewer than 5 common points",
+    3: ("degenerate geometry: singular normal equations (points on a line, too few points "
+        "or a critical configuration)"),
+    4: "the iteration diverged (elements became unreasonably large or undefined)",
+    5: "did not converge",
+}
+
+
+def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None,
+                       mask=None) -> BatchSolution:
+    """:func:`solve_batch` without building per-model objects (for throughput)."""
     opts = ROOptions() if opts is None else opts
     X, f, mask = _as_batch(xy_left_mm, xy_right_mm, f_mm, mask)
     m = mask.shape[0]
@@ -379,15 +471,66 @@ def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, ma
         todo = live[hit]
 
     st = _statistics(theta, X, f, used, opts)
-    near_line = _near_line(X, used)
-    return [_result(i, theta, X, f, used, mask, opts, st, iters, conv, bad, first, reset,
-                    rounds, rejected, nan_points, few, near_line, point_ids)
-            for i in range(m)]
+    code = np.zeros(m, int)
+    code[~conv] = 5
+    code[bad] = 4
+    code[~st["invertible"]] = 3
+    code[few] = 2
+    code[nan_model] = 1
+    ok = code == 0
+    theta = np.where(ok[:, None], theta, np.nan)
+    cov = np.where(ok[:, None, None], st["cov"], np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sig = np.sqrt(np.einsum("mii->mi", cov))
+        corr = cov / (sig[:, :, None] * sig[:, None, :])
+        off = np.abs(np.where(np.eye(5, dtype=bool), 0.0, corr))
+        max_corr = np.nanmax(np.where(np.isfinite(off), off, 0.0), axis=(1, 2))
+    R_l, R_r, b = geometry(np.where(ok[:, None], theta, 0.0), opts.system)
+    nanm = ~ok
+    R_l[nanm] = np.nan
+    R_r[nanm] = np.nan
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    b[nanm] = np.nan
+    fill = ~(mask & ok[:, None])
+    v_mm = np.where(fill, np.nan, st["v_mm"])
+    return BatchSolution(
+        opts=opts, theta=theta, sigmas=sig, covariance=cov, correlation=corr, R_left=R_l,
+        R_right=R_r, base_dir=b, ok=ok, converged=conv, reason_code=code, iterations=iters,
+        rounds=rounds, used=used, mask=mask, residuals_mm=v_mm,
+        sigma0_mm=np.where(ok, st["sigma0_mm"], np.nan),
+        redundancy_numbers=np.where(fill, np.nan, st["r"]),
+        w=np.where(fill, np.nan, st["w"]), mdb_mm=np.where(fill, np.nan, st["mdb_mm"]),
+        first_iteration=first, reset=reset, rejected=rejected, nan_points=nan_points,
+        cond=st["cond"], near_line=_near_line(X, used), max_corr=max_corr)
+
+
+def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, mask=None,
+                point_ids=None) -> list[ROResult]:
+    """Relative orientation of a stack of models.
+
+    Parameters
+    ----------
+    xy_left_mm, xy_right_mm : array_like, shape (m, n, 2), mm
+        Image coordinates of the n (padded) common points, reduced to the principal point.
+    f_mm : float or array_like, shape (m,)
+    opts : ROOptions
+    mask : array_like of bool, shape (m, n), optional
+        False for padding (those rows may hold anything, NaN included).
+    point_ids : sequence of str (n,) or sequence of m such sequences, optional
+
+    Returns
+    -------
+    list of ROResult, one per model.  A model with NaN in a used coordinate, fewer than 5
+    points, a singular normal matrix or no convergence comes back with ``ok = False`` and
+    the reason.  :func:`solve_batch_arrays` gives the same as arrays.
+    """
+    sol = solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts, mask)
+    return [sol.result(i, point_ids) for i in range(len(sol))]
 
 
 def _ids_of(point_ids, i, n):
     if point_ids is None:
-        return tuple(str(j) for j in range(n))
+        return tuple(map(str, range(n)))
     if len(point_ids) and not isinstance(point_ids[0], str) and hasattr(point_ids[0], "__len__"):
         ids = tuple(str(p) for p in point_ids[i])
     else:
@@ -395,67 +538,6 @@ def _ids_of(point_ids, i, n):
     if len(ids) < n:
         ids = ids + tuple(str(j) for j in range(len(ids), n))
     return ids
-
-
-def _result(i, theta, X, f, used, mask, opts, st, iters, conv, bad, first, reset, rounds,
-            rejected, nan_points, few, near_line, point_ids) -> ROResult:
-    names = NAMES[opts.system]
-    n = mask.shape[1]
-    ids = _ids_of(point_ids, i, n)
-    nan5 = np.full((5, 5), np.nan)
-    warnings = []
-    reason = ""
-    n_used = int(used[i].sum())
-    if nan_points[i].any():
-        bad_ids = [ids[j] for j in np.flatnonzero(nan_points[i])]
-        reason = f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
-    elif few[i]:
-        reason = (f"only {int(mask[i].sum())} common points: relative orientation needs at "
-                  f"least 5 (6 for any check)")
-    elif not st["invertible"][i]:
-        reason = ("degenerate geometry: singular normal equations (points on a line, too "
-                  "few points or a critical configuration)")
-    elif bad[i]:
-        reason = "the iteration diverged (elements became unreasonably large or undefined)"
-    elif not conv[i]:
-        reason = f"did not converge in {opts.max_iter} iterations"
-    ok = reason == ""
-    if ok:
-        if n_used == 5:
-            warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
-        elif n_used < MIN_POINTS + 1:
-            warnings.append(f"only {n_used} points: weak redundancy")
-        if near_line[i] < 0.1:
-            warnings.append(f"points near a line (spread ratio {near_line[i]:.3f})")
-        if st["cond"][i] > 1e6:
-            warnings.append(f"weak geometry: condition number of the normal equations "
-                            f"{st['cond'][i]:.1e} (near-critical configuration)")
-        if iters[i] > 15:
-            warnings.append(f"slow convergence ({int(iters[i])} iterations)")
-    th = theta[i] if ok else np.full(5, np.nan)
-    cov = st["cov"][i] if ok else nan5
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sig = np.sqrt(np.diag(cov))
-        corr = cov / np.outer(sig, sig)
-    if ok and np.any(np.abs(corr[~np.eye(5, dtype=bool)]) > 0.99):
-        warnings.append("elements nearly dependent (a correlation above 0.99)")
-    R_l, R_r, b = geometry(th[None], opts.system)
-    v_mm = np.where(mask[i], st["v_mm"][i], np.nan) if ok else np.full(n, np.nan)
-    rej_ids = [ids[j] for j in rejected[i]]
-    return ROResult(
-        ok=ok, reason=reason, method=opts.method, system=opts.system,
-        elements=dict(zip(names, map(float, th))), sigmas=dict(zip(names, map(float, sig))),
-        covariance=cov, correlation=corr, R_left=R_l[0], R_right=R_r[0],
-        base_mm_dir=b[0] / np.linalg.norm(b[0]), used=used[i].copy(), rejected=rej_ids,
-        residuals_mm=v_mm, sigma0_mm=float(st["sigma0_mm"][i]) if ok else float("nan"),
-        iterations=int(iters[i]), converged=bool(conv[i]), redundancy=max(n_used - 5, 0),
-        warnings=warnings, point_ids=ids, theta=th.copy(),
-        rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rejected[i]},
-        redundancy_numbers=np.where(mask[i], st["r"][i], np.nan),
-        w_statistics=np.where(mask[i], st["w"][i], np.nan),
-        mdb_mm=np.where(mask[i], st["mdb_mm"][i], np.nan),
-        first_iteration=dict(zip(names, map(float, first[i]))), reset=bool(reset[i]),
-        rounds=int(rounds[i]))
 
 
 def solve_pair(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None,
