@@ -188,7 +188,7 @@ def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> Strip
     **ro
         RO options (see :func:`ro_options_for`).
     """
-    ids = [s.id for s in block.strips] if not strip_ids else list(strip_ids)
+    ids = [s.id for s in block.strips] if not strip_ids else list(dict.fromkeys(strip_ids))
     known = {s.id for s in block.strips}
     bad = [s for s in ids if s not in known]
     if bad:

@@ -207,3 +207,12 @@ def test_classical_behaviour_with_image_noise():
     base = np.sqrt(np.mean(e ** 2))
     assert np.sqrt(np.mean(e2 ** 2)) < 0.8 * base
     assert np.sqrt(np.mean(e3 ** 2)) < 0.8 * base
+
+
+@pytest.mark.parametrize("ro", [{"system": "dependent"}, {"method": "lobanov"},
+                                {"weights": "equal", "init": "zero"}])
+def test_noise_free_strip_with_other_ro_options(ro):
+    syn = make_block(n_photos=6, westward=(0,), seed=4)
+    run = run_strip(syn.block, "1", ro_options=ro_options_for(syn.block, "1", **ro))
+    s = summarize(run.check)
+    assert s["n"] > 20 and max(s["max_xy"], s["max_z"]) < 1e-3
