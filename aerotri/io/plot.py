@@ -32,8 +32,8 @@ def plot_residuals(path, *, footprints_xy, check_XY, check_dXYZ, control_XY=(),
         ``control`` (triangle), ``horizontal`` (square), ``vertical`` (circle).
     title : str
     arrow_scale : float, optional
-        Ground metres drawn per metre of residual (default: the longest arrow is 8 % of
-        the block width).
+        Ground metres drawn per metre of residual (default: the longest arrow is 12 % of
+        the block width).  The arrows start at the known position.
     """
     import matplotlib
 
@@ -52,7 +52,7 @@ def plot_residuals(path, *, footprints_xy, check_XY, check_dXYZ, control_XY=(),
     ok = np.all(np.isfinite(d[:, :2]), axis=1)
     lengths = np.hypot(d[ok, 0], d[ok, 1])
     if arrow_scale is None:
-        arrow_scale = 0.08 * width / lengths.max() if lengths.size and lengths.max() > 0 else 1.0
+        arrow_scale = 0.12 * width / lengths.max() if lengths.size and lengths.max() > 0 else 1.0
     if ok.any():
         dz = np.where(np.isfinite(d[ok, 2]), d[ok, 2], 0.0)
         lim = float(np.max(np.abs(dz))) or 1.0
@@ -62,8 +62,8 @@ def plot_residuals(path, *, footprints_xy, check_XY, check_dXYZ, control_XY=(),
         fig.colorbar(q, ax=ax, label="dZ (cm)")
         ref = float(np.percentile(lengths, 90)) if lengths.size else 0.0
         if ref > 0:
-            ax.quiverkey(q, 0.85, 1.02, ref * arrow_scale, f"{100 * ref:.1f} cm", labelpos="E",
-                         coordinates="axes")
+            ax.quiverkey(q, 0.03, -0.1, ref * arrow_scale, f"{100 * ref:.1f} cm (plan)",
+                         labelpos="E", coordinates="axes")
     ax.plot(cXY[:, 0], cXY[:, 1], ".", color="k", ms=2)
     markers = {"control": ("^", "full control"), "horizontal": ("s", "horizontal control"),
                "vertical": ("o", "vertical control")}
@@ -78,7 +78,7 @@ def plot_residuals(path, *, footprints_xy, check_XY, check_dXYZ, control_XY=(),
     ax.autoscale_view()
     ax.set_xlabel("X (m)")
     ax.set_ylabel("Y (m)")
-    ax.set_title(title + (f"\ncheck-point residuals: arrows x{arrow_scale:.0f} (plan), colour = "
+    fig.suptitle(title + (f"\ncheck-point residuals: arrows x{arrow_scale:.0f} (plan), colour = "
                           "height" if title else ""), fontsize=9)
     buf = io.BytesIO()
     fig.savefig(buf, format="png", bbox_inches="tight")
