@@ -246,13 +246,16 @@ def connect_models(strip_id: str, models, *, min_common: int = 2,
 def form_models(block, strip_id: str, ro_options):
     """Relative orientation and model formation of every model of a strip.
 
-    Uses :func:`aerotri.relative.solve_pair` with the user's options and
-    :func:`aerotri.model.form_model` (space intersection, base length 1).
+    All models of the strip are relatively oriented in one call of
+    :func:`aerotri.relative.solve_batch` (padded to the largest model, with a mask), with
+    the user's options, then formed by :func:`aerotri.model.form_model` (space
+    intersection, base length 1).
 
     Returns
     -------
     list of ModelPoints
-        Only the points RO kept; the rejected ones are listed in ``rejected``.
+        Only the points RO kept (and whose rays meet in front of the cameras); the
+        others are listed in ``rejected``.
 
     Raises
     ------
@@ -260,10 +263,10 @@ def form_models(block, strip_id: str, ro_options):
         Naming the strip and model when its relative orientation fails.
     """
     from aerotri.model import form_model
-    from aerotri.relative import solve_pair
+    from aerotri.relative import solve_batch
 
     strip = block.strip(strip_id)
-    out = []
+    pairs, labels, fs = [], [], []
     for m in strip.models:
         ids, xy_l, xy_r = block.pair(m.left, m.right)
         label = f"model {m.index + 1} ({m.left}-{m.right})"
@@ -275,20 +278,38 @@ def form_models(block, strip_id: str, ro_options):
             raise DegenerateGeometryError(
                 f"strip {strip_id}: {label} has {len(ids)} common points; relative "
                 "orientation needs at least 6")
-        res = solve_pair(xy_l, xy_r, f_l, ro_options, point_ids=list(ids))
+        pairs.append((ids, xy_l, xy_r))
+        labels.append(label)
+        fs.append(f_l)
+    if not pairs:
+        return []
+    n = max(len(p[0]) for p in pairs)
+    k = len(pairs)
+    XL, XR = np.zeros((k, n, 2)), np.zeros((k, n, 2))
+    mask = np.zeros((k, n), bool)
+    for i, (ids, xy_l, xy_r) in enumerate(pairs):
+        # padding repeats the first point (finite), masked out
+        XL[i], XR[i] = xy_l[0], xy_r[0]
+        XL[i, :len(ids)], XR[i, :len(ids)] = xy_l, xy_r
+        mask[i, :len(ids)] = True
+    results = solve_batch(XL, XR, np.array(fs), ro_options, mask=mask,
+                          point_ids=[list(p[0]) + [""] * (n - len(p[0])) for p in pairs])
+    out = []
+    for m, (ids, xy_l, xy_r), label, f_l, res in zip(strip.models, pairs, labels, fs, results):
         if not res.ok:
             raise DegenerateGeometryError(
                 f"strip {strip_id}: relative orientation of {label} failed: {res.reason}")
-        mc = form_model(xy_l, xy_r, f_l, res, base_length=1.0)
+        j = len(ids)
+        mc = form_model(XL[m.index], XR[m.index], f_l, res, base_length=1.0)
+        XYZ = np.asarray(mc.XYZ)[:j]
         # a point whose rays do not meet in front of the cameras cannot be used either
-        used = np.asarray(mc.used, bool) & np.all(np.isfinite(mc.XYZ), axis=1)
-        keep = [p for p, u in zip(ids, used) if u]
+        used = np.asarray(mc.used, bool)[:j] & np.all(np.isfinite(XYZ), axis=1)
         out.append(ModelPoints(
-            strip_id, m.index, m.left, m.right, tuple(keep), np.asarray(mc.XYZ)[used],
-            mc.C_left, mc.C_right, mc.R_left, mc.R_right,
+            strip_id, m.index, m.left, m.right, tuple(p for p, u in zip(ids, used) if u),
+            XYZ[used], mc.C_left, mc.C_right, mc.R_left, mc.R_right,
             rejected=tuple(p for p, u in zip(ids, used) if not u),
-            y_parallax_mm=np.asarray(mc.y_parallax_mm)[used],
-            sigma0_mm=float(getattr(res, "sigma0_mm", float("nan")))))
+            y_parallax_mm=np.asarray(mc.y_parallax_mm)[:j][used],
+            sigma0_mm=float(res.sigma0_mm)))
     return out
 
 
