@@ -8,16 +8,21 @@ from aerotri.pipeline import ro_options_for
 from aerotri.simulate import SimulationConfig, simulate
 
 
-def _sim(seed, sigma_mm, n_strips=3, photos=6):
+def _sim(seed, sigma_mm, n_strips=3, photos=6, control="strip"):
     cfg = SimulationConfig(seed=seed, n_strips=n_strips, photos_per_strip=photos,
                            sigma_mm=sigma_mm, n_check=20, control_sigma_xy_m=0.01,
-                           control_sigma_z_m=0.01)
+                           control_sigma_z_m=0.01, control=control)
     return simulate(cfg)
 
 
+@pytest.mark.parametrize("control", ["strip", "block"])
 @pytest.mark.parametrize("method", ["bundle", "independent-models"])
-def test_noise_free_simulated_block_recovered_to_1mm(method):
-    sim = _sim(3, 0.0)
+def test_noise_free_simulated_block_recovered_to_1mm(method, control):
+    # "block" control: horizontal points on the perimeter, vertical chains across strips
+    sim = _sim(3, 0.0, n_strips=4 if control == "block" else 3,
+               photos=8 if control == "block" else 6, control=control)
+    if control == "block":
+        assert {"horizontal", "vertical"} <= set(sim.block.ground.roles)
     run = run_block(sim.block, method, ro_options_for(sim.block), covariance="none",
                     reject_threshold=None)
     net = run.result.network
