@@ -186,3 +186,33 @@ def table(rows, head) -> str:
              for r in cells]
     lines.insert(1, "  ".join("-" * x for x in w))
     return "\n".join(lines)
+
+
+def peak_rss_during(fn, interval_s: float = 0.005) -> tuple[float, float, object]:
+    """Run ``fn()`` while a thread samples the resident set (sees C++ allocations too).
+
+    Returns (peak RSS MB during the call, RSS MB before it, value of the call).  The
+    increase over the RSS before the call is the memory the call needed (roughly: freed
+    numpy memory may be reused without showing).
+    """
+    import threading
+
+    gc.collect()
+    before = rss_mb()
+    peak = [before]
+    stop = threading.Event()
+
+    def sample():
+        while not stop.is_set():
+            peak[0] = max(peak[0], rss_mb())
+            stop.wait(interval_s)
+
+    th = threading.Thread(target=sample, daemon=True)
+    th.start()
+    try:
+        out = fn()
+    finally:
+        stop.set()
+        th.join()
+    peak[0] = max(peak[0], rss_mb())
+    return peak[0], before, out

@@ -16,7 +16,7 @@ def rays(x_mm, y_mm, f_mm):
 
 def rotate(R, v):
     """R (m, 3, 3) applied to vectors v (m, n, 3) -> (m, n, 3)."""
-    return np.einsum("mij,mnj->mni", R, v)
+    return v @ np.swapaxes(R, -1, -2)
 
 
 def cross(a, b):

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aerotri.rotations import rot_x, rot_y, rot_z
 
 
 def soviet_matrix(alpha_rad, omega_rad, kappa_rad):
@@ -36,7 +35,21 @@ def soviet_matrix(alpha_rad, omega_rad, kappa_rad):
     R : ndarray, shape (..., 3, 3)
         Maps the photo-frame ray (x, y, -f) to the rectified (model) frame.
     """
-    return rot_y(-np.asarray(alpha_rad, float)) @ rot_x(omega_rad) @ rot_z(kappa_rad)
+    a, w, k = np.broadcast_arrays(*(np.asarray(v, float) for v in (alpha_rad, omega_rad,
+                                                                   kappa_rad)))
+    ca, sa, cw, sw, ck, sk = np.cos(a), np.sin(a), np.cos(w), np.sin(w), np.cos(k), np.sin(k)
+    R = np.empty(a.shape + (3, 3))
+    # the product Ry(-a) Rx(w) Rz(k) written out (checked against it in the tests)
+    R[..., 0, 0] = ca * ck - sa * sw * sk
+    R[..., 0, 1] = -ca * sk - sa * sw * ck
+    R[..., 0, 2] = -sa * cw
+    R[..., 1, 0] = cw * sk
+    R[..., 1, 1] = cw * ck
+    R[..., 1, 2] = -sw
+    R[..., 2, 0] = sa * ck + ca * sw * sk
+    R[..., 2, 1] = -sa * sk + ca * sw * ck
+    R[..., 2, 2] = ca * cw
+    return R
 
 
 def matrix_to_soviet(R):

@@ -46,10 +46,10 @@ def residual_statistics(A, P, v, sigma_cond, used, Ninv):
     r, sigma_v, w : ndarray, shape (m, n); NaN for unused points.
     """
     n = A.shape[1]
-    H = np.einsum("mik,mkl,mjl->mij", A, Ninv, A) * P[:, None, :]
+    H = (A @ Ninv) @ np.swapaxes(A, 1, 2) * P[:, None, :]
     M = np.eye(n)[None] - H
     C = np.where(used, sigma_cond ** 2, 0.0)
-    var_v = np.einsum("mij,mj->mi", M * M, C)
+    var_v = ((M * M) @ C[..., None])[..., 0]
     r = np.einsum("mii->mi", M)
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma_v = np.sqrt(np.maximum(var_v, 0.0))

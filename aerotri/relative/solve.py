@@ -2,7 +2,7 @@
 
 One code path solves a stack of m models of up to n points: every iteration evaluates the
 condition equations of all active models and points at once, forms the normal equations
-with ``np.einsum`` and solves the (m, 5, 5) systems with ``np.linalg.solve``; converged
+with batched matrix products and solves the (m, 5, 5) systems with ``np.linalg.solve``; converged
 models drop out of the active set.  :func:`solve_pair` is :func:`solve_batch` with m = 1.
 
 Sequence per model: initial values -> Gauss-Newton iterations (with the Dorozhinsky reset
@@ -194,8 +194,9 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
         p = _weights(opts.weights, opts.method, opts.system, th, Xa, fa, ua, opts.sigma_mm)
         phi = np.where(ua, phi, 0.0)
         J = np.where(ua[..., None], J, 0.0)
-        N = np.einsum("mni,mn,mnj->mij", J, p, J)
-        g = np.einsum("mni,mn,mn->mi", J, p, phi)
+        Jp = J * p[..., None]
+        N = np.swapaxes(Jp, 1, 2) @ J                     # sum_n p J^T J, (m, 5, 5)
+        g = np.einsum("mni,mn->mi", Jp, phi)
         delta = -_solve_normal(N, g)
         th = update(th, delta, opts.system) if update is not None else th + delta
         iters[active] += 1
@@ -232,7 +233,7 @@ def _statistics(theta, X, f, used, opts):
     p = _weights(opts.weights, opts.method, opts.system, theta, X, f, used, opts.sigma_mm)
     v = np.where(used, phi, 0.0)
     A = np.where(used[..., None], J, 0.0)
-    N = np.einsum("mni,mn,mnj->mij", A, p, A)
+    N = np.swapaxes(A * p[..., None], 1, 2) @ A
     n_used = used.sum(1)
     dof = n_used - 5
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -242,7 +243,9 @@ def _statistics(theta, X, f, used, opts):
         Ns = N / (dN[:, :, None] * dN[:, None, :])
     okN = np.all(np.isfinite(Ns), (1, 2))
     Ns_safe = np.where(okN[:, None, None], Ns, np.eye(5))
-    cond_num = np.where(okN, np.linalg.cond(Ns_safe), np.inf)
+    ev = np.linalg.eigvalsh(Ns_safe)                  # symmetric: cond = max / min eigenvalue
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cond_num = np.where(okN & (ev[:, 0] > 0), ev[:, -1] / ev[:, 0], np.inf)
     invertible = cond_num < 1e12
     Ninv = np.linalg.inv(np.where(invertible[:, None, None], Ns_safe, np.eye(5)))
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -1,0 +1,526 @@
+"""Block adjustment scaling: aerotri (gtsam) beside pycolmap (Ceres) on the same blocks.
+
+Simulated blocks (aerotri.simulate design: f = 100 mm, 180 mm frame, H = 800 m by default,
+60 / 30 % overlap, 16-point models, i.e. ~56 image coordinates per photo, perimeter
+control = layout ``block``, sigma 5 um) of 160 / 1,000 / 5,000 / 20,000 photos.
+
+For each size the script times, median [min-max] of ``--repeat`` runs where marked:
+
+* ``sim``: making the block (see "generator" below);
+* the ``aerotri block`` path, from the block directory on disk to the written report, split
+  into ``read`` (read_block), ``chain`` (RO of every model + strip and block chaining =
+  initial values), ``adjust`` (run_block with the command's defaults: rejection at w > 4,
+  check-point covariances) and ``report`` (summary, JSON, CSV, PNG of --report), plus the
+  whole command in a fresh process (``aerotri block DIR --report OUT``, Python start-up
+  included);
+* ``aerotri LM`` (repeated): ``adjust_bundle`` alone from the same initial values with no
+  rejection and no covariance -- the like-for-like number for a Ceres bundle adjustment;
+* ``pycolmap BA`` (repeated): ``pycolmap.bundle_adjustment`` (Ceres, default solver
+  choice) on a Reconstruction holding the same observations and the same initial values:
+  one PINHOLE camera in 10 um pixels, intrinsics constant, every control point (any role)
+  held constant at its known coordinates (the unknown component of a horizontal or
+  vertical point at its initial value), tie and check points free.  Building the
+  Reconstruction is timed apart (``colmap build``).
+
+Peak memory is the resident-set high-water mark sampled during each call (C++ included),
+reported as the increase over the RSS before the call.  The growth exponent is the slope
+of log(time) on log(photos) over the sizes run.
+
+Generator: ``aerotri.simulate.simulate`` projects every point into every photo (dense
+photos x points arrays): 7.8 s and 1.2 GB at 1,000 photos, quadratic in memory (about 30 GB
+at 5,000).  :func:`simulate_windowed` is the same simulation with the projection limited to
+the photos near each point (a k-d tree), everything else copied from ``simulate`` in the
+same order of random draws; ``--check-generator`` (default at the smallest size) compares it
+with ``simulate`` and stops if the blocks differ.
+
+Run:  python benchmarks/bench_block_scaling.py [--sizes 160,1000] [--repeat 3]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from common import Timing, fit_exponent, header, optional, peak_rss_during, ratio, table
+
+PIXEL_MM = 0.01
+SHAPES = {160: (8, 20), 1000: (20, 50), 5000: (50, 100), 20000: (100, 200)}
+D = np.diag([1.0, -1.0, -1.0])        # photo frame (z up) <-> COLMAP camera frame (z forward)
+
+
+def shape_of(n_photos: int) -> tuple[int, int]:
+    """(strips, photos per strip) of a block of about n_photos photos, 2.5 photos per
+    strip for every strip (a block about as long as wide on the ground)."""
+    if n_photos in SHAPES:
+        return SHAPES[n_photos]
+    s = max(2, round(np.sqrt(n_photos / 2.5)))
+    return s, max(2, round(n_photos / s))
+
+
+def config(n_photos: int, seed: int = 1):
+    from aerotri.simulate import SimulationConfig
+
+    ns, pp = shape_of(n_photos)
+    return SimulationConfig(name=f"scaling{ns * pp}", seed=seed, n_strips=ns,
+                            photos_per_strip=pp, tie_points=16, control="block",
+                            n_check=20, sigma_mm=0.005)
+
+
+# ---------------------------------------------------------------------------------------
+# generator: aerotri.simulate.simulate with a windowed projection
+# ---------------------------------------------------------------------------------------
+def simulate_windowed(cfg):
+    """:func:`aerotri.simulate.simulate` with each point projected only into the photos
+    whose centre lies within 1.5 frame diagonals (ground) of it; the same block otherwise
+    (same random streams, same draws, same row order)."""
+    from scipy.spatial import cKDTree
+
+    from aerotri import simulate as S
+    from aerotri.io.block import (Block, Camera, Exterior, GroundPoints, ImageObservations,
+                                  Strip)
+    from aerotri.rotations import opk_to_matrix, wrap_angle
+
+    streams = dict(zip(S._STREAMS, (np.random.default_rng(s) for s in
+                                    np.random.SeedSequence(cfg.seed).spawn(len(S._STREAMS)))))
+    ns, n = cfg.n_strips, cfg.photos_per_strip
+    B, A = cfg.base_m, cfg.strip_spacing_m
+    X0, Y0 = cfg.origin_m
+    extent = ((n - 1) * B, max((ns - 1) * A, A))
+    surface = S._terrain(streams["terrain"], cfg, extent)
+    strips, photo_ids, C_nom, heading = [], [], [], []
+    for s in range(ns):
+        west = cfg.alternate and s % 2 == 1
+        order = range(n - 1, -1, -1) if west else range(n)
+        ids = [S.photo_id(s + 1, k + 1) for k in range(n)]
+        strips.append(Strip(id=str(s + 1), photos=tuple(ids)))
+        photo_ids += ids
+        C_nom += [(X0 + j * B, Y0 + s * A, cfg.terrain_Z_m + cfg.H_m) for j in order]
+        heading += [np.pi if west else 0.0] * n
+    C_nom = np.array(C_nom)
+    heading = np.array(heading)
+    p = len(photo_ids)
+    rng = streams["exterior"]
+    tilt = np.radians(cfg.tilt_sigma_deg) * rng.standard_normal((p, 2))
+    swing = (np.radians(cfg.kappa_sigma_deg) * rng.standard_normal(p)
+             + np.radians(cfg.kappa_max_deg) * rng.uniform(-1.0, 1.0, p))
+    dC = rng.standard_normal((p, 3)) * np.array([cfg.position_sigma_m, cfg.position_sigma_m,
+                                                 cfg.height_sigma_m])
+    opk = np.column_stack([tilt, wrap_angle(heading + swing)])
+    C = C_nom + dC
+    R = opk_to_matrix(opk[:, 0], opk[:, 1], opk[:, 2])
+
+    row_keys, col_keys = S._grid(cfg)
+    roles_grid = S._roles(cfg, row_keys, col_keys)
+    d = A / 2
+    rr, cc = np.meshgrid(np.arange(len(row_keys)), np.arange(len(col_keys)), indexing="ij")
+    rr, cc = rr.ravel(), cc.ravel()
+    jitter = cfg.jitter_mm * 1e-3 * cfg.scale
+    XY = np.column_stack([X0 + col_keys[cc] * B / 6, Y0 + row_keys[rr] * d / 3])
+    XY = XY + streams["points"].uniform(-jitter, jitter, XY.shape)
+    XYZ = np.column_stack([XY, surface(XY[:, 0], XY[:, 1])])
+    pids = np.array([S.point_id(r + 1, c + 1) for r, c in zip(rr, cc)], dtype=object)
+    role = roles_grid[rr, cc]
+
+    # -- the windowed projection ---------------------------------------------------------
+    frng = streams["film"]
+    film = cfg.film_sigma * frng.standard_normal((p, 3))
+    half = np.array(cfg.format_mm) / 2
+    radius = 1.5 * np.hypot(*half) * 1e-3 * (cfg.H_m + cfg.relief_m) / (cfg.f_mm * 1e-3)
+    pairs = cKDTree(C[:, :2]).sparse_distance_matrix(cKDTree(XYZ[:, :2]), radius,
+                                                     output_type="ndarray")
+    pi, pj = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
+    v = np.einsum("nji,nj->ni", R[pi], XYZ[pj] - C[pi])
+    ok = v[:, 2] < 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = -cfg.f_mm * v[:, :2] / v[:, 2:3]
+    sysx = np.full_like(xy, np.nan)
+    sysx[ok] = S._systematic(xy[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
+                             film[pi[ok]])
+    with np.errstate(invalid="ignore"):
+        inside = ok & np.all(np.abs(sysx) <= half, axis=1)
+    rays = np.bincount(pj[inside], minlength=len(pids))
+    inside &= (rays >= 2)[pj]
+    pi, pj, xy, sysx = pi[inside], pj[inside], xy[inside], sysx[inside]
+    pts_order = np.argsort(pids, kind="stable")
+    rank = np.empty(len(pids), np.int64)
+    rank[pts_order] = np.arange(len(pids))
+    srt = np.lexsort((rank[pj], pi))         # photo order, then point id: as simulate()
+    op, oq = pi[srt], pj[srt]
+    xy_exact, xy_sys = xy[srt], sysx[srt]
+    # -- from here on as simulate() -------------------------------------------------------
+    n_obs = len(op)
+    xy_obs = xy_sys + cfg.sigma_mm * streams["noise"].standard_normal((n_obs, 2))
+    brng = streams["blunders"]
+    n_bl = round(cfg.blunder_rate * n_obs)
+    bl_rows = np.sort(brng.choice(n_obs, n_bl, replace=False)) if n_bl else np.zeros(0, int)
+    ang = brng.uniform(0.0, 2 * np.pi, n_bl)
+    bl_d = cfg.blunder_mm * np.column_stack([np.cos(ang), np.sin(ang)])
+    xy_obs[bl_rows] += bl_d
+    blunders = tuple(S.Blunder(photo_ids[op[r]], str(pids[oq[r]]), float(dx), float(dy))
+                     for r, (dx, dy) in zip(bl_rows, bl_d))
+    used_pts, first = np.unique(oq, return_index=True)
+    seen = used_pts[np.argsort(first)]
+    pos = np.full(len(pids), -1)
+    pos[seen] = np.arange(len(seen))
+    image = ImageObservations(photo_ids=tuple(photo_ids), point_ids=tuple(pids[seen]),
+                              photo_idx=op, point_idx=pos[oq], xy_mm=xy_obs)
+    measured = np.zeros(len(pids), bool)
+    measured[used_pts] = True
+    role = S._move_lost_control(role.copy(), measured, len(col_keys))
+    ctl = measured & (role != "")
+    free = np.flatnonzero(measured & (role == ""))
+    free = free[np.argsort(pids[free], kind="stable")]
+    if cfg.n_check > len(free):
+        raise S.SimulationError("too many check points")
+    chk = np.sort(streams["check"].choice(free, cfg.n_check, replace=False)) \
+        if cfg.n_check else np.zeros(0, int)
+    role = role.copy()
+    role[chk] = "check"
+    g_idx = np.flatnonzero(ctl | np.isin(np.arange(len(pids)), chk))
+    g_idx = g_idx[np.argsort(pids[g_idx], kind="stable")]
+    g_roles = role[g_idx]
+    g_xyz = XYZ[g_idx].copy()
+    sig = np.tile([cfg.control_sigma_xy_m, cfg.control_sigma_xy_m, cfg.control_sigma_z_m],
+                  (len(g_idx), 1))
+    noise = sig * streams["control"].standard_normal(sig.shape)
+    if cfg.control_noise:
+        g_xyz[g_roles != "check"] += noise[g_roles != "check"]
+    g_xyz[g_roles == "horizontal", 2] = np.nan
+    g_xyz[g_roles == "vertical", :2] = np.nan
+    ground = GroundPoints(ids=tuple(pids[g_idx]), roles=tuple(g_roles), XYZ_m=g_xyz,
+                          sigma_m=sig)
+    exterior = None
+    if cfg.exterior == "true":
+        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C, opk_rad=opk)
+    elif cfg.exterior == "nominal":
+        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_nom,
+                            opk_rad=np.column_stack([np.zeros((p, 2)), wrap_angle(heading)]))
+    camera = Camera(id="camera", f_mm=float(cfg.f_mm), format_mm=cfg.format_mm,
+                    sigma_mm=float(cfg.sigma_mm) if cfg.sigma_mm > 0
+                    else S.CAMERA_SIGMA_FLOOR_MM)
+    description = cfg.description or (
+        f"simulated: {ns} strips x {n} photos, f = {cfg.f_mm:g} mm, H = {cfg.H_m:g} m, "
+        f"seed {cfg.seed}")
+    block = Block(name=cfg.name, description=description, cameras={"camera": camera},
+                  photo_camera={pid: "camera" for pid in photo_ids}, strips=tuple(strips),
+                  image=image, ground=ground, exterior=exterior,
+                  sigma_xy_m=float(cfg.control_sigma_xy_m),
+                  sigma_z_m=float(cfg.control_sigma_z_m))
+    truth_pts = np.sort(np.flatnonzero(measured))
+    truth_pts = truth_pts[np.argsort(pids[truth_pts], kind="stable")]
+    truth = S.Truth(photo_ids=tuple(photo_ids), C_m=C, opk_rad=opk,
+                    point_ids=tuple(pids[truth_pts]), XYZ_m=XYZ[truth_pts], blunders=blunders)
+    return S.Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
+                        xy_systematic_mm=xy_sys)
+
+
+def check_generator(cfg) -> str:
+    """Compare :func:`simulate_windowed` with ``aerotri.simulate.simulate``; raise if the
+    blocks differ.  Returns a one-line summary with the dense simulator's time."""
+    from aerotri.simulate import simulate
+
+    t0 = time.perf_counter()
+    a = simulate(cfg)
+    t_dense = time.perf_counter() - t0
+    b = simulate_windowed(cfg)
+    ia, ib = a.block.image, b.block.image
+    same = (ia.photo_ids == ib.photo_ids and ia.point_ids == ib.point_ids
+            and np.array_equal(ia.photo_idx, ib.photo_idx)
+            and np.array_equal(ia.point_idx, ib.point_idx)
+            and a.block.ground.ids == b.block.ground.ids
+            and a.block.ground.roles == b.block.ground.roles
+            and np.array_equal(a.block.ground.XYZ_m, b.block.ground.XYZ_m, equal_nan=True))
+    dxy = float(np.max(np.abs(ia.xy_mm - ib.xy_mm))) if same else float("nan")
+    if not same or dxy > 1e-9:
+        raise SystemExit(f"windowed generator differs from aerotri.simulate.simulate at "
+                         f"{len(ia.photo_ids)} photos (same rows: {same}, max |dxy| {dxy})")
+    return (f"generator check at {len(ia.photo_ids)} photos: same {len(ia.photo_idx)} rows, "
+            f"same ground points, max |dxy| {dxy:.1e} mm; aerotri.simulate.simulate took "
+            f"{t_dense:.2f} s")
+
+
+# ---------------------------------------------------------------------------------------
+# pycolmap
+# ---------------------------------------------------------------------------------------
+class ColmapProblem:
+    """The observations and initial values of one block in pycolmap's terms."""
+
+    def __init__(self, block, initial):
+        img = block.image
+        ph_index = {p: i for i, p in enumerate(initial.photo_ids)}
+        pt_index = {p: j for j, p in enumerate(initial.point_ids)}
+        op = np.array([ph_index.get(p, -1) for p in img.photo_ids])[img.photo_idx]
+        oq = np.array([pt_index.get(p, -1) for p in img.point_ids])[img.point_idx]
+        keep = (op >= 0) & (oq >= 0)
+        rays = np.bincount(oq[keep], minlength=len(initial.point_ids))
+        keep &= (oq >= 0) & (rays[np.maximum(oq, 0)] >= 2)
+        self.rows = np.flatnonzero(keep)
+        self.op, self.oq = op[self.rows], oq[self.rows]
+        self.xy_mm = block.image_xy_reduced(self.rows)
+        self.f_mm = block.camera_of(initial.photo_ids[0]).f_mm
+        self.R, self.C = initial.R_photo_to_frame, initial.C_m
+        X = np.array(initial.XYZ_m, float, copy=True)
+        const = np.zeros(len(X), bool)
+        g = block.ground
+        for k, (pid, r) in enumerate(zip(g.ids, g.roles)):
+            j = pt_index.get(pid)
+            if j is None or r == "check":
+                continue
+            known = np.isfinite(g.XYZ_m[k])
+            X[j, known] = g.XYZ_m[k, known]
+            const[j] = True
+        self.X, self.const = X, const
+        self.point_ids = initial.point_ids
+
+    def reconstruction(self):
+        import pycolmap
+
+        rec = pycolmap.Reconstruction()
+        fpx = self.f_mm / PIXEL_MM
+        w = h = int(180 / PIXEL_MM)
+        cam = pycolmap.Camera(model="PINHOLE", width=w, height=h,
+                              params=[fpx, fpx, w / 2, h / 2], camera_id=1)
+        rec.add_camera_with_trivial_rig(cam)
+        uv = np.column_stack([self.xy_mm[:, 0] / PIXEL_MM + w / 2,
+                              -self.xy_mm[:, 1] / PIXEL_MM + h / 2])
+        order = np.argsort(self.op, kind="stable")
+        starts = np.searchsorted(self.op[order], np.arange(len(self.R) + 1))
+        obs_idx = np.empty(len(self.op), np.int64)        # point2D index within its image
+        for i in range(len(self.R)):
+            rows = order[starts[i]:starts[i + 1]]
+            obs_idx[rows] = np.arange(len(rows))
+            Rcw = D @ self.R[i].T
+            pose = pycolmap.Rigid3d(pycolmap.Rotation3d(Rcw), -Rcw @ self.C[i])
+            im = pycolmap.Image(name=str(i), keypoints=uv[rows], camera_id=1,
+                                image_id=i + 1)
+            rec.add_image_with_trivial_frame(im, pose)
+        by_pt = np.argsort(self.oq, kind="stable")
+        pstarts = np.searchsorted(self.oq[by_pt], np.arange(len(self.X) + 1))
+        self.p3d = np.zeros(len(self.X), np.int64)
+        for j in range(len(self.X)):
+            rows = by_pt[pstarts[j]:pstarts[j + 1]]
+            if rows.size == 0:
+                continue
+            tr = pycolmap.Track()
+            for r in rows:
+                tr.add_element(int(self.op[r]) + 1, int(obs_idx[r]))
+            self.p3d[j] = rec.add_point3D(self.X[j], tr)
+        return rec
+
+    def config(self, rec):
+        import pycolmap
+
+        cfg = pycolmap.BundleAdjustmentConfig()
+        for i in rec.reg_image_ids():
+            cfg.add_image(i)
+        cfg.set_constant_cam_intrinsics(1)
+        for j in np.flatnonzero(self.const):
+            if self.p3d[j]:
+                cfg.add_constant_point(int(self.p3d[j]))
+        return cfg
+
+    def points(self, rec):
+        X = np.full((len(self.X), 3), np.nan)
+        for j, pid in enumerate(self.p3d):
+            if pid:
+                X[j] = rec.point3D(int(pid)).xyz
+        return X
+
+
+def colmap_adjust(prob, rec):
+    """Ceres bundle adjustment of ``rec`` in place; returns the summary."""
+    import pycolmap
+
+    opts = pycolmap.BundleAdjustmentOptions()
+    opts.refine_focal_length = False
+    opts.refine_principal_point = False
+    opts.refine_extra_params = False
+    opts.print_summary = False
+    ba = pycolmap.create_default_bundle_adjuster(opts, prob.config(rec), rec)
+    return ba.solve()
+
+
+# ---------------------------------------------------------------------------------------
+def rms_vs_truth(ids, XYZ, truth):
+    t = truth.point_xyz(ids)
+    return float(np.sqrt(np.nanmean(np.sum((np.asarray(XYZ) - t) ** 2, 1))))
+
+
+def measure(n_photos, a, colmap, rows, notes):
+    from aerotri.adjust import adjust_bundle
+    from aerotri.adjust.run import initial_network, run_block
+    from aerotri.io.reader import read_block
+    from aerotri.io.writer import write_block
+    from aerotri.pipeline import ro_options_for
+
+    cfg = config(n_photos, a.seed)
+    t0 = time.perf_counter()
+    sim = simulate_windowed(cfg)
+    t_sim = time.perf_counter() - t0
+    n_ph = len(sim.block.photos)
+    n_obs = len(sim.block.image.photo_idx)
+    print(f"# {n_ph} photos ({cfg.n_strips} x {cfg.photos_per_strip}), "
+          f"{len(sim.block.image.point_ids)} points, {n_obs} image points = "
+          f"{2 * n_obs / n_ph:.1f} coordinates per photo; generated in {t_sim:.2f} s",
+          flush=True)
+    work = Path(tempfile.mkdtemp(prefix="bench_block_"))
+    try:
+        bdir = write_block(sim.block, work / "block")
+        # -- the aerotri block path, stage by stage -------------------------------------
+        t0 = time.perf_counter()
+        block = read_block(bdir)
+        t_read = time.perf_counter() - t0
+        opts = ro_options_for(block)
+        peak_c, base_c, (net, warn) = peak_rss_during(lambda: initial_network(block, opts))
+        t_chain = time.perf_counter() - t0 - t_read
+        print(f"#   read {t_read:.2f} s, chain {t_chain:.2f} s", flush=True)
+        t1 = time.perf_counter()
+        run = run_block(block, "bundle", opts, initial=net)
+        t_adj_cli = time.perf_counter() - t1
+        t1 = time.perf_counter()
+        from aerotri.adjust.run import format_summary
+        from aerotri.cli.block import write_report_dir
+        from aerotri.io.report import write_json
+
+        title = f"{block.name}: benchmark"
+        format_summary(run, title)
+        write_json(run.report(), work / "report.json")
+        write_report_dir(run, block, work / "report", title)
+        t_report = time.perf_counter() - t1
+        cli_total = t_read + t_chain + t_adj_cli + t_report
+        print(f"#   adjust (CLI defaults) {t_adj_cli:.2f} s ({run.result.iterations_total} LM "
+              f"iterations, {len(run.result.rejected)} rejected), report {t_report:.2f} s",
+              flush=True)
+        t_proc = float("nan")
+        if a.cli_process:
+            t1 = time.perf_counter()
+            exe = shutil.which("aerotri", path=os.path.dirname(sys.executable)) or "aerotri"
+            cp = subprocess.run([exe, "block", str(bdir), "--report", str(work / "report_cli")],
+                                capture_output=True, text=True)
+            t_proc = time.perf_counter() - t1
+            if cp.returncode != 0:
+                notes.append(f"aerotri block failed at {n_ph} photos: {cp.stderr.strip()[-300:]}")
+                t_proc = float("nan")
+        # -- like for like: the LM adjustment alone ----------------------------------------
+        runs, res, peak_a, base_a = [], None, 0.0, 0.0
+        for k in range(a.repeat):
+            t1 = time.perf_counter()
+            pk, bs, res = peak_rss_during(lambda: adjust_bundle(block, net, reject_threshold=None,
+                                                                covariance="none"))
+            runs.append(time.perf_counter() - t1)
+            peak_a = max(peak_a, pk - bs)
+        t_lm = Timing(tuple(runs))
+        rms_a = rms_vs_truth(res.network.point_ids, res.network.XYZ_m, sim.truth)
+        print(f"#   aerotri LM {t_lm.fmt('s')}, {res.iterations} iterations, sigma0 "
+              f"{res.sigma0:.3f}, +{peak_a:.0f} MB", flush=True)
+        row = dict(photos=n_ph, obs=n_obs, sim=t_sim, read=t_read, chain=t_chain,
+                   adjust_cli=t_adj_cli, report=t_report, cli_total=cli_total, process=t_proc,
+                   lm=t_lm, lm_iter=res.iterations, lm_mem=peak_a, chain_mem=peak_c - base_c,
+                   rms_a=rms_a, colmap=None, build=float("nan"), colmap_mem=float("nan"),
+                   colmap_iter=None, rms_c=float("nan"), dX=float("nan"))
+        # -- pycolmap ---------------------------------------------------------------------
+        if colmap is not None:
+            t1 = time.perf_counter()
+            prob = ColmapProblem(block, net)
+            prob.reconstruction()
+            row["build"] = time.perf_counter() - t1
+            runs, peak_p = [], 0.0
+            for k in range(a.repeat):
+                rec = prob.reconstruction()
+                t1 = time.perf_counter()
+                pk, bs, summ = peak_rss_during(lambda: colmap_adjust(prob, rec))
+                runs.append(time.perf_counter() - t1)
+                peak_p = max(peak_p, pk - bs)
+            row["colmap"] = Timing(tuple(runs))
+            row["colmap_mem"] = peak_p
+            row["colmap_iter"] = getattr(summ, "num_successful_steps", None)
+            Xc = prob.points(rec)
+            row["rms_c"] = rms_vs_truth(prob.point_ids, Xc, sim.truth)
+            Xa = {p: x for p, x in zip(res.network.point_ids, res.network.XYZ_m)}
+            common = [j for j, p in enumerate(prob.point_ids) if p in Xa and not prob.const[j]]
+            row["dX"] = float(np.nanmax(np.abs(np.array([Xa[prob.point_ids[j]]
+                                                         for j in common]) - Xc[common])))
+            print(f"#   pycolmap BA {row['colmap'].fmt('s')} (build {row['build']:.2f} s), "
+                  f"+{peak_p:.0f} MB; termination {getattr(summ, 'termination_type', '?')}",
+                  flush=True)
+        rows.append(row)
+        if warn:
+            notes.append(f"{n_ph} photos, chaining warnings: {'; '.join(warn)[:300]}")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", default="160,1000",
+                    help="photos per block, comma separated (160,1000,5000,20000)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs of each adjustment")
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--check-generator", type=int, default=None,
+                    help="photos of the block on which the windowed generator is compared "
+                         "with aerotri.simulate.simulate (default: the smallest size; 0 = no)")
+    ap.add_argument("--no-cli-process", dest="cli_process", action="store_false",
+                    help="do not also time `aerotri block` in a fresh process")
+    ap.add_argument("--no-colmap", action="store_true")
+    a = ap.parse_args(argv)
+    sizes = [int(s) for s in a.sizes.split(",") if s]
+    colmap = None if a.no_colmap else optional("pycolmap")
+    header("block adjustment scaling: aerotri (gtsam LM) vs pycolmap (Ceres)")
+    notes = []
+    chk = min(sizes) if a.check_generator is None else a.check_generator
+    if chk:
+        print("# " + check_generator(config(chk, a.seed)), flush=True)
+    rows = []
+    for n in sizes:
+        measure(n, a, colmap, rows, notes)
+
+    def s(v):
+        return "-" if v is None or not np.isfinite(v) else f"{v:.2f}"
+
+    print()
+    print("aerotri block path (one run each; seconds): read / chain (RO + chaining = initial "
+          "values) / adjust (defaults: rejection, check covariances) / report; process = the "
+          "whole command in a fresh Python")
+    print(table([(r["photos"], r["obs"], s(r["sim"]), s(r["read"]), s(r["chain"]),
+                  s(r["adjust_cli"]), s(r["report"]), s(r["cli_total"]), s(r["process"]),
+                  f"{100 * r['chain'] / r['cli_total']:.0f} %", f"{r['chain_mem']:.0f}")
+                 for r in rows],
+                ("photos", "image pts", "sim", "read", "chain", "adjust", "report", "total",
+                 "process", "chain share", "chain +MB")))
+    print()
+    print(f"bundle adjustment alone, same observations and initial values (median [min-max] of "
+          f"{a.repeat} runs; +MB = peak RSS increase; RMS = 3D point error vs truth, m; "
+          f"max|dX| = largest aerotri-pycolmap difference of a free point, m)")
+    print(table([(r["photos"], r["lm"].fmt("s"), r["lm_iter"], f"{r['lm_mem']:.0f}",
+                  r["colmap"].fmt("s") if r["colmap"] else "-", r["colmap_iter"] or "-",
+                  s(r["colmap_mem"]) if r["colmap"] else "-",
+                  ratio(r["lm"].median, r["colmap"].median if r["colmap"] else None),
+                  ratio(r["cli_total"], r["colmap"].median if r["colmap"] else None),
+                  f"{r['rms_a']:.3f}", s(r["rms_c"]), f"{r['dX']:.1e}")
+                 for r in rows],
+                ("photos", "aerotri LM", "iter", "+MB", "pycolmap BA", "steps", "+MB",
+                 "LM/BA", "block path/BA", "RMS a", "RMS c", "max|dX|")))
+    if len(rows) > 1:
+        ph = [r["photos"] for r in rows]
+        print()
+        print("growth exponent (time ~ photos^k, fitted over the sizes run): "
+              f"aerotri LM {fit_exponent(ph, [r['lm'].median for r in rows]):.2f}, "
+              f"aerotri block path {fit_exponent(ph, [r['cli_total'] for r in rows]):.2f}, "
+              f"chaining {fit_exponent(ph, [r['chain'] for r in rows]):.2f}"
+              + (f", pycolmap BA {fit_exponent(ph, [r['colmap'].median for r in rows]):.2f}"
+                 if all(r["colmap"] for r in rows) else ""))
+    for n in notes:
+        print("# note: " + n)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
