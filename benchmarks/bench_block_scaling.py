@@ -19,7 +19,8 @@ For each size the script times, median [min-max] of ``--repeat`` runs where mark
   choice) on a Reconstruction holding the same observations and the same initial values:
   one PINHOLE camera in 10 um pixels, intrinsics constant, every control point (any role)
   held constant at its known coordinates (the unknown component of a horizontal or
-  vertical point at its initial value), tie and check points free.  Building the
+  vertical point at its true value: pycolmap has no per-axis point prior), tie and
+  check points free.  Building the
   Reconstruction is timed apart (``colmap build``).
 
 Peak memory is the resident-set high-water mark sampled during each call (C++ included),
@@ -253,7 +254,7 @@ def check_generator(cfg) -> str:
 class ColmapProblem:
     """The observations and initial values of one block in pycolmap's terms."""
 
-    def __init__(self, block, initial):
+    def __init__(self, block, initial, truth=None):
         img = block.image
         ph_index = {p: i for i, p in enumerate(initial.photo_ids)}
         pt_index = {p: j for j, p in enumerate(initial.point_ids)}
@@ -276,6 +277,10 @@ class ColmapProblem:
                 continue
             known = np.isfinite(g.XYZ_m[k])
             X[j, known] = g.XYZ_m[k, known]
+            if truth is not None and not known.all():
+                # pycolmap has no per-axis point prior: the component a horizontal or
+                # vertical control point lacks is held at its true value
+                X[j, ~known] = truth.point_xyz([pid])[0, ~known]
             const[j] = True
         self.X, self.const = X, const
         self.point_ids = initial.point_ids
@@ -429,7 +434,7 @@ def measure(n_photos, a, colmap, rows, notes):
         # -- pycolmap ---------------------------------------------------------------------
         if colmap is not None:
             t1 = time.perf_counter()
-            prob = ColmapProblem(block, net)
+            prob = ColmapProblem(block, net, sim.truth)
             prob.reconstruction()
             row["build"] = time.perf_counter() - t1
             runs, peak_p = [], 0.0
@@ -441,7 +446,9 @@ def measure(n_photos, a, colmap, rows, notes):
                 peak_p = max(peak_p, pk - bs)
             row["colmap"] = Timing(tuple(runs))
             row["colmap_mem"] = peak_p
-            row["colmap_iter"] = getattr(summ, "num_successful_steps", None)
+            cs = summ.ceres_summary
+            row["colmap_iter"] = cs.num_successful_steps
+            solver = str(cs.linear_solver_type_used).split(".")[-1]
             Xc = prob.points(rec)
             row["rms_c"] = rms_vs_truth(prob.point_ids, Xc, sim.truth)
             Xa = {p: x for p, x in zip(res.network.point_ids, res.network.XYZ_m)}
@@ -449,7 +456,8 @@ def measure(n_photos, a, colmap, rows, notes):
             row["dX"] = float(np.nanmax(np.abs(np.array([Xa[prob.point_ids[j]]
                                                          for j in common]) - Xc[common])))
             print(f"#   pycolmap BA {row['colmap'].fmt('s')} (build {row['build']:.2f} s), "
-                  f"+{peak_p:.0f} MB; termination {getattr(summ, 'termination_type', '?')}",
+                  f"+{peak_p:.0f} MB; {cs.num_successful_steps} steps, {solver}, "
+                  f"{cs.num_threads_used} threads, {str(cs.termination_type).split('.')[-1]}",
                   flush=True)
         rows.append(row)
         if warn:
