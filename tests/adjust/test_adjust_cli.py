@@ -143,3 +143,15 @@ def test_block_command_robust_kernels(tmp_path, robust):
     rep = json.loads(res.stdout)
     assert rep["adjustment"]["robust"] == robust
     assert rep["check_points"]["m_z"] < 0.2
+
+
+@pytest.mark.skipif(not RC30.is_dir(), reason="real data not present")
+def test_rc30_pair_independent_model_is_close_to_published(tmp_path):
+    # RO + one model + similarity to the control: PROVENANCE.md expects a few cm
+    out = tmp_path / "rc30.json"
+    res = _run(["block", str(RC30), "--method", "independent-models", "--json", str(out)])
+    assert res.exit_code == 0, res.output
+    rep = json.loads(out.read_text())
+    chk = [p for p in rep["points"] if p["role"] == "check"]
+    assert len(chk) == 6
+    assert max(abs(p[k]) for p in chk for k in ("dX", "dY", "dZ")) < 0.05
