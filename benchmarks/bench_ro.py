@@ -1,9 +1,12 @@
-"""Throughput of the batched relative orientation.
+"""Throughput and measured accuracy of the batched relative orientation.
 
-Prints medians over several runs: models per second for a batch of 10,000 models of
+Default: medians over several runs of models per second for a batch of 10,000 models of
 12 points (5 um noise, tilts <= 2 deg, swings <= 5 deg), and the latency of one model.
+``--accuracy``: the numbers quoted in docs/relative-orientation.md (recovery error,
+lpi vs lobanov, sigmas vs scatter, iterations per initial-value strategy, blunder
+detection and MDB, real data).
 
-    python benchmarks/bench_ro.py [--models 10000] [--runs 5]
+    python benchmarks/bench_ro.py [--models 10000] [--runs 5] [--accuracy]
 """
 
 from __future__ import annotations
@@ -18,9 +21,8 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from aerotri.relative import (ROOptions, solve_batch, solve_batch_arrays,  # noqa: E402
-                              solve_pair)
-from tests.relative.synth import make_pair, random_theta1  # noqa: E402
+from aerotri.relative import ROOptions, solve_batch, solve_batch_arrays, solve_pair
+from tests.relative.synth import make_pair, random_theta1
 
 
 def make_stack(m, n=12, seed=0):
@@ -39,7 +41,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--models", type=int, default=10_000)
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--accuracy", action="store_true")
     a = ap.parse_args(argv)
+    if a.accuracy:
+        accuracy()
+        return
     L, R = make_stack(a.models)
     configs = [
         ("lpi, propagated, tolerance, dorozhinsky (defaults)", ROOptions()),
@@ -74,6 +80,121 @@ def main(argv=None):
         solve_pair(L[i], R[i], 100.0, ROOptions())
         lat.append(time.perf_counter() - t)
     print(f"  latency of one model (defaults): {statistics.median(lat) * 1e3:.2f} ms")
+
+
+ARCSEC = np.pi / 180 / 3600
+
+
+def _pairs(thetas, n=12, noise=0.0, seed=0):
+    rng = np.random.default_rng(seed)
+    L, R = [], []
+    for th in thetas:
+        xl, xr, _ = make_pair(th, n=n, rng=rng)
+        L.append(xl)
+        R.append(xr)
+    L, R = np.array(L), np.array(R)
+    return L + rng.normal(0, noise, L.shape), R + rng.normal(0, noise, R.shape)
+
+
+def accuracy():
+    from aerotri.relative import convert
+
+    rng = np.random.default_rng(1)
+    TH = np.array([random_theta1(rng, 10.0, 30.0) for _ in range(200)])
+    L, R = _pairs(TH, seed=2)
+    print("1. noise-free recovery, 200 pairs, tilts <= 10 deg, swings <= 30 deg: max |error|"
+          " rad; iterations mean/max")
+    for method in ("lpi", "lobanov", "small-angle"):
+        for system in ("independent", "dependent"):
+            for init in ("zero", "dorozhinsky", "closed-form"):
+                sol = solve_batch_arrays(L, R, 100.0, ROOptions(method=method, system=system,
+                                                                init=init, reject="none"))
+                err = np.abs(sol.theta - convert(TH, "independent", system)).max()
+                print(f"   {method:11s} {system:11s} {init:11s} {err:9.1e}  "
+                      f"{sol.iterations.mean():5.2f} / {sol.iterations.max()}")
+    rng = np.random.default_rng(5)
+    TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(100)])
+    L, R = _pairs(TH, noise=0.005, seed=5)
+    print("2. 100 near-vertical pairs, 12 points, 5 um: RMS difference, arc seconds "
+          "(alpha_l kappa_l alpha_r omega_r kappa_r)")
+    for w in ("equal", "propagated"):
+        T = {m: solve_batch_arrays(L, R, 100.0, ROOptions(method=m, weights=w,
+                                                          reject="none")).theta
+             for m in ("lpi", "lobanov", "small-angle")}
+        for other in ("lobanov", "small-angle"):
+            rms = np.sqrt(np.mean((T["lpi"] - T[other]) ** 2, 0)) / ARCSEC
+            print(f"   {w:10s} lpi - {other:11s}", np.array2string(rms, precision=4))
+        err = np.sqrt(np.mean((T["lpi"] - TH) ** 2, 0)) / ARCSEC
+        print(f"   {w:10s} lpi - truth (RMS)  ", np.array2string(err, precision=1))
+    print("3. reported sigma vs scatter over 400 noise draws of one pair (ratio scatter/sigma)")
+    rng = np.random.default_rng(6)
+    th = random_theta1(rng, 2.0, 10.0)
+    xl, xr, _ = make_pair(th, n=12, rng=rng)
+    Ln = xl[None] + rng.normal(0, 0.005, (400, 12, 2))
+    Rn = xr[None] + rng.normal(0, 0.005, (400, 12, 2))
+    for m in ("lpi", "lobanov"):
+        for system in ("independent", "dependent"):
+            sol = solve_batch_arrays(Ln, Rn, 100.0, ROOptions(method=m, system=system,
+                                                              reject="none"))
+            ratio = sol.theta.std(0) / np.sqrt(np.mean(sol.sigmas ** 2, 0))
+            print(f"   {m:8s} {system:11s}", np.array2string(ratio, precision=3))
+    print("4. large swings (kappa 20-25 deg, tilts <= 2 deg), 5 um, 200 pairs")
+    rng = np.random.default_rng(7)
+    t = np.deg2rad(2.0)
+    TH = []
+    for _ in range(200):
+        k = np.deg2rad(rng.uniform(20, 25, 2)) * rng.choice([-1, 1], 2)
+        TH.append([rng.uniform(-t, t), k[0], rng.uniform(-t, t), rng.uniform(-t, t), k[1]])
+    TH = np.array(TH)
+    for n in (6, 9, 12):
+        L, R = _pairs(TH, n=n, noise=0.005, seed=8)
+        for system in ("independent", "dependent"):
+            sols = {}
+            for init in ("zero", "dorozhinsky", "closed-form"):
+                sol = solve_batch_arrays(L, R, 100.0, ROOptions(system=system, init=init,
+                                                                reject="none"))
+                sols[init] = sol
+                line = (f"   n={n:2d} {system:11s} {init:11s} iterations mean {sol.iterations.mean():4.2f}"
+                        f" max {sol.iterations.max():2d}")
+                if init != "zero":
+                    d = np.abs(sol.theta - sols["zero"].theta).max()
+                    line += f"; max diff from zero start {d / ARCSEC:.1e}\""
+                if init == "zero" and system == "independent":
+                    e = np.abs(sol.first_iteration - TH)
+                    line += ("; first iteration |error| deg mean/max: tilts "
+                             f"{np.rad2deg(e[:, [0, 2, 3]]).mean():.2f}/"
+                             f"{np.rad2deg(e[:, [0, 2, 3]]).max():.2f}, swings "
+                             f"{np.rad2deg(e[:, [1, 4]]).mean():.2f}/"
+                             f"{np.rad2deg(e[:, [1, 4]]).max():.2f}")
+                print(line)
+    print("5. blunder in one of 12 points, 5 um noise, 1000 pairs (found / false)")
+    rng = np.random.default_rng(11)
+    TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(1000)])
+    L0, R0 = _pairs(TH, noise=0.005, seed=11)
+    pos = rng.integers(0, 12, 1000)
+    side = rng.integers(0, 2, 1000)
+    for size, coord in ((0.08, 1), (0.05, 1), (0.08, 0)):
+        L, R = L0.copy(), R0.copy()
+        for i in range(1000):
+            (L if side[i] == 0 else R)[i, pos[i], coord] += size
+        for rej, pick in (("tolerance", "deletion"), ("tolerance", "largest"),
+                          ("snooping", "deletion")):
+            sol = solve_batch_arrays(L, R, 100.0, ROOptions(reject=rej, tolerance_pick=pick))
+            found = np.mean([pos[i] in sol.rejected[i] for i in range(1000)])
+            false = np.mean([any(j != pos[i] for j in sol.rejected[i]) for i in range(1000)])
+            print(f"   {size:.2f} mm in {'xy'[coord]}: {rej:9s} ({pick:8s}) found {found:.3f} "
+                  f"false {false:.3f}")
+    for rej in ("tolerance", "snooping"):
+        sol = solve_batch_arrays(L0, R0, 100.0, ROOptions(reject=rej))
+        print(f"   no blunder: {rej:9s} pairs with a rejection "
+              f"{np.mean([len(r) > 0 for r in sol.rejected]):.3f}")
+    sol = solve_batch_arrays(L0, R0, 100.0, ROOptions(reject="none"))
+    print("   MDB of a y-parallax per position (median, mm), grid rows y = -70, 0, 70, "
+          "columns x = 0, 24, 48, 72:")
+    print("  ", np.array2string(np.median(sol.mdb_mm, 0).reshape(3, 4), precision=4))
+    print("   redundancy numbers:")
+    print("  ", np.array2string(np.median(sol.redundancy_numbers, 0).reshape(3, 4),
+                                precision=3))
 
 
 if __name__ == "__main__":

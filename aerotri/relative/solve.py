@@ -340,6 +340,7 @@ class BatchSolution:
     mdb_mm: np.ndarray
     first_iteration: np.ndarray
     reset: np.ndarray
+    restarted: np.ndarray
     rejected: list
     nan_points: np.ndarray
     cond: np.ndarray
@@ -380,6 +381,8 @@ class BatchSolution:
                                 f"{self.cond[i]:.1e} (near-critical configuration)")
             if self.max_corr[i] > 0.99:
                 warnings.append("elements nearly dependent (a correlation above 0.99)")
+            if self.restarted[i]:
+                warnings.append("the Dorozhinsky reset diverged; solved again from zero")
             if self.iterations[i] > 15:
                 warnings.append(f"slow convergence ({int(self.iterations[i])} iterations)")
         th = self.theta[i]
@@ -441,6 +444,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     first = np.full((m, 5), np.nan)
     reset = np.zeros(m, bool)
     rounds = np.zeros(m, int)
+    restarted = np.zeros(m, bool)
     rejected = [[] for _ in range(m)]
     todo = np.flatnonzero(~skip)
     first_round = True
@@ -449,6 +453,15 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
         it, cv, bd, fi, rs = _gauss_newton(th, X[todo], f[todo], used[todo], opts,
                                            dorozhinsky=(opts.init == "dorozhinsky"
                                                         and first_round))
+        if first_round and opts.init == "dorozhinsky" and np.any(bd & rs):
+            # the reset can keep a spurious element (a first-iteration tilt leaking from
+            # large swings): restart those models from zero without the reset
+            k = np.flatnonzero(bd & rs)
+            th2 = np.zeros((k.size, 5))
+            it2, cv2, bd2, _, _ = _gauss_newton(th2, X[todo[k]], f[todo[k]], used[todo[k]],
+                                                opts, dorozhinsky=False)
+            th[k], it[k], cv[k], bd[k] = th2, it[k] + it2, cv2, bd2
+            restarted[todo[k]] = True
         theta[todo] = th
         iters[todo] += it
         conv[todo] = cv
@@ -503,7 +516,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
         sigma0_mm=np.where(ok, st["sigma0_mm"], np.nan),
         redundancy_numbers=np.where(fill, np.nan, st["r"]),
         w=np.where(fill, np.nan, st["w"]), mdb_mm=np.where(fill, np.nan, st["mdb_mm"]),
-        first_iteration=first, reset=reset, rejected=rejected, nan_points=nan_points,
+        first_iteration=first, reset=reset, restarted=restarted, rejected=rejected, nan_points=nan_points,
         cond=st["cond"], near_line=_near_line(X, used), max_corr=max_corr)
 
 

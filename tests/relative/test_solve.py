@@ -164,3 +164,23 @@ def test_first_iteration_leaks_kappa_into_tilts():
     first = np.array(list(r.first_iteration.values()))
     assert np.max(np.abs(first[[0, 2, 3]])) > np.deg2rad(2.0)
     assert r.ok and np.abs(r.theta - th).max() < 1e-8
+
+
+def test_dorozhinsky_reset_that_diverges_is_restarted():
+    """With tilts of 10 deg a first-iteration tilt can be the largest element: keeping
+    only it diverges; the model is then solved again from zero (and says so)."""
+    from aerotri.relative import solve_batch_arrays
+    rng = np.random.default_rng(1)
+    TH = np.array([random_theta1(rng, 10.0, 30.0) for _ in range(200)])
+    rng2 = np.random.default_rng(2)
+    L, R = [], []
+    for th in TH:
+        xl, xr, _ = make_pair(th, n=12, rng=rng2)
+        L.append(xl)
+        R.append(xr)
+    sol = solve_batch_arrays(np.array(L), np.array(R), F,
+                             ROOptions(init="dorozhinsky", reject="none"))
+    assert sol.ok.all() and sol.restarted.any()
+    assert np.abs(sol.theta - TH).max() < 1e-8
+    i = int(np.flatnonzero(sol.restarted)[0])
+    assert any("restart" in w or "again from zero" in w for w in sol.result(i).warnings)
