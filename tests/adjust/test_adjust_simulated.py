@@ -58,3 +58,22 @@ def test_empirical_rms_matches_predicted_bundle_small():
 def test_empirical_rms_matches_predicted_within_25_percent(method):
     r = _ratio(range(1, 7), method, n_strips=3, photos=8)
     assert np.all(np.abs(r - 1) < 0.25), r
+
+
+def test_bundle_and_independent_models_agree_on_simulated_block():
+    sim = _sim(5, 0.005)
+    b = sim.block
+    ties = [p for p in b.image.point_ids if b.point_role(p) in ("tie", "check")]
+    runs = {m: run_block(b, m, ro_options_for(b), covariance=ties, reject_threshold=None)
+            for m in ("bundle", "independent-models")}
+    rb, ri = runs["bundle"].result, runs["independent-models"].result
+    common = [p for p in rb.predicted_ids if p in set(ri.predicted_ids)]
+    assert len(common) > 40
+    xb = rb.network.XYZ_m[[rb.network.point_index(p) for p in common]]
+    xi = ri.network.XYZ_m[[ri.network.point_index(p) for p in common]]
+    sb = rb.predicted_sigma_m[[rb.predicted_ids.index(p) for p in common]]
+    si = ri.predicted_sigma_m[[ri.predicted_ids.index(p) for p in common]]
+    z = (xb - xi) / np.sqrt(sb ** 2 + si ** 2)
+    # both use the same image noise, so the difference is well inside either precision
+    assert np.sqrt(np.mean(z ** 2)) < 1.0
+    assert np.abs(z).max() < 4.0
