@@ -5,7 +5,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy import stats
 
 from aerotri.accuracy import summarize
 from aerotri.chaining import build_strip
@@ -78,11 +77,12 @@ def test_check_rms_is_consistent_with_the_image_noise():
     """The band comes from the noise: first-order propagation of the image noise through
     the whole chain (RO, intersection, connection, similarity), by finite differences on a
     noise-free strip, gives the check-point errors as a linear function e = J n of the
-    noise n ~ N(0, sigma^2 I).  Their sum of squares is a Gaussian quadratic form with
-    mean sigma^2 tr(J'J) and variance 2 sigma^4 tr((J'J)^2); with the Welch-Satterthwaite
-    approximation g chi2(nu) it must lie within the 0.05 % .. 99.95 % quantiles.  As a
-    physical floor, the predicted RMS of a coordinate is at least that of a point
-    intersected from three rays, m_b sigma / sqrt(3)."""
+    noise n ~ N(0, sigma^2 I).  Their sum of squares S is then distributed as
+    sum_i lambda_i chi2_1 with lambda_i the eigenvalues of sigma^2 J'J: S of a noisy run
+    must lie within the 0.05 % .. 99.95 % quantiles of that distribution (sampled), and
+    agree with the linear prediction J n for the same noise.  As a physical floor, the
+    predicted RMS of a coordinate is at least that of a point intersected from three rays,
+    m_b sigma / sqrt(3)."""
     sigma = 0.010
     syn = make_block(n_photos=4, seed=11)
     blk = syn.block
@@ -100,19 +100,19 @@ def test_check_rms_is_consistent_with_the_image_noise():
         cols.append((d.dXYZ_m - base.dXYZ_m).reshape(-1) / h)
     J = np.array(cols).T.reshape(len(ids), 3, -1)       # (check, axis, observation)
     rng = np.random.default_rng(2024)
-    noisy = run_strip(_with_xy(blk, x0 + rng.normal(0, sigma, x0.shape)), "1",
-                      ro_options=opts).check
+    noise = rng.normal(0, sigma, x0.shape)
+    noisy = run_strip(_with_xy(blk, x0 + noise), "1", ro_options=opts).check
     assert noisy.ids == ids
+    linear = np.einsum("kao,o->ka", J, noise.reshape(-1))
     for axes in ((0, 1), (2,)):
         A = J[:, list(axes), :].reshape(-1, J.shape[2])
-        M = A.T @ A
-        mean = sigma ** 2 * np.trace(M)
-        var = 2 * sigma ** 4 * np.sum(M * M)
-        g, nu = var / (2 * mean), 2 * mean ** 2 / var
-        lo, hi = g * stats.chi2.ppf(0.0005, nu), g * stats.chi2.ppf(0.9995, nu)
+        lam = sigma ** 2 * np.linalg.eigvalsh(A.T @ A)
+        draws = rng.normal(size=(100_000, len(lam))) ** 2 @ lam
+        lo, hi = np.quantile(draws, [0.0005, 0.9995])
         S = float(np.sum(noisy.dXYZ_m[:, list(axes)] ** 2))
         assert lo < S < hi, (axes, lo, S, hi)
-        rms_pred = np.sqrt(mean / A.shape[0])
+        assert S == pytest.approx(float(np.sum(linear[:, list(axes)] ** 2)), rel=0.05)
+        rms_pred = np.sqrt(lam.sum() / A.shape[0])
         assert rms_pred > syn.scale_number * sigma / 1000 / np.sqrt(3)
     # the realized RMS in metres, for the record: ~ m_b sigma = 0.08 m at 1:8000
     s = summarize(noisy)
