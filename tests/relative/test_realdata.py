@@ -103,3 +103,25 @@ def test_whu_second_measurement():
     got = np.array(list(r.elements.values()))
     np.testing.assert_allclose(
         got, [0.000515573, -0.00329459, 0.000466548, 0.0050186, -0.0131513], atol=2e-6)
+
+
+@pytest.mark.parametrize("method", ["lpi", "lobanov"])
+def test_propagated_weights_give_the_rigorous_solutions(method):
+    """With propagated weights both conditions reproduce the rigorous (collinearity /
+    Gauss-Helmert) answers quoted in PROVENANCE.md, and sigma0 / sqrt(2) is the published
+    sigma0 of an image coordinate."""
+    o = ROOptions(method=method, system="dependent", weights="propagated", reject="none")
+    ids, xl, xr, f = _block_pair(REAL / "engo431_ro_testdata" / "block")
+    r = solve_pair(xl, xr, f, o, point_ids=ids)
+    np.testing.assert_allclose(np.round(_dep(r, 92.0), 4),
+                               [5.0450, 2.1724, 0.4394, 1.5080, 3.1576], atol=1e-9)
+    assert round(r.sigma0_mm / np.sqrt(2), 4) == 0.0085
+    for name, bx, dewitt, s0 in (
+            ("block_relor_sample", 91.9825, [-1.7187, -3.8105, 2.4077, 0.5550, -0.2053],
+             0.0045),
+            ("block_relor_variantB", 91.9740, [-1.7346, -3.8115, 2.4099, 0.5516, -0.2067],
+             0.0118)):
+        ids, xl, xr, f = _block_pair(REAL / "wolf_dewitt_samples" / name)
+        r = solve_pair(xl, xr, f, o, point_ids=ids)
+        np.testing.assert_allclose(np.round(_dep(r, bx), 4), dewitt, atol=1e-9)
+        assert round(r.sigma0_mm / np.sqrt(2), 4) == s0
