@@ -117,3 +117,18 @@ def test_report_layout_and_table_are_general():
     t = format_table(groups, group_label="block", columns=("photos",))
     assert "photos" in t and "12" in t
     assert " 7.1 " in t and " 10.0 " in t       # check m_x = RMS(0.1, 0) m, max_xy = 0.1 m, in cm
+
+
+def test_points_csv_leaves_unknown_differences_empty(tmp_path):
+    from aerotri.io.report import write_points_csv
+
+    g = GroundPoints(["h", "v"], ["horizontal", "vertical"],
+                     [[5, 5, math.nan], [math.nan, math.nan, 2.0]], np.full((2, 3), 0.01))
+    ctl = point_differences(["h", "v"], [[5.0, 5.1, 3.0], [1.0, 1.0, 2.5]], g,
+                            roles=("horizontal", "vertical"))
+    chk = point_differences([], np.zeros((0, 3)), g)
+    path = tmp_path / "p.csv"
+    write_points_csv([GroupDifferences("7", chk, ctl)], path)
+    rows = list(csv.DictReader(io.StringIO(path.read_text())))
+    assert rows[0]["strip"] == "7" and rows[0]["dZ"] == "" and rows[0]["dY"] == "0.1000"
+    assert rows[1]["dX"] == "" and rows[1]["dZ"] == "0.5000" and rows[1]["Z"] == "2.5000"
