@@ -23,8 +23,9 @@ For each size the script times, median [min-max] of ``--repeat`` runs where mark
   check points free.  Building the
   Reconstruction is timed apart (``colmap build``).
 
-Peak memory is the resident-set high-water mark sampled during each call (C++ included),
-reported as the increase over the RSS before the call.  The growth exponent is the slope
+Peak memory is the resident set of the process sampled during each call (C++ included):
+the whole process (block, initial values, earlier stages' leftovers), not the call's own
+increase; the RSS before the LM call is printed as the baseline.  The growth exponent is the slope
 of log(time) on log(photos) over the sizes run.
 
 Generator: ``aerotri.simulate.simulate`` projects every point into every photo (dense
@@ -49,7 +50,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-
 from common import Timing, fit_exponent, header, optional, peak_rss_during, ratio, table
 
 PIXEL_MM = 0.01
@@ -85,8 +85,7 @@ def simulate_windowed(cfg):
     from scipy.spatial import cKDTree
 
     from aerotri import simulate as S
-    from aerotri.io.block import (Block, Camera, Exterior, GroundPoints, ImageObservations,
-                                  Strip)
+    from aerotri.io.block import Block, Camera, Exterior, GroundPoints, ImageObservations, Strip
     from aerotri.rotations import opk_to_matrix, wrap_angle
 
     streams = dict(zip(S._STREAMS, (np.random.default_rng(s) for s in
@@ -354,6 +353,26 @@ def colmap_adjust(prob, rec):
 
 
 # ---------------------------------------------------------------------------------------
+def profile_stages(block, opts, net, top=12):
+    """cProfile of chaining and of the LM adjustment; prints the top entries."""
+    import cProfile
+    import pstats
+
+    from aerotri.adjust import adjust_bundle
+    from aerotri.adjust.run import initial_network
+
+    for label, fn in (("chaining (initial_network)", lambda: initial_network(block, opts)),
+                      ("LM adjustment (adjust_bundle, no rejection, no covariance)",
+                       lambda: adjust_bundle(block, net, reject_threshold=None,
+                                             covariance="none"))):
+        pr = cProfile.Profile()
+        pr.enable()
+        fn()
+        pr.disable()
+        print(f"\nprofile of {label}, {len(block.photos)} photos (top {top} by internal time)")
+        pstats.Stats(pr, stream=sys.stdout).strip_dirs().sort_stats("tottime").print_stats(top)
+
+
 def rms_vs_truth(ids, XYZ, truth):
     t = truth.point_xyz(ids)
     return float(np.sqrt(np.nanmean(np.sum((np.asarray(XYZ) - t) ** 2, 1))))
@@ -384,7 +403,7 @@ def measure(n_photos, a, colmap, rows, notes):
         block = read_block(bdir)
         t_read = time.perf_counter() - t0
         opts = ro_options_for(block)
-        peak_c, base_c, (net, warn) = peak_rss_during(lambda: initial_network(block, opts))
+        peak_c, _, (net, warn) = peak_rss_during(lambda: initial_network(block, opts))
         t_chain = time.perf_counter() - t0 - t_read
         print(f"#   read {t_read:.2f} s, chain {t_chain:.2f} s", flush=True)
         t1 = time.perf_counter()
@@ -409,28 +428,30 @@ def measure(n_photos, a, colmap, rows, notes):
             t1 = time.perf_counter()
             exe = shutil.which("aerotri", path=os.path.dirname(sys.executable)) or "aerotri"
             cp = subprocess.run([exe, "block", str(bdir), "--report", str(work / "report_cli")],
-                                capture_output=True, text=True)
+                                check=False, capture_output=True, text=True)
             t_proc = time.perf_counter() - t1
             if cp.returncode != 0:
                 notes.append(f"aerotri block failed at {n_ph} photos: {cp.stderr.strip()[-300:]}")
                 t_proc = float("nan")
         # -- like for like: the LM adjustment alone ----------------------------------------
-        runs, res, peak_a, base_a = [], None, 0.0, 0.0
+        runs, res, peak_a = [], None, 0.0
         for k in range(a.repeat):
             t1 = time.perf_counter()
             pk, bs, res = peak_rss_during(lambda: adjust_bundle(block, net, reject_threshold=None,
                                                                 covariance="none"))
             runs.append(time.perf_counter() - t1)
-            peak_a = max(peak_a, pk - bs)
+            peak_a = max(peak_a, pk)
+            base_a = bs
         t_lm = Timing(tuple(runs))
         rms_a = rms_vs_truth(res.network.point_ids, res.network.XYZ_m, sim.truth)
         print(f"#   aerotri LM {t_lm.fmt('s')}, {res.iterations} iterations, sigma0 "
-              f"{res.sigma0:.3f}, +{peak_a:.0f} MB", flush=True)
-        row = dict(photos=n_ph, obs=n_obs, sim=t_sim, read=t_read, chain=t_chain,
-                   adjust_cli=t_adj_cli, report=t_report, cli_total=cli_total, process=t_proc,
-                   lm=t_lm, lm_iter=res.iterations, lm_mem=peak_a, chain_mem=peak_c - base_c,
-                   rms_a=rms_a, colmap=None, build=float("nan"), colmap_mem=float("nan"),
-                   colmap_iter=None, rms_c=float("nan"), dX=float("nan"))
+              f"{res.sigma0:.3f}, peak RSS {peak_a:.0f} MB (before {base_a:.0f} MB)", flush=True)
+        nan = float("nan")
+        row = {"photos": n_ph, "obs": n_obs, "sim": t_sim, "read": t_read, "chain": t_chain,
+               "adjust_cli": t_adj_cli, "report": t_report, "cli_total": cli_total,
+               "process": t_proc, "lm": t_lm, "lm_iter": res.iterations, "lm_mem": peak_a,
+               "chain_mem": peak_c, "base": base_a, "rms_a": rms_a, "colmap": None, "build": nan,
+               "colmap_mem": nan, "colmap_iter": None, "rms_c": nan, "dX": nan}
         # -- pycolmap ---------------------------------------------------------------------
         if colmap is not None:
             t1 = time.perf_counter()
@@ -441,9 +462,9 @@ def measure(n_photos, a, colmap, rows, notes):
             for k in range(a.repeat):
                 rec = prob.reconstruction()
                 t1 = time.perf_counter()
-                pk, bs, summ = peak_rss_during(lambda: colmap_adjust(prob, rec))
+                pk, bs, summ = peak_rss_during(lambda r=rec: colmap_adjust(prob, r))
                 runs.append(time.perf_counter() - t1)
-                peak_p = max(peak_p, pk - bs)
+                peak_p = max(peak_p, pk)
             row["colmap"] = Timing(tuple(runs))
             row["colmap_mem"] = peak_p
             cs = summ.ceres_summary
@@ -456,10 +477,12 @@ def measure(n_photos, a, colmap, rows, notes):
             row["dX"] = float(np.nanmax(np.abs(np.array([Xa[prob.point_ids[j]]
                                                          for j in common]) - Xc[common])))
             print(f"#   pycolmap BA {row['colmap'].fmt('s')} (build {row['build']:.2f} s), "
-                  f"+{peak_p:.0f} MB; {cs.num_successful_steps} steps, {solver}, "
+                  f"peak RSS {peak_p:.0f} MB; {cs.num_successful_steps} steps, {solver}, "
                   f"{cs.num_threads_used} threads, {str(cs.termination_type).split('.')[-1]}",
                   flush=True)
         rows.append(row)
+        if a.profile:
+            profile_stages(block, opts, net)
         if warn:
             notes.append(f"{n_ph} photos, chaining warnings: {'; '.join(warn)[:300]}")
     finally:
@@ -478,6 +501,8 @@ def main(argv=None):
     ap.add_argument("--no-cli-process", dest="cli_process", action="store_false",
                     help="do not also time `aerotri block` in a fresh process")
     ap.add_argument("--no-colmap", action="store_true")
+    ap.add_argument("--profile", action="store_true",
+                    help="cProfile chaining and the LM adjustment at every size")
     a = ap.parse_args(argv)
     sizes = [int(s) for s in a.sizes.split(",") if s]
     colmap = None if a.no_colmap else optional("pycolmap")
@@ -502,19 +527,21 @@ def main(argv=None):
                   f"{100 * r['chain'] / r['cli_total']:.0f} %", f"{r['chain_mem']:.0f}")
                  for r in rows],
                 ("photos", "image pts", "sim", "read", "chain", "adjust", "report", "total",
-                 "process", "chain share", "chain +MB")))
+                 "process", "chain share", "chain RSS MB")))
     print()
     print(f"bundle adjustment alone, same observations and initial values (median [min-max] of "
-          f"{a.repeat} runs; +MB = peak RSS increase; RMS = 3D point error vs truth, m; "
+          f"{a.repeat} runs; MB = peak RSS of the process during the call; base = RSS before the "
+          f"aerotri LM call; RMS = 3D point error vs truth, m; "
           f"max|dX| = largest aerotri-pycolmap difference of a free point, m)")
-    print(table([(r["photos"], r["lm"].fmt("s"), r["lm_iter"], f"{r['lm_mem']:.0f}",
+    print(table([(r["photos"], r["lm"].fmt("s"), r["lm_iter"], f"{r['base']:.0f}",
+                  f"{r['lm_mem']:.0f}",
                   r["colmap"].fmt("s") if r["colmap"] else "-", r["colmap_iter"] or "-",
                   s(r["colmap_mem"]) if r["colmap"] else "-",
                   ratio(r["lm"].median, r["colmap"].median if r["colmap"] else None),
                   ratio(r["cli_total"], r["colmap"].median if r["colmap"] else None),
                   f"{r['rms_a']:.3f}", s(r["rms_c"]), f"{r['dX']:.1e}")
                  for r in rows],
-                ("photos", "aerotri LM", "iter", "+MB", "pycolmap BA", "steps", "+MB",
+                ("photos", "aerotri LM", "iter", "base MB", "MB", "pycolmap BA", "steps", "MB",
                  "LM/BA", "block path/BA", "RMS a", "RMS c", "max|dX|")))
     if len(rows) > 1:
         ph = [r["photos"] for r in rows]

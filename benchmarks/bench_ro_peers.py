@@ -29,8 +29,7 @@ import sys
 import time
 
 import numpy as np
-
-from common import Timing, header, optional, per_call, peak_traced_mb, table, time_runs
+from common import Timing, header, optional, peak_traced_mb, per_call, table, time_runs
 
 ARCSEC = np.degrees(1.0) * 3600.0
 D = np.diag([1.0, -1.0, -1.0])        # photo frame (x, y, z up) <-> camera frame (z forward)
@@ -222,6 +221,10 @@ def make_scipy(f_mm, sigma_mm):
     return solve
 
 
+def _rate(t: Timing) -> str:
+    return f"{t.median:,.0f} [{t.min:,.0f}-{t.max:,.0f}]"
+
+
 def run_each(solve, xl, xr):
     m = len(xl)
     R = np.full((m, 3, 3), np.nan)
@@ -229,7 +232,7 @@ def run_each(solve, xl, xr):
     for i in range(m):
         try:
             out = solve(xl[i], xr[i])
-        except Exception:              # a peer that throws on a hard pair has failed it
+        except Exception:  # noqa: BLE001 - a peer that throws on a hard pair has failed it
             out = None
         if out is not None:
             R[i], b[i] = out
@@ -250,6 +253,40 @@ def aerotri_batch(xl, xr, f_mm):
     return R, b, res
 
 
+def aerotri_arrays(xl, xr, f_mm):
+    """``solve_batch_arrays`` (the same solver without per-model result objects), when the
+    installed aerotri has it; None otherwise."""
+    import aerotri.relative as rel
+
+    fn = getattr(rel, "solve_batch_arrays", None)
+    if fn is None:
+        return None
+    sol = fn(xl, xr, f_mm, aerotri_options())
+    ok = np.asarray(sol.ok, bool)
+    R = np.einsum("mji,mjk->mik", sol.R_left, sol.R_right)
+    b = np.einsum("mji,mj->mi", sol.R_left, sol.base_dir)
+    R[~ok] = np.nan
+    b[~ok] = np.nan
+    return R, b, sol
+
+
+def profile(xl, xr, f_mm, top=15):
+    """cProfile of one aerotri batch; prints the top entries by internal time."""
+    import cProfile
+    import pstats
+
+    import aerotri.relative as rel
+
+    fn = getattr(rel, "solve_batch_arrays", None) or rel.solve_batch
+    pr = cProfile.Profile()
+    pr.enable()
+    fn(xl, xr, f_mm, aerotri_options())
+    pr.disable()
+    print(f"\nprofile of aerotri.relative.{fn.__name__} on {len(xl):,} models (top {top} by "
+          "internal time)")
+    pstats.Stats(pr, stream=sys.stdout).strip_dirs().sort_stats("tottime").print_stats(top)
+
+
 # ---------------------------------------------------------------------------------------
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -261,6 +298,7 @@ def main(argv=None):
                     help="pairs for the RMSE at 6 points (12 points use the batch)")
     ap.add_argument("--tools", default="aerotri,gtsam,poselib,opencv,scipy")
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--profile", action="store_true", help="cProfile the aerotri batch")
     a = ap.parse_args(argv)
     header("relative orientation: aerotri vs peers (sigma 5 um, f 100 mm, H 800 m, 60 %)")
     sigma = 0.005
@@ -286,10 +324,19 @@ def main(argv=None):
         print(f"# aerotri batch: iterations median {np.median(it):.0f} (max {it.max()}), "
               f"models with a rejected point {int((rej > 0).sum())} of {len(res)}",
               flush=True)
-        rows.append(("aerotri solve_batch", "-", f"{thr.median:,.0f} [{thr.min:,.0f}-"
-                     f"{thr.max:,.0f}]", f"{mem:.0f}"))
+        rows.append(("aerotri solve_batch", "-", _rate(thr), f"{mem:.0f}"))
         rows.append(("aerotri solve_pair", lat.fmt("us"), f"{1 / lat.median:,.0f} (1/latency)",
                      "-"))
+        if aerotri_arrays(xl12[:10], xr12[:10], f) is not None:
+            ta, (Ra, _, _) = time_runs(lambda: aerotri_arrays(xl12, xr12, f),
+                                        repeat=a.batch_repeat, warmup=1)
+            mema, _ = peak_traced_mb(lambda: aerotri_arrays(xl12, xr12, f))
+            thra = Timing(tuple(len(xl12) / t for t in ta.runs))
+            rows.insert(-1, ("aerotri solve_batch_arrays", "-", _rate(thra),
+                             f"{mema:.0f}"))
+            same = np.nanmax(np.abs(Ra - R)) if np.isfinite(Ra).any() else np.nan
+            print(f"# solve_batch_arrays vs solve_batch: largest difference of a rotation "
+                  f"element {same:.1e}", flush=True)
         acc.append(("aerotri lpi", 12, *summarise(errors(R, b, Rt12, bt12))))
         acc.append(("aerotri lpi", 6, *summarise(errors(R6, b6, Rt6, bt6))))
 
@@ -300,14 +347,13 @@ def main(argv=None):
         if solve is None:
             rows.append((name, "not installed", "-", "-"))
             continue
-        lat = per_call(lambda i: solve(xl12[i], xr12[i]), nl, repeat=5)
+        lat = per_call(lambda i, s=solve: s(xl12[i], xr12[i]), nl, repeat=5)
         t0 = time.perf_counter()
-        tb, (R, b) = time_runs(lambda: run_each(solve, xl12, xr12), repeat=a.batch_repeat,
+        tb, (R, b) = time_runs(lambda s=solve: run_each(s, xl12, xr12), repeat=a.batch_repeat,
                                warmup=0)
         thr = Timing(tuple(len(xl12) / t for t in tb.runs))
         R6, b6 = run_each(solve, xl6, xr6)
-        rows.append((name, lat.fmt("us"), f"{thr.median:,.0f} [{thr.min:,.0f}-"
-                     f"{thr.max:,.0f}]", "-"))
+        rows.append((name, lat.fmt("us"), _rate(thr), "-"))
         acc.append((name, 12, *summarise(errors(R, b, Rt12, bt12))))
         acc.append((name, 6, *summarise(errors(R6, b6, Rt6, bt6))))
         print(f"# {name} done in {time.perf_counter() - t0:.0f} s", flush=True)
@@ -325,6 +371,8 @@ def main(argv=None):
                  for n, k, fl, gr, rm, ro, ba in acc],
                 ("tool", "points", "fail", "gross", *(f"rmse {e}" for e in ERR_NAMES),
                  "rot angle", "base angle")))
+    if a.profile:
+        profile(xl12, xr12, f)
     return 0
 
 

@@ -31,7 +31,6 @@ import argparse
 import sys
 
 import numpy as np
-
 from common import header, table, time_runs
 
 ARCSEC = np.degrees(1.0) * 3600.0
@@ -134,8 +133,9 @@ def coplanarity_bound(theta, obs, f, sigma_mm, h=1e-6):
 
 
 def run(n_pairs, n_points, seed, sigma_mm):
-    from aerotri.relative import ROOptions, solve_batch
     from bench_ro_peers import pairs
+
+    from aerotri.relative import ROOptions, solve_batch
 
     xl, xr, f, R_rel, b, ps = pairs(n_pairs, n_points, seed=seed, sigma_mm=sigma_mm)
     idx = ps.subsets[n_points]
@@ -152,7 +152,7 @@ def run(n_pairs, n_points, seed, sigma_mm):
     for reject in ("tolerance", "none"):
         opts = ROOptions(method="lpi", system="independent", weights="propagated",
                          reject=reject, sigma_mm=sigma_mm)
-        t, res = time_runs(lambda: solve_batch(xl, xr, f, opts), repeat=1, warmup=0)
+        t, res = time_runs(lambda o=opts: solve_batch(xl, xr, f, o), repeat=1, warmup=0)
         ok = np.array([r.ok for r in res])
         est = np.array([r.theta if r.ok else np.full(5, np.nan) for r in res])
         e = (est - theta + np.pi) % (2 * np.pi) - np.pi
@@ -160,8 +160,8 @@ def run(n_pairs, n_points, seed, sigma_mm):
         rmse = np.sqrt(np.mean(e ** 2, 0))
         norm = np.sqrt(np.mean((e / d1[ok]) ** 2, 0))
         n_rej = int(sum(len(r.rejected) > 0 for r in res))
-        out[reject] = dict(fail=int((~ok).sum()), rmse=rmse, norm=norm, n_rej=n_rej,
-                           seconds=t.median, n_ok=int(ok.sum()))
+        out[reject] = {"fail": int((~ok).sum()), "rmse": rmse, "norm": norm,
+                       "n_rej": n_rej, "seconds": t.median, "n_ok": int(ok.sum())}
     return out
 
 

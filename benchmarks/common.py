@@ -130,7 +130,7 @@ def optional(module: str):
     """Import an optional peer tool; None (and a message on stderr) when it is missing."""
     try:
         return importlib.import_module(module)
-    except Exception as exc:           # ImportError, or a broken binary wheel
+    except Exception as exc:  # noqa: BLE001 - ImportError, or a broken binary wheel
         print(f"[skip] {module} is not installed ({type(exc).__name__}: {exc}); "
               f"install the peers with: pip install 'aerotri[bench]'", file=sys.stderr)
         return None
@@ -150,15 +150,18 @@ def cpu_model() -> str:
 def machine() -> str:
     """One line describing the machine, the load and the library versions."""
     try:
-        load = "load average %.2f %.2f %.2f" % os.getloadavg()
+        load = "load average {:.2f} {:.2f} {:.2f}".format(*os.getloadavg())
     except OSError:
         load = "load unknown"
+    from importlib import metadata
+
     vers = []
-    for mod in ("numpy", "scipy", "gtsam", "cv2", "poselib", "pycolmap"):
+    for mod, dist in (("numpy", "numpy"), ("scipy", "scipy"), ("gtsam", "gtsam"),
+                      ("cv2", "opencv-python-headless"), ("poselib", "poselib"),
+                      ("pycolmap", "pycolmap")):
         try:
-            m = sys.modules.get(mod) or importlib.import_module(mod)
-            vers.append(f"{mod} {getattr(m, '__version__', '?')}")
-        except Exception:
+            vers.append(f"{mod} {metadata.version(dist)}")
+        except metadata.PackageNotFoundError:
             pass
     mem = ""
     try:
