@@ -35,6 +35,35 @@ Each ingredient draws from its own random stream (``numpy.random.SeedSequence(se
 spawned), so changing the noise does not move the photos, and a noise-free run with the
 same seed has the same geometry and blunders as the noisy one.
 
+A block in a real CRS (``crs`` and ``origin_lonlat_h``)
+-----------------------------------------------------
+Without ``crs`` the ground is a plane frame and nothing below applies.  With it, the same
+flight plan (same random draws) is flown over the curved earth, simulated in the local
+east-north-up frame :class:`aerotri.crs.LocalFrame` at ``origin_lonlat_h`` (longitude,
+latitude on the CRS's datum, ellipsoidal height), where the 3D geometry is exact:
+
+* the plan (point and photo positions, the same numbers as without a CRS) is centred on the
+  origin (the middle of the nominal projection centres' extent goes to the origin) and
+  turned so that the strips run along grid east at the origin (the CRS's X axis; true east
+  for a geographic CRS), i.e. ``EN = Rz(gamma0)^T (XY - centre)`` with ``gamma0`` the
+  meridian convergence at the origin;
+* terrain heights and flying heights are heights in the CRS's Z (above the ellipsoid for a
+  2D CRS): every ground point and projection centre is put at its local E, N with
+  :meth:`LocalFrame.local_at_height`, so the ground 11 km from the origin lies 9.5 m below
+  the frame's plane and each camera flies ``terrain_Z_m + H_m`` (+ its height deviation)
+  above the ellipsoid;
+* the drawn omega, phi, kappa are the attitude relative to the CRS's axes at the photo (grid
+  east, grid north, ellipsoid normal: :meth:`LocalFrame.rotation_crs_to_local`), so the
+  cameras tilt with the local vertical: ``R_local = rotation_crs_to_local(C) @ R``.
+
+Image coordinates are projected in the local frame exactly as without a CRS.  The block's
+ground points, exterior orientation and ``truth/`` are written in the CRS
+(:meth:`LocalFrame.to_crs`, what :func:`aerotri.crs.georeference_truth` does); the angles
+written are the drawn ones, which is what :meth:`LocalFrame.opk_to_crs` gives back from
+the local rotations.  Partial control also gets the coordinates its role ignores (their
+true values, as a map would give them roughly), so that ``localize`` converts it exactly.
+``Simulation.frame`` and ``Simulation.truth_local`` hold the frame and the local truth.
+
 :func:`simulate` is pure (no files); :func:`write_simulation` writes the block
 (:func:`aerotri.io.writer.write_block`) and ``truth/``; :func:`load_truth` reads
 ``truth/`` back for tests and studies.
@@ -51,7 +80,7 @@ import numpy as np
 
 from aerotri.errors import AerotriError, BlockFormatError
 from aerotri.io.block import Block, Camera, Exterior, GroundPoints, ImageObservations, Strip
-from aerotri.rotations import opk_to_matrix, wrap_angle
+from aerotri.rotations import matrix_to_opk, opk_to_matrix, wrap_angle
 
 TIE_PATTERNS = {
     # n points: (columns as fractions of the base, rows as fractions of d)
@@ -131,6 +160,14 @@ class SimulationConfig:
     exterior : str
         ``none``, ``nominal`` (flight plan: nominal centres, zero tilts, heading) or
         ``true`` written as exterior.csv.
+    crs : str or None
+        Ground CRS (anything :func:`aerotri.crs.resolve_crs` accepts, e.g. ``EPSG:28404``):
+        simulate on the curved earth and write the ground in this CRS (module docstring).
+        None: a plane local frame (the default; nothing changes).
+    origin_lonlat_h : (float, float, float) or None
+        With ``crs`` (and only then): longitude, latitude (degrees, on the CRS's datum) and
+        ellipsoidal height (m) of the local frame's origin, the centre of the block.  Two
+        values: the height is ``terrain_Z_m``.
     """
 
     name: str = "simulated"
@@ -169,11 +206,13 @@ class SimulationConfig:
     control_sigma_z_m: float = 0.05
     control_noise: bool = False
     exterior: str = "none"
+    crs: str | None = None
+    origin_lonlat_h: tuple[float, float, float] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "format_mm", tuple(float(v) for v in self.format_mm))
         object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
-        bad = []
+        bad = _check_crs(self)
         if self.n_strips < 1:
             bad.append(f"n_strips must be >= 1, got {self.n_strips}")
         if self.photos_per_strip < 2:
@@ -222,6 +261,11 @@ class SimulationConfig:
             raise SimulationError("bad simulation parameters: " + "; ".join(bad))
 
     @property
+    def in_crs(self) -> bool:
+        """True when the block is simulated on the earth and written in ``crs``."""
+        return self.crs is not None
+
+    @property
     def scale(self) -> float:
         """Photo scale number H / f (ground metres per image metre)."""
         return self.H_m / (self.f_mm * 1e-3)
@@ -233,6 +277,37 @@ class SimulationConfig:
     @property
     def strip_spacing_m(self) -> float:
         return (1.0 - self.side_overlap) * self.format_mm[1] * 1e-3 * self.scale
+
+
+def _check_crs(cfg: SimulationConfig) -> list[str]:
+    """Validate and normalise ``crs`` and ``origin_lonlat_h``; returns the problems."""
+    if cfg.crs is None and cfg.origin_lonlat_h is None:
+        return []
+    if cfg.crs is None:
+        return [("origin_lonlat_h (--origin) is only used with a crs (--crs); give both, or "
+                "neither for a local Cartesian block")]
+    if not isinstance(cfg.crs, str) or not cfg.crs.strip():
+        return [f"crs must be a non-empty text such as 'EPSG:28404', got {cfg.crs!r}"]
+    if cfg.origin_lonlat_h is None:
+        return [(f"crs {cfg.crs!r} needs origin_lonlat_h (--origin LON,LAT[,H]): the "
+                "longitude, latitude (degrees) and ellipsoidal height of the block centre")]
+    try:
+        o = tuple(float(v) for v in cfg.origin_lonlat_h)
+    except (TypeError, ValueError):
+        o = ()
+    if len(o) == 2:
+        o = (*o, float(cfg.terrain_Z_m))
+    if len(o) != 3 or not all(math.isfinite(v) for v in o):
+        return [("origin_lonlat_h must be 2 or 3 finite numbers (lon, lat[, h]), got "
+                f"{cfg.origin_lonlat_h!r}")]
+    if not (-180.0 <= o[0] <= 360.0 and -90.0 < o[1] < 90.0):
+        return [(f"origin_lonlat_h {o!r}: longitude must be in [-180, 360] and latitude in "
+                "(-90, 90) degrees (longitude first)")]
+    object.__setattr__(cfg, "origin_lonlat_h", o)
+    from aerotri.crs import resolve_crs
+
+    resolve_crs(cfg.crs)  # CRSError naming an unknown or unusable CRS
+    return []
 
 
 @dataclass(frozen=True)
@@ -294,12 +369,21 @@ class Simulation:
     ----------
     config : SimulationConfig
     block : Block
-        The simulated measurements (noise, systematic errors, blunders included).
+        The simulated measurements (noise, systematic errors, blunders included); with a
+        CRS its ground points and exterior are in the CRS (``block.crs``).
     truth : Truth
+        In the block's ground frame (with a CRS: CRS coordinates, angles relative to the
+        CRS's axes at each photo, what ``truth/`` holds).
     xy_exact_mm : ndarray, shape (n_obs, 2)
         Error-free collinearity projection of every observation row of ``block.image``.
     xy_systematic_mm : ndarray, shape (n_obs, 2)
         ``xy_exact_mm`` with the systematic errors only (before noise and blunders).
+    frame : aerotri.crs.LocalFrame or None
+        With a CRS: the local ENU frame the block was simulated in (origin
+        ``config.origin_lonlat_h``).
+    truth_local : Truth or None
+        With a CRS: the truth in ``frame`` (metres, angles in the local axes); the images
+        are the collinearity projection of this geometry.
     """
 
     config: SimulationConfig
@@ -307,6 +391,8 @@ class Simulation:
     truth: Truth
     xy_exact_mm: np.ndarray = field(repr=False)
     xy_systematic_mm: np.ndarray = field(repr=False)
+    frame: object = field(default=None, repr=False)
+    truth_local: Truth | None = field(default=None, repr=False)
 
 
 # --------------------------------------------------------------------------------------
@@ -463,6 +549,38 @@ def _systematic(xy, k1, affinity, shear, film):
     return np.column_stack([x, y])
 
 
+def _earth(cfg: SimulationConfig):
+    """The local frame at ``cfg.origin_lonlat_h`` and the map from plan coordinates to it.
+
+    Returns
+    -------
+    frame : aerotri.crs.LocalFrame
+    plan_to_local : callable (XY (n, 2) plan metres, Z (n,) CRS heights) -> (local, crs)
+        Points as local ENU and CRS coordinates, both shape (n, 3): the plan is centred on
+        the middle of the nominal projection centres and turned so that plan X is grid
+        east at the origin; the plan point on the ellipsoid (height 0, found with
+        :meth:`LocalFrame.local_at_height`) is the foot of the point, which lies on the
+        ellipsoid normal through it (same CRS X, Y) at CRS height Z.  So a camera is
+        exactly above the ground point of the same plan position.
+    """
+    from aerotri.crs import LocalFrame
+
+    frame = LocalFrame.from_geodetic(cfg.crs, cfg.origin_lonlat_h)
+    X0, Y0 = cfg.origin_m
+    centre = np.array([X0 + 0.5 * (cfg.photos_per_strip - 1) * cfg.base_m,
+                       Y0 + 0.5 * (cfg.n_strips - 1) * cfg.strip_spacing_m])
+    # grid axes at the origin in the local frame (a turn about up by the convergence)
+    Rg = frame.rotation_crs_to_local(frame.origin_crs)[0, :2, :2]
+
+    def plan_to_local(XY, Z):
+        EN = (np.asarray(XY, float) - centre) @ Rg.T
+        foot = frame.to_crs(frame.local_at_height(EN, np.zeros(len(EN))))
+        XYZ_crs = np.column_stack([foot[:, :2], Z])
+        return frame.to_local(XYZ_crs), XYZ_crs
+
+    return frame, plan_to_local
+
+
 def simulate(cfg: SimulationConfig) -> Simulation:
     """Simulate a block.
 
@@ -523,6 +641,14 @@ def simulate(cfg: SimulationConfig) -> Simulation:
     XYZ = np.column_stack([XY, surface(XY[:, 0], XY[:, 1])])
     pids = np.array([point_id(r + 1, c + 1) for r, c in zip(rr, cc)], dtype=object)
     role = roles_grid[rr, cc]
+
+    # -- on the earth: the same plan in the local frame of the CRS (module docstring) ----
+    frame = None
+    if cfg.in_crs:
+        frame, plan_to_local = _earth(cfg)
+        XYZ, XYZ_crs = plan_to_local(XYZ[:, :2], XYZ[:, 2])   # ground points
+        C, C_crs = plan_to_local(C[:, :2], C[:, 2])           # projection centres
+        R = frame.rotation_crs_to_local(C_crs) @ R            # attitude in the CRS's axes
 
     # -- image coordinates (vectorised over photos x points) ---------------------------
     xy_all, in_front = project(R, C, XYZ, cfg.f_mm)
@@ -592,16 +718,26 @@ def simulate(cfg: SimulationConfig) -> Simulation:
     noise = sig * streams["control"].standard_normal(sig.shape)
     if cfg.control_noise:
         g_xyz[g_roles != "check"] += noise[g_roles != "check"]
-    g_xyz[g_roles == "horizontal", 2] = np.nan
-    g_xyz[g_roles == "vertical", :2] = np.nan
+    if frame is None:
+        g_xyz[g_roles == "horizontal", 2] = np.nan
+        g_xyz[g_roles == "vertical", :2] = np.nan
+    else:
+        # in the CRS; noise added in local metres; ignored coordinates are kept
+        noisy = g_roles != "check" if cfg.control_noise else np.zeros(len(g_idx), bool)
+        g_local = g_xyz
+        g_xyz = XYZ_crs[g_idx].copy()
+        if np.any(noisy):
+            g_xyz[noisy] = frame.to_crs(g_local[noisy])
     ground = GroundPoints(ids=tuple(pids[g_idx]), roles=tuple(g_roles), XYZ_m=g_xyz,
                           sigma_m=sig)
 
     exterior = None
+    C_out = C if frame is None else C_crs
     if cfg.exterior == "true":
-        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C, opk_rad=opk)
+        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_out, opk_rad=opk)
     elif cfg.exterior == "nominal":
-        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_nom,
+        C_plan = C_nom if frame is None else plan_to_local(C_nom[:, :2], C_nom[:, 2])[1]
+        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_plan,
                             opk_rad=np.column_stack([np.zeros((p, 2)), wrap_angle(heading)]))
 
     camera = Camera(id="camera", f_mm=float(cfg.f_mm), format_mm=cfg.format_mm,
@@ -609,17 +745,27 @@ def simulate(cfg: SimulationConfig) -> Simulation:
     description = cfg.description or (
         f"simulated: {ns} strips x {n} photos, f = {cfg.f_mm:g} mm, H = {cfg.H_m:g} m, "
         f"seed {cfg.seed}")
+    if frame is not None and not cfg.description:
+        lon, lat, h = cfg.origin_lonlat_h
+        description += f", in {cfg.crs} (centre lon {lon:g}, lat {lat:g}, h {h:g} m)"
     block = Block(name=cfg.name, description=description, cameras={"camera": camera},
                   photo_camera={pid: "camera" for pid in photo_ids}, strips=tuple(strips),
                   image=image, ground=ground, exterior=exterior,
                   sigma_xy_m=float(cfg.control_sigma_xy_m),
-                  sigma_z_m=float(cfg.control_sigma_z_m))
+                  sigma_z_m=float(cfg.control_sigma_z_m), crs=cfg.crs)
     truth_pts = np.sort(np.flatnonzero(measured))
     truth_pts = truth_pts[np.argsort(pids[truth_pts], kind="stable")]
-    truth = Truth(photo_ids=tuple(photo_ids), C_m=C, opk_rad=opk,
-                  point_ids=tuple(pids[truth_pts]), XYZ_m=XYZ[truth_pts], blunders=blunders)
+    truth = Truth(photo_ids=tuple(photo_ids), C_m=C_out, opk_rad=opk,
+                  point_ids=tuple(pids[truth_pts]),
+                  XYZ_m=XYZ[truth_pts] if frame is None else XYZ_crs[truth_pts],
+                  blunders=blunders)
+    truth_local = None
+    if frame is not None:
+        truth_local = Truth(photo_ids=tuple(photo_ids), C_m=C, opk_rad=matrix_to_opk(R),
+                            point_ids=tuple(pids[truth_pts]), XYZ_m=XYZ[truth_pts],
+                            blunders=blunders)
     return Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
-                      xy_systematic_mm=xy_sys)
+                      xy_systematic_mm=xy_sys, frame=frame, truth_local=truth_local)
 
 
 # --------------------------------------------------------------------------------------
@@ -734,9 +880,25 @@ def truth_readme(sim: Simulation, command: str | None = None) -> str:
             "",
             ("Files: exterior.csv (photo,X,Y,Z,omega,phi,kappa), points.csv (point,X,Y,Z of "
             "every measured point), blunders.csv (photo,point,dx,dy mm)."),
-            "",
-            "All parameters:"]
-    out += [f"    {f.name} = {getattr(cfg, f.name)!r}" for f in fields(cfg)]
+            ""]
+    if cfg.in_crs:
+        lon, lat, h = cfg.origin_lonlat_h
+        out += [(f"Ground CRS: {cfg.crs} (X easting or longitude, Y northing or latitude, Z "
+                "height over the CRS's ellipsoid, or its vertical datum for a compound CRS)."),
+                ("Simulated on the curved earth in the local east-north-up frame at lon "
+                 f"{lon!r}, lat {lat!r}, ellipsoidal height {h!r} m (aerotri.crs.LocalFrame); "
+                 "terrain and flying heights are CRS heights, the strips run along grid "
+                 "east at the origin."),
+                ("Exterior angles (here and in exterior.csv) are relative to the CRS's axes "
+                 "at each projection centre: grid east, grid north (true east and north for "
+                 "a geographic CRS) and the ellipsoid normal; LocalFrame.opk_to_local turns "
+                 "them into the local frame."),
+                ("Partial control carries the true values of the coordinates its role "
+                 "ignores, so that it converts to the local frame exactly."),
+                ""]
+    out += ["All parameters:"]
+    out += [f"    {f.name} = {getattr(cfg, f.name)!r}" for f in fields(cfg)
+            if cfg.in_crs or f.name not in ("crs", "origin_lonlat_h")]
     out += ["", "Injected blunders (photo point dx_mm dy_mm):"]
     out += [f"    {b.photo} {b.point} {b.dx_mm!r} {b.dy_mm!r}" for b in t.blunders] or ["    none"]
     return "\n".join(out) + "\n"

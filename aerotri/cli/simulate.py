@@ -5,6 +5,9 @@ from a preset (``area1``..``area6``, ``demo``) and the options given replace its
 The canonical command (preset, then the options given, then the output directory's name)
 is recorded in ``truth/README``, so ``aerotri simulate --preset area1 area1`` run in
 ``sample_blocks/`` reproduces the shipped block byte for byte.
+
+``--crs CRS --origin LON,LAT[,H]`` simulates the block on the curved earth at that
+geographic centre and writes its ground coordinates in the CRS (the two go together).
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ _OPTIONS = [
     ("side_overlap", "--side-overlap", float, "Side overlap, fraction (0.3)."),
     ("terrain_Z_m", "--terrain-z", float, "Mean terrain height, m."),
     ("relief_m", "--relief", float, "Amplitude of the random terrain relief, m."),
-    ("origin_m", "--origin", (float, float), "X, Y of the first photo of strip 1, m."),
+    ("origin_m", "--origin-xy", (float, float),
+     "Plan X, Y of the first photo of strip 1, m (without --crs: the ground X, Y)."),
     ("tilt_sigma_deg", "--tilt-sigma", float, "Sigma of omega and phi, degrees."),
     ("kappa_sigma_deg", "--kappa-sigma", float, "Sigma of the swing about the heading, deg."),
     ("kappa_max_deg", "--kappa-max", float,
@@ -64,7 +68,32 @@ _OPTIONS = [
      "Add noise of the control sigmas to the written control coordinates."),
     ("exterior", "--exterior", click.Choice(["none", "nominal", "true"]),
      "Write exterior.csv: none, nominal (flight plan) or true."),
+    ("crs", "--crs", str,
+     ("Simulate on the curved earth and write the ground in this CRS (anything pyproj "
+      "accepts, e.g. EPSG:28404); needs --origin.")),
+    ("origin_lonlat_h", "--origin", "lonlat",
+     ("With --crs: LON,LAT[,H] of the block centre (degrees on the CRS's datum, "
+      "ellipsoidal height in m; H defaults to --terrain-z).")),
 ]
+
+
+class _LonLatH(click.ParamType):
+    """``LON,LAT[,H]``: two or three comma-separated numbers."""
+
+    name = "LON,LAT[,H]"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        parts = [p.strip() for p in str(value).split(",")]
+        try:
+            nums = tuple(float(p) for p in parts)
+        except ValueError:
+            nums = ()
+        if len(nums) not in (2, 3):
+            self.fail(f"expected LON,LAT or LON,LAT,H (degrees, degrees, metres), got "
+                      f"{value!r}", param, ctx)
+        return nums
 
 
 def _param_name(field: str) -> str:
@@ -73,7 +102,10 @@ def _param_name(field: str) -> str:
 
 def _add_options(f):
     for field, opt, typ, help_text in reversed(_OPTIONS):
-        if typ is bool:
+        if typ == "lonlat":
+            f = click.option(opt, _param_name(field), type=_LonLatH(), default=None,
+                             help=help_text)(f)
+        elif typ is bool:
             f = click.option(opt, _param_name(field), default=None, help=help_text)(f)
         elif isinstance(typ, tuple):
             f = click.option(opt, _param_name(field), type=typ, default=None,
@@ -89,6 +121,8 @@ def _option_text(opt: str, value) -> str:
     if "/" in opt:
         on, off = opt.split("/")
         return on if value else off
+    if opt == "--origin":
+        return f"{opt} " + ",".join(repr(float(v)) for v in value)
     if isinstance(value, tuple):
         return f"{opt} " + " ".join(repr(float(v)) for v in value)
     if isinstance(value, float):
@@ -122,6 +156,14 @@ def simulate(output, preset, force, **opts):
             v = int(v)
         given[field] = v
         parts.append(_option_text(opt.split(" ")[0], v))
+    if ("crs" in given) != ("origin_lonlat_h" in given):
+        if "crs" in given:
+            raise click.UsageError(f"--crs {given['crs']} needs --origin LON,LAT[,H]: the "
+                                   "longitude, latitude (degrees) and ellipsoidal height of "
+                                   "the block centre, e.g. --origin 21,55,100")
+        raise click.UsageError("--origin LON,LAT[,H] places the block on the earth and needs "
+                               "--crs (e.g. --crs EPSG:28404); for a local block give the "
+                               "first photo's X, Y with --origin-xy")
     if preset is None and "name" not in given:
         given["name"] = out.resolve().name or "simulated"
     try:
