@@ -243,6 +243,7 @@ def _chol_whiten(cov, r):
 def adjust_independent_models(block, models, initial: Network, *, robust: str = "none",
                               reject_threshold: float | None = None,
                               max_reject_rounds: int = 10, covariance="check",
+                              centre_sigma_m: float | None = None,
                               max_iter: int = 50) -> AdjustmentResult:
     """Independent-model adjustment of a block to its ground control.
 
@@ -255,8 +256,9 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     initial : Network
         Initial ground coordinates of the points (and projection centres) from chaining;
         each model's initial similarity is fitted to them.
-    robust, reject_threshold, max_reject_rounds, covariance, max_iter
-        As :func:`aerotri.adjust.bundle.adjust_bundle`.
+    robust, reject_threshold, max_reject_rounds, covariance, centre_sigma_m, max_iter
+        As :func:`aerotri.adjust.bundle.adjust_bundle` (projection-centre priors act on
+        the centre points ``c<i>``).
 
     Returns
     -------
@@ -313,8 +315,16 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     obs_m = np.array(obs_m, float).reshape(-1, 3)
     obs_cov = np.array(obs_cov, float).reshape(-1, 3, 3)
     control = noise.control_rows(block.ground, point_ids)
+    # priors over all unknown points: control, then known projection centres (exterior.csv)
+    priors = list(control)
+    if centre_sigma_m is not None and block.exterior is not None:
+        for i, ph in enumerate(photo_ids):
+            e = block.exterior.get(ph)
+            if e is not None:
+                priors.append((n_pt + i, "control", np.asarray(block.exterior.XYZ_m[e], float),
+                               np.full(3, float(centre_sigma_m))))
     check_datum([mc.name for mc in models], [mc.strip for mc in models], obs_model,
-                obs_unknown, point_ids + [f"centre {p}" for p in photo_ids], control)
+                obs_unknown, point_ids + [f"centre {p}" for p in photo_ids], priors)
 
     # initial values: ground points and centres from the chaining network; similarities
     # fitted to them model by model
@@ -355,9 +365,9 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
             nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs_cov[r]), kernel)
             graph.add(similarity_factor(_S + int(obs_model[r]), key_of_unknown(int(obs_unknown[r])),
                                         obs_m[r], nm))
-        for j, role, known, sigma in control:
-            # control priors fix the datum of the block
-            graph.add(noise.control_prior(_L + j, role, known, sigma))
+        for j, role, known, sigma in priors:
+            # control (and centre) priors fix the datum of the block
+            graph.add(noise.control_prior(key_of_unknown(j), role, known, sigma))
         values = gtsam.Values()
         for k, (R, t, s) in enumerate(sims):
             values.insert(_S + k, gtsam.Similarity3(gtsam.Rot3(R), t, s))
@@ -391,7 +401,7 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         v = (ss[obs_model, None] * (np.einsum("nij,nj->ni", Rs[obs_model], U[obs_unknown])
                                     + ts[obs_model]) - obs_m)
         vw = _chol_whiten(obs_cov, v)
-        redundancy = int(3 * active.sum() + noise.n_prior_components(control)
+        redundancy = int(3 * active.sum() + noise.n_prior_components(priors)
                          - 7 * n_m - 3 * (n_pt + n_c))
         if rnd < 0:
             continue
@@ -399,8 +409,7 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
             break
         L = np.linalg.cholesky(obs_cov)
         A = np.linalg.solve(L, ss[obs_model, None, None] * Rs[obs_model])
-        prior = np.zeros((n_pt + n_c, 3, 3))
-        prior[:n_pt] = noise.prior_information(control, n_pt)
+        prior = noise.prior_information(priors, n_pt + n_c)
         r_i = local_redundancy(A[active], obs_unknown[active], n_pt + n_c, redundancy, prior)
         w = np.zeros(len(vw))
         # Pope's tau: scaled by the a-posteriori sigma0 when it exceeds 1 (unmodelled
@@ -416,8 +425,7 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
                                       point_ids[u] if u < n_pt else f"centre {photo_ids[u - n_pt]}",
                                       float(w[r]), rnd + 1))
         active[bad] = False
-    chi2 = float(np.sum(vw[active] ** 2)
-                 + np.sum(noise.prior_residuals(U[:n_pt], control) ** 2))
+    chi2 = float(np.sum(vw[active] ** 2) + np.sum(noise.prior_residuals(U, priors) ** 2))
     sigma0 = float(np.sqrt(chi2 / redundancy)) if redundancy > 0 else float("nan")
     converged = iters < max_iter
     if not converged:

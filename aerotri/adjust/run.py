@@ -135,7 +135,7 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
         warnings = tuple(warnings) + tuple(mw)
         res = adjust_independent_models(block, models, initial, robust=robust,
                                         reject_threshold=reject_threshold,
-                                        covariance=covariance)
+                                        covariance=covariance, centre_sigma_m=centre_sigma_m)
     net = res.network
     if block.ground is None:
         from aerotri.errors import DegenerateGeometryError

@@ -147,3 +147,23 @@ def test_no_control_named():
     b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g)
     with pytest.raises(DegenerateGeometryError, match="strip 1, 2: not enough control"):
         adjust_independent_models(b2, truth_models(syn), syn.truth)
+
+
+def test_projection_centre_priors_fix_the_datum_without_control():
+    from aerotri.io.block import Block, Exterior, GroundPoints
+    from aerotri.rotations import matrix_to_opk
+
+    syn = make_block(n_strips=2, n_photos=5)
+    b, t = syn.block, syn.truth
+    ext = Exterior(t.photo_ids, t.C_m, matrix_to_opk(t.R_photo_to_frame))
+    chk = b.ground.with_role("check")
+    g = GroundPoints(tuple(b.ground.ids[i] for i in chk), tuple(b.ground.roles[i] for i in chk),
+                     b.ground.XYZ_m[chk], b.ground.sigma_m[chk])
+    b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g, ext)
+    models = truth_models(syn)
+    with pytest.raises(DegenerateGeometryError):
+        adjust_independent_models(b2, models, perturb(t), covariance="none")
+    res = adjust_independent_models(b2, models, perturb(t), covariance="none",
+                                    centre_sigma_m=0.05)
+    X = np.array([t.XYZ_m[t.point_index(p)] for p in res.network.point_ids])
+    assert np.abs(res.network.XYZ_m - X).max() < 1e-3
