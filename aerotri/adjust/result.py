@@ -99,6 +99,8 @@ class AdjustmentResult:
             "robust": self.robust,
             "rejected": [{"photo": r.photo, "point": r.point, "w": float(r.w), "round": r.round}
                          for r in self.rejected],
+            "rejected_by_photo": _count(r.photo for r in self.rejected),
+            "rejected_by_point": _count(r.point for r in self.rejected),
             "warnings": list(self.warnings),
             "elapsed_s": float(self.elapsed_s),
         }
@@ -113,6 +115,13 @@ class AdjustmentResult:
             rms = np.sqrt(np.nanmean(s ** 2, axis=0))
             out.update(sigma_X=float(rms[0]), sigma_Y=float(rms[1]), sigma_Z=float(rms[2]))
         return out
+
+
+def _count(items) -> dict:
+    out: dict = {}
+    for k in items:
+        out[k] = out.get(k, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def components(n_photos: int, obs_photo, obs_point, n_points: int):

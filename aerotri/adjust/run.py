@@ -188,6 +188,12 @@ def format_summary(run: BlockRun, title: str = "") -> str:
     for rj in r.rejected:
         lines.append(f"rejected: point {rj.point} on {rj.photo} (w = {rj.w:.1f}, round "
                      f"{rj.round})")
+    if r.rejected:
+        summ = r.summary()
+        for what in ("photo", "point"):
+            counts = summ[f"rejected_by_{what}"]
+            lines.append(f"rejections by {what}: "
+                         + ", ".join(f"{k} ({n})" for k, n in counts.items()))
     for w in tuple(run.initial_warnings) + tuple(r.warnings):
         lines.append(f"warning: {w}")
     return "\n".join(lines) + "\n"
