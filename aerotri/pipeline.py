@@ -141,7 +141,7 @@ def run_strip(block, strip_id: str, method: str = "similarity", ro_options=None)
     sn = build_strip(block, strip_id, opts)
     oriented = orient_strip(sn, block.ground, "similarity" if method == "bundle" else method)
     net = oriented.network
-    warnings = ()
+    warnings = tuple(sn.warnings)
     if method == "bundle":
         try:
             from aerotri.adjust import strip_bundle
@@ -150,7 +150,7 @@ def run_strip(block, strip_id: str, method: str = "similarity", ro_options=None)
                                f"build ({e}); use similarity, polynomial2 or polynomial3") from None
         res = strip_bundle(block, strip_id, net)
         net = res.network
-        warnings = tuple(res.warnings)
+        warnings += tuple(res.warnings)
     return StripRun(strip_id, len(sn.models), tuple((m + 1, p) for m, p in sn.rejected),
                     tuple(c.rms for c in sn.connections), method, net,
                     point_differences(net.point_ids, net.XYZ_m, block.ground, CHECK_ROLES),

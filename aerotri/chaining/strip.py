@@ -240,7 +240,25 @@ def connect_models(strip_id: str, models, *, min_common: int = 2,
     net = Network(tuple(photos), np.array([_mean_rotation(np.array(R[p])) for p in photos]),
                   np.array([np.mean(C[p], axis=0) for p in photos]), point_ids, XYZ,
                   frame="strip")
-    return StripNetwork(strip_id, net, tuple(models), tuple(connections), tuple(transforms))
+    return StripNetwork(strip_id, net, tuple(models), tuple(connections), tuple(transforms),
+                        _connection_warnings(models, connections))
+
+
+def _connection_warnings(models, connections, factor: float = 10.0) -> list:
+    """Connections whose residuals stand out: a point the robust estimate downweighted, or
+    an RMS ``factor`` times the strip's median (a blunder left in the triple overlap)."""
+    out = []
+    med = float(np.median([c.rms for c in connections])) if connections else 0.0
+    for c in connections:
+        label = models[c.index].label
+        if c.downweighted:
+            out.append(f"connection of {label}: point(s) {', '.join(c.downweighted)} "
+                       "downweighted by the robust estimate")
+        if med > 0 and c.rms > factor * med and len(connections) >= 3:
+            worst = c.points[int(np.argmax(np.sum(c.residuals ** 2, axis=1)))]
+            out.append(f"connection of {label}: residual RMS {c.rms:.2e} is "
+                       f"{c.rms / med:.0f} times the strip's median; check point {worst}")
+    return out
 
 
 def form_models(block, strip_id: str, ro_options):

@@ -154,3 +154,18 @@ def test_polynomial_reproduces_its_own_form():
         dV = (true.correction(p + [0, h, 0]) - true.correction(p - [0, h, 0])) / (2 * h)
         assert dU[0, 0] == pytest.approx(dV[0, 1], abs=1e-9)
         assert dU[0, 1] == pytest.approx(-dV[0, 0], abs=1e-9)
+
+
+def test_a_bad_triple_overlap_point_is_warned_about():
+    syn = make_block(n_photos=7, seed=2)
+    ms = truth_models(syn, "1", noise_model=5e-5, seed=3)
+    m = ms[3]
+    common = sorted(set(ms[2].point_ids) & set(m.point_ids))
+    XYZ = m.XYZ.copy()
+    XYZ[m.point_ids.index(common[0])] += [0.0, 0.0, 0.01]       # 6 m at 1:8000
+    ms[3] = ModelPoints(m.strip, m.index, m.left, m.right, m.point_ids, XYZ, m.C_left,
+                        m.C_right, m.R_left, m.R_right)
+    sn = connect_models("1", ms)
+    assert any("model 4 (104-105)" in w for w in sn.warnings), sn.warnings
+    clean = connect_models("1", truth_models(syn, "1", noise_model=5e-5, seed=3))
+    assert clean.warnings == []
