@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 
+import numpy as np
+
 from aerotri.accuracy import CHECK_ROLES, CONTROL_ROLES, PointDifferences, point_differences
 from aerotri.errors import AerotriError
 from aerotri.io.report import GroupDifferences, differences_report
@@ -118,8 +120,6 @@ class StripsResult:
 
 
 def _empty():
-    import numpy as np
-
     e = np.zeros((0, 3))
     return PointDifferences((), (), e, e, e)
 
@@ -159,8 +159,6 @@ def run_strip(block, strip_id: str, method: str = "similarity", ro_options=None)
 
 
 def _model_details(sn) -> tuple[dict, ...]:
-    import numpy as np
-
     conn = {c.index: c for c in sn.connections}
     out = []
     for m in sn.models:
@@ -221,8 +219,6 @@ def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> Strip
 def _to_crs(d: PointDifferences, frame, ground) -> PointDifferences:
     """Differences computed in the local frame, expressed in the ground CRS: adjusted
     coordinates converted back, known ones as in the file, d in the CRS axes (metres)."""
-    import numpy as np
-
     if not len(d):
         return d
     rows = [ground.index(p) for p in d.ids]
