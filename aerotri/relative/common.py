@@ -54,3 +54,25 @@ def y_of(U, f_mm):
     yt = -f_mm * U[..., 1] * inv
     g = np.stack([np.zeros_like(yt), -f_mm * inv, -yt * inv], -1)
     return yt, g
+
+
+def solve_normal(N, g):
+    """Solve the (m, 5, 5) systems after Jacobi scaling; NaN rows where singular."""
+    d = np.sqrt(np.einsum("mii->mi", N))
+    good = np.all(np.isfinite(d) & (d > 0), 1)
+    d = np.where(good[:, None], d, 1.0)
+    Ns = N / (d[:, :, None] * d[:, None, :])
+    gs = g / d
+    Ns = np.where(good[:, None, None], Ns, np.eye(5))
+    try:
+        x = np.linalg.solve(Ns, gs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        x = np.full_like(gs, np.nan)
+        for i in range(len(Ns)):          # rare path: find the singular models
+            try:
+                x[i] = np.linalg.solve(Ns[i], gs[i])
+            except np.linalg.LinAlgError:
+                pass
+    x = x / d
+    x[~good] = np.nan
+    return x

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from aerotri.relative import lpi, small_angle
+from aerotri.relative.common import solve_normal
 from aerotri.relative.elements import convert
 from aerotri.relative.rectify import matrix_to_soviet
 
@@ -115,8 +116,20 @@ def essential_estimate(X, f, used):
     Tr, hr = normaliser(-X[..., 2] / f, -X[..., 3] / f)
     D = (hl[..., :, None] * hr[..., None, :]).reshape(m, n, 9) * used[..., None]
     ok = used.sum(1) >= 8
-    _, _, Vt = np.linalg.svd(D, full_matrices=True)
-    En = Vt[:, -1, :].reshape(m, 3, 3)
+    # null vector of D = eigenvector of the smallest eigenvalue of D^T D (9 x 9; the
+    # normalisation keeps its conditioning acceptable), by shifted inverse iteration
+    # (batched solves are much faster than batched eigh)
+    A = np.swapaxes(D, 1, 2) @ D
+    tr = np.einsum("mii->m", A)
+    A = A + (1e-12 * np.maximum(tr, 1e-300))[:, None, None] * np.eye(9)
+    e = np.full((m, 9), 1.0 / 3.0)
+    try:
+        for _ in range(4):
+            e = np.linalg.solve(A, e[..., None])[..., 0]
+            e = e / np.linalg.norm(e, axis=1, keepdims=True)
+    except np.linalg.LinAlgError:
+        e = np.linalg.eigh(A)[1][:, :, 0]
+    En = e.reshape(m, 3, 3)
     E = np.swapaxes(Tl, -1, -2) @ En @ Tr
     rl = np.stack([X[..., 0] / f, X[..., 1] / f, -np.ones_like(X[..., 0])], -1)
     rr = np.stack([X[..., 2] / f, X[..., 3] / f, -np.ones_like(X[..., 0])], -1)
@@ -159,10 +172,8 @@ def linear_refinement(theta, X, f, used, system):
     J = np.where(used[..., None], J, 0.0)
     N = np.einsum("mni,mnj->mij", J, J)
     g = np.einsum("mni,mn->mi", J, phi)
-    good = np.linalg.matrix_rank(N) == 5
-    delta = np.zeros_like(theta)
-    if good.any():
-        delta[good] = -np.linalg.solve(N[good], g[good][..., None])[..., 0]
+    delta = -solve_normal(N, g)
+    delta[~np.all(np.isfinite(delta), 1)] = 0.0
     return small_angle.update(theta, delta, system)
 
 

@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-
 def soviet_matrix(alpha_rad, omega_rad, kappa_rad):
     """Rotation matrix of Soviet elements, ``Ry(-alpha) Rx(omega) Rz(kappa)``.
 

@@ -32,7 +32,7 @@ W_CRIT = 3.2905267314918945     # scipy.stats.norm.isf(ALPHA0 / 2)
 DELTA0 = 4.130                  # non-centrality for alpha_0 = 0.001, beta_0 = 0.20
 
 
-def residual_statistics(A, P, v, sigma_cond, used, Ninv):
+def residual_statistics(A, P, v, sigma_cond, used, Ninv, inverse_variance=False):
     """Redundancy numbers, sigma of residuals and w statistics of the used points.
 
     Parameters
@@ -41,10 +41,21 @@ def residual_statistics(A, P, v, sigma_cond, used, Ninv):
     sigma_cond : (m, n) a-priori sigma of each condition; used : (m, n) bool;
     Ninv : (m, 5, 5)
 
+    inverse_variance : bool
+        True when P is the inverse of the a-priori variances (propagated weights): then
+        sigma(v_i)^2 = sigma_i^2 r_i and only the diagonal of M is needed.
+
     Returns
     -------
     r, sigma_v, w : ndarray, shape (m, n); NaN for unused points.
     """
+    nan = np.full_like(v, np.nan)
+    if inverse_variance:
+        r = 1.0 - P * np.einsum("mni,mni->mn", A @ Ninv, A)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sigma_v = sigma_cond * np.sqrt(np.maximum(r, 0.0))
+            w = v / sigma_v
+        return np.where(used, r, nan), np.where(used, sigma_v, nan), np.where(used, w, nan)
     n = A.shape[1]
     H = (A @ Ninv) @ np.swapaxes(A, 1, 2) * P[:, None, :]
     M = np.eye(n)[None] - H
@@ -54,7 +65,6 @@ def residual_statistics(A, P, v, sigma_cond, used, Ninv):
     with np.errstate(invalid="ignore", divide="ignore"):
         sigma_v = np.sqrt(np.maximum(var_v, 0.0))
         w = v / sigma_v
-    nan = np.full_like(v, np.nan)
     return np.where(used, r, nan), np.where(used, sigma_v, nan), np.where(used, w, nan)
 
 

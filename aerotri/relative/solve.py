@@ -19,6 +19,7 @@ import numpy as np
 
 from aerotri.relative import initial as _initial
 from aerotri.relative import lobanov, lpi, small_angle
+from aerotri.relative.common import solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
     DELTA0,
@@ -151,28 +152,6 @@ def _weights(kind, method, system, theta, X, f, used, sigma_mm):
     return np.where(used, p, 0.0)
 
 
-def _solve_normal(N, g):
-    """Solve the (m, 5, 5) systems after Jacobi scaling; NaN rows where singular."""
-    d = np.sqrt(np.einsum("mii->mi", N))
-    good = np.all(np.isfinite(d) & (d > 0), 1)
-    d = np.where(good[:, None], d, 1.0)
-    Ns = N / (d[:, :, None] * d[:, None, :])
-    gs = g / d
-    Ns = np.where(good[:, None, None], Ns, np.eye(5))
-    try:
-        x = np.linalg.solve(Ns, gs[..., None])[..., 0]
-    except np.linalg.LinAlgError:
-        x = np.full_like(gs, np.nan)
-        for i in range(len(Ns)):          # rare path: find the singular models
-            try:
-                x[i] = np.linalg.solve(Ns[i], gs[i])
-            except np.linalg.LinAlgError:
-                pass
-    x = x / d
-    x[~good] = np.nan
-    return x
-
-
 def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
     """Iterate the models in place.  Returns iterations, converged, diverged, first-iteration
     values and reset flags, all per model."""
@@ -197,7 +176,7 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
         Jp = J * p[..., None]
         N = np.swapaxes(Jp, 1, 2) @ J                     # sum_n p J^T J, (m, 5, 5)
         g = np.einsum("mni,mn->mi", Jp, phi)
-        delta = -_solve_normal(N, g)
+        delta = -solve_normal(N, g)
         th = update(th, delta, opts.system) if update is not None else th + delta
         iters[active] += 1
         if it == 1:
@@ -230,7 +209,11 @@ def _statistics(theta, X, f, used, opts):
     D_lpi = D if opts.method != "lobanov" else lpi.obs_partials(theta, X, f, opts.system)
     sig_cond = condition_sigma(D, opts.sigma_mm)
     sig_q = condition_sigma(D_lpi, opts.sigma_mm)
-    p = _weights(opts.weights, opts.method, opts.system, theta, X, f, used, opts.sigma_mm)
+    if opts.weights == "propagated":                 # the same partials as sig_cond
+        with np.errstate(invalid="ignore", divide="ignore"):
+            p = np.where(used, 1.0 / sig_cond ** 2, 0.0)
+    else:
+        p = _weights(opts.weights, opts.method, opts.system, theta, X, f, used, opts.sigma_mm)
     v = np.where(used, phi, 0.0)
     A = np.where(used[..., None], J, 0.0)
     N = np.swapaxes(A * p[..., None], 1, 2) @ A
@@ -252,7 +235,8 @@ def _statistics(theta, X, f, used, opts):
         Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
     Ninv[~invertible] = np.nan
     cov = s2[:, None, None] * Ninv
-    r_num, sigma_v, w = residual_statistics(A, p, v, sig_cond, used, Ninv)
+    r_num, sigma_v, w = residual_statistics(A, p, v, sig_cond, used, Ninv,
+                                            inverse_variance=opts.weights == "propagated")
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = sig_q / sig_cond           # y-parallax mm per condition unit
         mdb_mm = DELTA0 * sigma_v / r_num * scale
@@ -273,6 +257,21 @@ def _statistics(theta, X, f, used, opts):
     return {"v_mm": v_mm, "gain": gain, "cov": cov, "cond": cond_num,
             "invertible": invertible, "r": r_num, "w": w, "mdb_mm": mdb_mm,
             "sigma0_mm": sigma0_mm, "sig_q": sig_q, "dof": dof}
+
+
+def _store(final, idx, st, sel, m):
+    """Copy the statistics of the models ``idx`` (rows ``sel`` of ``st``) into ``final``
+    (arrays over all m models)."""
+    for k, v in st.items():
+        if k not in final:
+            fill = False if v.dtype == bool else (np.nan if v.dtype.kind == "f" else 0)
+            final[k] = np.full((m,) + v.shape[1:], fill, dtype=v.dtype)
+        final[k][idx] = v[sel]
+    final.setdefault("_have", np.zeros(m, bool))[idx] = True
+
+
+def _have_stats(final, m):
+    return final.get("_have", np.zeros(m, bool))
 
 
 def _near_line(X, used):
@@ -445,6 +444,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     reset = np.zeros(m, bool)
     rounds = np.zeros(m, int)
     restarted = np.zeros(m, bool)
+    final: dict = {}
     rejected = [[] for _ in range(m)]
     todo = np.flatnonzero(~skip)
     first_round = True
@@ -481,12 +481,17 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
                                 st["sigma0_mm"], opts.tolerance_mm, opts.tolerance_k,
                                 gain=st["gain"], pick=opts.tolerance_pick)
         hit = pick >= 0
+        _store(final, live[~hit], st, ~hit, m)        # these models are final
         for i, j in zip(live[hit], pick[hit]):
             used[i, j] = False
             rejected[i].append(int(j))
         todo = live[hit]
 
-    st = _statistics(theta, X, f, used, opts)
+    rest = np.flatnonzero(~_have_stats(final, m))
+    if rest.size:
+        _store(final, rest, _statistics(theta[rest], X[rest], f[rest], used[rest], opts),
+               np.ones(rest.size, bool), m)
+    st = final
     code = np.zeros(m, int)
     code[~conv] = 5
     code[bad] = 4
