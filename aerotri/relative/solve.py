@@ -226,11 +226,12 @@ def _statistics(theta, X, f, used, opts):
         Ns = N / (dN[:, :, None] * dN[:, None, :])
     okN = np.all(np.isfinite(Ns), (1, 2))
     Ns_safe = np.where(okN[:, None, None], Ns, np.eye(5))
-    ev = np.linalg.eigvalsh(Ns_safe)                  # symmetric: cond = max / min eigenvalue
-    with np.errstate(invalid="ignore", divide="ignore"):
-        cond_num = np.where(okN & (ev[:, 0] > 0), ev[:, -1] / ev[:, 0], np.inf)
+    Ninv = _batched_inv(Ns_safe)
+    # 1-norm condition number of the Jacobi-scaled normal matrix
+    with np.errstate(invalid="ignore", over="ignore"):
+        cond_num = (np.abs(Ns_safe).sum(1).max(1) * np.abs(Ninv).sum(1).max(1))
+    cond_num = np.where(okN & np.isfinite(cond_num), cond_num, np.inf)
     invertible = cond_num < 1e12
-    Ninv = np.linalg.inv(np.where(invertible[:, None, None], Ns_safe, np.eye(5)))
     with np.errstate(invalid="ignore", divide="ignore"):
         Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
     Ninv[~invertible] = np.nan
@@ -257,6 +258,20 @@ def _statistics(theta, X, f, used, opts):
     return {"v_mm": v_mm, "gain": gain, "cov": cov, "cond": cond_num,
             "invertible": invertible, "r": r_num, "w": w, "mdb_mm": mdb_mm,
             "sigma0_mm": sigma0_mm, "sig_q": sig_q, "dof": dof}
+
+
+def _batched_inv(A):
+    """Inverses of (m, k, k) matrices; NaN for the singular ones."""
+    try:
+        return np.linalg.inv(A)
+    except np.linalg.LinAlgError:
+        out = np.full_like(A, np.nan)
+        for i in range(len(A)):          # rare path: find the singular matrices
+            try:
+                out[i] = np.linalg.inv(A[i])
+            except np.linalg.LinAlgError:
+                pass
+        return out
 
 
 def _store(final, idx, st, sel, m):

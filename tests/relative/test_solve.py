@@ -184,3 +184,31 @@ def test_dorozhinsky_reset_that_diverges_is_restarted():
     assert np.abs(sol.theta - TH).max() < 1e-8
     i = int(np.flatnonzero(sol.restarted)[0])
     assert any("restart" in w or "again from zero" in w for w in sol.result(i).warnings)
+
+
+def test_invariant_to_image_scale():
+    """(x, y, f) -> (s x, s y, s f) leaves the angles unchanged."""
+    rng = np.random.default_rng(31)
+    th = random_theta1(rng, 5, 20)
+    L, R = _stack([th], seed=31, noise=0.005)
+    a = solve_pair(L[0], R[0], F, ROOptions(weights="equal", reject="none"))
+    b = solve_pair(1.5 * L[0], 1.5 * R[0], 1.5 * F, ROOptions(weights="equal", reject="none"))
+    np.testing.assert_allclose(a.theta, b.theta, atol=1e-11)
+    assert b.sigma0_mm == pytest.approx(1.5 * a.sigma0_mm, rel=1e-9)
+
+
+def test_swapping_the_images_inverts_the_dependent_model():
+    """Lobanov, equal weights, 2nd system: the pair (right, left) gives R^T and the base
+    -R^T b (its misclosures are those of (left, right) times 1 / b'_x, which varies only
+    to second order: the minimisers agree to ~1e-8 at 5 um noise)."""
+    from aerotri.relative import soviet_matrix
+    rng = np.random.default_rng(32)
+    th = random_theta1(rng, 5, 20)
+    L, R = _stack([th], seed=32, noise=0.005)
+    o = ROOptions(method="lobanov", system="dependent", weights="equal", reject="none")
+    a = solve_pair(L[0], R[0], F, o)
+    b = solve_pair(R[0], L[0], F, o)
+    Ra = soviet_matrix(*a.theta[:3])
+    np.testing.assert_allclose(soviet_matrix(*b.theta[:3]), Ra.T, atol=1e-7)
+    base = -Ra.T @ np.array([1.0, a.theta[3], a.theta[4]])
+    np.testing.assert_allclose(b.theta[3:], base[1:] / base[0], atol=1e-7)
