@@ -103,7 +103,14 @@ def form_model(xy_left_mm, xy_right_mm, f_mm, res, base_length: float = 1.0,
     else:
         C_r = float(base_length) * res.base_mm_dir
     XYZ, lam, mu, gap = intersect(U_l, U_r, C_r)
-    XYZ[~((lam > 0) & (mu > 0))] = np.nan
+    front = (lam > 0) & (mu > 0)
+    # the coplanarity condition does not fix the sign of the base: if the rays meet
+    # behind the photos, the right photo is on the other side
+    XYZ2, lam2, mu2, gap2 = intersect(U_l, U_r, -C_r)
+    front2 = (lam2 > 0) & (mu2 > 0)
+    if front2.sum() > front.sum():
+        C_r, XYZ, gap, front = -C_r, XYZ2, gap2, front2
+    XYZ[~front] = np.nan
     X = np.concatenate([xl, xr], -1)[None]
     ypar = lpi.residual(res.theta[None], X, f, res.system)[0]
     return ModelCoordinates(XYZ=XYZ, C_left=np.zeros(3), C_right=C_r, R_left=res.R_left,

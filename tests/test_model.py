@@ -52,3 +52,16 @@ def test_failed_ro_raises():
     res = solve_pair(np.zeros((3, 2)), np.zeros((3, 2)), 100.0)
     with pytest.raises(DegenerateGeometryError):
         form_model(np.zeros((3, 2)), np.zeros((3, 2)), 100.0, res)
+
+
+def test_base_sign_follows_the_rays():
+    """A pair flown against the photo x axis: the dependent RO has b_x = 1 by convention,
+    the intersection puts the right photo on the side where the rays meet in front."""
+    rng = np.random.default_rng(23)
+    th = np.zeros(5)
+    xl, xr, P = make_pair(th, rng=rng)
+    # swap the roles: the right photo now lies at -B along x of the left photo
+    res = solve_pair(xr, xl, 100.0, ROOptions(system="dependent", reject="none"))
+    mc = form_model(xr, xl, 100.0, res, base_length=72.0)
+    assert mc.C_right[0] < 0
+    np.testing.assert_allclose(mc.XYZ, P - [72.0, 0, 0], atol=1e-8)
