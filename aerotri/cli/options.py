@@ -12,29 +12,46 @@ csv_opt = click.option("--csv", "csv_path", type=click.Path(), default=None,
                        help="Write the per-point table as CSV to PATH.")
 
 
-def ro_options(f):
-    """The relative-orientation options of ``aerotri ro``, also taken by ``strip`` and
-    ``block``.  Defaults: lpi, independent, propagated, tolerance, dorozhinsky."""
-    opts = [
-        click.option("--method", "ro_method", type=click.Choice(["lpi", "lobanov", "small-angle"]),
-                     default="lpi", show_default=True, help="Relative orientation method."),
-        click.option("--system", "ro_system", type=click.Choice(["independent", "dependent"]),
-                     default="independent", show_default=True,
-                     help="System of elements: independent (1st) or dependent (2nd)."),
-        click.option("--weights", "ro_weights",
-                     type=click.Choice(["equal", "antipov", "propagated"]),
-                     default="propagated", show_default=True, help="Weights of the y-parallaxes."),
-        click.option("--reject", "ro_reject", type=click.Choice(["none", "tolerance", "snooping"]),
-                     default="tolerance", show_default=True, help="Automatic point rejection."),
-        click.option("--tolerance", "ro_tolerance_mm", type=float, default=None,
-                     help="Rejection tolerance of a residual parallax, mm "
-                          "(default: 3 sigma of a y-parallax)."),
-        click.option("--init", "ro_init", type=click.Choice(["zero", "dorozhinsky", "closed-form"]),
-                     default="dorozhinsky", show_default=True, help="Initial values."),
-    ]
-    for o in reversed(opts):
-        f = o(f)
-    return f
+def make_ro_options(method_flag: str = "--method"):
+    """A decorator adding the relative-orientation options of ``aerotri ro``.
+
+    ``strip`` and ``block`` use ``--method`` for their own method (how a strip is oriented,
+    bundle or independent models) and take the RO method as ``--ro-method``.
+    Defaults: lpi, independent, propagated, tolerance, dorozhinsky.
+    """
+    def decorate(f):
+        opts = [
+            click.option(method_flag, "ro_method",
+                         type=click.Choice(["lpi", "lobanov", "small-angle"]),
+                         default="lpi", show_default=True, help="Relative orientation method."),
+            click.option("--system", "ro_system", type=click.Choice(["independent", "dependent"]),
+                         default="independent", show_default=True,
+                         help="System of elements: independent (1st) or dependent (2nd)."),
+            click.option("--weights", "ro_weights",
+                         type=click.Choice(["equal", "antipov", "propagated"]),
+                         default="propagated", show_default=True,
+                         help="Weights of the y-parallaxes."),
+            click.option("--reject", "ro_reject",
+                         type=click.Choice(["none", "tolerance", "snooping"]),
+                         default="tolerance", show_default=True, help="Automatic point rejection."),
+            click.option("--tolerance", "ro_tolerance_mm", type=float, default=None,
+                         help="Rejection tolerance of a residual parallax, mm "
+                              "(default: 3 sigma of a y-parallax)."),
+            click.option("--init", "ro_init",
+                         type=click.Choice(["zero", "dorozhinsky", "closed-form"]),
+                         default="dorozhinsky", show_default=True, help="Initial values."),
+        ]
+        for o in reversed(opts):
+            f = o(f)
+        return f
+    return decorate
+
+
+ro_options = make_ro_options("--method")
+"""The RO options as ``aerotri ro`` spells them."""
+
+network_ro_options = make_ro_options("--ro-method")
+"""The RO options of ``strip`` and ``block``, whose ``--method`` means something else."""
 
 crs_opt = click.option("--crs", "crs", default=None, metavar="CRS",
                        help="Ground CRS of the block (anything pyproj accepts, e.g. EPSG:28404); "

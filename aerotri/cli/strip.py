@@ -4,20 +4,10 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import block_arg, csv_opt, json_opt, ro_options
+from aerotri.cli.options import block_arg, csv_opt, json_opt, network_ro_options
 from aerotri.errors import AerotriError
 
 ORIENT_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
-
-
-def _ro_options_without_method_clash(f):
-    """The shared RO options, with the RO method spelled ``--ro-method``: in this command
-    ``--method`` chooses how a strip is oriented to its control (issue 4)."""
-    f = ro_options(f)
-    for p in getattr(f, "__click_params__", []):
-        if p.name == "ro_method":
-            p.opts = ["--ro-method"]
-    return f
 
 
 @click.command("strip")
@@ -28,7 +18,7 @@ def _ro_options_without_method_clash(f):
               show_default=True,
               help="Orientation to control: 7-parameter similarity, similarity plus 2nd or "
                    "3rd degree polynomial, or a gtsam bundle adjustment of the strip alone.")
-@_ro_options_without_method_clash
+@network_ro_options
 @json_opt
 @csv_opt
 def strip(block, strip_ids, method, ro_method, ro_system, ro_weights, ro_reject,
