@@ -362,3 +362,67 @@ def test_cli_errors(tmp_path, args, code, words):
 def test_config_errors(kw, msg):
     with pytest.raises(SimulationError, match=msg):
         SimulationConfig(**kw)
+
+
+def test_partial_control_carries_its_ignored_coordinates_for_an_exact_conversion():
+    """Block layout (horizontal and vertical control) off the central meridian: the
+    simulator writes the coordinates a role ignores too, so localize converts vertical
+    control at its true X, Y; with them blank it would be off by the curvature drop."""
+    from aerotri.crs import localize
+
+    sim = simulate(SimulationConfig(seed=2, n_strips=3, photos_per_strip=12, control="block",
+                                    n_check=10, crs=GK, origin_lonlat_h=(23.5, 55.0, 100.0)))
+    g = sim.block.ground
+    assert {"horizontal", "vertical"} <= set(g.roles) and not np.any(np.isnan(g.XYZ_m))
+    local, frame = localize(sim.block)
+    assert not local.warnings
+    v = np.array([r == "vertical" for r in g.roles])
+    exact = frame.to_local(sim.truth.point_xyz(g.ids))
+    np.testing.assert_allclose(local.ground.XYZ_m[v, 2], exact[v, 2], atol=1e-6)
+    blank = g.XYZ_m.copy()
+    blank[v, :2] = np.nan
+    local_b, _ = localize(replace(sim.block, ground=GroundPoints(g.ids, g.roles, blank,
+                                                                 g.sigma_m)))
+    assert local_b.warnings
+    # converted at the block centre's X, Y: too high by the drop d^2 / 2R at its distance
+    d2 = np.sum(exact[v, :2] ** 2, axis=1)
+    M, N = radii(GK, 55.0)
+    err = local_b.ground.XYZ_m[v, 2] - exact[v, 2]
+    np.testing.assert_allclose(err, d2 / (2 * np.sqrt(M * N)), atol=0.01)
+    assert np.max(err) > 0.15
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kw, origin", [
+    # the 22.5 km strip of 40 photos at H = 800 m on the central meridian
+    ({"seed": 5, "n_strips": 1, "photos_per_strip": 40, "H_m": 800.0, "n_check": 30},
+     (21.0, 55.0, 100.0)),
+    # 3 strips of 35 photos, 20 km, 2.5 degrees off the central meridian (convergence 2 deg)
+    ({"seed": 6, "n_strips": 3, "photos_per_strip": 35, "H_m": 800.0, "n_check": 40,
+      "relief_m": 40.0}, (23.5, 55.0, 150.0)),
+])
+def test_long_blocks_in_gauss_krueger(tmp_path, kw, origin):
+    """Larger variants: every strip's check points as in the local frame (band: the
+    geometries differ by ~d/R = 1.7e-3, so the errors may differ by ~1e-3 of themselves:
+    5 mm + 1 % of the largest error), and the misread map coordinates off by the
+    predicted curvature effect (2 cm)."""
+    sim = simulate(SimulationConfig(**kw, crs=GK, origin_lonlat_h=origin, name="gk"))
+    gk = write_simulation(sim, tmp_path / "gk")
+    local = write_simulation(simulate(SimulationConfig(**kw, name="loc")), tmp_path / "loc")
+    cart = without_crs_line(gk, tmp_path / "cart")
+    r_gk, r_loc, r_cart = (load_and_run_strips(p).runs for p in (gk, local, cart))
+    g, t = sim.block.ground, sim.truth_local
+    for a, b, c in zip(r_gk, r_loc, r_cart):
+        assert a.check.ids == b.check.ids == c.check.ids and len(a.check)
+        band = 0.005 + 0.01 * np.max(np.abs(b.check.dXYZ_m))
+        assert np.max(np.abs(a.check.dXYZ_m - b.check.dXYZ_m)) < band
+        ctl = [g.ids.index(p) for p in a.control.ids]
+        fit = similarity_fit(t.point_xyz(a.control.ids), g.XYZ_m[ctl])
+        rows = [g.ids.index(p) for p in c.check.ids]
+        predicted = fit(t.point_xyz(c.check.ids)) - g.XYZ_m[rows]
+        assert np.max(np.abs(c.check.dXYZ_m - a.check.dXYZ_m - predicted)) < 0.02
+        assert np.max(np.abs(predicted[:, 2])) > 2.0
+        s = [summarize(x.check) for x in (a, b, c)]
+        print(f"\nstrip {a.strip}: " + " | ".join(
+            f"{k} m_x {v['m_x']:.3f} m_y {v['m_y']:.3f} m_z {v['m_z']:.3f}"
+            for k, v in zip(("crs", "local", "cartesian"), s)))
