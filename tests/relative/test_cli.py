@@ -71,3 +71,28 @@ def test_ro_errors():
     assert r.exit_code == 2
     r = CliRunner().invoke(cli, ["ro", str(DEMO), "--tolerance", "-1"])
     assert r.exit_code == 2
+
+
+def test_table_and_json_of_a_failed_model():
+    from aerotri.io.tables import table
+    from aerotri.relative import ROOptions, solve_pair
+    from aerotri.relative.block import ModelRO, format_angle, format_table, to_json
+    xy = np.array([[0.0, 0.0], [10, 0], [0, 10], [10, 10]])
+    r = solve_pair(xy, xy - [5, 0], 100.0, ROOptions(), point_ids=list("abcd"))
+    good = solve_pair(*_demo_pair(), 100.0, ROOptions())
+    models = [ModelRO("1", "A", "B", tuple("abcd"), xy, xy, 100.0, r),
+              ModelRO("1", "B", "C", tuple(good.point_ids), None, None, 100.0, good)]
+    header, rows = format_table(models)
+    text = table(header, rows)
+    assert "FAILED: only 4 common points" in text
+    doc = to_json(models)
+    assert doc["models"][0]["ok"] is False and doc["models"][0]["elements"]["alpha_l"] is None
+    json.dumps(doc)                                   # NaN-free
+    assert format_angle(np.deg2rad(-(1 + 2 / 60 + 3.4 / 3600))) == "-1°02'03.4\""
+    assert format_angle(np.deg2rad(1 / 3600), "arcsec") == '1.0"'
+
+
+def _demo_pair():
+    from aerotri.io.reader import read_block
+    _, xl, xr = read_block(DEMO).pair("1001", "1002")
+    return xl, xr
