@@ -199,11 +199,11 @@ def gk_strip(tmp_path_factory):
 def test_strip_in_gauss_krueger_adjusts_as_in_the_local_frame(gk_strip):
     """Same accuracy in EPSG:28404 as in the local frame.
 
-    Band: both runs see the same image noise (same seed), and their images differ only
-    by the curvature inside a photo (< 4 um, the test above); the geometry seen by the
-    adjustment differs by tilts of d/R <= 1.7e-3 rad.  Their check-point errors can then
-    differ by ~1.7e-3 of the errors (<= 2 m) plus the effect of 4 um: under 1 cm per
-    point, far inside the statistical band of an RMS of n = 20 points, m / sqrt(2 n)."""
+    Band: both runs see the same image noise (same seed); each adjustment models its own
+    true geometry exactly, and the two geometries differ by tilts of d/R <= 1.7e-3 rad
+    (and images by the curvature inside a photo, < 10 um, the test above).  Their
+    check-point errors can then differ by ~1e-3 of the errors (<= 1 m here): under 1 cm
+    per point, far inside the statistical band of an RMS of n = 20 points, m / sqrt(2 n)."""
     sim, runs = gk_strip
     s = {k: summarize(r.check) for k, r in runs.items()}
     print("\n" + "\n".join(f"{k:10s} m_x {v['m_x']:.3f} m_y {v['m_y']:.3f} m_z {v['m_z']:.3f} "
