@@ -292,6 +292,9 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--batch", type=int, default=10000, help="models in the throughput batch")
     ap.add_argument("--batch-repeat", type=int, default=3)
+    ap.add_argument("--slow-batch", type=int, default=2000,
+                    help="models in the throughput batch of the slow peers (opencv, scipy: "
+                         "one Python call per model, so the rate does not depend on the size)")
     ap.add_argument("--latency-models", type=int, default=300,
                     help="models per latency loop (5 loops, median)")
     ap.add_argument("--accuracy-pairs", type=int, default=1000,
@@ -324,15 +327,15 @@ def main(argv=None):
         print(f"# aerotri batch: iterations median {np.median(it):.0f} (max {it.max()}), "
               f"models with a rejected point {int((rej > 0).sum())} of {len(res)}",
               flush=True)
-        rows.append(("aerotri solve_batch", "-", _rate(thr), f"{mem:.0f}"))
-        rows.append(("aerotri solve_pair", lat.fmt("us"), f"{1 / lat.median:,.0f} (1/latency)",
-                     "-"))
+        rows.append(("aerotri solve_batch", "-", len(xl12), _rate(thr), f"{mem:.0f}"))
+        rows.append(("aerotri solve_pair", lat.fmt("us"), "-",
+                     f"{1 / lat.median:,.0f} (1/latency)", "-"))
         if aerotri_arrays(xl12[:10], xr12[:10], f) is not None:
             ta, (Ra, _, _) = time_runs(lambda: aerotri_arrays(xl12, xr12, f),
                                         repeat=a.batch_repeat, warmup=1)
             mema, _ = peak_traced_mb(lambda: aerotri_arrays(xl12, xr12, f))
             thra = Timing(tuple(len(xl12) / t for t in ta.runs))
-            rows.insert(-1, ("aerotri solve_batch_arrays", "-", _rate(thra),
+            rows.insert(-1, ("aerotri solve_batch_arrays", "-", len(xl12), _rate(thra),
                              f"{mema:.0f}"))
             same = np.nanmax(np.abs(Ra - R)) if np.isfinite(Ra).any() else np.nan
             print(f"# solve_batch_arrays vs solve_batch: largest difference of a rotation "
@@ -345,26 +348,27 @@ def main(argv=None):
             continue
         solve = makers[name](f, sigma)
         if solve is None:
-            rows.append((name, "not installed", "-", "-"))
+            rows.append((name, "not installed", "-", "-", "-"))
             continue
+        nb = len(xl12) if name in ("gtsam", "poselib") else min(len(xl12), a.slow_batch)
         lat = per_call(lambda i, s=solve: s(xl12[i], xr12[i]), nl, repeat=5)
         t0 = time.perf_counter()
-        tb, (R, b) = time_runs(lambda s=solve: run_each(s, xl12, xr12), repeat=a.batch_repeat,
-                               warmup=0)
-        thr = Timing(tuple(len(xl12) / t for t in tb.runs))
+        tb, (R, b) = time_runs(lambda s=solve, k=nb: run_each(s, xl12[:k], xr12[:k]),
+                               repeat=a.batch_repeat, warmup=0)
+        thr = Timing(tuple(nb / t for t in tb.runs))
         R6, b6 = run_each(solve, xl6, xr6)
-        rows.append((name, lat.fmt("us"), _rate(thr), "-"))
-        acc.append((name, 12, *summarise(errors(R, b, Rt12, bt12))))
+        rows.append((name, lat.fmt("us"), nb, _rate(thr), "-"))
+        acc.append((name, 12, *summarise(errors(R, b, Rt12[:nb], bt12[:nb]))))
         acc.append((name, 6, *summarise(errors(R6, b6, Rt6, bt6))))
         print(f"# {name} done in {time.perf_counter() - t0:.0f} s", flush=True)
 
     print()
     print(f"latency of one model of 12 points (median [min-max] of 5 loops of {nl} models) "
-          f"and throughput of a batch of {len(xl12):,} models (median [min-max] of "
-          f"{a.batch_repeat} runs); peak traced memory of the aerotri batch")
-    print(table(rows, ("tool", "latency", "models/s", "peak MB")))
+          f"and throughput of a batch of models (median [min-max] of {a.batch_repeat} runs); peak "
+          f"traced memory of the aerotri batch")
+    print(table(rows, ("tool", "latency", "batch", "models/s", "peak MB")))
     print()
-    print(f"accuracy vs truth (arc seconds; 12 points: the {len(xl12):,} batch pairs, 6 points: "
+    print(f"accuracy vs truth (arc seconds; 12 points: the pairs of the tool's batch, 6 points: "
           f"{len(xl6):,} pairs); fail = no answer, gross = rotation > {GROSS_ROT_DEG} deg or "
           f"base > {GROSS_BASE_DEG} deg (left out of the RMSE)")
     print(table([(n, k, fl, gr, *(f"{v:.2f}" for v in rm), f"{ro:.2f}", f"{ba:.2f}")
