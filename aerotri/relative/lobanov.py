@@ -17,7 +17,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from aerotri.relative.common import E_Y, E_Z, cross, det3, rays, rotate, soviet_axes
+from aerotri.relative.common import (
+    E_Y,
+    E_Z,
+    cross,
+    det3,
+    dot_last,
+    rays,
+    rotate,
+    soviet_axes,
+    stack_last,
+)
 from aerotri.relative.elements import geometry
 
 
@@ -52,7 +62,7 @@ def residual_jacobian(theta, X, f, system):
                 det3(b, U_l, cross(R_r[:, None, :, 2], U_r)),
                 det3(np.broadcast_to(E_Y, b.shape), U_l, U_r),              # b_y
                 det3(np.broadcast_to(E_Z, b.shape), U_l, U_r)]              # b_z
-    return phi, np.stack(cols, -1)
+    return phi, stack_last(cols)
 
 
 def obs_partials(theta, X, f, system):
@@ -60,7 +70,5 @@ def obs_partials(theta, X, f, system):
     R_l, R_r, b, U_l, U_r = _vectors(theta, X, f, system)
     c_r = cross(U_r, b)        # det[b; u; U_r] = u . (U_r x b)
     c_l = cross(b, U_l)        # det[b; U_l; w] = w . (b x U_l)
-    return np.stack([np.einsum("mni,mi->mn", c_r, R_l[:, :, 0]),
-                     np.einsum("mni,mi->mn", c_r, R_l[:, :, 1]),
-                     np.einsum("mni,mi->mn", c_l, R_r[:, :, 0]),
-                     np.einsum("mni,mi->mn", c_l, R_r[:, :, 1])], -1)
+    return stack_last([dot_last(c_r, R_l[:, None, :, 0]), dot_last(c_r, R_l[:, None, :, 1]),
+                       dot_last(c_l, R_r[:, None, :, 0]), dot_last(c_l, R_r[:, None, :, 1])])

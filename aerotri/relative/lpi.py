@@ -18,7 +18,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from aerotri.relative.common import E_Y, cross, rays, rotate, soviet_axes, y_of
+from aerotri.relative.common import (
+    E_Y,
+    cross,
+    dot_last,
+    rays,
+    rotate,
+    soviet_axes,
+    stack_last,
+    y_of,
+)
 from aerotri.relative.elements import base_angles, geometry
 from aerotri.relative.rectify import rectify, soviet_matrix
 from aerotri.rotations import rot_y, rot_z
@@ -71,7 +80,7 @@ def residual_jacobian(theta, X, f, system):
         dla, _, dlk = partials_7_9(rl, f, al, zero)
         dra, drw, drk = partials_7_9(rr, f, ar, wr)
         phi = rl.y_t - rr.y_t
-        J = np.stack([dla, dlk, -dra, -drw, -drk], -1)
+        J = stack_last([dla, dlk, -dra, -drw, -drk])
         return phi, J
     # 2nd system: chain rule, dU/dq = axis_q x U for each rotation parameter q.
     alpha_b, kappa_b, da_dby, da_dbz, dk_dby = base_angles(theta[:, 3], theta[:, 4])
@@ -90,22 +99,38 @@ def residual_jacobian(theta, X, f, system):
     a_bz = -E_Y * da_dbz[:, None]
     cols = []
     for a in (a_alpha, a_omega, a_kappa):
-        cols.append(-np.einsum("mni,mni->mn", gr, cross(a[:, None, :], U_r)))
+        cols.append(-dot_last(gr, cross(a[:, None, :], U_r)))
     for a in (a_by, a_bz):
         A = a[:, None, :]
-        cols.append(np.einsum("mni,mni->mn", gl, cross(A, U_l))
-                    - np.einsum("mni,mni->mn", gr, cross(A, U_r)))
-    return yl - yr, np.stack(cols, -1)
+        cols.append(dot_last(gl, cross(A, U_l)) - dot_last(gr, cross(A, U_r)))
+    return yl - yr, stack_last(cols)
+
+
+def _ideal_matrices(theta, system):
+    """Matrices taking each photo ray into the ideal-case frame, (m, 3, 3) each."""
+    R_l, R_r, _ = geometry(theta, system)
+    if system == "dependent":
+        alpha_b, kappa_b = base_angles(theta[:, 3], theta[:, 4])[:2]
+        T = rot_y(-alpha_b) @ rot_z(kappa_b)
+        R_l, R_r = T, T @ R_r
+    return R_l, R_r
+
+
+def _dy_dxy(R, x, y, f):
+    """dy_t/dx and dy_t/dy of y_t = -f U_y / U_z, U = R (x, y, -f); shapes (m, n)."""
+    r = R[:, None]                                   # (m, 1, 3, 3)
+    U_y = r[..., 1, 0] * x + r[..., 1, 1] * y - f * r[..., 1, 2]
+    U_z = r[..., 2, 0] * x + r[..., 2, 1] * y - f * r[..., 2, 2]
+    inv = 1.0 / U_z
+    yt = -f * U_y * inv
+    return (-f * r[..., 1, 0] - yt * r[..., 2, 0]) * inv, (-f * r[..., 1, 1] - yt * r[..., 2, 1]) * inv
 
 
 def obs_partials(theta, X, f, system):
-    """dphi / d(x_l, y_l, x_r, y_r), shape (m, n, 4), for the propagated weights."""
-    R_l, R_r, U_l, U_r = _rectified_vectors(theta, X, f, system)
-    _, gl = y_of(U_l, f)
-    _, gr = y_of(U_r, f)
-    # dU/dx = R[:, :, 0], dU/dy = R[:, :, 1]
-    return np.stack([np.einsum("mni,mi->mn", gl, R_l[:, :, 0]),
-                     np.einsum("mni,mi->mn", gl, R_l[:, :, 1]),
-                     -np.einsum("mni,mi->mn", gr, R_r[:, :, 0]),
-                     -np.einsum("mni,mi->mn", gr, R_r[:, :, 1])], -1)
+    """dphi / d(x_l, y_l, x_r, y_r), shape (m, n, 4), for the propagated weights:
+    ``dy_t/dx = (-f R_10 - y_t R_20) / U_z``, ``dy_t/dy = (-f R_11 - y_t R_21) / U_z``."""
+    R_l, R_r = _ideal_matrices(theta, system)
+    lx, ly = _dy_dxy(R_l, X[..., 0], X[..., 1], f)
+    rx, ry = _dy_dxy(R_r, X[..., 2], X[..., 3], f)
+    return stack_last([lx, ly, -rx, -ry])
 

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aerotri.relative.common import E_X, y_of
+from aerotri.relative.common import E_X, stack_last, y_of
 from aerotri.relative.elements import base_frame
 from aerotri.relative.lpi import _rectified_vectors
 from aerotri.relative.rectify import matrix_to_soviet, soviet_matrix
@@ -40,7 +40,7 @@ def residual_jacobian(theta, X, f, system):
         cols = [xl * yl / f, xl] + cols_r
     else:
         cols = cols_r + [-(xl - xr), -(xl * yl - xr * yr) / f]
-    return yl - yr, np.stack(cols, -1)
+    return yl - yr, stack_last(cols)
 
 
 def update(theta, delta, system):

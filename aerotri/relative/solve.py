@@ -19,7 +19,7 @@ import numpy as np
 
 from aerotri.relative import initial as _initial
 from aerotri.relative import lobanov, lpi, small_angle
-from aerotri.relative.common import solve_normal
+from aerotri.relative.common import normal_equations, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
     DELTA0,
@@ -168,14 +168,16 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
     for it in range(1, opts.max_iter + 1):
         if active.size == 0:
             break
-        th, Xa, fa, ua = theta[active], X[active], f[active], used[active]
+        if active.size == m:
+            th, Xa, fa, ua = theta.copy(), X, f, used
+        else:                      # keep the model axis contiguous (see common.py)
+            th, Xa, fa = theta[active], np.asfortranarray(X[active]), f[active]
+            ua = np.asfortranarray(used[active])
         phi, J = cond.residual_jacobian(th, Xa, fa, opts.system)
         p = _weights(opts.weights, opts.method, opts.system, th, Xa, fa, ua, opts.sigma_mm)
         phi = np.where(ua, phi, 0.0)
         J = np.where(ua[..., None], J, 0.0)
-        Jp = J * p[..., None]
-        N = np.swapaxes(Jp, 1, 2) @ J                     # sum_n p J^T J, (m, 5, 5)
-        g = np.einsum("mni,mn->mi", Jp, phi)
+        N, g = normal_equations(J, p, phi)
         delta = -solve_normal(N, g)
         th = update(th, delta, opts.system) if update is not None else th + delta
         iters[active] += 1
@@ -216,7 +218,7 @@ def _statistics(theta, X, f, used, opts):
         p = _weights(opts.weights, opts.method, opts.system, theta, X, f, used, opts.sigma_mm)
     v = np.where(used, phi, 0.0)
     A = np.where(used[..., None], J, 0.0)
-    N = np.swapaxes(A * p[..., None], 1, 2) @ A
+    N = normal_equations(A, p, v)[0]
     n_used = used.sum(1)
     dof = n_used - 5
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -258,6 +260,16 @@ def _statistics(theta, X, f, used, opts):
     return {"v_mm": v_mm, "gain": gain, "cov": cov, "cond": cond_num,
             "invertible": invertible, "r": r_num, "w": w, "mdb_mm": mdb_mm,
             "sigma0_mm": sigma0_mm, "sig_q": sig_q, "dof": dof}
+
+
+def _take(A, idx):
+    """Rows ``idx`` of a bulk array, keeping the model axis contiguous (see common.py)."""
+    idx = np.asarray(idx)
+    if idx.dtype == bool:
+        idx = np.flatnonzero(idx)
+    if idx.size == A.shape[0] and np.array_equal(idx, np.arange(A.shape[0])):
+        return A
+    return np.asfortranarray(A[idx])
 
 
 def _batched_inv(A):
@@ -315,7 +327,10 @@ def _as_batch(xy_left_mm, xy_right_mm, f_mm, mask):
     mask = np.ones((m, n), bool) if mask is None else np.asarray(mask, bool)
     if mask.shape != (m, n):
         raise ValueError(f"mask must have shape {(m, n)}, got {mask.shape}")
-    return np.concatenate([xl, xr], -1), f, mask
+    X = np.empty((m, n, 4), order="F")      # model axis contiguous (see common.py)
+    X[..., :2] = xl
+    X[..., 2:] = xr
+    return X, f, mask
 
 
 @dataclass
@@ -439,7 +454,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     nan_points = mask & ~np.all(np.isfinite(X), -1)
     nan_model = np.any(nan_points, 1)
     X = np.where(np.isfinite(X), X, 0.0)
-    used = mask.copy()
+    used = np.array(mask, order="F", copy=True)
     few = used.sum(1) < 5
     skip = nan_model | few
     used[skip] = False
@@ -448,7 +463,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     if opts.init == "closed-form":
         ok_rows = ~skip
         if ok_rows.any():
-            theta[ok_rows] = _initial.closed_form(X[ok_rows], f[ok_rows], used[ok_rows],
+            theta[ok_rows] = _initial.closed_form(_take(X, ok_rows), f[ok_rows], _take(used, ok_rows),
                                                   opts.system)
         theta[~np.all(np.isfinite(theta), 1)] = 0.0
 
@@ -465,7 +480,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     first_round = True
     while todo.size:
         th = theta[todo].copy()
-        it, cv, bd, fi, rs = _gauss_newton(th, X[todo], f[todo], used[todo], opts,
+        it, cv, bd, fi, rs = _gauss_newton(th, _take(X, todo), f[todo], _take(used, todo), opts,
                                            dorozhinsky=(opts.init == "dorozhinsky"
                                                         and first_round))
         if first_round and opts.init == "dorozhinsky" and np.any(bd & rs):
@@ -473,7 +488,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
             # large swings): restart those models from zero without the reset
             k = np.flatnonzero(bd & rs)
             th2 = np.zeros((k.size, 5))
-            it2, cv2, bd2, _, _ = _gauss_newton(th2, X[todo[k]], f[todo[k]], used[todo[k]],
+            it2, cv2, bd2, _, _ = _gauss_newton(th2, _take(X, todo[k]), f[todo[k]], _take(used, todo[k]),
                                                 opts, dorozhinsky=False)
             th[k], it[k], cv[k], bd[k] = th2, it[k] + it2, cv2, bd2
             restarted[todo[k]] = True
@@ -491,8 +506,8 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
         live = todo[cv & ~bd]
         if live.size == 0:
             break
-        st = _statistics(theta[live], X[live], f[live], used[live], opts)
-        pick = choose_rejection(opts.reject, used[live], st["v_mm"], st["w"], st["sig_q"],
+        st = _statistics(theta[live], _take(X, live), f[live], _take(used, live), opts)
+        pick = choose_rejection(opts.reject, _take(used, live), st["v_mm"], st["w"], st["sig_q"],
                                 st["sigma0_mm"], opts.tolerance_mm, opts.tolerance_k,
                                 gain=st["gain"], pick=opts.tolerance_pick)
         hit = pick >= 0
@@ -504,7 +519,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
 
     rest = np.flatnonzero(~_have_stats(final, m))
     if rest.size:
-        _store(final, rest, _statistics(theta[rest], X[rest], f[rest], used[rest], opts),
+        _store(final, rest, _statistics(theta[rest], _take(X, rest), f[rest], _take(used, rest), opts),
                np.ones(rest.size, bool), m)
     st = final
     code = np.zeros(m, int)

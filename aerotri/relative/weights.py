@@ -37,7 +37,7 @@ def antipov_weights(X, used):
 def condition_sigma(D, sigma_mm):
     """A-priori standard deviation of each condition, shape (m, n), from its partials
     D (m, n, 4) with respect to the measured coordinates."""
-    return sigma_mm * np.sqrt(np.einsum("mnk,mnk->mn", D, D))
+    return sigma_mm * np.sqrt(sum(D[..., k] * D[..., k] for k in range(D.shape[-1])))
 
 
 def propagated_weights(D, sigma_mm):
