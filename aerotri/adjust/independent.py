@@ -37,7 +37,6 @@ from aerotri.adjust.robust import (
     robustify,
     worst_per_point,
 )
-from aerotri.adjust.robust import sigma0_of as _sigma0_of
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -81,6 +80,9 @@ class ModelCoordinates:
     R_left: np.ndarray
     R_right: np.ndarray
     centre_sigma: float
+    full_cov: np.ndarray | None = None
+    """Optional joint covariance of the model, shape (3 (n + 2), 3 (n + 2)), order: the n
+    points, then C_left and C_right (see :func:`propagated_model_covariance`)."""
 
     @property
     def name(self) -> str:
@@ -197,8 +199,71 @@ def fit_similarity(src, dst):
     return R, md - s * R @ ms, s
 
 
-def models_from_block(block, ro_options, base_length: float = 1.0):
+def propagated_model_covariance(xl_mm, xr_mm, f_mm, ro_options, sigma_mm: float,
+                                base_length: float = 1.0, h_mm: float = 1e-3):
+    """Joint covariance of a model's coordinates from the image precision, through the
+    whole model formation (relative orientation with its weights, then intersection).
+
+    Every image coordinate of the model is perturbed by +-h and the model re-formed (one
+    batched RO of 8 n models, reject = none on the points given); central differences
+    give J = d(model coordinates)/d(image coordinates) and ``cov = sigma^2 J J^T``.  The
+    result is exact to first order, includes the correlations the relative orientation
+    puts between the points of a model, and is singular in the seven directions of the
+    model's datum (left centre at 0, base of length ``base_length`` along the base, the
+    system's fixed angle).
+
+    Parameters
+    ----------
+    xl_mm, xr_mm : ndarray, shape (n, 2)
+        The points that formed the model (used ones only).
+    f_mm : float
+    ro_options : ROOptions
+    sigma_mm : float
+    base_length : float
+    h_mm : float
+
+    Returns
+    -------
+    cov : ndarray, shape (3 (n + 2), 3 (n + 2)) or None when a perturbed RO failed
+        Order: points, C_left, C_right.
+    """
+    from dataclasses import replace as dc_replace
+
+    from aerotri.model import intersect
+    from aerotri.relative import solve_batch_arrays
+    from aerotri.relative.common import rays
+
+    xl = np.asarray(xl_mm, float)
+    xr = np.asarray(xr_mm, float)
+    n = len(xl)
+    K = 4 * n
+    obs = np.concatenate([xl, xr], axis=1)                     # (n, 4)
+    d = (h_mm * np.eye(K)).reshape(K, n, 4)
+    pert = np.concatenate([obs[None] + d, obs[None] - d])      # (2K, n, 4)
+    opts = dc_replace(ro_options, reject="none")
+    sol = solve_batch_arrays(pert[..., :2], pert[..., 2:], f_mm, opts)
+    if not np.all(sol.ok):
+        return None
+    f = np.full((2 * K, 1), float(f_mm))
+    U_l = rays(pert[..., 0], pert[..., 1], f) @ np.swapaxes(sol.R_left, -1, -2)
+    U_r = rays(pert[..., 2], pert[..., 3], f) @ np.swapaxes(sol.R_right, -1, -2)
+    b = sol.base_dir / np.linalg.norm(sol.base_dir, axis=1, keepdims=True)
+    C_r = base_length * b
+    XYZ = intersect(U_l, U_r, C_r)[0]                          # (2K, n, 3)
+    vec = np.concatenate([XYZ.reshape(2 * K, 3 * n), np.zeros((2 * K, 3)), C_r], axis=1)
+    J = (vec[:K] - vec[K:]) / (2.0 * h_mm)                     # (K, 3 (n + 2))
+    if not np.all(np.isfinite(J)):
+        return None
+    return sigma_mm ** 2 * J.T @ J
+
+
+def models_from_block(block, ro_options, base_length: float = 1.0,
+                      model_covariance: str = "intersection"):
     """Relative orientation and space intersection of every model of a block.
+
+    ``model_covariance``: ``"intersection"`` (each point from its own two rays, the RO
+    held fixed) or ``"propagated"`` (also the joint covariance through the RO,
+    :func:`propagated_model_covariance`).
 
     Returns
     -------
@@ -226,13 +291,111 @@ def models_from_block(block, ro_options, base_length: float = 1.0):
         XYZ = np.asarray(mc.XYZ, float)[used]
         cov = intersection_covariance(mc.R_left, mc.R_right, mc.C_left, mc.C_right, XYZ,
                                       cam.f_mm, cam.sigma_mm)
+        full = None
+        if model_covariance == "propagated":
+            full = propagated_model_covariance(xl[used], xr[used], cam.f_mm, ro_options,
+                                               cam.sigma_mm, base_length)
+            if full is None:
+                warnings.append(f"{name}: covariance propagation through the RO failed; "
+                                "intersection covariance used")
+            # (the per-point ``cov`` stays the intersection one: the marginal blocks of the
+            # joint covariance are dominated by the model's datum and only make sense
+            # together)
         models.append(ModelCoordinates(
             mdl.strip, mdl.index, mdl.left, mdl.right,
             tuple(p for p, u in zip(pids, used) if u), XYZ, cov,
             np.asarray(mc.C_left, float), np.asarray(mc.C_right, float),
             np.asarray(mc.R_left, float), np.asarray(mc.R_right, float),
-            float(np.sqrt(np.median(cov[:, 0, 0])))))
+            float(np.sqrt(np.median(cov[:, 0, 0]))), full))
     return models, warnings
+
+
+def _model_error(m_stack, this, values, jacobians):
+    k = this.keys()
+    S = values.atSimilarity3(k[0])
+    R, t, s = S.rotation().matrix(), np.asarray(S.translation(), float), S.scale()
+    X = np.array([values.atPoint3(key) for key in k[1:]], float).reshape(-1, 3)
+    sR = s * R
+    sRX = X @ sR.T
+    e = sRX + s * t - m_stack
+    if jacobians is not None:
+        n = len(X)
+        JS = np.zeros((n, 3, 7))
+        # d(sRX)/d(omega) = -sR [X]x = [sRX]x sR... written per point as -sR skew(X)
+        JS[:, :, :3] = -np.einsum("ij,njk->nik", sR, _skew_stack(X))
+        JS[:, :, 3:6] = sR
+        JS[:, :, 6] = sRX
+        jacobians[0] = JS.reshape(3 * n, 7)
+        for i in range(n):
+            Ji = np.zeros((3 * n, 3))
+            Ji[3 * i:3 * i + 3] = sR
+            jacobians[i + 1] = Ji
+    return e.ravel()
+
+
+def _skew_stack(X):
+    Z = np.zeros((len(X), 3, 3))
+    Z[:, 0, 1], Z[:, 0, 2] = -X[:, 2], X[:, 1]
+    Z[:, 1, 0], Z[:, 1, 2] = X[:, 2], -X[:, 0]
+    Z[:, 2, 0], Z[:, 2, 1] = -X[:, 1], X[:, 0]
+    return Z
+
+
+def model_factor(sim_key: int, point_keys, m_stack, cov):
+    """gtsam ``CustomFactor`` of a whole model: the similarity maps every ground point to
+    its model point (the per-point error of :func:`similarity_point_error`, stacked), with
+    the model's joint covariance ``cov`` (3 n, 3 n)."""
+    import gtsam
+
+    return gtsam.CustomFactor(gtsam.noiseModel.Gaussian.Covariance(cov),
+                              [sim_key] + list(point_keys),
+                              functools.partial(_model_error,
+                                                np.asarray(m_stack, float).reshape(-1, 3).copy()))
+
+
+JOINT_CENTRE_EPS = 1e-2
+"""Variance added to the joint model covariance, relative to its mean point variance.
+The projection centres are exact in their model (they define its datum: zero variance);
+the regulariser keeps the information finite and the normal equations solvable.  Smaller
+values make the system too stiff for gtsam (1e-4 already stalls Levenberg-Marquardt and
+makes the marginals indeterminate on the sample blocks); 1e-2 gives a centre sigma of
+about 10 % of a mean point sigma.  An approximation, stated in docs/adjustment.md."""
+
+
+def _joint_cov(full, slots):
+    idx = (3 * np.asarray(slots, int)[:, None] + np.arange(3)).ravel()
+    C = np.array(full[np.ix_(idx, idx)], float)
+    d = np.diag(full)
+    scale = float(np.mean(d[d > 0])) if np.any(d > 0) else 1.0
+    return C + np.eye(len(idx)) * JOINT_CENTRE_EPS * scale
+
+
+def _joint_statistics(models, obs_model, obs_slot, active, v, sR):
+    """chi2, per-point conditional standardised residuals and whitened Jacobians of the
+    joint-covariance models.
+
+    For point i of a model with information W = cov^-1 and residual e, the statistic is
+    ``t_i = L_i^-1 (W e)_i`` with ``W_ii = L_i L_i^T`` (the residual of the point given
+    the others, as in the w-test of correlated observations), and its whitened Jacobian
+    ``L_i^T sR`` carries the information ``(sR)^T W_ii sR`` the model gives the point.
+    """
+    t = np.zeros_like(v)
+    A = np.zeros_like(sR)
+    chi2 = 0.0
+    for k, mc in enumerate(models):
+        rows = np.flatnonzero(active & (obs_model == k))
+        if rows.size == 0:
+            continue
+        W = np.linalg.inv(_joint_cov(mc.full_cov, obs_slot[rows]))
+        e = v[rows].ravel()
+        g = (W @ e).reshape(-1, 3)
+        chi2 += float(e @ W @ e)
+        for q, r in enumerate(rows):
+            Wii = W[3 * q:3 * q + 3, 3 * q:3 * q + 3]
+            L = np.linalg.cholesky(Wii)
+            t[r] = np.linalg.solve(L, g[q])
+            A[r] = L.T @ sR[r]
+    return chi2, t, A
 
 
 def _chol_whiten(cov, r):
@@ -299,17 +462,28 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     cindex = {p: i for i, p in enumerate(photo_ids)}
     n_pt, n_c, n_m = len(point_ids), len(photo_ids), len(models)
 
-    # flat observation table: model, unknown (point j or n_pt + centre i), m, cov
-    obs_model, obs_unknown, obs_m, obs_cov = [], [], [], []
+    # flat observation table: model, unknown (point j or n_pt + centre i), m, cov, and the
+    # slot of the observation in its model's joint covariance (points, C_left, C_right)
+    obs_model, obs_unknown, obs_m, obs_cov, obs_slot = [], [], [], [], []
     for k, mc in enumerate(models):
-        for p, xyz, cv in zip(mc.point_ids, mc.XYZ, mc.cov):
+        for q, (p, xyz, cv) in enumerate(zip(mc.point_ids, mc.XYZ, mc.cov)):
             j = pindex.get(p)
             if j is not None:
                 obs_model.append(k), obs_unknown.append(j), obs_m.append(xyz), obs_cov.append(cv)
-        for ph, Cm in ((mc.left, mc.C_left), (mc.right, mc.C_right)):
+                obs_slot.append(q)
+        for q, (ph, Cm) in enumerate(((mc.left, mc.C_left), (mc.right, mc.C_right))):
             obs_model.append(k), obs_unknown.append(n_pt + cindex[ph]), obs_m.append(Cm)
             # projection centre in its model: isotropic, the model's planimetric sigma
             obs_cov.append(np.eye(3) * mc.centre_sigma ** 2)
+            obs_slot.append(len(mc.point_ids) + q)
+    obs_slot = np.array(obs_slot, int)
+    is_centre = np.array([u >= n_pt for u in obs_unknown], bool)
+    # joint model covariances (RO propagated) when every model has one; a robust kernel
+    # needs one factor per point, so it keeps the per-point covariances
+    joint = robust == "none" and all(mc.full_cov is not None for mc in models)
+    if not joint and any(mc.full_cov is not None for mc in models):
+        warnings.append("joint model covariances not used (robust kernel or missing for a "
+                        "model): per-point intersection covariances instead")
     obs_model = np.array(obs_model, int)
     obs_unknown = np.array(obs_unknown, int)
     obs_m = np.array(obs_m, float).reshape(-1, 3)
@@ -360,11 +534,18 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     for rnd in range(-1 if robust != "none" else 0, rounds + 1):
         kernel = "none" if rnd < 0 else robust
         graph = gtsam.NonlinearFactorGraph()
-        for r in np.flatnonzero(active):
-            # model point: its intersection covariance (model units squared)
-            nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs_cov[r]), kernel)
-            graph.add(similarity_factor(_S + int(obs_model[r]), key_of_unknown(int(obs_unknown[r])),
-                                        obs_m[r], nm))
+        if joint:
+            for k in range(n_m):
+                rows = np.flatnonzero(active & (obs_model == k))
+                # the whole model at once: its joint covariance (model units squared)
+                graph.add(model_factor(_S + k, [key_of_unknown(int(u)) for u in obs_unknown[rows]],
+                                       obs_m[rows], _joint_cov(models[k].full_cov, obs_slot[rows])))
+        else:
+            for r in np.flatnonzero(active):
+                # model point: its intersection covariance (model units squared)
+                nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs_cov[r]), kernel)
+                graph.add(similarity_factor(_S + int(obs_model[r]),
+                                            key_of_unknown(int(obs_unknown[r])), obs_m[r], nm))
         for j, role, known, sigma in priors:
             # control (and centre) priors fix the datum of the block
             graph.add(noise.control_prior(key_of_unknown(j), role, known, sigma))
@@ -377,6 +558,9 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         params.setMaxIterations(int(max_iter))
         params.setRelativeErrorTol(1e-10)
         params.setAbsoluteErrorTol(1e-12)
+        if joint:
+            # the stiff centre directions of joint models need Marquardt's scaled damping
+            params.setDiagonalDamping(True)
         o = gtsam.Ordering()
         # points first (each touches only its models), then the similarities
         for u in range(n_pt + n_c):
@@ -400,22 +584,28 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         ss = np.array([s[2] for s in sims])
         v = (ss[obs_model, None] * (np.einsum("nij,nj->ni", Rs[obs_model], U[obs_unknown])
                                     + ts[obs_model]) - obs_m)
-        vw = _chol_whiten(obs_cov, v)
         redundancy = int(3 * active.sum() + noise.n_prior_components(priors)
                          - 7 * n_m - 3 * (n_pt + n_c))
+        sR = ss[obs_model, None, None] * Rs[obs_model]
+        if joint:
+            chi2_obs, t, A = _joint_statistics(models, obs_model, obs_slot, active, v, sR)
+        else:
+            t = _chol_whiten(obs_cov, v)
+            chi2_obs = float(np.sum(t[active] ** 2))
+            A = np.linalg.solve(np.linalg.cholesky(obs_cov), sR)
         if rnd < 0:
             continue
         if rnd == rounds:
             break
-        L = np.linalg.cholesky(obs_cov)
-        A = np.linalg.solve(L, ss[obs_model, None, None] * Rs[obs_model])
         prior = noise.prior_information(priors, n_pt + n_c)
         r_i = local_redundancy(A[active], obs_unknown[active], n_pt + n_c, redundancy, prior)
-        w = np.zeros(len(vw))
+        w = np.zeros(len(t))
         # Pope's tau: scaled by the a-posteriori sigma0 when it exceeds 1 (unmodelled
         # systematic errors must not turn every large residual into a blunder)
-        s0 = _sigma0_of(vw, active, redundancy)
-        w[active] = normalised_residuals(vw[active], r_i) / max(1.0, s0)
+        s0 = float(np.sqrt(chi2_obs / redundancy)) if redundancy > 0 else 1.0
+        w[active] = normalised_residuals(t[active], r_i) / max(1.0, s0)
+        if joint:
+            w[is_centre] = 0.0      # exact in their model (its datum): never rejected
         bad = worst_per_point(w, obs_unknown, active, reject_threshold, obs_model)
         if bad.size == 0:
             break
@@ -425,7 +615,7 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
                                       point_ids[u] if u < n_pt else f"centre {photo_ids[u - n_pt]}",
                                       float(w[r]), rnd + 1))
         active[bad] = False
-    chi2 = float(np.sum(vw[active] ** 2) + np.sum(noise.prior_residuals(U, priors) ** 2))
+    chi2 = chi2_obs + float(np.sum(noise.prior_residuals(U, priors) ** 2))
     sigma0 = float(np.sqrt(chi2 / redundancy)) if redundancy > 0 else float("nan")
     converged = iters < max_iter
     if not converged:

@@ -99,7 +99,8 @@ def initial_network(block, ro_options):
 
 def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "none",
               reject_threshold: float | None = 4.0, covariance="check",
-              centre_sigma_m: float | None = None, initial=None) -> BlockRun:
+              centre_sigma_m: float | None = None, initial=None,
+              model_covariance: str = "intersection") -> BlockRun:
     """Adjust a block by ``method`` and compare with its check and control points.
 
     Parameters
@@ -113,6 +114,9 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
         See :func:`aerotri.adjust.bundle.adjust_bundle`.
     initial : Network, optional
         Initial values; default :func:`initial_network`.
+    model_covariance : {"intersection", "propagated"}
+        Independent models only: per-point intersection covariances, or each model's joint
+        covariance propagated through its relative orientation.
     """
     from aerotri.accuracy import CONTROL_ROLES, point_differences
     from aerotri.adjust.bundle import adjust_bundle
@@ -131,7 +135,7 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
         res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
                             covariance=covariance, centre_sigma_m=centre_sigma_m)
     else:
-        models, mw = models_from_block(block, ro_options)
+        models, mw = models_from_block(block, ro_options, model_covariance=model_covariance)
         warnings = tuple(warnings) + tuple(mw)
         res = adjust_independent_models(block, models, initial, robust=robust,
                                         reject_threshold=reject_threshold,

@@ -62,6 +62,10 @@ def _control_xy(block, control):
                    "point and photo per round (0 = no rejection).")
 @click.option("--covariance", type=click.Choice(["check", "all", "none"]), default="check",
               show_default=True, help="Points whose predicted sigmas are computed.")
+@click.option("--model-covariance", type=click.Choice(["intersection", "propagated"]),
+              default="intersection", show_default=True,
+              help="Independent models: per-point intersection covariances, or each model's "
+                   "joint covariance propagated through its relative orientation.")
 @click.option("--centre-sigma", "centre_sigma_m", type=float, default=None,
               help="Use exterior.csv projection centres as priors with this sigma (m).")
 @json_opt
@@ -69,8 +73,8 @@ def _control_xy(block, control):
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
               help="Write a report (summary, per-point table, JSON, CSV, PNG plot) to DIR.")
 def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_tolerance_mm, ro_init,
-          robust, reject_threshold, covariance, centre_sigma_m, json_path, csv_path,
-          report_dir):
+          robust, reject_threshold, covariance, model_covariance, centre_sigma_m, json_path,
+          csv_path, report_dir):
     """Adjust BLOCK with gtsam to its ground control: initial values from relative
     orientation and model chaining, then a bundle (default) or independent-model
     adjustment; report the check-point errors m_x, m_y, m_z beside the predicted sigmas
@@ -85,7 +89,8 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
                           ro_reject=ro_reject, ro_tolerance_mm=ro_tolerance_mm, ro_init=ro_init)
     run = run_block(b, method, opts, robust=robust,
                     reject_threshold=reject_threshold if reject_threshold > 0 else None,
-                    covariance=covariance, centre_sigma_m=centre_sigma_m)
+                    covariance=covariance, centre_sigma_m=centre_sigma_m,
+                    model_covariance=model_covariance)
     to_stdout = json_path == "-"
     if json_path is not None:
         rep = run.report({"ro": {"method": ro_method, "system": ro_system,

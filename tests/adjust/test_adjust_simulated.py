@@ -34,13 +34,14 @@ def test_noise_free_simulated_block_recovered_to_1mm(method, control):
     assert run.check.dXYZ_m.shape[0] == 20
 
 
-def _ratio(seeds, method, **kw):
+def _ratio(seeds, method, model_covariance="intersection", **kw):
     d2, s2 = [], []
     for seed in seeds:
         sim = _sim(seed, 0.005, **kw)
         b = sim.block
         ties = [p for p in b.image.point_ids if b.point_role(p) in ("tie", "check")]
-        run = run_block(b, method, ro_options_for(b), covariance=ties, reject_threshold=None)
+        run = run_block(b, method, ro_options_for(b), covariance=ties, reject_threshold=None,
+                        model_covariance=model_covariance)
         net, ids = run.result.network, run.result.predicted_ids
         d = net.XYZ_m[[net.point_index(p) for p in ids]] - sim.truth.point_xyz(ids)
         d2.append(d ** 2)
@@ -54,9 +55,11 @@ def test_empirical_rms_matches_predicted_bundle_small():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("method", ["bundle", "independent-models"])
-def test_empirical_rms_matches_predicted_within_25_percent(method):
-    r = _ratio(range(1, 7), method, n_strips=3, photos=8)
+@pytest.mark.parametrize("method,model_covariance", [
+    ("bundle", "intersection"), ("independent-models", "intersection"),
+    ("independent-models", "propagated")])
+def test_empirical_rms_matches_predicted_within_25_percent(method, model_covariance):
+    r = _ratio(range(1, 7), method, model_covariance, n_strips=3, photos=8)
     assert np.all(np.abs(r - 1) < 0.25), r
 
 
