@@ -379,19 +379,36 @@ class BatchSolution:
     def __len__(self):
         return len(self.theta)
 
+    def _scalars(self):
+        """Per-model Python scalars, computed once (indexing numpy arrays element by
+        element would cost more than building the results)."""
+        if getattr(self, "_py", None) is None:
+            self._py = {
+                "code": self.reason_code.tolist(), "n_used": self.used.sum(1).tolist(),
+                "n_mask": self.mask.sum(1).tolist(), "near_line": self.near_line.tolist(),
+                "cond": self.cond.tolist(), "max_corr": self.max_corr.tolist(),
+                "restarted": self.restarted.tolist(), "iterations": self.iterations.tolist(),
+                "sigma0": self.sigma0_mm.tolist(), "converged": self.converged.tolist(),
+                "reset": self.reset.tolist(), "rounds": self.rounds.tolist(),
+                "theta": self.theta.tolist(), "sigmas": self.sigmas.tolist(),
+                "first": self.first_iteration.tolist(),
+                "ids": tuple(map(str, range(self.mask.shape[1]))),
+            }
+        return self._py
+
     def result(self, i: int, point_ids=None) -> ROResult:
         """The ROResult of model i; ``point_ids`` as in :func:`solve_batch`."""
         opts = self.opts
         names = NAMES[opts.system]
-        n = self.mask.shape[1]
-        ids = _ids_of(point_ids, i, n)
-        code = int(self.reason_code[i])
-        n_used = int(self.used[i].sum())
+        py = self._scalars()
+        ids = py["ids"] if point_ids is None else _ids_of(point_ids, i, self.mask.shape[1])
+        code = py["code"][i]
+        n_used = py["n_used"][i]
         if code == 1:
             bad_ids = [ids[j] for j in np.flatnonzero(self.nan_points[i])]
             reason = f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
         elif code == 2:
-            reason = (f"only {int(self.mask[i].sum())} common points: relative orientation "
+            reason = (f"only {py['n_mask'][i]} common points: relative orientation "
                       f"needs at least 5 (6 for any check)")
         elif code == 5:
             reason = f"did not converge in {opts.max_iter} iterations"
@@ -403,35 +420,32 @@ class BatchSolution:
                 warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
             elif n_used < MIN_POINTS + 1:
                 warnings.append(f"only {n_used} points: weak redundancy")
-            if self.near_line[i] < 0.1:
-                warnings.append(f"points near a line (spread ratio {self.near_line[i]:.3f})")
-            if self.cond[i] > 1e6:
+            if py["near_line"][i] < 0.1:
+                warnings.append(f"points near a line (spread ratio {py['near_line'][i]:.3f})")
+            if py["cond"][i] > 1e6:
                 warnings.append(f"weak geometry: condition number of the normal equations "
-                                f"{self.cond[i]:.1e} (near-critical configuration)")
-            if self.max_corr[i] > 0.99:
+                                f"{py['cond'][i]:.1e} (near-critical configuration)")
+            if py["max_corr"][i] > 0.99:
                 warnings.append("elements nearly dependent (a correlation above 0.99)")
-            if self.restarted[i]:
+            if py["restarted"][i]:
                 warnings.append("the Dorozhinsky reset diverged; solved again from zero")
-            if self.iterations[i] > 15:
-                warnings.append(f"slow convergence ({int(self.iterations[i])} iterations)")
-        th = self.theta[i]
+            if py["iterations"][i] > 15:
+                warnings.append(f"slow convergence ({py['iterations'][i]} iterations)")
         v_mm = self.residuals_mm[i]
         rej = self.rejected[i]
         return ROResult(
             ok=code == 0, reason=reason, method=opts.method, system=opts.system,
-            elements=dict(zip(names, th.tolist())),
-            sigmas=dict(zip(names, self.sigmas[i].tolist())),
+            elements=dict(zip(names, py["theta"][i])), sigmas=dict(zip(names, py["sigmas"][i])),
             covariance=self.covariance[i], correlation=self.correlation[i],
             R_left=self.R_left[i], R_right=self.R_right[i], base_mm_dir=self.base_dir[i],
             used=self.used[i].copy(), rejected=[ids[j] for j in rej], residuals_mm=v_mm,
-            sigma0_mm=float(self.sigma0_mm[i]), iterations=int(self.iterations[i]),
-            converged=bool(self.converged[i]), redundancy=max(n_used - 5, 0),
-            warnings=warnings, point_ids=ids, theta=th.copy(),
+            sigma0_mm=py["sigma0"][i], iterations=py["iterations"][i],
+            converged=py["converged"][i], redundancy=max(n_used - 5, 0),
+            warnings=warnings, point_ids=ids, theta=self.theta[i].copy(),
             rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rej},
             redundancy_numbers=self.redundancy_numbers[i], w_statistics=self.w[i],
-            mdb_mm=self.mdb_mm[i], first_iteration=dict(zip(names, self.first_iteration[i]
-                                                              .tolist())),
-            reset=bool(self.reset[i]), rounds=int(self.rounds[i]))
+            mdb_mm=self.mdb_mm[i], first_iteration=dict(zip(names, py["first"][i])),
+            reset=py["reset"][i], rounds=py["rounds"][i])
 
 
 REASONS = {
