@@ -25,7 +25,7 @@ from aerotri.relative.common import E_X, stack_last, y_of
 from aerotri.relative.elements import base_frame
 from aerotri.relative.lpi import _rectified_vectors
 from aerotri.relative.rectify import matrix_to_soviet, soviet_matrix
-from aerotri.rotations import rot_y, rot_z
+from aerotri.rotations import matrix_to_opk, rot_x, rot_y, rot_z
 
 
 def residual_jacobian(theta, X, f, system):
@@ -46,15 +46,25 @@ def residual_jacobian(theta, X, f, system):
 def update(theta, delta, system):
     """Apply the corrections of (11) to the elements, shape (m, 5).
 
-    1st system: added to the elements (the rectified and the element axes differ by the
-    tilts only, so the iteration contracts fast).  2nd system: composed in the rectified
-    frame, where (11) holds -- the base turns by ``Q_b = Rz(-d b_y) Ry(d b_z)`` and the
+    The corrections are rotations of the rectified images, where (11) holds, so they are
+    composed there.  1st system: ``R_l' = Q_l R_l``, ``R_r' = Q_r R_r`` with
+    ``Q = Ry(-d alpha) Rx(d omega) Rz(d kappa)``, then the model is turned about the base
+    (the x axis) so that omega_l = 0 again (``R_l' = Rx(g) Ry(-alpha_l) Rz(kappa_l)``,
+    both images turned by ``Rx(-g)``).  2nd system: the base turns by ``Q_b = Rz(-d b_y) Ry(d b_z)`` and the
     right image by ``Q_r = Ry(-d alpha) Rx(d omega) Rz(d kappa)`` after it, so that
     ``b' = T^T Q_b^T e_x`` and ``R_r' = T^T Q_b^T Q_r Q_b T R_r`` (an additive update
     would mix the swing of the base into the right image's tilts).
     """
     if system == "independent":
-        return theta + delta
+        R_l = soviet_matrix(delta[:, 0], 0.0 * delta[:, 0], delta[:, 1]) @ soviet_matrix(
+            theta[:, 0], 0.0 * theta[:, 0], theta[:, 1])
+        R_r = soviet_matrix(delta[:, 2], delta[:, 3], delta[:, 4]) @ soviet_matrix(
+            theta[:, 2], theta[:, 3], theta[:, 4])
+        # gauge: turn the model about the base (x) so that omega_l = 0 again;
+        # R_l = Rx(g) Ry(-alpha_l) Rz(kappa_l) is the omega-phi-kappa sequence
+        opk = matrix_to_opk(R_l)
+        awk = matrix_to_soviet(rot_x(-opk[:, 0]) @ R_r)
+        return np.column_stack([-opk[:, 1], opk[:, 2], awk])
     T = base_frame(theta[:, 3], theta[:, 4])
     Qb = rot_z(-delta[:, 3]) @ rot_y(delta[:, 4])
     Qr = soviet_matrix(delta[:, 0], delta[:, 1], delta[:, 2])
