@@ -154,7 +154,8 @@ def accuracy():
                 sol = solve_batch_arrays(L, R, 100.0, ROOptions(system=system, init=init,
                                                                 reject="none"))
                 sols[init] = sol
-                line = (f"   n={n:2d} {system:11s} {init:11s} iterations mean {sol.iterations.mean():4.2f}"
+                line = (f"   n={n:2d} {system:11s} {init:11s} iterations mean "
+                        f"{sol.iterations.mean():4.2f}"
                         f" max {sol.iterations.max():2d}")
                 if init != "zero":
                     d = np.abs(sol.theta - sols["zero"].theta).max()

@@ -61,7 +61,9 @@ def _rectified_vectors(theta, X, f, system):
         alpha_b, kappa_b = base_angles(theta[:, 3], theta[:, 4])[:2]
         T = rot_y(-alpha_b) @ rot_z(kappa_b)
         R_l, R_r = T, T @ R_r
-    return R_l, R_r, rotate(R_l, rays(X[..., 0], X[..., 1], f)), rotate(R_r, rays(X[..., 2], X[..., 3], f))
+    U_l = rotate(R_l, rays(X[..., 0], X[..., 1], f))
+    U_r = rotate(R_r, rays(X[..., 2], X[..., 3], f))
+    return R_l, R_r, U_l, U_r
 
 
 def residual(theta, X, f, system):
@@ -123,7 +125,8 @@ def _dy_dxy(R, x, y, f):
     U_z = r[..., 2, 0] * x + r[..., 2, 1] * y - f * r[..., 2, 2]
     inv = 1.0 / U_z
     yt = -f * U_y * inv
-    return (-f * r[..., 1, 0] - yt * r[..., 2, 0]) * inv, (-f * r[..., 1, 1] - yt * r[..., 2, 1]) * inv
+    return ((-f * r[..., 1, 0] - yt * r[..., 2, 0]) * inv,
+            (-f * r[..., 1, 1] - yt * r[..., 2, 1]) * inv)
 
 
 def obs_partials(theta, X, f, system):

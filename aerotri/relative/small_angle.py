@@ -50,8 +50,9 @@ def update(theta, delta, system):
     composed there.  1st system: ``R_l' = Q_l R_l``, ``R_r' = Q_r R_r`` with
     ``Q = Ry(-d alpha) Rx(d omega) Rz(d kappa)``, then the model is turned about the base
     (the x axis) so that omega_l = 0 again (``R_l' = Rx(g) Ry(-alpha_l) Rz(kappa_l)``,
-    both images turned by ``Rx(-g)``).  2nd system: the base turns by ``Q_b = Rz(-d b_y) Ry(d b_z)`` and the
-    right image by ``Q_r = Ry(-d alpha) Rx(d omega) Rz(d kappa)`` after it, so that
+    both images turned by ``Rx(-g)``).  2nd system: the base turns by
+    ``Q_b = Rz(-d b_y) Ry(d b_z)`` and the right image by
+    ``Q_r = Ry(-d alpha) Rx(d omega) Rz(d kappa)`` after it, so that
     ``b' = T^T Q_b^T e_x`` and ``R_r' = T^T Q_b^T Q_r Q_b T R_r`` (an additive update
     would mix the swing of the base into the right image's tilts).
     """

@@ -1,8 +1,8 @@
 """Relative orientation of stereo pairs: options, result, and the batched solver.
 
 One code path solves a stack of m models of up to n points: every iteration evaluates the
-condition equations of all active models and points at once, forms the normal equations
-with batched matrix products and solves the (m, 5, 5) systems with ``np.linalg.solve``; converged
+condition equations of all active models and points at once, forms the (m, 5, 5) normal
+equations and solves them by a batched Cholesky factorisation (``common.py``); converged
 models drop out of the active set.  :func:`solve_pair` is :func:`solve_batch` with m = 1.
 
 Sequence per model: initial values -> Gauss-Newton iterations (with the Dorozhinsky reset
@@ -467,7 +467,7 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     m = mask.shape[0]
     nan_points = mask & ~np.all(np.isfinite(X), -1)
     nan_model = np.any(nan_points, 1)
-    X = np.where(np.isfinite(X), X, 0.0)
+    X = np.asfortranarray(np.where(np.isfinite(X), X, 0.0))
     used = np.array(mask, order="F", copy=True)
     few = used.sum(1) < 5
     skip = nan_model | few
@@ -477,8 +477,8 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     if opts.init == "closed-form":
         ok_rows = ~skip
         if ok_rows.any():
-            theta[ok_rows] = _initial.closed_form(_take(X, ok_rows), f[ok_rows], _take(used, ok_rows),
-                                                  opts.system)
+            theta[ok_rows] = _initial.closed_form(_take(X, ok_rows), f[ok_rows],
+                                                  _take(used, ok_rows), opts.system)
         theta[~np.all(np.isfinite(theta), 1)] = 0.0
 
     iters = np.zeros(m, int)
@@ -494,16 +494,16 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     first_round = True
     while todo.size:
         th = theta[todo].copy()
-        it, cv, bd, fi, rs = _gauss_newton(th, _take(X, todo), f[todo], _take(used, todo), opts,
-                                           dorozhinsky=(opts.init == "dorozhinsky"
-                                                        and first_round))
+        it, cv, bd, fi, rs = _gauss_newton(
+            th, _take(X, todo), f[todo], _take(used, todo), opts,
+            dorozhinsky=opts.init == "dorozhinsky" and first_round)
         if first_round and opts.init == "dorozhinsky" and np.any(bd & rs):
             # the reset can keep a spurious element (a first-iteration tilt leaking from
             # large swings): restart those models from zero without the reset
             k = np.flatnonzero(bd & rs)
             th2 = np.zeros((k.size, 5))
-            it2, cv2, bd2, _, _ = _gauss_newton(th2, _take(X, todo[k]), f[todo[k]], _take(used, todo[k]),
-                                                opts, dorozhinsky=False)
+            it2, cv2, bd2, _, _ = _gauss_newton(th2, _take(X, todo[k]), f[todo[k]],
+                                                _take(used, todo[k]), opts, dorozhinsky=False)
             th[k], it[k], cv[k], bd[k] = th2, it[k] + it2, cv2, bd2
             restarted[todo[k]] = True
         theta[todo] = th
@@ -521,9 +521,9 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
         if live.size == 0:
             break
         st = _statistics(theta[live], _take(X, live), f[live], _take(used, live), opts)
-        pick = choose_rejection(opts.reject, _take(used, live), st["v_mm"], st["w"], st["sig_q"],
-                                st["sigma0_mm"], opts.tolerance_mm, opts.tolerance_k,
-                                gain=st["gain"], pick=opts.tolerance_pick)
+        pick = choose_rejection(opts.reject, _take(used, live), st["v_mm"], st["w"],
+                                st["sig_q"], st["sigma0_mm"], opts.tolerance_mm,
+                                opts.tolerance_k, gain=st["gain"], pick=opts.tolerance_pick)
         hit = pick >= 0
         _store(final, live[~hit], st, ~hit, m)        # these models are final
         for i, j in zip(live[hit], pick[hit]):
@@ -533,8 +533,8 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
 
     rest = np.flatnonzero(~_have_stats(final, m))
     if rest.size:
-        _store(final, rest, _statistics(theta[rest], _take(X, rest), f[rest], _take(used, rest), opts),
-               np.ones(rest.size, bool), m)
+        st_rest = _statistics(theta[rest], _take(X, rest), f[rest], _take(used, rest), opts)
+        _store(final, rest, st_rest, np.ones(rest.size, bool), m)
     st = final
     code = np.zeros(m, int)
     code[~conv] = 5
@@ -565,7 +565,8 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
         sigma0_mm=np.where(ok, st["sigma0_mm"], np.nan),
         redundancy_numbers=np.where(fill, np.nan, st["r"]),
         w=np.where(fill, np.nan, st["w"]), mdb_mm=np.where(fill, np.nan, st["mdb_mm"]),
-        first_iteration=first, reset=reset, restarted=restarted, rejected=rejected, nan_points=nan_points,
+        first_iteration=first, reset=reset, restarted=restarted, rejected=rejected,
+        nan_points=nan_points,
         cond=st["cond"], near_line=_near_line(X, used), max_corr=max_corr)
 
 
