@@ -2,11 +2,11 @@
 
 import numpy as np
 import pytest
+from relative.synth import make_pair, random_theta1  # tests/ is on sys.path (rootdir)
 
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import form_model, intersect
 from aerotri.relative import ROOptions, convert, solve_pair, soviet_matrix
-from tests.relative.synth import make_pair, random_theta1
 
 
 @pytest.mark.parametrize("system", ["independent", "dependent"])
