@@ -15,6 +15,11 @@ E_Y = np.array([0.0, 1.0, 0.0])
 E_Z = np.array([0.0, 0.0, 1.0])
 
 
+SMALL_BATCH = 64
+"""Below this many models the per-call cost of the element-wise formulations exceeds that
+of numpy's batched LAPACK / matmul paths."""
+
+
 def stack_last(arrays):
     """Stack equally broadcastable arrays along a new last axis, Fortran order."""
     shape = np.broadcast_shapes(*(np.shape(a) for a in arrays))
@@ -53,6 +58,9 @@ def normal_equations(J, p, phi):
     """``N = sum_n p J^T J`` (m, k, k) and ``g = sum_n p J^T phi`` (m, k), one entry at a
     time over the contiguous model axis."""
     k = J.shape[-1]
+    if J.shape[0] < SMALL_BATCH:                 # few models: one matmul is cheaper
+        Jp = J * p[..., None]
+        return np.swapaxes(Jp, 1, 2) @ J, np.einsum("mni,mn->mi", Jp, phi)
     cols = [J[..., i] * p for i in range(k)]
     N = np.empty((J.shape[0], k, k))
     for i in range(k):
@@ -124,6 +132,18 @@ def solve_normal(N, g):
     d = np.where(good[:, None], d, 1.0)
     Ns = N / (d[:, :, None] * d[:, None, :])
     Ns = np.where(good[:, None, None], Ns, np.eye(N.shape[-1]))
-    x = cholesky_solve(Ns, g / d) / d
+    if len(N) < SMALL_BATCH:                     # few models: LAPACK per matrix is cheaper
+        x = np.full_like(g, np.nan)
+        try:
+            x = np.linalg.solve(Ns, (g / d)[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            for i in range(len(Ns)):
+                try:
+                    x[i] = np.linalg.solve(Ns[i], g[i] / d[i])
+                except np.linalg.LinAlgError:
+                    pass
+        x = x / d
+    else:
+        x = cholesky_solve(Ns, g / d) / d
     x[~good] = np.nan
     return x

@@ -212,3 +212,20 @@ def test_swapping_the_images_inverts_the_dependent_model():
     np.testing.assert_allclose(soviet_matrix(*b.theta[:3]), Ra.T, atol=1e-7)
     base = -Ra.T @ np.array([1.0, a.theta[3], a.theta[4]])
     np.testing.assert_allclose(b.theta[3:], base[1:] / base[0], atol=1e-7)
+
+
+def test_small_and_large_batches_agree():
+    """Below 64 models the normal equations go through LAPACK, above through the batched
+    Cholesky: the same model gives the same answer either way."""
+    rng = np.random.default_rng(33)
+    TH = np.array([random_theta1(rng, 5, 20) for _ in range(80)])
+    L, R = _stack(TH, seed=33, noise=0.005)
+    for opts in (ROOptions(), ROOptions(method="lobanov", system="dependent",
+                                        reject="snooping", init="closed-form")):
+        big = solve_batch(L, R, F, opts)
+        for i in (0, 41, 79):
+            one = solve_pair(L[i], R[i], F, opts)
+            np.testing.assert_allclose(one.theta, big[i].theta, atol=1e-12)
+            np.testing.assert_allclose(one.sigmas["kappa_r"], big[i].sigmas["kappa_r"],
+                                       rtol=1e-9)
+            assert one.rejected == big[i].rejected
