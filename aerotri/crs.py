@@ -677,7 +677,8 @@ def localize(block, crs_override=None, origin=None, approx=None):
     gp = block.ground
     if gp is not None and len(gp):
         used = gp.used_mask()
-        raw = gp.XYZ_m
+        # the file's values of coordinates a role ignores serve as approximations
+        raw = np.where(np.isnan(gp.XYZ_m), gp.approx_m, gp.XYZ_m)
         known = np.where(used, raw, np.nan)
         fill = np.where(np.isfinite(raw), raw, frame.origin_crs)
         have_approx = np.zeros(len(gp), bool)

@@ -173,7 +173,8 @@ def _model_details(sn) -> tuple[dict, ...]:
     return tuple(out)
 
 
-def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> StripsResult:
+def run_strips(block, strip_ids=None, method: str = "similarity", crs=None,
+               **ro) -> StripsResult:
     """Every strip (or those named) as a single network on its own control.
 
     A strip that fails is kept in the result with its error (the others carry on).
@@ -183,6 +184,8 @@ def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> Strip
     block : Block
     strip_ids : sequence of str, optional
     method : {"similarity", "polynomial2", "polynomial3", "bundle"}
+    crs : str, optional
+        Overrides ``block.crs`` (the ``--crs`` option).
     **ro
         RO options (see :func:`ro_options_for`).
     """
@@ -199,15 +202,15 @@ def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> Strip
 
     # map coordinates are not Cartesian (earth curvature, projection scale): compute in
     # the local topocentric frame, report in the CRS
-    local, frame = localize(block)
+    local, frame = localize(block, crs_override=crs)
     runs = []
     for sid in ids:
         opts = ro_options_for(block, sid, **ro)
         try:
             run = run_strip(local, sid, method, opts)
             if not frame.is_identity:
-                run = replace(run, check=_to_crs(run.check, frame, block.ground),
-                              control=_to_crs(run.control, frame, block.ground))
+                run = replace(run, check=frame.crs_point_differences(run.check, block.ground),
+                              control=frame.crs_point_differences(run.control, block.ground))
             runs.append(run)
         except AerotriError as e:
             runs.append(StripRun(sid, len(block.strip(sid).models), (), (), method, None,
@@ -216,23 +219,13 @@ def run_strips(block, strip_ids=None, method: str = "similarity", **ro) -> Strip
                         asdict(ro_options_for(block, ids[0], **ro)))
 
 
-def _to_crs(d: PointDifferences, frame, ground) -> PointDifferences:
-    """Differences computed in the local frame, expressed in the ground CRS: adjusted
-    coordinates converted back, known ones as in the file, d in the CRS axes (metres)."""
-    if not len(d):
-        return d
-    rows = [ground.index(p) for p in d.ids]
-    known = np.where(ground.used_mask()[rows], ground.XYZ_m[rows], np.nan)
-    return PointDifferences(d.ids, d.roles, frame.to_crs(d.XYZ_m), known,
-                            frame.differences(d.XYZ_m, known))
-
-
-def load_and_run_strips(path, strip_ids=None, method: str = "similarity", **ro) -> StripsResult:
+def load_and_run_strips(path, strip_ids=None, method: str = "similarity", crs=None,
+                        **ro) -> StripsResult:
     """Read a block directory and run :func:`run_strips` on it."""
     from aerotri.io.reader import read_block
 
     block = read_block(path)
-    return run_strips(block, strip_ids, method, **ro)
+    return run_strips(block, strip_ids, method, crs=crs, **ro)
 
 
 __all__ = ["STRIP_METHODS", "StripRun", "StripsResult", "load_and_run_strips",

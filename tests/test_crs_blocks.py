@@ -366,14 +366,18 @@ def test_config_errors(kw, msg):
 
 def test_partial_control_carries_its_ignored_coordinates_for_an_exact_conversion():
     """Block layout (horizontal and vertical control) off the central meridian: the
-    simulator writes the coordinates a role ignores too, so localize converts vertical
+    simulator writes the coordinates a role ignores too (read back as approximations,
+    GroundPoints.approx_m), so localize converts vertical
     control at its true X, Y; with them blank it would be off by the curvature drop."""
     from aerotri.crs import localize
 
     sim = simulate(SimulationConfig(seed=2, n_strips=3, photos_per_strip=12, control="block",
                                     n_check=10, crs=GK, origin_lonlat_h=(23.5, 55.0, 100.0)))
     g = sim.block.ground
-    assert {"horizontal", "vertical"} <= set(g.roles) and not np.any(np.isnan(g.XYZ_m))
+    assert {"horizontal", "vertical"} <= set(g.roles)
+    # the ignored coordinates travel as approximations (GroundPoints.approx_m), never control
+    assert not np.any(np.isnan(np.where(g.used_mask(), g.XYZ_m, g.approx_m)))
+    assert np.all(np.isnan(g.XYZ_m[~g.used_mask()]))
     local, frame = localize(sim.block)
     assert not local.warnings
     v = np.array([r == "vertical" for r in g.roles])

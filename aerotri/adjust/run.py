@@ -37,6 +37,9 @@ class BlockRun:
     check: object
     control: object
     initial_warnings: tuple = ()
+    frame: object = None
+    """The local frame of the adjustment (:class:`aerotri.crs.LocalFrame`); the network in
+    ``result`` is in it, ``check`` and ``control`` are in the block's CRS."""
 
     def group(self):
         from aerotri.io.report import GroupDifferences
@@ -65,7 +68,9 @@ class BlockRun:
         out["predicted"] = {k: (_num(v) if not isinstance(v, list) else v)
                             for k, v in pred.items() if k != "points"}
         out["predicted"]["n"] = len(pred["points"])
-        out["photos"] = photo_rows(self.result.network)
+        out["photos"] = photo_rows(self.result.network, self.frame)
+        if self.frame is not None and not self.frame.is_identity:
+            out["crs"] = self.frame.crs.to_string()
         return out
 
 
@@ -75,14 +80,23 @@ def _num(v):
     return v
 
 
-def photo_rows(net) -> list[dict]:
-    """Adjusted exterior orientation: X, Y, Z (m) and omega, phi, kappa (degrees)."""
+def photo_rows(net, frame=None) -> list[dict]:
+    """Adjusted exterior orientation: X, Y, Z and omega, phi, kappa (degrees), in the
+    block's CRS when ``frame`` is a non-identity local frame (angles then relative to the
+    CRS's axes at each projection centre, see :meth:`aerotri.crs.LocalFrame.opk_to_crs`)."""
     from aerotri.rotations import matrix_to_opk
 
-    opk = np.degrees(matrix_to_opk(net.R_photo_to_frame)) if len(net.photo_ids) else []
-    return [{"photo": p, "X": float(C[0]), "Y": float(C[1]), "Z": float(C[2]),
+    if not len(net.photo_ids):
+        return []
+    opk_rad = matrix_to_opk(net.R_photo_to_frame)
+    C = net.C_m
+    if frame is not None and not frame.is_identity:
+        opk_rad = frame.opk_to_crs(opk_rad, C)
+        C = frame.to_crs(C)
+    opk = np.degrees(opk_rad)
+    return [{"photo": p, "X": float(c[0]), "Y": float(c[1]), "Z": float(c[2]),
              "omega": float(a[0]), "phi": float(a[1]), "kappa": float(a[2])}
-            for p, C, a in zip(net.photo_ids, net.C_m, opk)]
+            for p, c, a in zip(net.photo_ids, C, opk)]
 
 
 def initial_network(block, ro_options):
@@ -100,7 +114,7 @@ def initial_network(block, ro_options):
 def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "none",
               reject_threshold: float | None = 4.0, covariance="check",
               centre_sigma_m: float | None = None, initial=None,
-              model_covariance: str = "intersection") -> BlockRun:
+              model_covariance: str = "intersection", crs=None) -> BlockRun:
     """Adjust a block by ``method`` and compare with its check and control points.
 
     Parameters
@@ -117,6 +131,11 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
     model_covariance : {"intersection", "propagated"}
         Independent models only: per-point intersection covariances, or each model's joint
         covariance propagated through its relative orientation.
+    crs : str, optional
+        Overrides ``block.crs``.  With a CRS the whole computation (chaining and the
+        adjustment) runs in the local topocentric frame of :func:`aerotri.crs.localize` and
+        the differences are restated in the CRS's axes (metres); ``initial`` must then be
+        in that local frame.
     """
     from aerotri.accuracy import CONTROL_ROLES, point_differences
     from aerotri.adjust.bundle import adjust_bundle
@@ -128,9 +147,16 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
         from aerotri.relative import ROOptions
 
         ro_options = ROOptions()
-    warnings: tuple = ()
+    from aerotri.crs import localize
+
+    original = block
+    # map coordinates are not Cartesian (earth curvature, projection scale): adjust in the
+    # local topocentric frame, report in the CRS
+    block, frame = localize(original, crs_override=crs)
+    warnings: tuple = tuple(w for w in block.warnings if w not in original.warnings)
     if initial is None:
-        initial, warnings = initial_network(block, ro_options)
+        initial, w0 = initial_network(block, ro_options)
+        warnings = warnings + tuple(w0)
     if method == "bundle":
         res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
                             covariance=covariance, centre_sigma_m=centre_sigma_m)
@@ -147,7 +173,9 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
         raise DegenerateGeometryError(f"block {block.name} has no ground points")
     check = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=("check",))
     control = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=CONTROL_ROLES)
-    return BlockRun(block.name, method, res, check, control, tuple(warnings))
+    check = frame.crs_point_differences(check, original.ground)
+    control = frame.crs_point_differences(control, original.ground)
+    return BlockRun(block.name, method, res, check, control, tuple(warnings), frame)
 
 
 def format_point_table(run: BlockRun) -> str:
@@ -203,14 +231,15 @@ def format_summary(run: BlockRun, title: str = "") -> str:
     return "\n".join(lines) + "\n"
 
 
-def footprints(block, net, Z_m: float | None = None):
+def footprints(block, net, Z_m: float | None = None, frame=None):
     """Ground outline of every adjusted photo (frame corners projected to height Z).
 
     Returns
     -------
     photo_ids : tuple of str
     corners : ndarray, shape (n, 4, 2)
-        X, Y of the four frame corners, metres (format from the camera, 180 mm if absent).
+        X, Y of the four frame corners, metres (format from the camera, 180 mm if absent);
+        in the CRS when ``frame`` (the local frame of ``net``) is given.
     """
     if Z_m is None:
         Z_m = float(np.nanmedian(net.XYZ_m[:, 2])) if len(net.point_ids) else 0.0
@@ -222,4 +251,8 @@ def footprints(block, net, Z_m: float | None = None):
                          for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]) @ R.T
         lam = (Z_m - C[2]) / rays[:, 2]
         out.append(C[:2] + lam[:, None] * rays[:, :2])
-    return net.photo_ids, np.array(out).reshape(-1, 4, 2)
+    corners = np.array(out).reshape(-1, 4, 2)
+    if frame is not None and not frame.is_identity and len(corners):
+        flat = np.column_stack([corners.reshape(-1, 2), np.full(corners.size // 2, Z_m)])
+        corners = frame.to_crs(flat)[:, :2].reshape(-1, 4, 2)
+    return net.photo_ids, corners

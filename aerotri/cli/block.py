@@ -4,17 +4,7 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import block_arg, csv_opt, json_opt, ro_options
-
-
-def _ro_options_as_ro_method(f):
-    """The shared RO options with the RO method spelled ``--ro-method``: here ``--method``
-    chooses the block adjustment (bundle or independent models)."""
-    f = ro_options(f)
-    for p in getattr(f, "__click_params__", []):
-        if p.name == "ro_method":
-            p.opts = ["--ro-method"]
-    return f
+from aerotri.cli.options import block_arg, crs_opt, csv_opt, json_opt, network_ro_options
 
 
 def write_report_dir(run, block_obj, directory, title):
@@ -32,7 +22,7 @@ def write_report_dir(run, block_obj, directory, title):
     atomic_write_text(d / "points.txt", format_point_table(run))
     write_json(run.report(), d / "report.json")
     write_points_csv([run.group()], d / "points.csv", group_field="block")
-    _, fp = footprints(block_obj, run.result.network)
+    _, fp = footprints(block_obj, run.result.network, frame=run.frame)
     plot_residuals(d / "residuals.png", footprints_xy=fp, check_XY=run.check.known_m[:, :2],
                    check_dXYZ=run.check.dXYZ_m,
                    control_XY=_control_xy(block_obj, run.control),
@@ -54,7 +44,8 @@ def _control_xy(block, control):
               default="bundle", show_default=True,
               help="Block adjustment: bundle (collinearity) or independent models "
                    "(a 7-parameter similarity per model).")
-@_ro_options_as_ro_method
+@network_ro_options
+@crs_opt
 @click.option("--robust", type=click.Choice(["none", "huber", "cauchy"]), default="none",
               show_default=True, help="Robust kernel on the observations.")
 @click.option("--reject-threshold", type=float, default=4.0, show_default=True,
@@ -73,7 +64,7 @@ def _control_xy(block, control):
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
               help="Write a report (summary, per-point table, JSON, CSV, PNG plot) to DIR.")
 def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_tolerance_mm, ro_init,
-          robust, reject_threshold, covariance, model_covariance, centre_sigma_m, json_path,
+          crs, robust, reject_threshold, covariance, model_covariance, centre_sigma_m, json_path,
           csv_path, report_dir):
     """Adjust BLOCK with gtsam to its ground control: initial values from relative
     orientation and model chaining, then a bundle (default) or independent-model
@@ -90,7 +81,7 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
     run = run_block(b, method, opts, robust=robust,
                     reject_threshold=reject_threshold if reject_threshold > 0 else None,
                     covariance=covariance, centre_sigma_m=centre_sigma_m,
-                    model_covariance=model_covariance)
+                    model_covariance=model_covariance, crs=crs)
     to_stdout = json_path == "-"
     if json_path is not None:
         rep = run.report({"ro": {"method": ro_method, "system": ro_system,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import block_arg, csv_opt, json_opt, network_ro_options
+from aerotri.cli.options import block_arg, crs_opt, csv_opt, json_opt, network_ro_options
 from aerotri.errors import AerotriError
 
 ORIENT_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
@@ -19,10 +19,11 @@ ORIENT_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
               help="Orientation to control: 7-parameter similarity, similarity plus 2nd or "
                    "3rd degree polynomial, or a gtsam bundle adjustment of the strip alone.")
 @network_ro_options
+@crs_opt
 @json_opt
 @csv_opt
 def strip(block, strip_ids, method, ro_method, ro_system, ro_weights, ro_reject,
-          ro_tolerance_mm, ro_init, json_path, csv_path):
+          ro_tolerance_mm, ro_init, crs, json_path, csv_path):
     """Build every strip of BLOCK (or those named) by relative orientation and successive
     connection of its models, orient it on its own control and report the control
     residuals and the check-point errors m_x, m_y, m_z (a table like the paper's Table 4;
@@ -30,7 +31,7 @@ def strip(block, strip_ids, method, ro_method, ro_system, ro_weights, ro_reject,
     from aerotri.io.report import format_table, to_json_text, write_json, write_points_csv
     from aerotri.pipeline import load_and_run_strips
 
-    result = load_and_run_strips(block, strip_ids, method, ro_method=ro_method,
+    result = load_and_run_strips(block, strip_ids, method, crs=crs, ro_method=ro_method,
                                  ro_system=ro_system, ro_weights=ro_weights,
                                  ro_reject=ro_reject, ro_tolerance_mm=ro_tolerance_mm,
                                  ro_init=ro_init)

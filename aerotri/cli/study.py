@@ -38,8 +38,8 @@ def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, json_path):
 
     want = set(TABLES) if "all" in tables else set(tables)
     base = ROOptions(sigma_mm=sigma_mm, weights=weights, reject="none")
-    out = {"config": dict(pairs=n_pairs, seed=seed, sigma_mm=sigma_mm, tilt_deg=tilt_deg,
-                          weights=weights)}
+    out = {"config": {"pairs": n_pairs, "seed": seed, "sigma_mm": sigma_mm,
+                      "tilt_deg": tilt_deg, "weights": weights}}
     pairs = make_pairs(n_pairs, seed=seed, sigma_mm=sigma_mm, tilt_sigma_deg=tilt_deg)
     text = []
     steps = [t for t in TABLES if t in want]

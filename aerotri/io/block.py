@@ -203,11 +203,16 @@ class GroundPoints:
         One of ``control``, ``horizontal``, ``vertical``, ``check``.
     XYZ_m : ndarray, shape (n, 3), metres
         In the ground CRS (easting, northing, height); NaN where the role ignores a
-        coordinate (Z of a horizontal point, X and Y of a vertical one).
+        coordinate (Z of a horizontal point, X and Y of a vertical one): a value given there
+        on creation moves to ``approx_m``.
     sigma_m : ndarray, shape (n, 3), metres
         Precision of each coordinate (the block's defaults unless given per point).
     line : ndarray of int, shape (n,)
         Source line in ground_points.csv (0 when not read from a file).
+    approx_m : ndarray, shape (n, 3), metres
+        Values the file gives for coordinates the role ignores (Z of a horizontal point,
+        X, Y of a vertical one), NaN elsewhere.  Never control: only an approximation, e.g.
+        to convert partial control between a CRS and the local frame exactly.
     """
 
     ids: tuple[str, ...]
@@ -215,6 +220,7 @@ class GroundPoints:
     XYZ_m: np.ndarray
     sigma_m: np.ndarray
     line: np.ndarray | None = None
+    approx_m: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "ids", tuple(map(str, self.ids)))
@@ -235,6 +241,15 @@ class GroundPoints:
         if not np.all(np.isfinite(sig[used]) & (sig[used] > 0)):
             raise ValueError("a used ground sigma is not finite and > 0")
         line = np.zeros(n, np.int64) if self.line is None else self.line
+        approx = np.full((n, 3), np.nan) if self.approx_m is None else self.approx_m
+        approx = _frozen_array(approx, shape_tail=(3,), name="approx_m")
+        # canonical form: ignored coordinates are NaN in XYZ_m; a value given for one there
+        # moves to approx_m (unless approx_m has its own)
+        approx = np.where(used, np.nan, np.where(np.isnan(approx), xyz, approx))
+        approx.flags.writeable = False
+        xyz = np.where(used, xyz, np.nan)
+        xyz.flags.writeable = False
+        object.__setattr__(self, "approx_m", approx)
         object.__setattr__(self, "XYZ_m", xyz)
         object.__setattr__(self, "sigma_m", sig)
         object.__setattr__(self, "line", _frozen_array(line, dtype=np.int64, name="line"))
@@ -432,7 +447,7 @@ class Block:
         if not (arr_eq(a.photo_idx, b.photo_idx) and arr_eq(a.point_idx, b.point_idx)
                 and arr_eq(a.xy_mm, b.xy_mm)):
             return False
-        for ga, gb, keys in ((self.ground, other.ground, ("XYZ_m", "sigma_m")),
+        for ga, gb, keys in ((self.ground, other.ground, ("XYZ_m", "sigma_m", "approx_m")),
                              (self.exterior, other.exterior, ("XYZ_m", "opk_rad"))):
             if (ga is None) != (gb is None):
                 return False

@@ -398,7 +398,11 @@ def _read_ground(path: Path, problems: _Problems, sxy, sz):
             for i in np.flatnonzero(~empty & np.isfinite(vals) & (vals <= 0))[:20]:
                 problems.add(f"sigma must be > 0, got {cols[c][i]!r}", file, int(lines[i]), c)
             sig[~empty, k] = vals[~empty]
-    # ignored coordinates are NaN whatever the file says
+    # coordinates a role ignores are NaN in XYZ_m; a value the file gives for them is kept
+    # as an approximation only (GroundPoints.approx_m)
+    approx = np.full_like(xyz, np.nan)
+    approx[roles == "horizontal", 2] = xyz[roles == "horizontal", 2]
+    approx[roles == "vertical", :2] = xyz[roles == "vertical", :2]
     xyz[roles == "horizontal", 2] = np.nan
     xyz[roles == "vertical", :2] = np.nan
     seen = {}
@@ -411,7 +415,7 @@ def _read_ground(path: Path, problems: _Problems, sxy, sz):
     if len(problems.items) > n0:
         return None
     return GroundPoints(ids=tuple(ids.tolist()), roles=tuple(roles.tolist()), XYZ_m=xyz,
-                        sigma_m=sig, line=lines)
+                        sigma_m=sig, line=lines, approx_m=approx)
 
 
 def _read_exterior(path: Path, problems: _Problems):

@@ -103,8 +103,9 @@ def ground_points_csv(block: Block) -> str:
     g = block.ground
     buf = io.StringIO()
     buf.write("point,role,X,Y,Z,sigma_x,sigma_y,sigma_z\n")
+    xyz = np.where(np.isnan(g.XYZ_m), g.approx_m, g.XYZ_m)  # approximations in ignored cells
     for i, (p, r) in enumerate(zip(g.ids, g.roles)):
-        vals = ",".join(_f(v) for v in g.XYZ_m[i]) + "," + ",".join(_f(v) for v in g.sigma_m[i])
+        vals = ",".join(_f(v) for v in xyz[i]) + "," + ",".join(_f(v) for v in g.sigma_m[i])
         buf.write(f"{_csv(p)},{r},{vals}\n")
     return buf.getvalue()
 

@@ -260,3 +260,15 @@ def test_crs_shown_by_info(tmp_path):
     assert read_block(d).crs == "EPSG:32637"
     res = run_info(d)
     assert res.exit_code == 0 and "UTM zone 37N" in res.output and "WGS 84" in res.output
+
+
+def test_ignored_coordinates_kept_as_approximations(tmp_path):
+    ground = GROUND.replace("p1,horizontal,100.0,0.0,", "p1,horizontal,100.0,0.0,7.5")
+    ground = ground.replace("p2,vertical,,,12.5", "p2,vertical,30.0,40.0,12.5")
+    b = read_block(make_block(tmp_path, ground=ground))
+    g = b.ground
+    assert np.isnan(g.XYZ_m[1, 2]) and np.isnan(g.XYZ_m[2, :2]).all()   # never control
+    assert g.approx_m[1, 2] == 7.5 and g.approx_m[2, :2].tolist() == [30.0, 40.0]
+    assert np.isnan(g.approx_m[0]).all()
+    write_block(b, tmp_path / "copy")
+    assert read_block(tmp_path / "copy").equals(b)
