@@ -409,20 +409,24 @@ def measure(n_photos, a, colmap, rows, notes):
         t1 = time.perf_counter()
         run = run_block(block, "bundle", opts, initial=net)
         t_adj_cli = time.perf_counter() - t1
-        t1 = time.perf_counter()
-        from aerotri.adjust.run import format_summary
-        from aerotri.cli.block import write_report_dir
-        from aerotri.io.report import write_json
-
-        title = f"{block.name}: benchmark"
-        format_summary(run, title)
-        write_json(run.report(), work / "report.json")
-        write_report_dir(run, block, work / "report", title)
-        t_report = time.perf_counter() - t1
-        cli_total = t_read + t_chain + t_adj_cli + t_report
         print(f"#   adjust (CLI defaults) {t_adj_cli:.2f} s ({run.result.iterations_total} LM "
-              f"iterations, {len(run.result.rejected)} rejected), report {t_report:.2f} s",
-              flush=True)
+              f"iterations, {len(run.result.rejected)} rejected)", flush=True)
+        t1 = time.perf_counter()
+        try:
+            from aerotri.adjust.run import format_summary
+            from aerotri.cli.block import write_report_dir
+            from aerotri.io.report import write_json
+
+            title = f"{block.name}: benchmark"
+            format_summary(run, title)
+            write_json(run.report(), work / "report.json")
+            write_report_dir(run, block, work / "report", title)
+            t_report = time.perf_counter() - t1
+        except Exception as exc:  # noqa: BLE001 - keep the other measurements
+            notes.append(f"report step failed at {n_ph} photos: {type(exc).__name__}: {exc}")
+            t_report = float("nan")
+        cli_total = t_read + t_chain + t_adj_cli + t_report
+        print(f"#   report {t_report:.2f} s", flush=True)
         t_proc = float("nan")
         if a.cli_process:
             t1 = time.perf_counter()
