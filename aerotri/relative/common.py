@@ -54,6 +54,19 @@ def cross(a, b):
     return stack_last([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
+def ray_parameters(U_l, U_r, C_r):
+    """Ray parameters (lambda, mu) of the closest points of the rays lambda U_l (from 0)
+    and C_r + mu U_r, shapes (m, n); U (m, n, 3), C_r broadcasting to them."""
+    a = dot_last(U_l, U_l)
+    b = dot_last(U_l, U_r)
+    c = dot_last(U_r, U_r)
+    d = dot_last(U_l, C_r)
+    e = dot_last(U_r, C_r)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        den = a * c - b * b
+        return (d * c - b * e) / den, (b * d - a * e) / den
+
+
 def normal_equations(J, p, phi):
     """``N = sum_n p J^T J`` (m, k, k) and ``g = sum_n p J^T phi`` (m, k), one entry at a
     time over the contiguous model axis."""

@@ -19,7 +19,7 @@ import numpy as np
 
 from aerotri.relative import initial as _initial
 from aerotri.relative import lobanov, lpi, small_angle
-from aerotri.relative.common import normal_equations, solve_normal
+from aerotri.relative.common import normal_equations, ray_parameters, rays, rotate, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
     DELTA0,
@@ -262,6 +262,70 @@ def _statistics(theta, X, f, used, opts):
             "sigma0_mm": sigma0_mm, "sig_q": sig_q, "dof": dof}
 
 
+def _plausibility(theta, X, f, used, opts):
+    """Score of a solution (lower is better) and whether it is suspect, per model.
+
+    Suspect: undefined, some used point whose rays meet behind a photo (for either sign
+    of the base: the coplanarity and y-parallax conditions also hold for the mirror
+    solutions), or a sum of squared y-parallaxes above 25 times its expectation (a wrong
+    local minimum).  The score orders candidates: defined first, then fewest points
+    behind, then the smallest sum of squared y-parallaxes."""
+    finite = np.all(np.isfinite(theta), 1)
+    th = np.where(finite[:, None], theta, 0.0)
+    v = lpi.residual(th, X, f, opts.system)
+    with np.errstate(invalid="ignore", over="ignore"):
+        cost = np.where(used, v * v, 0.0).sum(1)
+    R_l, R_r, b = geometry(th, opts.system)
+    U_l = rotate(R_l, rays(X[..., 0], X[..., 1], f))
+    U_r = rotate(R_r, rays(X[..., 2], X[..., 3], f))
+    behind = np.full(len(theta), X.shape[1])
+    for sign in (1.0, -1.0):
+        lam, mu = ray_parameters(U_l, U_r, sign * b[:, None, :])
+        with np.errstate(invalid="ignore"):
+            nb = (used & ~((lam > 0) & (mu > 0))).sum(1)
+        behind = np.minimum(behind, nb)
+    dof = np.maximum(used.sum(1) - 5, 1)
+    expected = dof * 2.0 * opts.sigma_mm ** 2
+    with np.errstate(invalid="ignore"):
+        suspect = ~finite | (behind > 0) | ~(cost <= 25.0 * expected)
+        score = np.where(finite & np.isfinite(cost), behind * 1e6 + cost / expected, np.inf)
+    return score, suspect
+
+
+def _fallback(th, it, cv, bd, X, f, used, opts):
+    """Re-solve failed or suspect models from the other starts; keep the best (in place).
+
+    The chosen start can lead Gauss-Newton astray: the Dorozhinsky reset can keep a
+    spurious element (a first-iteration tilt, or swings overshot to 60 deg), the
+    similarity start of the closed form has zero tilts, any start can fall into a mirror
+    solution or another local minimum.  Returns which models took another start."""
+    score, suspect = _plausibility(th, X, f, used, opts)
+    suspect |= bd | ~cv
+    out = np.zeros(len(th), bool)
+    if not suspect.any():
+        return out
+    k = np.flatnonzero(suspect)
+    Xk, fk, uk = _take(X, k), f[k], _take(used, k)
+    best = np.where((bd | ~cv)[k], np.inf, score[k])
+    for start in ("zero", "closed-form"):
+        if start == opts.init:
+            continue
+        th0 = (np.zeros((k.size, 5)) if start == "zero"
+               else _initial.closed_form(Xk, fk, uk, opts.system))
+        th0[~np.all(np.isfinite(th0), 1)] = 0.0
+        it2, cv2, bd2, _, _ = _gauss_newton(th0, Xk, fk, uk, opts, dorozhinsky=False)
+        sc2 = np.where(cv2 & ~bd2, _plausibility(th0, Xk, fk, uk, opts)[0], np.inf)
+        it[k] += it2                        # the work done counts
+        with np.errstate(invalid="ignore"):
+            margin = np.where(np.isfinite(best), best - 1e-9 * np.abs(best), np.inf)
+        better = sc2 < margin
+        kb = k[better]
+        th[kb], cv[kb], bd[kb] = th0[better], cv2[better], bd2[better]
+        best[better] = sc2[better]
+        out[kb] = True
+    return out
+
+
 def _take(A, idx):
     """Rows ``idx`` of a bulk array, keeping the model axis contiguous (see common.py)."""
     idx = np.asarray(idx)
@@ -428,7 +492,9 @@ class BatchSolution:
             if py["max_corr"][i] > 0.99:
                 warnings.append("elements nearly dependent (a correlation above 0.99)")
             if py["restarted"][i]:
-                warnings.append("the Dorozhinsky reset diverged; solved again from zero")
+                warnings.append("the chosen start failed or gave an implausible solution "
+                                "(points behind the photos or large residuals); solved "
+                                "again from another start")
             if py["iterations"][i] > 15:
                 warnings.append(f"slow convergence ({py['iterations'][i]} iterations)")
         v_mm = self.residuals_mm[i]
@@ -497,15 +563,9 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
         it, cv, bd, fi, rs = _gauss_newton(
             th, _take(X, todo), f[todo], _take(used, todo), opts,
             dorozhinsky=opts.init == "dorozhinsky" and first_round)
-        if first_round and opts.init == "dorozhinsky" and np.any(bd & rs):
-            # the reset can keep a spurious element (a first-iteration tilt leaking from
-            # large swings): restart those models from zero without the reset
-            k = np.flatnonzero(bd & rs)
-            th2 = np.zeros((k.size, 5))
-            it2, cv2, bd2, _, _ = _gauss_newton(th2, _take(X, todo[k]), f[todo[k]],
-                                                _take(used, todo[k]), opts, dorozhinsky=False)
-            th[k], it[k], cv[k], bd[k] = th2, it[k] + it2, cv2, bd2
-            restarted[todo[k]] = True
+        if first_round:
+            restarted[todo] = _fallback(th, it, cv, bd, _take(X, todo), f[todo],
+                                        _take(used, todo), opts)
         theta[todo] = th
         iters[todo] += it
         conv[todo] = cv

@@ -168,7 +168,8 @@ def test_first_iteration_leaks_kappa_into_tilts():
 
 def test_dorozhinsky_reset_that_diverges_is_restarted():
     """With tilts of 10 deg a first-iteration tilt can be the largest element: keeping
-    only it diverges; the model is then solved again from zero (and says so)."""
+    only it diverges; the model is then solved again from the other starts (and says
+    so)."""
     from aerotri.relative import solve_batch_arrays
     rng = np.random.default_rng(1)
     TH = np.array([random_theta1(rng, 10.0, 30.0) for _ in range(200)])
@@ -183,7 +184,7 @@ def test_dorozhinsky_reset_that_diverges_is_restarted():
     assert sol.ok.all() and sol.restarted.any()
     assert np.abs(sol.theta - TH).max() < 1e-8
     i = int(np.flatnonzero(sol.restarted)[0])
-    assert any("restart" in w or "again from zero" in w for w in sol.result(i).warnings)
+    assert any("again from another start" in w for w in sol.result(i).warnings)
 
 
 def test_invariant_to_image_scale():
@@ -229,3 +230,29 @@ def test_small_and_large_batches_agree():
             np.testing.assert_allclose(one.sigmas["kappa_r"], big[i].sigmas["kappa_r"],
                                        rtol=1e-9)
             assert one.rejected == big[i].rejected
+
+
+@pytest.mark.parametrize("weights", ["equal", "antipov", "propagated"])
+@pytest.mark.parametrize("reject", ["none", "tolerance", "snooping"])
+def test_every_weighting_and_rejection_recovers_noise_free(weights, reject):
+    rng = np.random.default_rng(34)
+    TH = np.array([random_theta1(rng, 10.0, 30.0) for _ in range(10)])
+    L, R = _stack(TH, n=9, seed=34)
+    for system in ("independent", "dependent"):
+        res = solve_batch(L, R, F, ROOptions(system=system, weights=weights, reject=reject))
+        assert all(r.ok and not r.rejected for r in res)
+        err = np.abs(np.array([r.theta for r in res]) - convert(TH, "independent", system))
+        assert err.max() < 1e-8
+
+
+def test_weights_change_little_at_noise():
+    """The paper's finding: weights barely change the elements (<= 15" in kappa)."""
+    rng = np.random.default_rng(35)
+    TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(50)])
+    L, R = _stack(TH, seed=35, noise=0.005)
+    T = {w: np.array([r.theta for r in solve_batch(L, R, F, ROOptions(weights=w,
+                                                                     reject="none"))])
+         for w in ("equal", "antipov", "propagated")}
+    for w in ("antipov", "propagated"):
+        assert np.max(np.abs(T[w] - T["equal"])) / ARCSEC < 30.0
+        assert np.max(np.abs(T[w] - T["equal"])) > 0
