@@ -256,3 +256,40 @@ def test_weights_change_little_at_noise():
     for w in ("antipov", "propagated"):
         assert np.max(np.abs(T[w] - T["equal"])) / ARCSEC < 30.0
         assert np.max(np.abs(T[w] - T["equal"])) > 0
+
+
+def test_mirror_solution_is_flagged():
+    """The twisted pair (right photo turned by 180 deg about the base) has the same
+    y-parallaxes and coplanarity misclosures, but its rays meet behind the photos."""
+    from aerotri.relative import matrix_to_soviet, soviet_matrix
+    from aerotri.relative.solve import _plausibility
+    from aerotri.rotations import rot_x
+    rng = np.random.default_rng(36)
+    th = random_theta1(rng, 5, 20)
+    L, R = _stack([th], seed=36)
+    X = np.concatenate([L, R], -1)
+    tw = th.copy()
+    tw[2:] = matrix_to_soviet(rot_x(np.pi) @ soviet_matrix(*th[2:]))
+    o = ROOptions(reject="none")
+    used = np.ones((1, 12), bool)
+    f = np.array([[F]])
+    from aerotri.relative import lpi
+    assert np.abs(lpi.residual(tw[None], X, f, "independent")).max() < 1e-9
+    _, sus_true = _plausibility(th[None], X, f, used, o)
+    _, sus_twist = _plausibility(tw[None], X, f, used, o)
+    assert not sus_true[0] and sus_twist[0]
+
+
+def test_wrong_local_minimum_is_replaced():
+    """Six points, tilts of 10-30 deg: small-angle with the Dorozhinsky reset converges to
+    a wrong solution (points behind, residuals of mm) for two of these pairs; the
+    safeguard solves them again and says so."""
+    rng = np.random.default_rng(106)
+    TH = np.array([random_theta1(rng, 10.0, 30.0) for _ in range(1000)])
+    L, R = _stack(TH, n=6, seed=6)
+    idx = [455, 474]
+    res = solve_batch(L[idx], R[idx], F, ROOptions(method="small-angle", system="dependent"))
+    truth = convert(TH[idx], "independent", "dependent")
+    for r, t in zip(res, truth):
+        assert r.ok and np.abs(r.theta - t).max() < 1e-8
+        assert any("another start" in w for w in r.warnings)
