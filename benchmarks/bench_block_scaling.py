@@ -353,6 +353,23 @@ def colmap_adjust(prob, rec):
 
 
 # ---------------------------------------------------------------------------------------
+def perturbed_network(sim, seed, sigma_C_m=0.5, sigma_angle_arcsec=20.0, sigma_X_m=0.3):
+    """Initial values without chaining (for sizes where chaining is too slow to wait for):
+    the true photos and points with normal errors of about the size chaining leaves."""
+    from aerotri.network import Network
+    from aerotri.rotations import opk_to_matrix
+
+    rng = np.random.default_rng(seed + 1000)
+    t = sim.truth
+    n = len(t.photo_ids)
+    w = np.radians(sigma_angle_arcsec / 3600.0) * rng.standard_normal((n, 3))
+    dR = opk_to_matrix(w[:, 0], w[:, 1], w[:, 2])
+    R = np.einsum("nij,njk->nik", t.R_photo_to_ground, dR)
+    C = t.C_m + sigma_C_m * rng.standard_normal((n, 3))
+    X = t.XYZ_m + sigma_X_m * rng.standard_normal(t.XYZ_m.shape)
+    return Network(t.photo_ids, R, C, t.point_ids, X, frame="ground")
+
+
 def profile_stages(block, opts, net, top=12):
     """cProfile of chaining and of the LM adjustment; prints the top entries."""
     import cProfile
@@ -403,40 +420,48 @@ def measure(n_photos, a, colmap, rows, notes):
         block = read_block(bdir)
         t_read = time.perf_counter() - t0
         opts = ro_options_for(block)
-        peak_c, _, (net, warn) = peak_rss_during(lambda: initial_network(block, opts))
-        t_chain = time.perf_counter() - t0 - t_read
-        print(f"#   read {t_read:.2f} s, chain {t_chain:.2f} s", flush=True)
-        t1 = time.perf_counter()
-        run = run_block(block, "bundle", opts, initial=net)
-        t_adj_cli = time.perf_counter() - t1
-        print(f"#   adjust (CLI defaults) {t_adj_cli:.2f} s ({run.result.iterations_total} LM "
-              f"iterations, {len(run.result.rejected)} rejected)", flush=True)
-        t1 = time.perf_counter()
-        try:
-            from aerotri.adjust.run import format_summary
-            from aerotri.cli.block import write_report_dir
-            from aerotri.io.report import write_json
-
-            title = f"{block.name}: benchmark"
-            format_summary(run, title)
-            write_json(run.report(), work / "report.json")
-            write_report_dir(run, block, work / "report", title)
-            t_report = time.perf_counter() - t1
-        except Exception as exc:  # noqa: BLE001 - keep the other measurements
-            notes.append(f"report step failed at {n_ph} photos: {type(exc).__name__}: {exc}")
-            t_report = float("nan")
-        cli_total = t_read + t_chain + t_adj_cli + t_report
-        print(f"#   report {t_report:.2f} s", flush=True)
-        t_proc = float("nan")
-        if a.cli_process:
+        nan = float("nan")
+        t_chain = t_adj_cli = t_report = cli_total = t_proc = peak_c = nan
+        warn = ()
+        if a.init == "perturbed":
+            net = perturbed_network(sim, a.seed)
+            print("#   initial values: truth perturbed (no chaining, no block path)",
+                  flush=True)
+        else:
+            peak_c, _, (net, warn) = peak_rss_during(lambda: initial_network(block, opts))
+            t_chain = time.perf_counter() - t0 - t_read
+            print(f"#   read {t_read:.2f} s, chain {t_chain:.2f} s", flush=True)
             t1 = time.perf_counter()
-            exe = shutil.which("aerotri", path=os.path.dirname(sys.executable)) or "aerotri"
-            cp = subprocess.run([exe, "block", str(bdir), "--report", str(work / "report_cli")],
-                                check=False, capture_output=True, text=True)
-            t_proc = time.perf_counter() - t1
-            if cp.returncode != 0:
-                notes.append(f"aerotri block failed at {n_ph} photos: {cp.stderr.strip()[-300:]}")
-                t_proc = float("nan")
+            run = run_block(block, "bundle", opts, initial=net)
+            t_adj_cli = time.perf_counter() - t1
+            print(f"#   adjust (CLI defaults) {t_adj_cli:.2f} s ({run.result.iterations_total} LM "
+                  f"iterations, {len(run.result.rejected)} rejected)", flush=True)
+            t1 = time.perf_counter()
+            try:
+                from aerotri.adjust.run import format_summary
+                from aerotri.cli.block import write_report_dir
+                from aerotri.io.report import write_json
+
+                title = f"{block.name}: benchmark"
+                format_summary(run, title)
+                write_json(run.report(), work / "report.json")
+                write_report_dir(run, block, work / "report", title)
+                t_report = time.perf_counter() - t1
+            except Exception as exc:  # noqa: BLE001 - keep the other measurements
+                notes.append(f"report step failed at {n_ph} photos: {type(exc).__name__}: {exc}")
+                t_report = float("nan")
+            cli_total = t_read + t_chain + t_adj_cli + t_report
+            print(f"#   report {t_report:.2f} s", flush=True)
+            t_proc = float("nan")
+            if a.cli_process:
+                t1 = time.perf_counter()
+                exe = shutil.which("aerotri", path=os.path.dirname(sys.executable)) or "aerotri"
+                cp = subprocess.run([exe, "block", str(bdir), "--report", str(work / "report_cli")],
+                                    check=False, capture_output=True, text=True)
+                t_proc = time.perf_counter() - t1
+                if cp.returncode != 0:
+                    notes.append(f"aerotri block failed at {n_ph} photos: {cp.stderr.strip()[-300:]}")
+                    t_proc = float("nan")
         # -- like for like: the LM adjustment alone ----------------------------------------
         runs, res, peak_a = [], None, 0.0
         for k in range(a.repeat):
@@ -450,7 +475,6 @@ def measure(n_photos, a, colmap, rows, notes):
         rms_a = rms_vs_truth(res.network.point_ids, res.network.XYZ_m, sim.truth)
         print(f"#   aerotri LM {t_lm.fmt('s')}, {res.iterations} iterations, sigma0 "
               f"{res.sigma0:.3f}, peak RSS {peak_a:.0f} MB (before {base_a:.0f} MB)", flush=True)
-        nan = float("nan")
         row = {"photos": n_ph, "obs": n_obs, "sim": t_sim, "read": t_read, "chain": t_chain,
                "adjust_cli": t_adj_cli, "report": t_report, "cli_total": cli_total,
                "process": t_proc, "lm": t_lm, "lm_iter": res.iterations, "lm_mem": peak_a,
@@ -505,6 +529,9 @@ def main(argv=None):
     ap.add_argument("--no-cli-process", dest="cli_process", action="store_false",
                     help="do not also time `aerotri block` in a fresh process")
     ap.add_argument("--no-colmap", action="store_true")
+    ap.add_argument("--init", choices=("chain", "perturbed"), default="chain",
+                    help="initial values: aerotri's chaining (and the whole block path), or "
+                         "the truth perturbed (LM vs Ceres only; for 20,000 photos)")
     ap.add_argument("--profile", action="store_true",
                     help="cProfile chaining and the LM adjustment at every size")
     a = ap.parse_args(argv)
@@ -528,7 +555,7 @@ def main(argv=None):
           "whole command in a fresh Python")
     print(table([(r["photos"], r["obs"], s(r["sim"]), s(r["read"]), s(r["chain"]),
                   s(r["adjust_cli"]), s(r["report"]), s(r["cli_total"]), s(r["process"]),
-                  f"{100 * r['chain'] / r['cli_total']:.0f} %", f"{r['chain_mem']:.0f}")
+                  s(100 * r["chain"] / r["cli_total"]) + " %", s(r["chain_mem"]))
                  for r in rows],
                 ("photos", "image pts", "sim", "read", "chain", "adjust", "report", "total",
                  "process", "chain share", "chain RSS MB")))
