@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aerotri.relative import initial as _initial
-from aerotri.relative import lobanov, lpi, small_angle
+from aerotri.relative import fast, lobanov, lpi, small_angle
 from aerotri.relative.common import normal_equations, ray_parameters, rays, rotate, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
@@ -152,6 +152,29 @@ def _weights(kind, method, system, theta, X, f, used, sigma_mm):
     return np.where(used, p, 0.0)
 
 
+def _lpi_weights(q, th, X, f, used, opts):
+    """Weights of the LPI conditions from the summed squared partials q (in place for the
+    propagated weights), 0 for unused points."""
+    if opts.weights == "propagated":
+        q *= opts.sigma_mm ** 2
+        p = np.divide(1.0, q, out=q)
+    elif opts.weights == "equal":
+        p = np.ones(used.shape, order="F")
+    else:
+        p = np.asfortranarray(antipov_weights(X, used))
+    fast.zero_unused([p], used)
+    return p
+
+
+def _lpi_normal(th, X, f, used, opts):
+    """Normal equations of the LPI condition by the fused kernel (:mod:`.fast`)."""
+    phi, cols, q = fast.residual_jacobian_q(th, X, f, opts.system, True,
+                                            opts.weights == "propagated")
+    p = _lpi_weights(q, th, X, f, used, opts)
+    fast.zero_unused([phi] + cols, used)
+    return fast.normal_equations(cols, p, phi)
+
+
 def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
     """Iterate the models in place.  Returns iterations, converged, diverged, first-iteration
     values and reset flags, all per model."""
@@ -173,11 +196,15 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
         else:                      # keep the model axis contiguous (see common.py)
             th, Xa, fa = theta[active], np.asfortranarray(X[active]), f[active]
             ua = np.asfortranarray(used[active])
-        phi, J = cond.residual_jacobian(th, Xa, fa, opts.system)
-        p = _weights(opts.weights, opts.method, opts.system, th, Xa, fa, ua, opts.sigma_mm)
-        phi = np.where(ua, phi, 0.0)
-        J = np.where(ua[..., None], J, 0.0)
-        N, g = normal_equations(J, p, phi)
+        if opts.method == "lpi":
+            N, g = _lpi_normal(th, Xa, fa, ua, opts)
+        else:
+            phi, J = cond.residual_jacobian(th, Xa, fa, opts.system)
+            p = _weights(opts.weights, opts.method, opts.system, th, Xa, fa, ua,
+                         opts.sigma_mm)
+            phi = np.where(ua, phi, 0.0)
+            J = np.where(ua[..., None], J, 0.0)
+            N, g = normal_equations(J, p, phi)
         delta = -solve_normal(N, g)
         th = update(th, delta, opts.system) if update is not None else th + delta
         iters[active] += 1
@@ -201,24 +228,36 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
 
 def _statistics(theta, X, f, used, opts):
     """Final residuals, covariance and test statistics of every model."""
-    cond = _CONDITIONS[opts.method]
-    phi, J = cond.residual_jacobian(theta, X, f, opts.system)
-    if opts.method == "lobanov":
-        v_mm = lpi.residual(theta, X, f, opts.system)
-    else:
-        v_mm = phi
-    D = _OBS_PARTIALS[opts.method](theta, X, f, opts.system)
-    D_lpi = D if opts.method != "lobanov" else lpi.obs_partials(theta, X, f, opts.system)
-    sig_cond = condition_sigma(D, opts.sigma_mm)
-    sig_q = condition_sigma(D_lpi, opts.sigma_mm)
-    if opts.weights == "propagated":                 # the same partials as sig_cond
+    cols = None
+    if opts.method == "lpi":
+        phi, cols, q = fast.residual_jacobian_q(theta, X, f, opts.system)
+        v_mm = phi.copy()
+        sig_cond = sig_q = np.sqrt(q) * opts.sigma_mm
         with np.errstate(invalid="ignore", divide="ignore"):
-            p = np.where(used, 1.0 / sig_cond ** 2, 0.0)
+            p = _lpi_weights(q, theta, X, f, used, opts)
+        v = phi
+        fast.zero_unused([v] + cols, used)
+        N = fast.normal_equations(cols, p, v)[0]
     else:
-        p = _weights(opts.weights, opts.method, opts.system, theta, X, f, used, opts.sigma_mm)
-    v = np.where(used, phi, 0.0)
-    A = np.where(used[..., None], J, 0.0)
-    N = normal_equations(A, p, v)[0]
+        cond = _CONDITIONS[opts.method]
+        phi, J = cond.residual_jacobian(theta, X, f, opts.system)
+        if opts.method == "lobanov":
+            v_mm = lpi.residual(theta, X, f, opts.system)
+        else:
+            v_mm = phi
+        D = _OBS_PARTIALS[opts.method](theta, X, f, opts.system)
+        D_lpi = D if opts.method != "lobanov" else lpi.obs_partials(theta, X, f, opts.system)
+        sig_cond = condition_sigma(D, opts.sigma_mm)
+        sig_q = condition_sigma(D_lpi, opts.sigma_mm)
+        if opts.weights == "propagated":                 # the same partials as sig_cond
+            with np.errstate(invalid="ignore", divide="ignore"):
+                p = np.where(used, 1.0 / sig_cond ** 2, 0.0)
+        else:
+            p = _weights(opts.weights, opts.method, opts.system, theta, X, f, used,
+                         opts.sigma_mm)
+        v = np.where(used, phi, 0.0)
+        A = np.where(used[..., None], J, 0.0)
+        N = normal_equations(A, p, v)[0]
     n_used = used.sum(1)
     dof = n_used - 5
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -238,8 +277,13 @@ def _statistics(theta, X, f, used, opts):
         Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
     Ninv[~invertible] = np.nan
     cov = s2[:, None, None] * Ninv
-    r_num, sigma_v, w = residual_statistics(A, p, v, sig_cond, used, Ninv,
-                                            inverse_variance=opts.weights == "propagated")
+    if cols is not None and opts.weights == "propagated":
+        r_num, sigma_v, w = _residual_statistics_cols(cols, p, v, sig_cond, used, Ninv)
+    else:
+        if cols is not None:
+            A = np.stack(cols, -1)
+        r_num, sigma_v, w = residual_statistics(A, p, v, sig_cond, used, Ninv,
+                                                inverse_variance=opts.weights == "propagated")
     with np.errstate(invalid="ignore", divide="ignore"):
         scale = sig_q / sig_cond           # y-parallax mm per condition unit
         mdb_mm = DELTA0 * sigma_v / r_num * scale
@@ -260,6 +304,28 @@ def _statistics(theta, X, f, used, opts):
     return {"v_mm": v_mm, "gain": gain, "cov": cov, "cond": cond_num,
             "invertible": invertible, "r": r_num, "w": w, "mdb_mm": mdb_mm,
             "sigma0_mm": sigma0_mm, "sig_q": sig_q, "dof": dof}
+
+
+def _residual_statistics_cols(cols, p, v, sig, used, Ninv):
+    """:func:`aerotri.relative.rejection.residual_statistics` for inverse-variance weights
+    from Jacobian columns: ``r = 1 - p a^T N^-1 a`` as 15 products over the arrays."""
+    k = len(cols)
+    h = np.zeros(v.shape, order="F")
+    for i in range(k):
+        t = cols[i] * Ninv[:, i, i][:, None]
+        for j in range(i + 1, k):
+            t += cols[j] * (2.0 * Ninv[:, i, j])[:, None]
+        t *= cols[i]
+        h += t
+    h *= p
+    r = np.subtract(1.0, h, out=h)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sigma_v = sig * np.sqrt(np.maximum(r, 0.0))
+        w = v / sigma_v
+    off = ~used
+    for a in (r, sigma_v, w):
+        np.copyto(a, np.nan, where=off)
+    return r, sigma_v, w
 
 
 def _plausibility(theta, X, f, used, opts):

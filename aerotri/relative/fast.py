@@ -1,0 +1,168 @@
+"""Fused kernels of the LPI condition for the batched solver (few passes over the arrays).
+
+The same quantities as :func:`aerotri.relative.lpi.residual_jacobian`,
+:func:`aerotri.relative.lpi.obs_partials` and the propagated weights, computed together from
+one pass of the model vectors ``U = R (x, y, -f)`` of both images (R the matrix into the
+ideal-case frame, :func:`aerotri.relative.lpi._ideal_matrices`):
+
+* ``y_t = -f U_y / U_z``, ``phi = y_t,l - y_t,r``;
+* with the gradient ``g = dy_t/dU = (0, -f / U_z, -y_t / U_z)`` and ``c = U x g``, the
+  partial of y_t by a rotation about the axis a (``dU = a x U dq``) is
+  ``g . (a x U) = a . c``; ``c = (f - U_y n, U_x n, -f U_x / U_z)`` with ``n = y_t / U_z``;
+* the partials by the image coordinates: ``dy_t/dx = (-f R_10 - y_t R_20) / U_z``,
+  ``dy_t/dy = (-f R_11 - y_t R_21) / U_z``; the propagated weight is
+  ``1 / (sigma^2 sum (dphi/dobs)^2)``.
+
+The axes are those of :mod:`aerotri.relative.lpi` (1st system: ``-e_y`` and ``R e_z`` of
+each image, ``Ry(-alpha_r) e_x`` for omega_r; 2nd system: the chain rule through the base
+frame T).  Formulas (7)-(9) are the same partials written out in the rectified
+coordinates; the two differ only by rounding (``tests/relative/test_partials.py`` and
+``tests/relative/test_fast_equivalence.py``).
+
+Arrays: ``X`` (m, n, 4) in Fortran order (the model axis contiguous), so ``X[..., k]`` are
+contiguous (m, n) views; per-model coefficients have shape (m, 1).  The Jacobian is a list
+of five (m, n) columns.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aerotri.relative.elements import base_angles
+from aerotri.relative.rectify import soviet_matrix
+from aerotri.rotations import rot_y, rot_z
+
+
+def ideal_matrices(theta, system):
+    """R_l, R_r (m, 3, 3) into the ideal-case frame, the rotation axes of the five
+    elements (list of (m, 3) arrays or None for -e_y) and on which image each acts
+    ("l", "r" or "lr")."""
+    m = theta.shape[0]
+    if system == "independent":
+        R_l = soviet_matrix(theta[:, 0], np.zeros(m), theta[:, 1])
+        R_r = soviet_matrix(theta[:, 2], theta[:, 3], theta[:, 4])
+        a = theta[:, 2]
+        axes = [None, R_l[:, :, 2], None,
+                np.stack([np.cos(a), np.zeros(m), np.sin(a)], -1), R_r[:, :, 2]]
+        return R_l, R_r, axes, ("l", "l", "r", "r", "r")
+    alpha_b, kappa_b, da_dby, da_dbz, dk_dby = base_angles(theta[:, 3], theta[:, 4])
+    T = rot_y(-alpha_b) @ rot_z(kappa_b)
+    R_r = T @ soviet_matrix(theta[:, 0], theta[:, 1], theta[:, 2])
+    a = theta[:, 0]
+    a_omega = np.einsum("mij,mj->mi", T,
+                        np.stack([np.cos(a), np.zeros(m), np.sin(a)], -1))
+    Tz = T[:, :, 2]
+    a_by = Tz * dk_dby[:, None]
+    a_by[:, 1] -= da_dby
+    a_bz = np.zeros((m, 3))
+    a_bz[:, 1] = -da_dbz
+    axes = [-T[:, :, 1], a_omega, R_r[:, :, 2], a_by, a_bz]
+    return T, R_r, axes, ("r", "r", "r", "lr", "lr")
+
+
+def _col(R, i, j):
+    return R[:, i, j][:, None]
+
+
+def vectors(R, x, y, f):
+    """U_x, U_y, U_z of U = R (x, y, -f), each (m, n)."""
+    out = []
+    for i in range(3):
+        u = _col(R, i, 0) * x
+        u += _col(R, i, 1) * y
+        u += -f * _col(R, i, 2)
+        out.append(u)
+    return out
+
+
+def _image(R, x, y, f, need_jac, need_obs):
+    """y_t, c = U x g (3 arrays) and the sum of squared partials by (x, y) of one image."""
+    Ux, Uy, Uz = vectors(R, x, y, f)
+    inv = np.divide(1.0, Uz, out=Uz)
+    yt = Uy * inv
+    yt *= -f
+    c = q = None
+    if need_jac:
+        n = yt * inv
+        c0 = Uy
+        c0 *= n
+        np.subtract(f, c0, out=c0)
+        c1 = Ux * n
+        c2 = Ux
+        c2 *= inv
+        c2 *= -f
+        c = (c0, c1, c2)
+    if need_obs:
+        a = yt * _col(R, 2, 0)
+        a += f * _col(R, 1, 0)
+        b = yt * _col(R, 2, 1)
+        b += f * _col(R, 1, 1)
+        a *= a
+        b *= b
+        a += b
+        inv *= inv
+        a *= inv
+        q = a
+    return yt, c, q
+
+
+def _dot(axis, c):
+    """a . c with a (m, 3) per model (None = -e_y) and c three (m, n) arrays."""
+    if axis is None:
+        return -c[1]
+    out = axis[:, 0:1] * c[0]
+    out += axis[:, 1:2] * c[1]
+    out += axis[:, 2:3] * c[2]
+    return out
+
+
+def residual_jacobian_q(theta, X, f, system, need_jac=True, need_obs=True):
+    """phi (m, n), the Jacobian as five (m, n) columns (or None), and the sum of squared
+    partials of phi by the four image coordinates (m, n) (or None)."""
+    R_l, R_r, axes, side = ideal_matrices(theta, system)
+    yl, cl, ql = _image(R_l, X[..., 0], X[..., 1], f, need_jac, need_obs)
+    yr, cr, qr = _image(R_r, X[..., 2], X[..., 3], f, need_jac, need_obs)
+    phi = yl
+    phi -= yr
+    cols = None
+    if need_jac:
+        cols = []
+        for a, s in zip(axes, side):
+            if s == "l":
+                cols.append(_dot(a, cl))
+            elif s == "r":
+                j = _dot(a, cr)
+                np.negative(j, out=j)
+                cols.append(j)
+            else:
+                j = _dot(a, cl)
+                j -= _dot(a, cr)
+                cols.append(j)
+    if need_obs:
+        ql += qr
+    return phi, cols, ql
+
+
+def normal_equations(cols, p, phi):
+    """N (m, 5, 5) = sum p J^T J and g (m, 5) = sum p J^T phi from Jacobian columns."""
+    k = len(cols)
+    m = phi.shape[0]
+    N = np.empty((m, k, k))
+    g = np.empty((m, k))
+    for i in range(k):
+        cp = cols[i] * p
+        g[:, i] = np.einsum("mn,mn->m", cp, phi) if m < 64 else (cp * phi).sum(1)
+        for j in range(i, k):
+            t = cp * cols[j]
+            N[:, i, j] = N[:, j, i] = t.sum(1)
+    return N, g
+
+
+def zero_unused(arrays, used):
+    """Set the entries of unused points to 0 in place (keeps non-finite values of
+    padding out of the sums)."""
+    if used.all():
+        return
+    off = ~used
+    for a in arrays:
+        np.copyto(a, 0.0, where=off)
