@@ -60,12 +60,18 @@ def ideal_matrices(theta, system):
     return T, R_r, axes, ("r", "r", "r", "lr", "lr")
 
 
+def coefficients(A):
+    """(m, ...) per-model values -> (..., m, 1), each (m, 1) slice contiguous (a strided
+    coefficient doubles the cost of a pass over the (m, n) arrays)."""
+    return np.ascontiguousarray(np.moveaxis(A, 0, -1))[..., None]
+
+
 def _col(R, i, j):
-    return R[:, i, j][:, None]
+    return R[i, j]
 
 
 def vectors(R, x, y, f):
-    """U_x, U_y, U_z of U = R (x, y, -f), each (m, n)."""
+    """U_x, U_y, U_z of U = R (x, y, -f), each (m, n); R as (3, 3, m, 1) coefficients."""
     out = []
     for i in range(3):
         u = _col(R, i, 0) * x
@@ -107,12 +113,12 @@ def _image(R, x, y, f, need_jac, need_obs):
 
 
 def _dot(axis, c):
-    """a . c with a (m, 3) per model (None = -e_y) and c three (m, n) arrays."""
+    """a . c with a (3, m, 1) per model (None = -e_y) and c three (m, n) arrays."""
     if axis is None:
         return -c[1]
-    out = axis[:, 0:1] * c[0]
-    out += axis[:, 1:2] * c[1]
-    out += axis[:, 2:3] * c[2]
+    out = axis[0] * c[0]
+    out += axis[1] * c[1]
+    out += axis[2] * c[2]
     return out
 
 
@@ -120,6 +126,8 @@ def residual_jacobian_q(theta, X, f, system, need_jac=True, need_obs=True):
     """phi (m, n), the Jacobian as five (m, n) columns (or None), and the sum of squared
     partials of phi by the four image coordinates (m, n) (or None)."""
     R_l, R_r, axes, side = ideal_matrices(theta, system)
+    R_l, R_r = coefficients(R_l), coefficients(R_r)
+    axes = [None if a is None else coefficients(a) for a in axes]
     yl, cl, ql = _image(R_l, X[..., 0], X[..., 1], f, need_jac, need_obs)
     yr, cr, qr = _image(R_r, X[..., 2], X[..., 3], f, need_jac, need_obs)
     phi = yl

@@ -17,8 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerotri.relative import initial as _initial
 from aerotri.relative import fast, lobanov, lpi, small_angle
+from aerotri.relative import initial as _initial
 from aerotri.relative.common import normal_equations, ray_parameters, rays, rotate, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
@@ -591,11 +591,34 @@ REASONS = {
 }
 
 
+CHUNK = 4096
+"""Models solved together: every model is solved independently, and chunks of this size
+keep the working arrays of an iteration in the processor's caches."""
+
+
 def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None,
                        mask=None) -> BatchSolution:
     """:func:`solve_batch` without building per-model objects (for throughput)."""
     opts = ROOptions() if opts is None else opts
     X, f, mask = _as_batch(xy_left_mm, xy_right_mm, f_mm, mask)
+    m = mask.shape[0]
+    if m <= CHUNK:
+        return _solve_arrays(X, f, mask, opts)
+    parts = [_solve_arrays(np.asfortranarray(X[i:i + CHUNK]), f[i:i + CHUNK],
+                           mask[i:i + CHUNK], opts) for i in range(0, m, CHUNK)]
+    out = {}
+    for name in BatchSolution.__dataclass_fields__:
+        if name == "opts":
+            out[name] = opts
+        elif name == "rejected":
+            out[name] = [r for part in parts for r in part.rejected]
+        else:
+            out[name] = np.concatenate([getattr(part, name) for part in parts])
+    return BatchSolution(**out)
+
+
+def _solve_arrays(X, f, mask, opts):
+    """The batch solver on prepared arrays (see :func:`_as_batch`)."""
     m = mask.shape[0]
     nan_points = mask & ~np.all(np.isfinite(X), -1)
     nan_model = np.any(nan_points, 1)

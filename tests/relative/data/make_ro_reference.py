@@ -19,8 +19,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT))
 
-from aerotri.relative import ROOptions, solve_batch_arrays  # noqa: E402
-from tests.relative.synth import make_pair, random_theta1  # noqa: E402
+from aerotri.relative import ROOptions, solve_batch_arrays
+from tests.relative.synth import make_pair, random_theta1
 
 OPTIONS = {
     "default": {},
