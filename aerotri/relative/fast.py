@@ -60,6 +60,37 @@ def ideal_matrices(theta, system):
     return T, R_r, axes, ("r", "r", "r", "lr", "lr")
 
 
+def _soviet_coefficients(a, w, k):
+    """``soviet_matrix(a, w, k)`` as (3, 3, m, 1) coefficients, and (cos a, sin a)."""
+    ca, sa, cw, sw, ck, sk = np.cos(a), np.sin(a), np.cos(w), np.sin(w), np.cos(k), np.sin(k)
+    R = np.empty((3, 3) + a.shape)
+    sa_sw = sa * sw
+    ca_sw = ca * sw
+    R[0, 0] = ca * ck - sa_sw * sk
+    R[0, 1] = -ca * sk - sa_sw * ck
+    R[0, 2] = -sa * cw
+    R[1, 0] = cw * sk
+    R[1, 1] = cw * ck
+    R[1, 2] = -sw
+    R[2, 0] = sa * ck + ca_sw * sk
+    R[2, 1] = -sa * sk + ca_sw * ck
+    R[2, 2] = ca * cw
+    return R[..., None], ca, sa
+
+
+def ideal_coefficients(theta, system):
+    """:func:`ideal_matrices` as (3, 3, m, 1) coefficients and (3, m, 1) axes."""
+    if system != "independent":
+        R_l, R_r, axes, side = ideal_matrices(theta, system)
+        return (coefficients(R_l), coefficients(R_r),
+                [coefficients(a) for a in axes], side)
+    z = np.zeros(theta.shape[0])
+    R_l = _soviet_coefficients(theta[:, 0], z, theta[:, 1])[0]
+    R_r, ca, sa = _soviet_coefficients(theta[:, 2], theta[:, 3], theta[:, 4])
+    a_omega = np.stack([ca, z, sa])[..., None]
+    return R_l, R_r, [None, R_l[:, 2], None, a_omega, R_r[:, 2]], ("l", "l", "r", "r", "r")
+
+
 def coefficients(A):
     """(m, ...) per-model values -> (..., m, 1), each (m, 1) slice contiguous (a strided
     coefficient doubles the cost of a pass over the (m, n) arrays)."""
@@ -125,9 +156,7 @@ def _dot(axis, c):
 def residual_jacobian_q(theta, X, f, system, need_jac=True, need_obs=True):
     """phi (m, n), the Jacobian as five (m, n) columns (or None), and the sum of squared
     partials of phi by the four image coordinates (m, n) (or None)."""
-    R_l, R_r, axes, side = ideal_matrices(theta, system)
-    R_l, R_r = coefficients(R_l), coefficients(R_r)
-    axes = [None if a is None else coefficients(a) for a in axes]
+    R_l, R_r, axes, side = ideal_coefficients(theta, system)
     yl, cl, ql = _image(R_l, X[..., 0], X[..., 1], f, need_jac, need_obs)
     yr, cr, qr = _image(R_r, X[..., 2], X[..., 3], f, need_jac, need_obs)
     phi = yl
@@ -149,6 +178,64 @@ def residual_jacobian_q(theta, X, f, system, need_jac=True, need_obs=True):
     if need_obs:
         ql += qr
     return phi, cols, ql
+
+
+def normal_columns(cols, p, phi):
+    """The normal equations as contiguous (m,) arrays: ``N[i][j]`` (j >= i, and the same
+    object at ``N[j][i]``) and ``g[i]``."""
+    k = len(cols)
+    N = [[None] * k for _ in range(k)]
+    g = []
+    for i in range(k):
+        cp = cols[i] * p
+        g.append((cp * phi).sum(1))
+        for j in range(i, k):
+            cp_j = cp * cols[j]
+            N[i][j] = N[j][i] = cp_j.sum(1)
+    return N, g
+
+
+def solve_columns(N, g, tiny=1e-13):
+    """:func:`aerotri.relative.common.solve_normal` on column form: Jacobi scaling, then
+    the Cholesky factorisation written out over the model axis (the same operations in
+    the same order as ``common.cholesky_solve``).  Returns x (m, k), NaN rows where
+    singular."""
+    k = len(g)
+    m = g[0].shape[0]
+    d = [np.sqrt(N[i][i]) for i in range(k)]
+    good = np.ones(m, bool)
+    for di in d:
+        good &= np.isfinite(di) & (di > 0)
+    allgood = bool(good.all())
+    if not allgood:
+        d = [np.where(good, di, 1.0) for di in d]
+    A = [[None] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            a = N[i][j] / (d[i] * d[j])
+            if not allgood:
+                a = np.where(good, a, 1.0 if i == j else 0.0)
+            A[i][j] = A[j][i] = a
+    b = [g[i] / d[i] for i in range(k)]
+    L = [[None] * k for _ in range(k)]
+    bad = np.zeros(m, bool)
+    for j in range(k):
+        s = A[j][j] - sum(L[j][i] * L[j][i] for i in range(j))
+        bad |= ~(s > tiny * np.abs(A[j][j]))
+        L[j][j] = np.sqrt(np.where(s > 0, s, 1.0))
+        for r in range(j + 1, k):
+            L[r][j] = (A[r][j] - sum(L[r][i] * L[j][i] for i in range(j))) / L[j][j]
+    z = [None] * k
+    for r in range(k):
+        z[r] = (b[r] - sum(L[r][i] * z[i] for i in range(r))) / L[r][r]
+    x = [None] * k
+    for r in reversed(range(k)):
+        x[r] = (z[r] - sum(L[i][r] * x[i] for i in range(r + 1, k))) / L[r][r]
+    out = np.stack(x, -1)
+    out[bad] = np.nan
+    out /= np.stack(d, -1)
+    out[~good] = np.nan
+    return out
 
 
 def normal_equations(cols, p, phi):

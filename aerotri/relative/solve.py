@@ -172,7 +172,7 @@ def _lpi_normal(th, X, f, used, opts):
                                             opts.weights == "propagated")
     p = _lpi_weights(q, th, X, f, used, opts)
     fast.zero_unused([phi] + cols, used)
-    return fast.normal_equations(cols, p, phi)
+    return fast.normal_columns(cols, p, phi)
 
 
 def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
@@ -197,7 +197,7 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
             th, Xa, fa = theta[active], np.asfortranarray(X[active]), f[active]
             ua = np.asfortranarray(used[active])
         if opts.method == "lpi":
-            N, g = _lpi_normal(th, Xa, fa, ua, opts)
+            delta = -fast.solve_columns(*_lpi_normal(th, Xa, fa, ua, opts))
         else:
             phi, J = cond.residual_jacobian(th, Xa, fa, opts.system)
             p = _weights(opts.weights, opts.method, opts.system, th, Xa, fa, ua,
@@ -205,7 +205,7 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
             phi = np.where(ua, phi, 0.0)
             J = np.where(ua[..., None], J, 0.0)
             N, g = normal_equations(J, p, phi)
-        delta = -solve_normal(N, g)
+            delta = -solve_normal(N, g)
         th = update(th, delta, opts.system) if update is not None else th + delta
         iters[active] += 1
         if it == 1:
