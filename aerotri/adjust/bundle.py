@@ -13,8 +13,10 @@ The factor graph:
 * optional projection-centre priors from ``exterior.csv`` (``PoseTranslationPrior3D``).
 
 Levenberg-Marquardt with an explicit points-first elimination ordering (the Schur
-complement of photogrammetry: points eliminated first leave the reduced camera system) and
-the chaining network as initial values, so a few iterations suffice.
+complement of photogrammetry: points eliminated first leave the reduced camera system; the
+photos follow in COLAMD order) and the chaining network as initial values, so a few
+iterations suffice.  Every factor is a C++ factor (no ``CustomFactor``): a Python callback
+in the graph waits for the interpreter lock in gtsam's worker threads.
 """
 
 from __future__ import annotations
@@ -231,16 +233,17 @@ def _unpack(values, n_photos, alive, X_prev):
     return R, C, X
 
 
-def _ordering(n_photos, alive):
+def _ordering(graph, n_photos):
+    """Points first, then the photos in COLAMD order of the reduced camera system.
+
+    Eliminating the points first leaves the reduced camera system (the Schur complement of
+    photogrammetry); COLAMD then orders the photos so that the camera system's fill stays
+    small (strips side by side: the natural photo order has the bandwidth of a strip).
+    """
     import gtsam
 
-    o = gtsam.Ordering()
-    # points first: eliminating them leaves the reduced camera system (Schur complement)
-    for j in np.flatnonzero(alive):
-        o.push_back(point_key(j))
-    for i in range(n_photos):
-        o.push_back(pose_key(i))
-    return o
+    poses = gtsam.KeyVector([pose_key(i) for i in range(n_photos)])
+    return gtsam.Ordering.ColamdConstrainedLastNonlinearFactorGraph(graph, poses)
 
 
 def _optimise(graph, values, n_photos, alive, max_iter):
@@ -250,7 +253,7 @@ def _optimise(graph, values, n_photos, alive, max_iter):
     params.setMaxIterations(int(max_iter))
     params.setRelativeErrorTol(1e-10)
     params.setAbsoluteErrorTol(1e-12)
-    params.setOrdering(_ordering(n_photos, alive))
+    params.setOrdering(_ordering(graph, n_photos))
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     e0 = graph.error(values)
     result = opt.optimize()
@@ -370,7 +373,9 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
     cov_idx = [j for j in _select_points_for_covariance(covariance, prob.point_ids, block)
                if alive[j]]
-    sig, _ = marginal_sigmas(graph, values, [point_key(j) for j in cov_idx])
+    # the check points' joint marginal, eliminating the rest points first (Schur complement)
+    sig, _ = marginal_sigmas(graph, values, [point_key(j) for j in cov_idx],
+                             ordering=_ordering(graph, n_ph) if cov_idx else None)
     if np.isnan(sig).any():
         warnings.append("marginal covariances are indeterminate (weak geometry)")
     v_out = np.where(active[:, None], v, np.nan)

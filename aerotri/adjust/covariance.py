@@ -1,18 +1,65 @@
-"""Predicted precision from gtsam's marginal covariances.
+"""Predicted precision from the information matrix of the graph at the solution.
 
-``gtsam.Marginals`` factors the information matrix of the graph linearised at the solution
-(once, a Bayes tree) and answers each marginal from it.  The noise models are a-priori, so
-the sigmas are a-priori predictions (sigma0 = 1); a robust kernel enters with its weights at
-the solution.  The datum is defined by the control priors, so the covariances are those of
-the ground coordinates under that datum (no free-network gauge).
+The noise models are a-priori, so the sigmas are a-priori predictions (sigma0 = 1); a
+robust kernel enters with its weights at the solution.  The datum is defined by the control
+priors, so the covariances are those of the ground coordinates under that datum (no
+free-network gauge).
+
+Two routes, the same numbers (tested against each other):
+
+* a few points (the check points, up to :data:`JOINT_MAX` of them): the joint marginal of
+  just those points.  The linearised graph is eliminated once with every other variable
+  first (``GaussianFactorGraph.marginalMultifrontalBayesNet``, in the caller's
+  elimination ordering: points first, then photos -- the Schur complement), which leaves a
+  small dense Bayes net on the wanted points; its information matrix is inverted.  One
+  elimination, about the cost of one Levenberg-Marquardt iteration;
+* many points: ``gtsam.Marginals`` (one factorisation as a Bayes tree, then each marginal
+  from it).  Per point it walks the tree from the point's clique to the root, which is
+  slow for a point deep in a large block (about 0.4 s per point at 5,000 photos): the
+  first route avoids it.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+JOINT_MAX = 300
+"""Most points whose covariances come from one joint marginal (a dense 3k x 3k matrix)."""
 
-def marginal_sigmas(graph, values, keys):
+
+def _joint_route(graph, values, keys, ordering):
+    import gtsam
+
+    lin = graph.linearize(values)
+    wanted = gtsam.Ordering()
+    for k in keys:
+        wanted.push_back(k)
+    if ordering is None:
+        bn = lin.marginalMultifrontalBayesNet(wanted)
+    else:
+        ks = set(keys)
+        rest = gtsam.Ordering()
+        for i in range(ordering.size()):
+            if ordering.at(i) not in ks:
+                rest.push_back(ordering.at(i))
+        bn = lin.marginalMultifrontalBayesNet(wanted, rest)
+    fg = gtsam.GaussianFactorGraph()
+    for i in range(bn.size()):
+        fg.push_back(bn.at(i))
+    info, _ = fg.hessian(wanted)
+    full = np.linalg.inv(info)
+    idx = np.arange(len(keys))[:, None] * 3 + np.arange(3)
+    return full[idx[:, :, None], idx[:, None, :]]
+
+
+def _marginals_route(graph, values, keys):
+    import gtsam
+
+    marg = gtsam.Marginals(graph, values)
+    return np.array([marg.marginalCovariance(k) for k in keys]).reshape(-1, 3, 3)
+
+
+def marginal_sigmas(graph, values, keys, ordering=None, method: str = "auto"):
     """Standard deviations of ``Point3`` variables, shape (k, 3), metres.
 
     Parameters
@@ -21,7 +68,13 @@ def marginal_sigmas(graph, values, keys):
     values : gtsam.Values
         The solution.
     keys : sequence of int
-        Point3 keys.
+        Point3 keys (distinct).
+    ordering : gtsam.Ordering, optional
+        Elimination ordering of the whole graph (e.g. the adjustment's points-first one);
+        the wanted keys are taken out of it and eliminated last.  Default: COLAMD.
+    method : {"auto", "joint", "marginals"}
+        ``auto``: the joint marginal for up to :data:`JOINT_MAX` keys, else
+        ``gtsam.Marginals``.
 
     Returns
     -------
@@ -30,17 +83,19 @@ def marginal_sigmas(graph, values, keys):
         factor the system (indeterminate).
     cov : ndarray, shape (k, 3, 3)
     """
-    import gtsam
-
     keys = list(keys)
     cov = np.full((len(keys), 3, 3), np.nan)
     if not keys:
         return np.zeros((0, 3)), cov
+    if method not in ("auto", "joint", "marginals"):
+        raise ValueError(f"unknown method {method!r}; valid: auto, joint, marginals")
+    joint = method == "joint" or (method == "auto" and len(keys) <= JOINT_MAX)
     try:
-        marg = gtsam.Marginals(graph, values)
-    except RuntimeError:
+        cov = (_joint_route(graph, values, keys, ordering) if joint
+               else _marginals_route(graph, values, keys))
+    except (RuntimeError, np.linalg.LinAlgError):
         return np.full((len(keys), 3), np.nan), cov
-    for i, k in enumerate(keys):
-        cov[i] = marg.marginalCovariance(k)
+    if not np.all(np.isfinite(cov)):
+        return np.full((len(keys), 3), np.nan), np.full((len(keys), 3, 3), np.nan)
     sig = np.sqrt(np.clip(np.diagonal(cov, axis1=1, axis2=2), 0.0, None))
     return sig, cov

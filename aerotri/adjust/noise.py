@@ -8,9 +8,15 @@ Every noise model is stated here with its unit:
   point's ``sigma_x, sigma_y, sigma_z`` in metres;
 * horizontal (``horizontal``) and vertical (``vertical``) control: gtsam's Python wrapper has
   no prior on a part of a ``Point3``, and a diagonal noise with a huge sigma on the unused
-  axis would still pull it and spoil the conditioning.  We use a :class:`gtsam.CustomFactor`
-  whose error is the known components only (2 rows for X, Y or 1 row for Z) with the
-  constant selector Jacobian -- exact, because ``Point3`` retracts additively;
+  axis would still pull it and spoil the conditioning.  The graphs use a ``PriorFactorPoint3``
+  whose noise model is a square-root information ``diag(1/sigma)`` with a zero row on each
+  unknown axis (:func:`partial_point_prior_fast`): the whitened error is exactly the known
+  components over their sigmas, plus a zero row.  It is a C++ factor: the straightforward
+  :class:`gtsam.CustomFactor` of :func:`partial_point_prior` (error = the known components
+  only, selector Jacobian) calls back into Python from gtsam's worker threads on every
+  linearisation, and those calls wait for the interpreter lock -- at 1,000 photos with 252
+  partial control points they made one LM iteration 7 times slower (1.65 s instead of 0.23 s).
+  Both have the same error and the same information matrix (tested);
 * projection centres (exterior.csv, optional): ``PoseTranslationPrior3D`` with an isotropic
   sigma in metres given by the caller.
 """
@@ -63,6 +69,29 @@ def partial_point_prior(key: int, axes, known_m, sigma_m):
     return gtsam.CustomFactor(noise, [key], error)
 
 
+def partial_point_prior_fast(key: int, axes, known_m, sigma_m):
+    """The prior of :func:`partial_point_prior` as a C++ ``PriorFactorPoint3``.
+
+    The noise model is ``Gaussian.SqrtInformation(R)`` with ``R = diag(r)``, ``r[a] =
+    1 / sigma`` on the known axes and 0 on the others, so the whitened error is
+    ``R (X - known3)``: the known components over their sigmas and a zero row per unknown
+    axis (where the value of ``known3`` does not matter).  Same error, gradient and
+    information as the ``CustomFactor``, with no Python callback.
+
+    Parameters as :func:`partial_point_prior`.  Returns gtsam.PriorFactorPoint3.
+    """
+    import gtsam
+
+    axes = np.asarray(axes, int)
+    known3 = np.zeros(3)
+    known3[axes] = np.asarray(known_m, float).reshape(len(axes))
+    r = np.zeros(3)
+    r[axes] = 1.0 / np.asarray(sigma_m, float).reshape(len(axes))
+    # smart=False: keep the singular square-root information as it is
+    noise = gtsam.noiseModel.Gaussian.SqrtInformation(np.diag(r), False)
+    return gtsam.PriorFactorPoint3(key, known3, noise)
+
+
 def control_prior(key: int, role: str, known_m, sigma_m):
     """The prior factor of one ground-control point by its role, or None for other roles.
 
@@ -78,7 +107,7 @@ def control_prior(key: int, role: str, known_m, sigma_m):
     if len(axes) == 3:
         # full control: an ordinary Point3 prior, diagonal sigmas in metres
         return gtsam.PriorFactorPoint3(key, known, gtsam.noiseModel.Diagonal.Sigmas(sigma))
-    return partial_point_prior(key, axes, known[list(axes)], sigma[list(axes)])
+    return partial_point_prior_fast(key, axes, known[list(axes)], sigma[list(axes)])
 
 
 def control_rows(ground, point_ids):

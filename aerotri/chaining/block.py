@@ -24,7 +24,7 @@ import numpy as np
 
 from aerotri.chaining.orient import control_of, orient_strip
 from aerotri.chaining.similarity import fit_similarity
-from aerotri.chaining.strip import build_strip
+from aerotri.chaining.strip import PairIndex, build_strip
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -79,7 +79,8 @@ def assemble_block_detailed(block, ro_options=None) -> BlockAssembly:
         from aerotri.pipeline import ro_options_for
 
         ro_options = ro_options_for(block, **(ro_options or {}))
-    built = {s.id: build_strip(block, s.id, ro_options) for s in block.strips}
+    pairs = PairIndex(block)
+    built = {s.id: build_strip(block, s.id, ro_options, pairs) for s in block.strips}
     ground_nets, attached, reasons = {}, {}, {}
     for sid, sn in built.items():
         try:

@@ -141,6 +141,15 @@ class SimilarityFit:
         return dict(zip(PARAMETERS, np.sqrt(np.diag(self.covariance))))
 
 
+def _cond_spd(Ns):
+    """2-norm condition number of symmetric positive semi-definite matrices (..., m, m):
+    the ratio of the extreme eigenvalues (their singular values), inf when singular."""
+    ev = np.linalg.eigvalsh(Ns)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.abs(ev[..., -1]) / np.abs(ev[..., 0])
+    return np.where(np.isfinite(c), c, np.inf)
+
+
 def _fail(n, reason):
     return SimilarityFit(False, reason, Similarity.identity(), np.full((n, 3), np.nan),
                          float("nan"), 0, np.full((7, 7), np.nan), np.ones(n))
@@ -284,7 +293,7 @@ def fit_similarity(source, target, weights=None, *, robust: str = "none",
             if np.any(d <= 0):
                 return _fail(n, "the points do not determine all 7 parameters")
             Ns = N / np.outer(d, d)
-            if np.linalg.cond(Ns) > 1e12:
+            if _cond_spd(Ns) > 1e12:
                 return _fail(n, "the points do not determine all 7 parameters "
                                 "(collinear or too few in some axis)")
             dp = -np.linalg.solve(Ns, g / d) / d
@@ -329,3 +338,208 @@ def fit_similarity(source, target, weights=None, *, robust: str = "none",
     C = Jt @ C @ Jt.T
     res = np.where(W > 0, v, np.nan)
     return SimilarityFit(True, "", Similarity(s, R, T_final), res, s0, r, C, rw, it_total)
+
+
+def _jacobian_batch(x, s, ang):
+    """:func:`_jacobian` for k problems at once: x (k, n, 3), s (k,), ang (k, 3).
+
+    Returns J (k, n, 3, 7) and R (k, 3, 3).
+    """
+    Rx, Ry, Rz = rot_x(ang[:, 0]), rot_y(ang[:, 1]), rot_z(ang[:, 2])
+    Gx = np.array([[0, 0, 0], [0, 0, -1], [0, 1, 0]], float)
+    Gy = np.array([[0, 0, 1], [0, 0, 0], [-1, 0, 0]], float)
+    Gz = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 0]], float)
+    RyRz = Ry @ Rz
+    R = Rx @ RyRz
+    dR = (Gx @ R, Rx @ Gy @ RyRz, Rx @ Ry @ Gz @ Rz)
+    k, n = x.shape[:2]
+    J = np.zeros((k, n, 3, 7))
+    J[:, :, :, :3] = np.eye(3)
+    for a in range(3):
+        J[:, :, :, 3 + a] = s[:, None, None] * x @ np.swapaxes(dR[a], 1, 2)
+    J[:, :, :, 6] = x @ np.swapaxes(R, 1, 2)
+    return J, R
+
+
+def fit_similarity_batch(source, target, weights, robust, mask=None, *,
+                         huber_k: float = 2.0, max_iter: int = 50,
+                         tol: float = 1e-13) -> list:
+    """:func:`fit_similarity` of k independent problems at once (stacked, padded).
+
+    The same estimate as k calls of :func:`fit_similarity` (same start, same Gauss-Newton
+    and reweighting steps, each problem stopping on its own test), vectorised over the
+    problems: numpy work per iteration instead of per problem and iteration.  Problems
+    whose start is not the closed-form 3-D one (fewer than 3 fully weighted points, or
+    those on a line) and problems that turn out undetermined are handed to
+    :func:`fit_similarity` one by one, so every failure keeps its reason.
+
+    Parameters
+    ----------
+    source, target : ndarray, shape (k, n, 3)
+        Corresponding points; padding rows arbitrary (finite or NaN).
+    weights : ndarray, shape (k, n) or (k, n, 3)
+        As in :func:`fit_similarity`; 0 on padding rows.
+    robust : sequence of str, shape (k,)
+        ``"none"`` or ``"huber"`` per problem.
+    mask : ndarray of bool, shape (k, n), optional
+        True on the rows of each problem, False on padding (default: all rows).
+
+    Returns
+    -------
+    list of SimilarityFit, shape (k,)
+        Problem i's fit on its rows ``mask[i]`` (residuals and robust weights in that
+        order), as ``fit_similarity(source[i][mask[i]], ...)`` returns it.
+    """
+    x = np.asarray(source, float)
+    X = np.asarray(target, float)
+    k, n = x.shape[:2]
+    mask = np.ones((k, n), bool) if mask is None else np.asarray(mask, bool)
+    W = np.asarray(weights, float)
+    if W.ndim == 2:
+        W = np.repeat(W[:, :, None], 3, axis=2)
+    W = np.where(mask[:, :, None] & np.isfinite(X) & np.isfinite(x).all(axis=2, keepdims=True), W, 0.0)
+    if np.any(W < 0):
+        raise ValueError("weights must be >= 0")
+    robust = np.asarray(list(robust), object)
+    if not set(robust) <= {"none", "huber"}:
+        raise ValueError(f"robust must be 'none' or 'huber', got {sorted(set(robust))}")
+    huber = robust == "huber"
+    out = [None] * k
+
+    def single(i):
+        r = mask[i]
+        return fit_similarity(x[i][r], X[i][r], W[i][r], robust=robust[i], huber_k=huber_k,
+                              max_iter=max_iter, tol=tol)
+
+    x_in = x
+    m = (W > 0).sum(axis=(1, 2))
+    x = np.where(np.isfinite(x), x, 0.0)
+    X0 = np.where(W > 0, X, 0.0)
+    wpt = W.sum(axis=2)
+    cx = np.einsum("kn,knj->kj", wpt, x) / np.maximum(wpt.sum(axis=1), 1e-300)[:, None]
+    wsum = W.sum(axis=1)
+    cX = np.where(wsum > 0, np.einsum("knj,knj->kj", W, X0) / np.where(wsum > 0, wsum, 1.0),
+                  0.0)
+    # padding rows at the centroid: no influence on the start, the step size or the sums
+    xc = np.where(mask[:, :, None], x - cx[:, None, :], 0.0)
+    Xc = np.where(W > 0, X0 - cX[:, None, :], 0.0)
+    # the closed-form start of _start (Umeyama on the fully weighted points)
+    full = np.all(W > 0, axis=2)
+    nf = full.sum(axis=1)
+    ok = (m - 7 >= 0) & (nf >= 3)
+    wf = np.where(full, W.min(axis=2), 0.0)
+    mxf = np.einsum("kn,knj->kj", full, xc) / np.maximum(nf, 1)[:, None]
+    xf = np.where(full[:, :, None], xc - mxf[:, None, :], 0.0)
+    sv = np.linalg.svd(xf, compute_uv=False)
+    ok &= sv[:, 1] > 1e-9 * np.maximum(1.0, np.abs(xf).max(axis=(1, 2)))
+    wn = wf / np.where(ok, wf.sum(axis=1), 1.0)[:, None]
+    mx = np.einsum("kn,knj->kj", wn, xc)
+    mX = np.einsum("kn,knj->kj", wn, Xc)
+    dx = np.where(full[:, :, None], xc - mx[:, None, :], 0.0)
+    dX = np.where(full[:, :, None], Xc - mX[:, None, :], 0.0)
+    S = np.einsum("knj,kni->kji", dX * wn[:, :, None], dx)
+    S[~ok] = np.eye(3)
+    U, D, Vt = np.linalg.svd(S)
+    sgn = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
+    sgn[sgn == 0] = 1.0
+    E = np.zeros((k, 3, 3))
+    E[:, 0, 0] = E[:, 1, 1] = 1.0
+    E[:, 2, 2] = sgn
+    R0 = U @ E @ Vt
+    var_x = np.einsum("kn,kn->k", wn, np.sum(dx * dx, axis=2))
+    s = np.einsum("kii->k", D[:, :, None] * np.eye(3) @ E) / np.where(ok, var_x, 1.0)
+    T = mX - s[:, None] * np.einsum("kij,kj->ki", R0, mx)
+    p = np.concatenate([T, matrix_to_opk(R0), s[:, None]], axis=1)
+    rw = np.ones((k, n))
+    size = np.maximum(1.0, np.abs(xc).max(axis=(1, 2)) * s)
+    iters = np.zeros(k, int)
+    outer_live = ok.copy()
+    for _outer in range(20 if huber.any() else 1):
+        if not outer_live.any():
+            break
+        Wr = W * rw[:, :, None]
+        live = outer_live.copy()
+        for _ in range(max_iter):
+            if not live.any():
+                break
+            idx = np.flatnonzero(live)
+            iters[idx] += 1
+            J, R = _jacobian_batch(xc[idx], p[idx, 6], p[idx, 3:6])
+            v = p[idx][:, None, :3] + p[idx][:, 6, None, None] * xc[idx] @ np.swapaxes(R, 1, 2) \
+                - Xc[idx]
+            Jf = J.reshape(len(idx), -1, 7)
+            wfl = Wr[idx].reshape(len(idx), -1)
+            N = np.einsum("kri,krj->kij", Jf, Jf * wfl[:, :, None])
+            g = np.einsum("kri,kr->ki", Jf, wfl * v.reshape(len(idx), -1))
+            d = np.sqrt(np.einsum("kii->ki", N))
+            bad = np.any(d <= 0, axis=1)
+            dd = np.where(bad[:, None], 1.0, d)
+            Ns = N / (dd[:, :, None] * dd[:, None, :])
+            bad |= _cond_spd(Ns) > 1e12
+            if bad.any():
+                # undetermined: fit_similarity says why
+                ok[idx[bad]] = False
+                outer_live[idx[bad]] = False
+                live[idx[bad]] = False
+                idx, Ns, g, dd = idx[~bad], Ns[~bad], g[~bad], dd[~bad]
+                if not idx.size:
+                    break
+            dp = -np.linalg.solve(Ns, (g / dd)[..., None])[..., 0] / dd
+            p[idx] = p[idx] + dp
+            step = np.maximum(np.maximum(np.abs(dp[:, :3]).max(axis=1) / size[idx],
+                                         np.abs(dp[:, 3:6]).max(axis=1)),
+                              np.abs(dp[:, 6]) / np.abs(p[idx, 6]))
+            live[idx[step < tol]] = False
+        idx = np.flatnonzero(outer_live)
+        if not idx.size:
+            break
+        J, R = _jacobian_batch(xc[idx], p[idx, 6], p[idx, 3:6])
+        v = p[idx][:, None, :3] + p[idx][:, 6, None, None] * xc[idx] @ np.swapaxes(R, 1, 2) - Xc[idx]
+        hub = huber[idx]
+        outer_live[idx[~hub]] = False
+        idx, v = idx[hub], v[hub]
+        if not idx.size:
+            break
+        Wi = W[idx]
+        npt = np.maximum((Wi > 0).sum(axis=2), 1)
+        q = np.sqrt(np.sum(Wi * v * v, axis=2) / npt)
+        s0 = np.nanmedian(np.where((Wi > 0).any(axis=2), q, np.nan), axis=1) / 0.89
+        stop = ~(s0 > 0)
+        t = q / np.where(stop, 1.0, s0)[:, None]
+        new = np.where(t > huber_k, huber_k / np.maximum(t, 1e-300), 1.0)
+        same = np.all(np.abs(new - rw[idx]) <= 1e-6 + 1e-5 * np.abs(rw[idx]), axis=1)
+        upd = ~stop
+        rw[idx[upd]] = new[upd]
+        outer_live[idx[stop | same]] = False
+    # final quantities as fit_similarity
+    good = np.flatnonzero(ok)
+    if good.size:
+        Wr = W[good] * rw[good, :, None]
+        J, R = _jacobian_batch(xc[good], p[good, 6], p[good, 3:6])
+        v = p[good][:, None, :3] + p[good][:, 6, None, None] * xc[good] @ np.swapaxes(R, 1, 2) \
+            - Xc[good]
+        Jf = J.reshape(len(good), -1, 7)
+        N = np.einsum("kri,krj->kij", Jf, Jf * Wr.reshape(len(good), -1)[:, :, None])
+        Q = np.linalg.inv(N)
+        r = m[good] - 7
+        s0 = np.where(r > 0, np.sqrt(np.sum(Wr * v * v, axis=(1, 2)) / np.maximum(r, 1)),
+                      np.nan)
+        C = Q * np.where(r > 0, s0 ** 2, 1.0)[:, None, None]
+        sc = p[good, 6]
+        T_final = cX[good] + p[good, :3] - sc[:, None] * np.einsum("kij,kj->ki", R, cx[good])
+        Jc, _ = _jacobian_batch(cx[good, None, :], sc, p[good, 3:6])
+        Jt = np.zeros((len(good), 7, 7))
+        Jt[:, :3, :3] = np.eye(3)
+        Jt[:, :3, 3:] = -Jc[:, 0, :, 3:]
+        Jt[:, 3:, 3:] = np.eye(4)
+        C = Jt @ C @ np.swapaxes(Jt, 1, 2)
+        res = np.where(W[good] > 0, v, np.nan)
+        for a, i in enumerate(good):
+            rows = mask[i]
+            out[i] = SimilarityFit(True, "", Similarity(sc[a], R[a], T_final[a]),
+                                   res[a][rows], float(s0[a]), int(r[a]), C[a],
+                                   rw[i][rows].copy(), int(iters[i]))
+    x = x_in
+    for i in np.flatnonzero(~ok):
+        out[i] = single(i)
+    return out

@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerotri.chaining.similarity import Similarity, fit_similarity
+from aerotri.chaining.similarity import Similarity, fit_similarity_batch
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -189,38 +189,66 @@ def connect_models(strip_id: str, models, *, min_common: int = 2,
     models = list(models)
     if not models:
         raise DegenerateGeometryError(f"strip {strip_id}: no models")
-    transforms = [Similarity.identity()]
-    connections = []
-    prev_xyz = dict(zip(models[0].point_ids, models[0].XYZ))
+    # every connection is fitted in the frames of its own two models (model k onto model
+    # k-1), all at once (fit_similarity_batch), then chained: T_k = T_(k-1) o S_k.  This is
+    # the fit of model k onto model k-1 already in the strip frame, since a similarity of
+    # the target scales every weighted residual alike (same minimum, same robust weights)
+    problems, first_error = [], None
     for k in range(1, len(models)):
         a, b = models[k - 1], models[k]
         if a.right != b.left:
-            raise DegenerateGeometryError(
-                f"strip {strip_id}: {a.label} and {b.label} do not share a photo")
+            first_error = first_error or (k, DegenerateGeometryError(
+                f"strip {strip_id}: {a.label} and {b.label} do not share a photo"))
+            continue
+        pos_a = {p: i for i, p in enumerate(a.point_ids)}
         pos_b = {p: i for i, p in enumerate(b.point_ids)}
         common = [p for p in a.point_ids if p in pos_b]
         if len(common) < min_common:
-            raise DegenerateGeometryError(
+            first_error = first_error or (k, DegenerateGeometryError(
                 f"strip {strip_id}: {a.label} and {b.label} share {len(common)} usable "
                 f"point(s) in the triple overlap (need {min_common} besides the projection "
                 f"centre of photo {b.left}); measure more points on photos {a.left}, "
-                f"{a.right} and {b.right}")
+                f"{a.right} and {b.right}"))
+            continue
         src = np.vstack([b.XYZ[[pos_b[p] for p in common]], b.C_left])
-        dst = np.vstack([np.array([prev_xyz[p] for p in common]),
-                         transforms[k - 1].apply(a.C_right)])
-        w = np.r_[np.ones(len(common)), pc_weight]
-        fit = fit_similarity(src, dst, w, robust="huber" if len(common) >= 4 else "none")
+        dst = np.vstack([a.XYZ[[pos_a[p] for p in common]], a.C_right])
+        problems.append((k, common, src, dst))
+    fits = {}
+    if problems:
+        n = max(len(pr[2]) for pr in problems)
+        src = np.zeros((len(problems), n, 3))
+        dst = np.zeros((len(problems), n, 3))
+        w = np.zeros((len(problems), n))
+        mask = np.zeros((len(problems), n), bool)
+        for i, (_, common, sk, dk) in enumerate(problems):
+            src[i, :len(sk)], dst[i, :len(dk)] = sk, dk
+            w[i, :len(sk)] = np.r_[np.ones(len(common)), pc_weight]
+            mask[i, :len(sk)] = True
+        robust = ["huber" if len(pr[1]) >= 4 else "none" for pr in problems]
+        for pr, fit in zip(problems, fit_similarity_batch(src, dst, w, robust, mask)):
+            fits[pr[0]] = (pr[1], fit)
+    for k in range(1, len(models)):
+        if first_error is not None and first_error[0] == k:
+            raise first_error[1]
+        fit = fits[k][1]
         if not fit.ok:
-            raise DegenerateGeometryError(
-                f"strip {strip_id}: cannot connect {b.label} to {a.label}: {fit.reason}")
-        transforms.append(fit.transform)
-        res = fit.residuals[:-1]
+            raise DegenerateGeometryError(f"strip {strip_id}: cannot connect {models[k].label} "
+                                          f"to {models[k - 1].label}: {fit.reason}")
+    transforms = [Similarity.identity()]
+    connections = []
+    for k in range(1, len(models)):
+        b = models[k]
+        common, fit = fits[k]
+        prev = transforms[k - 1]
+        t = prev.compose(fit.transform)
+        transforms.append(t)
+        # residuals in the strip frame: the previous transform's scale and rotation
+        res = prev.scale * fit.residuals[:-1] @ prev.R.T
         rw = fit.robust_weights[:-1]
         connections.append(Connection(
             b.index, b.left, b.right, tuple(common), res,
-            float(np.sqrt(np.mean(res ** 2))), fit.transform.scale,
+            float(np.sqrt(np.mean(res ** 2))), t.scale,
             tuple(p for p, r in zip(common, rw) if r < 0.5)))
-        prev_xyz = dict(zip(b.point_ids, fit.transform.apply(b.XYZ)))
     # points: mean of the connected models
     sums, counts = {}, {}
     for m, t in zip(models, transforms):
@@ -261,7 +289,44 @@ def _connection_warnings(models, connections, factor: float = 10.0) -> list:
     return out
 
 
-def form_models(block, strip_id: str, ro_options):
+class PairIndex:
+    """The observations of a block sorted by photo, then point: the common points of any
+    photo pair in time proportional to the two photos' observations.
+
+    ``Block.pair`` scans every observation (and every photo's camera) per call, which
+    makes chaining quadratic in the photos; this index gives the same result from one
+    sort of the whole block.
+    """
+
+    def __init__(self, block):
+        img = block.image
+        self.block = block
+        self._pos = {p: i for i, p in enumerate(img.photo_ids)}
+        # stable: within a photo, rows ordered by point index, then row (rows_of_photo)
+        self._order = np.lexsort((img.point_idx, img.photo_idx))
+        self._starts = np.searchsorted(img.photo_idx[self._order],
+                                       np.arange(len(img.photo_ids) + 1))
+        pp = np.array([[block.camera_of(p).x0_mm, block.camera_of(p).y0_mm]
+                       for p in img.photo_ids]).reshape(-1, 2)
+        self._xy = img.xy_mm - pp[img.photo_idx] if np.any(pp != 0) else img.xy_mm
+
+    def rows_of_photo(self, photo: str) -> np.ndarray:
+        i = self._pos.get(photo)
+        if i is None:
+            return np.zeros(0, np.int64)
+        return self._order[self._starts[i]:self._starts[i + 1]]
+
+    def pair(self, left: str, right: str):
+        """As :meth:`aerotri.io.block.Block.pair`: (point_ids, xy_left_mm, xy_right_mm)."""
+        img = self.block.image
+        rl, rr = self.rows_of_photo(left), self.rows_of_photo(right)
+        common, il, ir = np.intersect1d(img.point_idx[rl], img.point_idx[rr],
+                                        assume_unique=True, return_indices=True)
+        return (tuple(img.point_ids[i] for i in common), self._xy[rl[il]].copy(),
+                self._xy[rr[ir]].copy())
+
+
+def form_models(block, strip_id: str, ro_options, pairs: PairIndex | None = None):
     """Relative orientation and model formation of every model of a strip.
 
     All models of the strip are relatively oriented in one call of
@@ -284,9 +349,10 @@ def form_models(block, strip_id: str, ro_options):
     from aerotri.relative import solve_batch
 
     strip = block.strip(strip_id)
+    index = PairIndex(block) if pairs is None else pairs
     pairs, labels, fs = [], [], []
     for m in strip.models:
-        ids, xy_l, xy_r = block.pair(m.left, m.right)
+        ids, xy_l, xy_r = index.pair(m.left, m.right)
         label = f"model {m.index + 1} ({m.left}-{m.right})"
         f_l = block.camera_of(m.left).f_mm
         if block.camera_of(m.right).f_mm != f_l:
@@ -331,9 +397,13 @@ def form_models(block, strip_id: str, ro_options):
     return out
 
 
-def build_strip(block, strip_id: str, ro_options, **kw) -> StripNetwork:
-    """Models of a strip by relative orientation, chained into the strip frame."""
+def build_strip(block, strip_id: str, ro_options, pairs: PairIndex | None = None,
+                **kw) -> StripNetwork:
+    """Models of a strip by relative orientation, chained into the strip frame.
+
+    ``pairs``: a :class:`PairIndex` of the block, shared by the strips of one block.
+    """
     strip = block.strip(strip_id)
     if len(strip.photos) < 2:
         raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model")
-    return connect_models(strip_id, form_models(block, strip_id, ro_options), **kw)
+    return connect_models(strip_id, form_models(block, strip_id, ro_options, pairs), **kw)
