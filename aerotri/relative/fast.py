@@ -253,6 +253,25 @@ def normal_equations(cols, p, phi):
     return N, g
 
 
+def _dot3(a, b):
+    out = a[0] * b[0]
+    out += a[1] * b[1]
+    out += a[2] * b[2]
+    return out
+
+
+def ray_parameters(U_l, U_r, C_r):
+    """:func:`aerotri.relative.common.ray_parameters` on components: U_l, U_r three
+    (m, n) arrays each, C_r (3, m, 1)."""
+    a = _dot3(U_l, U_l)
+    b = _dot3(U_l, U_r)
+    c = _dot3(U_r, U_r)
+    d = _dot3(U_l, C_r)
+    e = _dot3(U_r, C_r)
+    den = a * c - b * b
+    return (d * c - b * e) / den, (b * d - a * e) / den
+
+
 def zero_unused(arrays, used):
     """Set the entries of unused points to 0 in place (keeps non-finite values of
     padding out of the sums)."""

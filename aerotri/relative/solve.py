@@ -19,7 +19,7 @@ import numpy as np
 
 from aerotri.relative import fast, lobanov, lpi, small_angle
 from aerotri.relative import initial as _initial
-from aerotri.relative.common import normal_equations, ray_parameters, rays, rotate, solve_normal
+from aerotri.relative.common import normal_equations, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
     DELTA0,
@@ -338,18 +338,16 @@ def _plausibility(theta, X, f, used, opts):
     behind, then the smallest sum of squared y-parallaxes."""
     finite = np.all(np.isfinite(theta), 1)
     th = np.where(finite[:, None], theta, 0.0)
-    v = lpi.residual(th, X, f, opts.system)
-    with np.errstate(invalid="ignore", over="ignore"):
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        v = fast.residual_jacobian_q(th, X, f, opts.system, False, False)[0]
         cost = np.where(used, v * v, 0.0).sum(1)
-    R_l, R_r, b = geometry(th, opts.system)
-    U_l = rotate(R_l, rays(X[..., 0], X[..., 1], f))
-    U_r = rotate(R_r, rays(X[..., 2], X[..., 3], f))
-    behind = np.full(len(theta), X.shape[1])
-    for sign in (1.0, -1.0):
-        lam, mu = ray_parameters(U_l, U_r, sign * b[:, None, :])
-        with np.errstate(invalid="ignore"):
-            nb = (used & ~((lam > 0) & (mu > 0))).sum(1)
-        behind = np.minimum(behind, nb)
+        R_l, R_r, b = geometry(th, opts.system)
+        U_l = fast.vectors(fast.coefficients(R_l), X[..., 0], X[..., 1], f)
+        U_r = fast.vectors(fast.coefficients(R_r), X[..., 2], X[..., 3], f)
+        lam, mu = fast.ray_parameters(U_l, U_r, fast.coefficients(b))
+        # the mirror base -b negates both parameters exactly
+        behind = np.minimum((used & ~((lam > 0) & (mu > 0))).sum(1),
+                            (used & ~((lam < 0) & (mu < 0))).sum(1))
     dof = np.maximum(used.sum(1) - 5, 1)
     expected = dof * 2.0 * opts.sigma_mm ** 2
     with np.errstate(invalid="ignore"):
