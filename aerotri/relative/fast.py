@@ -26,6 +26,8 @@ of five (m, n) columns.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from aerotri.relative.elements import base_angles
@@ -202,6 +204,9 @@ def solve_columns(N, g, tiny=1e-13):
     singular."""
     k = len(g)
     m = g[0].shape[0]
+    if m == 1:
+        return _solve_one([[float(N[i][j][0]) for j in range(k)] for i in range(k)],
+                          [float(gi[0]) for gi in g], tiny)
     d = [np.sqrt(N[i][i]) for i in range(k)]
     good = np.ones(m, bool)
     for di in d:
@@ -236,6 +241,34 @@ def solve_columns(N, g, tiny=1e-13):
     out /= np.stack(d, -1)
     out[~good] = np.nan
     return out
+
+
+def _solve_one(N, g, tiny):
+    """:func:`solve_columns` of one model in Python floats (the same operations in the
+    same order; IEEE double arithmetic and the correctly rounded square root give the
+    same numbers as numpy), shape (1, k)."""
+    k = len(g)
+    nan = [[math.nan] * k]
+    d = [math.sqrt(N[i][i]) if N[i][i] >= 0 else math.nan for i in range(k)]
+    if not all(math.isfinite(di) and di > 0 for di in d):
+        return np.array(nan)
+    A = [[N[i][j] / (d[i] * d[j]) for j in range(k)] for i in range(k)]
+    b = [g[i] / d[i] for i in range(k)]
+    L = [[0.0] * k for _ in range(k)]
+    for j in range(k):
+        s = A[j][j] - sum(L[j][i] * L[j][i] for i in range(j))
+        if not s > tiny * abs(A[j][j]):
+            return np.array(nan)
+        L[j][j] = math.sqrt(s)
+        for r in range(j + 1, k):
+            L[r][j] = (A[r][j] - sum(L[r][i] * L[j][i] for i in range(j))) / L[j][j]
+    z = [0.0] * k
+    for r in range(k):
+        z[r] = (b[r] - sum(L[r][i] * z[i] for i in range(r))) / L[r][r]
+    x = [0.0] * k
+    for r in reversed(range(k)):
+        x[r] = (z[r] - sum(L[i][r] * x[i] for i in range(r + 1, k))) / L[r][r]
+    return np.array([[x[i] / d[i] for i in range(k)]])
 
 
 def normal_equations(cols, p, phi):
@@ -280,3 +313,60 @@ def zero_unused(arrays, used):
     off = ~used
     for a in arrays:
         np.copyto(a, 0.0, where=off)
+
+
+# --- one model: the same quantities with the fewest numpy calls (latency path) ----------
+def _soviet_rows(a, w, k):
+    """``soviet_matrix(a, w, k)`` of one model as a nested list (Python floats), and
+    (cos a, sin a)."""
+    ca, sa, cw, sw = math.cos(a), math.sin(a), math.cos(w), math.sin(w)
+    ck, sk = math.cos(k), math.sin(k)
+    sa_sw = sa * sw
+    ca_sw = ca * sw
+    return [[ca * ck - sa_sw * sk, -ca * sk - sa_sw * ck, -sa * cw],
+            [cw * sk, cw * ck, -sw],
+            [sa * ck + ca_sw * sk, -sa * sk + ca_sw * ck, ca * cw]], ca, sa
+
+
+def one_model_frames(theta, system):
+    """R (2, 3, 3) of the left and right image into the ideal-case frame and the axis
+    matrices A_l, A_r (3, 5) of one model: ``dphi/dtheta = c_l A_l - c_r A_r``."""
+    if system == "independent":
+        al, kl, ar, wr, kr = theta
+        R_l = _soviet_rows(al, 0.0, kl)[0]
+        R_r, ca, sa = _soviet_rows(ar, wr, kr)
+        A = np.zeros((2, 3, 5))
+        A[0, 1, 0] = -1.0
+        A[0, :, 1] = (R_l[0][2], R_l[1][2], R_l[2][2])
+        A[1, 1, 2] = -1.0
+        A[1, :, 3] = (ca, 0.0, sa)
+        A[1, :, 4] = (R_r[0][2], R_r[1][2], R_r[2][2])
+        return np.array([R_l, R_r]), A
+    R_l, R_r, axes, side = ideal_matrices(np.asarray(theta, float)[None], system)
+    A = np.zeros((2, 3, 5))
+    for q, (a, s) in enumerate(zip(axes, side)):
+        if "l" in s:
+            A[0, :, q] = a[0]
+        if "r" in s:
+            A[1, :, q] = a[0]
+    return np.array([R_l[0], R_r[0]]), A
+
+
+def one_model_terms(theta, P, f, system, need_obs=True):
+    """phi (n,), J (n, 5) and the summed squared partials by the image coordinates (n,) of
+    one model; P (2, n, 3) the photo rays (x, y, -f) of both images, f a float."""
+    R, A = one_model_frames(theta, system)
+    U = P @ np.swapaxes(R, 1, 2)                       # (2, n, 3)
+    Ux, Uy, Uz = U[..., 0], U[..., 1], U[..., 2]
+    inv = 1.0 / Uz
+    yt = (-f * inv) * Uy
+    nn = yt * inv
+    c = np.stack([f - Uy * nn, Ux * nn, (-f * inv) * Ux], -1)      # U x g
+    JJ = c @ A                                          # (2, n, 5)
+    J = JJ[0] - JJ[1]
+    phi = yt[0] - yt[1]
+    q = None
+    if need_obs:
+        a = yt[..., None] * R[:, None, 2, :2] + f * R[:, None, 1, :2]    # (2, n, 2)
+        q = np.einsum("inj,inj->n", a, a * (inv * inv)[..., None])
+    return phi, J, q

@@ -175,10 +175,173 @@ def _lpi_normal(th, X, f, used, opts):
     return fast.normal_columns(cols, p, phi)
 
 
+def _rays_one(X, f):
+    """Photo rays (x, y, -f) of both images of one model, (2, n, 3), and f as a float."""
+    fv = float(f[0, 0])
+    P = np.empty((2, X.shape[1], 3))
+    P[0, :, 0], P[0, :, 1], P[1, :, 0], P[1, :, 1] = (X[0, :, k] for k in range(4))
+    P[..., 2] = -fv
+    return P, fv
+
+
+def _lean(theta, opts):
+    """Whether the one-model (latency) path applies."""
+    return theta.shape[0] == 1 and opts.method == "lpi" and opts.weights != "antipov"
+
+
+def _statistics_one(theta, X, f, used, opts):
+    """:func:`_statistics` of one LPI model (the same formulas on (n,) arrays)."""
+    u = used[0]
+    off = ~u
+    P, fv = _rays_one(X, f)
+    phi, J, q = fast.one_model_terms(theta[0].tolist(), P, fv, opts.system, True)
+    v_mm = phi.copy()
+    sig = np.sqrt(q) * opts.sigma_mm
+    propagated = opts.weights == "propagated"
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        p = 1.0 / (q * opts.sigma_mm ** 2) if propagated else np.ones(u.size)
+    p[off] = 0.0
+    v = phi
+    v[off] = 0.0
+    A = J
+    A[off] = 0.0
+    N = (A * p[:, None]).T @ A
+    n_used = int(u.sum())
+    dof = n_used - 5
+    nan = math.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s2 = float(p @ (v * v)) / dof if dof > 0 else nan
+        dN = np.sqrt(np.diagonal(N))
+        Ns = N / (dN[:, None] * dN[None, :])
+    okN = bool(np.isfinite(Ns).all())
+    Ns_safe = Ns if okN else np.eye(5)
+    Ninv = _batched_inv(Ns_safe[None])[0]
+    with np.errstate(invalid="ignore", over="ignore"):
+        cond_num = float(np.abs(Ns_safe).sum(0).max() * np.abs(Ninv).sum(0).max())
+    if not (okN and math.isfinite(cond_num)):
+        cond_num = math.inf
+    invertible = cond_num < 1e12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Ninv = Ninv / (dN[:, None] * dN[None, :])
+    if not invertible:
+        Ninv[:] = nan
+    cov = s2 * Ninv
+    if propagated:
+        r = 1.0 - p * np.einsum("ni,ij,nj->n", A, Ninv, A)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            sigma_v = sig * np.sqrt(np.maximum(r, 0.0))
+            w = v / sigma_v
+        r[off] = sigma_v[off] = w[off] = nan
+    else:
+        r, sigma_v, w = (a[0] for a in residual_statistics(
+            A[None], p[None], v[None], sig[None], used, Ninv[None]))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mdb_mm = DELTA0 * sigma_v / r * (sig / sig)
+        wq = 1.0 / sig ** 2 if propagated else np.ones(u.size)
+        wq[off] = 0.0
+        wq = wq / (wq.sum() / max(n_used, 1))
+        vu = np.where(u, v_mm, 0.0)
+        sigma0_mm = math.sqrt(float(wq @ (vu * vu)) / dof) if dof > 0 else nan
+        gain = p * v * v / r
+    return {"v_mm": v_mm[None], "gain": gain[None], "cov": cov[None],
+            "cond": np.array([cond_num]), "invertible": np.array([invertible]),
+            "r": r[None], "w": w[None], "mdb_mm": mdb_mm[None],
+            "sigma0_mm": np.array([sigma0_mm]), "sig_q": sig[None], "dof": np.array([dof])}
+
+
+def _plausibility_one(theta, X, f, used, opts):
+    """:func:`_plausibility` of one model in the 1st system (the ideal frame is the model
+    frame, the base is e_x)."""
+    th = theta[0].tolist()
+    finite = all(math.isfinite(t) for t in th)
+    if not finite:
+        th = [0.0] * 5
+    P, fv = _rays_one(X, f)
+    R, _ = fast.one_model_frames(th, "independent")
+    U = P @ np.swapaxes(R, 1, 2)
+    with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
+        yt = (-fv / U[..., 2]) * U[..., 1]
+        v = yt[0] - yt[1]
+        u = used[0]
+        cost = float(np.where(u, v * v, 0.0).sum())
+        Ul, Ur = U[0], U[1]
+        a = (Ul * Ul).sum(1)
+        b = (Ul * Ur).sum(1)
+        c = (Ur * Ur).sum(1)
+        d, e = Ul[:, 0], Ur[:, 0]
+        den = a * c - b * b
+        lam = (d * c - b * e) / den
+        mu = (b * d - a * e) / den
+        behind = min(int((u & ~((lam > 0) & (mu > 0))).sum()),
+                     int((u & ~((lam < 0) & (mu < 0))).sum()))
+    dof = max(int(u.sum()) - 5, 1)
+    expected = dof * 2.0 * opts.sigma_mm ** 2
+    suspect = not finite or behind > 0 or not cost <= 25.0 * expected
+    score = behind * 1e6 + cost / expected if finite and math.isfinite(cost) else math.inf
+    return np.array([score]), np.array([suspect])
+
+
+def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
+    """:func:`_gauss_newton` of one LPI model (m = 1) with the fewest numpy calls: the
+    photo rays are formed once, the terms by :func:`fast.one_model_terms`, the 5 x 5
+    system in Python floats (:func:`fast._solve_one`, the operations of the batch
+    solver)."""
+    u = used[0]
+    P, fv = _rays_one(X, f)
+    all_used = bool(u.all())
+    propagated = opts.weights == "propagated"
+    if not propagated:
+        p_fixed = _weights(opts.weights, "lpi", opts.system, theta, X, f, used,
+                           opts.sigma_mm)[0]
+    s2 = opts.sigma_mm ** 2
+    big = [1.5 if a else 10.0 for a in ANGLE_MASK[opts.system]]
+    th = theta[0].tolist()
+    iters, conv, bad, reset = 0, False, False, False
+    first = [math.nan] * 5
+    for it in range(1, opts.max_iter + 1):
+        phi, J, q = fast.one_model_terms(th, P, fv, opts.system, propagated)
+        if propagated:
+            q *= s2
+            p = 1.0 / q
+        else:
+            p = p_fixed.copy()
+        if not all_used:
+            p[~u] = 0.0
+            phi[~u] = 0.0
+            J[~u] = 0.0
+        Jp = J * p[:, None]
+        N = (Jp.T @ J).tolist()
+        g = (Jp.T @ phi).tolist()
+        delta = fast._solve_one(N, g, 1e-13)[0].tolist()
+        new = [th[i] - delta[i] for i in range(5)]
+        iters += 1
+        if it == 1:
+            first = new
+            if dorozhinsky:
+                arr, r = _initial.dorozhinsky_reset(
+                    np.array([new]), opts.system, np.deg2rad(opts.threshold_deg))
+                new, reset = arr[0].tolist(), bool(r[0])
+        finite = all(math.isfinite(v) for v in new)
+        div = not finite or any(abs(v) > b for v, b in zip(new, big))
+        done = all(abs(d) < opts.tol for d in delta) and not div
+        if dorozhinsky and it == 1:
+            done = done and not reset
+        if finite:
+            th = new
+        conv, bad = done, div
+        if done or div:
+            break
+    theta[0] = th
+    return (np.array([iters]), np.array([conv]), np.array([bad]), np.array([first]),
+            np.array([reset]))
+
+
 def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
     """Iterate the models in place.  Returns iterations, converged, diverged, first-iteration
     values and reset flags, all per model."""
     m = theta.shape[0]
+    if _lean(theta, opts):
+        return _gauss_newton_one(theta, X, f, used, opts, dorozhinsky)
     cond = _CONDITIONS[opts.method]
     update = getattr(cond, "update", None)
     iters = np.zeros(m, int)
@@ -228,6 +391,8 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
 
 def _statistics(theta, X, f, used, opts):
     """Final residuals, covariance and test statistics of every model."""
+    if _lean(theta, opts):
+        return _statistics_one(theta, X, f, used, opts)
     cols = None
     if opts.method == "lpi":
         phi, cols, q = fast.residual_jacobian_q(theta, X, f, opts.system)
@@ -336,6 +501,8 @@ def _plausibility(theta, X, f, used, opts):
     solutions), or a sum of squared y-parallaxes above 25 times its expectation (a wrong
     local minimum).  The score orders candidates: defined first, then fewest points
     behind, then the smallest sum of squared y-parallaxes."""
+    if theta.shape[0] == 1 and opts.system == "independent":
+        return _plausibility_one(theta, X, f, used, opts)
     finite = np.all(np.isfinite(theta), 1)
     th = np.where(finite[:, None], theta, 0.0)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
