@@ -689,6 +689,13 @@ class BatchSolution:
                 "first": self.first_iteration.tolist(),
                 "ids": tuple(map(str, range(self.mask.shape[1]))),
             }
+            # row views of the bulk arrays, made in one call each (copies where the
+            # result owns its array)
+            for name in ("covariance", "correlation", "R_left", "R_right", "base_dir",
+                         "residuals_mm", "redundancy_numbers", "w", "mdb_mm"):
+                self._py["row_" + name] = list(getattr(self, name))
+            self._py["row_used"] = list(self.used.copy())
+            self._py["row_theta"] = list(self.theta.copy())
         return self._py
 
     def result(self, i: int, point_ids=None) -> ROResult:
@@ -728,20 +735,22 @@ class BatchSolution:
                                 "again from another start")
             if py["iterations"][i] > 15:
                 warnings.append(f"slow convergence ({py['iterations'][i]} iterations)")
-        v_mm = self.residuals_mm[i]
+        v_mm = py["row_residuals_mm"][i]
         rej = self.rejected[i]
         return ROResult(
             ok=code == 0, reason=reason, method=opts.method, system=opts.system,
             elements=dict(zip(names, py["theta"][i])), sigmas=dict(zip(names, py["sigmas"][i])),
-            covariance=self.covariance[i], correlation=self.correlation[i],
-            R_left=self.R_left[i], R_right=self.R_right[i], base_mm_dir=self.base_dir[i],
-            used=self.used[i].copy(), rejected=[ids[j] for j in rej], residuals_mm=v_mm,
+            covariance=py["row_covariance"][i], correlation=py["row_correlation"][i],
+            R_left=py["row_R_left"][i], R_right=py["row_R_right"][i],
+            base_mm_dir=py["row_base_dir"][i],
+            used=py["row_used"][i], rejected=[ids[j] for j in rej], residuals_mm=v_mm,
             sigma0_mm=py["sigma0"][i], iterations=py["iterations"][i],
             converged=py["converged"][i], redundancy=max(n_used - 5, 0),
-            warnings=warnings, point_ids=ids, theta=self.theta[i].copy(),
+            warnings=warnings, point_ids=ids, theta=py["row_theta"][i],
             rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rej},
-            redundancy_numbers=self.redundancy_numbers[i], w_statistics=self.w[i],
-            mdb_mm=self.mdb_mm[i], first_iteration=dict(zip(names, py["first"][i])),
+            redundancy_numbers=py["row_redundancy_numbers"][i],
+            w_statistics=py["row_w"][i], mdb_mm=py["row_mdb_mm"][i],
+            first_iteration=dict(zip(names, py["first"][i])),
             reset=py["reset"][i], rounds=py["rounds"][i])
 
 
