@@ -40,7 +40,6 @@ from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
 _X = ord("x") << 56
-_L = ord("l") << 56
 
 
 def pose_key(i: int) -> int:
@@ -49,8 +48,13 @@ def pose_key(i: int) -> int:
 
 
 def point_key(j: int) -> int:
-    """gtsam key of point j (``gtsam.symbol('l', j)``)."""
-    return _L + int(j)
+    """gtsam key of point j: the plain integer j.
+
+    Small on purpose: ``gtsam.utilities.insertProjectionFactors`` (the bulk constructor of
+    the projection factors) takes the point keys as doubles, exact below 2**53 (a
+    ``symbol('l', j)`` key is not); the photos' ``symbol('x', i)`` keys are far above.
+    """
+    return int(j)
 
 
 def _photo_strip(block):
@@ -190,17 +194,20 @@ def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
             cam_K[cid] = gtsam.Cal3_S2(float(f), float(f), 0.0, 0.0, 0.0)
             # one measured image coordinate has sigma_mm of the camera (isotropic in x, y)
             cam_noise[cid] = robustify(noise.image_noise(s), robust)
-    K_of_photo = [cam_K[c] for c in prob.photo_cam]
-    nm_of_photo = [cam_noise[c] for c in prob.photo_cam]
     rows = np.flatnonzero(active)
     uv = frames.mm_to_gtsam_uv(prob.xy_mm[rows])
-    op = prob.obs_photo[rows].tolist()
-    pk = (_X + prob.obs_photo[rows]).tolist()
-    lk = (_L + prob.obs_point[rows]).tolist()
-    F = gtsam.GenericProjectionFactorCal3_S2
-    add = graph.add
-    for m, i, a, b in zip(uv, op, pk, lk):
-        add(F(m, nm_of_photo[i], a, b, K_of_photo[i]))
+    op = prob.obs_photo[rows]
+    # the point keys as doubles (exact: see point_key), the observations grouped by photo
+    keys = prob.obs_point[rows].astype(float)
+    by_photo = np.argsort(op, kind="stable")
+    starts = np.searchsorted(op[by_photo], np.arange(len(prob.photo_ids) + 1))
+    insert = gtsam.utilities.insertProjectionFactors
+    for i, cid in enumerate(prob.photo_cam):
+        r = by_photo[starts[i]:starts[i + 1]]
+        if r.size:
+            # one GenericProjectionFactorCal3_S2 per observation, built in C++
+            insert(graph, pose_key(i), keys[r], np.ascontiguousarray(uv[r].T),
+                   cam_noise[cid], cam_K[cid])
     for j, role, known, sigma in prob.control:
         # control priors fix the datum (shift, rotation, scale of the block)
         graph.add(noise.control_prior(point_key(j), role, known, sigma))
@@ -223,13 +230,17 @@ def _values(R, C, X, alive):
 
 
 def _unpack(values, n_photos, alive, X_prev):
-    R = np.empty((n_photos, 3, 3))
-    C = np.empty((n_photos, 3))
-    for i in range(n_photos):
-        R[i], C[i] = frames.from_pose3(values.atPose3(pose_key(i)))
+    """Photos and points out of ``values`` in bulk (gtsam.utilities: every Pose3 as a row
+    of the row-major rotation and the translation, every Point3, both in key order)."""
+    import gtsam
+
+    P = gtsam.utilities.extractPose3(values).reshape(-1, 12)
+    if len(P) != n_photos:
+        raise RuntimeError(f"{len(P)} poses in the solution, expected {n_photos}")
+    R = frames.cam_to_photo_rotation(P[:, :9].reshape(-1, 3, 3))
+    C = np.array(P[:, 9:], float)
     X = np.array(X_prev, float, copy=True)
-    for j in np.flatnonzero(alive):
-        X[j] = values.atPoint3(point_key(j))
+    X[np.flatnonzero(alive)] = gtsam.utilities.extractPoint3(values).reshape(-1, 3)
     return R, C, X
 
 
