@@ -555,7 +555,7 @@ def main(argv=None):
           "whole command in a fresh Python")
     print(table([(r["photos"], r["obs"], s(r["sim"]), s(r["read"]), s(r["chain"]),
                   s(r["adjust_cli"]), s(r["report"]), s(r["cli_total"]), s(r["process"]),
-                  s(100 * r["chain"] / r["cli_total"]) + " %", s(r["chain_mem"]))
+                  (f"{100 * r['chain'] / r['cli_total']:.0f} %" if np.isfinite(r["cli_total"]) else "-"), s(r["chain_mem"]))
                  for r in rows],
                 ("photos", "image pts", "sim", "read", "chain", "adjust", "report", "total",
                  "process", "chain share", "chain RSS MB")))
