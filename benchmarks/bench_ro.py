@@ -1,18 +1,23 @@
 """Throughput and measured accuracy of the batched relative orientation.
 
-Default: medians over several runs of models per second for a batch of 10,000 models of
-12 points (5 um noise, tilts <= 2 deg, swings <= 5 deg), and the latency of one model.
+Default: medians [min-max] over several runs of models per second for a batch of 10,000
+models of 12 points (5 um noise, tilts <= 2 deg, swings <= 5 deg) as arrays
+(``solve_batch_arrays``) and as a list of ROResult (``solve_batch``), with the process
+CPU time as well (less disturbed by other load on a shared machine), the latency of one
+model (``solve_pair``) in microseconds, and the peak memory.  ``--all-configs`` times other
+options too, ``--processes N`` also a split over N processes (an option on top of the
+one-process path).
 ``--accuracy``: the numbers quoted in docs/relative-orientation.md (recovery error,
 lpi vs lobanov, sigmas vs scatter, iterations per initial-value strategy, blunder
 detection and MDB, real data).
 
-    python benchmarks/bench_ro.py [--models 10000] [--runs 5] [--accuracy]
+    python benchmarks/bench_ro.py [--models 10000] [--runs 5] [--all-configs]
+                                  [--processes 2] [--accuracy]
 """
 
 from __future__ import annotations
 
 import argparse
-import statistics
 import sys
 import time
 from pathlib import Path
@@ -20,6 +25,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import Timing, header, max_rss_mb, peak_traced_mb, per_call, table, time_runs
 
 from aerotri.relative import ROOptions, solve_batch, solve_batch_arrays, solve_pair
 from tests.relative.synth import make_pair, random_theta1
@@ -37,49 +45,92 @@ def make_stack(m, n=12, seed=0):
     return L, R
 
 
+def _cpu_runs(fn, repeat):
+    """Process CPU seconds of repeated runs (less disturbed by other processes on a
+    shared machine than wall-clock time)."""
+    runs = []
+    for _ in range(repeat):
+        t = time.process_time()
+        fn()
+        runs.append(time.process_time() - t)
+    return Timing(tuple(runs))
+
+
+def _solve_part(args):
+    L, R, opts = args
+    return solve_batch_arrays(L, R, 100.0, opts)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--models", type=int, default=10_000)
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--latency-models", type=int, default=200)
+    ap.add_argument("--processes", type=int, default=0,
+                    help="also time the batch split over this many processes")
+    ap.add_argument("--all-configs", action="store_true",
+                    help="also time the other methods and options")
     ap.add_argument("--accuracy", action="store_true")
     a = ap.parse_args(argv)
     if a.accuracy:
         accuracy()
         return
+    header("relative orientation throughput and latency")
     L, R = make_stack(a.models)
-    configs = [
-        ("lpi, propagated, tolerance, dorozhinsky (defaults)", ROOptions()),
-        ("lpi, equal, no rejection, zero", ROOptions(weights="equal", reject="none",
-                                                     init="zero")),
-        ("lobanov, equal, no rejection, zero", ROOptions(method="lobanov", weights="equal",
-                                                         reject="none", init="zero")),
-        ("lpi, propagated, snooping, closed-form", ROOptions(reject="snooping",
-                                                            init="closed-form")),
-    ]
-    print(f"{a.models} models of 12 points, median of {a.runs} runs")
+    configs = [("lpi, propagated, tolerance, dorozhinsky (defaults)", ROOptions())]
+    if a.all_configs:
+        configs += [
+            ("lpi, equal, no rejection, zero", ROOptions(weights="equal", reject="none",
+                                                         init="zero")),
+            ("lobanov, equal, no rejection, zero", ROOptions(method="lobanov",
+                                                             weights="equal",
+                                                             reject="none", init="zero")),
+            ("lpi, propagated, snooping, closed-form", ROOptions(reject="snooping",
+                                                                init="closed-form")),
+        ]
+    print(f"{a.models} models of 12 points (5 um noise, tilts <= 2 deg, swings <= 5 deg); "
+          f"median [min-max] of {a.runs} runs; models/s from the median wall time")
+    rows = []
     for name, opts in configs:
-        times = []
-        for _ in range(a.runs):
-            t = time.perf_counter()
-            res = solve_batch(L, R, 100.0, opts)
-            times.append(time.perf_counter() - t)
-        med = statistics.median(times)
-        its = np.mean([r.iterations for r in res])
-        arr = []
-        for _ in range(a.runs):
-            t = time.perf_counter()
-            sol = solve_batch_arrays(L, R, 100.0, opts)
-            arr.append(time.perf_counter() - t)
-        mar = statistics.median(arr)
-        print(f"  {name:52s} list of ROResult {a.models / med:8.0f} models/s "
-              f"({med * 1e3:6.0f} ms); arrays {a.models / mar:8.0f} models/s "
-              f"({mar * 1e3:6.0f} ms); {its:.2f} iterations, {int(sol.ok.sum())} ok")
-    lat = []
-    for i in range(max(20, a.runs)):
+        t_arr, sol = time_runs(lambda o=opts: solve_batch_arrays(L, R, 100.0, o), a.runs)
+        c_arr = _cpu_runs(lambda o=opts: solve_batch_arrays(L, R, 100.0, o), a.runs)
+        t_list, res = time_runs(lambda o=opts: solve_batch(L, R, 100.0, o), a.runs)
+        rows.append([name, "arrays", f"{a.models / t_arr.median:,.0f}",
+                     t_arr.fmt("ms"), f"{a.models / c_arr.median:,.0f}",
+                     f"{sol.iterations.mean():.2f}", int(sol.ok.sum())])
+        rows.append(["", "list of ROResult", f"{a.models / t_list.median:,.0f}",
+                     t_list.fmt("ms"), "", "", sum(r.ok for r in res)])
+    print(table(rows, ["options", "output", "models/s", "wall time", "models/s (CPU time)",
+                       "iterations", "ok"]))
+    opts = ROOptions()
+    lat = per_call(lambda i: solve_pair(L[i], R[i], 100.0, opts), a.latency_models,
+                   repeat=a.runs)
+    single = []
+    for i in range(a.latency_models):
         t = time.perf_counter()
-        solve_pair(L[i], R[i], 100.0, ROOptions())
-        lat.append(time.perf_counter() - t)
-    print(f"  latency of one model (defaults): {statistics.median(lat) * 1e3:.2f} ms")
+        solve_pair(L[i], R[i], 100.0, opts)
+        single.append(time.perf_counter() - t)
+    single.sort()
+    print(f"latency of one model (solve_pair, defaults), {a.latency_models} different "
+          f"models: {lat.fmt('us', digits=4)} per call (median [min-max] of {a.runs} loops); "
+          f"single calls median {single[len(single) // 2] * 1e6:.0f} us, "
+          f"min {single[0] * 1e6:.0f} us, 90th percentile "
+          f"{single[int(0.9 * len(single))] * 1e6:.0f} us")
+    peak, _ = peak_traced_mb(lambda: solve_batch_arrays(L, R, 100.0, opts))
+    peak_list, _ = peak_traced_mb(lambda: solve_batch(L, R, 100.0, opts))
+    print(f"peak memory: traced numpy/Python allocations {peak:.0f} MB (arrays), "
+          f"{peak_list:.0f} MB (list of ROResult, results kept); process max RSS "
+          f"{max_rss_mb():.0f} MB")
+    if a.processes > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        parts = np.array_split(np.arange(a.models), a.processes)
+        with ProcessPoolExecutor(a.processes) as pool:
+            def run():
+                return list(pool.map(_solve_part, [(L[k], R[k], opts) for k in parts]))
+            t_mp, _ = time_runs(run, a.runs)
+        print(f"{a.processes} processes (option on top of the one-process path): "
+              f"{a.models / t_mp.median:,.0f} models/s, {t_mp.fmt('ms')}")
 
 
 ARCSEC = np.pi / 180 / 3600
