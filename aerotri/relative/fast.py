@@ -286,6 +286,82 @@ def normal_equations(cols, p, phi):
     return N, g
 
 
+def normal_inverse(N, tiny=1e-13):
+    """Inverse, 1-norm condition number of the Jacobi-scaled matrix and invertibility of
+    the (m, k, k) normal matrices, written over the model axis: Jacobi scaling
+    ``Ns = N / (d d^T)``, ``d = sqrt(diag N)``; Cholesky ``Ns = L L^T``;
+    ``Ns^-1 = L^-T L^-1``; ``cond = |Ns|_1 |Ns^-1|_1``; invertible when cond < 1e12; then
+    ``N^-1 = Ns^-1 / (d d^T)`` (NaN where not invertible).  A failed Cholesky pivot
+    (below ``tiny`` of the unit diagonal: an eigenvalue that small means a condition number
+    above 1e13) counts as not invertible.  (numpy's LU inverse per 5 x 5 matrix costs
+    ~2 us of call overhead per model.)
+
+    Returns Ninv (m, k, k), cond (m,), invertible (m,)."""
+    m, k = N.shape[0], N.shape[1]
+    if m < 8:
+        return _normal_inverse_lapack(N)
+    Nt = np.ascontiguousarray(N.transpose(1, 2, 0))
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        d = np.sqrt(np.stack([Nt[i, i] for i in range(k)]))
+        A = Nt / (d[:, None, :] * d[None, :, :])
+        okN = np.isfinite(A).all((0, 1))
+        if not okN.all():
+            A = np.where(okN, A, np.eye(k)[:, :, None])
+        L = [[None] * k for _ in range(k)]
+        bad = np.zeros(m, bool)
+        for j in range(k):
+            s = A[j, j] - sum(L[j][i] * L[j][i] for i in range(j))
+            bad |= ~(s > tiny * np.abs(A[j, j]))
+            L[j][j] = np.sqrt(np.where(s > 0, s, 1.0))
+            for r in range(j + 1, k):
+                L[r][j] = (A[r, j] - sum(L[r][i] * L[j][i] for i in range(j))) / L[j][j]
+        # M = L^-1 (lower triangular)
+        M = [[None] * k for _ in range(k)]
+        for i in range(k):
+            M[i][i] = 1.0 / L[i][i]
+            for j in range(i - 1, -1, -1):
+                M[i][j] = -sum(L[i][t] * M[t][j] for t in range(j, i)) * M[i][i]
+        inv = np.empty((k, k, m))
+        for i in range(k):
+            for j in range(i, k):
+                inv[i, j] = inv[j, i] = sum(M[t][i] * M[t][j] for t in range(j, k))
+        inv[:, :, bad] = np.nan
+        norm_a = np.abs(A).sum(0).max(0)
+        norm_i = np.abs(inv).sum(0).max(0)
+        cond = norm_a * norm_i
+        cond = np.where(okN & np.isfinite(cond), cond, np.inf)
+        invertible = cond < 1e12
+        inv /= d[:, None, :] * d[None, :, :]
+    inv[:, :, ~invertible] = np.nan
+    return np.ascontiguousarray(inv.transpose(2, 0, 1)), cond, invertible
+
+
+def _normal_inverse_lapack(N):
+    """:func:`normal_inverse` by numpy's LU inverse (fewer calls for a few models)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        dN = np.sqrt(np.einsum("mii->mi", N))
+        Ns = N / (dN[:, :, None] * dN[:, None, :])
+    okN = np.all(np.isfinite(Ns), (1, 2))
+    Ns_safe = np.where(okN[:, None, None], Ns, np.eye(N.shape[-1]))
+    try:
+        Ninv = np.linalg.inv(Ns_safe)
+    except np.linalg.LinAlgError:
+        Ninv = np.full_like(Ns_safe, np.nan)
+        for i in range(len(Ns_safe)):
+            try:
+                Ninv[i] = np.linalg.inv(Ns_safe[i])
+            except np.linalg.LinAlgError:
+                pass
+    with np.errstate(invalid="ignore", over="ignore"):
+        cond = np.abs(Ns_safe).sum(1).max(1) * np.abs(Ninv).sum(1).max(1)
+    cond = np.where(okN & np.isfinite(cond), cond, np.inf)
+    invertible = cond < 1e12
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
+    Ninv[~invertible] = np.nan
+    return Ninv, cond, invertible
+
+
 def _dot3(a, b):
     out = a[0] * b[0]
     out += a[1] * b[1]

@@ -211,20 +211,8 @@ def _statistics_one(theta, X, f, used, opts):
     nan = math.nan
     with np.errstate(invalid="ignore", divide="ignore"):
         s2 = float(p @ (v * v)) / dof if dof > 0 else nan
-        dN = np.sqrt(np.diagonal(N))
-        Ns = N / (dN[:, None] * dN[None, :])
-    okN = bool(np.isfinite(Ns).all())
-    Ns_safe = Ns if okN else np.eye(5)
-    Ninv = _batched_inv(Ns_safe[None])[0]
-    with np.errstate(invalid="ignore", over="ignore"):
-        cond_num = float(np.abs(Ns_safe).sum(0).max() * np.abs(Ninv).sum(0).max())
-    if not (okN and math.isfinite(cond_num)):
-        cond_num = math.inf
-    invertible = cond_num < 1e12
-    with np.errstate(invalid="ignore", divide="ignore"):
-        Ninv = Ninv / (dN[:, None] * dN[None, :])
-    if not invertible:
-        Ninv[:] = nan
+    Ninv, cond_num, invertible = (a[0] for a in fast.normal_inverse(N[None]))
+    cond_num, invertible = float(cond_num), bool(invertible)
     cov = s2 * Ninv
     if propagated:
         r = 1.0 - p * np.einsum("ni,ij,nj->n", A, Ninv, A)
@@ -428,19 +416,8 @@ def _statistics(theta, X, f, used, opts):
     with np.errstate(invalid="ignore", divide="ignore"):
         s2 = np.einsum("mn,mn,mn->m", p, v, v) / dof
         s2 = np.where(dof > 0, s2, np.nan)
-        dN = np.sqrt(np.einsum("mii->mi", N))
-        Ns = N / (dN[:, :, None] * dN[:, None, :])
-    okN = np.all(np.isfinite(Ns), (1, 2))
-    Ns_safe = np.where(okN[:, None, None], Ns, np.eye(5))
-    Ninv = _batched_inv(Ns_safe)
-    # 1-norm condition number of the Jacobi-scaled normal matrix
-    with np.errstate(invalid="ignore", over="ignore"):
-        cond_num = (np.abs(Ns_safe).sum(1).max(1) * np.abs(Ninv).sum(1).max(1))
-    cond_num = np.where(okN & np.isfinite(cond_num), cond_num, np.inf)
-    invertible = cond_num < 1e12
-    with np.errstate(invalid="ignore", divide="ignore"):
-        Ninv = Ninv / (dN[:, :, None] * dN[:, None, :])
-    Ninv[~invertible] = np.nan
+    # inverse and 1-norm condition number of the Jacobi-scaled normal matrix
+    Ninv, cond_num, invertible = fast.normal_inverse(N)
     cov = s2[:, None, None] * Ninv
     if cols is not None and opts.weights == "propagated":
         r_num, sigma_v, w = _residual_statistics_cols(cols, p, v, sig_cond, used, Ninv)
@@ -565,20 +542,6 @@ def _take(A, idx):
     if idx.size == A.shape[0] and np.array_equal(idx, np.arange(A.shape[0])):
         return A
     return np.asfortranarray(A[idx])
-
-
-def _batched_inv(A):
-    """Inverses of (m, k, k) matrices; NaN for the singular ones."""
-    try:
-        return np.linalg.inv(A)
-    except np.linalg.LinAlgError:
-        out = np.full_like(A, np.nan)
-        for i in range(len(A)):          # rare path: find the singular matrices
-            try:
-                out[i] = np.linalg.inv(A[i])
-            except np.linalg.LinAlgError:
-                pass
-        return out
 
 
 def _store(final, idx, st, sel, m):
