@@ -190,10 +190,9 @@ def normal_columns(cols, p, phi):
     g = []
     for i in range(k):
         cp = cols[i] * p
-        g.append((cp * phi).sum(1))
+        g.append(np.einsum("mn,mn->m", cp, phi))     # product and sum in one pass
         for j in range(i, k):
-            cp_j = cp * cols[j]
-            N[i][j] = N[j][i] = cp_j.sum(1)
+            N[i][j] = N[j][i] = np.einsum("mn,mn->m", cp, cols[j])
     return N, g
 
 
