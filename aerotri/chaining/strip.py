@@ -331,7 +331,7 @@ def form_models(block, strip_id: str, ro_options, pairs: PairIndex | None = None
 
     All models of the strip are relatively oriented in one call of
     :func:`aerotri.relative.solve_batch` (padded to the largest model, with a mask), with
-    the user's options, then formed by :func:`aerotri.model.form_model` (space
+    the user's options, then formed as :func:`aerotri.model.form_model` forms one, all at once (space
     intersection, base length 1).
 
     Returns
@@ -345,7 +345,6 @@ def form_models(block, strip_id: str, ro_options, pairs: PairIndex | None = None
     DegenerateGeometryError
         Naming the strip and model when its relative orientation fails.
     """
-    from aerotri.model import form_model
     from aerotri.relative import solve_batch
 
     strip = block.strip(strip_id)
@@ -378,23 +377,64 @@ def form_models(block, strip_id: str, ro_options, pairs: PairIndex | None = None
         mask[i, :len(ids)] = True
     results = solve_batch(XL, XR, np.array(fs), ro_options, mask=mask,
                           point_ids=[list(p[0]) + [""] * (n - len(p[0])) for p in pairs])
-    out = []
-    for m, (ids, xy_l, xy_r), label, f_l, res in zip(strip.models, pairs, labels, fs, results):
+    for label, res in zip(labels, results):
         if not res.ok:
             raise DegenerateGeometryError(
                 f"strip {strip_id}: relative orientation of {label} failed: {res.reason}")
+    formed = _form_batch(XL, XR, np.array(fs, float), results)
+    out = []
+    for m, (ids, _, _), res, (XYZ, C_right, ypar, used) in zip(strip.models, pairs, results,
+                                                                formed):
         j = len(ids)
-        mc = form_model(XL[m.index], XR[m.index], f_l, res, base_length=1.0)
-        XYZ = np.asarray(mc.XYZ)[:j]
+        XYZ = XYZ[:j]
         # a point whose rays do not meet in front of the cameras cannot be used either
-        used = np.asarray(mc.used, bool)[:j] & np.all(np.isfinite(XYZ), axis=1)
+        used = used[:j] & np.all(np.isfinite(XYZ), axis=1)
         out.append(ModelPoints(
             strip_id, m.index, m.left, m.right, tuple(p for p, u in zip(ids, used) if u),
-            XYZ[used], mc.C_left, mc.C_right, mc.R_left, mc.R_right,
+            XYZ[used], np.zeros(3), C_right, res.R_left, res.R_right,
             rejected=tuple(p for p, u in zip(ids, used) if not u),
-            y_parallax_mm=np.asarray(mc.y_parallax_mm)[:j][used],
+            y_parallax_mm=ypar[:j][used],
             sigma0_mm=float(res.sigma0_mm)))
     return out
+
+
+def _form_batch(XL, XR, f_mm, results):
+    """:func:`aerotri.model.form_model` (base length 1) of k models at once.
+
+    XL, XR : (k, n, 2) padded image coordinates as given to the RO; f_mm : (k,);
+    results : k successful ROResults.  Returns per model (XYZ (n, 3), C_right (3,),
+    y-parallax (n,), used (n,)) -- the same space intersection, base-sign choice (counted
+    over the n rows, as form_model on the padded rows) and y-parallax as form_model.
+    """
+    from aerotri.model import intersect
+    from aerotri.relative import lpi
+    from aerotri.relative.common import rays
+
+    f = f_mm[:, None]
+    R_l = np.array([r.R_left for r in results])
+    R_r = np.array([r.R_right for r in results])
+    U_l = rays(XL[..., 0], XL[..., 1], f) @ np.swapaxes(R_l, 1, 2)
+    U_r = rays(XR[..., 0], XR[..., 1], f) @ np.swapaxes(R_r, 1, 2)
+    C_r = np.array([r.base_mm_dir for r in results], float)
+    XYZ, lam, mu, _ = intersect(U_l, U_r, C_r)
+    front = (lam > 0) & (mu > 0)
+    # the coplanarity condition does not fix the sign of the base (see form_model)
+    XYZ2, lam2, mu2, _ = intersect(U_l, U_r, -C_r)
+    front2 = (lam2 > 0) & (mu2 > 0)
+    flip = front2.sum(axis=1) > front.sum(axis=1)
+    C_r = np.where(flip[:, None], -C_r, C_r)
+    XYZ = np.where(flip[:, None, None], XYZ2, XYZ)
+    front = np.where(flip[:, None], front2, front)
+    XYZ[~front] = np.nan
+    X = np.concatenate([XL, XR], -1)
+    ypar = np.zeros(XL.shape[:2])
+    systems = np.array([r.system for r in results], object)
+    for system in dict.fromkeys(systems):
+        sel = np.flatnonzero(systems == system)
+        theta = np.array([results[i].theta for i in sel], float)
+        ypar[sel] = lpi.residual(theta, X[sel], f[sel], system)
+    return [(XYZ[i], C_r[i], ypar[i], np.asarray(results[i].used, bool).copy())
+            for i in range(len(results))]
 
 
 def build_strip(block, strip_id: str, ro_options, pairs: PairIndex | None = None,

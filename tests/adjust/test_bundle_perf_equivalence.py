@@ -116,6 +116,31 @@ def test_chained_connections_equal_sequential_fits(sim):
             np.testing.assert_allclose(c.residuals, r, atol=1e-11)
 
 
+def test_batched_model_formation_equals_form_model(sim):
+    from aerotri.chaining.strip import _form_batch
+    from aerotri.model import form_model
+    from aerotri.relative import solve_batch
+
+    block = sim.block
+    index = PairIndex(block)
+    pairs = [index.pair(m.left, m.right) for m in block.models]
+    n = max(len(p[0]) for p in pairs)
+    XL, XR = np.zeros((len(pairs), n, 2)), np.zeros((len(pairs), n, 2))
+    mask = np.zeros((len(pairs), n), bool)
+    for i, (ids, xl, xr) in enumerate(pairs):
+        XL[i], XR[i] = xl[0], xr[0]
+        XL[i, :len(ids)], XR[i, :len(ids)] = xl, xr
+        mask[i, :len(ids)] = True
+    f = np.full(len(pairs), block.camera_of(block.photos[0]).f_mm)
+    results = solve_batch(XL, XR, f, ro_options_for(block), mask=mask)
+    for i, (XYZ, C_r, ypar, used) in enumerate(_form_batch(XL, XR, f, results)):
+        mc = form_model(XL[i], XR[i], f[i], results[i], base_length=1.0)
+        np.testing.assert_allclose(XYZ, mc.XYZ, rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(C_r, mc.C_right, rtol=1e-15, atol=1e-15)
+        np.testing.assert_allclose(ypar, mc.y_parallax_mm, rtol=1e-12, atol=1e-15)
+        np.testing.assert_array_equal(used, mc.used)
+
+
 def test_pair_index_equals_block_pair(sim):
     block = sim.block
     index = PairIndex(block)
