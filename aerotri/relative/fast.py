@@ -114,41 +114,45 @@ def vectors(R, x, y, f):
     return out
 
 
-def _image(R, x, y, f, need_jac, need_obs):
-    """y_t, c = U x g (3 arrays) and the sum of squared partials by (x, y) of one image."""
+def _image(R, x, y, f, need_jac, need_obs, sign):
+    """y_t, ``sign * c`` (c = U x g, three arrays) and the sum of squared partials of y_t
+    by (x, y) of one image.
+
+    With ``w = sign / U_z``: ``y_t = -sign f U_y w``, ``sign n = y_t w``,
+    ``sign c = (sign f - U_y (sign n), U_x (sign n), -f U_x w)``; the sum of squared
+    partials ``w^2 ((f R_10 + y_t R_20)^2 + (f R_11 + y_t R_21)^2)`` is expanded in y_t
+    with per-model coefficients (6 passes instead of 11)."""
     Ux, Uy, Uz = vectors(R, x, y, f)
-    inv = np.divide(1.0, Uz, out=Uz)
-    yt = Uy * inv
-    yt *= -f
+    w = np.divide(sign, Uz, out=Uz)
+    yt = Uy * w
+    yt *= -sign * f
     c = q = None
     if need_jac:
-        n = yt * inv
+        n = yt * w
         c0 = Uy
         c0 *= n
-        np.subtract(f, c0, out=c0)
+        np.subtract(sign * f, c0, out=c0)
         c1 = Ux * n
         c2 = Ux
-        c2 *= inv
+        c2 *= w
         c2 *= -f
         c = (c0, c1, c2)
     if need_obs:
-        a = yt * _col(R, 2, 0)
-        a += f * _col(R, 1, 0)
-        b = yt * _col(R, 2, 1)
-        b += f * _col(R, 1, 1)
-        a *= a
-        b *= b
-        a += b
-        inv *= inv
-        a *= inv
-        q = a
+        r10, r11, r20, r21 = R[1, 0], R[1, 1], R[2, 0], R[2, 1]
+        alpha = f * f * (r10 * r10 + r11 * r11)
+        beta = 2.0 * f * (r10 * r20 + r11 * r21)
+        gamma = r20 * r20 + r21 * r21
+        q = yt * gamma
+        q += beta
+        q *= yt
+        q += alpha
+        w *= w
+        q *= w
     return yt, c, q
 
 
 def _dot(axis, c):
-    """a . c with a (3, m, 1) per model (None = -e_y) and c three (m, n) arrays."""
-    if axis is None:
-        return -c[1]
+    """a . c with a (3, m, 1) per model and c three (m, n) arrays."""
     out = axis[0] * c[0]
     out += axis[1] * c[1]
     out += axis[2] * c[2]
@@ -157,26 +161,28 @@ def _dot(axis, c):
 
 def residual_jacobian_q(theta, X, f, system, need_jac=True, need_obs=True):
     """phi (m, n), the Jacobian as five (m, n) columns (or None), and the sum of squared
-    partials of phi by the four image coordinates (m, n) (or None)."""
-    R_l, R_r, axes, side = ideal_coefficients(theta, system)
-    yl, cl, ql = _image(R_l, X[..., 0], X[..., 1], f, need_jac, need_obs)
-    yr, cr, qr = _image(R_r, X[..., 2], X[..., 3], f, need_jac, need_obs)
+    partials of phi by the four image coordinates (m, n) (or None).
+
+    Signs are folded into the per-model coefficients: 1st system, the left image gives
+    -c (so dy/dalpha_l = -c_1 comes free) and the right +c (-dy/dalpha_r = c_1); 2nd
+    system, the right image gives -c, and the base columns use c_l - c_r once."""
+    R_l, R_r, axes, _ = ideal_coefficients(theta, system)
+    s_l, s_r = (-1.0, 1.0) if system == "independent" else (1.0, -1.0)
+    yl, cl, ql = _image(R_l, X[..., 0], X[..., 1], f, need_jac, need_obs, s_l)
+    yr, cr, qr = _image(R_r, X[..., 2], X[..., 3], f, need_jac, need_obs, s_r)
     phi = yl
     phi -= yr
     cols = None
     if need_jac:
-        cols = []
-        for a, s in zip(axes, side):
-            if s == "l":
-                cols.append(_dot(a, cl))
-            elif s == "r":
-                j = _dot(a, cr)
-                np.negative(j, out=j)
-                cols.append(j)
-            else:
-                j = _dot(a, cl)
-                j -= _dot(a, cr)
-                cols.append(j)
+        if system == "independent":
+            # J = [-c1_l, a_kl . c_l, c1_r, -a_wr . c_r, -a_kr . c_r] with cl = -c_l
+            cols = [cl[1], _dot(-axes[1], cl), cr[1], _dot(-axes[3], cr),
+                    _dot(-axes[4], cr)]
+        else:
+            # right-only columns -a . c_r = a . cr; base columns a . (c_l - c_r)
+            cols = [_dot(axes[q], cr) for q in range(3)]
+            d = [np.add(cl[i], cr[i], out=cl[i]) for i in range(3)]
+            cols += [_dot(axes[3], d), _dot(axes[4], d)]
     if need_obs:
         ql += qr
     return phi, cols, ql
