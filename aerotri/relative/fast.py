@@ -301,11 +301,19 @@ def normal_inverse(N, tiny=1e-13):
     above 1e13) counts as not invertible.  (numpy's LU inverse per 5 x 5 matrix costs
     ~2 us of call overhead per model.)
 
+    N : (m, k, k) array, or the nested list of (m,) columns of :func:`normal_columns`.
+
     Returns Ninv (m, k, k), cond (m,), invertible (m,)."""
-    m, k = N.shape[0], N.shape[1]
-    if m < 8:
-        return _normal_inverse_lapack(N)
-    Nt = np.ascontiguousarray(N.transpose(1, 2, 0))
+    if isinstance(N, list):                 # columns from :func:`normal_columns`
+        Nt = np.array(N)
+        k, m = Nt.shape[0], Nt.shape[2]
+        if m < 8:
+            return _normal_inverse_lapack(np.ascontiguousarray(Nt.transpose(2, 0, 1)))
+    else:
+        m, k = N.shape[0], N.shape[1]
+        if m < 8:
+            return _normal_inverse_lapack(N)
+        Nt = np.ascontiguousarray(N.transpose(1, 2, 0))
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         d = np.sqrt(np.stack([Nt[i, i] for i in range(k)]))
         A = Nt / (d[:, None, :] * d[None, :, :])

@@ -390,7 +390,7 @@ def _statistics(theta, X, f, used, opts):
             p = _lpi_weights(q, theta, X, f, used, opts)
         v = phi
         fast.zero_unused([v] + cols, used)
-        N = fast.normal_equations(cols, p, v)[0]
+        N = fast.normal_columns(cols, p, v)[0]
     else:
         cond = _CONDITIONS[opts.method]
         phi, J = cond.residual_jacobian(theta, X, f, opts.system)
