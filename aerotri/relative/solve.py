@@ -269,11 +269,24 @@ def _plausibility_one(theta, X, f, used, opts):
     return np.array([score]), np.array([suspect])
 
 
+def _solve_small(N, g):
+    """x of N x = g for one (5, 5) normal matrix (list of floats): Jacobi scaling and
+    LAPACK, as :func:`aerotri.relative.common.solve_normal` does for small batches; NaN
+    when singular."""
+    d = np.sqrt(np.diagonal(N))
+    if not (np.isfinite(d).all() and (d > 0).all()):
+        return [math.nan] * 5
+    try:
+        x = np.linalg.solve(N / (d[:, None] * d[None, :]), g / d) / d
+    except np.linalg.LinAlgError:
+        return [math.nan] * 5
+    return x.tolist()
+
+
 def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
     """:func:`_gauss_newton` of one LPI model (m = 1) with the fewest numpy calls: the
     photo rays are formed once, the terms by :func:`fast.one_model_terms`, the 5 x 5
-    system in Python floats (:func:`fast._solve_one`, the operations of the batch
-    solver)."""
+    system by :func:`_solve_small`; the bookkeeping in Python scalars."""
     u = used[0]
     P, fv = _rays_one(X, f)
     all_used = bool(u.all())
@@ -298,9 +311,7 @@ def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
             phi[~u] = 0.0
             J[~u] = 0.0
         Jp = J * p[:, None]
-        N = (Jp.T @ J).tolist()
-        g = (Jp.T @ phi).tolist()
-        delta = fast._solve_one(N, g, 1e-13)[0].tolist()
+        delta = _solve_small(Jp.T @ J, Jp.T @ phi)
         new = [th[i] - delta[i] for i in range(5)]
         iters += 1
         if it == 1:
@@ -739,6 +750,10 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     opts = ROOptions() if opts is None else opts
     X, f, mask = _as_batch(xy_left_mm, xy_right_mm, f_mm, mask)
     m = mask.shape[0]
+    if m == 1:
+        sol = _solve_one(X, f, mask, opts)
+        if sol is not None:
+            return sol
     if m <= CHUNK:
         return _solve_arrays(X, f, mask, opts)
     parts = [_solve_arrays(np.asfortranarray(X[i:i + CHUNK]), f[i:i + CHUNK],
@@ -821,7 +836,51 @@ def _solve_arrays(X, f, mask, opts):
     if rest.size:
         st_rest = _statistics(theta[rest], _take(X, rest), f[rest], _take(used, rest), opts)
         _store(final, rest, st_rest, np.ones(rest.size, bool), m)
-    st = final
+    return _assemble(opts, X, mask, used, theta, final, conv, bad, few, nan_model, iters,
+                     rounds, first, reset, restarted, rejected, nan_points)
+
+
+def _solve_one(X, f, mask, opts):
+    """:func:`_solve_arrays` of one model on the latency path (the same sequence with
+    Python scalars for the bookkeeping), or None where the general path is needed
+    (another method, Antipov weights, the closed-form start, NaN or too few points)."""
+    if (opts.method != "lpi" or opts.weights == "antipov" or opts.init == "closed-form"
+            or not np.isfinite(X).all() or mask.sum() < 5):
+        return None
+    used = mask.copy()
+    theta = np.zeros((1, 5))
+    it, cv, bd, first, reset = _gauss_newton_one(theta, X, f, used, opts,
+                                                 opts.init == "dorozhinsky")
+    restarted = _fallback(theta, it, cv, bd, X, f, used, opts)
+    iters, conv, bad = int(it[0]), bool(cv[0]), bool(bd[0])
+    rounds, rejected, st = 1, [], None
+    while opts.reject != "none" and conv and not bad:
+        st = _statistics_one(theta, X, f, used, opts)
+        pick = int(choose_rejection(opts.reject, used, st["v_mm"], st["w"], st["sig_q"],
+                                    st["sigma0_mm"], opts.tolerance_mm, opts.tolerance_k,
+                                    gain=st["gain"], pick=opts.tolerance_pick)[0])
+        if pick < 0:
+            break
+        used[0, pick] = False
+        rejected.append(pick)
+        st = None
+        it, cv, bd, _, _ = _gauss_newton_one(theta, X, f, used, opts, False)
+        iters += int(it[0])
+        conv = bool(cv[0])
+        bad |= bool(bd[0])
+        rounds += 1
+    if st is None:
+        st = _statistics_one(theta, X, f, used, opts)
+    no = np.zeros(1, bool)
+    return _assemble(opts, X, mask, used, theta, st, np.array([conv]), np.array([bad]),
+                     no, no, np.array([iters]), np.array([rounds]), first, reset,
+                     restarted, [rejected], np.zeros(mask.shape, bool))
+
+
+def _assemble(opts, X, mask, used, theta, st, conv, bad, few, nan_model, iters, rounds,
+              first, reset, restarted, rejected, nan_points):
+    """Reason codes, NaN for failed models and the derived arrays -> BatchSolution."""
+    m = mask.shape[0]
     code = np.zeros(m, int)
     code[~conv] = 5
     code[bad] = 4
