@@ -24,7 +24,7 @@ import numpy as np
 
 from aerotri.chaining.orient import control_of, orient_strip
 from aerotri.chaining.similarity import fit_similarity
-from aerotri.chaining.strip import PairIndex, build_strip
+from aerotri.chaining.strip import PairIndex, connect_strips, form_models
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -59,6 +59,26 @@ def _scale_number(net: Network, block) -> float:
     return abs(H) / f
 
 
+def _build_strips(block, ro_options) -> dict:
+    """:func:`aerotri.chaining.strip.build_strip` of every strip (the first failing strip
+    raises, as strip after strip would), the connections of all strips in one batch."""
+    pairs = PairIndex(block)
+    formed, got = [], {}
+    for s in block.strips:
+        try:
+            if len(s.photos) < 2:
+                raise DegenerateGeometryError(f"strip {s.id}: fewer than two photos, no model")
+            formed.append((s.id, form_models(block, s.id, ro_options, pairs)))
+        except DegenerateGeometryError as e:
+            got[s.id] = e
+    for (sid, _), net in zip(formed, connect_strips(formed)):
+        got[sid] = net
+    for s in block.strips:
+        if isinstance(got[s.id], Exception):
+            raise got[s.id]
+    return {s.id: got[s.id] for s in block.strips}
+
+
 def assemble_block_detailed(block, ro_options=None) -> BlockAssembly:
     """Strips -> block in the ground frame (see the module docstring).
 
@@ -79,8 +99,7 @@ def assemble_block_detailed(block, ro_options=None) -> BlockAssembly:
         from aerotri.pipeline import ro_options_for
 
         ro_options = ro_options_for(block, **(ro_options or {}))
-    pairs = PairIndex(block)
-    built = {s.id: build_strip(block, s.id, ro_options, pairs) for s in block.strips}
+    built = _build_strips(block, ro_options)
     ground_nets, attached, reasons = {}, {}, {}
     for sid, sn in built.items():
         try:

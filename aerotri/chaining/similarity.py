@@ -340,6 +340,19 @@ def fit_similarity(source, target, weights=None, *, robust: str = "none",
     return SimilarityFit(True, "", Similarity(s, R, T_final), res, s0, r, C, rw, it_total)
 
 
+def _row_median(q, valid):
+    """Median of the valid entries of each row of q (k, n), as np.median of each row's
+    valid entries (NaN for a row without any)."""
+    srt = np.sort(np.where(valid, q, np.inf), axis=1)
+    c = valid.sum(axis=1)
+    rows = np.arange(len(q))
+    lo = srt[rows, np.maximum((c - 1) // 2, 0)]
+    hi = srt[rows, np.maximum(c // 2, 0)]
+    with np.errstate(invalid="ignore"):
+        med = np.where(c % 2 == 1, lo, (lo + hi) / 2)
+    return np.where(c > 0, med, np.nan)
+
+
 def _jacobian_batch(x, s, ang):
     """:func:`_jacobian` for k problems at once: x (k, n, 3), s (k,), ang (k, 3).
 
@@ -503,7 +516,7 @@ def fit_similarity_batch(source, target, weights, robust, mask=None, *,
         Wi = W[idx]
         npt = np.maximum((Wi > 0).sum(axis=2), 1)
         q = np.sqrt(np.sum(Wi * v * v, axis=2) / npt)
-        s0 = np.nanmedian(np.where((Wi > 0).any(axis=2), q, np.nan), axis=1) / 0.89
+        s0 = _row_median(q, (Wi > 0).any(axis=2)) / 0.89
         stop = ~(s0 > 0)
         t = q / np.where(stop, 1.0, s0)[:, None]
         new = np.where(t > huber_k, huber_k / np.maximum(t, 1e-300), 1.0)

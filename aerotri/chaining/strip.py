@@ -186,47 +186,78 @@ def connect_models(strip_id: str, models, *, min_common: int = 2,
         Naming the strip and the two models when they share too few points or the
         connection is undetermined.
     """
-    models = list(models)
-    if not models:
-        raise DegenerateGeometryError(f"strip {strip_id}: no models")
+    out = connect_strips([(strip_id, models)], min_common=min_common, pc_weight=pc_weight)[0]
+    if isinstance(out, Exception):
+        raise out
+    return out
+
+
+def connect_strips(strips, *, min_common: int = 2, pc_weight: float = PC_WEIGHT) -> list:
+    """:func:`connect_models` of several strips, every connection of every strip fitted
+    in one :func:`aerotri.chaining.similarity.fit_similarity_batch` call.
+
+    strips : sequence of (strip_id, models).  Returns, per strip, its StripNetwork or the
+    DegenerateGeometryError that :func:`connect_models` would raise for it.
+    """
     # every connection is fitted in the frames of its own two models (model k onto model
-    # k-1), all at once (fit_similarity_batch), then chained: T_k = T_(k-1) o S_k.  This is
-    # the fit of model k onto model k-1 already in the strip frame, since a similarity of
-    # the target scales every weighted residual alike (same minimum, same robust weights)
-    problems, first_error = [], None
-    for k in range(1, len(models)):
-        a, b = models[k - 1], models[k]
-        if a.right != b.left:
-            first_error = first_error or (k, DegenerateGeometryError(
-                f"strip {strip_id}: {a.label} and {b.label} do not share a photo"))
-            continue
-        pos_a = {p: i for i, p in enumerate(a.point_ids)}
-        pos_b = {p: i for i, p in enumerate(b.point_ids)}
-        common = [p for p in a.point_ids if p in pos_b]
-        if len(common) < min_common:
-            first_error = first_error or (k, DegenerateGeometryError(
-                f"strip {strip_id}: {a.label} and {b.label} share {len(common)} usable "
-                f"point(s) in the triple overlap (need {min_common} besides the projection "
-                f"centre of photo {b.left}); measure more points on photos {a.left}, "
-                f"{a.right} and {b.right}"))
-            continue
-        src = np.vstack([b.XYZ[[pos_b[p] for p in common]], b.C_left])
-        dst = np.vstack([a.XYZ[[pos_a[p] for p in common]], a.C_right])
-        problems.append((k, common, src, dst))
-    fits = {}
+    # k-1), all at once, then chained: T_k = T_(k-1) o S_k.  This is the fit of model k
+    # onto model k-1 already in the strip frame, since a similarity of the target scales
+    # every weighted residual alike (same minimum, same robust weights)
+    jobs, problems = [], []
+    for strip_id, models in strips:
+        models = list(models)
+        first_error = None
+        if not models:
+            first_error = (0, DegenerateGeometryError(f"strip {strip_id}: no models"))
+        mine = []
+        for k in range(1, len(models)):
+            a, b = models[k - 1], models[k]
+            if a.right != b.left:
+                first_error = first_error or (k, DegenerateGeometryError(
+                    f"strip {strip_id}: {a.label} and {b.label} do not share a photo"))
+                continue
+            pos_a = {p: i for i, p in enumerate(a.point_ids)}
+            pos_b = {p: i for i, p in enumerate(b.point_ids)}
+            common = [p for p in a.point_ids if p in pos_b]
+            if len(common) < min_common:
+                first_error = first_error or (k, DegenerateGeometryError(
+                    f"strip {strip_id}: {a.label} and {b.label} share {len(common)} usable "
+                    f"point(s) in the triple overlap (need {min_common} besides the "
+                    f"projection centre of photo {b.left}); measure more points on photos "
+                    f"{a.left}, {a.right} and {b.right}"))
+                continue
+            src = np.vstack([b.XYZ[[pos_b[p] for p in common]], b.C_left])
+            dst = np.vstack([a.XYZ[[pos_a[p] for p in common]], a.C_right])
+            mine.append((k, len(problems)))
+            problems.append((common, src, dst))
+        jobs.append((strip_id, models, first_error, dict(mine)))
+    fits = []
     if problems:
-        n = max(len(pr[2]) for pr in problems)
+        n = max(len(pr[1]) for pr in problems)
         src = np.zeros((len(problems), n, 3))
         dst = np.zeros((len(problems), n, 3))
         w = np.zeros((len(problems), n))
         mask = np.zeros((len(problems), n), bool)
-        for i, (_, common, sk, dk) in enumerate(problems):
+        for i, (common, sk, dk) in enumerate(problems):
             src[i, :len(sk)], dst[i, :len(dk)] = sk, dk
             w[i, :len(sk)] = np.r_[np.ones(len(common)), pc_weight]
             mask[i, :len(sk)] = True
-        robust = ["huber" if len(pr[1]) >= 4 else "none" for pr in problems]
-        for pr, fit in zip(problems, fit_similarity_batch(src, dst, w, robust, mask)):
-            fits[pr[0]] = (pr[1], fit)
+        robust = ["huber" if len(pr[0]) >= 4 else "none" for pr in problems]
+        fits = fit_similarity_batch(src, dst, w, robust, mask)
+    out = []
+    for strip_id, models, first_error, where in jobs:
+        try:
+            out.append(_chain(strip_id, models, first_error,
+                              {k: (problems[i][0], fits[i]) for k, i in where.items()}))
+        except DegenerateGeometryError as e:
+            out.append(e)
+    return out
+
+
+def _chain(strip_id, models, first_error, fits) -> StripNetwork:
+    """The strip network from the fitted connections (k -> (common points, fit))."""
+    if first_error is not None and first_error[0] == 0:
+        raise first_error[1]
     for k in range(1, len(models)):
         if first_error is not None and first_error[0] == k:
             raise first_error[1]
@@ -249,14 +280,20 @@ def connect_models(strip_id: str, models, *, min_common: int = 2,
             b.index, b.left, b.right, tuple(common), res,
             float(np.sqrt(np.mean(res ** 2))), t.scale,
             tuple(p for p, r in zip(common, rw) if r < 0.5)))
-    # points: mean of the connected models
-    sums, counts = {}, {}
-    for m, t in zip(models, transforms):
-        for p, X in zip(m.point_ids, t.apply(m.XYZ)):
-            sums[p] = sums.get(p, 0.0) + X
-            counts[p] = counts.get(p, 0) + 1
-    point_ids = tuple(sums)
-    XYZ = np.array([sums[p] / counts[p] for p in point_ids]).reshape(-1, 3)
+    # points: mean of the connected models (sums in model order, first-seen order of ids)
+    ids = np.array([p for m in models for p in m.point_ids], dtype=object)
+    X_all = np.concatenate([t.apply(m.XYZ).reshape(-1, 3) for m, t in zip(models, transforms)])
+    if len(ids):
+        uniq, first, inv = np.unique(ids.astype(str), return_index=True, return_inverse=True)
+        rank = np.empty(len(uniq), np.int64)
+        rank[np.argsort(first, kind="stable")] = np.arange(len(uniq))
+        code = rank[inv.ravel()]
+        point_ids = tuple(ids[np.sort(first)].tolist())
+        counts = np.bincount(code, minlength=len(uniq))
+        XYZ = np.column_stack([np.bincount(code, X_all[:, a], minlength=len(uniq))
+                               for a in range(3)]) / counts[:, None]
+    else:
+        point_ids, XYZ = (), np.zeros((0, 3))
     # photos: the left photo of model k and the right photo of model k-1 coincide
     photos = [models[0].left] + [m.right for m in models]
     C = {p: [] for p in photos}
@@ -265,11 +302,21 @@ def connect_models(strip_id: str, models, *, min_common: int = 2,
         for p, c, r in ((m.left, m.C_left, m.R_left), (m.right, m.C_right, m.R_right)):
             C[p].append(t.apply(c))
             R[p].append(t.rotate(r))
-    net = Network(tuple(photos), np.array([_mean_rotation(np.array(R[p])) for p in photos]),
+    net = Network(tuple(photos), _mean_rotations([R[p] for p in photos]),
                   np.array([np.mean(C[p], axis=0) for p in photos]), point_ids, XYZ,
                   frame="strip")
     return StripNetwork(strip_id, net, tuple(models), tuple(connections), tuple(transforms),
                         _connection_warnings(models, connections))
+
+
+def _mean_rotations(groups):
+    """:func:`_mean_rotation` of every group of rotations at once, shape (g, 3, 3)."""
+    M = np.array([np.mean(np.array(g), axis=0) for g in groups]).reshape(-1, 3, 3)
+    U, _, Vt = np.linalg.svd(M)
+    D = np.zeros_like(M)
+    D[:, 0, 0] = D[:, 1, 1] = 1.0
+    D[:, 2, 2] = np.sign(np.linalg.det(U @ Vt))
+    return U @ D @ Vt
 
 
 def _connection_warnings(models, connections, factor: float = 10.0) -> list:
