@@ -418,44 +418,63 @@ def _soviet_rows(a, w, k):
 
 
 def one_model_frames(theta, system):
-    """R (2, 3, 3) of the left and right image into the ideal-case frame and the axis
-    matrices A_l, A_r (3, 5) of one model: ``dphi/dtheta = c_l A_l - c_r A_r``."""
+    """Per-image coefficients of one model, (2, 3, 9): for the left and right image, the
+    matrix R into the ideal-case frame (columns 0-2), the axis matrix A (3, 5) with
+    ``dphi/dtheta = c_l A_l - c_r A_r`` (columns 3-7) and, in column 8 of rows 0-2, the
+    coefficients (alpha, beta, gamma) of the summed squared partials
+    ``w^2 (alpha + beta y_t + gamma y_t^2)`` (see :func:`_image`)."""
     if system == "independent":
         al, kl, ar, wr, kr = theta
         R_l = _soviet_rows(al, 0.0, kl)[0]
         R_r, ca, sa = _soviet_rows(ar, wr, kr)
-        A = np.zeros((2, 3, 5))
-        A[0, 1, 0] = -1.0
-        A[0, :, 1] = (R_l[0][2], R_l[1][2], R_l[2][2])
-        A[1, 1, 2] = -1.0
-        A[1, :, 3] = (ca, 0.0, sa)
-        A[1, :, 4] = (R_r[0][2], R_r[1][2], R_r[2][2])
-        return np.array([R_l, R_r]), A
-    R_l, R_r, axes, side = ideal_matrices(np.asarray(theta, float)[None], system)
-    A = np.zeros((2, 3, 5))
-    for q, (a, s) in enumerate(zip(axes, side)):
-        if "l" in s:
-            A[0, :, q] = a[0]
-        if "r" in s:
-            A[1, :, q] = a[0]
-    return np.array([R_l[0], R_r[0]]), A
+        A_l = [[0.0, R_l[0][2], 0.0, 0.0, 0.0], [-1.0, R_l[1][2], 0.0, 0.0, 0.0],
+               [0.0, R_l[2][2], 0.0, 0.0, 0.0]]
+        A_r = [[0.0, 0.0, 0.0, ca, R_r[0][2]], [0.0, 0.0, -1.0, 0.0, R_r[1][2]],
+               [0.0, 0.0, 0.0, sa, R_r[2][2]]]
+    else:
+        Rl, Rr, axes, side = ideal_matrices(np.asarray(theta, float)[None], system)
+        R_l, R_r = Rl[0].tolist(), Rr[0].tolist()
+        A_l = [[0.0] * 5 for _ in range(3)]
+        A_r = [[0.0] * 5 for _ in range(3)]
+        for q, (a, s) in enumerate(zip(axes, side)):
+            for i, v in enumerate(a[0].tolist()):
+                if "l" in s:
+                    A_l[i][q] = v
+                if "r" in s:
+                    A_r[i][q] = v
+    rows = []
+    for R, A in ((R_l, A_l), (R_r, A_r)):
+        r10, r11, r20, r21 = R[1][0], R[1][1], R[2][0], R[2][1]
+        obs = (r10 * r10 + r11 * r11, 2.0 * (r10 * r20 + r11 * r21), r20 * r20 + r21 * r21)
+        rows.append([R[i] + A[i] + [obs[i]] for i in range(3)])
+    return np.array(rows)
 
 
 def one_model_terms(theta, P, f, system, need_obs=True):
     """phi (n,), J (n, 5) and the summed squared partials by the image coordinates (n,) of
     one model; P (2, n, 3) the photo rays (x, y, -f) of both images, f a float."""
-    R, A = one_model_frames(theta, system)
-    U = P @ np.swapaxes(R, 1, 2)                       # (2, n, 3)
+    M = one_model_frames(theta, system)
+    U = P @ M[:, :, :3].transpose(0, 2, 1)              # (2, n, 3)
     Ux, Uy, Uz = U[..., 0], U[..., 1], U[..., 2]
-    inv = 1.0 / Uz
-    yt = (-f * inv) * Uy
-    nn = yt * inv
-    c = np.stack([f - Uy * nn, Ux * nn, (-f * inv) * Ux], -1)      # U x g
-    JJ = c @ A                                          # (2, n, 5)
+    w = np.divide(-f, Uz)                               # -f / U_z
+    yt = w * Uy
+    nn = yt / Uz
+    c = np.empty(U.shape)                               # U x g
+    np.subtract(f, np.multiply(Uy, nn, out=c[..., 0]), out=c[..., 0])
+    np.multiply(Ux, nn, out=c[..., 1])
+    np.multiply(w, Ux, out=c[..., 2])
+    JJ = c @ M[:, :, 3:8]                               # (2, n, 5)
     J = JJ[0] - JJ[1]
     phi = yt[0] - yt[1]
     q = None
     if need_obs:
-        a = yt[..., None] * R[:, None, 2, :2] + f * R[:, None, 1, :2]    # (2, n, 2)
-        q = np.einsum("inj,inj->n", a, a * (inv * inv)[..., None])
+        k = M[:, :, 8]                                  # (2, 3): alpha, beta, gamma / f^k
+        qq = yt * k[:, 2:3]
+        qq += f * k[:, 1:2]
+        qq *= yt
+        qq += (f * f) * k[:, 0:1]
+        w /= f
+        w *= w                                          # 1 / U_z^2
+        qq *= w
+        q = qq[0] + qq[1]
     return phi, J, q

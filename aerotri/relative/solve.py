@@ -245,8 +245,8 @@ def _plausibility_one(theta, X, f, used, opts):
     if not finite:
         th = [0.0] * 5
     P, fv = _rays_one(X, f)
-    R, _ = fast.one_model_frames(th, "independent")
-    U = P @ np.swapaxes(R, 1, 2)
+    M = fast.one_model_frames(th, "independent")
+    U = P @ M[:, :, :3].transpose(0, 2, 1)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         yt = (-fv / U[..., 2]) * U[..., 1]
         v = yt[0] - yt[1]
@@ -270,17 +270,50 @@ def _plausibility_one(theta, X, f, used, opts):
 
 
 def _solve_small(N, g):
-    """x of N x = g for one (5, 5) normal matrix (list of floats): Jacobi scaling and
-    LAPACK, as :func:`aerotri.relative.common.solve_normal` does for small batches; NaN
-    when singular."""
-    d = np.sqrt(np.diagonal(N))
-    if not (np.isfinite(d).all() and (d > 0).all()):
-        return [math.nan] * 5
-    try:
-        x = np.linalg.solve(N / (d[:, None] * d[None, :]), g / d) / d
-    except np.linalg.LinAlgError:
-        return [math.nan] * 5
-    return x.tolist()
+    """x of N x = g for one (5, 5) normal matrix: Jacobi scaling and a Cholesky
+    factorisation in Python floats (cheaper than a LAPACK call for one 5 x 5 system);
+    NaN where a pivot falls below 1e-13 of the unit diagonal (singular, as in
+    :func:`aerotri.relative.fast.solve_columns`)."""
+    a = N.tolist()
+    b = g.tolist()
+    k = len(b)
+    d = []
+    for i in range(k):
+        v = a[i][i]
+        if not v > 0 or v == math.inf:
+            return [math.nan] * k
+        d.append(math.sqrt(v))
+    L = [[0.0] * k for _ in range(k)]
+    for j in range(k):
+        Lj = L[j]
+        dj = d[j]
+        s = a[j][j] / (dj * dj)
+        for t in range(j):
+            s -= Lj[t] * Lj[t]
+        if not s > 1e-13:
+            return [math.nan] * k
+        ljj = math.sqrt(s)
+        Lj[j] = ljj
+        for r in range(j + 1, k):
+            Lr = L[r]
+            v = a[r][j] / (d[r] * dj)
+            for t in range(j):
+                v -= Lr[t] * Lj[t]
+            Lr[j] = v / ljj
+    z = [0.0] * k
+    for r in range(k):
+        v = b[r] / d[r]
+        Lr = L[r]
+        for t in range(r):
+            v -= Lr[t] * z[t]
+        z[r] = v / Lr[r]
+    x = [0.0] * k
+    for r in range(k - 1, -1, -1):
+        v = z[r]
+        for t in range(r + 1, k):
+            v -= L[t][r] * x[t]
+        x[r] = v / L[r][r]
+    return [x[i] / d[i] for i in range(k)]
 
 
 def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
