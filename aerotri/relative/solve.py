@@ -19,7 +19,7 @@ import numpy as np
 
 from aerotri.relative import fast, lobanov, lpi, small_angle
 from aerotri.relative import initial as _initial
-from aerotri.relative.common import normal_equations, solve_normal
+from aerotri.relative.common import E_X, normal_equations, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
     DELTA0,
@@ -527,11 +527,20 @@ def _plausibility(theta, X, f, used, opts):
     finite = np.all(np.isfinite(theta), 1)
     th = np.where(finite[:, None], theta, 0.0)
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
-        v = fast.residual_jacobian_q(th, X, f, opts.system, False, False)[0]
+        if opts.system == "independent":      # the model frame is the ideal frame
+            R_l, R_r = fast.ideal_coefficients(th, opts.system)[:2]
+            b = np.tile(E_X, (len(th), 1))
+            U_l = fast.vectors(R_l, X[..., 0], X[..., 1], f)
+            U_r = fast.vectors(R_r, X[..., 2], X[..., 3], f)
+            v = U_l[1] / U_l[2]
+            v -= U_r[1] / U_r[2]
+            v *= -f
+        else:
+            v = fast.residual_jacobian_q(th, X, f, opts.system, False, False)[0]
+            R_l, R_r, b = geometry(th, opts.system)
+            U_l = fast.vectors(fast.coefficients(R_l), X[..., 0], X[..., 1], f)
+            U_r = fast.vectors(fast.coefficients(R_r), X[..., 2], X[..., 3], f)
         cost = np.where(used, v * v, 0.0).sum(1)
-        R_l, R_r, b = geometry(th, opts.system)
-        U_l = fast.vectors(fast.coefficients(R_l), X[..., 0], X[..., 1], f)
-        U_r = fast.vectors(fast.coefficients(R_r), X[..., 2], X[..., 3], f)
         lam, mu = fast.ray_parameters(U_l, U_r, fast.coefficients(b))
         # the mirror base -b negates both parameters exactly
         behind = np.minimum((used & ~((lam > 0) & (mu > 0))).sum(1),
