@@ -3,7 +3,7 @@
 The factor graph:
 
 * variables: a ``Pose3`` per photo (key ``x<i>``; camera-to-ground in gtsam's camera frame,
-  converted in :mod:`aerotri.adjust.frames`) and a ``Point3`` per point (key ``l<j>``,
+  converted in :mod:`aerotri.adjust.frames`) and a ``Point3`` per point (key ``j``,
   ground metres);
 * one ``GenericProjectionFactorCal3_S2`` per image observation, with ``Cal3_S2(f, f, 0, 0,
   0)`` of the photo's camera so that the measurement is in mm (gtsam (u, v) = (x, -y)) and
@@ -15,8 +15,9 @@ The factor graph:
 Levenberg-Marquardt with an explicit points-first elimination ordering (the Schur
 complement of photogrammetry: points eliminated first leave the reduced camera system; the
 photos follow in COLAMD order) and the chaining network as initial values, so a few
-iterations suffice.  Every factor is a C++ factor (no ``CustomFactor``): a Python callback
-in the graph waits for the interpreter lock in gtsam's worker threads.
+iterations suffice.  Every factor is a C++ factor (no ``CustomFactor``, whose Python callback
+made each iteration several times slower, see :mod:`aerotri.adjust.noise`), and the
+projection factors are constructed in bulk in C++ (``insertProjectionFactors``).
 """
 
 from __future__ import annotations
@@ -326,16 +327,18 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     rejected: list[Rejection] = []
     total_iter = 0
     rounds = max_reject_rounds if reject_threshold is not None else 0
+    # the values of one round start the next one (less the points that left)
+    values = _values(R, C, X, alive)
     if robust != "none":
         # far from the solution every residual looks like a blunder and Cauchy's cost is
         # not convex: start the robust adjustment from the least-squares one
         g_ls = _build_graph(prob, active, "none", cpriors, centre_sigma_m)
-        v_ls, it_ls, _, _ = _optimise(g_ls, _values(R, C, X, alive), n_ph, alive, max_iter)
-        R, C, X = _unpack(v_ls, n_ph, alive, X)
+        values, it_ls, _, _ = _optimise(g_ls, values, n_ph, alive, max_iter)
+        R, C, X = _unpack(values, n_ph, alive, X)
         total_iter += it_ls
     for rnd in range(rounds + 1):
         graph = _build_graph(prob, active, robust, cpriors, centre_sigma_m)
-        values, iters, e0, e1 = _optimise(graph, _values(R, C, X, alive), n_ph, alive, max_iter)
+        values, iters, e0, e1 = _optimise(graph, values, n_ph, alive, max_iter)
         total_iter += iters
         R, C, X = _unpack(values, n_ph, alive, X)
         op, oq = prob.obs_photo, prob.obs_point
@@ -367,7 +370,10 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         extra = np.flatnonzero(active & lone[oq])
         active[extra] = False
         # points without any observation or prior leave the adjustment
-        alive = (np.bincount(oq[active], minlength=n_pt) > 0) | has_prior
+        still = (np.bincount(oq[active], minlength=n_pt) > 0) | has_prior
+        for j in np.flatnonzero(alive & ~still):
+            values.erase(point_key(j))
+        alive = still
         for r in np.sort(np.concatenate([bad, extra])):
             rejected.append(Rejection(prob.photo_ids[op[r]], prob.point_ids[oq[r]],
                                       float(w[r]), rnd + 1))

@@ -13,9 +13,10 @@ Every noise model is stated here with its unit:
   unknown axis (:func:`partial_point_prior_fast`): the whitened error is exactly the known
   components over their sigmas, plus a zero row.  It is a C++ factor: the straightforward
   :class:`gtsam.CustomFactor` of :func:`partial_point_prior` (error = the known components
-  only, selector Jacobian) calls back into Python from gtsam's worker threads on every
-  linearisation, and those calls wait for the interpreter lock -- at 1,000 photos with 252
-  partial control points they made one LM iteration 7 times slower (1.65 s instead of 0.23 s).
+  only, selector Jacobian) calls back into Python on every evaluation, and inside gtsam's
+  optimiser that made one LM iteration 7 times slower at 1,000 photos with 252 partial
+  control points (1.65 s instead of 0.23 s, measured; the factor's own linearisation is
+  cheap, the cost is in crossing back into the interpreter from the optimiser).
   Both have the same error and the same information matrix (tested);
 * projection centres (exterior.csv, optional): ``PoseTranslationPrior3D`` with an isotropic
   sigma in metres given by the caller.
