@@ -49,14 +49,29 @@ def test_batch_matches_reference(case, option):
     assert np.abs(sol.iterations - ref["iterations"]).max() <= 1
 
 
-@pytest.mark.parametrize("case", ["n12", "n6", "n12_blunder"])
-def test_single_pair_matches_reference(case):
+SINGLE = [("n12", o) for o in OPTIONS] + [("n6", "default"), ("n12_blunder", "default"),
+                                          ("n12_blunder", "snooping_closed")]
+
+
+@pytest.mark.parametrize("case,option", SINGLE)
+def test_single_pair_matches_reference(case, option):
+    """solve_pair (the one-model latency path where it applies) gives the saved batch
+    results."""
     L, R = REF[f"{case}/L"], REF[f"{case}/R"]
-    th = REF[f"{case}/default/theta"]
-    for i in range(0, len(L), 7):
-        res = solve_pair(L[i], R[i], 100.0)
-        assert res.ok
-        np.testing.assert_allclose(res.theta, th[i], atol=1e-12, rtol=0)
-        np.testing.assert_array_equal(res.used, REF[f"{case}/default/used"][i])
-        np.testing.assert_allclose(res.residuals_mm, REF[f"{case}/default/residuals_mm"][i],
-                                   atol=1e-12, rtol=1e-9)
+    ref = {k.split("/")[2]: REF[k] for k in REF.files if k.startswith(f"{case}/{option}/")}
+    opts = ROOptions(**OPTIONS[option])
+    for i in range(0, len(L), 5):
+        res = solve_pair(L[i], R[i], 100.0, opts)
+        assert res.ok == bool(ref["ok"][i])
+        if not res.ok:
+            continue
+        np.testing.assert_allclose(res.theta, ref["theta"][i], atol=1e-12, rtol=0)
+        np.testing.assert_array_equal(res.used, ref["used"][i])
+        assert [int(j) for j in res.rejected] == [j for j in ref["rejected"][i] if j >= 0]
+        assert res.rounds == ref["rounds"][i] and res.reset == ref["reset"][i]
+        assert abs(res.iterations - ref["iterations"][i]) <= 1
+        np.testing.assert_allclose(res.residuals_mm, ref["residuals_mm"][i], atol=1e-12,
+                                   rtol=1e-9)
+        np.testing.assert_allclose(list(res.sigmas.values()), ref["sigmas"][i], rtol=1e-9)
+        np.testing.assert_allclose(res.mdb_mm, ref["mdb_mm"][i], rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(res.sigma0_mm, ref["sigma0_mm"][i], rtol=1e-9)

@@ -1,0 +1,84 @@
+"""The fused kernels of :mod:`aerotri.relative.fast` against independent computations:
+the rectification formulas (4) and partials (7)-(9) of :mod:`aerotri.relative.lpi`,
+central differences, and numpy's LAPACK solve / inverse."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aerotri.relative import fast, lpi
+from aerotri.relative.solve import _solve_small
+
+from .synth import make_pair, random_theta1
+
+
+def _batch(m=40, seed=0, system="independent"):
+    rng = np.random.default_rng(seed)
+    X = np.empty((m, 12, 4), order="F")
+    for i in range(m):
+        xl, xr, _ = make_pair(random_theta1(rng, 5.0, 20.0), rng=rng)
+        X[i, :, :2], X[i, :, 2:] = xl, xr
+    th = np.array([random_theta1(rng, 5.0, 20.0) for _ in range(m)])
+    if system == "dependent":
+        th[:, 3:] *= 0.3
+    return th, X, np.full((m, 1), 100.0)
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+def test_fused_kernel_equals_formulas(system):
+    th, X, f = _batch(system=system)
+    phi, J = lpi.residual_jacobian(th, X, f, system)
+    q_ref = (lpi.obs_partials(th, X, f, system) ** 2).sum(-1)
+    phi2, cols, q = fast.residual_jacobian_q(th, X, f, system)
+    np.testing.assert_allclose(phi2, phi, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(np.stack(cols, -1), J, atol=1e-12, rtol=0)
+    np.testing.assert_allclose(q, q_ref, rtol=1e-14)
+    for i in (0, 7, 31):                       # the one-model form
+        P = np.stack([np.column_stack([X[i, :, 2 * k:2 * k + 2], np.full(12, -100.0)])
+                      for k in (0, 1)])
+        p1, J1, q1 = fast.one_model_terms(th[i].tolist(), P, 100.0, system)
+        np.testing.assert_allclose(p1, phi[i], atol=1e-12, rtol=0)
+        np.testing.assert_allclose(J1, J[i], atol=1e-12, rtol=0)
+        np.testing.assert_allclose(q1, q_ref[i], rtol=1e-14)
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+def test_fused_jacobian_by_central_differences(system):
+    th, X, f = _batch(m=8, seed=3, system=system)
+    cols = fast.residual_jacobian_q(th, X, f, system)[1]
+    h = 1e-6
+    for k in range(5):
+        e = np.zeros(5)
+        e[k] = h
+        num = (fast.residual_jacobian_q(th + e, X, f, system, False, False)[0]
+               - fast.residual_jacobian_q(th - e, X, f, system, False, False)[0]) / (2 * h)
+        np.testing.assert_allclose(cols[k], num, atol=1e-6 * np.abs(num).max())
+
+
+def _spd(m, seed=1):
+    rng = np.random.default_rng(seed)
+    B = rng.normal(size=(m, 12, 5)) * np.array([1.0, 30.0, 300.0, 0.1, 3.0])
+    return np.swapaxes(B, 1, 2) @ B, rng.normal(size=(m, 5))
+
+
+def test_column_solve_and_inverse_equal_lapack():
+    N, g = _spd(200)
+    N[5] = np.outer(np.arange(1.0, 6.0), np.arange(1.0, 6.0))        # singular
+    cols = [[np.ascontiguousarray(N[:, i, j]) for j in range(5)] for i in range(5)]
+    x = fast.solve_columns(cols, [np.ascontiguousarray(g[:, i]) for i in range(5)])
+    ok = np.arange(200) != 5
+    np.testing.assert_allclose(x[ok], np.linalg.solve(N[ok], g[ok][..., None])[..., 0],
+                               rtol=1e-10, atol=0)
+    assert np.isnan(x[5]).all()
+    for i in (0, 1, 2):
+        np.testing.assert_allclose(_solve_small(N[i], g[i]), x[i], rtol=1e-12)
+    assert np.isnan(_solve_small(N[5], g[5])).all()
+    inv, cond, invertible = fast.normal_inverse(N)
+    inv2, cond2, invertible2 = fast.normal_inverse(N[:3])            # LAPACK branch
+    np.testing.assert_allclose(inv[ok], np.linalg.inv(N[ok]), rtol=1e-10)
+    np.testing.assert_allclose(inv2, inv[:3], rtol=1e-10)
+    np.testing.assert_allclose(cond2, cond[:3], rtol=1e-10)
+    assert not invertible[5] and invertible[ok].all() and invertible2.all()
+    np.testing.assert_allclose(fast.normal_inverse(cols)[0], inv, rtol=1e-14,
+                               equal_nan=True)
