@@ -250,7 +250,7 @@ def test_joint_marginal_equals_gtsam_marginals(sim, initial):
         np.testing.assert_allclose(cov, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
         np.testing.assert_allclose(sig, np.sqrt(np.diagonal(ref, axis1=1, axis2=2)),
                                    rtol=1e-8)
-    sig_m, cov_m = marginal_sigmas(graph, values, keys, method="marginals")
+    _, cov_m = marginal_sigmas(graph, values, keys, method="marginals")
     np.testing.assert_allclose(cov_m, ref, rtol=1e-12)
 
 
