@@ -712,62 +712,92 @@ class BatchSolution:
                 self._py["row_" + name] = list(getattr(self, name))
             self._py["row_used"] = list(self.used.copy())
             self._py["row_theta"] = list(self.theta.copy())
+            # models that may carry a warning (the tests of _warnings, vectorised)
+            n_used = self.used.sum(1)
+            with np.errstate(invalid="ignore"):
+                self._py["flag"] = ((n_used < MIN_POINTS + 1) | (self.near_line < 0.1)
+                                    | (self.cond > 1e6) | (self.max_corr > 0.99)
+                                    | self.restarted | (self.iterations > 15)).tolist()
         return self._py
 
     def result(self, i: int, point_ids=None) -> ROResult:
         """The ROResult of model i; ``point_ids`` as in :func:`solve_batch`."""
+        return self.results(point_ids, [i])[0]
+
+    def results(self, point_ids=None, indices=None) -> list[ROResult]:
+        """The ROResult of every model (or of ``indices``), built in one loop with the
+        per-batch lookups hoisted out of it."""
         opts = self.opts
         names = NAMES[opts.system]
         py = self._scalars()
-        ids = py["ids"] if point_ids is None else _ids_of(point_ids, i, self.mask.shape[1])
-        code = py["code"][i]
-        n_used = py["n_used"][i]
+        n = self.mask.shape[1]
+        code_l, n_used_l, theta_l, sigmas_l, first_l = (
+            py["code"], py["n_used"], py["theta"], py["sigmas"], py["first"])
+        sigma0_l, iter_l, conv_l, reset_l, rounds_l = (
+            py["sigma0"], py["iterations"], py["converged"], py["reset"], py["rounds"])
+        rows = [py["row_" + k] for k in ("covariance", "correlation", "R_left", "R_right",
+                                         "base_dir", "used", "residuals_mm", "theta",
+                                         "redundancy_numbers", "w", "mdb_mm")]
+        cov_r, corr_r, Rl_r, Rr_r, b_r, used_r, v_r, th_r, red_r, w_r, mdb_r = rows
+        flag = py["flag"]
+        rejected = self.rejected
+        method, system = opts.method, opts.system
+        out = []
+        for i in (range(len(code_l)) if indices is None else indices):
+            ids = py["ids"] if point_ids is None else _ids_of(point_ids, i, n)
+            code = code_l[i]
+            n_used = n_used_l[i]
+            reason = REASONS[code] if code in (0, 3, 4) else self._reason(i, code, ids)
+            warnings = self._warnings(i, n_used) if code == 0 and flag[i] else []
+            v_mm = v_r[i]
+            rej = rejected[i]
+            out.append(ROResult(
+                ok=code == 0, reason=reason, method=method, system=system,
+                elements=dict(zip(names, theta_l[i])), sigmas=dict(zip(names, sigmas_l[i])),
+                covariance=cov_r[i], correlation=corr_r[i], R_left=Rl_r[i],
+                R_right=Rr_r[i], base_mm_dir=b_r[i], used=used_r[i],
+                rejected=[ids[j] for j in rej], residuals_mm=v_mm, sigma0_mm=sigma0_l[i],
+                iterations=iter_l[i], converged=conv_l[i], redundancy=max(n_used - 5, 0),
+                warnings=warnings, point_ids=ids, theta=th_r[i],
+                rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rej},
+                redundancy_numbers=red_r[i], w_statistics=w_r[i], mdb_mm=mdb_r[i],
+                first_iteration=dict(zip(names, first_l[i])), reset=reset_l[i],
+                rounds=rounds_l[i]))
+        return out
+
+    def _reason(self, i, code, ids):
+        py = self._scalars()
         if code == 1:
             bad_ids = [ids[j] for j in np.flatnonzero(self.nan_points[i])]
-            reason = f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
-        elif code == 2:
-            reason = (f"only {py['n_mask'][i]} common points: relative orientation "
-                      f"needs at least 5 (6 for any check)")
-        elif code == 5:
-            reason = f"did not converge in {opts.max_iter} iterations"
-        else:
-            reason = REASONS[code]
+            return f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
+        if code == 2:
+            return (f"only {py['n_mask'][i]} common points: relative orientation "
+                    f"needs at least 5 (6 for any check)")
+        if code == 5:
+            return f"did not converge in {self.opts.max_iter} iterations"
+        return REASONS[code]
+
+    def _warnings(self, i, n_used):
+        py = self._scalars()
         warnings = []
-        if code == 0:
-            if n_used == 5:
-                warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
-            elif n_used < MIN_POINTS + 1:
-                warnings.append(f"only {n_used} points: weak redundancy")
-            if py["near_line"][i] < 0.1:
-                warnings.append(f"points near a line (spread ratio {py['near_line'][i]:.3f})")
-            if py["cond"][i] > 1e6:
-                warnings.append(f"weak geometry: condition number of the normal equations "
-                                f"{py['cond'][i]:.1e} (near-critical configuration)")
-            if py["max_corr"][i] > 0.99:
-                warnings.append("elements nearly dependent (a correlation above 0.99)")
-            if py["restarted"][i]:
-                warnings.append("the chosen start failed or gave an implausible solution "
-                                "(points behind the photos or large residuals); solved "
-                                "again from another start")
-            if py["iterations"][i] > 15:
-                warnings.append(f"slow convergence ({py['iterations'][i]} iterations)")
-        v_mm = py["row_residuals_mm"][i]
-        rej = self.rejected[i]
-        return ROResult(
-            ok=code == 0, reason=reason, method=opts.method, system=opts.system,
-            elements=dict(zip(names, py["theta"][i])), sigmas=dict(zip(names, py["sigmas"][i])),
-            covariance=py["row_covariance"][i], correlation=py["row_correlation"][i],
-            R_left=py["row_R_left"][i], R_right=py["row_R_right"][i],
-            base_mm_dir=py["row_base_dir"][i],
-            used=py["row_used"][i], rejected=[ids[j] for j in rej], residuals_mm=v_mm,
-            sigma0_mm=py["sigma0"][i], iterations=py["iterations"][i],
-            converged=py["converged"][i], redundancy=max(n_used - 5, 0),
-            warnings=warnings, point_ids=ids, theta=py["row_theta"][i],
-            rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rej},
-            redundancy_numbers=py["row_redundancy_numbers"][i],
-            w_statistics=py["row_w"][i], mdb_mm=py["row_mdb_mm"][i],
-            first_iteration=dict(zip(names, py["first"][i])),
-            reset=py["reset"][i], rounds=py["rounds"][i])
+        if n_used == 5:
+            warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
+        elif n_used < MIN_POINTS + 1:
+            warnings.append(f"only {n_used} points: weak redundancy")
+        if py["near_line"][i] < 0.1:
+            warnings.append(f"points near a line (spread ratio {py['near_line'][i]:.3f})")
+        if py["cond"][i] > 1e6:
+            warnings.append(f"weak geometry: condition number of the normal equations "
+                            f"{py['cond'][i]:.1e} (near-critical configuration)")
+        if py["max_corr"][i] > 0.99:
+            warnings.append("elements nearly dependent (a correlation above 0.99)")
+        if py["restarted"][i]:
+            warnings.append("the chosen start failed or gave an implausible solution "
+                            "(points behind the photos or large residuals); solved "
+                            "again from another start")
+        if py["iterations"][i] > 15:
+            warnings.append(f"slow convergence ({py['iterations'][i]} iterations)")
+        return warnings
 
 
 REASONS = {
@@ -978,7 +1008,7 @@ def solve_batch(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None, ma
     the reason.  :func:`solve_batch_arrays` gives the same as arrays.
     """
     sol = solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts, mask)
-    return [sol.result(i, point_ids) for i in range(len(sol))]
+    return sol.results(point_ids)
 
 
 def _ids_of(point_ids, i, n):
