@@ -620,6 +620,11 @@ def _near_line(X, used):
     mean = (xy * w[..., None]).sum(1) / cnt[:, None]
     d = (xy - mean[:, None, :]) * w[..., None]
     C = np.einsum("mni,mnj->mij", d, d) / cnt[:, None, None]
+    if len(C) == 1:                    # one model: the 2 x 2 eigenvalues in closed form
+        (a, b), (_, c) = C[0].tolist()
+        h = math.hypot(0.5 * (a - c), b)
+        lo, hi = 0.5 * (a + c) - h, 0.5 * (a + c) + h
+        return np.array([math.sqrt(max(lo, 0.0) / hi) if hi > 0 else math.nan])
     ev = np.linalg.eigvalsh(C)
     with np.errstate(invalid="ignore", divide="ignore"):
         return np.sqrt(np.maximum(ev[:, 0], 0.0) / ev[:, 1])
@@ -967,7 +972,13 @@ def _assemble(opts, X, mask, used, theta, st, conv, bad, few, nan_model, iters, 
         corr = cov / (sig[:, :, None] * sig[:, None, :])
         off = np.abs(np.where(np.eye(5, dtype=bool), 0.0, corr))
         max_corr = np.nanmax(np.where(np.isfinite(off), off, 0.0), axis=(1, 2))
-    R_l, R_r, b = geometry(np.where(ok[:, None], theta, 0.0), opts.system)
+    if m == 1 and opts.system == "independent":        # the latency path
+        th = theta[0].tolist() if ok[0] else [0.0] * 5
+        R_l = np.array([fast._soviet_rows(th[0], 0.0, th[1])[0]])
+        R_r = np.array([fast._soviet_rows(th[2], th[3], th[4])[0]])
+        b = np.array([[1.0, 0.0, 0.0]])
+    else:
+        R_l, R_r, b = geometry(np.where(ok[:, None], theta, 0.0), opts.system)
     nanm = ~ok
     R_l[nanm] = np.nan
     R_r[nanm] = np.nan
