@@ -316,6 +316,20 @@ def _solve_small(N, g):
     return [x[i] / d[i] for i in range(k)]
 
 
+def _dorozhinsky_one(theta, system, threshold_rad):
+    """:func:`aerotri.relative.initial.dorozhinsky_reset` of one model (list of floats)."""
+    a = [abs(t) for t in theta]
+    if system == "dependent":
+        a[3], a[4] = abs(math.atan(theta[3])), abs(math.atan(theta[4]))
+    if any(math.isnan(v) for v in a) or not max(a) > threshold_rad:
+        return theta, False                  # (numpy's max propagates NaN: no reset)
+    pair = (1, 4) if system == "independent" else (2, 3)
+    p_big, p_small = max(a[pair[0]], a[pair[1]]), min(a[pair[0]], a[pair[1]])
+    rest = max(a[i] for i in range(5) if i not in pair)
+    keep = pair if (p_small >= 0.5 * p_big and p_small > 2.0 * rest) else (a.index(max(a)),)
+    return [t if i in keep else 0.0 for i, t in enumerate(theta)], True
+
+
 def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
     """:func:`_gauss_newton` of one LPI model (m = 1) with the fewest numpy calls: the
     photo rays are formed once, the terms by :func:`fast.one_model_terms`, the 5 x 5
@@ -350,9 +364,8 @@ def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
         if it == 1:
             first = new
             if dorozhinsky:
-                arr, r = _initial.dorozhinsky_reset(
-                    np.array([new]), opts.system, np.deg2rad(opts.threshold_deg))
-                new, reset = arr[0].tolist(), bool(r[0])
+                new, reset = _dorozhinsky_one(new, opts.system,
+                                              math.radians(opts.threshold_deg))
         finite = all(math.isfinite(v) for v in new)
         div = not finite or any(abs(v) > b for v, b in zip(new, big))
         done = all(abs(d) < opts.tol for d in delta) and not div

@@ -82,3 +82,20 @@ def test_column_solve_and_inverse_equal_lapack():
     assert not invertible[5] and invertible[ok].all() and invertible2.all()
     np.testing.assert_allclose(fast.normal_inverse(cols)[0], inv, rtol=1e-14,
                                equal_nan=True)
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+def test_one_model_dorozhinsky_reset_equals_batch(system):
+    from aerotri.relative.initial import dorozhinsky_reset
+    from aerotri.relative.solve import _dorozhinsky_one
+
+    rng = np.random.default_rng(5)
+    thr = np.deg2rad(5.0)
+    th = rng.uniform(-0.3, 0.3, (400, 5)) * rng.choice([0.01, 0.1, 1.0], (400, 5))
+    th[:50, [1, 4]] = rng.uniform(0.1, 0.3, (50, 2))      # two comparable swings
+    th[50:60, 2] = np.nan
+    new, reset = dorozhinsky_reset(th, system, thr)
+    for i in range(len(th)):
+        n1, r1 = _dorozhinsky_one(th[i].tolist(), system, thr)
+        assert r1 == reset[i]
+        np.testing.assert_array_equal(n1, new[i])
