@@ -270,16 +270,17 @@ class ColmapProblem:
         X = np.array(initial.XYZ_m, float, copy=True)
         const = np.zeros(len(X), bool)
         g = block.ground
+        true_of = dict(zip(truth.point_ids, truth.XYZ_m)) if truth is not None else {}
         for k, (pid, r) in enumerate(zip(g.ids, g.roles)):
             j = pt_index.get(pid)
             if j is None or r == "check":
                 continue
             known = np.isfinite(g.XYZ_m[k])
             X[j, known] = g.XYZ_m[k, known]
-            if truth is not None and not known.all():
+            if pid in true_of and not known.all():
                 # pycolmap has no per-axis point prior: the component a horizontal or
                 # vertical control point lacks is held at its true value
-                X[j, ~known] = truth.point_xyz([pid])[0, ~known]
+                X[j, ~known] = true_of[pid][~known]
             const[j] = True
         self.X, self.const = X, const
         self.point_ids = initial.point_ids
