@@ -626,21 +626,22 @@ def _have_stats(final, m):
 
 
 def _near_line(X, used):
-    """Ratio of the small to the large spread of the used left-image points, (m,)."""
+    """Ratio of the small to the large spread of the used left-image points, (m,): the
+    square root of the ratio of the eigenvalues of their 2 x 2 covariance matrix, in
+    closed form ``(a + c) / 2 -+ hypot((a - c) / 2, b)``."""
     w = used.astype(float)
     cnt = np.maximum(w.sum(1), 1.0)
-    xy = X[..., :2]
-    mean = (xy * w[..., None]).sum(1) / cnt[:, None]
-    d = (xy - mean[:, None, :]) * w[..., None]
-    C = np.einsum("mni,mnj->mij", d, d) / cnt[:, None, None]
-    if len(C) == 1:                    # one model: the 2 x 2 eigenvalues in closed form
-        (a, b), (_, c) = C[0].tolist()
-        h = math.hypot(0.5 * (a - c), b)
-        lo, hi = 0.5 * (a + c) - h, 0.5 * (a + c) + h
-        return np.array([math.sqrt(max(lo, 0.0) / hi) if hi > 0 else math.nan])
-    ev = np.linalg.eigvalsh(C)
+    d = []
+    for k in (0, 1):
+        v = X[..., k]
+        mean = (v * w).sum(1) / cnt
+        d.append((v - mean[:, None]) * w)
+    a = np.einsum("mn,mn->m", d[0], d[0]) / cnt
+    b = np.einsum("mn,mn->m", d[0], d[1]) / cnt
+    c = np.einsum("mn,mn->m", d[1], d[1]) / cnt
+    h = np.hypot(0.5 * (a - c), b)
     with np.errstate(invalid="ignore", divide="ignore"):
-        return np.sqrt(np.maximum(ev[:, 0], 0.0) / ev[:, 1])
+        return np.sqrt(np.maximum(0.5 * (a + c) - h, 0.0) / (0.5 * (a + c) + h))
 
 
 def _as_batch(xy_left_mm, xy_right_mm, f_mm, mask):

@@ -99,3 +99,22 @@ def test_one_model_dorozhinsky_reset_equals_batch(system):
         n1, r1 = _dorozhinsky_one(th[i].tolist(), system, thr)
         assert r1 == reset[i]
         np.testing.assert_array_equal(n1, new[i])
+
+
+def test_spread_ratio_closed_form_equals_eigenvalues():
+    from aerotri.relative.solve import _near_line
+
+    rng = np.random.default_rng(0)
+    X = np.asfortranarray(rng.normal(size=(300, 12, 4)) * [3.0, 1.0, 1.0, 1.0])
+    X[5, :, 1] = 2.0 * X[5, :, 0]                       # on a line
+    used = rng.random((300, 12)) > 0.2
+    w = used.astype(float)
+    cnt = np.maximum(w.sum(1), 1.0)
+    d = (X[..., :2] - ((X[..., :2] * w[..., None]).sum(1) / cnt[:, None])[:, None, :])
+    d *= w[..., None]
+    ev = np.linalg.eigvalsh(np.einsum("mni,mnj->mij", d, d) / cnt[:, None, None])
+    ref = np.sqrt(np.maximum(ev[:, 0], 0.0) / ev[:, 1])
+    got = _near_line(X, used)
+    np.testing.assert_allclose(got, ref, atol=1e-12)
+    assert got[5] < 1e-7
+    np.testing.assert_allclose(_near_line(X[:1], used[:1]), ref[:1], atol=1e-12)
