@@ -210,8 +210,9 @@ def solve_columns(N, g, tiny=1e-13):
     k = len(g)
     m = g[0].shape[0]
     if m == 1:
-        return _solve_one([[float(N[i][j][0]) for j in range(k)] for i in range(k)],
-                          [float(gi[0]) for gi in g], tiny)
+        return np.array([solve_one(np.array([[N[i][j][0] for j in range(k)]
+                                             for i in range(k)]),
+                                   np.array([gi[0] for gi in g]), tiny)])
     d = [np.sqrt(N[i][i]) for i in range(k)]
     good = np.ones(m, bool)
     for di in d:
@@ -248,47 +249,51 @@ def solve_columns(N, g, tiny=1e-13):
     return out
 
 
-def _solve_one(N, g, tiny):
-    """:func:`solve_columns` of one model in Python floats (the same operations in the
-    same order; IEEE double arithmetic and the correctly rounded square root give the
-    same numbers as numpy), shape (1, k)."""
-    k = len(g)
-    nan = [[math.nan] * k]
-    d = [math.sqrt(N[i][i]) if N[i][i] >= 0 else math.nan for i in range(k)]
-    if not all(math.isfinite(di) and di > 0 for di in d):
-        return np.array(nan)
-    A = [[N[i][j] / (d[i] * d[j]) for j in range(k)] for i in range(k)]
-    b = [g[i] / d[i] for i in range(k)]
+def solve_one(N, g, tiny=1e-13):
+    """x (list) of N x = g for one normal matrix (N (k, k), g (k,) arrays): Jacobi
+    scaling and a Cholesky factorisation in Python floats (cheaper than a LAPACK call for
+    one 5 x 5 system); NaN where a pivot falls below ``tiny`` of the unit diagonal
+    (singular, as in :func:`solve_columns`)."""
+    a = N.tolist()
+    b = g.tolist()
+    k = len(b)
+    d = []
+    for i in range(k):
+        v = a[i][i]
+        if not v > 0 or v == math.inf:
+            return [math.nan] * k
+        d.append(math.sqrt(v))
     L = [[0.0] * k for _ in range(k)]
     for j in range(k):
-        s = A[j][j] - sum(L[j][i] * L[j][i] for i in range(j))
-        if not s > tiny * abs(A[j][j]):
-            return np.array(nan)
-        L[j][j] = math.sqrt(s)
+        Lj = L[j]
+        dj = d[j]
+        s = a[j][j] / (dj * dj)
+        for t in range(j):
+            s -= Lj[t] * Lj[t]
+        if not s > tiny:
+            return [math.nan] * k
+        ljj = math.sqrt(s)
+        Lj[j] = ljj
         for r in range(j + 1, k):
-            L[r][j] = (A[r][j] - sum(L[r][i] * L[j][i] for i in range(j))) / L[j][j]
+            Lr = L[r]
+            v = a[r][j] / (d[r] * dj)
+            for t in range(j):
+                v -= Lr[t] * Lj[t]
+            Lr[j] = v / ljj
     z = [0.0] * k
     for r in range(k):
-        z[r] = (b[r] - sum(L[r][i] * z[i] for i in range(r))) / L[r][r]
+        v = b[r] / d[r]
+        Lr = L[r]
+        for t in range(r):
+            v -= Lr[t] * z[t]
+        z[r] = v / Lr[r]
     x = [0.0] * k
-    for r in reversed(range(k)):
-        x[r] = (z[r] - sum(L[i][r] * x[i] for i in range(r + 1, k))) / L[r][r]
-    return np.array([[x[i] / d[i] for i in range(k)]])
-
-
-def normal_equations(cols, p, phi):
-    """N (m, 5, 5) = sum p J^T J and g (m, 5) = sum p J^T phi from Jacobian columns."""
-    k = len(cols)
-    m = phi.shape[0]
-    N = np.empty((m, k, k))
-    g = np.empty((m, k))
-    for i in range(k):
-        cp = cols[i] * p
-        g[:, i] = np.einsum("mn,mn->m", cp, phi) if m < 64 else (cp * phi).sum(1)
-        for j in range(i, k):
-            t = cp * cols[j]
-            N[:, i, j] = N[:, j, i] = t.sum(1)
-    return N, g
+    for r in range(k - 1, -1, -1):
+        v = z[r]
+        for t in range(r + 1, k):
+            v -= L[t][r] * x[t]
+        x[r] = v / L[r][r]
+    return [x[i] / d[i] for i in range(k)]
 
 
 def normal_inverse(N, tiny=1e-13):

@@ -1,9 +1,14 @@
 """Relative orientation of stereo pairs: options, result, and the batched solver.
 
-One code path solves a stack of m models of up to n points: every iteration evaluates the
-condition equations of all active models and points at once, forms the (m, 5, 5) normal
-equations and solves them by a batched Cholesky factorisation (``common.py``); converged
-models drop out of the active set.  :func:`solve_pair` is :func:`solve_batch` with m = 1.
+One code path solves a stack of m models of up to n points (in chunks of :data:`CHUNK`):
+every iteration evaluates the condition equations of all active models and points at
+once (for lpi by the fused kernel of ``fast.py``: residual, the five partials and the
+propagated weights from one pass of the model vectors), forms the 5 x 5 normal equations
+and solves them by a Cholesky factorisation written over the model axis; converged models
+drop out of the active set.  :func:`solve_pair` is :func:`solve_batch` with m = 1, which
+for lpi takes the latency path (:func:`_solve_one`: the same sequence on (n,) arrays with
+Python scalars for the bookkeeping; same answers to 1e-12, tested against the saved
+results of the engine before it, ``tests/relative/test_fast_equivalence.py``).
 
 Sequence per model: initial values -> Gauss-Newton iterations (with the Dorozhinsky reset
 after the first one if asked) -> statistics -> rejection of the worst point -> re-solve
@@ -269,53 +274,6 @@ def _plausibility_one(theta, X, f, used, opts):
     return np.array([score]), np.array([suspect])
 
 
-def _solve_small(N, g):
-    """x of N x = g for one (5, 5) normal matrix: Jacobi scaling and a Cholesky
-    factorisation in Python floats (cheaper than a LAPACK call for one 5 x 5 system);
-    NaN where a pivot falls below 1e-13 of the unit diagonal (singular, as in
-    :func:`aerotri.relative.fast.solve_columns`)."""
-    a = N.tolist()
-    b = g.tolist()
-    k = len(b)
-    d = []
-    for i in range(k):
-        v = a[i][i]
-        if not v > 0 or v == math.inf:
-            return [math.nan] * k
-        d.append(math.sqrt(v))
-    L = [[0.0] * k for _ in range(k)]
-    for j in range(k):
-        Lj = L[j]
-        dj = d[j]
-        s = a[j][j] / (dj * dj)
-        for t in range(j):
-            s -= Lj[t] * Lj[t]
-        if not s > 1e-13:
-            return [math.nan] * k
-        ljj = math.sqrt(s)
-        Lj[j] = ljj
-        for r in range(j + 1, k):
-            Lr = L[r]
-            v = a[r][j] / (d[r] * dj)
-            for t in range(j):
-                v -= Lr[t] * Lj[t]
-            Lr[j] = v / ljj
-    z = [0.0] * k
-    for r in range(k):
-        v = b[r] / d[r]
-        Lr = L[r]
-        for t in range(r):
-            v -= Lr[t] * z[t]
-        z[r] = v / Lr[r]
-    x = [0.0] * k
-    for r in range(k - 1, -1, -1):
-        v = z[r]
-        for t in range(r + 1, k):
-            v -= L[t][r] * x[t]
-        x[r] = v / L[r][r]
-    return [x[i] / d[i] for i in range(k)]
-
-
 def _dorozhinsky_one(theta, system, threshold_rad):
     """:func:`aerotri.relative.initial.dorozhinsky_reset` of one model (list of floats)."""
     a = [abs(t) for t in theta]
@@ -333,7 +291,7 @@ def _dorozhinsky_one(theta, system, threshold_rad):
 def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
     """:func:`_gauss_newton` of one LPI model (m = 1) with the fewest numpy calls: the
     photo rays are formed once, the terms by :func:`fast.one_model_terms`, the 5 x 5
-    system by :func:`_solve_small`; the bookkeeping in Python scalars."""
+    system by :func:`fast.solve_one`; the bookkeeping in Python scalars."""
     u = used[0]
     P, fv = _rays_one(X, f)
     all_used = bool(u.all())
@@ -358,7 +316,7 @@ def _gauss_newton_one(theta, X, f, used, opts, dorozhinsky):
             phi[~u] = 0.0
             J[~u] = 0.0
         Jp = J * p[:, None]
-        delta = _solve_small(Jp.T @ J, Jp.T @ phi)
+        delta = fast.solve_one(Jp.T @ J, Jp.T @ phi)
         new = [th[i] - delta[i] for i in range(5)]
         iters += 1
         if it == 1:

@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from aerotri.relative import fast, lpi
-from aerotri.relative.solve import _solve_small
 
 from .synth import make_pair, random_theta1
 
@@ -72,8 +71,11 @@ def test_column_solve_and_inverse_equal_lapack():
                                rtol=1e-10, atol=0)
     assert np.isnan(x[5]).all()
     for i in (0, 1, 2):
-        np.testing.assert_allclose(_solve_small(N[i], g[i]), x[i], rtol=1e-12)
-    assert np.isnan(_solve_small(N[5], g[5])).all()
+        np.testing.assert_allclose(fast.solve_one(N[i], g[i]), x[i], rtol=1e-12)
+    assert np.isnan(fast.solve_one(N[5], g[5])).all()
+    x1 = fast.solve_columns([[c[:1] for c in row] for row in cols],
+                            [np.ascontiguousarray(g[:1, i]) for i in range(5)])
+    np.testing.assert_allclose(x1[0], x[0], rtol=1e-12)
     inv, cond, invertible = fast.normal_inverse(N)
     inv2, cond2, invertible2 = fast.normal_inverse(N[:3])            # LAPACK branch
     np.testing.assert_allclose(inv[ok], np.linalg.inv(N[ok]), rtol=1e-10)
