@@ -114,6 +114,17 @@ def vectors(R, x, y, f):
     return out
 
 
+_IDENTITY = np.eye(3)[:, :, None, None]
+
+
+def _identity_vectors(x, y, f):
+    """:func:`vectors` for R = I (every model at zero elements: the first iteration from
+    the zero start), the same numbers (1 x + 0 y - 0 f = x exactly) in 3 passes, not 12."""
+    Uz = np.empty(x.shape, order="F")
+    Uz[...] = -f
+    return [x.copy(order="F"), y.copy(order="F"), Uz]
+
+
 def _image(R, x, y, f, need_jac, need_obs, sign):
     """y_t, ``sign * c`` (c = U x g, three arrays) and the sum of squared partials of y_t
     by (x, y) of one image.
@@ -122,7 +133,9 @@ def _image(R, x, y, f, need_jac, need_obs, sign):
     ``sign c = (sign f - U_y (sign n), U_x (sign n), -f U_x w)``; the sum of squared
     partials ``w^2 ((f R_10 + y_t R_20)^2 + (f R_11 + y_t R_21)^2)`` is expanded in y_t
     with per-model coefficients (6 passes instead of 11)."""
-    Ux, Uy, Uz = vectors(R, x, y, f)
+    Ux, Uy, Uz = _identity_vectors(x, y, f) if R is None else vectors(R, x, y, f)
+    if R is None:
+        R = _IDENTITY
     w = np.divide(sign, Uz, out=Uz)
     yt = Uy * w
     yt *= -sign * f
@@ -168,8 +181,11 @@ def residual_jacobian_q(theta, X, f, system, need_jac=True, need_obs=True):
     system, the right image gives -c, and the base columns use c_l - c_r once."""
     R_l, R_r, axes, _ = ideal_coefficients(theta, system)
     s_l, s_r = (-1.0, 1.0) if system == "independent" else (1.0, -1.0)
-    yl, cl, ql = _image(R_l, X[..., 0], X[..., 1], f, need_jac, need_obs, s_l)
-    yr, cr, qr = _image(R_r, X[..., 2], X[..., 3], f, need_jac, need_obs, s_r)
+    zero = not theta.any()
+    yl, cl, ql = _image(None if zero else R_l, X[..., 0], X[..., 1], f, need_jac,
+                        need_obs, s_l)
+    yr, cr, qr = _image(None if zero else R_r, X[..., 2], X[..., 3], f, need_jac,
+                        need_obs, s_r)
     phi = yl
     phi -= yr
     cols = None

@@ -120,3 +120,16 @@ def test_spread_ratio_closed_form_equals_eigenvalues():
     np.testing.assert_allclose(got, ref, atol=1e-12)
     assert got[5] < 1e-7
     np.testing.assert_allclose(_near_line(X[:1], used[:1]), ref[:1], atol=1e-12)
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+def test_zero_start_shortcut_is_exact(system):
+    """At zero elements the kernel skips the rotation (R = I): bit-for-bit the same."""
+    th, X, f = _batch(system=system)
+    zero = np.zeros_like(th)
+    R_l = fast.ideal_coefficients(zero, system)[0]
+    s = -1.0 if system == "independent" else 1.0
+    full = fast._image(R_l, X[..., 0], X[..., 1], f, True, True, s)
+    short = fast._image(None, X[..., 0], X[..., 1], f, True, True, s)
+    assert np.array_equal(full[0], short[0]) and np.array_equal(full[2], short[2])
+    assert all(np.array_equal(a, b) for a, b in zip(full[1], short[1]))
