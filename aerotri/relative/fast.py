@@ -16,12 +16,15 @@ ideal-case frame, :func:`aerotri.relative.lpi._ideal_matrices`):
 The axes are those of :mod:`aerotri.relative.lpi` (1st system: ``-e_y`` and ``R e_z`` of
 each image, ``Ry(-alpha_r) e_x`` for omega_r; 2nd system: the chain rule through the base
 frame T).  Formulas (7)-(9) are the same partials written out in the rectified
-coordinates; the two differ only by rounding (``tests/relative/test_partials.py`` and
+coordinates; the two differ only by rounding (``tests/relative/test_fast.py``; the whole
+solver against saved results of the engine before these kernels:
 ``tests/relative/test_fast_equivalence.py``).
 
 Arrays: ``X`` (m, n, 4) in Fortran order (the model axis contiguous), so ``X[..., k]`` are
-contiguous (m, n) views; per-model coefficients have shape (m, 1).  The Jacobian is a list
-of five (m, n) columns.
+contiguous (m, n) views; per-model coefficients are (m, 1) slices of (3, 3, m, 1) or
+(3, m, 1) arrays.  The Jacobian is a list of five (m, n) columns.  The one-model functions
+at the end (:func:`one_model_terms`, :func:`solve_one`) serve the latency path of
+:func:`aerotri.relative.solve.solve_pair`.
 """
 
 from __future__ import annotations
