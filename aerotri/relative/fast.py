@@ -221,50 +221,60 @@ def normal_columns(cols, p, phi):
     return N, g
 
 
+def _acc(first, terms):
+    """``first - sum(terms)`` over arrays, without the extra pass of ``sum``'s 0 + ..."""
+    out = first
+    for t in terms:
+        out = out - t
+    return out
+
+
+def _total(terms):
+    """Sum of a non-empty sequence of arrays, without ``sum``'s extra 0 + ... pass."""
+    it = iter(terms)
+    out = next(it)
+    for t in it:
+        out = out + t
+    return out
+
+
 def solve_columns(N, g, tiny=1e-13):
-    """:func:`aerotri.relative.common.solve_normal` on column form: Jacobi scaling, then
-    the Cholesky factorisation written out over the model axis (the same operations in
-    the same order as ``common.cholesky_solve``).  Returns x (m, k), NaN rows where
-    singular."""
+    """Solve the normal equations in column form (``N[i][j]``, ``g[i]`` (m,) arrays) by a
+    Cholesky factorisation written out over the model axis.  NaN rows where a diagonal is
+    not positive or a pivot falls below ``tiny`` of its diagonal entry -- the same test
+    as the pivot of the Jacobi-scaled matrix (``common.solve_normal``) against ``tiny``:
+    the pivots of ``D^-1 N D^-1`` are those of N divided by ``d_j^2``, so the scaling is
+    left out (the same solution up to rounding).  Returns x (m, k)."""
     k = len(g)
     m = g[0].shape[0]
     if m == 1:
         return np.array([solve_one(np.array([[N[i][j][0] for j in range(k)]
                                              for i in range(k)]),
                                    np.array([gi[0] for gi in g]), tiny)])
-    d = [np.sqrt(N[i][i]) for i in range(k)]
     good = np.ones(m, bool)
-    for di in d:
-        good &= np.isfinite(di) & (di > 0)
-    allgood = bool(good.all())
-    if not allgood:
-        d = [np.where(good, di, 1.0) for di in d]
-    A = [[None] * k for _ in range(k)]
     for i in range(k):
-        for j in range(i, k):
-            a = N[i][j] / (d[i] * d[j])
-            if not allgood:
-                a = np.where(good, a, 1.0 if i == j else 0.0)
-            A[i][j] = A[j][i] = a
-    b = [g[i] / d[i] for i in range(k)]
+        good &= np.isfinite(N[i][i]) & (N[i][i] > 0)
+    A = N
+    if not good.all():
+        A = [[np.where(good, N[i][j], 1.0 if i == j else 0.0) for j in range(k)]
+             for i in range(k)]
     L = [[None] * k for _ in range(k)]
-    bad = np.zeros(m, bool)
+    inv = [None] * k
+    bad = ~good
     for j in range(k):
-        s = A[j][j] - sum(L[j][i] * L[j][i] for i in range(j))
+        s = _acc(A[j][j], (L[j][t] * L[j][t] for t in range(j)))
         bad |= ~(s > tiny * np.abs(A[j][j]))
-        L[j][j] = np.sqrt(np.where(s > 0, s, 1.0))
+        inv[j] = 1.0 / np.sqrt(np.where(s > 0, s, 1.0))
         for r in range(j + 1, k):
-            L[r][j] = (A[r][j] - sum(L[r][i] * L[j][i] for i in range(j))) / L[j][j]
+            L[r][j] = _acc(A[r][j], (L[r][t] * L[j][t] for t in range(j))) * inv[j]
     z = [None] * k
     for r in range(k):
-        z[r] = (b[r] - sum(L[r][i] * z[i] for i in range(r))) / L[r][r]
+        z[r] = _acc(g[r], (L[r][t] * z[t] for t in range(r))) * inv[r]
     x = [None] * k
     for r in reversed(range(k)):
-        x[r] = (z[r] - sum(L[i][r] * x[i] for i in range(r + 1, k))) / L[r][r]
+        x[r] = _acc(z[r], (L[t][r] * x[t] for t in range(r + 1, k))) * inv[r]
     out = np.stack(x, -1)
     out[bad] = np.nan
-    out /= np.stack(d, -1)
-    out[~good] = np.nan
     return out
 
 
@@ -347,21 +357,21 @@ def normal_inverse(N, tiny=1e-13):
         L = [[None] * k for _ in range(k)]
         bad = np.zeros(m, bool)
         for j in range(k):
-            s = A[j, j] - sum(L[j][i] * L[j][i] for i in range(j))
+            s = _acc(A[j, j], (L[j][i] * L[j][i] for i in range(j)))
             bad |= ~(s > tiny * np.abs(A[j, j]))
             L[j][j] = np.sqrt(np.where(s > 0, s, 1.0))
             for r in range(j + 1, k):
-                L[r][j] = (A[r, j] - sum(L[r][i] * L[j][i] for i in range(j))) / L[j][j]
+                L[r][j] = _acc(A[r, j], (L[r][i] * L[j][i] for i in range(j))) / L[j][j]
         # M = L^-1 (lower triangular)
         M = [[None] * k for _ in range(k)]
         for i in range(k):
             M[i][i] = 1.0 / L[i][i]
             for j in range(i - 1, -1, -1):
-                M[i][j] = -sum(L[i][t] * M[t][j] for t in range(j, i)) * M[i][i]
+                M[i][j] = -_total(L[i][t] * M[t][j] for t in range(j, i)) * M[i][i]
         inv = np.empty((k, k, m))
         for i in range(k):
             for j in range(i, k):
-                inv[i, j] = inv[j, i] = sum(M[t][i] * M[t][j] for t in range(j, k))
+                inv[i, j] = inv[j, i] = _total(M[t][i] * M[t][j] for t in range(j, k))
         inv[:, :, bad] = np.nan
         norm_a = np.abs(A).sum(0).max(0)
         norm_i = np.abs(inv).sum(0).max(0)
