@@ -133,3 +133,13 @@ def test_zero_start_shortcut_is_exact(system):
     short = fast._image(None, X[..., 0], X[..., 1], f, True, True, s)
     assert np.array_equal(full[0], short[0]) and np.array_equal(full[2], short[2])
     assert all(np.array_equal(a, b) for a, b in zip(full[1], short[1]))
+
+
+def test_cos_from_sin():
+    a = np.linspace(-1.49, 1.49, 2001)
+    c, s = fast._cos_sin(a)
+    np.testing.assert_allclose(c, np.cos(a), rtol=0, atol=4e-16)
+    np.testing.assert_array_equal(s, np.sin(a))
+    big = np.array([0.1, 2.5, -3.0])                   # beyond pi/2: numpy's cos
+    np.testing.assert_array_equal(fast._cos_sin(big)[0], np.cos(big))
+    assert fast._cos_sin(None) == (1.0, 0.0)
