@@ -67,12 +67,12 @@ def ideal_matrices(theta, system):
 
 def _cos_sin(a):
     """cos and sin of angles a (m,): the cosine as ``sqrt(1 - sin^2)`` when every
-    |a| < 1.5 < pi/2 (cos > 0; ~6x cheaper than numpy's cos here, within an ulp), else
+    |a| < 1 rad (cos > 0.54: within 5e-16 of numpy's cos, and ~6x cheaper here), else
     numpy's cos; a = None stands for zeros."""
     if a is None:
         return 1.0, 0.0
     s = np.sin(a)
-    if np.abs(a).max(initial=0.0) < 1.5:
+    if np.abs(a).max(initial=0.0) < 1.0:
         c = s * s
         np.subtract(1.0, c, out=c)
         return np.sqrt(c, out=c), s

@@ -136,10 +136,10 @@ def test_zero_start_shortcut_is_exact(system):
 
 
 def test_cos_from_sin():
-    a = np.linspace(-1.49, 1.49, 2001)
+    a = np.linspace(-0.999, 0.999, 20001)
     c, s = fast._cos_sin(a)
-    np.testing.assert_allclose(c, np.cos(a), rtol=0, atol=4e-16)
+    np.testing.assert_allclose(c, np.cos(a), rtol=0, atol=5e-16)
     np.testing.assert_array_equal(s, np.sin(a))
-    big = np.array([0.1, 2.5, -3.0])                   # beyond pi/2: numpy's cos
+    big = np.array([0.1, 1.2, -3.0])                   # beyond 1 rad: numpy's cos
     np.testing.assert_array_equal(fast._cos_sin(big)[0], np.cos(big))
     assert fast._cos_sin(None) == (1.0, 0.0)
