@@ -398,6 +398,60 @@ def normal_inverse(N, tiny=1e-13):
     return np.ascontiguousarray(inv.transpose(2, 0, 1)), cond, invertible
 
 
+def inverse_one(N, tiny=1e-13):
+    """:func:`normal_inverse` of one (k, k) matrix in Python floats (the same steps:
+    Jacobi scaling, Cholesky, ``L^-T L^-1``, 1-norm condition number, 1e12 limit).
+
+    Returns Ninv (k, k) array, cond (float), invertible (bool)."""
+    a = N.tolist()
+    k = len(a)
+    nan = math.nan
+    d = [math.sqrt(a[i][i]) if a[i][i] >= 0 else nan for i in range(k)]
+    A = [[a[i][j] / (d[i] * d[j]) if d[i] * d[j] != 0 else nan for j in range(k)]
+         for i in range(k)]
+    if not all(math.isfinite(v) for row in A for v in row):
+        return np.full((k, k), nan), math.inf, False
+    L = [[0.0] * k for _ in range(k)]
+    for j in range(k):
+        Lj = L[j]
+        s = A[j][j]
+        for t in range(j):
+            s -= Lj[t] * Lj[t]
+        if not s > tiny * abs(A[j][j]):
+            return np.full((k, k), nan), math.inf, False
+        Lj[j] = math.sqrt(s)
+        for r in range(j + 1, k):
+            Lr = L[r]
+            v = A[r][j]
+            for t in range(j):
+                v -= Lr[t] * Lj[t]
+            Lr[j] = v / Lj[j]
+    M = [[0.0] * k for _ in range(k)]                    # L^-1
+    for i in range(k):
+        M[i][i] = 1.0 / L[i][i]
+        for j in range(i - 1, -1, -1):
+            v = 0.0
+            for t in range(j, i):
+                v += L[i][t] * M[t][j]
+            M[i][j] = -v * M[i][i]
+    inv = [[0.0] * k for _ in range(k)]
+    for i in range(k):
+        for j in range(i, k):
+            v = 0.0
+            for t in range(j, k):
+                v += M[t][i] * M[t][j]
+            inv[i][j] = inv[j][i] = v
+    norm_a = max(sum(abs(A[i][j]) for i in range(k)) for j in range(k))
+    norm_i = max(sum(abs(inv[i][j]) for i in range(k)) for j in range(k))
+    cond = norm_a * norm_i
+    if not math.isfinite(cond):
+        return np.full((k, k), nan), math.inf, False
+    if not cond < 1e12:
+        return np.full((k, k), nan), cond, False
+    return np.array([[inv[i][j] / (d[i] * d[j]) for j in range(k)] for i in range(k)]), \
+        cond, True
+
+
 def _normal_inverse_lapack(N):
     """:func:`normal_inverse` by numpy's LU inverse (fewer calls for a few models)."""
     with np.errstate(invalid="ignore", divide="ignore"):

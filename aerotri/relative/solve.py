@@ -216,8 +216,7 @@ def _statistics_one(theta, X, f, used, opts):
     nan = math.nan
     with np.errstate(invalid="ignore", divide="ignore"):
         s2 = float(p @ (v * v)) / dof if dof > 0 else nan
-    Ninv, cond_num, invertible = (a[0] for a in fast.normal_inverse(N[None]))
-    cond_num, invertible = float(cond_num), bool(invertible)
+    Ninv, cond_num, invertible = fast.inverse_one(N)
     cov = s2 * Ninv
     if propagated:
         r = 1.0 - p * np.einsum("ni,ij,nj->n", A, Ninv, A)

@@ -143,3 +143,18 @@ def test_cos_from_sin():
     big = np.array([0.1, 1.2, -3.0])                   # beyond 1 rad: numpy's cos
     np.testing.assert_array_equal(fast._cos_sin(big)[0], np.cos(big))
     assert fast._cos_sin(None) == (1.0, 0.0)
+
+
+def test_one_model_inverse_equals_batch():
+    N, _ = _spd(20, seed=4)
+    N[3] = np.outer(np.arange(1.0, 6.0), np.arange(1.0, 6.0))        # singular
+    N[4, 1, 1] = np.inf
+    inv, cond, invertible = fast.normal_inverse(N)
+    for i in range(len(N)):
+        inv1, cond1, ok1 = fast.inverse_one(N[i])
+        assert ok1 == invertible[i]
+        if ok1:
+            np.testing.assert_allclose(inv1, inv[i], rtol=1e-10)
+            np.testing.assert_allclose(cond1, cond[i], rtol=1e-10)
+        else:
+            assert np.isnan(inv1).all()
