@@ -461,7 +461,8 @@ def measure(n_photos, a, colmap, rows, notes):
                                     check=False, capture_output=True, text=True)
                 t_proc = time.perf_counter() - t1
                 if cp.returncode != 0:
-                    notes.append(f"aerotri block failed at {n_ph} photos: {cp.stderr.strip()[-300:]}")
+                    notes.append(f"aerotri block failed at {n_ph} photos: "
+                                 f"{cp.stderr.strip()[-300:]}")
                     t_proc = float("nan")
         # -- like for like: the LM adjustment alone ----------------------------------------
         runs, res, peak_a = [], None, 0.0
@@ -550,13 +551,17 @@ def main(argv=None):
     def s(v):
         return "-" if v is None or not np.isfinite(v) else f"{v:.2f}"
 
+    def share(r):
+        ok = np.isfinite(r["cli_total"])
+        return f"{100 * r['chain'] / r['cli_total']:.0f} %" if ok else "-"
+
     print()
     print("aerotri block path (one run each; seconds): read / chain (RO + chaining = initial "
           "values) / adjust (defaults: rejection, check covariances) / report; process = the "
           "whole command in a fresh Python")
     print(table([(r["photos"], r["obs"], s(r["sim"]), s(r["read"]), s(r["chain"]),
                   s(r["adjust_cli"]), s(r["report"]), s(r["cli_total"]), s(r["process"]),
-                  (f"{100 * r['chain'] / r['cli_total']:.0f} %" if np.isfinite(r["cli_total"]) else "-"), s(r["chain_mem"]))
+                  share(r), s(r["chain_mem"]))
                  for r in rows],
                 ("photos", "image pts", "sim", "read", "chain", "adjust", "report", "total",
                  "process", "chain share", "chain RSS MB")))

@@ -148,7 +148,8 @@ def run(n_pairs, n_points, seed, sigma_mm):
     d1 = np.sqrt(np.einsum("mii->mi", crb))
     d2 = np.sqrt(np.einsum("mii->mi", crb2))
     check = float(np.max(np.abs(d1 / d2 - 1.0)))
-    out = {"reproj_mm": float(reproj), "check": check, "crb_rms": np.sqrt(crb.diagonal(0, 1, 2).mean(0))}
+    out = {"reproj_mm": float(reproj), "check": check,
+           "crb_rms": np.sqrt(crb.diagonal(0, 1, 2).mean(0))}
     for reject in ("tolerance", "none"):
         opts = ROOptions(method="lpi", system="independent", weights="propagated",
                          reject=reject, sigma_mm=sigma_mm)
