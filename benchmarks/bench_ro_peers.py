@@ -188,7 +188,7 @@ def make_opencv(f_mm, sigma_mm):
             return None           # no model, or several (stacked 3x3 blocks)
         n, R, t, _ = cv2.recoverPose(E, p1, p2, K, mask=inl)
         if n < 5:
-            return None
+            return None           # fewer than 5 inliers in front of both cameras
         t = t.ravel()
         return D @ R.T @ D, D @ (-R.T @ t) / np.linalg.norm(t)
     return solve
