@@ -165,12 +165,26 @@ class ImageObservations:
     def point_index(self, point: str) -> int:
         return self._point_pos[point]
 
+    def _by_photo(self):
+        """Rows sorted by (photo, point) and the start of every photo's run (built once:
+        one sort, so that per-photo and per-model look-ups are O(k), not O(n))."""
+        idx = self.__dict__.get("_photo_index")
+        if idx is None:
+            order = np.lexsort((self.point_idx, self.photo_idx))
+            starts = np.searchsorted(self.photo_idx[order],
+                                     np.arange(len(self.photo_ids) + 1))
+            order.flags.writeable = False
+            idx = (order, starts)
+            object.__setattr__(self, "_photo_index", idx)
+        return idx
+
     def rows_of_photo(self, photo: str) -> np.ndarray:
         """Row numbers of the observations on one photo, ordered by point index."""
-        if photo not in self._photo_pos:
+        i = self._photo_pos.get(photo)
+        if i is None:
             return np.zeros(0, np.int64)
-        rows = np.flatnonzero(self.photo_idx == self._photo_pos[photo])
-        return rows[np.argsort(self.point_idx[rows], kind="stable")]
+        order, starts = self._by_photo()
+        return order[starts[i]:starts[i + 1]]
 
     def rays_per_point(self) -> np.ndarray:
         """Number of photos each point is measured on, shape (n_points,)."""
@@ -399,12 +413,17 @@ class Block:
     def image_xy_reduced(self, rows=None) -> np.ndarray:
         """Image coordinates reduced to the principal point, shape (n, 2), mm."""
         rows = np.arange(len(self.image)) if rows is None else np.asarray(rows)
-        xy = self.image.xy_mm[rows].copy()
-        pp = np.array([[self.camera_of(p).x0_mm, self.camera_of(p).y0_mm]
-                       for p in self.image.photo_ids]).reshape(-1, 2)
-        if np.any(pp != 0):
-            xy -= pp[self.image.photo_idx[rows]]
-        return xy
+        xy = self.image.xy_mm[rows]
+        pp = self.__dict__.get("_pp")
+        if pp is None:  # principal point of every measured photo, built once
+            pp = np.array([[self.camera_of(p).x0_mm, self.camera_of(p).y0_mm]
+                           if p in self.photo_camera else [0.0, 0.0]
+                           for p in self.image.photo_ids]).reshape(-1, 2)
+            pp = pp if np.any(pp != 0) else None
+            object.__setattr__(self, "_pp", pp if pp is not None else False)
+        if pp is not None and pp is not False:
+            return xy - pp[self.image.photo_idx[rows]]
+        return xy.copy()
 
     def pair(self, left: str, right: str):
         """Common points of a photo pair, reduced to the principal point.
