@@ -114,7 +114,8 @@ def initial_network(block, ro_options):
 def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "none",
               reject_threshold: float | None = 4.0, covariance="check",
               centre_sigma_m: float | None = None, initial=None,
-              model_covariance: str = "intersection", crs=None) -> BlockRun:
+              model_covariance: str = "intersection", crs=None,
+              progress=None) -> BlockRun:
     """Adjust a block by ``method`` and compare with its check and control points.
 
     Parameters
@@ -136,6 +137,8 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
         adjustment) runs in the local topocentric frame of :func:`aerotri.crs.localize` and
         the differences are restated in the CRS's axes (metres); ``initial`` must then be
         in that local frame.
+    progress : callable, optional
+        Called with a short message as each stage starts (the CLI prints them to stderr).
     """
     from aerotri.accuracy import CONTROL_ROLES, point_differences
     from aerotri.adjust.bundle import adjust_bundle
@@ -149,14 +152,27 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
         ro_options = ROOptions()
     from aerotri.crs import localize
 
+    def stage(msg):
+        if progress is not None:
+            progress(msg)
+
+    if block.ground is None:
+        from aerotri.errors import DegenerateGeometryError
+
+        raise DegenerateGeometryError(f"block {block.name} has no ground_points.csv: a block "
+                                      "adjustment needs control")
     original = block
     # map coordinates are not Cartesian (earth curvature, projection scale): adjust in the
     # local topocentric frame, report in the CRS
     block, frame = localize(original, crs_override=crs)
     warnings: tuple = tuple(w for w in block.warnings if w not in original.warnings)
     if initial is None:
+        stage(f"initial values: relative orientation and chaining of {len(block.models)} "
+              "models")
         initial, w0 = initial_network(block, ro_options)
         warnings = warnings + tuple(w0)
+    stage(f"{method} adjustment of {len(initial.photo_ids)} photos, "
+          f"{len(block.image)} observations")
     if method == "bundle":
         res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
                             covariance=covariance, centre_sigma_m=centre_sigma_m)
@@ -167,10 +183,6 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str = "
                                         reject_threshold=reject_threshold,
                                         covariance=covariance, centre_sigma_m=centre_sigma_m)
     net = res.network
-    if block.ground is None:
-        from aerotri.errors import DegenerateGeometryError
-
-        raise DegenerateGeometryError(f"block {block.name} has no ground points")
     check = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=("check",))
     control = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=CONTROL_ROLES)
     check = frame.crs_point_differences(check, original.ground)

@@ -75,10 +75,19 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
     from aerotri.io.report import to_json_text, write_json, write_points_csv
     from aerotri.pipeline import ro_options_for
 
+    quiet = click.get_current_context().find_root().params.get("quiet", 0) > 0
     b = read_block(block)
     opts = ro_options_for(b, ro_method=ro_method, ro_system=ro_system, ro_weights=ro_weights,
                           ro_reject=ro_reject, ro_tolerance_mm=ro_tolerance_mm, ro_init=ro_init)
-    run = run_block(b, method, opts, robust=robust,
+    import time
+
+    t0 = time.perf_counter()
+
+    def progress(msg):
+        if not quiet:
+            click.echo(f"[{time.perf_counter() - t0:7.1f} s] {msg}", err=True)
+
+    run = run_block(b, method, opts, robust=robust, progress=progress,
                     reject_threshold=reject_threshold if reject_threshold > 0 else None,
                     covariance=covariance, centre_sigma_m=centre_sigma_m,
                     model_covariance=model_covariance, crs=crs)
