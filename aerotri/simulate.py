@@ -27,6 +27,10 @@ Image coordinates are the collinearity projection in the convention of
    deformation ``x' = (1 + film_affinity + e_x) x + (film_shear + e_s) y``,
    ``y' = (1 + e_y) y`` with per-photo random ``e`` of standard deviation ``film_sigma``;
 2. only points inside the frame format (after step 1) are measured;
+   a point is projected only into the photos whose centre lies within
+   :func:`window_radius` of it horizontally (a bound from the frame, the systematic
+   errors, the tilts, the flying height and the relief, so no measurable point is left
+   out: the block is the all-pairs one bit for bit, in about linear time and memory);
 3. Gaussian noise of ``sigma_mm`` on x and y;
 4. blunders: ``round(blunder_rate * n)`` observations get a displacement of length
    ``blunder_mm`` in a random direction; every one is recorded.
@@ -512,31 +516,85 @@ def _move_lost_control(role, measured, n_cols, reach=3):
     return role
 
 
-def project(R, C, XYZ, f_mm):
-    """Collinearity projection of ground points into photos.
+def _max_image_radius(cfg: SimulationConfig, film) -> tuple[float, float]:
+    """``(r_max, r_fold)``: the largest error-free image radius (mm) of a point that can
+    be measured, i.e. lie inside the frame after the systematic errors (inf: no bound),
+    and the distortion fold radius (inf when ``k1 >= 0``).
 
-    Parameters
-    ----------
-    R : ndarray, shape (p, 3, 3)
-        Photo-to-ground rotations.
-    C : ndarray, shape (p, 3)
-        Projection centres, m.
-    XYZ : ndarray, shape (n, 3)
-        Ground points, m.
-    f_mm : float
+    The film deformation ``A = [[1 + affinity + e_x, shear + e_s], [0, 1 + e_y]]`` maps
+    the distorted ``d`` into the frame, so ``|d| <= |corner| / sigma_min(A)`` (the
+    smallest singular value over all photos).  ``|d| = r |1 + k1 r^2|``: with ``k1 >= 0``
+    ``r <= |d|``; with ``k1 < 0`` the first root ``r1`` of ``r (1 + k1 r^2) = |d|``,
+    valid only if no ray reaches the fold ``r_f = 1 / sqrt(-3 k1)``, beyond which points
+    far off the axis map back into the frame (checked by :func:`window_radius`)."""
+    a = 1.0 + cfg.film_affinity + film[:, 0]
+    b = cfg.film_shear + film[:, 2]
+    c = 1.0 + film[:, 1]
+    A = np.zeros((len(film), 2, 2))
+    A[:, 0, 0], A[:, 0, 1], A[:, 1, 1] = a, b, c
+    smin = np.linalg.svd(A, compute_uv=False)[:, -1].min() if len(film) else 1.0
+    if not smin > 0:
+        return math.inf, math.inf
+    rho = math.hypot(*cfg.format_mm) / 2 / smin
+    k1 = cfg.k1_per_mm2
+    if k1 >= 0:
+        return rho, math.inf
+    r_f = 1.0 / math.sqrt(-3.0 * k1)
+    if rho >= r_f * (1.0 + k1 * r_f * r_f):     # the whole curve maps inside
+        return math.inf, r_f
+    lo, hi = rho, r_f                          # r (1 + k1 r^2) is increasing on [0, r_f]
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if mid * (1.0 + k1 * mid * mid) < rho else (lo, mid)
+    return hi, r_f
 
-    Returns
-    -------
-    xy_mm : ndarray, shape (p, n, 2)
-        Image coordinates (ray (x, y, -f)).
-    in_front : ndarray of bool, shape (p, n)
-        The point is below the camera (v_z < 0).
-    """
-    v = np.einsum("pji,pnj->pni", R, XYZ[None, :, :] - C[:, None, :])
-    in_front = v[..., 2] < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xy = -f_mm * v[..., :2] / v[..., 2:3]
-    return xy, in_front
+
+def window_radius(cfg: SimulationConfig, R, C, XYZ, film) -> float:
+    """Horizontal distance (m, in the simulation frame) beyond which no point can be
+    measured on a photo; inf when the geometry gives no bound (then every pair is
+    projected).
+
+    A measured point has an image radius ``r <= r_max`` (:func:`_max_image_radius`), so
+    its ray makes an angle ``theta <= atan(r_max / f)`` with the optical axis, and an
+    angle ``beta <= theta + tau`` with the nadir (``tau``: the largest angle between an
+    optical axis and the nadir, i.e. the tilts in the frame used, earth curvature
+    included).  With ``h`` the largest height of a projection centre above a point,
+    its horizontal distance is ``<= h tan(beta)`` (requires ``beta < 90 deg``).  With
+    ``k1 < 0`` the rays must also stay short of the distortion fold over the whole block
+    (largest horizontal distance photo-point over the smallest height), or points far
+    away could fold back into the frame."""
+    if len(C) == 0 or len(XYZ) == 0:
+        return math.inf
+    r_max, r_fold = _max_image_radius(cfg, film)
+    axis = -R[:, :, 2]                          # optical axis (photo -z) in the frame
+    tau = float(np.max(np.arccos(np.clip(-axis[:, 2], -1.0, 1.0))))
+    h_max = float(C[:, 2].max() - XYZ[:, 2].min())
+    h_min = float(C[:, 2].min() - XYZ[:, 2].max())
+    beta = math.atan(r_max / cfg.f_mm) + tau
+    if not (h_min > 0 and beta < 0.5 * math.pi - 1e-9):
+        return math.inf
+    if math.isfinite(r_fold):
+        lo = np.minimum(C[:, :2].min(0), XYZ[:, :2].min(0))
+        hi = np.maximum(C[:, :2].max(0), XYZ[:, :2].max(0))
+        theta_all = math.atan(math.hypot(*(hi - lo)) / h_min) + tau
+        if theta_all >= 0.5 * math.pi or cfg.f_mm * math.tan(theta_all) >= r_fold:
+            return math.inf
+    radius = h_max * math.tan(beta)
+    return radius * (1.0 + 1e-9) + 1e-6          # rounding margin
+
+
+def _candidate_pairs(cfg: SimulationConfig, R, C, XYZ, film, window: bool = True):
+    """(photo, point) index pairs to project: every pair, or (``window``) those within
+    :func:`window_radius` horizontally (a k-d tree).  Any order; int64 arrays."""
+    radius = window_radius(cfg, R, C, XYZ, film) if window else math.inf
+    if not math.isfinite(radius):
+        pi, pj = np.meshgrid(np.arange(len(C)), np.arange(len(XYZ)), indexing="ij")
+        return pi.ravel().astype(np.int64), pj.ravel().astype(np.int64)
+    from scipy.spatial import cKDTree
+
+    pairs = cKDTree(C[:, :2]).sparse_distance_matrix(cKDTree(XYZ[:, :2]), radius,
+                                                     output_type="ndarray")
+    return pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
 
 
 def _systematic(xy, k1, affinity, shear, film):
@@ -581,12 +639,17 @@ def _earth(cfg: SimulationConfig):
     return frame, plan_to_local
 
 
-def simulate(cfg: SimulationConfig) -> Simulation:
+def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     """Simulate a block.
 
     Parameters
     ----------
     cfg : SimulationConfig
+    window : bool
+        Project each point only into the photos within :func:`window_radius` of it
+        (the default; memory and time about linear in the photos).  False projects every
+        point into every photo (quadratic; the reference the tests compare with).  Both
+        give the same block, bit for bit.
 
     Returns
     -------
@@ -650,31 +713,31 @@ def simulate(cfg: SimulationConfig) -> Simulation:
         C, C_crs = plan_to_local(C[:, :2], C[:, 2])           # projection centres
         R = frame.rotation_crs_to_local(C_crs) @ R            # attitude in the CRS's axes
 
-    # -- image coordinates (vectorised over photos x points) ---------------------------
-    xy_all, in_front = project(R, C, XYZ, cfg.f_mm)
+    # -- image coordinates (vectorised over the candidate (photo, point) pairs) ----------
     frng = streams["film"]
     film = cfg.film_sigma * frng.standard_normal((p, 3))
-    photo_of_flat = np.repeat(np.arange(p), len(pids))     # row-major (photo, point)
-    flat = xy_all.reshape(-1, 2)
-    sysx = np.full_like(flat, np.nan)
-    ok = in_front.ravel()
-    sysx[ok] = _systematic(flat[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
-                           film[photo_of_flat[ok]])
     half = np.array(cfg.format_mm) / 2
+    pi, pj = _candidate_pairs(cfg, R, C, XYZ, film, window)
+    v = np.einsum("nji,nj->ni", R[pi], XYZ[pj] - C[pi])
+    ok = v[:, 2] < 0                      # the point is below the camera
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xy = -cfg.f_mm * v[:, :2] / v[:, 2:3]
+    sysx = np.full_like(xy, np.nan)
+    sysx[ok] = _systematic(xy[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
+                           film[pi[ok]])
     with np.errstate(invalid="ignore"):
         inside = ok & np.all(np.abs(sysx) <= half, axis=1)
-    inside = inside.reshape(p, -1)
-    rays = inside.sum(axis=0)
-    keep = rays >= 2                      # a point on one photo only carries no geometry
-    inside &= keep[None, :]
+    rays = np.bincount(pj[inside], minlength=len(pids))
+    inside &= (rays >= 2)[pj]             # a point on one photo only carries no geometry
+    pi, pj, xy, sysx = pi[inside], pj[inside], xy[inside], sysx[inside]
 
     # observation rows: photo order (strip, flight), then point id
     pts_order = np.argsort(pids, kind="stable")
-    inside_sorted = inside[:, pts_order]
-    op, oq_sorted = np.nonzero(inside_sorted)
-    oq = pts_order[oq_sorted]
-    xy_exact = xy_all[op, oq]
-    xy_sys = sysx.reshape(p, -1, 2)[op, oq]
+    rank = np.empty(len(pids), np.int64)
+    rank[pts_order] = np.arange(len(pids))
+    srt = np.lexsort((rank[pj], pi))
+    op, oq = pi[srt], pj[srt]
+    xy_exact, xy_sys = xy[srt], sysx[srt]
     n_obs = len(op)
     xy_obs = xy_sys + cfg.sigma_mm * streams["noise"].standard_normal((n_obs, 2))
     brng = streams["blunders"]

@@ -28,12 +28,8 @@ the whole process (block, initial values, earlier stages' leftovers), not the ca
 increase; the RSS before the LM call is printed as the baseline.  The growth exponent is the slope
 of log(time) on log(photos) over the sizes run.
 
-Generator: ``aerotri.simulate.simulate`` projects every point into every photo (dense
-photos x points arrays): 7.8 s and 1.2 GB at 1,000 photos, quadratic in memory (about 30 GB
-at 5,000).  :func:`simulate_windowed` is the same simulation with the projection limited to
-the photos near each point (a k-d tree), everything else copied from ``simulate`` in the
-same order of random draws; ``--check-generator`` (default at the smallest size) compares it
-with ``simulate`` and stops if the blocks differ.
+Generator: ``aerotri.simulate.simulate`` (each point projected only into the photos near it,
+about linear in time and memory).
 
 Run:  python benchmarks/bench_block_scaling.py [--sizes 160,1000] [--repeat 3]
 """
@@ -73,178 +69,6 @@ def config(n_photos: int, seed: int = 1):
     return SimulationConfig(name=f"scaling{ns * pp}", seed=seed, n_strips=ns,
                             photos_per_strip=pp, tie_points=16, control="block",
                             n_check=20, sigma_mm=0.005)
-
-
-# ---------------------------------------------------------------------------------------
-# generator: aerotri.simulate.simulate with a windowed projection
-# ---------------------------------------------------------------------------------------
-def simulate_windowed(cfg):
-    """:func:`aerotri.simulate.simulate` with each point projected only into the photos
-    whose centre lies within 1.5 frame diagonals (ground) of it; the same block otherwise
-    (same random streams, same draws, same row order)."""
-    from scipy.spatial import cKDTree
-
-    from aerotri import simulate as S
-    from aerotri.io.block import Block, Camera, Exterior, GroundPoints, ImageObservations, Strip
-    from aerotri.rotations import opk_to_matrix, wrap_angle
-
-    streams = dict(zip(S._STREAMS, (np.random.default_rng(s) for s in
-                                    np.random.SeedSequence(cfg.seed).spawn(len(S._STREAMS)))))
-    ns, n = cfg.n_strips, cfg.photos_per_strip
-    B, A = cfg.base_m, cfg.strip_spacing_m
-    X0, Y0 = cfg.origin_m
-    extent = ((n - 1) * B, max((ns - 1) * A, A))
-    surface = S._terrain(streams["terrain"], cfg, extent)
-    strips, photo_ids, C_nom, heading = [], [], [], []
-    for s in range(ns):
-        west = cfg.alternate and s % 2 == 1
-        order = range(n - 1, -1, -1) if west else range(n)
-        ids = [S.photo_id(s + 1, k + 1) for k in range(n)]
-        strips.append(Strip(id=str(s + 1), photos=tuple(ids)))
-        photo_ids += ids
-        C_nom += [(X0 + j * B, Y0 + s * A, cfg.terrain_Z_m + cfg.H_m) for j in order]
-        heading += [np.pi if west else 0.0] * n
-    C_nom = np.array(C_nom)
-    heading = np.array(heading)
-    p = len(photo_ids)
-    rng = streams["exterior"]
-    tilt = np.radians(cfg.tilt_sigma_deg) * rng.standard_normal((p, 2))
-    swing = (np.radians(cfg.kappa_sigma_deg) * rng.standard_normal(p)
-             + np.radians(cfg.kappa_max_deg) * rng.uniform(-1.0, 1.0, p))
-    dC = rng.standard_normal((p, 3)) * np.array([cfg.position_sigma_m, cfg.position_sigma_m,
-                                                 cfg.height_sigma_m])
-    opk = np.column_stack([tilt, wrap_angle(heading + swing)])
-    C = C_nom + dC
-    R = opk_to_matrix(opk[:, 0], opk[:, 1], opk[:, 2])
-
-    row_keys, col_keys = S._grid(cfg)
-    roles_grid = S._roles(cfg, row_keys, col_keys)
-    d = A / 2
-    rr, cc = np.meshgrid(np.arange(len(row_keys)), np.arange(len(col_keys)), indexing="ij")
-    rr, cc = rr.ravel(), cc.ravel()
-    jitter = cfg.jitter_mm * 1e-3 * cfg.scale
-    XY = np.column_stack([X0 + col_keys[cc] * B / 6, Y0 + row_keys[rr] * d / 3])
-    XY = XY + streams["points"].uniform(-jitter, jitter, XY.shape)
-    XYZ = np.column_stack([XY, surface(XY[:, 0], XY[:, 1])])
-    pids = np.array([S.point_id(r + 1, c + 1) for r, c in zip(rr, cc)], dtype=object)
-    role = roles_grid[rr, cc]
-
-    # -- the windowed projection ---------------------------------------------------------
-    frng = streams["film"]
-    film = cfg.film_sigma * frng.standard_normal((p, 3))
-    half = np.array(cfg.format_mm) / 2
-    radius = 1.5 * np.hypot(*half) * 1e-3 * (cfg.H_m + cfg.relief_m) / (cfg.f_mm * 1e-3)
-    pairs = cKDTree(C[:, :2]).sparse_distance_matrix(cKDTree(XYZ[:, :2]), radius,
-                                                     output_type="ndarray")
-    pi, pj = pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
-    v = np.einsum("nji,nj->ni", R[pi], XYZ[pj] - C[pi])
-    ok = v[:, 2] < 0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xy = -cfg.f_mm * v[:, :2] / v[:, 2:3]
-    sysx = np.full_like(xy, np.nan)
-    sysx[ok] = S._systematic(xy[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
-                             film[pi[ok]])
-    with np.errstate(invalid="ignore"):
-        inside = ok & np.all(np.abs(sysx) <= half, axis=1)
-    rays = np.bincount(pj[inside], minlength=len(pids))
-    inside &= (rays >= 2)[pj]
-    pi, pj, xy, sysx = pi[inside], pj[inside], xy[inside], sysx[inside]
-    pts_order = np.argsort(pids, kind="stable")
-    rank = np.empty(len(pids), np.int64)
-    rank[pts_order] = np.arange(len(pids))
-    srt = np.lexsort((rank[pj], pi))         # photo order, then point id: as simulate()
-    op, oq = pi[srt], pj[srt]
-    xy_exact, xy_sys = xy[srt], sysx[srt]
-    # -- from here on as simulate() -------------------------------------------------------
-    n_obs = len(op)
-    xy_obs = xy_sys + cfg.sigma_mm * streams["noise"].standard_normal((n_obs, 2))
-    brng = streams["blunders"]
-    n_bl = round(cfg.blunder_rate * n_obs)
-    bl_rows = np.sort(brng.choice(n_obs, n_bl, replace=False)) if n_bl else np.zeros(0, int)
-    ang = brng.uniform(0.0, 2 * np.pi, n_bl)
-    bl_d = cfg.blunder_mm * np.column_stack([np.cos(ang), np.sin(ang)])
-    xy_obs[bl_rows] += bl_d
-    blunders = tuple(S.Blunder(photo_ids[op[r]], str(pids[oq[r]]), float(dx), float(dy))
-                     for r, (dx, dy) in zip(bl_rows, bl_d))
-    used_pts, first = np.unique(oq, return_index=True)
-    seen = used_pts[np.argsort(first)]
-    pos = np.full(len(pids), -1)
-    pos[seen] = np.arange(len(seen))
-    image = ImageObservations(photo_ids=tuple(photo_ids), point_ids=tuple(pids[seen]),
-                              photo_idx=op, point_idx=pos[oq], xy_mm=xy_obs)
-    measured = np.zeros(len(pids), bool)
-    measured[used_pts] = True
-    role = S._move_lost_control(role.copy(), measured, len(col_keys))
-    ctl = measured & (role != "")
-    free = np.flatnonzero(measured & (role == ""))
-    free = free[np.argsort(pids[free], kind="stable")]
-    if cfg.n_check > len(free):
-        raise S.SimulationError("too many check points")
-    chk = np.sort(streams["check"].choice(free, cfg.n_check, replace=False)) \
-        if cfg.n_check else np.zeros(0, int)
-    role = role.copy()
-    role[chk] = "check"
-    g_idx = np.flatnonzero(ctl | np.isin(np.arange(len(pids)), chk))
-    g_idx = g_idx[np.argsort(pids[g_idx], kind="stable")]
-    g_roles = role[g_idx]
-    g_xyz = XYZ[g_idx].copy()
-    sig = np.tile([cfg.control_sigma_xy_m, cfg.control_sigma_xy_m, cfg.control_sigma_z_m],
-                  (len(g_idx), 1))
-    noise = sig * streams["control"].standard_normal(sig.shape)
-    if cfg.control_noise:
-        g_xyz[g_roles != "check"] += noise[g_roles != "check"]
-    g_xyz[g_roles == "horizontal", 2] = np.nan
-    g_xyz[g_roles == "vertical", :2] = np.nan
-    ground = GroundPoints(ids=tuple(pids[g_idx]), roles=tuple(g_roles), XYZ_m=g_xyz,
-                          sigma_m=sig)
-    exterior = None
-    if cfg.exterior == "true":
-        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C, opk_rad=opk)
-    elif cfg.exterior == "nominal":
-        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_nom,
-                            opk_rad=np.column_stack([np.zeros((p, 2)), wrap_angle(heading)]))
-    camera = Camera(id="camera", f_mm=float(cfg.f_mm), format_mm=cfg.format_mm,
-                    sigma_mm=float(cfg.sigma_mm) if cfg.sigma_mm > 0
-                    else S.CAMERA_SIGMA_FLOOR_MM)
-    description = cfg.description or (
-        f"simulated: {ns} strips x {n} photos, f = {cfg.f_mm:g} mm, H = {cfg.H_m:g} m, "
-        f"seed {cfg.seed}")
-    block = Block(name=cfg.name, description=description, cameras={"camera": camera},
-                  photo_camera={pid: "camera" for pid in photo_ids}, strips=tuple(strips),
-                  image=image, ground=ground, exterior=exterior,
-                  sigma_xy_m=float(cfg.control_sigma_xy_m),
-                  sigma_z_m=float(cfg.control_sigma_z_m))
-    truth_pts = np.sort(np.flatnonzero(measured))
-    truth_pts = truth_pts[np.argsort(pids[truth_pts], kind="stable")]
-    truth = S.Truth(photo_ids=tuple(photo_ids), C_m=C, opk_rad=opk,
-                    point_ids=tuple(pids[truth_pts]), XYZ_m=XYZ[truth_pts], blunders=blunders)
-    return S.Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
-                        xy_systematic_mm=xy_sys)
-
-
-def check_generator(cfg) -> str:
-    """Compare :func:`simulate_windowed` with ``aerotri.simulate.simulate``; raise if the
-    blocks differ.  Returns a one-line summary with the dense simulator's time."""
-    from aerotri.simulate import simulate
-
-    t0 = time.perf_counter()
-    a = simulate(cfg)
-    t_dense = time.perf_counter() - t0
-    b = simulate_windowed(cfg)
-    ia, ib = a.block.image, b.block.image
-    same = (ia.photo_ids == ib.photo_ids and ia.point_ids == ib.point_ids
-            and np.array_equal(ia.photo_idx, ib.photo_idx)
-            and np.array_equal(ia.point_idx, ib.point_idx)
-            and a.block.ground.ids == b.block.ground.ids
-            and a.block.ground.roles == b.block.ground.roles
-            and np.array_equal(a.block.ground.XYZ_m, b.block.ground.XYZ_m, equal_nan=True))
-    dxy = float(np.max(np.abs(ia.xy_mm - ib.xy_mm))) if same else float("nan")
-    if not same or dxy > 1e-9:
-        raise SystemExit(f"windowed generator differs from aerotri.simulate.simulate at "
-                         f"{len(ia.photo_ids)} photos (same rows: {same}, max |dxy| {dxy})")
-    return (f"generator check at {len(ia.photo_ids)} photos: same {len(ia.photo_idx)} rows, "
-            f"same ground points, max |dxy| {dxy:.1e} mm; aerotri.simulate.simulate took "
-            f"{t_dense:.2f} s")
 
 
 # ---------------------------------------------------------------------------------------
@@ -402,10 +226,11 @@ def measure(n_photos, a, colmap, rows, notes):
     from aerotri.io.reader import read_block
     from aerotri.io.writer import write_block
     from aerotri.pipeline import ro_options_for
+    from aerotri.simulate import simulate
 
     cfg = config(n_photos, a.seed)
     t0 = time.perf_counter()
-    sim = simulate_windowed(cfg)
+    sim = simulate(cfg)
     t_sim = time.perf_counter() - t0
     n_ph = len(sim.block.photos)
     n_obs = len(sim.block.image.photo_idx)
@@ -525,9 +350,6 @@ def main(argv=None):
                     help="photos per block, comma separated (160,1000,5000,20000)")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each adjustment")
     ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--check-generator", type=int, default=None,
-                    help="photos of the block on which the windowed generator is compared "
-                         "with aerotri.simulate.simulate (default: the smallest size; 0 = no)")
     ap.add_argument("--no-cli-process", dest="cli_process", action="store_false",
                     help="do not also time `aerotri block` in a fresh process")
     ap.add_argument("--no-colmap", action="store_true")
@@ -541,9 +363,6 @@ def main(argv=None):
     colmap = None if a.no_colmap else optional("pycolmap")
     header("block adjustment scaling: aerotri (gtsam LM) vs pycolmap (Ceres)")
     notes = []
-    chk = min(sizes) if a.check_generator is None else a.check_generator
-    if chk:
-        print("# " + check_generator(config(chk, a.seed)), flush=True)
     rows = []
     for n in sizes:
         measure(n, a, colmap, rows, notes)

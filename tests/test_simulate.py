@@ -374,3 +374,68 @@ def test_invariants_of_random_configurations(seed, n_strips, photos, pattern, co
     assert len(sim.truth.blunders) == round(0.01 * len(b.image))
     again = simulate(cfg)
     assert np.array_equal(again.block.image.xy_mm, b.image.xy_mm)
+
+
+
+WINDOW_CASES = {
+    "default 3x8": {},
+    "large tilts and swing": {"tilt_sigma_deg": 6.0, "kappa_max_deg": 40.0,
+                              "position_sigma_m": 60.0, "height_sigma_m": 40.0},
+    "high relief": {"relief_m": 390.0, "tilt_sigma_deg": 3.0, "kappa_max_deg": 25.0},
+    "wide angle, systematic errors": {"f_mm": 88.0, "format_mm": (230.0, 230.0),
+                                      "tilt_sigma_deg": 4.0, "k1_per_mm2": 4e-8,
+                                      "film_affinity": -2e-3, "film_shear": 1e-3,
+                                      "film_sigma": 1e-3},
+    "negative k1": {"k1_per_mm2": -2e-8, "film_affinity": -1e-3, "film_sigma": 5e-4,
+                    "tilt_sigma_deg": 3.0},
+    "k1 fold reachable": {"k1_per_mm2": -1e-6},
+    "in a CRS, tilted": {"crs": "EPSG:28404", "origin_lonlat_h": (21.0, 55.0, 100.0),
+                         "tilt_sigma_deg": 5.0, "kappa_max_deg": 20.0, "relief_m": 200.0},
+}
+
+
+@pytest.mark.parametrize("name", sorted(WINDOW_CASES))
+def test_windowed_projection_equals_all_pairs(tmp_path, name):
+    """The windowed projection (default) and the brute-force all-pairs projection give
+    the same block, byte for byte; every observation of the all-pairs block lies within
+    window_radius of its photo (the bound the window relies on); and the window is a
+    real one (it leaves most pairs out) unless the geometry gives no bound."""
+    from aerotri.simulate import _STREAMS, _candidate_pairs, window_radius
+
+    cfg = SimulationConfig(seed=11, n_strips=3, photos_per_strip=8, control="none",
+                           n_check=0, blunder_rate=0.01, exterior="true",
+                           **WINDOW_CASES[name])
+    win, full = simulate(cfg), simulate(cfg, window=False)
+    write_simulation(win, tmp_path / "w")
+    write_simulation(full, tmp_path / "f")
+    assert same_bytes(tmp_path / "w", tmp_path / "f")
+    np.testing.assert_array_equal(win.xy_exact_mm, full.xy_exact_mm)
+    assert len(full.block.image) > 100
+    # the bound, on the brute-force observations, in the frame the simulation ran in
+    t = full.truth if full.truth_local is None else full.truth_local
+    R = t.R_photo_to_ground
+    seq = np.random.SeedSequence(cfg.seed).spawn(len(_STREAMS))[_STREAMS.index("film")]
+    film = cfg.film_sigma * np.random.default_rng(seq).standard_normal((len(R), 3))
+    radius = window_radius(cfg, R, t.C_m, t.XYZ_m, film)
+    if name == "k1 fold reachable":
+        assert radius == np.inf        # points far away could fold back into the frame
+        return
+    img = full.block.image
+    pos = {p: i for i, p in enumerate(t.point_ids)}
+    pj = np.array([pos[p] for p in img.point_ids])[img.point_idx]
+    dist = np.hypot(*(t.C_m[img.photo_idx, :2] - t.XYZ_m[pj, :2]).T)
+    assert dist.max() <= radius < 3 * dist.max()
+    pi, _ = _candidate_pairs(cfg, R, t.C_m, t.XYZ_m, film)
+    assert len(pi) < 0.6 * len(R) * len(t.XYZ_m)
+
+
+def test_too_small_window_would_be_caught(monkeypatch):
+    """The comparison above has power: a window a third too small loses observations."""
+    import aerotri.simulate as S
+
+    cfg = SimulationConfig(seed=11, n_strips=3, photos_per_strip=8, control="none",
+                           n_check=0)
+    full = simulate(cfg, window=False)
+    real = S.window_radius
+    monkeypatch.setattr(S, "window_radius", lambda *a: real(*a) / 3)
+    assert len(simulate(cfg).block.image) < len(full.block.image)
