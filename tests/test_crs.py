@@ -13,6 +13,7 @@ import warnings
 
 import numpy as np
 import pytest
+from geometry_ref import similarity_fit
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pyproj import CRS, Geod, Proj, Transformer
@@ -279,13 +280,7 @@ def test_map_coordinates_as_cartesian_show_curvature_and_scale_errors():
 
 def similarity_residuals(src, dst):
     """Residuals of the least-squares similarity src -> dst (Umeyama's closed form)."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    U, S, Vt = np.linalg.svd(b.T @ a / len(a))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / np.mean(np.sum(a ** 2, 1))
-    return dst - (md + s * a @ R.T)
+    return dst - similarity_fit(src, dst)(src)
 
 
 @pytest.mark.parametrize("crs", ["EPSG:28404", "EPSG:32637"])
@@ -578,17 +573,6 @@ def test_20_km_block_oriented_on_control_local_vs_map_as_cartesian():
     assert rms_bad[2] > 2.0 > 40 * rms_ok[2]              # curvature: metres in height
     assert np.max(np.abs(d_bad[:, 2])) > 5.0
     assert np.hypot(rms_bad[0], rms_bad[1]) > 0.1         # scale variation: decimetres
-
-
-def similarity_fit(src, dst):
-    """Least-squares similarity src -> dst (Umeyama); returns the transformation."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    U, S, Vt = np.linalg.svd(b.T @ a / len(a))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / np.mean(np.sum(a ** 2, 1))
-    return lambda p: md + s * (np.asarray(p) - ms) @ R.T
 
 
 def test_crs_point_differences_restates_accuracy_rows():

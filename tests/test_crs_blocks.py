@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from geometry_ref import similarity_fit
 from pyproj import CRS, Geod, Transformer
 
 from aerotri.accuracy import summarize
@@ -89,17 +90,6 @@ def wolf_M(opk_deg):
     return np.stack([np.stack([cp * ck, so * sp * ck + co * sk, -co * sp * ck + so * sk], -1),
                      np.stack([-cp * sk, -so * sp * sk + co * ck, co * sp * sk + so * ck], -1),
                      np.stack([sp, -so * cp, co * cp], -1)], -2)
-
-
-def similarity_fit(src, dst):
-    """Least-squares 3D similarity src -> dst (Umeyama), equal weights."""
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    U, S, Vt = np.linalg.svd(b.T @ a / len(a))
-    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))])
-    R = U @ D @ Vt
-    s = np.trace(np.diag(S) @ D) / np.mean(np.sum(a ** 2, 1))
-    return lambda p: md + s * (np.asarray(p) - ms) @ R.T
 
 
 # -- the simulator's geometry against independent computations ------------------------------
