@@ -48,9 +48,9 @@ def summarise(block: Block) -> dict:
             ctrl += r in ("control", "horizontal", "vertical")
             chk += r == "check"
         strip_points[s.id] = pts
-        strips.append(dict(id=s.id, photos=len(s.photos), models=len(s.models),
-                           common_points=common, forward_overlap=overlap, weak_models=weak,
-                           control=ctrl, check=chk, points=len(pts)))
+        strips.append({"id": s.id, "photos": len(s.photos), "models": len(s.models),
+                           "common_points": common, "forward_overlap": overlap, "weak_models": weak,
+                           "control": ctrl, "check": chk, "points": len(pts)})
     in_strips = Counter(i for pts in strip_points.values() for i in pts)
     extent = None
     if block.ground is not None and len(block.ground):
@@ -63,14 +63,14 @@ def summarise(block: Block) -> dict:
     if block.crs is not None:
         from aerotri.crs import describe_crs
         crs_info = describe_crs(block.crs)
-    return dict(
-        name=block.name, description=block.description, path=block.path, crs=block.crs,
-        crs_info=crs_info,
-        cameras=[dict(id=c.id, f_mm=c.f_mm, x0_mm=c.x0_mm, y0_mm=c.y0_mm,
-                      format_mm=list(c.format_mm) if c.format_mm else None,
-                      sigma_mm=c.sigma_mm) for c in block.cameras.values()],
-        photos=len(set(block.photos)), models=len(block.models), points=len(obs.point_ids),
-        observations=len(obs), roles=dict(sorted(roles.items())),
-        rays_per_point={str(k): int(v) for k, v in sorted(Counter(rays.tolist()).items())},
-        points_in_several_strips=int(sum(1 for v in in_strips.values() if v > 1)),
-        ground_extent=extent, strips=strips, warnings=list(block.warnings))
+    return {
+        "name": block.name, "description": block.description, "path": block.path, "crs": block.crs,
+        "crs_info": crs_info,
+        "cameras": [{"id": c.id, "f_mm": c.f_mm, "x0_mm": c.x0_mm, "y0_mm": c.y0_mm,
+                      "format_mm": list(c.format_mm) if c.format_mm else None,
+                      "sigma_mm": c.sigma_mm} for c in block.cameras.values()],
+        "photos": len(set(block.photos)), "models": len(block.models), "points": len(obs.point_ids),
+        "observations": len(obs), "roles": dict(sorted(roles.items())),
+        "rays_per_point": {str(k): int(v) for k, v in sorted(Counter(rays.tolist()).items())},
+        "points_in_several_strips": int(sum(1 for v in in_strips.values() if v > 1)),
+        "ground_extent": extent, "strips": strips, "warnings": list(block.warnings)}

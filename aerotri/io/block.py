@@ -8,9 +8,9 @@ Units: image coordinates mm, ground coordinates metres, angles radians.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Mapping
 
 import numpy as np
 
@@ -444,7 +444,7 @@ class Block:
         i = self.ground.get(point)
         return "tie" if i is None else self.ground.roles[i]
 
-    def equals(self, other: "Block", atol: float = 0.0) -> bool:
+    def equals(self, other: Block, atol: float = 0.0) -> bool:
         """Content equality (arrays compared with ``atol``), ignoring ``path``."""
         def arr_eq(a, b):
             a, b = np.asarray(a), np.asarray(b)

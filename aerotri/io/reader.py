@@ -21,8 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.errors import BlockFormatError
-from aerotri.io.block import (Block, Camera, Exterior, GroundPoints, ImageObservations,
-                              Strip)
+from aerotri.io.block import Block, Camera, Exterior, GroundPoints, ImageObservations, Strip
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -231,8 +230,8 @@ def _read_toml(path: Path, problems: _Problems):
               positive=True, default=0.05)
     name = doc.get("name", path.parent.name)
     desc = doc.get("description", "")
-    return dict(name=str(name), description=str(desc), cameras=cameras, strips=tuple(strips),
-                photo_camera=photo_camera, crs=crs, sigma_xy_m=sxy, sigma_z_m=sz)
+    return {"name": str(name), "description": str(desc), "cameras": cameras, "strips": tuple(strips),
+                "photo_camera": photo_camera, "crs": crs, "sigma_xy_m": sxy, "sigma_z_m": sz}
 
 
 # --------------------------------------------------------------------------------------
@@ -287,7 +286,7 @@ def _read_csv(path: Path, required, problems: _Problems, optional=()):
     """
     file = str(path)
     try:
-        fh = open(path, newline="", encoding="utf-8-sig")
+        fh = open(path, newline="", encoding="utf-8-sig")  # noqa: SIM115 (closed by with below)
     except FileNotFoundError:
         problems.add(f"missing file {path.name}", file)
         return None, None
@@ -401,9 +400,9 @@ def _read_image(path: Path, problems: _Problems):
         i, j = order[d], order[d + 1]
         problems.add(f"duplicate measurement of point {point[j]} on photo {photo[j]} "
                      f"(first on line {lines[i]})", file, int(lines[j]), "point")
-    return dict(photo=photo, point=point, photo_ids=photo_ids, point_ids=point_ids,
-                photo_idx=photo_idx, point_idx=point_idx, xy=np.column_stack([x, y]),
-                lines=lines)
+    return {"photo": photo, "point": point, "photo_ids": photo_ids, "point_ids": point_ids,
+                "photo_idx": photo_idx, "point_idx": point_idx, "xy": np.column_stack([x, y]),
+                "lines": lines}
 
 
 def _first_seen_codes(values):

@@ -129,7 +129,8 @@ def write_block(block: Block, path) -> Path:
     block : Block
     path : str or Path
         Target directory, created if needed.  Existing block files are replaced
-        atomically; other files (e.g. ``truth/``) are left alone.
+        atomically (an optional file the block lacks is removed); other files (e.g.
+        ``truth/``) are left alone.
 
     Returns
     -------
@@ -139,8 +140,12 @@ def write_block(block: Block, path) -> Path:
     root.mkdir(parents=True, exist_ok=True)
     atomic_write_text(root / "block.toml", block_toml(block))
     atomic_write_text(root / "image_points.csv", image_points_csv(block))
-    if block.ground is not None:
-        atomic_write_text(root / "ground_points.csv", ground_points_csv(block))
-    if block.exterior is not None:
-        atomic_write_text(root / "exterior.csv", exterior_csv(block))
+    # an optional file the block does not have must not survive from an earlier block in
+    # the same place: it would be read back as part of this one
+    for name, present, text in (("ground_points.csv", block.ground is not None, ground_points_csv),
+                                ("exterior.csv", block.exterior is not None, exterior_csv)):
+        if present:
+            atomic_write_text(root / name, text(block))
+        elif (root / name).exists():
+            (root / name).unlink()
     return root

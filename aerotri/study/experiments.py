@@ -84,8 +84,8 @@ def element_errors(pairs: PairSet, opts: ROOptions, counts=COUNTS):
     out = {}
     for n, s in sols.items():
         ok = s.ok & ref.ok & s16.ok
-        out[n] = dict(vs_truth=(s.theta - ref.theta) / ARCSEC, vs_16=(s.theta - s16.theta) / ARCSEC,
-                      ok=ok, names=s.names, iterations=s.iterations)
+        out[n] = {"vs_truth": (s.theta - ref.theta) / ARCSEC, "vs_16": (s.theta - s16.theta) / ARCSEC,
+                      "ok": ok, "names": s.names, "iterations": s.iterations}
     return out
 
 
@@ -181,10 +181,10 @@ def iterations(pairs: PairSet, base: ROOptions, inits=("zero", "dorozhinsky", "c
         if ref is None:
             ref = s
         diff = np.abs(s.theta - ref.theta)[s.ok & ref.ok] / ARCSEC
-        out[init] = dict(mean=float(np.mean(s.iterations[s.ok])) if s.ok.any() else np.nan,
-                         max=int(np.max(s.iterations[s.ok])) if s.ok.any() else -1,
-                         failed=int((~s.ok).sum()),
-                         agree_arcsec=float(diff.max()) if diff.size else np.nan)
+        out[init] = {"mean": float(np.mean(s.iterations[s.ok])) if s.ok.any() else np.nan,
+                         "max": int(np.max(s.iterations[s.ok])) if s.ok.any() else -1,
+                         "failed": int((~s.ok).sum()),
+                         "agree_arcsec": float(diff.max()) if diff.size else np.nan}
     z = solve_subset(pairs, n_points, replace(base, init="zero", reject="none"))
     names = z.names
     tilt_cols = [names.index(k) for k in names if k.startswith(("alpha", "omega"))]
@@ -193,9 +193,9 @@ def iterations(pairs: PairSet, base: ROOptions, inits=("zero", "dorozhinsky", "c
     tilt = np.degrees(np.max(np.abs(z.first[:, tilt_cols]), axis=1))
     kerr = np.abs(z.first[:, kap_cols] - final[:, kap_cols]) / np.maximum(
         np.abs(final[:, kap_cols]), 1e-9)
-    out["first_iteration_from_zero"] = dict(
-        max_abs_tilt_deg=float(np.median(tilt)),
-        true_max_abs_tilt_deg=float(np.median(np.degrees(np.max(np.abs(final[:, tilt_cols]),
+    out["first_iteration_from_zero"] = {
+        "max_abs_tilt_deg": float(np.median(tilt)),
+        "true_max_abs_tilt_deg": float(np.median(np.degrees(np.max(np.abs(final[:, tilt_cols]),
                                                                   axis=1)))),
-        kappa_error_percent=float(100 * np.median(kerr)))
+        "kappa_error_percent": float(100 * np.median(kerr))}
     return out

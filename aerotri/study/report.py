@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 from aerotri.io.tables import table
 
 # Table 1 of the method: RMS errors of the elements, arc seconds, for 6, 9, 12, 16 points
@@ -20,7 +22,7 @@ BIN_LABELS = ('0-30"', '30-60"', '60-90"', '>90"')
 
 
 def _f(v, nd=0):
-    return "-" if v is None or v != v else f"{v:.{nd}f}"
+    return "-" if v is None or math.isnan(v) else f"{v:.{nd}f}"
 
 
 def format_table1(t1: dict) -> str:

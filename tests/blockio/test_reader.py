@@ -3,17 +3,15 @@
 from __future__ import annotations
 
 import glob
-from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import REALDATA
 
 from aerotri.cli.main import cli
 from aerotri.errors import BlockFormatError
 from aerotri.io import read_block, write_block
-
-from conftest import REALDATA
 
 TOML = """name = "t"
 [camera]
@@ -91,7 +89,7 @@ def test_valid_block_reads(tmp_path):
     assert np.isnan(g.XYZ_m[1, 2]) and np.isnan(g.XYZ_m[2, 0])
     assert g.sigma_m[0].tolist() == [0.05, 0.05, 0.1]
     assert b.warnings == ()
-    ids, xl, xr = b.pair("a", "b")
+    ids, xl, _ = b.pair("a", "b")
     assert len(ids) == 8 and xl.shape == (8, 2)
 
 
@@ -272,3 +270,15 @@ def test_ignored_coordinates_kept_as_approximations(tmp_path):
     assert np.isnan(g.approx_m[0]).all()
     write_block(b, tmp_path / "copy")
     assert read_block(tmp_path / "copy").equals(b)
+
+
+def test_writer_removes_stale_optional_files(tmp_path):
+    d = make_block(tmp_path)
+    (d / "exterior.csv").write_text("photo,X,Y,Z,omega,phi,kappa\na,0,0,800,0,0,0\n")
+    b = read_block(d)
+    assert b.exterior is not None
+    from dataclasses import replace
+    write_block(replace(b, exterior=None, ground=None), d)
+    assert not (d / "exterior.csv").exists() and not (d / "ground_points.csv").exists()
+    back = read_block(d)
+    assert back.exterior is None and back.ground is None
