@@ -71,3 +71,22 @@ def test_study_cli_json():
     start = res.output.index("{")
     data = json.loads(res.output[start:res.output.rindex("}") + 1])
     assert set(data["table1"]) == {"lobanov", "lpi"}
+
+
+def test_study_table4_on_a_block(tmp_path):
+    from pathlib import Path
+    demo = Path(__file__).resolve().parents[2] / "sample_blocks" / "demo"
+    res = CliRunner().invoke(cli, ["study", "--table", "4", "--blocks", str(demo),
+                                   "--json", str(tmp_path / "t4.json")])
+    assert res.exit_code == 0, res.output
+    data = json.loads((tmp_path / "t4.json").read_text())
+    cells = data["table4"][0]["cells"]
+    assert set(cells) == {"single, with weights", "single, without", "block, with weights",
+                          "block, without"}
+    assert "demo" in res.output
+
+
+def test_study_table4_without_blocks_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    res = CliRunner().invoke(cli, ["study", "--table", "4"])
+    assert res.exit_code == 1 and "--blocks" in res.output
