@@ -35,15 +35,14 @@ def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, json_p
     weights), iteration counts per initial-value strategy for large swings (20-25 deg), and
     Table 4 (check-point m_x, m_y, m_z of single strips and blocks, with and without weights)
     on the sample areas or the --blocks given."""
+    from pathlib import Path
+
+    from aerotri.errors import AerotriError
     from aerotri.io.report import to_json_text, write_json
     from aerotri.relative import ROOptions
     from aerotri.study import experiments as E
     from aerotri.study import report as R
     from aerotri.study.pairs import make_pairs
-
-    from pathlib import Path
-
-    from aerotri.errors import AerotriError
 
     want = set(TABLES) if "all" in tables else set(tables)
     if "4" in want and not block_dirs:
