@@ -7,11 +7,17 @@ CPU time as well (less disturbed by other load on a shared machine), the latency
 model (``solve_pair``) in microseconds, and the peak memory.  ``--all-configs`` times other
 options too, ``--processes N`` also a split over N processes (an option on top of the
 one-process path).
+``--init dorozhinsky,closed-form`` times the default option set with each of these
+starts (models/s per start: a start with fewer iterations pays only if it costs less than
+the iterations it saves); ``--oracle-start`` adds a row started from the true elements of
+the simulation at no cost (a bound for any initial-value strategy; it replaces the
+closed-form start inside the solver for that row only).
 ``--accuracy``: the numbers quoted in docs/relative-orientation.md (recovery error,
 lpi vs lobanov, sigmas vs scatter, iterations per initial-value strategy, blunder
 detection and MDB, real data).
 
     python benchmarks/bench_ro.py [--models 10000] [--runs 5] [--all-configs]
+                                  [--init dorozhinsky,closed-form] [--oracle-start]
                                   [--processes 2] [--accuracy]
 """
 
@@ -33,16 +39,34 @@ from aerotri.relative import ROOptions, solve_batch, solve_batch_arrays, solve_p
 from tests.relative.synth import make_pair, random_theta1
 
 
-def make_stack(m, n=12, seed=0):
+def make_stack(m, n=12, seed=0, return_theta=False):
     rng = np.random.default_rng(seed)
-    L, R = [], []
+    L, R, TH = [], [], []
     for _ in range(m):
-        xl, xr, _ = make_pair(random_theta1(rng, 2.0, 5.0), n=n, rng=rng)
+        th = random_theta1(rng, 2.0, 5.0)
+        xl, xr, _ = make_pair(th, n=n, rng=rng)
         L.append(xl)
         R.append(xr)
+        TH.append(th)
     L = np.array(L) + rng.normal(0, 0.005, (m, n, 2))
     R = np.array(R) + rng.normal(0, 0.005, (m, n, 2))
-    return L, R
+    return (L, R, np.array(TH)) if return_theta else (L, R)
+
+
+class _OracleStart:
+    """Stands in for ``aerotri.relative.initial.closed_form`` while one row is timed:
+    returns the true (1st-system) elements of the models in the order the solver asks
+    for them (chunk after chunk of the whole stack), at no cost."""
+
+    def __init__(self, theta):
+        self.theta = theta
+        self.next = 0
+
+    def __call__(self, X, f, used, system):
+        k = len(X)
+        i = self.next
+        self.next = (i + k) % len(self.theta)
+        return self.theta[i:i + k].copy()
 
 
 def _cpu_runs(fn, repeat):
@@ -70,14 +94,22 @@ def main(argv=None):
                     help="also time the batch split over this many processes")
     ap.add_argument("--all-configs", action="store_true",
                     help="also time the other methods and options")
+    ap.add_argument("--init", default="dorozhinsky",
+                    help="comma-separated starts to time with the default options "
+                         "(zero, dorozhinsky, closed-form)")
+    ap.add_argument("--oracle-start", action="store_true",
+                    help="also time a start from the true elements at no cost (a bound)")
     ap.add_argument("--accuracy", action="store_true")
     a = ap.parse_args(argv)
     if a.accuracy:
         accuracy()
         return
     header("relative orientation throughput and latency")
-    L, R = make_stack(a.models)
-    configs = [("lpi, propagated, tolerance, dorozhinsky (defaults)", ROOptions())]
+    L, R, TH = make_stack(a.models, return_theta=True)
+    configs = []
+    for init in a.init.split(","):
+        label = " (defaults)" if init == "dorozhinsky" else ""
+        configs.append((f"lpi, propagated, tolerance, {init}{label}", ROOptions(init=init)))
     if a.all_configs:
         configs += [
             ("lpi, equal, no rejection, zero", ROOptions(weights="equal", reject="none",
@@ -91,17 +123,26 @@ def main(argv=None):
     print(f"{a.models} models of 12 points (5 um noise, tilts <= 2 deg, swings <= 5 deg); "
           f"median [min-max] of {a.runs} runs; models/s from the median wall time")
     rows = []
+    sols = []
     for name, opts in configs:
         t_arr, sol = time_runs(lambda o=opts: solve_batch_arrays(L, R, 100.0, o), a.runs)
         c_arr = _cpu_runs(lambda o=opts: solve_batch_arrays(L, R, 100.0, o), a.runs)
         t_list, res = time_runs(lambda o=opts: solve_batch(L, R, 100.0, o), a.runs)
+        sols.append(sol)
         rows.append([name, "arrays", f"{a.models / t_arr.median:,.0f}",
                      t_arr.fmt("ms"), f"{a.models / c_arr.median:,.0f}",
                      f"{sol.iterations.mean():.2f}", int(sol.ok.sum())])
         rows.append(["", "list of ROResult", f"{a.models / t_list.median:,.0f}",
                      t_list.fmt("ms"), "", "", sum(r.ok for r in res)])
+    if a.oracle_start:
+        row, sol = _oracle_rows(L, R, TH, a.models, a.runs)
+        rows.append(row)
+        sols.append(sol)
     print(table(rows, ["options", "output", "models/s", "wall time", "models/s (CPU time)",
                        "iterations", "ok"]))
+    for (name, _), sol in zip(configs[1:] + [("true elements", None)], sols[1:]):
+        d = np.nanmax(np.abs(sol.theta - sols[0].theta))
+        print(f"largest difference of an element from the first row's: {name}: {d:.1e} rad")
     opts = ROOptions()
     lat = per_call(lambda i: solve_pair(L[i], R[i], 100.0, opts), a.latency_models,
                    repeat=a.runs)
@@ -131,6 +172,29 @@ def main(argv=None):
             t_mp, _ = time_runs(run, a.runs)
         print(f"{a.processes} processes (option on top of the one-process path): "
               f"{a.models / t_mp.median:,.0f} models/s, {t_mp.fmt('ms')}")
+
+
+def _oracle_rows(L, R, TH, m, runs):
+    """Rows of the default options started from the true elements (see _OracleStart)."""
+    from aerotri.relative import initial
+
+    orig = initial.closed_form
+    oracle = _OracleStart(TH)
+    opts = ROOptions(init="closed-form")
+
+    def run():
+        oracle.next = 0
+        return solve_batch_arrays(L, R, 100.0, opts)
+
+    initial.closed_form = oracle
+    try:
+        t_arr, sol = time_runs(run, runs)
+        c_arr = _cpu_runs(run, runs)
+    finally:
+        initial.closed_form = orig
+    return ["lpi, propagated, tolerance, true elements (no cost)", "arrays",
+            f"{m / t_arr.median:,.0f}", t_arr.fmt("ms"), f"{m / c_arr.median:,.0f}",
+            f"{sol.iterations.mean():.2f}", int(sol.ok.sum())], sol
 
 
 ARCSEC = np.pi / 180 / 3600
