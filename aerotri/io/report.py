@@ -145,9 +145,10 @@ def format_table(groups: Sequence[GroupDifferences], *, title: str = "",
     max_xy, max_z, all in centimetres.
     """
     groups = list(groups)
-    head1 = (f"{'':<8}" + "".join(f"{'':>9}" for _ in columns)
+    w = max([8, len(group_label), len(total_label)] + [len(str(g.id)) + 1 for g in groups])
+    head1 = (f"{'':<{w}}" + "".join(f"{'':>9}" for _ in columns)
              + f" | {'control residuals (cm)':^26} | {'check points (cm)':^41}")
-    head2 = (f"{group_label:<8}" + "".join(f"{c:>9}" for c in columns)
+    head2 = (f"{group_label:<{w}}" + "".join(f"{c:>9}" for c in columns)
              + f" | {'n':>4} {'m_x':>6} {'m_y':>6} {'m_z':>6}"
              + f"  | {'n':>4} {'m_x':>6} {'m_y':>6} {'m_z':>6} {'max_xy':>6} {'max_z':>6}")
     lines = ([title] if title else []) + [head1, head2, "-" * len(head2)]
@@ -155,7 +156,7 @@ def format_table(groups: Sequence[GroupDifferences], *, title: str = "",
     def row(label, vals, ctrl, chk):
         cells = "".join(f"{(len(v) if isinstance(v, (list, tuple)) else v):>9}"
                         if v is not None else f"{'-':>9}" for v in vals)
-        return (f"{label:<8}{cells} | {ctrl['n']:>4} {_cm(ctrl['m_x'])} {_cm(ctrl['m_y'])} "
+        return (f"{label:<{w}}{cells} | {ctrl['n']:>4} {_cm(ctrl['m_x'])} {_cm(ctrl['m_y'])} "
                 f"{_cm(ctrl['m_z'])}  | {chk['n']:>4} {_cm(chk['m_x'])} {_cm(chk['m_y'])} "
                 f"{_cm(chk['m_z'])} {_cm(chk['max_xy'])} {_cm(chk['max_z'])}")
 
