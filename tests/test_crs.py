@@ -13,11 +13,11 @@ import warnings
 
 import numpy as np
 import pytest
-from geometry_ref import similarity_fit
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from pyproj import CRS, Geod, Proj, Transformer
 from pyproj.transformer import TransformerGroup
+from reference import similarity_fit
 
 from aerotri.crs import (
     CRSError,

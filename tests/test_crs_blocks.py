@@ -16,7 +16,6 @@
 
 from __future__ import annotations
 
-import filecmp
 import shlex
 from dataclasses import replace
 from pathlib import Path
@@ -24,8 +23,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from geometry_ref import similarity_fit
 from pyproj import CRS, Geod, Transformer
+from reference import EXACT, files_of, same_bytes, similarity_fit
 
 from aerotri.accuracy import summarize
 from aerotri.cli.main import cli
@@ -46,18 +45,6 @@ ORIGIN = (21.0, 55.0, 100.0)          # lon, lat, h: on the central meridian of 
 # 21 photos, base 1080 m: 21.6 km; control at both ends and the middle (2 points each)
 STRIP = {"seed": 1, "n_strips": 1, "photos_per_strip": 21, "H_m": 1500.0, "relief_m": 50.0,
              "n_check": 20}
-EXACT = {"sigma_mm": 0.0, "k1_per_mm2": 0.0, "film_affinity": 0.0, "film_shear": 0.0,
-         "film_sigma": 0.0, "blunder_rate": 0.0}
-
-
-def files_of(d: Path):
-    return sorted(p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file())
-
-
-def same_bytes(a: Path, b: Path) -> bool:
-    fa, fb = files_of(a), files_of(b)
-    return fa == fb and all(filecmp.cmp(a / f, b / f, shallow=False) for f in fa)
-
 
 def without_crs_line(src: Path, dst: Path) -> Path:
     """A copy of a block with the ``crs = ...`` line removed from block.toml: its map

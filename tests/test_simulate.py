@@ -4,16 +4,15 @@ systematic errors and blunders, and the ``aerotri simulate`` command."""
 
 from __future__ import annotations
 
-import filecmp
 import itertools
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from reference import EXACT, same_bytes
 
 from aerotri.cli.main import cli
 from aerotri.io.reader import read_block
@@ -27,18 +26,6 @@ from aerotri.simulate import (
     simulate,
     write_simulation,
 )
-
-EXACT = {"sigma_mm": 0.0, "k1_per_mm2": 0.0, "film_affinity": 0.0, "film_shear": 0.0,
-         "film_sigma": 0.0, "blunder_rate": 0.0}
-
-
-def files_of(d: Path):
-    return sorted(p.relative_to(d).as_posix() for p in d.rglob("*") if p.is_file())
-
-
-def same_bytes(a: Path, b: Path) -> bool:
-    fa, fb = files_of(a), files_of(b)
-    return fa == fb and all(filecmp.cmp(a / f, b / f, shallow=False) for f in fa)
 
 
 def wolf_project(opk_deg, C, XYZ, f_mm):

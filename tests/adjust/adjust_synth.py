@@ -147,3 +147,30 @@ def _intersect(Rl, Rr, Cl, Cr, xl, xr, f):
         lam = np.linalg.lstsq(A, Cr - Cl, rcond=None)[0]
         out.append(0.5 * (Cl + lam[0] * dl + Cr + lam[1] * dr))
     return np.array(out)
+
+
+def normalised_differences(rb, ri):
+    """Differences of the points two adjustments share, over their joint predicted sigma.
+
+    rb, ri : AdjustmentResult with predicted sigmas.  Returns (common ids, z (k, 3)).
+    """
+    common = [p for p in rb.predicted_ids if p in set(ri.predicted_ids)]
+    xb = rb.network.XYZ_m[[rb.network.point_index(p) for p in common]]
+    xi = ri.network.XYZ_m[[ri.network.point_index(p) for p in common]]
+    sb = rb.predicted_sigma_m[[rb.predicted_ids.index(p) for p in common]]
+    si = ri.predicted_sigma_m[[ri.predicted_ids.index(p) for p in common]]
+    return common, (xb - xi) / np.sqrt(sb ** 2 + si ** 2)
+
+
+def without_control(syn):
+    """The synthetic block with its control removed (check points only) and the true
+    projection centres as exterior.csv: the datum must come from centre priors."""
+    from aerotri.io.block import Block, Exterior, GroundPoints
+    from aerotri.rotations import matrix_to_opk
+
+    b, t = syn.block, syn.truth
+    ext = Exterior(t.photo_ids, t.C_m, matrix_to_opk(t.R_photo_to_frame))
+    chk = b.ground.with_role("check")
+    g = GroundPoints(tuple(b.ground.ids[i] for i in chk), tuple(b.ground.roles[i] for i in chk),
+                     b.ground.XYZ_m[chk], b.ground.sigma_m[chk])
+    return Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g, ext)

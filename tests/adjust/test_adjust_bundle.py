@@ -3,7 +3,7 @@ predicted against empirical precision."""
 
 import numpy as np
 import pytest
-from adjust_synth import make_block, perturb
+from adjust_synth import make_block, perturb, without_control
 
 from aerotri.adjust import adjust_bundle, strip_bundle
 from aerotri.adjust import noise as adj_noise
@@ -168,17 +168,9 @@ def test_predicted_sigmas_match_empirical_rms_within_25_percent():
 
 
 def test_projection_centre_priors_fix_the_datum_without_control():
-    from aerotri.io.block import Exterior, GroundPoints
-    from aerotri.rotations import matrix_to_opk
-
     syn = make_block(n_strips=2, n_photos=5)
-    b, t = syn.block, syn.truth
-    ext = Exterior(t.photo_ids, t.C_m, matrix_to_opk(t.R_photo_to_frame))
-    # keep only the check points: no control at all
-    chk = b.ground.with_role("check")
-    g = GroundPoints(tuple(b.ground.ids[i] for i in chk), tuple(b.ground.roles[i] for i in chk),
-                     b.ground.XYZ_m[chk], b.ground.sigma_m[chk])
-    b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g, ext)
+    t = syn.truth
+    b2 = without_control(syn)  # check points only: no control at all
     with pytest.raises(DegenerateGeometryError):
         adjust_bundle(b2, perturb(t), covariance="none")
     res = adjust_bundle(b2, perturb(t), covariance="none", centre_sigma_m=0.05)

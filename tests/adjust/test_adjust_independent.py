@@ -4,7 +4,13 @@ agreement with the bundle within the predicted precision."""
 import gtsam
 import numpy as np
 import pytest
-from adjust_synth import make_block, perturb, truth_models
+from adjust_synth import (
+    make_block,
+    normalised_differences,
+    perturb,
+    truth_models,
+    without_control,
+)
 
 from aerotri.adjust import adjust_bundle, adjust_independent_models
 from aerotri.adjust.independent import (
@@ -106,15 +112,10 @@ def test_bundle_and_independent_models_agree_within_predicted_precision():
     rb = adjust_bundle(syn.block, init, covariance="all")
     ri = adjust_independent_models(syn.block, truth_models(syn, noisy=True), init,
                                    covariance="all")
-    common = [p for p in rb.predicted_ids if p in set(ri.predicted_ids)]
+    common, z = normalised_differences(rb, ri)
     assert len(common) > 100
-    xb = rb.network.XYZ_m[[rb.network.point_index(p) for p in common]]
-    xi = ri.network.XYZ_m[[ri.network.point_index(p) for p in common]]
-    sb = rb.predicted_sigma_m[[rb.predicted_ids.index(p) for p in common]]
-    si = ri.predicted_sigma_m[[ri.predicted_ids.index(p) for p in common]]
     # normalised differences: RMS about 1 or less (the two share the image noise, so
     # their difference is smaller than either error)
-    z = (xb - xi) / np.sqrt(sb ** 2 + si ** 2)
     assert np.sqrt(np.mean(z ** 2)) < 1.0
     assert np.abs(z).max() < 4.5
     assert 0.7 < ri.sigma0 < 1.3 and 0.7 < rb.sigma0 < 1.3
@@ -150,16 +151,9 @@ def test_no_control_named():
 
 
 def test_projection_centre_priors_fix_the_datum_without_control():
-    from aerotri.io.block import Block, Exterior, GroundPoints
-    from aerotri.rotations import matrix_to_opk
-
     syn = make_block(n_strips=2, n_photos=5)
-    b, t = syn.block, syn.truth
-    ext = Exterior(t.photo_ids, t.C_m, matrix_to_opk(t.R_photo_to_frame))
-    chk = b.ground.with_role("check")
-    g = GroundPoints(tuple(b.ground.ids[i] for i in chk), tuple(b.ground.roles[i] for i in chk),
-                     b.ground.XYZ_m[chk], b.ground.sigma_m[chk])
-    b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g, ext)
+    t = syn.truth
+    b2 = without_control(syn)
     models = truth_models(syn)
     with pytest.raises(DegenerateGeometryError):
         adjust_independent_models(b2, models, perturb(t), covariance="none")

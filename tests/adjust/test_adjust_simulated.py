@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+from adjust_synth import normalised_differences
 
 from aerotri.adjust.run import run_block
 from aerotri.pipeline import ro_options_for
@@ -70,13 +71,8 @@ def test_bundle_and_independent_models_agree_on_simulated_block():
     runs = {m: run_block(b, m, ro_options_for(b), covariance=ties, reject_threshold=None)
             for m in ("bundle", "independent-models")}
     rb, ri = runs["bundle"].result, runs["independent-models"].result
-    common = [p for p in rb.predicted_ids if p in set(ri.predicted_ids)]
+    common, z = normalised_differences(rb, ri)
     assert len(common) > 40
-    xb = rb.network.XYZ_m[[rb.network.point_index(p) for p in common]]
-    xi = ri.network.XYZ_m[[ri.network.point_index(p) for p in common]]
-    sb = rb.predicted_sigma_m[[rb.predicted_ids.index(p) for p in common]]
-    si = ri.predicted_sigma_m[[ri.predicted_ids.index(p) for p in common]]
-    z = (xb - xi) / np.sqrt(sb ** 2 + si ** 2)
     # both use the same image noise, so the difference is well inside either precision
     assert np.sqrt(np.mean(z ** 2)) < 1.0
     assert np.abs(z).max() < 4.0
