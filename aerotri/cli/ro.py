@@ -7,6 +7,7 @@ import json
 import click
 
 from aerotri.cli.options import block_arg, json_opt, ro_options
+from aerotri.errors import AerotriError
 
 
 @click.command("ro")
@@ -51,3 +52,8 @@ def ro(block, strip_id, pair, ro_method, ro_system, ro_weights, ro_reject, ro_to
         if not mr.result.ok:
             click.echo(f"warning: model {mr.left}-{mr.right} failed: {mr.result.reason}",
                        err=True)
+    failed = [f"{mr.left}-{mr.right}" for mr in models if not mr.result.ok]
+    if failed:
+        # every result is written; the exit code tells scripts that some model failed
+        raise AerotriError(f"{len(failed)} of {len(models)} model(s) failed: "
+                           + ", ".join(failed[:10]) + (" ..." if len(failed) > 10 else ""))

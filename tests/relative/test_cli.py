@@ -96,3 +96,19 @@ def _demo_pair():
     from aerotri.io.reader import read_block
     _, xl, xr = read_block(DEMO).pair("1001", "1002")
     return xl, xr
+
+
+def test_failed_model_is_reported_and_exits_1(tmp_path):
+    import shutil
+    from pathlib import Path
+
+    from aerotri.cli.main import cli as main_cli
+    demo = Path(__file__).resolve().parents[2] / "sample_blocks" / "demo"
+    d = tmp_path / "demo"
+    shutil.copytree(demo, d)
+    r = CliRunner().invoke(main_cli, ["ro", str(d), "--pair", "1001", "2001",
+                                      "--json", str(tmp_path / "ro.json")])
+    assert r.exit_code == 1
+    assert "1 of 1 model(s) failed: 1001-2001" in r.output and "Traceback" not in r.output
+    doc = json.loads((tmp_path / "ro.json").read_text())
+    assert doc["models"][0]["ok"] is False and "common points" in doc["models"][0]["reason"]
