@@ -562,24 +562,30 @@ def _take(A, idx):
     idx = np.asarray(idx)
     if idx.dtype == bool:
         idx = np.flatnonzero(idx)
-    if idx.size == A.shape[0] and np.array_equal(idx, np.arange(A.shape[0])):
+    rows = _rows(idx)
+    if isinstance(rows, slice) and rows.start == 0 and rows.stop == A.shape[0]:
         return A
-    return np.asfortranarray(A[idx])
+    return np.asfortranarray(A[rows])
 
 
-def _store(final, idx, st, sel, m):
-    """Copy the statistics of the models ``idx`` (rows ``sel`` of ``st``) into ``final``
-    (arrays over all m models)."""
+def _rows(idx):
+    """``idx`` (an index array) as a slice where it is an ascending contiguous range (a
+    slice copies rows without the gather of fancy indexing), else ``idx``."""
+    if (idx.size and idx[-1] - idx[0] + 1 == idx.size
+            and (idx.size == 1 or (np.diff(idx) > 0).all())):
+        return slice(int(idx[0]), int(idx[-1]) + 1)
+    return idx
+
+
+def _store(final, idx, st, m):
+    """Copy the statistics ``st`` of the models ``idx`` (ascending) into ``final`` (arrays
+    over all m models).  Models stored here and later re-solved are stored again."""
+    rows = _rows(idx)
     for k, v in st.items():
         if k not in final:
             fill = False if v.dtype == bool else (np.nan if v.dtype.kind == "f" else 0)
             final[k] = np.full((m,) + v.shape[1:], fill, dtype=v.dtype)
-        final[k][idx] = v[sel]
-    final.setdefault("_have", np.zeros(m, bool))[idx] = True
-
-
-def _have_stats(final, m):
-    return final.get("_have", np.zeros(m, bool))
+        final[k][rows] = v
 
 
 def _near_line(X, used):
@@ -802,90 +808,91 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
         sol = _solve_one(X, f, mask, opts)
         if sol is not None:
             return sol
-    if m <= CHUNK:
-        return _solve_arrays(X, f, mask, opts)
-    parts = [_solve_arrays(np.asfortranarray(X[i:i + CHUNK]), f[i:i + CHUNK],
-                           mask[i:i + CHUNK], opts) for i in range(0, m, CHUNK)]
-    out = {}
-    for name in BatchSolution.__dataclass_fields__:
-        if name == "opts":
-            out[name] = opts
-        elif name == "rejected":
-            out[name] = [r for part in parts for r in part.rejected]
-        else:
-            out[name] = np.concatenate([getattr(part, name) for part in parts])
-    return BatchSolution(**out)
+    return _solve_arrays(X, f, mask, opts)
 
 
 def _solve_arrays(X, f, mask, opts):
-    """The batch solver on prepared arrays (see :func:`_as_batch`)."""
+    """The batch solver on prepared arrays (see :func:`_as_batch`): the models in chunks
+    of :data:`CHUNK` (each solved by :func:`_solve_chunk` into the arrays of the whole
+    batch, no concatenation), then one :func:`_assemble`."""
     m = mask.shape[0]
     nan_points = mask & ~np.all(np.isfinite(X), -1)
     nan_model = np.any(nan_points, 1)
-    X = np.asfortranarray(np.where(np.isfinite(X), X, 0.0))
+    X = np.where(np.isfinite(X), X, 0.0) if nan_model.any() else X
+    X = np.asfortranarray(X)
     used = np.array(mask, order="F", copy=True)
     few = used.sum(1) < 5
     skip = nan_model | few
     used[skip] = False
+    out = {
+        "theta": np.zeros((m, 5)), "iters": np.zeros(m, int), "conv": np.zeros(m, bool),
+        "bad": np.zeros(m, bool), "first": np.full((m, 5), np.nan),
+        "reset": np.zeros(m, bool), "rounds": np.zeros(m, int),
+        "restarted": np.zeros(m, bool), "final": {}, "have": np.zeros(m, bool),
+        "rejected": [[] for _ in range(m)]}
+    for i in range(0, m, CHUNK):
+        chunk = np.arange(i, min(i + CHUNK, m))
+        _solve_chunk(X, f, used, opts, chunk, chunk[~skip[chunk]], out)
+    return _assemble(opts, X, mask, used, out["theta"], out["final"], out["conv"],
+                     out["bad"], few, nan_model, out["iters"], out["rounds"], out["first"],
+                     out["reset"], out["restarted"], out["rejected"], nan_points)
 
-    theta = np.zeros((m, 5))
-    if opts.init == "closed-form":
-        ok_rows = ~skip
-        if ok_rows.any():
-            theta[ok_rows] = _initial.closed_form(_take(X, ok_rows), f[ok_rows],
-                                                  _take(used, ok_rows), opts.system)
-        theta[~np.all(np.isfinite(theta), 1)] = 0.0
 
-    iters = np.zeros(m, int)
-    conv = np.zeros(m, bool)
-    bad = np.zeros(m, bool)
-    first = np.full((m, 5), np.nan)
-    reset = np.zeros(m, bool)
-    rounds = np.zeros(m, int)
-    restarted = np.zeros(m, bool)
-    final: dict = {}
-    rejected = [[] for _ in range(m)]
-    todo = np.flatnonzero(~skip)
+def _solve_chunk(X, f, used, opts, chunk, todo, out):
+    """Solve the models ``todo`` (ascending indices, those of ``chunk`` with enough finite
+    points) in place in ``out`` (the per-model arrays of :func:`_solve_arrays`) and in
+    ``used``; the statistics of every model of ``chunk``."""
+    m = used.shape[0]
+    theta, iters, conv, bad = out["theta"], out["iters"], out["conv"], out["bad"]
+    final, have, rejected = out["final"], out["have"], out["rejected"]
+    if opts.init == "closed-form" and todo.size:
+        theta[todo] = _initial.closed_form(_take(X, todo), f[todo], _take(used, todo),
+                                           opts.system)
+        th0 = theta[todo]
+        th0[~np.all(np.isfinite(th0), 1)] = 0.0
+        theta[todo] = th0
     first_round = True
     while todo.size:
         th = theta[todo].copy()
+        Xt, ft, ut = _take(X, todo), f[todo], _take(used, todo)
         it, cv, bd, fi, rs = _gauss_newton(
-            th, _take(X, todo), f[todo], _take(used, todo), opts,
-            dorozhinsky=opts.init == "dorozhinsky" and first_round)
+            th, Xt, ft, ut, opts, dorozhinsky=opts.init == "dorozhinsky" and first_round)
         if first_round:
-            restarted[todo] = _fallback(th, it, cv, bd, _take(X, todo), f[todo],
-                                        _take(used, todo), opts)
+            out["restarted"][todo] = _fallback(th, it, cv, bd, Xt, ft, ut, opts)
         theta[todo] = th
         iters[todo] += it
         conv[todo] = cv
         bad[todo] |= bd
-        rounds[todo] += 1
+        out["rounds"][todo] += 1
         if first_round:
-            first[todo] = fi
-            reset[todo] = rs
+            out["first"][todo] = fi
+            out["reset"][todo] = rs
         first_round = False
         if opts.reject == "none":
             break
-        live = todo[cv & ~bd]
+        ok = cv & ~bd
+        live = todo[ok]
         if live.size == 0:
             break
-        st = _statistics(theta[live], _take(X, live), f[live], _take(used, live), opts)
-        pick = choose_rejection(opts.reject, _take(used, live), st["v_mm"], st["w"],
+        if live.size == todo.size:
+            Xl, fl, ul = Xt, ft, ut
+        else:
+            Xl, fl, ul = _take(Xt, ok), ft[ok], _take(ut, ok)
+        st = _statistics(theta[live], Xl, fl, ul, opts)
+        pick = choose_rejection(opts.reject, ul, st["v_mm"], st["w"],
                                 st["sig_q"], st["sigma0_mm"], opts.tolerance_mm,
                                 opts.tolerance_k, gain=st["gain"], pick=opts.tolerance_pick)
         hit = pick >= 0
-        _store(final, live[~hit], st, ~hit, m)        # these models are final
-        for i, j in zip(live[hit], pick[hit]):
+        _store(final, live, st, m)          # final for the models without a rejection
+        have[live[~hit]] = True
+        for i, j in zip(live[hit].tolist(), pick[hit].tolist()):
             used[i, j] = False
-            rejected[i].append(int(j))
+            rejected[i].append(j)
         todo = live[hit]
-
-    rest = np.flatnonzero(~_have_stats(final, m))
+    rest = chunk[~have[chunk]]
     if rest.size:
         st_rest = _statistics(theta[rest], _take(X, rest), f[rest], _take(used, rest), opts)
-        _store(final, rest, st_rest, np.ones(rest.size, bool), m)
-    return _assemble(opts, X, mask, used, theta, final, conv, bad, few, nan_model, iters,
-                     rounds, first, reset, restarted, rejected, nan_points)
+        _store(final, rest, st_rest, m)
 
 
 def _solve_one(X, f, mask, opts):
