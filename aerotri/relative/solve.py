@@ -380,11 +380,14 @@ def _gauss_newton(theta, X, f, used, opts, dorozhinsky):
                     th, opts.system, np.deg2rad(opts.threshold_deg))
                 reset[active] = r
         finite = np.all(np.isfinite(th), 1)
-        div = ~finite | np.any(np.abs(np.where(finite[:, None], th, 0.0)) > big, 1)
+        div = ~finite | np.any(np.abs(th) > big, 1)         # NaN > big is False
         done = np.all(np.abs(delta) < opts.tol, 1) & ~div
         if dorozhinsky and it == 1:
             done &= ~reset[active]
-        theta[active] = np.where(finite[:, None], th, theta[active])
+        if active.size == m and finite.all():
+            theta[...] = th
+        else:
+            theta[active] = np.where(finite[:, None], th, theta[active])
         conv[active] = done
         bad[active] = div
         active = active[~(done | div)]
@@ -948,8 +951,10 @@ def _assemble(opts, X, mask, used, theta, st, conv, bad, few, nan_model, iters, 
     with np.errstate(invalid="ignore", divide="ignore"):
         sig = np.sqrt(np.einsum("mii->mi", cov))
         corr = cov / (sig[:, :, None] * sig[:, None, :])
-        off = np.abs(np.where(np.eye(5, dtype=bool), 0.0, corr))
-        max_corr = np.nanmax(np.where(np.isfinite(off), off, 0.0), axis=(1, 2))
+        off = np.abs(corr).reshape(m, 25)
+        off[:, ::6] = 0.0                                   # the diagonal
+        np.copyto(off, 0.0, where=~np.isfinite(off))
+        max_corr = off.max(1)
     if m == 1 and opts.system == "independent":        # the latency path
         th = theta[0].tolist() if ok[0] else [0.0] * 5
         R_l = np.array([fast._soviet_rows(th[0], 0.0, th[1])[0]])
