@@ -819,10 +819,10 @@ def _solve_arrays(X, f, mask, opts):
     of :data:`CHUNK` (each solved by :func:`_solve_chunk` into the arrays of the whole
     batch, no concatenation), then one :func:`_assemble`."""
     m = mask.shape[0]
-    nan_points = mask & ~np.all(np.isfinite(X), -1)
+    finite = np.isfinite(X)
+    nan_points = mask & ~np.all(finite, -1)
     nan_model = np.any(nan_points, 1)
-    X = np.where(np.isfinite(X), X, 0.0) if nan_model.any() else X
-    X = np.asfortranarray(X)
+    X = np.asfortranarray(X if finite.all() else np.where(finite, X, 0.0))
     used = np.array(mask, order="F", copy=True)
     few = used.sum(1) < 5
     skip = nan_model | few

@@ -31,6 +31,8 @@ def _stack(m=23, n=12, seed=3):
     L[4, 2, 0] = np.nan                      # a NaN model (first chunk)
     mask[9, 4:] = False                      # too few points (second chunk)
     L[9, 4:] = np.nan                        # padding may hold anything
+    mask[12, 10:] = False                    # padding in a model that is solved
+    L[12, 10:], R[12, 10:] = np.nan, np.nan
     for i in (6, 7, 8, 15, 16):              # blunders: rejection rounds at a boundary
         R[i, i % n, 1] += 0.08
     return L, R, mask
@@ -76,3 +78,17 @@ def test_statistics_after_rejection_are_those_of_the_final_point_set(monkeypatch
         if a.ndim == 2 and a.shape[1] == mask.shape[1]:
             a, b = np.where(keep, a, np.nan), np.where(keep, b, np.nan)
         np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-9, err_msg=name)
+
+
+def test_padding_values_do_not_matter(monkeypatch):
+    """NaN in the padding (mask False) gives the same as zeros there, in every field."""
+    L, R, mask = _stack()
+    L[4, 2, 0] = 0.5                         # no NaN in a used point
+    monkeypatch.setattr(solve, "CHUNK", 8)
+    a = solve_batch_arrays(L, R, 100.0, ROOptions(), mask)
+    L0, R0 = L.copy(), R.copy()
+    L0[~mask], R0[~mask] = 0.0, 0.0
+    b = solve_batch_arrays(L0, R0, 100.0, ROOptions(), mask)
+    assert a.ok[12] and np.isfinite(a.near_line[12])
+    for name in FIELDS + EXACT:
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
