@@ -485,14 +485,18 @@ def _dot3(a, b):
     return out
 
 
-def ray_parameters(U_l, U_r, C_r):
+def ray_parameters(U_l, U_r, C_r=None):
     """:func:`aerotri.relative.common.ray_parameters` on components: U_l, U_r three
-    (m, n) arrays each, C_r (3, m, 1)."""
+    (m, n) arrays each, C_r (3, m, 1), or None for the base e_x of every model (the
+    1st system: ``U . e_x = U_x`` exactly, two products over the arrays fewer)."""
     a = _dot3(U_l, U_l)
     b = _dot3(U_l, U_r)
     c = _dot3(U_r, U_r)
-    d = _dot3(U_l, C_r)
-    e = _dot3(U_r, C_r)
+    if C_r is None:
+        d, e = U_l[0], U_r[0]
+    else:
+        d = _dot3(U_l, C_r)
+        e = _dot3(U_r, C_r)
     den = a * c - b * b
     return (d * c - b * e) / den, (b * d - a * e) / den
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from aerotri.relative import fast, lobanov, lpi, small_angle
 from aerotri.relative import initial as _initial
-from aerotri.relative.common import E_X, normal_equations, solve_normal
+from aerotri.relative.common import normal_equations, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
 from aerotri.relative.rejection import (
     DELTA0,
@@ -502,7 +502,7 @@ def _plausibility(theta, X, f, used, opts):
     with np.errstate(invalid="ignore", over="ignore", divide="ignore"):
         if opts.system == "independent":      # the model frame is the ideal frame
             R_l, R_r = fast.ideal_coefficients(th, opts.system)[:2]
-            b = np.tile(E_X, (len(th), 1))
+            C_r = None                        # the base e_x
             U_l = fast.vectors(R_l, X[..., 0], X[..., 1], f)
             U_r = fast.vectors(R_r, X[..., 2], X[..., 3], f)
             v = U_l[1] / U_l[2]
@@ -513,8 +513,9 @@ def _plausibility(theta, X, f, used, opts):
             R_l, R_r, b = geometry(th, opts.system)
             U_l = fast.vectors(fast.coefficients(R_l), X[..., 0], X[..., 1], f)
             U_r = fast.vectors(fast.coefficients(R_r), X[..., 2], X[..., 3], f)
+            C_r = fast.coefficients(b)
         cost = np.where(used, v * v, 0.0).sum(1)
-        lam, mu = fast.ray_parameters(U_l, U_r, fast.coefficients(b))
+        lam, mu = fast.ray_parameters(U_l, U_r, C_r)
         # the mirror base -b negates both parameters exactly
         behind = np.minimum((used & ~((lam > 0) & (mu > 0))).sum(1),
                             (used & ~((lam < 0) & (mu < 0))).sum(1))
