@@ -92,3 +92,13 @@ def test_padding_values_do_not_matter(monkeypatch):
     assert a.ok[12] and np.isfinite(a.near_line[12])
     for name in FIELDS + EXACT:
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_gather_is_fortran_ordered_indexing():
+    rng = np.random.default_rng(1)
+    for A in (np.asfortranarray(rng.normal(size=(9, 4, 3))), rng.normal(size=(9, 4, 3)),
+              np.asfortranarray(rng.random((9, 4)) > 0.5), rng.normal(size=9)):
+        idx = np.array([7, 0, 3, 3, 8])
+        g = solve._gather(A, idx)
+        np.testing.assert_array_equal(g, A[idx])
+        assert g.flags.f_contiguous
