@@ -455,8 +455,8 @@ def _statistics(theta, X, f, used, opts):
             wq = 1.0 / sig_q ** 2
         wq = np.where(used, wq, 0.0)
         wq = wq / (wq.sum(1, keepdims=True) / np.maximum(n_used, 1)[:, None])
-        sigma0_mm = np.sqrt(np.einsum("mn,mn,mn->m", wq, np.where(used, v_mm, 0.0),
-                                      np.where(used, v_mm, 0.0)) / dof)
+        vu = np.where(used, v_mm, 0.0)
+        sigma0_mm = np.sqrt(np.einsum("mn,mn,mn->m", wq, vu, vu) / dof)
         sigma0_mm = np.where(dof > 0, sigma0_mm, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         gain = p * v * v / r_num
