@@ -36,7 +36,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import Timing, header, max_rss_mb, peak_traced_mb, per_call, table, time_runs
 
 from aerotri.relative import ROOptions, solve_batch, solve_batch_arrays, solve_pair
-from tests.relative.synth import make_pair, random_theta1
+from tests.relative.synth import make_pair, random_theta1, stack_pairs
 
 
 def make_stack(m, n=12, seed=0, return_theta=False):
@@ -201,14 +201,7 @@ ARCSEC = np.pi / 180 / 3600
 
 
 def _pairs(thetas, n=12, noise=0.0, seed=0):
-    rng = np.random.default_rng(seed)
-    L, R = [], []
-    for th in thetas:
-        xl, xr, _ = make_pair(th, n=n, rng=rng)
-        L.append(xl)
-        R.append(xr)
-    L, R = np.array(L), np.array(R)
-    return L + rng.normal(0, noise, L.shape), R + rng.normal(0, noise, R.shape)
+    return stack_pairs(thetas, n, np.random.default_rng(seed), noise)
 
 
 def accuracy():

@@ -55,3 +55,22 @@ def random_theta1(rng, tilt_deg=10.0, kappa_deg=30.0):
     k = np.deg2rad(kappa_deg)
     return np.array([rng.uniform(-t, t), rng.uniform(-k, k), rng.uniform(-t, t),
                      rng.uniform(-t, t), rng.uniform(-k, k)])
+
+
+def stack_pairs(thetas, n=12, rng=None, noise=None):
+    """Pairs of ``make_pair`` for every element vector, stacked, with optional noise.
+
+    Returns L, R of shape (m, n, 2), mm.  ``noise`` (mm) is drawn from ``rng`` after all
+    pairs, left then right; None draws nothing (0.0 still draws, keeping a stream's order).
+    """
+    rng = np.random.default_rng() if rng is None else rng
+    L, R = [], []
+    for th in thetas:
+        xl, xr, _ = make_pair(th, n=n, rng=rng)
+        L.append(xl)
+        R.append(xr)
+    L, R = np.array(L), np.array(R)
+    if noise is not None:
+        L = L + rng.normal(0, noise, L.shape)
+        R = R + rng.normal(0, noise, R.shape)
+    return L, R

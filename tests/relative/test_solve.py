@@ -5,24 +5,14 @@ import pytest
 
 from aerotri.relative import ROOptions, convert, solve_batch, solve_pair
 
-from .synth import make_pair, random_theta1
+from .synth import make_pair, random_theta1, stack_pairs
 
 ARCSEC = np.pi / 180 / 3600
 F = 100.0
 
 
 def _stack(thetas, n=12, seed=0, noise=0.0):
-    rng = np.random.default_rng(seed)
-    L, R = [], []
-    for th in thetas:
-        xl, xr, _ = make_pair(th, n=n, rng=rng)
-        L.append(xl)
-        R.append(xr)
-    L, R = np.array(L), np.array(R)
-    if noise:
-        L = L + rng.normal(0, noise, L.shape)
-        R = R + rng.normal(0, noise, R.shape)
-    return L, R
+    return stack_pairs(thetas, n, np.random.default_rng(seed), noise or None)
 
 
 def _large_kappa(rng, m):

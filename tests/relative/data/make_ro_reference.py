@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[3]
 sys.path.insert(0, str(ROOT))
 
 from aerotri.relative import ROOptions, solve_batch_arrays
-from tests.relative.synth import make_pair, random_theta1
+from tests.relative.synth import random_theta1, stack_pairs
 
 OPTIONS = {
     "default": {},
@@ -38,13 +38,7 @@ def cases():
     out = {}
 
     def stack(thetas, n, noise):
-        L, R = [], []
-        for th in thetas:
-            xl, xr, _ = make_pair(th, n=n, rng=rng)
-            L.append(xl)
-            R.append(xr)
-        L, R = np.array(L), np.array(R)
-        return L + rng.normal(0, noise, L.shape), R + rng.normal(0, noise, R.shape)
+        return stack_pairs(thetas, n, rng, noise)
 
     TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(150)])
     L, R = stack(TH, 12, 0.005)
