@@ -183,7 +183,8 @@ def _image(R, x, y, f, need_jac, need_obs, sign):
 
 
 def _dot(axis, c):
-    """a . c with a (3, m, 1) per model and c three (m, n) arrays."""
+    """a . c over the leading axis of length 3 (broadcasting the rest: e.g. a (3, m, 1)
+    per model and c three (m, n) arrays)."""
     out = axis[0] * c[0]
     out += axis[1] * c[1]
     out += axis[2] * c[2]
@@ -478,25 +479,18 @@ def _normal_inverse_lapack(N):
     return Ninv, cond, invertible
 
 
-def _dot3(a, b):
-    out = a[0] * b[0]
-    out += a[1] * b[1]
-    out += a[2] * b[2]
-    return out
-
-
 def ray_parameters(U_l, U_r, C_r=None):
     """:func:`aerotri.relative.common.ray_parameters` on components: U_l, U_r three
     (m, n) arrays each, C_r (3, m, 1), or None for the base e_x of every model (the
     1st system: ``U . e_x = U_x`` exactly, two products over the arrays fewer)."""
-    a = _dot3(U_l, U_l)
-    b = _dot3(U_l, U_r)
-    c = _dot3(U_r, U_r)
+    a = _dot(U_l, U_l)
+    b = _dot(U_l, U_r)
+    c = _dot(U_r, U_r)
     if C_r is None:
         d, e = U_l[0], U_r[0]
     else:
-        d = _dot3(U_l, C_r)
-        e = _dot3(U_r, C_r)
+        d = _dot(U_l, C_r)
+        e = _dot(U_r, C_r)
     den = a * c - b * b
     return (d * c - b * e) / den, (b * d - a * e) / den
 
