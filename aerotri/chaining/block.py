@@ -24,7 +24,7 @@ import numpy as np
 
 from aerotri.chaining.orient import control_of, orient_strip
 from aerotri.chaining.similarity import fit_similarity
-from aerotri.chaining.strip import PairIndex, connect_strips, form_models
+from aerotri.chaining.strip import connect_strips, form_models
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -62,13 +62,12 @@ def _scale_number(net: Network, block) -> float:
 def _build_strips(block, ro_options) -> dict:
     """:func:`aerotri.chaining.strip.build_strip` of every strip (the first failing strip
     raises, as strip after strip would), the connections of all strips in one batch."""
-    pairs = PairIndex(block)
     formed, got = [], {}
     for s in block.strips:
         try:
             if len(s.photos) < 2:
                 raise DegenerateGeometryError(f"strip {s.id}: fewer than two photos, no model")
-            formed.append((s.id, form_models(block, s.id, ro_options, pairs)))
+            formed.append((s.id, form_models(block, s.id, ro_options)))
         except DegenerateGeometryError as e:
             got[s.id] = e
     for (sid, _), net in zip(formed, connect_strips(formed)):

@@ -336,44 +336,7 @@ def _connection_warnings(models, connections, factor: float = 10.0) -> list:
     return out
 
 
-class PairIndex:
-    """The observations of a block sorted by photo, then point: the common points of any
-    photo pair in time proportional to the two photos' observations.
-
-    ``Block.pair`` scans every observation (and every photo's camera) per call, which
-    makes chaining quadratic in the photos; this index gives the same result from one
-    sort of the whole block.
-    """
-
-    def __init__(self, block):
-        img = block.image
-        self.block = block
-        self._pos = {p: i for i, p in enumerate(img.photo_ids)}
-        # stable: within a photo, rows ordered by point index, then row (rows_of_photo)
-        self._order = np.lexsort((img.point_idx, img.photo_idx))
-        self._starts = np.searchsorted(img.photo_idx[self._order],
-                                       np.arange(len(img.photo_ids) + 1))
-        pp = np.array([[block.camera_of(p).x0_mm, block.camera_of(p).y0_mm]
-                       for p in img.photo_ids]).reshape(-1, 2)
-        self._xy = img.xy_mm - pp[img.photo_idx] if np.any(pp != 0) else img.xy_mm
-
-    def rows_of_photo(self, photo: str) -> np.ndarray:
-        i = self._pos.get(photo)
-        if i is None:
-            return np.zeros(0, np.int64)
-        return self._order[self._starts[i]:self._starts[i + 1]]
-
-    def pair(self, left: str, right: str):
-        """As :meth:`aerotri.io.block.Block.pair`: (point_ids, xy_left_mm, xy_right_mm)."""
-        img = self.block.image
-        rl, rr = self.rows_of_photo(left), self.rows_of_photo(right)
-        common, il, ir = np.intersect1d(img.point_idx[rl], img.point_idx[rr],
-                                        assume_unique=True, return_indices=True)
-        return (tuple(img.point_ids[i] for i in common), self._xy[rl[il]].copy(),
-                self._xy[rr[ir]].copy())
-
-
-def form_models(block, strip_id: str, ro_options, pairs: PairIndex | None = None):
+def form_models(block, strip_id: str, ro_options):
     """Relative orientation and model formation of every model of a strip.
 
     All models of the strip are relatively oriented in one call of
@@ -395,10 +358,9 @@ def form_models(block, strip_id: str, ro_options, pairs: PairIndex | None = None
     from aerotri.relative import solve_batch
 
     strip = block.strip(strip_id)
-    index = PairIndex(block) if pairs is None else pairs
     pairs, labels, fs = [], [], []
     for m in strip.models:
-        ids, xy_l, xy_r = index.pair(m.left, m.right)
+        ids, xy_l, xy_r = block.pair(m.left, m.right)
         label = f"model {m.index + 1} ({m.left}-{m.right})"
         f_l = block.camera_of(m.left).f_mm
         if block.camera_of(m.right).f_mm != f_l:
@@ -484,13 +446,9 @@ def _form_batch(XL, XR, f_mm, results):
             for i in range(len(results))]
 
 
-def build_strip(block, strip_id: str, ro_options, pairs: PairIndex | None = None,
-                **kw) -> StripNetwork:
-    """Models of a strip by relative orientation, chained into the strip frame.
-
-    ``pairs``: a :class:`PairIndex` of the block, shared by the strips of one block.
-    """
+def build_strip(block, strip_id: str, ro_options, **kw) -> StripNetwork:
+    """Models of a strip by relative orientation, chained into the strip frame."""
     strip = block.strip(strip_id)
     if len(strip.photos) < 2:
         raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model")
-    return connect_models(strip_id, form_models(block, strip_id, ro_options, pairs), **kw)
+    return connect_models(strip_id, form_models(block, strip_id, ro_options), **kw)

@@ -16,7 +16,7 @@ from aerotri.adjust import noise as adj_noise
 from aerotri.adjust.covariance import marginal_sigmas
 from aerotri.chaining import assemble_block
 from aerotri.chaining.similarity import Similarity, fit_similarity, fit_similarity_batch
-from aerotri.chaining.strip import PC_WEIGHT, PairIndex, connect_models, form_models
+from aerotri.chaining.strip import PC_WEIGHT, connect_models, form_models
 from aerotri.pipeline import ro_options_for
 from aerotri.rotations import opk_to_matrix
 from aerotri.simulate import SimulationConfig, simulate
@@ -122,8 +122,7 @@ def test_batched_model_formation_equals_form_model(sim):
     from aerotri.relative import solve_batch
 
     block = sim.block
-    index = PairIndex(block)
-    pairs = [index.pair(m.left, m.right) for m in block.models]
+    pairs = [block.pair(m.left, m.right) for m in block.models]
     n = max(len(p[0]) for p in pairs)
     XL, XR = np.zeros((len(pairs), n, 2)), np.zeros((len(pairs), n, 2))
     mask = np.zeros((len(pairs), n), bool)
@@ -141,16 +140,23 @@ def test_batched_model_formation_equals_form_model(sim):
         np.testing.assert_array_equal(used, mc.used)
 
 
-def test_pair_index_equals_block_pair(sim):
+def test_block_pair_index_equals_a_scan_of_every_observation(sim):
+    """Block.pair uses a per-photo index built from one sort; a plain scan of all rows
+    must give the same points and coordinates."""
     block = sim.block
-    index = PairIndex(block)
+    img = block.image
     for m in block.models:
-        ids, xl, xr = index.pair(m.left, m.right)
-        ids0, xl0, xr0 = block.pair(m.left, m.right)
-        assert ids == ids0
+        rl = np.flatnonzero(img.photo_idx == img.photo_index(m.left))
+        rr = np.flatnonzero(img.photo_idx == img.photo_index(m.right))
+        common = sorted(set(img.point_idx[rl]) & set(img.point_idx[rr]))
+        row = {(img.photo_idx[i], img.point_idx[i]): i for i in np.concatenate([rl, rr])}
+        xl0 = img.xy_mm[[row[img.photo_index(m.left), q] for q in common]]
+        xr0 = img.xy_mm[[row[img.photo_index(m.right), q] for q in common]]
+        ids, xl, xr = block.pair(m.left, m.right)
+        assert ids == tuple(img.point_ids[q] for q in common)
         np.testing.assert_array_equal(xl, xl0)
         np.testing.assert_array_equal(xr, xr0)
-    assert index.pair(block.photos[0], "no-such-photo")[0] == ()
+    assert block.pair(block.photos[0], "no-such-photo")[0] == ()
 
 
 @pytest.mark.parametrize("axes", [(0, 1), (2,)])
