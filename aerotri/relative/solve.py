@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerotri.relative import fast, lobanov, lpi, small_angle
+from aerotri.relative import fast, kernel, lobanov, lpi, small_angle
 from aerotri.relative import initial as _initial
 from aerotri.relative.common import normal_equations, solve_normal
 from aerotri.relative.elements import ANGLE_MASK, NAMES, check_system, geometry
@@ -621,23 +621,32 @@ def _near_line(X, used):
         return np.sqrt(np.maximum(0.5 * (a + c) - h, 0.0) / (0.5 * (a + c) + h))
 
 
-def _as_batch(xy_left_mm, xy_right_mm, f_mm, mask):
+def _inputs(xy_left_mm, xy_right_mm, f_mm, mask):
+    """Validated inputs of a batch: xl, xr (m, n, 2) float, f (m,) float, mask (m, n) bool
+    (C-contiguous)."""
     xl = np.asarray(xy_left_mm, float)
     xr = np.asarray(xy_right_mm, float)
     if xl.ndim != 3 or xl.shape[-1] != 2 or xl.shape != xr.shape:
         raise ValueError(f"xy_left_mm and xy_right_mm must both have shape (m, n, 2), got "
                          f"{xl.shape} and {xr.shape}")
     m, n = xl.shape[:2]
-    f = np.broadcast_to(np.asarray(f_mm, float), (m,)).reshape(m, 1).copy()
+    f = np.array(np.broadcast_to(np.asarray(f_mm, float), (m,)))
     if not np.all(np.isfinite(f) & (f > 0)):
         raise ValueError("the camera constant f_mm must be finite and > 0")
-    mask = np.ones((m, n), bool) if mask is None else np.asarray(mask, bool)
+    mask = np.ones((m, n), bool) if mask is None else np.array(mask, bool, order="C")
     if mask.shape != (m, n):
         raise ValueError(f"mask must have shape {(m, n)}, got {mask.shape}")
-    X = np.empty((m, n, 4), order="F")      # model axis contiguous (see common.py)
+    return xl, xr, f, mask
+
+
+def _as_batch(xl, xr, f, mask):
+    """The arrays of the numpy engine: X (m, n, 4) with the model axis contiguous (see
+    common.py), f (m, 1), mask."""
+    m, n = mask.shape
+    X = np.empty((m, n, 4), order="F")
     X[..., :2] = xl
     X[..., 2:] = xr
-    return X, f, mask
+    return X, f.reshape(m, 1), mask
 
 
 @dataclass
@@ -816,7 +825,10 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
                        mask=None) -> BatchSolution:
     """:func:`solve_batch` without building per-model objects (for throughput)."""
     opts = ROOptions() if opts is None else opts
-    X, f, mask = _as_batch(xy_left_mm, xy_right_mm, f_mm, mask)
+    inputs = _inputs(xy_left_mm, xy_right_mm, f_mm, mask)
+    if kernel.applies(opts):
+        return _solve_kernel(*inputs, opts)
+    X, f, mask = _as_batch(*inputs)
     m = mask.shape[0]
     if m == 1:
         sol = _solve_one(X, f, mask, opts)
@@ -850,6 +862,53 @@ def _solve_arrays(X, f, mask, opts):
     return _assemble(opts, X, mask, used, out["theta"], out["final"], out["conv"],
                      out["bad"], few, nan_model, out["iters"], out["rounds"], out["first"],
                      out["reset"], out["restarted"], out["rejected"], nan_points)
+
+
+def _solve_kernel(xl, xr, f, mask, opts):
+    """:func:`solve_batch_arrays` by the compiled kernel (:mod:`.kernel`) on validated
+    inputs (:func:`_inputs`).  The models it flags suspect (a failed or implausible first
+    solution) are solved again by the numpy engine, which tries the other starts, and
+    spliced in."""
+    m, n = mask.shape
+    X = np.concatenate((xl, xr), axis=-1)          # (m, n, 4), C order: model by model
+    theta = np.zeros((m, 5))
+    if opts.init == "closed-form":
+        finite = np.isfinite(X)
+        todo = np.flatnonzero((mask.sum(1) >= 5) & ~np.any(mask & ~np.all(finite, -1), 1))
+        Xt = np.asfortranarray(np.where(finite[todo], X[todo], 0.0))
+        th0 = _initial.closed_form(Xt, f[todo, None], mask[todo], opts.system)
+        th0[~np.all(np.isfinite(th0), 1)] = 0.0
+        theta[todo] = th0
+    k = kernel.solve(X, f, mask, theta, opts, opts.init == "dorozhinsky")
+    rejected = [[] for _ in range(m)]
+    rej = k.pop("rejected")
+    for i in np.flatnonzero(k.pop("n_rejected")).tolist():
+        row = rej[i]
+        rejected[i] = row[row >= 0].tolist()
+    sus = np.flatnonzero(k.pop("suspect"))
+    del k["n_used"], k["n_mask"]
+    sol = BatchSolution(opts=opts, mask=mask, restarted=np.zeros(m, bool),
+                        rejected=rejected, **k)
+    if sus.size:
+        sub = _solve_numpy(xl[sus], xr[sus], f[sus], mask[sus], opts)
+        for name in BatchSolution.__dataclass_fields__:
+            value = getattr(sol, name)
+            if name == "rejected":
+                for j, i in enumerate(sus.tolist()):
+                    value[i] = sub.rejected[j]
+            elif isinstance(value, np.ndarray):
+                value[sus] = getattr(sub, name)
+    return sol
+
+
+def _solve_numpy(xl, xr, f, mask, opts):
+    """:func:`solve_batch_arrays` by the numpy engine whatever the kernel setting."""
+    previous = kernel.use(False) if kernel.available() else False
+    try:
+        return solve_batch_arrays(xl, xr, f, opts, mask)
+    finally:
+        if previous:
+            kernel.use(True)
 
 
 def _solve_chunk(X, f, used, opts, chunk, todo, out):
