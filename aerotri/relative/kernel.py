@@ -58,7 +58,7 @@ def applies(opts) -> bool:
     return _enabled and opts.method == "lpi"
 
 
-def solve(X, f, mask, theta, opts, dorozhinsky):
+def solve(X, f, mask, theta, opts, dorozhinsky, raw=False):
     """Solve the models and assemble their results.
 
     Parameters
@@ -70,6 +70,8 @@ def solve(X, f, mask, theta, opts, dorozhinsky):
     theta : (m, 5) float array, the initial elements
     opts : ROOptions
     dorozhinsky : bool, apply the Dorozhinsky reset after the first iteration
+    raw : bool, return the kernel's arrays as they are (the list in the order of
+        ``_NAMES``: fewer calls for one model)
 
     Returns
     -------
@@ -100,6 +102,8 @@ def solve(X, f, mask, theta, opts, dorozhinsky):
                tol_value, float(opts.sigma_mm), float(opts.tol),
                math.radians(opts.threshold_deg), np.ascontiguousarray(X, float),
                np.ascontiguousarray(f, float), np.ascontiguousarray(mask, bool), *out)
+    if raw:
+        return out
     res = dict(zip(_NAMES, out))
     s, ints, flags = res.pop("scalars"), res.pop("ints"), res.pop("flags")
     res["sigma0_mm"], res["cond"], res["near_line"], res["max_corr"] = s.T

@@ -733,7 +733,6 @@ class BatchSolution:
         """The ROResult of every model (or of ``indices``), built in one loop with the
         per-batch lookups hoisted out of it."""
         opts = self.opts
-        names = NAMES[opts.system]
         py = self._scalars()
         n = self.mask.shape[1]
         code_l, n_used_l, theta_l, sigmas_l, first_l = (
@@ -746,7 +745,6 @@ class BatchSolution:
         cov_r, corr_r, Rl_r, Rr_r, b_r, used_r, v_r, th_r, red_r, w_r, mdb_r = rows
         flag = py["flag"]
         rejected = self.rejected
-        method, system = opts.method, opts.system
         out = []
         for i in (range(len(code_l)) if indices is None else indices):
             ids = py["ids"] if point_ids is None else _ids_of(point_ids, i, n)
@@ -754,55 +752,76 @@ class BatchSolution:
             n_used = n_used_l[i]
             reason = REASONS[code] if code in (0, 3, 4) else self._reason(i, code, ids)
             warnings = self._warnings(i, n_used) if code == 0 and flag[i] else []
-            v_mm = v_r[i]
-            rej = rejected[i]
-            out.append(ROResult(
-                ok=code == 0, reason=reason, method=method, system=system,
-                elements=dict(zip(names, theta_l[i])), sigmas=dict(zip(names, sigmas_l[i])),
-                covariance=cov_r[i], correlation=corr_r[i], R_left=Rl_r[i],
-                R_right=Rr_r[i], base_mm_dir=b_r[i], used=used_r[i],
-                rejected=[ids[j] for j in rej], residuals_mm=v_mm, sigma0_mm=sigma0_l[i],
-                iterations=iter_l[i], converged=conv_l[i], redundancy=max(n_used - 5, 0),
-                warnings=warnings, point_ids=ids, theta=th_r[i],
-                rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rej},
-                redundancy_numbers=red_r[i], w_statistics=w_r[i], mdb_mm=mdb_r[i],
-                first_iteration=dict(zip(names, first_l[i])), reset=reset_l[i],
-                rounds=rounds_l[i]))
+            out.append(_make_result(
+                opts, ids, code, reason, warnings, n_used, theta_l[i], sigmas_l[i],
+                first_l[i], sigma0_l[i], iter_l[i], conv_l[i], reset_l[i], rounds_l[i],
+                rejected[i], (cov_r[i], corr_r[i], Rl_r[i], Rr_r[i], b_r[i], used_r[i],
+                              v_r[i], th_r[i], red_r[i], w_r[i], mdb_r[i])))
         return out
 
     def _reason(self, i, code, ids):
-        py = self._scalars()
-        if code == 1:
-            bad_ids = [ids[j] for j in np.flatnonzero(self.nan_points[i])]
-            return f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
-        if code == 2:
-            return (f"only {py['n_mask'][i]} common points: relative orientation "
-                    f"needs at least 5 (6 for any check)")
-        if code == 5:
-            return f"did not converge in {self.opts.max_iter} iterations"
-        return REASONS[code]
+        return _reason_text(code, ids, self.nan_points[i], self._scalars()["n_mask"][i],
+                            self.opts.max_iter)
 
     def _warnings(self, i, n_used):
         py = self._scalars()
-        warnings = []
-        if n_used == 5:
-            warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
-        elif n_used < MIN_POINTS + 1:
-            warnings.append(f"only {n_used} points: weak redundancy")
-        if py["near_line"][i] < 0.1:
-            warnings.append(f"points near a line (spread ratio {py['near_line'][i]:.3f})")
-        if py["cond"][i] > 1e6:
-            warnings.append(f"weak geometry: condition number of the normal equations "
-                            f"{py['cond'][i]:.1e} (near-critical configuration)")
-        if py["max_corr"][i] > 0.99:
-            warnings.append("elements nearly dependent (a correlation above 0.99)")
-        if py["restarted"][i]:
-            warnings.append("the chosen start failed or gave an implausible solution "
-                            "(points behind the photos or large residuals); solved "
-                            "again from another start")
-        if py["iterations"][i] > 15:
-            warnings.append(f"slow convergence ({py['iterations'][i]} iterations)")
-        return warnings
+        return _warning_list(n_used, py["near_line"][i], py["cond"][i], py["max_corr"][i],
+                             py["restarted"][i], py["iterations"][i])
+
+
+def _make_result(opts, ids, code, reason, warnings, n_used, theta, sigmas, first, sigma0,
+                 iterations, converged, reset, rounds, rejected, rows) -> ROResult:
+    """The ROResult of one model from its Python scalars and lists and its ``rows``: the
+    arrays (covariance, correlation, R_left, R_right, base_dir, used, residuals_mm, theta,
+    redundancy_numbers, w, mdb_mm) of the model."""
+    names = NAMES[opts.system]
+    cov, corr, R_l, R_r, b, used, v_mm, theta_row, red, w, mdb = rows
+    return ROResult(
+        ok=code == 0, reason=reason, method=opts.method, system=opts.system,
+        elements=dict(zip(names, theta)), sigmas=dict(zip(names, sigmas)),
+        covariance=cov, correlation=corr, R_left=R_l, R_right=R_r, base_mm_dir=b,
+        used=used, rejected=[ids[j] for j in rejected], residuals_mm=v_mm, sigma0_mm=sigma0,
+        iterations=iterations, converged=converged, redundancy=max(n_used - 5, 0),
+        warnings=warnings, point_ids=ids, theta=theta_row,
+        rejected_residuals_mm={ids[j]: float(v_mm[j]) for j in rejected},
+        redundancy_numbers=red, w_statistics=w, mdb_mm=mdb,
+        first_iteration=dict(zip(names, first)), reset=reset, rounds=rounds)
+
+
+def _reason_text(code, ids, nan_points, n_mask, max_iter):
+    """Why a model failed (reason code -> text naming the points or counts)."""
+    if code == 1:
+        bad_ids = [ids[j] for j in np.flatnonzero(nan_points)]
+        return f"NaN in the image coordinates of point(s) {', '.join(bad_ids)}"
+    if code == 2:
+        return (f"only {n_mask} common points: relative orientation "
+                f"needs at least 5 (6 for any check)")
+    if code == 5:
+        return f"did not converge in {max_iter} iterations"
+    return REASONS[code]
+
+
+def _warning_list(n_used, near_line, cond, max_corr, restarted, iterations):
+    """Warnings of a solved model, from its Python scalars."""
+    warnings = []
+    if n_used == 5:
+        warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
+    elif n_used < MIN_POINTS + 1:
+        warnings.append(f"only {n_used} points: weak redundancy")
+    if near_line < 0.1:
+        warnings.append(f"points near a line (spread ratio {near_line:.3f})")
+    if cond > 1e6:
+        warnings.append(f"weak geometry: condition number of the normal equations "
+                        f"{cond:.1e} (near-critical configuration)")
+    if max_corr > 0.99:
+        warnings.append("elements nearly dependent (a correlation above 0.99)")
+    if restarted:
+        warnings.append("the chosen start failed or gave an implausible solution "
+                        "(points behind the photos or large residuals); solved "
+                        "again from another start")
+    if iterations > 15:
+        warnings.append(f"slow convergence ({iterations} iterations)")
+    return warnings
 
 
 REASONS = {
@@ -869,7 +888,7 @@ def _solve_kernel(xl, xr, f, mask, opts):
     inputs (:func:`_inputs`).  The models it flags suspect (a failed or implausible first
     solution) are solved again by the numpy engine, which tries the other starts, and
     spliced in."""
-    m, n = mask.shape
+    m = mask.shape[0]
     X = np.concatenate((xl, xr), axis=-1)          # (m, n, 4), C order: model by model
     theta = np.zeros((m, 5))
     if opts.init == "closed-form":
@@ -1106,4 +1125,41 @@ def solve_pair(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = None,
                          f"{xl.shape} and {xr.shape}")
     if point_ids is not None and len(point_ids) != len(xl):
         raise ValueError(f"{len(point_ids)} point ids for {len(xl)} points")
+    opts = ROOptions() if opts is None else opts
+    if kernel.applies(opts) and opts.init != "closed-form":
+        res = _pair_kernel(xl, xr, f_mm, opts, point_ids)
+        if res is not None:
+            return res
     return solve_batch(xl[None], xr[None], f_mm, opts, point_ids=point_ids)[0]
+
+
+def _pair_kernel(xl, xr, f_mm, opts, point_ids):
+    """:func:`solve_pair` by the compiled kernel with the fewest calls (the latency path),
+    or None where the first solution was suspect (then the batch path, which tries the
+    other starts)."""
+    f = float(f_mm)
+    if not (f > 0 and math.isfinite(f)):
+        raise ValueError("the camera constant f_mm must be finite and > 0")
+    n = xl.shape[0]
+    (nan_points, theta, used, first, sigmas, cov, corr, R_l, R_r, b, v_mm, red, w, mdb,
+     scalars, rejected, ints, flags) = kernel.solve(
+        np.concatenate((xl, xr), axis=1)[None], np.array([f]), np.ones((1, n), bool),
+        np.zeros((1, 5)), opts, opts.init == "dorozhinsky", raw=True)
+    code, iterations, rounds, n_rejected, n_used, n_mask = ints[0].tolist()
+    ok, converged, reset, suspect = flags[0].tolist()
+    if suspect:
+        return None
+    sigma0, cond, near_line, max_corr = scalars[0].tolist()
+    ids = tuple(map(str, range(n))) if point_ids is None else tuple(map(str, point_ids))
+    if code in (0, 3, 4):
+        reason = REASONS[code]
+    else:
+        reason = _reason_text(code, ids, nan_points[0], n_mask, opts.max_iter)
+    warnings = (_warning_list(n_used, near_line, cond, max_corr, False, iterations)
+                if ok else [])
+    th = theta[0]
+    return _make_result(opts, ids, code, reason, warnings, n_used, th.tolist(),
+                        sigmas[0].tolist(), first[0].tolist(), sigma0, iterations,
+                        converged, reset, rounds, rejected[0, :n_rejected].tolist(),
+                        (cov[0], corr[0], R_l[0], R_r[0], b[0], used[0], v_mm[0], th,
+                         red[0], w[0], mdb[0]))
