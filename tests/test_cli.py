@@ -11,6 +11,10 @@ from aerotri.cli.main import cli
 def test_version():
     res = CliRunner().invoke(cli, ["--version"])
     assert res.exit_code == 0 and aerotri.__version__ in res.output
+    from aerotri.relative import kernel
+
+    engine = "compiled LPI kernel" if kernel.engine() == "c" else "numpy"
+    assert f"relative orientation engine: {engine}" in res.output
 
 
 def test_help_lists_commands():

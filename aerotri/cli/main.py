@@ -73,8 +73,22 @@ class LazyGroup(click.Group):
             ctx.exit(130)
 
 
+def _print_version(ctx, param, value):
+    """``--version``: the version and which relative-orientation engine is in use."""
+    if not value or ctx.resilient_parsing:
+        return
+    from aerotri.relative import kernel
+
+    engine = ("compiled LPI kernel" if kernel.engine() == "c" else
+              "numpy (compiled LPI kernel disabled by AEROTRI_KERNEL=numpy)"
+              if kernel.available() else "numpy (compiled LPI kernel not built)")
+    click.echo(f"aerotri, version {__version__}\nrelative orientation engine: {engine}")
+    ctx.exit()
+
+
 @click.group(cls=LazyGroup)
-@click.version_option(__version__, prog_name="aerotri")
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True,
+              callback=_print_version, help="Show the version and the RO engine, and exit.")
 @click.option("-v", "--verbose", count=True, help="More log output (-vv for debug).")
 @click.option("-q", "--quiet", count=True, help="Less log output.")
 @click.option("--debug", is_flag=True, help="Show tracebacks of errors.")
