@@ -12,13 +12,16 @@ starts (models/s per start: a start with fewer iterations pays only if it costs 
 the iterations it saves); ``--oracle-start`` adds a row started from the true elements of
 the simulation at no cost (a bound for any initial-value strategy; it replaces the
 closed-form start inside the solver for that row only).
+``--engine c,numpy`` (the default where the compiled kernel was built) times each engine
+(the compiled LPI kernel and the numpy engine, :mod:`aerotri.relative.kernel`) and prints
+their ratios.
 ``--accuracy``: the numbers quoted in docs/relative-orientation.md (recovery error,
 lpi vs lobanov, sigmas vs scatter, iterations per initial-value strategy, blunder
 detection and MDB, real data).
 
     python benchmarks/bench_ro.py [--models 10000] [--runs 5] [--all-configs]
                                   [--init dorozhinsky,closed-form] [--oracle-start]
-                                  [--processes 2] [--accuracy]
+                                  [--processes 2] [--engine c,numpy] [--accuracy]
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import Timing, header, max_rss_mb, peak_traced_mb, per_call, table, time_runs
 
-from aerotri.relative import ROOptions, solve_batch, solve_batch_arrays, solve_pair
+from aerotri.relative import ROOptions, kernel, solve_batch, solve_batch_arrays, solve_pair
 from tests.relative.synth import make_pair, random_theta1, stack_pairs
 
 
@@ -99,6 +102,9 @@ def main(argv=None):
                          "(zero, dorozhinsky, closed-form)")
     ap.add_argument("--oracle-start", action="store_true",
                     help="also time a start from the true elements at no cost (a bound)")
+    ap.add_argument("--engine", default="c,numpy" if kernel.available() else "numpy",
+                    help="comma-separated RO engines to time: c (the compiled LPI "
+                         "kernel), numpy")
     ap.add_argument("--accuracy", action="store_true")
     a = ap.parse_args(argv)
     if a.accuracy:
@@ -106,6 +112,30 @@ def main(argv=None):
         return
     header("relative orientation throughput and latency")
     L, R, TH = make_stack(a.models, return_theta=True)
+    engines = a.engine.split(",")
+    print(f"compiled LPI kernel built: {kernel.available()}; engines timed: "
+          f"{', '.join(engines)}")
+    summary = {}
+    previous = kernel.engine() == "c"
+    try:
+        for engine in engines:
+            kernel.use(engine == "c")
+            summary[engine] = _engine_runs(engine, a, L, R, TH)
+    finally:
+        if kernel.available():
+            kernel.use(previous)
+    if len(summary) > 1:
+        c, p = summary.get("c"), summary.get("numpy")
+        if c and p:
+            print(f"kernel vs numpy: batch throughput x{c[0] / p[0]:.2f} "
+                  f"({c[0]:,.0f} vs {p[0]:,.0f} models/s), latency of one model "
+                  f"x{p[1] / c[1]:.1f} lower ({c[1]:.0f} vs {p[1]:.0f} us)")
+
+
+def _engine_runs(engine, a, L, R, TH):
+    """The tables of one engine; returns (models/s of the default batch, median latency
+    in us)."""
+    print(f"\n## engine: {engine}")
     configs = []
     for init in a.init.split(","):
         label = " (defaults)" if init == "dorozhinsky" else ""
@@ -143,6 +173,7 @@ def main(argv=None):
     for (name, _), sol in zip(configs[1:] + [("true elements", None)], sols[1:]):
         d = np.nanmax(np.abs(sol.theta - sols[0].theta))
         print(f"largest difference of an element from the first row's: {name}: {d:.1e} rad")
+    rate = float(rows[0][2].replace(",", ""))
     opts = ROOptions()
     lat = per_call(lambda i: solve_pair(L[i], R[i], 100.0, opts), a.latency_models,
                    repeat=a.runs)
@@ -172,6 +203,7 @@ def main(argv=None):
             t_mp, _ = time_runs(run, a.runs)
         print(f"{a.processes} processes (option on top of the one-process path): "
               f"{a.models / t_mp.median:,.0f} models/s, {t_mp.fmt('ms')}")
+    return rate, lat.median * 1e6
 
 
 def _oracle_rows(L, R, TH, m, runs):
