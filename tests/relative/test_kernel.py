@@ -1,0 +1,603 @@
+"""The compiled LPI kernel (``_lpi.c`` through :mod:`aerotri.relative.kernel`) against the
+numpy engine of :mod:`aerotri.relative.solve`, on the same inputs.
+
+Every field of the :class:`BatchSolution` (and of the :class:`ROResult` of ``solve_pair``)
+is compared with the tolerances of ``test_fast_equivalence.py``: elements, rotation
+matrices and base directions to 1e-12 (rad, fractions of b_x), statistics to a relative
+1e-9 (other but equivalent formulas: rounding only), ``w`` to 1e-9 absolute (w = v /
+sigma(v) with sigma(v) ~ 5 um: a residual difference of 5e-12 mm), the discrete outcomes
+(ok, reason, used and rejected points, rounds, resets, restarts) exactly, and the
+iteration counts within one (a last correction within rounding of the stopping tolerance).
+
+Each comparison also checks that the kernel really solved the batch (``kernel.solve`` is
+wrapped to count its calls), so that a broken switch cannot make the engines agree by
+running the numpy engine twice.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from aerotri.relative import ROOptions, kernel, solve_batch_arrays, solve_pair
+
+from .synth import make_pair, random_theta1, stack_pairs
+
+if not kernel.available():
+    pytest.skip("the compiled LPI kernel was not built (no C compiler at install)",
+                allow_module_level=True)
+
+F = 100.0
+
+ELEMENTS = ("theta", "first_iteration", "R_left", "R_right", "base_dir")
+STATISTICS = ("sigmas", "correlation", "residuals_mm", "sigma0_mm", "redundancy_numbers",
+              "mdb_mm", "cond", "near_line", "max_corr")
+EXACT = ("ok", "converged", "reason_code", "rounds", "used", "mask", "reset", "restarted",
+         "nan_points")
+
+
+class _Calls:
+    """What the wrapped ``kernel.solve`` saw: the number of calls and the suspect flags
+    (the models handed back to the numpy engine) of each call."""
+
+    def __init__(self):
+        self.count = 0
+        self.suspect = []
+
+
+@pytest.fixture(autouse=True)
+def calls(monkeypatch):
+    """Restore the engine setting after each test and count the kernel's calls."""
+    previous = kernel.use(True)
+    record = _Calls()
+    solve = kernel.solve
+
+    def counted(*args, **kwargs):
+        out = solve(*args, **kwargs)
+        record.count += 1
+        raw = not isinstance(out, dict)             # the pair path's list of arrays
+        record.suspect.append((out[-1][:, 3] if raw else out["suspect"]).astype(bool))
+        return out
+
+    monkeypatch.setattr(kernel, "solve", counted)
+    yield record
+    kernel.use(previous)
+
+
+def _both(calls, fn, *args, **kwargs):
+    """``fn(*args)`` by the kernel, then by the numpy engine (inputs copied, and checked
+    unchanged)."""
+    before = [np.array(a, copy=True) if isinstance(a, np.ndarray) else a for a in args]
+    kernel.use(True)
+    start = calls.count
+    c = fn(*args, **kwargs)
+    assert calls.count > start, "the kernel did not solve the batch"
+    start = calls.count
+    kernel.use(False)
+    n = fn(*args, **kwargs)
+    assert calls.count == start, "the kernel ran with the numpy engine selected"
+    kernel.use(True)
+    for a, b in zip(args, before):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+    return c, n
+
+
+def _close(a, b, atol, rtol=0.0, name=""):
+    """a == b to ``atol + rtol |b|``, NaN and inf in the same places (same shape)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert a.shape == b.shape, name
+    np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{name}: NaN")
+    np.testing.assert_array_equal(np.isposinf(a), np.isposinf(b), err_msg=f"{name}: +inf")
+    np.testing.assert_array_equal(np.isneginf(a), np.isneginf(b), err_msg=f"{name}: -inf")
+    ok = np.isfinite(b)
+    a, b = a[ok], b[ok]
+    atol = np.broadcast_to(atol, ok.shape)[ok]         # scalar or one per element
+    bad = ~(np.abs(a - b) <= atol + rtol * np.abs(b))
+    if bad.any():
+        k = np.flatnonzero(bad)[:5]
+        raise AssertionError(f"{name}: {bad.sum()} of {bad.size} differ, e.g. {a[k]} "
+                             f"(kernel) vs {b[k]} (numpy), tolerance {atol[k]} + "
+                             f"{rtol} * |numpy|")
+
+
+def _by_redundancy(tol, value, r):
+    """Tolerance of a statistic divided by (mdb) or by the square root of (w) the
+    redundancy number r: r is compared to 1e-12 absolute, so a point that is almost not
+    checked (r ~ 1e-6, a 6-point model) carries its relative error 1e-12 / r into them."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        extra = np.abs(value) * 1e-12 / np.abs(r)
+    return tol + np.where(np.isfinite(extra), extra, 0.0)
+
+
+def _covariance_tol(sigmas):
+    """Tolerance of covariances, (..., 5, 5): 1e-9 of the product of the sigmas (the
+    entries span many decades), and (1e-12)^2 for the noise-free case, whose sigmas are
+    rounding noise compared to 1e-12 absolute."""
+    s = np.nan_to_num(sigmas)
+    return 1e-9 * s[..., :, None] * s[..., None, :] + 1e-24
+
+
+def _assert_same(c, n):
+    """Two BatchSolutions of the same inputs agree field by field.
+
+    Models with exactly 5 used points have no redundancy: their redundancy numbers are 0
+    up to rounding, and w and mdb_mm divide rounding noise by it in either engine, so
+    those two are not compared there (``test_no_redundancy_statistics`` documents it) and
+    the redundancy numbers are only checked to be 0.  Their first-iteration values are
+    compared to 1e-10: the exactly determined model amplifies the rounding of the
+    closed-form start (batched matrix products whose rounding depends on memory layout).
+    """
+    assert c.opts == n.opts
+    assert len(c) == len(n)
+    for name in EXACT:
+        a, b = getattr(c, name), getattr(n, name)
+        assert a.dtype.kind == b.dtype.kind, name
+        np.testing.assert_array_equal(a, b, err_msg=name)
+    assert [[int(j) for j in r] for r in c.rejected] == [[int(j) for j in r]
+                                                         for r in n.rejected]
+    five = n.ok & (n.used.sum(1) == 5)
+    for name in ELEMENTS:
+        a, b = getattr(c, name), getattr(n, name)
+        if name == "first_iteration" and five.any():
+            _close(a[five], b[five], 1e-10, 0.0, name)
+            a, b = a[~five], b[~five]
+        _close(a, b, 1e-12, 0.0, name)
+    for name in STATISTICS:
+        a, b = getattr(c, name), getattr(n, name)
+        if name == "redundancy_numbers" and five.any():
+            for r in (a[five], b[five]):
+                assert np.nanmax(np.abs(r)) < 1e-9
+        if name in ("redundancy_numbers", "mdb_mm"):
+            a, b = a[~five], b[~five]
+        atol = 1e-12
+        if name == "mdb_mm":
+            atol = _by_redundancy(atol, b, n.redundancy_numbers[~five])
+        _close(a, b, atol, 1e-9, name)
+    r = n.redundancy_numbers[~five]
+    _close(c.w[~five], n.w[~five], _by_redundancy(1e-9, n.w[~five], r), 0.0, "w")
+    _close(c.covariance, n.covariance, _covariance_tol(n.sigmas), 0.0, "covariance")
+    assert c.iterations.dtype.kind == n.iterations.dtype.kind == "i"
+    if len(c):
+        assert np.abs(c.iterations - n.iterations).max() <= 1
+
+
+def _assert_same_result(a, b):
+    """Two ROResults of the same pair agree field by field (see :func:`_assert_same`)."""
+    for name in ("ok", "reason", "method", "system", "converged", "redundancy", "warnings",
+                 "point_ids", "reset", "rounds", "rejected"):
+        assert getattr(a, name) == getattr(b, name), name
+    assert abs(a.iterations - b.iterations) <= 1
+    np.testing.assert_array_equal(a.used, b.used)
+    five = b.ok and int(b.used.sum()) == 5
+    for name in ("elements", "sigmas", "first_iteration"):
+        da, db = getattr(a, name), getattr(b, name)
+        assert list(da) == list(db), name
+        atol = 1e-10 if five and name == "first_iteration" else 1e-12
+        rtol = 1e-9 if name == "sigmas" else 0.0
+        _close(list(da.values()), list(db.values()), atol, rtol, name)
+    for name in ("theta", "R_left", "R_right", "base_mm_dir"):
+        _close(getattr(a, name), getattr(b, name), 1e-12, 0.0, name)
+    for name in ("correlation", "residuals_mm", "sigma0_mm", "redundancy_numbers", "mdb_mm"):
+        if five and name in ("redundancy_numbers", "mdb_mm"):
+            continue
+        atol = 1e-12
+        if name == "mdb_mm":
+            atol = _by_redundancy(atol, b.mdb_mm, b.redundancy_numbers)
+        _close(getattr(a, name), getattr(b, name), atol, 1e-9, name)
+    if not five:
+        _close(a.w_statistics, b.w_statistics,
+               _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers), 0.0, "w")
+    _close(a.covariance, b.covariance,
+           _covariance_tol(np.array(list(b.sigmas.values()))), 0.0, "covariance")
+    assert list(a.rejected_residuals_mm) == list(b.rejected_residuals_mm)
+    _close(list(a.rejected_residuals_mm.values()), list(b.rejected_residuals_mm.values()),
+           1e-12, 1e-9, "rejected_residuals_mm")
+
+
+# --------------------------------------------------------------------------- data sets
+def _blunders(L, R, rng, models, k, size_mm=(0.05, 0.12)):
+    """Add k blunders of ``size_mm`` to the y coordinates of each of ``models``."""
+    n = L.shape[1]
+    for i in models:
+        for j in rng.choice(n, k, replace=False):
+            (L if rng.random() < 0.5 else R)[i, j, 1] += rng.uniform(*size_mm)
+
+
+def _noisy_blunders():
+    """40 pairs of 12 points (tilts <= 3 deg, kappa <= 10 deg, 5 um noise); models 0-11
+    without blunders, then one, two and three blunders of 50-120 um."""
+    rng = np.random.default_rng(20261213)
+    TH = np.array([random_theta1(rng, 3.0, 10.0) for _ in range(40)])
+    L, R = stack_pairs(TH, 12, rng, 0.005)
+    _blunders(L, R, rng, range(12, 22), 1)
+    _blunders(L, R, rng, range(22, 32), 2)
+    _blunders(L, R, rng, range(32, 40), 3)
+    return L, R
+
+
+def _large_angles(m, tilt_deg, kappa_deg, seed, n=9):
+    """Pairs with |kappa| in kappa_deg (both images), tilts up to tilt_deg, 5 um noise."""
+    rng = np.random.default_rng(seed)
+    t = np.deg2rad(tilt_deg)
+    TH = []
+    for _ in range(m):
+        k = np.deg2rad(rng.uniform(*kappa_deg, 2)) * rng.choice([-1, 1], 2)
+        TH.append([rng.uniform(-t, t), k[0], rng.uniform(-t, t), rng.uniform(-t, t), k[1]])
+    return stack_pairs(np.array(TH), n, rng, 0.005)
+
+
+NOISY = _noisy_blunders()
+
+GRID = [{"system": s, "weights": w, "reject": r, "init": i}
+        for s in ("independent", "dependent")
+        for w in ("equal", "antipov", "propagated")
+        for r in ("none", "tolerance", "snooping")
+        for i in ("zero", "dorozhinsky", "closed-form")]
+
+TOLERANCES = [{"tolerance_mm": 0.02}, {"tolerance_mm": 0.04, "tolerance_pick": "largest"},
+              {"tolerance_k": 1.5}, {"tolerance_k": 1.8, "tolerance_pick": "largest"},
+              {"tolerance_pick": "largest"}, {"tolerance_pick": "deletion"},
+              {"system": "dependent", "weights": "equal", "tolerance_k": 1.5},
+              {"system": "dependent", "weights": "antipov", "tolerance_mm": 0.03,
+                   "tolerance_pick": "largest"}]
+
+
+def _name(kw):
+    return ",".join(f"{k}={v}" for k, v in kw.items()) or "default"
+
+
+# --------------------------------------------------------------------------- engine switch
+def test_use_round_trips_and_engine_reports():
+    assert kernel.available()
+    assert kernel.use(True) is True                   # the fixture switched it on
+    assert kernel.engine() == "c"
+    assert kernel.use(False) is True
+    assert kernel.engine() == "numpy"
+    assert not kernel.applies(ROOptions())
+    assert kernel.use(False) is False
+    assert kernel.use(True) is False
+    assert kernel.engine() == "c"
+    assert kernel.applies(ROOptions()) and not kernel.applies(ROOptions(method="lobanov"))
+
+
+def test_use_without_the_extension_raises():
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(kernel, "_lpi", None)
+        assert not kernel.available()
+        with pytest.raises(RuntimeError, match="not built"):
+            kernel.use(True)
+        assert kernel.use(False) is True              # switching off always works
+        assert kernel.engine() == "numpy"
+    assert kernel.available()
+
+
+def test_environment_disables_the_kernel_at_import():
+    code = "from aerotri.relative import kernel; print(kernel.engine(), kernel.available())"
+    env = dict(os.environ, AEROTRI_KERNEL="numpy")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout.split()
+    assert out == ["numpy", "True"]
+
+
+# --------------------------------------------------------------------------- batches
+@pytest.mark.parametrize("kw", GRID, ids=_name)
+def test_option_grid(calls, kw):
+    """Every system, weighting, rejection and start on noisy pairs with 0-3 blunders."""
+    L, R = NOISY
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(**kw))
+    _assert_same(c, n)
+    assert c.ok.all()
+    if kw["reject"] != "none":
+        assert c.rounds.max() >= 3          # several rejection rounds are compared
+    if kw["init"] == "dorozhinsky":
+        assert c.reset.any()
+
+
+@pytest.mark.parametrize("kw", TOLERANCES, ids=_name)
+def test_tolerance_variants(calls, kw):
+    """The tolerance scheme with tolerance_mm, tolerance_k or 3 sigma; both picks."""
+    L, R = NOISY
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(reject="tolerance", **kw))
+    _assert_same(c, n)
+    assert sum(map(len, c.rejected)) >= 10
+
+
+@pytest.mark.parametrize("max_iter", [1, 2, 3])
+@pytest.mark.parametrize("kw", [{}, {"init": "zero"}, {"init": "closed-form"},
+                                {"system": "dependent", "weights": "equal"}], ids=_name)
+def test_few_iterations(calls, kw, max_iter):
+    """A small max_iter: models that do not converge (code 5) are re-solved by the numpy
+    engine from the other starts, and spliced in."""
+    L, R = _large_angles(30, 5.0, (20, 30), seed=5)
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(max_iter=max_iter, **kw))
+    _assert_same(c, n)
+    if max_iter < 3:
+        assert (c.reason_code == 5).any() and calls.suspect[-1].any()
+    if max_iter > 1 and kw.get("init") != "closed-form":
+        assert c.restarted.any()
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+@pytest.mark.parametrize("init", ["zero", "dorozhinsky", "closed-form"])
+def test_large_angles(calls, system, init):
+    """kappa 20-30 deg, tilts up to 5 deg: the Dorozhinsky reset fires in every model."""
+    L, R = _large_angles(40, 5.0, (20, 30), seed=6)
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(system=system, init=init))
+    _assert_same(c, n)
+    assert c.ok.all()
+    if init == "dorozhinsky":
+        assert c.reset.all()
+
+
+@pytest.mark.parametrize("system", ["independent", "dependent"])
+@pytest.mark.parametrize("init", ["zero", "dorozhinsky"])
+def test_suspect_first_solutions(calls, system, init):
+    """kappa 30-60 deg, tilts up to 15 deg: some first solutions are implausible, the
+    numpy engine re-solves them from another start (restarted), and the spliced batch
+    equals the numpy engine's."""
+    L, R = _large_angles(40, 15.0, (30, 60), seed=7)
+    c, n = _both(calls, solve_batch_arrays, L, R, F,
+                 ROOptions(system=system, init=init, reject="snooping"))
+    _assert_same(c, n)
+    assert calls.suspect[-1].any() and not calls.suspect[-1].all()
+    assert c.restarted.any()
+    assert (c.restarted <= calls.suspect[-1]).all()   # only suspect models restart
+
+
+def test_gross_blunder_is_suspect(calls):
+    """A 1 mm blunder makes the first solution implausible (large residuals); no other
+    start is better, so the numpy engine's result is spliced in without a restart."""
+    rng = np.random.default_rng(8)
+    TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(6)])
+    L, R = stack_pairs(TH, 12, rng, 0.005)
+    L[[1, 4], 3, 1] += 1.0
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions())
+    _assert_same(c, n)
+    np.testing.assert_array_equal(calls.suspect[-1], [0, 1, 0, 0, 1, 0])
+    assert [3] in [c.rejected[1], c.rejected[4][:1]]
+
+
+def _padded():
+    """40 models of up to 16 points with 0-16 masked points each (no model of exactly 5),
+    junk (NaN, +-inf, 1e6) in the padding, NaN / inf in a masked point of models 10 and
+    11, blunders in every other model from 12 on."""
+    rng = np.random.default_rng(9)
+    m, n = 40, 16
+    TH = np.array([random_theta1(rng, 3.0, 10.0) for _ in range(m)])
+    L, R = stack_pairs(TH, n, rng, 0.005)
+    counts = rng.choice([6, 7, 8, 9, 11, 13, 14, 15, 16], m)
+    counts[:6] = [4, 3, 0, 6, 7, 16]
+    mask = np.ones((m, n), bool)
+    for i in range(m):
+        off = rng.permutation(n)[: n - counts[i]]
+        mask[i, off] = False
+        for A in (L, R):
+            A[i, off] = rng.choice([np.nan, np.inf, -np.inf, 1e6], (off.size, 2))
+    L[10, np.flatnonzero(mask[10])[0], 0] = np.nan
+    R[11, np.flatnonzero(mask[11])[1], 1] = np.inf
+    for i in range(12, m, 2):
+        j = rng.choice(np.flatnonzero(mask[i]))
+        (L if i % 4 else R)[i, j, 1] += 0.1
+    return L, R, mask
+
+
+PADDED_OPTIONS = [{}, {"reject": "snooping"}, {"tolerance_mm": 0.02},
+                  {"weights": "equal", "tolerance_k": 2.0, "tolerance_pick": "largest"},
+                  {"weights": "antipov", "reject": "snooping", "init": "closed-form"},
+                  {"system": "dependent", "init": "closed-form"},
+                  {"system": "dependent", "weights": "antipov", "init": "zero"},
+                  {"reject": "none", "init": "zero"}]
+
+
+@pytest.mark.parametrize("kw", PADDED_OPTIONS, ids=_name)
+def test_padding_and_failed_models(calls, kw):
+    """Varying masks, junk in the padding (ignored), a NaN in a masked point (code 1),
+    fewer than 5 masked points (code 2), 6-point models (never below 6)."""
+    L, R, mask = _padded()
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(**kw), mask)
+    _assert_same(c, n)
+    np.testing.assert_array_equal(c.reason_code[:3], [2, 2, 2])
+    np.testing.assert_array_equal(c.reason_code[10:12], [1, 1])
+    assert c.nan_points[10].sum() == 1 and c.nan_points[11].sum() == 1
+    assert not c.nan_points[~np.isin(np.arange(len(c)), [10, 11])].any()
+    assert (c.used.sum(1)[c.ok] >= 6).all()
+    assert (c.used <= c.mask).all()
+    if kw.get("reject", "tolerance") != "none":
+        assert any(c.rejected)
+    # the padding is ignored: junk replaced by zeros gives the same solution
+    clean = [np.where(mask[..., None], A, 0.0) for A in (L, R)]
+    z, _ = _both(calls, solve_batch_arrays, *clean, F, ROOptions(**kw), mask)
+    _assert_same(z, n)
+
+
+def _six_points():
+    """20 pairs of 6 points, a blunder of 50-100 um in every other one (0, 2, ...)."""
+    rng = np.random.default_rng(10)
+    TH = np.array([random_theta1(rng, 3.0, 10.0) for _ in range(20)])
+    L, R = stack_pairs(TH, 6, rng, 0.005)
+    _blunders(L, R, rng, range(0, 20, 2), 1, (0.05, 0.1))
+    return L, R
+
+
+def test_six_point_models(calls):
+    """6-point models with a blunder: nothing can be rejected below 6 points."""
+    L, R = _six_points()
+    for kw in ({}, {"reject": "snooping"}, {"tolerance_mm": 0.01, "weights": "equal"}):
+        c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(**kw))
+        _assert_same(c, n)
+        assert c.ok.all() and c.used.all() and not any(c.rejected)
+        assert (c.rounds == 1).all()
+
+
+def _five_points():
+    rng = np.random.default_rng(11)
+    TH = np.array([random_theta1(rng, 3.0, 10.0) for _ in range(10)])
+    L, R = stack_pairs(TH, 6, rng, 0.005)
+    return L[:, :5].copy(), R[:, :5].copy()
+
+
+@pytest.mark.parametrize("kw", [{}, {"weights": "equal", "init": "closed-form"},
+                                {"system": "dependent", "reject": "snooping"}], ids=_name)
+def test_five_point_models(calls, kw):
+    """5 points: no redundancy (no sigma0, no sigmas), nothing rejected."""
+    L, R = _five_points()
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(**kw))
+    _assert_same(c, n)
+    assert c.ok.all() and (c.rounds == 1).all() and not any(c.rejected)
+    assert np.isnan(c.sigma0_mm).all() and np.isnan(c.sigmas).all()
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "w and mdb_mm of a model without redundancy (5 points) are rounding noise divided by "
+    "a redundancy number that is 0 up to rounding, differently in the two engines (NaN, "
+    "+-inf or arbitrary values). Reproduction: xl, xr, _ = synth.make_pair([0.01, 0.02, "
+    "-0.01, 0.015, 0.03], n=6, rng=np.random.default_rng(0)); solve_batch_arrays("
+    "xl[None, :5], xr[None, :5], 100.0).w with kernel.use(True) gives [-1.6e-04, -inf, "
+    "7.0e-07, nan, -3.6e-05], with kernel.use(False) [inf, nan, inf, 6.3e-06, nan]; "
+    "mdb_mm [1.1e6, -0, 3.3e5, -0, 5.3e5] vs [-0, -0, -0, 2.0e6, -0]. Both should "
+    "arguably be NaN where the redundancy number is 0."))
+def test_no_redundancy_statistics(calls):
+    rng = np.random.default_rng(0)
+    xl, xr, _ = make_pair([0.01, 0.02, -0.01, 0.015, 0.03], n=6, rng=rng)
+    c, n = _both(calls, solve_batch_arrays, xl[None, :5], xr[None, :5], F, ROOptions())
+    _close(c.w, n.w, 1e-9, 0.0, "w")
+    _close(c.mdb_mm, n.mdb_mm, 1e-12, 1e-9, "mdb_mm")
+
+
+# --------------------------------------------------------------------------- one model
+SINGLE_OPTIONS = [{}, {"reject": "snooping", "init": "closed-form"},
+                  {"system": "dependent"}, {"weights": "equal", "reject": "none", "init": "zero"},
+                  {"weights": "antipov", "tolerance_pick": "largest"},
+                  {"tolerance_mm": 0.02, "init": "zero"}, {"tolerance_k": 1.5},
+                  {"max_iter": 2, "init": "zero"}]
+
+
+def _single_cases():
+    """Pairs (xl, xr, mask) of one model: noisy, two blunders, large kappa (reset), a
+    suspect first solution (restart), 6 and 5 points, a NaN, too few points, padding."""
+    L, R = NOISY
+    La, Ra = _large_angles(2, 15.0, (30, 60), seed=7)
+    Lk, Rk = _large_angles(1, 5.0, (20, 30), seed=6)
+    Lf, Rf = _five_points()
+    Ls, Rs = _six_points()
+    nan_l = L[0].copy()
+    nan_l[4, 1] = np.nan
+    pad_l, pad_r = L[25].copy(), R[25].copy()
+    pad = np.ones(12, bool)
+    pad[[2, 7, 9]] = False
+    pad_l[~pad] = np.inf
+    pad_r[2] = np.nan
+    return {
+        "noisy": (L[0], R[0], None), "blunders": (L[25], R[25], None),
+        "large_kappa": (Lk[0], Rk[0], None), "suspect": (La[1], Ra[1], None),
+        "six": (Ls[0], Rs[0], None), "five": (Lf[0], Rf[0], None),
+        "nan": (nan_l, R[0], None), "four": (L[1, :4], R[1, :4], None),
+        "padded": (pad_l, pad_r, pad),
+    }
+
+
+SINGLE = _single_cases()
+
+
+@pytest.mark.parametrize("kw", SINGLE_OPTIONS, ids=_name)
+@pytest.mark.parametrize("case", list(SINGLE))
+def test_one_model_batch(calls, case, kw):
+    """m = 1 through solve_batch_arrays (the numpy engine's latency path where it
+    applies)."""
+    xl, xr, mask = SINGLE[case]
+    c, n = _both(calls, solve_batch_arrays, xl[None], xr[None], F, ROOptions(**kw),
+                 None if mask is None else mask[None])
+    _assert_same(c, n)
+
+
+@pytest.mark.parametrize("kw", SINGLE_OPTIONS, ids=_name)
+@pytest.mark.parametrize("case", [c for c in SINGLE if c != "padded"])
+def test_solve_pair(calls, case, kw):
+    """solve_pair both ways: every ROResult field, the reason text and the warnings."""
+    xl, xr, _ = SINGLE[case]
+    ids = [f"p{j}" for j in range(len(xl))]
+    c, n = _both(calls, solve_pair, xl, xr, F, ROOptions(**kw), point_ids=ids)
+    _assert_same_result(c, n)
+
+
+def test_solve_pair_outcomes(calls):
+    """The single cases reach the outcomes they are meant to test (reasons, warnings)."""
+    res = {k: solve_pair(xl, xr, F) for k, (xl, xr, mask) in SINGLE.items() if mask is None}
+    assert res["nan"].reason.startswith("NaN in the image coordinates of point(s) 4")
+    assert res["four"].reason.startswith("only 4 common points")
+    assert res["five"].ok and any("only 5 points" in w for w in res["five"].warnings)
+    assert res["six"].ok and any("weak redundancy" in w for w in res["six"].warnings)
+    assert res["large_kappa"].ok and res["large_kappa"].reset
+    assert res["suspect"].ok and any("solved again" in w for w in res["suspect"].warnings)
+    assert len(res["blunders"].rejected) == 2
+    slow = solve_pair(*SINGLE["noisy"][:2], F, ROOptions(max_iter=2, init="zero"))
+    assert not slow.ok and slow.reason == "did not converge in 2 iterations"
+
+
+# --------------------------------------------------------------------------- edge sizes
+@pytest.mark.xfail(strict=True, raises=KeyError, reason=(
+    "m = 0: the kernel returns an empty BatchSolution, the numpy engine raises "
+    "KeyError('invertible') in solve._assemble (no chunk fills the statistics). "
+    "Reproduction: kernel.use(False); solve_batch_arrays(np.zeros((0, 9, 2)), "
+    "np.zeros((0, 9, 2)), 100.0)."))
+def test_empty_batch(calls):
+    L = np.zeros((0, 9, 2))
+    c, n = _both(calls, solve_batch_arrays, L, L, F, ROOptions())
+    _assert_same(c, n)
+    assert c.results() == n.results() == []
+
+
+def test_empty_batch_by_the_kernel():
+    """The kernel's half of ``test_empty_batch``: m = 0 gives an empty solution."""
+    sol = solve_batch_arrays(np.zeros((0, 9, 2)), np.zeros((0, 9, 2)), F)
+    assert len(sol) == 0 and sol.theta.shape == (0, 5) and sol.used.shape == (0, 9)
+    assert sol.results() == []
+
+
+def test_models_without_points(calls):
+    """n = 0: every model fails with code 2, in both engines."""
+    L = np.zeros((3, 0, 2))
+    c, n = _both(calls, solve_batch_arrays, L, L, F, ROOptions())
+    _assert_same(c, n)
+    np.testing.assert_array_equal(c.reason_code, [2, 2, 2])
+
+
+# --------------------------------------------------------------------------- property
+@settings(max_examples=12, deadline=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 5),
+       n=st.sampled_from([6, 9, 12, 16]),
+       tilt=st.floats(0.0, 10.0), kappa=st.floats(0.0, 40.0),
+       noise=st.sampled_from([0.0, 0.002, 0.005, 0.01]),
+       system=st.sampled_from(["independent", "dependent"]),
+       weights=st.sampled_from(["equal", "antipov", "propagated"]),
+       reject=st.sampled_from(["none", "tolerance", "snooping"]),
+       init=st.sampled_from(["zero", "dorozhinsky", "closed-form"]),
+       max_iter=st.sampled_from([3, 30]))
+def test_engines_agree_on_random_models(calls, seed, m, n, tilt, kappa, noise, system,
+                                        weights, reject, init, max_iter):
+    """Random elements, point layouts (jittered, random masks, a random blunder) and
+    options: both engines agree."""
+    rng = np.random.default_rng(seed)
+    TH = np.array([random_theta1(rng, tilt, kappa) for _ in range(m)])
+    L, R = [], []
+    for th in TH:
+        XY = rng.uniform([-5.0, -75.0], [77.0, 75.0], (n, 2))
+        xl, xr, _ = make_pair(th, n=n, rng=rng, XY=XY)
+        L.append(xl)
+        R.append(xr)
+    L = np.array(L) + rng.normal(0, noise, (m, n, 2))
+    R = np.array(R) + rng.normal(0, noise, (m, n, 2))
+    L[np.arange(m), rng.integers(0, n, m), 1] += rng.choice([0.0, 0.05, 0.15], m)
+    mask = rng.random((m, n)) < 0.85
+    L[~mask] = np.nan
+    opts = ROOptions(system=system, weights=weights, reject=reject, init=init,
+                     max_iter=max_iter)
+    _assert_same(*_both(calls, solve_batch_arrays, L, R, F, opts, mask))
