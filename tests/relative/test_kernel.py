@@ -22,12 +22,12 @@ import sys
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from aerotri.relative import ROOptions, kernel, solve_batch_arrays, solve_pair
 
-from .synth import make_pair, random_theta1, stack_pairs
+from .synth import make_pair, random_theta1, stack_pairs, standard_points
 
 if not kernel.available():
     pytest.skip("the compiled LPI kernel was not built (no C compiler at install)",
@@ -90,43 +90,60 @@ def _both(calls, fn, *args, **kwargs):
 
 
 def _close(a, b, atol, rtol=0.0, name=""):
-    """a == b to ``atol + rtol |b|``, NaN and inf in the same places (same shape)."""
+    """a == b to ``atol + rtol |b|`` (scalars or arrays broadcast to b), NaN and inf in
+    the same places (same shape)."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     assert a.shape == b.shape, name
     np.testing.assert_array_equal(np.isnan(a), np.isnan(b), err_msg=f"{name}: NaN")
     np.testing.assert_array_equal(np.isposinf(a), np.isposinf(b), err_msg=f"{name}: +inf")
     np.testing.assert_array_equal(np.isneginf(a), np.isneginf(b), err_msg=f"{name}: -inf")
     ok = np.isfinite(b)
+    tol = np.broadcast_to(atol + rtol * np.abs(np.where(ok, b, 0.0)), b.shape)[ok]
     a, b = a[ok], b[ok]
-    atol = np.broadcast_to(atol, ok.shape)[ok]         # scalar or one per element
-    bad = ~(np.abs(a - b) <= atol + rtol * np.abs(b))
+    bad = ~(np.abs(a - b) <= tol)
     if bad.any():
         k = np.flatnonzero(bad)[:5]
         raise AssertionError(f"{name}: {bad.sum()} of {bad.size} differ, e.g. {a[k]} "
-                             f"(kernel) vs {b[k]} (numpy), tolerance {atol[k]} + "
-                             f"{rtol} * |numpy|")
+                             f"(kernel) vs {b[k]} (numpy), tolerance {tol[k]}")
 
 
-def _by_redundancy(tol, value, r):
+def _conditioning(cond):
+    """Factor of the tolerances per model, (m,): 1 up to a condition number of the normal
+    matrix of 1e3 (all the standard layouts), then cond / 1e3: the rounding errors of the
+    inverse, and of everything computed from it, grow in proportion to the condition
+    number (random layouts of 6 points reach 1e4-1e6: redundancy numbers then differ by
+    ~2.5e-16 cond)."""
+    cond = np.asarray(cond, float)
+    return np.where(np.isfinite(cond), np.maximum(cond / 1e3, 1.0), 1.0)
+
+
+def _per_model(k, shape):
+    """k (m,) broadcast over the trailing axes of an array of ``shape``."""
+    return np.reshape(k, (-1,) + (1,) * (len(shape) - 1))
+
+
+def _by_redundancy(tol, value, r, k):
     """Tolerance of a statistic divided by (mdb) or by the square root of (w) the
-    redundancy number r: r is compared to 1e-12 absolute, so a point that is almost not
-    checked (r ~ 1e-6, a 6-point model) carries its relative error 1e-12 / r into them."""
+    redundancy number r: r is compared to 1e-12 k absolute, so a point that is almost not
+    checked (r ~ 1e-6, a 6-point model) carries its relative error 1e-12 k / r into them."""
     with np.errstate(invalid="ignore", divide="ignore"):
-        extra = np.abs(value) * 1e-12 / np.abs(r)
-    return tol + np.where(np.isfinite(extra), extra, 0.0)
+        extra = np.abs(value) * 1e-12 * k / np.abs(r)
+    return tol * k + np.where(np.isfinite(extra), extra, 0.0)
 
 
-def _covariance_tol(sigmas):
-    """Tolerance of covariances, (..., 5, 5): 1e-9 of the product of the sigmas (the
-    entries span many decades), and (1e-12)^2 for the noise-free case, whose sigmas are
-    rounding noise compared to 1e-12 absolute."""
+def _covariance_tol(sigmas, k):
+    """Tolerance of covariances, (..., 5, 5): 1e-9 k of the product of the sigmas (the
+    entries span many decades), and (1e-12 k)^2 for the noise-free case, whose sigmas are
+    rounding noise compared to 1e-12 k absolute."""
     s = np.nan_to_num(sigmas)
-    return 1e-9 * s[..., :, None] * s[..., None, :] + 1e-24
+    k = np.asarray(k)[..., None, None]
+    return 1e-9 * k * s[..., :, None] * s[..., None, :] + (1e-12 * k) ** 2
 
 
 def _assert_same(c, n):
     """Two BatchSolutions of the same inputs agree field by field.
 
+    The tolerances of the module docstring, times :func:`_conditioning` per model.
     Models with exactly 5 used points have no redundancy: their redundancy numbers are 0
     up to rounding, and w and mdb_mm divide rounding noise by it in either engine, so
     those two are not compared there (``test_no_redundancy_statistics`` documents it) and
@@ -143,33 +160,46 @@ def _assert_same(c, n):
     assert [[int(j) for j in r] for r in c.rejected] == [[int(j) for j in r]
                                                          for r in n.rejected]
     five = n.ok & (n.used.sum(1) == 5)
+    k = _conditioning(n.cond)
     for name in ELEMENTS:
         a, b = getattr(c, name), getattr(n, name)
-        if name == "first_iteration" and five.any():
-            _close(a[five], b[five], 1e-10, 0.0, name)
-            a, b = a[~five], b[~five]
-        _close(a, b, 1e-12, 0.0, name)
+        atol = 1e-12 * _per_model(np.where(five, 100.0, 1.0) * k, b.shape) \
+            if name == "first_iteration" else 1e-12 * _per_model(k, b.shape)
+        _close(a, b, atol, 0.0, name)
+    # the condition number of a model that failed in or after the iteration (codes 3-5)
+    # is that of its last iterate, where a diverging or oscillating iteration amplifies
+    # rounding without bound: only ok models and those never iterated (inf) are compared
+    late = n.reason_code >= 3
+    _close(c.cond[~late], n.cond[~late], 1e-12 * k[~late], 1e-9 * k[~late], "cond")
     for name in STATISTICS:
+        if name == "cond":
+            continue
         a, b = getattr(c, name), getattr(n, name)
+        kk = _per_model(k[~five], b.shape)
         if name == "redundancy_numbers" and five.any():
             for r in (a[five], b[five]):
                 assert np.nanmax(np.abs(r)) < 1e-9
         if name in ("redundancy_numbers", "mdb_mm"):
             a, b = a[~five], b[~five]
-        atol = 1e-12
-        if name == "mdb_mm":
-            atol = _by_redundancy(atol, b, n.redundancy_numbers[~five])
-        _close(a, b, atol, 1e-9, name)
-    r = n.redundancy_numbers[~five]
-    _close(c.w[~five], n.w[~five], _by_redundancy(1e-9, n.w[~five], r), 0.0, "w")
-    _close(c.covariance, n.covariance, _covariance_tol(n.sigmas), 0.0, "covariance")
+            atol = 1e-12 * kk
+            if name == "mdb_mm":
+                atol = _by_redundancy(1e-12, b, n.redundancy_numbers[~five], kk)
+        else:
+            kk = _per_model(k, b.shape)
+            atol = 1e-12 * kk
+        _close(a, b, atol, 1e-9 * kk, name)
+    kk = _per_model(k[~five], n.w.shape)
+    _close(c.w[~five], n.w[~five],
+           _by_redundancy(1e-9, n.w[~five], n.redundancy_numbers[~five], kk), 0.0, "w")
+    _close(c.covariance, n.covariance, _covariance_tol(n.sigmas, k), 0.0, "covariance")
     assert c.iterations.dtype.kind == n.iterations.dtype.kind == "i"
     if len(c):
         assert np.abs(c.iterations - n.iterations).max() <= 1
 
 
-def _assert_same_result(a, b):
-    """Two ROResults of the same pair agree field by field (see :func:`_assert_same`)."""
+def _assert_same_result(a, b, k=1.0):
+    """Two ROResults of the same pair agree field by field (see :func:`_assert_same`;
+    ``k``: the factor of :func:`_conditioning`)."""
     for name in ("ok", "reason", "method", "system", "converged", "redundancy", "warnings",
                  "point_ids", "reset", "rounds", "rejected"):
         assert getattr(a, name) == getattr(b, name), name
@@ -179,26 +209,26 @@ def _assert_same_result(a, b):
     for name in ("elements", "sigmas", "first_iteration"):
         da, db = getattr(a, name), getattr(b, name)
         assert list(da) == list(db), name
-        atol = 1e-10 if five and name == "first_iteration" else 1e-12
-        rtol = 1e-9 if name == "sigmas" else 0.0
+        atol = (100.0 if five and name == "first_iteration" else 1.0) * 1e-12 * k
+        rtol = 1e-9 * k if name == "sigmas" else 0.0
         _close(list(da.values()), list(db.values()), atol, rtol, name)
     for name in ("theta", "R_left", "R_right", "base_mm_dir"):
-        _close(getattr(a, name), getattr(b, name), 1e-12, 0.0, name)
+        _close(getattr(a, name), getattr(b, name), 1e-12 * k, 0.0, name)
     for name in ("correlation", "residuals_mm", "sigma0_mm", "redundancy_numbers", "mdb_mm"):
         if five and name in ("redundancy_numbers", "mdb_mm"):
             continue
-        atol = 1e-12
+        atol = 1e-12 * k
         if name == "mdb_mm":
-            atol = _by_redundancy(atol, b.mdb_mm, b.redundancy_numbers)
-        _close(getattr(a, name), getattr(b, name), atol, 1e-9, name)
+            atol = _by_redundancy(1e-12, b.mdb_mm, b.redundancy_numbers, k)
+        _close(getattr(a, name), getattr(b, name), atol, 1e-9 * k, name)
     if not five:
         _close(a.w_statistics, b.w_statistics,
-               _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers), 0.0, "w")
+               _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers, k), 0.0, "w")
     _close(a.covariance, b.covariance,
-           _covariance_tol(np.array(list(b.sigmas.values()))), 0.0, "covariance")
+           _covariance_tol(np.array(list(b.sigmas.values())), k), 0.0, "covariance")
     assert list(a.rejected_residuals_mm) == list(b.rejected_residuals_mm)
     _close(list(a.rejected_residuals_mm.values()), list(b.rejected_residuals_mm.values()),
-           1e-12, 1e-9, "rejected_residuals_mm")
+           1e-12 * k, 1e-9 * k, "rejected_residuals_mm")
 
 
 # --------------------------------------------------------------------------- data sets
@@ -454,7 +484,7 @@ def test_five_point_models(calls, kw):
     assert np.isnan(c.sigma0_mm).all() and np.isnan(c.sigmas).all()
 
 
-@pytest.mark.xfail(strict=True, reason=(
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
     "w and mdb_mm of a model without redundancy (5 points) are rounding noise divided by "
     "a redundancy number that is 0 up to rounding, differently in the two engines (NaN, "
     "+-inf or arbitrary values). Reproduction: xl, xr, _ = synth.make_pair([0.01, 0.02, "
@@ -469,6 +499,23 @@ def test_no_redundancy_statistics(calls):
     c, n = _both(calls, solve_batch_arrays, xl[None, :5], xr[None, :5], F, ROOptions())
     _close(c.w, n.w, 1e-9, 0.0, "w")
     _close(c.mdb_mm, n.mdb_mm, 1e-12, 1e-9, "mdb_mm")
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
+    "tolerance_k on noise-free pairs: the tolerance k * sigma0_mm is rounding noise "
+    "(sigma0 ~ 1e-14 mm), so which residual (~1e-14 mm) exceeds it, and so which points "
+    "are rejected, is decided by rounding, differently in the two engines (about 4 pairs "
+    "in 5). Reproduction: rng = np.random.default_rng(0); xl, xr, _ = synth.make_pair("
+    "synth.random_theta1(rng, 2, 5), n=12, rng=rng); solve_batch_arrays(xl[None], "
+    "xr[None], 100.0, ROOptions(tolerance_k=1.5)).rejected is [[]] with the kernel, "
+    "[[0]] with the numpy engine (sigma0 1.3e-14 vs 2.0e-14 mm). A floor under the "
+    "tolerance (or no rejection when sigma0 is at rounding level) would fix both."))
+def test_relative_tolerance_on_noise_free_pairs(calls):
+    rng = np.random.default_rng(0)
+    TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(10)])
+    L, R = stack_pairs(TH, 12, rng)
+    c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(tolerance_k=1.5))
+    assert c.rejected == n.rejected
 
 
 # --------------------------------------------------------------------------- one model
@@ -573,31 +620,41 @@ def test_models_without_points(calls):
 @settings(max_examples=12, deadline=None,
           suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**32 - 1), m=st.integers(1, 5),
-       n=st.sampled_from([6, 9, 12, 16]),
-       tilt=st.floats(0.0, 10.0), kappa=st.floats(0.0, 40.0),
+       n=st.sampled_from([6, 9, 12, 16]), jitter=st.floats(0.0, 10.0),
+       drop=st.integers(0, 3), tilt=st.floats(0.0, 10.0), kappa=st.floats(0.0, 40.0),
        noise=st.sampled_from([0.0, 0.002, 0.005, 0.01]),
+       blunder=st.sampled_from([0.0, 0.05, 0.15]),
        system=st.sampled_from(["independent", "dependent"]),
        weights=st.sampled_from(["equal", "antipov", "propagated"]),
        reject=st.sampled_from(["none", "tolerance", "snooping"]),
        init=st.sampled_from(["zero", "dorozhinsky", "closed-form"]),
-       max_iter=st.sampled_from([3, 30]))
-def test_engines_agree_on_random_models(calls, seed, m, n, tilt, kappa, noise, system,
-                                        weights, reject, init, max_iter):
-    """Random elements, point layouts (jittered, random masks, a random blunder) and
-    options: both engines agree."""
+       tolerance=st.sampled_from([{}, {"tolerance_mm": 0.02}, {"tolerance_k": 1.5}]),
+       pick=st.sampled_from(["deletion", "largest"]), max_iter=st.sampled_from([3, 30]))
+def test_engines_agree_on_random_models(calls, seed, m, n, jitter, drop, tilt, kappa, noise,
+                                        blunder, system, weights, reject, init, tolerance,
+                                        pick, max_iter):
+    """Random elements, point layouts (standard positions jittered by up to 10 mm, in a
+    random order, up to 3 points masked per model with junk behind the mask), noise, a
+    blunder and options: both engines agree.  (Layouts near a critical configuration
+    are left out: there the rounding of both engines grows with the condition number,
+    which the tolerances follow only for the final solution, not for the first
+    iteration from a start far away.)  Noise-free pairs with tolerance_k are left out:
+    ``test_relative_tolerance_on_noise_free_pairs`` documents why."""
+    assume(noise > 0 or reject != "tolerance" or "tolerance_k" not in tolerance)
     rng = np.random.default_rng(seed)
-    TH = np.array([random_theta1(rng, tilt, kappa) for _ in range(m)])
     L, R = [], []
-    for th in TH:
-        XY = rng.uniform([-5.0, -75.0], [77.0, 75.0], (n, 2))
+    for th in (random_theta1(rng, tilt, kappa) for _ in range(m)):
+        XY = standard_points(n, rng=rng, jitter=jitter)[rng.permutation(n)]
         xl, xr, _ = make_pair(th, n=n, rng=rng, XY=XY)
         L.append(xl)
         R.append(xr)
     L = np.array(L) + rng.normal(0, noise, (m, n, 2))
     R = np.array(R) + rng.normal(0, noise, (m, n, 2))
-    L[np.arange(m), rng.integers(0, n, m), 1] += rng.choice([0.0, 0.05, 0.15], m)
-    mask = rng.random((m, n)) < 0.85
-    L[~mask] = np.nan
+    L[np.arange(m), rng.integers(0, n, m), 1] += blunder
+    mask = np.ones((m, n), bool)
+    for i in range(m):
+        mask[i, rng.choice(n, rng.integers(0, drop + 1), replace=False)] = False
+    L[~mask] = rng.choice([np.nan, np.inf, 1e6])
     opts = ROOptions(system=system, weights=weights, reject=reject, init=init,
-                     max_iter=max_iter)
+                     tolerance_pick=pick, max_iter=max_iter, **tolerance)
     _assert_same(*_both(calls, solve_batch_arrays, L, R, F, opts, mask))
