@@ -8,6 +8,11 @@ matrices and base directions to 1e-12 (rad, fractions of b_x), statistics to a r
 sigma(v) with sigma(v) ~ 5 um: a residual difference of 5e-12 mm), the discrete outcomes
 (ok, reason, used and rejected points, rounds, resets, restarts) exactly, and the
 iteration counts within one (a last correction within rounding of the stopping tolerance).
+Above a condition number of the normal matrix of 1e3 the numeric tolerances grow with it
+(:func:`_conditioning`); the statistics that divide by a redundancy number near 0 carry
+its rounding (:func:`_by_redundancy`).  Three disagreements are documented as strict
+xfails: m = 0 (the numpy engine raises), w and mdb_mm of 5-point models (rounding noise
+in both engines) and tolerance_k on noise-free pairs (rejections decided by rounding).
 
 Each comparison also checks that the kernel really solved the batch (``kernel.solve`` is
 wrapped to count its calls), so that a broken switch cannot make the engines agree by
@@ -276,7 +281,7 @@ TOLERANCES = [{"tolerance_mm": 0.02}, {"tolerance_mm": 0.04, "tolerance_pick": "
               {"tolerance_pick": "largest"}, {"tolerance_pick": "deletion"},
               {"system": "dependent", "weights": "equal", "tolerance_k": 1.5},
               {"system": "dependent", "weights": "antipov", "tolerance_mm": 0.03,
-                   "tolerance_pick": "largest"}]
+               "tolerance_pick": "largest"}]
 
 
 def _name(kw):
@@ -285,6 +290,7 @@ def _name(kw):
 
 # --------------------------------------------------------------------------- engine switch
 def test_use_round_trips_and_engine_reports():
+    """use() returns the previous setting, engine() and applies() follow it."""
     assert kernel.available()
     assert kernel.use(True) is True                   # the fixture switched it on
     assert kernel.engine() == "c"
@@ -298,6 +304,7 @@ def test_use_round_trips_and_engine_reports():
 
 
 def test_use_without_the_extension_raises():
+    """Where the extension was not built, switching the kernel on raises."""
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(kernel, "_lpi", None)
         assert not kernel.available()
@@ -309,6 +316,7 @@ def test_use_without_the_extension_raises():
 
 
 def test_environment_disables_the_kernel_at_import():
+    """AEROTRI_KERNEL=numpy selects the numpy engine at import (the kernel stays built)."""
     code = "from aerotri.relative import kernel; print(kernel.engine(), kernel.available())"
     env = dict(os.environ, AEROTRI_KERNEL="numpy")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
@@ -391,7 +399,8 @@ def test_gross_blunder_is_suspect(calls):
     c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions())
     _assert_same(c, n)
     np.testing.assert_array_equal(calls.suspect[-1], [0, 1, 0, 0, 1, 0])
-    assert [3] in [c.rejected[1], c.rejected[4][:1]]
+    assert not c.restarted.any() and c.ok.all()
+    assert c.rejected == [[], [3], [], [], [3], []]
 
 
 def _padded():
