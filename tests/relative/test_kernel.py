@@ -31,6 +31,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from aerotri.relative import ROOptions, kernel, solve_batch_arrays, solve_pair
+from aerotri.relative.rejection import DELTA0
 
 from .synth import make_pair, random_theta1, stack_pairs, standard_points
 
@@ -127,22 +128,28 @@ def _per_model(k, shape):
     return np.reshape(k, (-1,) + (1,) * (len(shape) - 1))
 
 
-def _by_redundancy(tol, value, r, k):
-    """Tolerance of a statistic divided by (mdb) or by the square root of (w) the
-    redundancy number r: r is compared to 1e-12 k absolute, so a point that is almost not
-    checked (r ~ 1e-6, a 6-point model) carries its relative error 1e-12 k / r into them."""
+def _by_redundancy(tol, value, r, k, mdb_mm=None):
+    """Tolerance of a statistic divided by the redundancy number r (mdb) or by
+    sigma(v) ~ sqrt(r) (w = v / sigma(v); sigma(v) = mdb r / delta_0): r and v are
+    compared to 1e-12 k absolute, so a point that is almost not checked (r ~ 1e-5, a
+    6-point model) carries the relative error 1e-12 k / r and the error 1e-12 k /
+    sigma(v) into them."""
     with np.errstate(invalid="ignore", divide="ignore"):
         extra = np.abs(value) * 1e-12 * k / np.abs(r)
+        if mdb_mm is not None:
+            extra = extra + 1e-12 * k * DELTA0 / np.abs(mdb_mm * r)
     return tol * k + np.where(np.isfinite(extra), extra, 0.0)
 
 
 def _covariance_tol(sigmas, k):
-    """Tolerance of covariances, (..., 5, 5): 1e-9 k of the product of the sigmas (the
-    entries span many decades), and (1e-12 k)^2 for the noise-free case, whose sigmas are
-    rounding noise compared to 1e-12 k absolute."""
+    """Tolerance of covariances, (..., 5, 5), the one the sigmas s are held to (1e-12 k
+    absolute + 1e-9 k relative) carried over to s_i s_j: the entries span many decades,
+    and a model with one redundant point and residuals small by chance has a sigma0, so
+    covariances, with a relative rounding far above 1e-9."""
     s = np.nan_to_num(sigmas)
     k = np.asarray(k)[..., None, None]
-    return 1e-9 * k * s[..., :, None] * s[..., None, :] + (1e-12 * k) ** 2
+    si, sj = s[..., :, None], s[..., None, :]
+    return 1e-9 * k * si * sj + 1e-12 * k * (si + sj) + (1e-12 * k) ** 2
 
 
 def _assert_same(c, n):
@@ -183,7 +190,7 @@ def _assert_same(c, n):
         kk = _per_model(k[~five], b.shape)
         if name == "redundancy_numbers" and five.any():
             for r in (a[five], b[five]):
-                assert np.nanmax(np.abs(r)) < 1e-9
+                assert (np.abs(r) < 1e-9 * _per_model(k[five], r.shape)).all(where=~np.isnan(r))
         if name in ("redundancy_numbers", "mdb_mm"):
             a, b = a[~five], b[~five]
             atol = 1e-12 * kk
@@ -195,7 +202,8 @@ def _assert_same(c, n):
         _close(a, b, atol, 1e-9 * kk, name)
     kk = _per_model(k[~five], n.w.shape)
     _close(c.w[~five], n.w[~five],
-           _by_redundancy(1e-9, n.w[~five], n.redundancy_numbers[~five], kk), 0.0, "w")
+           _by_redundancy(1e-9, n.w[~five], n.redundancy_numbers[~five], kk,
+                          n.mdb_mm[~five]), 0.0, "w")
     _close(c.covariance, n.covariance, _covariance_tol(n.sigmas, k), 0.0, "covariance")
     assert c.iterations.dtype.kind == n.iterations.dtype.kind == "i"
     if len(c):
@@ -228,7 +236,8 @@ def _assert_same_result(a, b, k=1.0):
         _close(getattr(a, name), getattr(b, name), atol, 1e-9 * k, name)
     if not five:
         _close(a.w_statistics, b.w_statistics,
-               _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers, k), 0.0, "w")
+               _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers, k, b.mdb_mm),
+               0.0, "w")
     _close(a.covariance, b.covariance,
            _covariance_tol(np.array(list(b.sigmas.values())), k), 0.0, "covariance")
     assert list(a.rejected_residuals_mm) == list(b.rejected_residuals_mm)
