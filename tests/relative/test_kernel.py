@@ -546,7 +546,8 @@ SINGLE_OPTIONS = [{}, {"reject": "snooping", "init": "closed-form"},
 
 def _single_cases():
     """Pairs (xl, xr, mask) of one model: noisy, two blunders, large kappa (reset), a
-    suspect first solution (restart), 6 and 5 points, a NaN, too few points, padding."""
+    suspect first solution (restart), 6 and 5 points, points near a line, a NaN, too few
+    points, padding."""
     L, R = NOISY
     La, Ra = _large_angles(2, 15.0, (30, 60), seed=7)
     Lk, Rk = _large_angles(1, 5.0, (20, 30), seed=6)
@@ -559,12 +560,16 @@ def _single_cases():
     pad[[2, 7, 9]] = False
     pad_l[~pad] = np.inf
     pad_r[2] = np.nan
+    rng = np.random.default_rng(12)
+    XY = standard_points(12, rng=rng) * [1.0, 0.02]          # a strip 3 mm wide
+    line_l, line_r, _ = make_pair(random_theta1(rng, 2.0, 5.0), n=12, rng=rng, XY=XY)
+    line_l, line_r = (a + rng.normal(0, 0.005, a.shape) for a in (line_l, line_r))
     return {
         "noisy": (L[0], R[0], None), "blunders": (L[25], R[25], None),
         "large_kappa": (Lk[0], Rk[0], None), "suspect": (La[1], Ra[1], None),
         "six": (Ls[0], Rs[0], None), "five": (Lf[0], Rf[0], None),
-        "nan": (nan_l, R[0], None), "four": (L[1, :4], R[1, :4], None),
-        "padded": (pad_l, pad_r, pad),
+        "line": (line_l, line_r, None), "nan": (nan_l, R[0], None),
+        "four": (L[1, :4], R[1, :4], None), "padded": (pad_l, pad_r, pad),
     }
 
 
@@ -589,7 +594,9 @@ def test_solve_pair(calls, case, kw):
     xl, xr, _ = SINGLE[case]
     ids = [f"p{j}" for j in range(len(xl))]
     c, n = _both(calls, solve_pair, xl, xr, F, ROOptions(**kw), point_ids=ids)
-    _assert_same_result(c, n)
+    kernel.use(False)
+    cond = solve_batch_arrays(xl[None], xr[None], F, ROOptions(**kw)).cond
+    _assert_same_result(c, n, _conditioning(cond)[0])
 
 
 def test_solve_pair_outcomes(calls):
@@ -602,6 +609,8 @@ def test_solve_pair_outcomes(calls):
     assert res["large_kappa"].ok and res["large_kappa"].reset
     assert res["suspect"].ok and any("solved again" in w for w in res["suspect"].warnings)
     assert len(res["blunders"].rejected) == 2
+    assert [w.split(" (")[0] for w in res["line"].warnings] == [
+        "points near a line", "elements nearly dependent"]
     slow = solve_pair(*SINGLE["noisy"][:2], F, ROOptions(max_iter=2, init="zero"))
     assert not slow.ok and slow.reason == "did not converge in 2 iterations"
 
