@@ -141,6 +141,16 @@ def _by_redundancy(tol, value, r, k, mdb_mm=None):
     return tol * k + np.where(np.isfinite(extra), extra, 0.0)
 
 
+def _unchecked(r_c, r_n, k):
+    """Points without redundancy: both redundancy numbers 0 up to rounding (below 1e-9
+    k; NaN for unused points is not); asserts that neither engine sees redundancy where
+    the other sees none."""
+    with np.errstate(invalid="ignore"):
+        zero_c, zero_n = np.abs(r_c) < 1e-9 * k, np.abs(r_n) < 1e-9 * k
+    np.testing.assert_array_equal(zero_c, zero_n, err_msg="points without redundancy")
+    return zero_n
+
+
 def _covariance_tol(sigmas, k):
     """Tolerance of covariances, (..., 5, 5): the one the sigmas s are held to (1e-12 k
     absolute + 1e-9 k relative) carried over to s_i s_j.  The entries span many decades,
@@ -157,12 +167,11 @@ def _assert_same(c, n, first_atol=1e-12):
     values to ``first_atol``).
 
     The tolerances of the module docstring, times :func:`_conditioning` per model.
-    Models with exactly 5 used points have no redundancy: their redundancy numbers are 0
-    up to rounding, and w and mdb_mm divide rounding noise by it in either engine, so
-    those two are not compared there (``test_no_redundancy_statistics`` documents it) and
-    the redundancy numbers are only checked to be 0.  Their first-iteration values are
-    compared to 1e-10: the exactly determined model amplifies the rounding of the
-    closed-form start (batched matrix products whose rounding depends on memory layout).
+    Points without redundancy (:func:`_unchecked`) have w and mdb_mm of rounding noise
+    divided by 0 in either engine: not compared (``test_no_redundancy_statistics``
+    documents it).  The first-iteration values of 5-point models are compared to 100
+    times the tolerance: the exactly determined model amplifies the rounding of the
+    closed-form start (``test_closed_form_start_layout``).
     """
     assert c.opts == n.opts
     assert len(c) == len(n)
@@ -186,27 +195,25 @@ def _assert_same(c, n, first_atol=1e-12):
     # rounding without bound: only ok models and those never iterated (inf) are compared
     late = n.reason_code >= 3
     _close(c.cond[~late], n.cond[~late], 1e-12 * k[~late], 1e-9 * k[~late], "cond")
+    # points without redundancy (r = 0 up to rounding: every point of a 5-point model,
+    # an unchecked point of a larger one): r only checked to be 0 in both, w and mdb_mm
+    # (rounding noise divided by it, test_no_redundancy_statistics) not compared
+    kr = _per_model(k, n.redundancy_numbers.shape)
+    unchecked = _unchecked(c.redundancy_numbers, n.redundancy_numbers, kr)
     for name in STATISTICS:
         if name == "cond":
             continue
         a, b = getattr(c, name), getattr(n, name)
-        kk = _per_model(k[~five], b.shape)
-        if name == "redundancy_numbers" and five.any():
-            for r in (a[five], b[five]):
-                assert (np.abs(r) < 1e-9 * _per_model(k[five], r.shape)).all(where=~np.isnan(r))
+        kk = _per_model(k, b.shape)
+        atol = 1e-12 * kk
         if name in ("redundancy_numbers", "mdb_mm"):
-            a, b = a[~five], b[~five]
-            atol = 1e-12 * kk
-            if name == "mdb_mm":
-                atol = _by_redundancy(1e-12, b, n.redundancy_numbers[~five], kk)
-        else:
-            kk = _per_model(k, b.shape)
-            atol = 1e-12 * kk
+            a, b = np.where(unchecked, np.nan, a), np.where(unchecked, np.nan, b)
+        if name == "mdb_mm":
+            atol = _by_redundancy(1e-12, b, n.redundancy_numbers, kk)
         _close(a, b, atol, 1e-9 * kk, name)
-    kk = _per_model(k[~five], n.w.shape)
-    _close(c.w[~five], n.w[~five],
-           _by_redundancy(1e-9, n.w[~five], n.redundancy_numbers[~five], kk,
-                          n.mdb_mm[~five]), 0.0, "w")
+    w_c, w_n = (np.where(unchecked, np.nan, w) for w in (c.w, n.w))
+    _close(w_c, w_n, _by_redundancy(1e-9, w_n, n.redundancy_numbers, kr, n.mdb_mm), 0.0,
+           "w")
     _close(c.covariance, n.covariance, _covariance_tol(n.sigmas, k), 0.0, "covariance")
     assert c.iterations.dtype.kind == n.iterations.dtype.kind == "i"
     if len(c):
@@ -230,17 +237,17 @@ def _assert_same_result(a, b, k=1.0):
         _close(list(da.values()), list(db.values()), atol, rtol, name)
     for name in ("theta", "R_left", "R_right", "base_mm_dir"):
         _close(getattr(a, name), getattr(b, name), 1e-12 * k, 0.0, name)
+    unchecked = _unchecked(a.redundancy_numbers, b.redundancy_numbers, k)
     for name in ("correlation", "residuals_mm", "sigma0_mm", "redundancy_numbers", "mdb_mm"):
-        if five and name in ("redundancy_numbers", "mdb_mm"):
-            continue
+        va, vb = getattr(a, name), getattr(b, name)
         atol = 1e-12 * k
+        if name in ("redundancy_numbers", "mdb_mm"):
+            va, vb = np.where(unchecked, np.nan, va), np.where(unchecked, np.nan, vb)
         if name == "mdb_mm":
-            atol = _by_redundancy(1e-12, b.mdb_mm, b.redundancy_numbers, k)
-        _close(getattr(a, name), getattr(b, name), atol, 1e-9 * k, name)
-    if not five:
-        _close(a.w_statistics, b.w_statistics,
-               _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers, k, b.mdb_mm),
-               0.0, "w")
+            atol = _by_redundancy(1e-12, vb, b.redundancy_numbers, k)
+        _close(va, vb, atol, 1e-9 * k, name)
+    w_a, w_b = (np.where(unchecked, np.nan, w) for w in (a.w_statistics, b.w_statistics))
+    _close(w_a, w_b, _by_redundancy(1e-9, w_b, b.redundancy_numbers, k, b.mdb_mm), 0.0, "w")
     _close(a.covariance, b.covariance,
            _covariance_tol(np.array(list(b.sigmas.values())), k), 0.0, "covariance")
     assert list(a.rejected_residuals_mm) == list(b.rejected_residuals_mm)
@@ -503,6 +510,7 @@ def test_five_point_models(calls, kw):
     _assert_same(c, n)
     assert c.ok.all() and (c.rounds == 1).all() and not any(c.rejected)
     assert np.isnan(c.sigma0_mm).all() and np.isnan(c.sigmas).all()
+    assert (np.abs(c.redundancy_numbers) < 1e-9).all()
 
 
 @pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
