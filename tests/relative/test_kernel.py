@@ -556,9 +556,9 @@ SINGLE_OPTIONS = [{}, {"reject": "snooping", "init": "closed-form"},
 
 
 def _single_cases():
-    """Pairs (xl, xr, mask) of one model: noisy, two blunders, large kappa (reset), a
-    suspect first solution (restart), 6 and 5 points, points near a line, a NaN, too few
-    points, padding."""
+    """Pairs (xl, xr, mask) of one model: noisy, two blunders (a suspect first solution,
+    and one the kernel keeps), large kappa (reset), a suspect first solution (restart), 6
+    and 5 points, points near a line, a NaN, too few points, padding."""
     L, R = NOISY
     La, Ra = _large_angles(2, 15.0, (30, 60), seed=7)
     Lk, Rk = _large_angles(1, 5.0, (20, 30), seed=6)
@@ -575,10 +575,16 @@ def _single_cases():
     XY = standard_points(12, rng=rng) * [1.0, 0.02]          # a strip 3 mm wide
     line_l, line_r, _ = make_pair(random_theta1(rng, 2.0, 5.0), n=12, rng=rng, XY=XY)
     line_l, line_r = (a + rng.normal(0, 0.005, a.shape) for a in (line_l, line_r))
+    rng = np.random.default_rng(13)
+    TH = np.array([random_theta1(rng, 3.0, 10.0) for _ in range(3)])
+    Lb, Rb = stack_pairs(TH, 16, rng, 0.005)                # two 45 um blunders, small
+    Lb[:, 5, 1] += 0.045                                     # enough for the kernel to
+    Rb[:, 10, 1] -= 0.045                                    # keep the first solution
     return {
         "noisy": (L[0], R[0], None), "blunders": (L[25], R[25], None),
         "large_kappa": (Lk[0], Rk[0], None), "suspect": (La[1], Ra[1], None),
         "six": (Ls[0], Rs[0], None), "five": (Lf[0], Rf[0], None),
+        "two_blunders": (Lb[2], Rb[2], None),
         "line": (line_l, line_r, None), "nan": (nan_l, R[0], None),
         "four": (L[1, :4], R[1, :4], None), "padded": (pad_l, pad_r, pad),
     }
@@ -620,6 +626,7 @@ def test_solve_pair_outcomes(calls):
     assert res["large_kappa"].ok and res["large_kappa"].reset
     assert res["suspect"].ok and any("solved again" in w for w in res["suspect"].warnings)
     assert len(res["blunders"].rejected) == 2
+    assert res["two_blunders"].rejected == ["10", "5"]
     assert [w.split(" (")[0] for w in res["line"].warnings] == [
         "points near a line", "elements nearly dependent"]
     slow = solve_pair(*SINGLE["noisy"][:2], F, ROOptions(max_iter=2, init="zero"))
