@@ -10,9 +10,12 @@ sigma(v) with sigma(v) ~ 5 um: a residual difference of 5e-12 mm), the discrete 
 iteration counts within one (a last correction within rounding of the stopping tolerance).
 Above a condition number of the normal matrix of 1e3 the numeric tolerances grow with it
 (:func:`_conditioning`); the statistics that divide by a redundancy number near 0 carry
-its rounding (:func:`_by_redundancy`).  Three disagreements are documented as strict
-xfails: m = 0 (the numpy engine raises), w and mdb_mm of 5-point models (rounding noise
-in both engines) and tolerance_k on noise-free pairs (rejections decided by rounding).
+its rounding (:func:`_by_redundancy`); covariances are held to what the sigmas are
+(:func:`_covariance_tol`).  Four disagreements are documented as strict xfails, with
+their reproductions: m = 0 (the numpy engine raises), w and mdb_mm of points without
+redundancy (rounding noise in both engines), tolerance_k on noise-free pairs (rejections
+decided by rounding) and the closed-form start (its rounding depends on the memory
+layout the two paths give it).
 
 Each comparison also checks that the kernel really solved the batch (``kernel.solve`` is
 wrapped to count its calls), so that a broken switch cannot make the engines agree by
