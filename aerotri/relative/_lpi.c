@@ -36,6 +36,8 @@
 #define MIN_POINTS 6
 #define DELTA0 4.130
 #define W_CRIT 3.2905267314918945
+#define R_MIN 1e-8                  /* rejection.R_MIN: redundancy 0 up to rounding */
+#define TOLERANCE_FLOOR_MM 1e-9     /* rejection.TOLERANCE_FLOOR_MM */
 
 enum { SYS_INDEPENDENT = 0, SYS_DEPENDENT = 1 };
 enum { W_EQUAL = 0, W_ANTIPOV = 1, W_PROPAGATED = 2 };
@@ -522,6 +524,10 @@ static void statistics(const opts_t *o, const double *X, double f, const uint8_t
             sigma_v = sqrt(nan_max0(var));
         }
         st->r[j] = r;
+        if (r < R_MIN) {                 /* no redundancy: no test (rejection.untestable) */
+            st->w[j] = st->mdb[j] = st->gain[j] = NAN;
+            continue;
+        }
         st->w[j] = wk->v[j] / sigma_v;
         st->mdb[j] = DELTA0 * sigma_v / r * (wk->sig[j] / wk->sig[j]);
         st->gain[j] = wk->p[j] * wk->v[j] * wk->v[j] / r;
@@ -567,6 +573,7 @@ static Py_ssize_t choose(const opts_t *o, const uint8_t *used, Py_ssize_t n,
             double tol = o->tol_mode == TOL_MM ? o->tol_value
                          : (o->tol_mode == TOL_K ? o->tol_value * st->sigma0
                             : 3.0 * st->sig_q[j]);
+            if (!(tol >= TOLERANCE_FLOOR_MM) && !isnan(tol)) tol = TOLERANCE_FLOOR_MM;
             score[j] = used[j] && isfinite(st->v_mm[j]) ? fabs(st->v_mm[j]) / tol : -INFINITY;
             if (score[j] > 1.0) any = 1;
         }

@@ -19,6 +19,12 @@ Both reject one point per round (the worst), re-solve and repeat, never leaving 
   conditions (diagonal).  Redundancy numbers r_i = M_ii; the minimal detectable blunder
   of a y-parallax is ``delta_0 sigma(v_i) / r_i`` with delta_0 = 4.13
   (alpha_0 = 0.001, power 0.80).
+
+A point whose redundancy number is below :data:`R_MIN` (0 up to rounding: every point of a
+5-point model, or a point the others do not check) has no test: its w statistic, MDB and
+deletion gain are NaN, and it is never the rejected point.  A tolerance is never below
+:data:`TOLERANCE_FLOOR_MM`: on noise-free data ``tolerance_k * sigma0`` is rounding noise
+(~1e-14 mm), and rounding must not decide which point is rejected.
 """
 
 from __future__ import annotations
@@ -30,6 +36,18 @@ MIN_POINTS = 6
 ALPHA0 = 0.001
 W_CRIT = 3.2905267314918945     # scipy.stats.norm.isf(ALPHA0 / 2)
 DELTA0 = 4.130                  # non-centrality for alpha_0 = 0.001, beta_0 = 0.20
+R_MIN = 1e-8                    # redundancy numbers below this are 0 up to rounding
+TOLERANCE_FLOOR_MM = 1e-9       # no residual this small is a blunder
+
+
+def untestable(r, *arrays):
+    """Set the entries of the points without redundancy (``r < R_MIN``) to NaN in place
+    in each of ``arrays`` (w, MDB, gain: their values there are rounding noise divided by
+    ~0)."""
+    flat = r < R_MIN                 # NaN (unused points) compares False
+    if flat.any():
+        for a in arrays:
+            np.copyto(a, np.nan, where=flat)
 
 
 def residual_statistics(A, P, v, sigma_cond, used, Ninv, inverse_variance=False):
@@ -88,6 +106,7 @@ def choose_rejection(kind, used, v_mm, w, sigma_q_mm, sigma0_mm, tolerance_mm, t
             tol = np.broadcast_to(tolerance_k * sigma0_mm[:, None], used.shape)
         else:
             tol = 3.0 * sigma_q_mm
+        tol = np.maximum(tol, TOLERANCE_FLOOR_MM)
         with np.errstate(invalid="ignore", divide="ignore"):
             score = np.where(used & np.isfinite(v_mm), np.abs(v_mm) / tol, -np.inf)
         exceed = score > 1.0

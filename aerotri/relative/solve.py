@@ -32,6 +32,7 @@ from aerotri.relative.rejection import (
     REJECTS,
     choose_rejection,
     residual_statistics,
+    untestable,
 )
 from aerotri.relative.weights import WEIGHTS, antipov_weights, condition_sigma, propagated_weights
 
@@ -235,6 +236,7 @@ def _statistics_one(theta, X, f, used, opts):
         vu = np.where(u, v_mm, 0.0)
         sigma0_mm = math.sqrt(float(wq @ (vu * vu)) / dof) if dof > 0 else nan
         gain = p * v * v / r
+    untestable(r, w, mdb_mm, gain)
     return {"v_mm": v_mm[None], "gain": gain[None], "cov": cov[None],
             "cond": np.array([cond_num]), "invertible": np.array([invertible]),
             "r": r[None], "w": w[None], "mdb_mm": mdb_mm[None],
@@ -460,6 +462,7 @@ def _statistics(theta, X, f, used, opts):
         sigma0_mm = np.where(dof > 0, sigma0_mm, np.nan)
     with np.errstate(invalid="ignore", divide="ignore"):
         gain = p * v * v / r_num
+    untestable(r_num, w, mdb_mm, gain)
     return {"v_mm": v_mm, "gain": gain, "cov": cov, "cond": cond_num,
             "invertible": invertible, "r": r_num, "w": w, "mdb_mm": mdb_mm,
             "sigma0_mm": sigma0_mm, "sig_q": sig_q, "dof": dof}
@@ -878,6 +881,12 @@ def _solve_arrays(X, f, mask, opts):
     for i in range(0, m, CHUNK):
         chunk = np.arange(i, min(i + CHUNK, m))
         _solve_chunk(X, f, used, opts, chunk, chunk[~skip[chunk]], out)
+    if m == 0:                                     # no chunk: empty statistics
+        n = mask.shape[1]
+        out["final"] = {"v_mm": np.zeros((0, n)), "cov": np.zeros((0, 5, 5)),
+                        "cond": np.zeros(0), "invertible": np.zeros(0, bool),
+                        "r": np.zeros((0, n)), "w": np.zeros((0, n)),
+                        "mdb_mm": np.zeros((0, n)), "sigma0_mm": np.zeros(0)}
     return _assemble(opts, X, mask, used, out["theta"], out["final"], out["conv"],
                      out["bad"], few, nan_model, out["iters"], out["rounds"], out["first"],
                      out["reset"], out["restarted"], out["rejected"], nan_points)
@@ -895,7 +904,8 @@ def _solve_kernel(xl, xr, f, mask, opts):
         finite = np.isfinite(X)
         todo = np.flatnonzero((mask.sum(1) >= 5) & ~np.any(mask & ~np.all(finite, -1), 1))
         Xt = np.asfortranarray(np.where(finite[todo], X[todo], 0.0))
-        th0 = _initial.closed_form(Xt, f[todo, None], mask[todo], opts.system)
+        th0 = _initial.closed_form(Xt, f[todo, None], np.asfortranarray(mask[todo]),
+                                   opts.system)
         th0[~np.all(np.isfinite(th0), 1)] = 0.0
         theta[todo] = th0
     k = kernel.solve(X, f, mask, theta, opts, opts.init == "dorozhinsky")

@@ -11,11 +11,12 @@ iteration counts within one (a last correction within rounding of the stopping t
 Above a condition number of the normal matrix of 1e3 the numeric tolerances grow with it
 (:func:`_conditioning`); the statistics that divide by a redundancy number near 0 carry
 its rounding (:func:`_by_redundancy`); covariances are held to what the sigmas are
-(:func:`_covariance_tol`).  Four disagreements are documented as strict xfails, with
-their reproductions: m = 0 (the numpy engine raises), w and mdb_mm of points without
-redundancy (rounding noise in both engines), tolerance_k on noise-free pairs (rejections
-decided by rounding) and the closed-form start (its rounding depends on the memory
-layout the two paths give it).
+(:func:`_covariance_tol`).  Four disagreements this file found were fixed in the engines
+and are pinned by their tests: m = 0 (the numpy engine raised), w and mdb_mm of points
+without redundancy (rounding noise divided by ~0 in both engines; now NaN, see
+``rejection.R_MIN``), tolerance_k on noise-free pairs (rejections were decided by rounding;
+now ``rejection.TOLERANCE_FLOOR_MM``) and the closed-form start (its rounding depended on
+the memory layout of the mask the two paths gave it).
 
 Each comparison also checks that the kernel really solved the batch (``kernel.solve`` is
 wrapped to count its calls), so that a broken switch cannot make the engines agree by
@@ -170,9 +171,8 @@ def _assert_same(c, n, first_atol=1e-12):
     values to ``first_atol``).
 
     The tolerances of the module docstring, times :func:`_conditioning` per model.
-    Points without redundancy (:func:`_unchecked`) have w and mdb_mm of rounding noise
-    divided by 0 in either engine: not compared (``test_no_redundancy_statistics``
-    documents it).  The first-iteration values of 5-point models are compared to 100
+    Points without redundancy (:func:`_unchecked`) have no test: their w and mdb_mm must
+    be NaN in both engines (``test_no_redundancy_statistics``).  The first-iteration values of 5-point models are compared to 100
     times the tolerance: the exactly determined model amplifies the rounding of the
     closed-form start (``test_closed_form_start_layout``).
     """
@@ -199,23 +199,24 @@ def _assert_same(c, n, first_atol=1e-12):
     late = n.reason_code >= 3
     _close(c.cond[~late], n.cond[~late], 1e-12 * k[~late], 1e-9 * k[~late], "cond")
     # points without redundancy (r = 0 up to rounding: every point of a 5-point model,
-    # an unchecked point of a larger one): r only checked to be 0 in both, w and mdb_mm
-    # (rounding noise divided by it, test_no_redundancy_statistics) not compared
+    # an unchecked point of a larger one): r only checked to be 0 in both, and w and
+    # mdb_mm NaN in both (no test there)
     kr = _per_model(k, n.redundancy_numbers.shape)
     unchecked = _unchecked(c.redundancy_numbers, n.redundancy_numbers, kr)
+    for sol in (c, n):
+        assert np.isnan(sol.w[unchecked]).all() and np.isnan(sol.mdb_mm[unchecked]).all()
     for name in STATISTICS:
         if name == "cond":
             continue
         a, b = getattr(c, name), getattr(n, name)
         kk = _per_model(k, b.shape)
         atol = 1e-12 * kk
-        if name in ("redundancy_numbers", "mdb_mm"):
+        if name == "redundancy_numbers":
             a, b = np.where(unchecked, np.nan, a), np.where(unchecked, np.nan, b)
         if name == "mdb_mm":
             atol = _by_redundancy(1e-12, b, n.redundancy_numbers, kk)
         _close(a, b, atol, 1e-9 * kk, name)
-    w_c, w_n = (np.where(unchecked, np.nan, w) for w in (c.w, n.w))
-    _close(w_c, w_n, _by_redundancy(1e-9, w_n, n.redundancy_numbers, kr, n.mdb_mm), 0.0,
+    _close(c.w, n.w, _by_redundancy(1e-9, n.w, n.redundancy_numbers, kr, n.mdb_mm), 0.0,
            "w")
     _close(c.covariance, n.covariance, _covariance_tol(n.sigmas, k), 0.0, "covariance")
     assert c.iterations.dtype.kind == n.iterations.dtype.kind == "i"
@@ -241,16 +242,19 @@ def _assert_same_result(a, b, k=1.0):
     for name in ("theta", "R_left", "R_right", "base_mm_dir"):
         _close(getattr(a, name), getattr(b, name), 1e-12 * k, 0.0, name)
     unchecked = _unchecked(a.redundancy_numbers, b.redundancy_numbers, k)
+    for res in (a, b):
+        assert np.isnan(res.w_statistics[unchecked]).all()
+        assert np.isnan(res.mdb_mm[unchecked]).all()
     for name in ("correlation", "residuals_mm", "sigma0_mm", "redundancy_numbers", "mdb_mm"):
         va, vb = getattr(a, name), getattr(b, name)
         atol = 1e-12 * k
-        if name in ("redundancy_numbers", "mdb_mm"):
+        if name == "redundancy_numbers":
             va, vb = np.where(unchecked, np.nan, va), np.where(unchecked, np.nan, vb)
         if name == "mdb_mm":
             atol = _by_redundancy(1e-12, vb, b.redundancy_numbers, k)
         _close(va, vb, atol, 1e-9 * k, name)
-    w_a, w_b = (np.where(unchecked, np.nan, w) for w in (a.w_statistics, b.w_statistics))
-    _close(w_a, w_b, _by_redundancy(1e-9, w_b, b.redundancy_numbers, k, b.mdb_mm), 0.0, "w")
+    _close(a.w_statistics, b.w_statistics,
+           _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers, k, b.mdb_mm), 0.0, "w")
     _close(a.covariance, b.covariance,
            _covariance_tol(np.array(list(b.sigmas.values())), k), 0.0, "covariance")
     assert list(a.rejected_residuals_mm) == list(b.rejected_residuals_mm)
@@ -516,38 +520,26 @@ def test_five_point_models(calls, kw):
     assert (np.abs(c.redundancy_numbers) < 1e-9).all()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "w and mdb_mm of a model without redundancy (5 points) are rounding noise divided by "
-    "a redundancy number that is 0 up to rounding, differently in the two engines (NaN, "
-    "+-inf or arbitrary values). Reproduction: xl, xr, _ = synth.make_pair([0.01, 0.02, "
-    "-0.01, 0.015, 0.03], n=6, rng=np.random.default_rng(0)); solve_batch_arrays("
-    "xl[None, :5], xr[None, :5], 100.0).w with kernel.use(True) gives [-1.6e-04, -inf, "
-    "7.0e-07, nan, -3.6e-05], with kernel.use(False) [inf, nan, inf, 6.3e-06, nan]; "
-    "mdb_mm [1.1e6, -0, 3.3e5, -0, 5.3e5] vs [-0, -0, -0, 2.0e6, -0]. Both should "
-    "arguably be NaN where the redundancy number is 0."))
 def test_no_redundancy_statistics(calls):
+    """A 5-point model has no redundancy: no w statistic and no MDB (NaN) in either
+    engine, whatever rounding leaves in the redundancy numbers."""
     rng = np.random.default_rng(0)
     xl, xr, _ = make_pair([0.01, 0.02, -0.01, 0.015, 0.03], n=6, rng=rng)
     c, n = _both(calls, solve_batch_arrays, xl[None, :5], xr[None, :5], F, ROOptions())
-    _close(c.w, n.w, 1e-9, 0.0, "w")
-    _close(c.mdb_mm, n.mdb_mm, 1e-12, 1e-9, "mdb_mm")
+    for sol in (c, n):
+        assert sol.ok[0] and np.abs(sol.redundancy_numbers).max() < 1e-8
+        assert np.isnan(sol.w).all() and np.isnan(sol.mdb_mm).all()
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "tolerance_k on noise-free pairs: the tolerance k * sigma0_mm is rounding noise "
-    "(sigma0 ~ 1e-14 mm), so which residual (~1e-14 mm) exceeds it, and so which points "
-    "are rejected, is decided by rounding, differently in the two engines (about 4 pairs "
-    "in 5). Reproduction: rng = np.random.default_rng(0); xl, xr, _ = synth.make_pair("
-    "synth.random_theta1(rng, 2, 5), n=12, rng=rng); solve_batch_arrays(xl[None], "
-    "xr[None], 100.0, ROOptions(tolerance_k=1.5)).rejected is [[]] with the kernel, "
-    "[[0]] with the numpy engine (sigma0 1.3e-14 vs 2.0e-14 mm). A floor under the "
-    "tolerance (or no rejection when sigma0 is at rounding level) would fix both."))
 def test_relative_tolerance_on_noise_free_pairs(calls):
+    """tolerance_k on noise-free pairs: k sigma0 is rounding noise, the tolerance floor
+    (rejection.TOLERANCE_FLOOR_MM) keeps rounding from rejecting points."""
     rng = np.random.default_rng(0)
     TH = np.array([random_theta1(rng, 2.0, 5.0) for _ in range(10)])
     L, R = stack_pairs(TH, 12, rng)
     c, n = _both(calls, solve_batch_arrays, L, R, F, ROOptions(tolerance_k=1.5))
-    assert c.rejected == n.rejected
+    assert c.rejected == n.rejected == [[] for _ in range(10)]   # no blunder, no rejection
+    assert (np.nanmax(c.sigma0_mm) < 1e-12) and (np.nanmax(n.sigma0_mm) < 1e-12)
 
 
 # --------------------------------------------------------------------------- one model
@@ -637,12 +629,8 @@ def test_solve_pair_outcomes(calls):
 
 
 # --------------------------------------------------------------------------- edge sizes
-@pytest.mark.xfail(strict=True, raises=KeyError, reason=(
-    "m = 0: the kernel returns an empty BatchSolution, the numpy engine raises "
-    "KeyError('invertible') in solve._assemble (no chunk fills the statistics). "
-    "Reproduction: kernel.use(False); solve_batch_arrays(np.zeros((0, 9, 2)), "
-    "np.zeros((0, 9, 2)), 100.0)."))
 def test_empty_batch(calls):
+    """m = 0: an empty solution from both engines."""
     L = np.zeros((0, 9, 2))
     c, n = _both(calls, solve_batch_arrays, L, L, F, ROOptions())
     _assert_same(c, n)
@@ -687,19 +675,9 @@ def _random_models(seed, m, n, jitter, drop, tilt, kappa, noise, blunder):
     return L, R, mask
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=(
-    "first_iteration with init='closed-form' differs by 1.4e-11 (> 1e-12) in a model "
-    "of 8 points on a near-planar grid (the 8-point essential estimate is degenerate): "
-    "solve._solve_kernel calls initial.closed_form with a C-ordered mask, the numpy "
-    "engine with a Fortran-ordered one, and closed_form's result depends on that layout "
-    "(here by 1.5e-10 in the start); the final elements agree to 1e-15. "
-    "Reproduction: L, R, mask = _random_models(3, 3, 9, 0.03125, 2, 7.0, 0.0, 0.0, "
-    "0.15) of this file; solve_batch_arrays(L[1:], R[1:], 100.0, ROOptions("
-    "system='dependent', init='closed-form'), mask[1:]).first_iteration[0] by the two "
-    "engines; initial.closed_form(X, f, mask) != closed_form(X, f, "
-    "np.asfortranarray(mask)) there. Passing np.asfortranarray(mask[todo]) in "
-    "_solve_kernel would match the engines."))
 def test_closed_form_start_layout(calls):
+    """A degenerate closed-form start (8 points near a plane) is the same on both paths:
+    the kernel path hands closed_form the same memory layout as the numpy engine."""
     L, R, mask = _random_models(3, 3, 9, 0.03125, 2, 7.0, 0.0, 0.0, 0.15)
     opts = ROOptions(system="dependent", init="closed-form")
     c, n = _both(calls, solve_batch_arrays, L[1:], R[1:], F, opts, mask[1:])
