@@ -198,30 +198,38 @@ def _assert_same(c, n, first_atol=1e-12):
     # rounding without bound: only ok models and those never iterated (inf) are compared
     late = n.reason_code >= 3
     _close(c.cond[~late], n.cond[~late], 1e-12 * k[~late], 1e-9 * k[~late], "cond")
-    # points without redundancy (r = 0 up to rounding: every point of a 5-point model,
-    # an unchecked point of a larger one): r only checked to be 0 in both, and w and
-    # mdb_mm NaN in both (no test there)
-    kr = _per_model(k, n.redundancy_numbers.shape)
-    unchecked = _unchecked(c.redundancy_numbers, n.redundancy_numbers, kr)
-    for sol in (c, n):
-        assert np.isnan(sol.w[unchecked]).all() and np.isnan(sol.mdb_mm[unchecked]).all()
-    for name in STATISTICS:
-        if name == "cond":
-            continue
-        a, b = getattr(c, name), getattr(n, name)
-        kk = _per_model(k, b.shape)
-        atol = 1e-12 * kk
-        if name == "redundancy_numbers":
-            a, b = np.where(unchecked, np.nan, a), np.where(unchecked, np.nan, b)
-        if name == "mdb_mm":
-            atol = _by_redundancy(1e-12, b, n.redundancy_numbers, kk)
-        _close(a, b, atol, 1e-9 * kk, name)
-    _close(c.w, n.w, _by_redundancy(1e-9, n.w, n.redundancy_numbers, kr, n.mdb_mm), 0.0,
-           "w")
+    stats = [name for name in STATISTICS if name != "cond"]
+    _same_statistics({f: getattr(c, f) for f in stats + ["w"]},
+                     {f: getattr(n, f) for f in stats + ["w"]},
+                     lambda shape: _per_model(k, shape))
     _close(c.covariance, n.covariance, _covariance_tol(n.sigmas, k), 0.0, "covariance")
     assert c.iterations.dtype.kind == n.iterations.dtype.kind == "i"
     if len(c):
         assert np.abs(c.iterations - n.iterations).max() <= 1
+
+
+def _same_statistics(a, b, k_of):
+    """The statistics ``a`` and ``b`` (dicts of arrays by field name, ``w`` among them)
+    agree; ``k_of(shape)`` gives the factor of :func:`_conditioning` broadcast to a
+    field's shape.  Points without redundancy (r = 0 up to rounding: every point of a
+    5-point model, an unchecked point of a larger one): r only checked to be 0 in both,
+    and w and mdb_mm NaN in both (no test there)."""
+    a = {f: np.asarray(v, float) for f, v in a.items()}
+    b = {f: np.asarray(v, float) for f, v in b.items()}
+    r_b = b["redundancy_numbers"]
+    unchecked = _unchecked(a["redundancy_numbers"], r_b, k_of(r_b.shape))
+    for d in (a, b):
+        assert np.isnan(d["w"][unchecked]).all() and np.isnan(d["mdb_mm"][unchecked]).all()
+    for name in b:
+        va, vb = a[name], b[name]
+        kk = k_of(vb.shape)
+        if name == "redundancy_numbers":
+            va, vb = np.where(unchecked, np.nan, va), np.where(unchecked, np.nan, vb)
+        if name == "w":
+            _close(va, vb, _by_redundancy(1e-9, vb, r_b, kk, b["mdb_mm"]), 0.0, "w")
+            continue
+        atol = _by_redundancy(1e-12, vb, r_b, kk) if name == "mdb_mm" else 1e-12 * kk
+        _close(va, vb, atol, 1e-9 * kk, name)
 
 
 def _assert_same_result(a, b, k=1.0):
@@ -241,20 +249,10 @@ def _assert_same_result(a, b, k=1.0):
         _close(list(da.values()), list(db.values()), atol, rtol, name)
     for name in ("theta", "R_left", "R_right", "base_mm_dir"):
         _close(getattr(a, name), getattr(b, name), 1e-12 * k, 0.0, name)
-    unchecked = _unchecked(a.redundancy_numbers, b.redundancy_numbers, k)
-    for res in (a, b):
-        assert np.isnan(res.w_statistics[unchecked]).all()
-        assert np.isnan(res.mdb_mm[unchecked]).all()
-    for name in ("correlation", "residuals_mm", "sigma0_mm", "redundancy_numbers", "mdb_mm"):
-        va, vb = getattr(a, name), getattr(b, name)
-        atol = 1e-12 * k
-        if name == "redundancy_numbers":
-            va, vb = np.where(unchecked, np.nan, va), np.where(unchecked, np.nan, vb)
-        if name == "mdb_mm":
-            atol = _by_redundancy(1e-12, vb, b.redundancy_numbers, k)
-        _close(va, vb, atol, 1e-9 * k, name)
-    _close(a.w_statistics, b.w_statistics,
-           _by_redundancy(1e-9, b.w_statistics, b.redundancy_numbers, k, b.mdb_mm), 0.0, "w")
+    stats = ("correlation", "residuals_mm", "sigma0_mm", "redundancy_numbers", "mdb_mm")
+    _same_statistics({**{f: getattr(a, f) for f in stats}, "w": a.w_statistics},
+                     {**{f: getattr(b, f) for f in stats}, "w": b.w_statistics},
+                     lambda shape: k)
     _close(a.covariance, b.covariance,
            _covariance_tol(np.array(list(b.sigmas.values())), k), 0.0, "covariance")
     assert list(a.rejected_residuals_mm) == list(b.rejected_residuals_mm)
