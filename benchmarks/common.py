@@ -179,6 +179,15 @@ def header(title: str) -> None:
     print(f"# machine: {machine()}")
     print(f"# date: {time.strftime('%Y-%m-%d %H:%M:%S UTC', time.gmtime())}")
     print(f"# command: {' '.join([os.path.basename(sys.executable)] + sys.argv)}")
+    import aerotri
+    from aerotri.relative import kernel
+
+    print(f"# aerotri {aerotri.__version__} from {os.path.dirname(aerotri.__file__)}; RO engine: "
+          f"{kernel.engine()} (compiled LPI kernel built: {kernel.available()})")
+    if not kernel.available():
+        print("# WARNING: the compiled LPI kernel is not built in this aerotri: the RO runs "
+              "on the numpy engine (install with `pip install -e .` where a C compiler is "
+              "present)")
 
 
 def table(rows, head) -> str:
