@@ -712,3 +712,16 @@ def test_engines_agree_on_random_models(calls, seed, m, n, jitter, drop, tilt, k
                      tolerance_pick=pick, max_iter=max_iter, **tolerance)
     c, p = _both(calls, solve_batch_arrays, L, R, F, opts, mask)
     _assert_same(c, p, first_atol=1e-9 if init == "closed-form" else 1e-12)
+
+
+def test_kernel_rejects_arrays_of_the_wrong_size():
+    """The C kernel checks the size of every buffer: a wrong shape is a ValueError naming
+    the array, never a read or write past its end."""
+    X = np.zeros((3, 12, 4))
+    f = np.full(3, 100.0)
+    with pytest.raises(ValueError, match="X must hold"):
+        kernel.solve(X[:, :9], f, np.ones((3, 12), bool), np.zeros((3, 5)), ROOptions(), True)
+    with pytest.raises(ValueError, match="f must hold"):
+        kernel.solve(X, f[:2], np.ones((3, 12), bool), np.zeros((3, 5)), ROOptions(), True)
+    with pytest.raises(ValueError, match="theta must hold"):
+        kernel.solve(X, f, np.ones((3, 12), bool), np.zeros((2, 5)), ROOptions(), True)
