@@ -245,6 +245,10 @@ def _unpack(values, n_photos, alive, X_prev):
     return R, C, X
 
 
+REL_ERROR_TOL = 1e-8
+"""Relative error decrease below which the LM adjustment stops (see :func:`_optimise`)."""
+
+
 def _ordering(graph, n_photos):
     """Points first, then the photos in COLAMD order of the reduced camera system.
 
@@ -263,7 +267,12 @@ def _optimise(graph, values, n_photos, alive, max_iter):
 
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(max_iter))
-    params.setRelativeErrorTol(1e-10)
+    # LM stops when an iteration lowered the error by less than REL_ERROR_TOL.  Near the
+    # optimum the decrease is quadratic in the step, so the step left untaken is
+    # smaller than sqrt(2 REL_ERROR_TOL E) in units of the observation sigmas, summed over
+    # every unknown (E ~ half the chi-square); 1e-10 bought one more iteration that moved
+    # nothing on the benchmark blocks (docs/performance.md, section 3).
+    params.setRelativeErrorTol(REL_ERROR_TOL)
     params.setAbsoluteErrorTol(1e-12)
     params.setOrdering(_ordering(graph, n_photos))
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
