@@ -850,9 +850,14 @@ def solve_batch_arrays(xy_left_mm, xy_right_mm, f_mm, opts: ROOptions | None = N
     inputs = _inputs(xy_left_mm, xy_right_mm, f_mm, mask)
     if kernel.applies(opts):
         return _solve_kernel(*inputs, opts)
-    X, f, mask = _as_batch(*inputs)
-    m = mask.shape[0]
-    if m == 1:
+    return _solve_numpy(*inputs, opts)
+
+
+def _solve_numpy(xl, xr, f, mask, opts):
+    """:func:`solve_batch_arrays` by the numpy engine on validated inputs (:func:`_inputs`),
+    whatever the kernel setting: the latency path for one model where it applies."""
+    X, f, mask = _as_batch(xl, xr, f, mask)
+    if mask.shape[0] == 1:
         sol = _solve_one(X, f, mask, opts)
         if sol is not None:
             return sol
@@ -928,16 +933,6 @@ def _solve_kernel(xl, xr, f, mask, opts):
             elif isinstance(value, np.ndarray):
                 value[sus] = getattr(sub, name)
     return sol
-
-
-def _solve_numpy(xl, xr, f, mask, opts):
-    """:func:`solve_batch_arrays` by the numpy engine whatever the kernel setting."""
-    previous = kernel.use(False) if kernel.available() else False
-    try:
-        return solve_batch_arrays(xl, xr, f, opts, mask)
-    finally:
-        if previous:
-            kernel.use(True)
 
 
 def _solve_chunk(X, f, used, opts, chunk, todo, out):
