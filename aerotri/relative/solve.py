@@ -1,20 +1,25 @@
-"""Relative orientation of stereo pairs: options, result, and the batched solver.
-
-One code path solves a stack of m models of up to n points (in chunks of :data:`CHUNK`):
-every iteration evaluates the condition equations of all active models and points at
-once (for lpi by the fused kernel of ``fast.py``: residual, the five partials and the
-propagated weights from one pass of the model vectors), forms the 5 x 5 normal equations
-and solves them by a Cholesky factorisation written over the model axis; converged models
-drop out of the active set.  :func:`solve_pair` is :func:`solve_batch` with m = 1, which
-for lpi takes the latency path (:func:`_solve_one`: the same sequence on (n,) arrays with
-Python scalars for the bookkeeping; same answers to 1e-12, tested against the saved
-results of the engine before it, ``tests/relative/test_fast_equivalence.py``).
+"""Relative orientation of stereo pairs: options, result, and the two engines.
 
 Sequence per model: initial values -> Gauss-Newton iterations (with the Dorozhinsky reset
-after the first one if asked) -> statistics -> rejection of the worst point -> re-solve
-from the current values, until no point is rejected.
-"""
+after the first one if asked) -> plausibility of the first solution (other starts if it
+failed or is implausible) -> statistics -> rejection of the worst point -> re-solve from
+the current values, until no point is rejected.
 
+* The compiled LPI kernel (:mod:`.kernel`, ``_lpi.c``) runs that sequence model by model
+  in C for every LPI option set (:func:`_solve_kernel`; :func:`_pair_kernel` for one
+  pair); models whose first solution is suspect go to the numpy engine, which tries the
+  other starts.
+* The numpy engine (:func:`_solve_numpy`) solves the stack in chunks of :data:`CHUNK`:
+  every iteration evaluates the condition equations of all active models and points at
+  once (for lpi by the fused kernel of ``fast.py``), forms the 5 x 5 normal equations and
+  solves them by a Cholesky factorisation written over the model axis; converged models
+  drop out of the active set.  One LPI model takes its latency path (:func:`_solve_one`:
+  the same sequence on (n,) arrays with Python scalars for the bookkeeping).  It serves
+  the lobanov and small-angle conditions, and LPI where the kernel was not built.
+
+Both are tested against each other (``tests/relative/test_kernel.py``) and against the
+results saved from the engine before either (``tests/relative/test_fast_equivalence.py``).
+"""
 from __future__ import annotations
 
 import math
