@@ -20,6 +20,7 @@ the current values, until no point is rejected.
 Both are tested against each other (``tests/relative/test_kernel.py``) and against the
 results saved from the engine before either (``tests/relative/test_fast_equivalence.py``).
 """
+
 from __future__ import annotations
 
 import math
