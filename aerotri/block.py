@@ -19,6 +19,7 @@ import numpy as np
 
 from aerotri.camera.interior import FitDirection, InteriorOrientation, Transformation
 from aerotri.camera.model import CameraModel
+from aerotri.navigation import Navigation
 from aerotri.rotations import opk_to_matrix
 
 ROLES = ("control", "horizontal", "vertical", "check", "tie")
@@ -528,6 +529,9 @@ class Block:
     interior : mapping of str to InteriorOrientation
         Fiducial interior orientation of every photo with measured fiducials (empty for a
         v1 block and for digital cameras): transformation, residuals, RMS, flagged marks.
+    navigation : aerotri.navigation.Navigation or None
+        GNSS antenna positions (gnss.csv), IMU attitudes (imu.csv) and the ``[gnss]``
+        settings; None without gnss.csv.
     """
 
     name: str
@@ -545,6 +549,7 @@ class Block:
     warnings: tuple[str, ...] = field(default=(), compare=False)
     measured: MeasuredImage | None = None
     interior: Mapping[str, InteriorOrientation] = field(default_factory=dict)
+    navigation: Navigation | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "warnings", tuple(self.warnings))
@@ -652,7 +657,7 @@ class Block:
         if not self.image.equals(other.image, atol):
             return False
         for a, b in ((self.ground, other.ground), (self.exterior, other.exterior),
-                     (self.measured, other.measured)):
+                     (self.measured, other.measured), (self.navigation, other.navigation)):
             if (a is None) != (b is None) or (a is not None and not a.equals(b, atol)):
                 return False
         return True

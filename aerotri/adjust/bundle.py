@@ -10,7 +10,9 @@ The factor graph:
   the noise is the camera's ``sigma_mm`` (isotropic), optionally under a robust kernel;
 * control priors by role (:mod:`aerotri.adjust.noise`): they fix the datum -- seven
   degrees of freedom of a similarity are otherwise free;
-* optional projection-centre priors from ``exterior.csv`` (``PoseTranslationPrior3D``).
+* optional projection-centre priors from ``exterior.csv`` (``PoseTranslationPrior3D``);
+* optional GNSS antenna positions and IMU attitudes with per-strip corrections and the
+  boresight (:mod:`aerotri.adjust.gnss`).
 
 Levenberg-Marquardt with an explicit points-first elimination ordering (the Schur
 complement of photogrammetry: points eliminated first leave the reduced camera system; the
@@ -28,6 +30,7 @@ from dataclasses import replace
 import numpy as np
 
 from aerotri.adjust import frames, noise
+from aerotri.adjust import gnss as gnss_obs
 from aerotri.adjust.covariance import (
     JOINT_MAX,
     marginal_sigmas,
@@ -162,7 +165,9 @@ def _centre_priors(block, photo_ids, centre_sigma_m):
     return out
 
 
-def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
+def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m, gnss=None):
+    """The factor graph; with ``gnss`` (a :class:`aerotri.adjust.gnss.GnssSetup`) its
+    factors come last, and the graph gets them as ``graph.gnss_factors``."""
     import gtsam
 
     graph = gtsam.NonlinearFactorGraph()
@@ -193,6 +198,8 @@ def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
         nc = gtsam.noiseModel.Isotropic.Sigma(3, float(centre_sigma_m))
         for i, C in centre_priors:
             graph.add(gtsam.PoseTranslationPrior3D(pose_key(i), C, nc))
+    if gnss is not None:
+        return graph, gnss_obs.add_factors(graph, gnss, pose_key)
     return graph
 
 
@@ -215,10 +222,17 @@ def _values(R, C, X, alive):
     return v
 
 
-def _unpack(values, n_photos, alive, X_prev):
+def _unpack(values, n_photos, alive, X_prev, extra_keys=()):
     """Photos and points out of ``values`` in bulk (gtsam.utilities: every Pose3 as a row
-    of the row-major rotation and the translation, every Point3, both in key order)."""
+    of the row-major rotation and the translation, every Point3, both in key order).
+    ``extra_keys`` (GNSS corrections, boresight) are left out of a copy first: gtsam's
+    ``extractPoint3`` misreads Vector values."""
     import gtsam
+
+    if len(extra_keys):
+        values = gtsam.Values(values)
+        for k in extra_keys:
+            values.erase(k)
 
     P = gtsam.utilities.extractPose3(values).reshape(-1, 12)
     if len(P) != n_photos:
@@ -265,8 +279,9 @@ REL_ERROR_TOL = 1e-8
 """Relative error decrease below which the LM adjustment stops (see :func:`_optimise`)."""
 
 
-def _ordering(graph, n_photos):
-    """Points first, then the photos in COLAMD order of the reduced camera system.
+def _ordering(graph, n_photos, extra_keys=()):
+    """Points first, then the photos (and ``extra_keys``: GNSS corrections and boresight,
+    which touch many photos) in COLAMD order of the reduced camera system.
 
     Eliminating the points first leaves the reduced camera system (the Schur complement of
     photogrammetry); COLAMD then orders the photos so that the camera system's fill stays
@@ -274,11 +289,11 @@ def _ordering(graph, n_photos):
     """
     import gtsam
 
-    poses = gtsam.KeyVector([pose_key(i) for i in range(n_photos)])
+    poses = gtsam.KeyVector([pose_key(i) for i in range(n_photos)] + list(extra_keys))
     return gtsam.Ordering.ColamdConstrainedLastNonlinearFactorGraph(graph, poses)
 
 
-def _optimise(graph, values, n_photos, alive, max_iter):
+def _optimise(graph, values, n_photos, alive, max_iter, extra_keys=()):
     import gtsam
 
     params = gtsam.LevenbergMarquardtParams()
@@ -290,7 +305,7 @@ def _optimise(graph, values, n_photos, alive, max_iter):
     # nothing on the benchmark blocks (docs/performance.md, section 3).
     params.setRelativeErrorTol(REL_ERROR_TOL)
     params.setAbsoluteErrorTol(1e-12)
-    params.setOrdering(_ordering(graph, n_photos))
+    params.setOrdering(_ordering(graph, n_photos, extra_keys))
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     e0 = graph.error(values)
     result = opt.optimize()
@@ -300,7 +315,8 @@ def _optimise(graph, values, n_photos, alive, max_iter):
 def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
                   reject_threshold: float | None = None, max_reject_rounds: int = 10,
                   covariance="check", centre_sigma_m: float | None = None,
-                  max_iter: int = 50, robust_rounds: str = "first") -> AdjustmentResult:
+                  max_iter: int = 50, robust_rounds: str = "first",
+                  gnss: str | None = None) -> AdjustmentResult:
     """Bundle adjustment of a block (or of some of its photos) to its ground control.
 
     Parameters
@@ -324,6 +340,10 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         Levenberg-Marquardt iterations per adjustment.
     robust_rounds : {"first", "all"}
         Rounds under the robust kernel (see :func:`aerotri.adjust.loop.adjust_test_reject`).
+    gnss : {"none", "shift", "shift-drift"}, optional
+        Use ``block.navigation`` (GNSS antenna positions, IMU attitudes) as observations
+        with these per-strip corrections (:mod:`aerotri.adjust.gnss`); None: not used.
+        The estimates are ``result.gnss``.
 
     Returns
     -------
@@ -346,11 +366,20 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     prob = _Problem(block, initial, photos, warnings)
     strip_of = _photo_strip(block)
     cpriors = _centre_priors(block, prob.photo_ids, centre_sigma_m)
+    setup = None if gnss is None else gnss_obs.prepare_gnss(block, prob.photo_ids, strip_of,
+                                                            gnss)
+    gnss_centres = []
+    if setup is not None:
+        warnings += gnss_obs.check_gnss_datum(setup, prob.control)
+        if setup.mode == "none":
+            # uncorrected antenna positions fix the datum like projection-centre priors
+            gnss_centres = [(int(i), A) for i, A in zip(setup.photo, setup.antenna_m)]
     warnings += check_datum(prob.photo_ids, [strip_of.get(p, "?") for p in prob.photo_ids],
                             prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
-                            [i for i, _ in cpriors], point_xyz_m=prob.X0,
-                            centre_xyz_m=[c for _, c in cpriors])
-    adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings, robust_rounds)
+                            [i for i, _ in cpriors + gnss_centres], point_xyz_m=prob.X0,
+                            centre_xyz_m=[c for _, c in cpriors + gnss_centres])
+    adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings, robust_rounds,
+                         gnss=setup)
     loop = adjust_test_reject(adj, robust, reject_threshold, max_reject_rounds,
                               robust_rounds)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
@@ -361,6 +390,8 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     chi2 = res.chi2 + float(np.sum(noise.prior_residuals(X, prob.control) ** 2))
     if cpriors:
         chi2 += float(sum(np.sum((C[i] - c) ** 2) for i, c in cpriors) / centre_sigma_m ** 2)
+    if setup is not None:
+        chi2 += gnss_obs.chi2(adj.gnss_factors, adj.values)
     sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
     last = loop.last
     converged = last.iterations < max_iter
@@ -371,7 +402,14 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     n_ph = len(prob.photo_ids)
     # the check points' joint marginal, eliminating the rest points first (Schur complement)
     sig, _ = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
-                             ordering=_ordering(adj.graph, n_ph) if cov_idx else None)
+                             ordering=_ordering(adj.graph, n_ph, adj.extra_keys)
+                             if cov_idx else None)
+    corr = None
+    if setup is not None:
+        corr = gnss_obs.corrections(setup, adj.graph, adj.values, adj.gnss_factors,
+                                    prob.photo_ids, _ordering(adj.graph, n_ph, adj.extra_keys),
+                                    sigma0)
+        warnings += list(corr.warnings)
     if np.isnan(sig).any():
         warnings.append("marginal covariances are indeterminate (weak geometry)")
     psig = np.full((n_ph, 6), np.nan)
@@ -394,7 +432,7 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         redundancy_numbers=np.sum(loop.redundancy, axis=1), w=loop.w, photo_sigma=psig,
         control_tests=tests, sigma0_test=loop.sigma0_test,
         iterations_total=loop.iterations_total, warnings=tuple(warnings),
-        elapsed_s=time.perf_counter() - t0)
+        elapsed_s=time.perf_counter() - t0, gnss=corr)
 
 
 _AXIS_NAMES = {(0, 1): "XY", (2,): "Z", (0, 1, 2): "XYZ"}
@@ -486,8 +524,11 @@ class _BundleProblem:
     start the next one (less the points that left)."""
 
     def __init__(self, prob: _Problem, cpriors, centre_sigma_m, max_iter: int, warnings,
-                 robust_rounds: str = "all"):
+                 robust_rounds: str = "all", gnss=None):
         self.prob, self.cpriors, self.centre_sigma_m = prob, cpriors, centre_sigma_m
+        self.gnss = gnss
+        self.extra_keys = gnss.extra_keys if gnss is not None else []
+        self.gnss_factors = []
         self.robust_rounds = robust_rounds
         self.max_iter, self.warnings = max_iter, warnings
         n_pt = len(prob.point_ids)
@@ -499,6 +540,8 @@ class _BundleProblem:
         self.has_prior[[c[0] for c in prob.control]] = True
         self.R, self.C, self.X = prob.R0, prob.C0, prob.X0
         self.values = _values(self.R, self.C, self.X, self.alive)
+        if gnss is not None:
+            gnss_obs.insert_initial(self.values, gnss)
         self.graph = None
         self.graph_rows = np.zeros(0, int)
         self._hat = None
@@ -508,7 +551,9 @@ class _BundleProblem:
 
     def optimise(self, kernel: str) -> Solve:
         self.graph = _build_graph(self.prob, self.active, kernel, self.cpriors,
-                                  self.centre_sigma_m)
+                                  self.centre_sigma_m, self.gnss)
+        if self.gnss is not None:
+            self.graph, self.gnss_factors = self.graph
         self.graph_rows = _graph_rows(self.prob, self.active)
         self._hat = None
         n_ph = len(self.prob.photo_ids)
@@ -518,8 +563,9 @@ class _BundleProblem:
             # its minimum (50 iterations at 1,000 photos); a few expose the blunders
             max_iter = min(max_iter, ROBUST_ROUND_MAX_ITER)
         self.values, iters, e0, e1 = _optimise(self.graph, self.values, n_ph, self.alive,
-                                               max_iter)
-        self.R, self.C, self.X = _unpack(self.values, n_ph, self.alive, self.X)
+                                               max_iter, self.extra_keys)
+        self.R, self.C, self.X = _unpack(self.values, n_ph, self.alive, self.X,
+                                         self.extra_keys)
         return Solve(iters, e0, e1)
 
     def residuals(self) -> Residuals:
@@ -528,6 +574,8 @@ class _BundleProblem:
                                                 prob.photo_f[op])
         vw = self.v / prob.photo_sigma[op][:, None]
         n_prior = noise.n_prior_components(prob.control) + 3 * len(self.cpriors)
+        if self.gnss is not None:
+            n_prior += self.gnss.redundancy_delta
         redundancy = int(2 * self.active.sum() + n_prior - 6 * len(prob.photo_ids)
                          - 3 * self.alive.sum())
         # the rays of control points (measured by hand) have a variance component of
@@ -562,7 +610,8 @@ class _BundleProblem:
         out = redundancy_numbers_dense(self.graph, self.values)
         n_act = len(self.graph_rows)
         n_ctrl = len(self.prob.control)
-        if out is None or len(out) != 2 * n_act + 3 * n_ctrl + 3 * len(self.cpriors):
+        n_gnss = self.gnss.n_rows if self.gnss is not None else 0
+        if out is None or len(out) != 2 * n_act + 3 * n_ctrl + 3 * len(self.cpriors) + n_gnss:
             return None
         r_obs = np.full((len(self.prob.rows), 2), np.nan)
         r_obs[self.graph_rows] = out[:2 * n_act].reshape(-1, 2)
@@ -592,7 +641,8 @@ class _BundleProblem:
             return None
         keys = [point_key(j) for j, *_ in ctrl]
         _, cov = marginal_sigmas(self.graph, self.values, keys,
-                                 ordering=_ordering(self.graph, len(self.prob.photo_ids)),
+                                 ordering=_ordering(self.graph, len(self.prob.photo_ids),
+                                                    self.extra_keys),
                                  method="joint")
         if not np.all(np.isfinite(cov)):
             return None
@@ -618,7 +668,8 @@ class _BundleProblem:
         rest = ctrl[:k] + ([(j, new_role, known, sigma)] if new_role else []) + ctrl[k + 1:]
         plan = sum(r in ("control", "horizontal") for _, r, _, _ in rest)
         height = sum(r in ("control", "vertical") for _, r, _, _ in rest)
-        if (plan < 2 or height < 3) and len(self.cpriors) < 3:
+        gnss_datum = self.gnss is not None and self.gnss.mode == "none"
+        if (plan < 2 or height < 3) and len(self.cpriors) < 3 and not gnss_datum:
             name = self.prob.point_ids[j]
             note = (f"control point {name} fails the test but is kept: without it the "
                     "control would not fix the datum")

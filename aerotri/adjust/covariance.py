@@ -29,7 +29,16 @@ JOINT_MAX = 300
 """Most points whose covariances come from one joint marginal (a dense 3k x 3k matrix)."""
 
 
-def _joint_route(graph, values, keys, ordering):
+def joint_covariance(graph, values, keys, ordering=None):
+    """Joint marginal covariance of some variables of any dimension, eliminating every
+    other variable first (in ``ordering`` less the wanted keys; default COLAMD).
+
+    Returns
+    -------
+    cov : ndarray, shape (d, d)
+        In the order of ``keys``, each in its tangent space (a ``Point3``: metres; a
+        ``Rot3``: radians, right perturbation).
+    """
     import gtsam
 
     lin = graph.linearize(values)
@@ -49,7 +58,11 @@ def _joint_route(graph, values, keys, ordering):
     for i in range(bn.size()):
         fg.push_back(bn.at(i))
     info, _ = fg.hessian(wanted)
-    full = np.linalg.inv(info)
+    return np.linalg.inv(info)
+
+
+def _joint_route(graph, values, keys, ordering):
+    full = joint_covariance(graph, values, keys, ordering)
     idx = np.arange(len(keys))[:, None] * 3 + np.arange(3)
     return full[idx[:, :, None], idx[:, None, :]]
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aerotri.adjust.datum import check_control_geometry
+from aerotri.adjust.gnss import GnssCorrections
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -130,6 +131,9 @@ class AdjustmentResult:
         Levenberg-Marquardt iterations of every round (and of the least-squares start).
     warnings : tuple of str
     elapsed_s : float
+    gnss : aerotri.adjust.gnss.GnssCorrections or None
+        The GNSS/IMU corrections (shift, drift, boresight with sigmas and correlations)
+        when the bundle used ``block.navigation``.
     """
 
     method: str
@@ -156,6 +160,7 @@ class AdjustmentResult:
     iterations_total: int = 0
     warnings: tuple[str, ...] = ()
     elapsed_s: float = 0.0
+    gnss: GnssCorrections | None = None
 
     def __repr__(self) -> str:
         return (f"AdjustmentResult({self.method}, {len(self.network.photo_ids)} photos, "

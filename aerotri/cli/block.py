@@ -73,6 +73,11 @@ def report_covariance(block, report: bool, quiet: bool = False) -> str:
                    "joint covariance propagated through its relative orientation.")
 @click.option("--centre-sigma", "centre_sigma_m", type=float, default=None,
               help="Use exterior.csv projection centres as priors with this sigma (m).")
+@click.option("--gnss", "gnss", type=click.Choice(["auto", "none", "shift", "shift-drift"]),
+              default="auto", show_default=True,
+              help="Per-strip corrections of the gnss.csv antenna positions (bundle): none, "
+                   "a shift, or shift and linear drift; auto = shift when the control knows "
+                   "a point in plan and one in height, none without control (docs/gnss.md).")
 @json_opt
 @csv_opt
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
@@ -80,8 +85,8 @@ def report_covariance(block, report: bool, quiet: bool = False) -> str:
               help="Write a report to DIR: report.html, exterior.csv, points.csv, "
                    "observations.csv, report.json, text tables and PNG figures.")
 def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_tolerance_mm, ro_init,
-          crs, robust, reject_threshold, covariance, model_covariance, centre_sigma_m, json_path,
-          csv_path, report_dir):
+          crs, robust, reject_threshold, covariance, model_covariance, centre_sigma_m, gnss,
+          json_path, csv_path, report_dir):
     """Adjust BLOCK with gtsam to its ground control: initial values from relative
     orientation and model chaining, then a bundle (default) or independent-model
     adjustment; report the check-point errors m_x, m_y, m_z beside the predicted sigmas
@@ -104,12 +109,14 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
     robust = robust or DEFAULT_ROBUST[method]
     run = run_block(b, method, opts, robust=robust, progress=progress,
                     reject_threshold=threshold, covariance=covariance,
-                    centre_sigma_m=centre_sigma_m, model_covariance=model_covariance, crs=crs)
+                    centre_sigma_m=centre_sigma_m, model_covariance=model_covariance, crs=crs,
+                    gnss=gnss)
     options = {"method": method, "ro_method": ro_method, "ro_system": ro_system,
                "ro_weights": ro_weights, "ro_reject": ro_reject,
                "ro_tolerance_mm": ro_tolerance_mm, "ro_init": ro_init, "crs": crs,
                "robust": robust, "reject_threshold": threshold, "covariance": covariance,
-               "model_covariance": model_covariance, "centre_sigma_m": centre_sigma_m}
+               "model_covariance": model_covariance, "centre_sigma_m": centre_sigma_m,
+               "gnss": gnss}
     rep = run.report(b, provenance=provenance(block, options))
     if json_path is not None:
         write_json(rep, json_path)

@@ -40,6 +40,7 @@ from aerotri.block import (
 from aerotri.camera import block_photo_coordinates
 from aerotri.crs import CRSError, resolve_crs
 from aerotri.errors import AerotriError, BlockFormatError
+from aerotri.io.gnss import read_navigation
 from aerotri.io.toml_schema import camera_v2, flag_warnings, key_lines, num, unknown_keys
 from aerotri.plausibility import Severity, check_block
 
@@ -244,7 +245,7 @@ def _read_toml(path: Path, problems: _Problems):
             "strips": tuple(strips), "photo_camera": photo_camera, "crs": crs,
             "sigma_xy_m": sxy, "sigma_z_m": sz,
             "warnings": unknown_keys(doc, lines_of_keys, file, version), "key_lines": lines_of_keys,
-            "version": version}
+            "version": version, "gnss": doc.get("gnss")}
 
 
 # --------------------------------------------------------------------------------------
@@ -636,6 +637,8 @@ def read_block(path, *, plausibility: bool = True) -> Block:
             if p not in strip_photos:
                 problems.add(f"photo {p} is in no strip", ext_file, int(exterior.line[i]),
                              "photo")
+    navigation, nav_warnings = read_navigation(root, meta["gnss"], problems, meta["key_lines"],
+                                               strip_photos)
     problems.raise_if_any()
 
     fid_file = root / "fiducials.csv"
@@ -686,7 +689,7 @@ def read_block(path, *, plausibility: bool = True) -> Block:
     obs = ImageObservations(photo_ids=image["photo_ids"], point_ids=image["point_ids"],
                             photo_idx=image["photo_idx"], point_idx=image["point_idx"],
                             xy_mm=xy_mm, line=image["lines"])
-    warns = list(meta["warnings"])
+    warns = list(meta["warnings"]) + nav_warnings
     warns += flag_warnings(interior, str(fid_file), measured)
     rays = obs.rays_per_point()
     once = np.flatnonzero(rays == 1)
@@ -699,7 +702,7 @@ def read_block(path, *, plausibility: bool = True) -> Block:
                 photo_camera=meta["photo_camera"], strips=meta["strips"], image=obs,
                 ground=ground, exterior=exterior, crs=meta["crs"],
                 sigma_xy_m=meta["sigma_xy_m"], sigma_z_m=meta["sigma_z_m"], path=str(root),
-                measured=measured, interior=interior)
+                measured=measured, interior=interior, navigation=navigation)
     for m, k in zip(blk.models, _common_counts(obs, blk.models)):
         if k < MIN_MODEL_POINTS:
             warns.append(f"{toml_file}: model {m.left}-{m.right} of strip {m.strip} has only "

@@ -38,6 +38,7 @@ import numpy as np
 
 from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
 from aerotri.io.atomic import atomic_write_text
+from aerotri.io.gnss import gnss_section
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
 from aerotri.rotations import matrix_to_opk
 
@@ -464,6 +465,8 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
            "strips": strip_rms,
            "points": adjusted_point_rows(run, block),
            "observations": obs}
+    if run.result.gnss is not None:
+        out["gnss"] = gnss_section(run.result.gnss)
     big = {k: out.pop(k) for k in ("points", "observations")}
     out = _clean(out)
     # the long lists hold only str, bool, int and Python floats: a flat pass is enough

@@ -13,6 +13,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+import numpy as np
+
 from aerotri.accuracy import concat, summarize
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
 
@@ -128,8 +130,53 @@ def format_summary(run, report: dict, title: str = "") -> str:
             counts = adj[f"rejected_by_{what}"]
             lines.append(f"rejections by {what}: "
                          + ", ".join(f"{k} ({n})" for k, n in counts.items()))
+    if "gnss" in report:
+        lines.append(format_gnss(report["gnss"]).rstrip("\n"))
     for w in tuple(adj["initial_warnings"]) + tuple(adj["warnings"]):
         lines.append(f"warning: {w}")
+    return "\n".join(lines) + "\n"
+
+
+def format_gnss(section: dict) -> str:
+    """The GNSS/IMU corrections of a block report's ``gnss`` section: per strip the shift
+    (cm) and drift (cm per s or per photo) with their sigmas, the boresight (deg) and the
+    largest correlations of the corrections."""
+    per = "s" if section["time_unit"] == "s" else "photo"
+    lines = [f"GNSS corrections ({section['mode']}): antenna residual RMS X Y Z "
+             + " ".join(_f(section[f"gnss_rms_{a}_m"], ".1f", 100) for a in "XYZ")
+             + f" cm on {section['gnss_photos']} photos"]
+    if section["mode"] != "none":
+        drift = section["mode"] == "shift-drift"
+        head = ["strip", "sX cm", "sY cm", "sZ cm", "+- X", "+- Y", "+- Z"]
+        if drift:
+            head += [f"dX cm/{per}", f"dY cm/{per}", f"dZ cm/{per}", "+- X", "+- Y", "+- Z"]
+        body = []
+        for r in section["strips"]:
+            row = [r["strip"]] + [_f(r[f"shift_{a}_m"], ".1f", 100) for a in "XYZ"]
+            row += [_f(r[f"shift_{a}_sigma_m"], ".1f", 100) for a in "XYZ"]
+            if drift:
+                row += [_f(r[f"drift_{a}_m_per_{per}"], ".2f", 100) for a in "XYZ"]
+                row += [_f(r[f"drift_{a}_sigma_m_per_{per}"], ".2f", 100) for a in "XYZ"]
+            body.append(row)
+        widths = [max(len(str(x)) for x in col) for col in zip(head, *body)]
+        for row in [head] + body:
+            lines.append("  " + "  ".join(str(x).rjust(w) for x, w in zip(row, widths)))
+    if "boresight_omega_deg" in section:
+        names = ("omega", "phi", "kappa")
+        lines.append("boresight (deg): " + ", ".join(
+            f"{n} {_f(section[f'boresight_{n}_deg'], '.4f')} +- "
+            f"{_f(section[f'boresight_{n}_sigma_deg'], '.4f')}" for n in names)
+            + "; IMU residual RMS (deg) " + " ".join(
+            _f(section[f"imu_rms_{n}_deg"], ".4f") for n in names))
+    C = np.array([[np.nan if v is None else v for v in row] for row in section["correlation"]])
+    if C.size:
+        iu = np.triu_indices(len(C), 1)
+        vals = np.abs(C[iu])
+        if np.any(np.isfinite(vals)):
+            k = int(np.nanargmax(vals))
+            a, b = iu[0][k], iu[1][k]
+            lines.append(f"largest correlation of the corrections: {section['parameters'][a]} "
+                         f"/ {section['parameters'][b]} {C[a, b]:+.2f}")
     return "\n".join(lines) + "\n"
 
 

@@ -146,11 +146,13 @@ def camera_v2(cid, table, problems, file, key, base):
 # valid keys of every table of block.toml; "*" stands for any camera or photo id
 _SCHEMA = {
     (): ("name", "description", "camera", "cameras", "photos", "ground", "strips",
-         "format_version"),
+         "format_version", "gnss"),
     ("camera",): ("f", "x0", "y0", "format", "sigma"),
     ("cameras", "*"): ("f", "x0", "y0", "format", "sigma"),
     ("photos", "*"): ("camera",),
     ("ground",): ("crs", "sigma_xy", "sigma_z"),
+    ("gnss",): ("sigma_xy", "sigma_z", "lever_arm", "imu_sigma_deg", "boresight_deg",
+                "boresight_sigma_deg", "imu_convention"),
     ("strips",): ("id", "photos"),
 }
 _CAMERA_V2 = ("f", "x0", "y0", "format", "sigma", "symmetry_point", "pixel_size_mm",
@@ -161,7 +163,7 @@ _DISTORTION = ("r0", "k0", "k1", "k2", "k3", "p1", "p2", "radius_mm", "distortio
 _SCHEMA_V2 = {**_SCHEMA, ("camera",): _CAMERA_V2, ("cameras", "*"): _CAMERA_V2,
               ("distortion",): _DISTORTION}
 _TABLE_NAME = {(): "the top level", ("camera",): "[camera]", ("cameras", "*"): "[cameras.<id>]",
-               ("photos", "*"): "[photos.<photo>]", ("ground",): "[ground]",
+               ("photos", "*"): "[photos.<photo>]", ("ground",): "[ground]", ("gnss",): "[gnss]",
                ("strips",): "[[strips]]", ("distortion",): "[cameras.<id>.distortion]"}
 _HEADER = re.compile(r"^\s*\[\[?\s*([^\]]+?)\s*\]\]?")
 _KEY_PART = r"""(?:[A-Za-z0-9_-]+|"[^"]*"|'[^']*')"""
@@ -225,7 +227,7 @@ def unknown_keys(doc: dict, lines: dict, file: str, version: int = 1) -> list[st
 
     visit(doc, (), (), "")
     cams = []
-    for name in ("camera", "ground"):
+    for name in ("camera", "ground", "gnss"):
         if isinstance(doc.get(name), dict):
             visit(doc[name], (name,), (name,), name)
     if isinstance(doc.get("camera"), dict):

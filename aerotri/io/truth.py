@@ -18,6 +18,7 @@ from aerotri.block import Blunder, ControlBlunder, Truth
 from aerotri.errors import BlockFormatError
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.writer import write_block
+from aerotri.navigation import NavigationTruth
 
 # --------------------------------------------------------------------------------------
 # files
@@ -109,6 +110,20 @@ def load_truth(block_dir) -> Truth:
                  gaps=tuple(r[0] for r in gaps))
 
 
+def truth_files(truth: NavigationTruth) -> dict:
+    """``truth/gnss.csv`` (strip,shift_X..Z m,drift_X..Z m/s) and ``truth/imu.csv``
+    (boresight omega,phi,kappa deg; lever arm x,y,z m) texts."""
+    def r(v):
+        return repr(float(v))
+
+    g = ["strip,shift_X,shift_Y,shift_Z,drift_X,drift_Y,drift_Z"]
+    g += [",".join([sid, *map(r, truth.shift_m[k]), *map(r, truth.drift_m_per_s[k])])
+          for k, sid in enumerate(truth.strip_ids)]
+    i = ["boresight_omega,boresight_phi,boresight_kappa,lever_x,lever_y,lever_z",
+         ",".join([*map(r, np.degrees(truth.boresight_rad)), *map(r, truth.lever_arm_m)])]
+    return {"gnss.csv": "\n".join(g) + "\n", "imu.csv": "\n".join(i) + "\n"}
+
+
 def write_simulation(sim, path, command: str | None = None) -> Path:
     """Write a simulated block (FORMAT v1) and its ``truth/`` to the directory ``path``.
 
@@ -125,4 +140,7 @@ def write_simulation(sim, path, command: str | None = None) -> Path:
     """
     root = write_block(sim.block, path)
     write_truth(sim.truth, sim.readme(command), root)
+    if getattr(sim, "navigation_truth", None) is not None:
+        for name, text in truth_files(sim.navigation_truth).items():
+            atomic_write_text(root / "truth" / name, text)
     return root

@@ -19,6 +19,7 @@ import numpy as np
 
 from aerotri.block import Block, Camera
 from aerotri.io.atomic import atomic_write_text
+from aerotri.io.gnss import gnss_csv, imu_csv, settings_toml
 
 
 def _f(v) -> str:
@@ -112,6 +113,8 @@ def block_toml(block: Block) -> str:
     lines.append(f"sigma_xy = {_f(block.sigma_xy_m)}")
     lines.append(f"sigma_z = {_f(block.sigma_z_m)}")
     lines.append("")
+    if block.navigation is not None:
+        lines += settings_toml(block.navigation.settings)
     for s in block.strips:
         lines.append("[[strips]]")
         lines.append(f"id = {_toml_str(s.id)}")
@@ -196,9 +199,13 @@ def write_block(block: Block, path) -> Path:
     # an optional file the block does not have must not survive from an earlier block in
     # the same place: it would be read back as part of this one
     with_fiducials = block.measured is not None and len(block.measured.fiducial_ids) > 0
+    nav = block.navigation
     for name, present, text in (("ground_points.csv", block.ground is not None, ground_points_csv),
                                 ("exterior.csv", block.exterior is not None, exterior_csv),
-                                ("fiducials.csv", with_fiducials, fiducials_csv)):
+                                ("fiducials.csv", with_fiducials, fiducials_csv),
+                                ("gnss.csv", nav is not None, lambda b: gnss_csv(b.navigation)),
+                                ("imu.csv", nav is not None and nav.imu is not None,
+                                 lambda b: imu_csv(b.navigation))):
         if present:
             atomic_write_text(root / name, text(block))
         elif (root / name).exists():

@@ -22,7 +22,9 @@ from aerotri.accuracy import (
 from aerotri.adjust.bundle import adjust_bundle
 from aerotri.adjust.independent import adjust_independent_models
 from aerotri.adjust.result import AdjustmentResult
+from aerotri.block import GroundPoints
 from aerotri.chaining import assemble_block_detailed, grow_block
+from aerotri.chaining.gnss import navigation_start
 from aerotri.crs import LocalFrame
 from aerotri.errors import DegenerateGeometryError
 from aerotri.io.report import GroupDifferences, block_report
@@ -96,6 +98,11 @@ def initial_network(block, ro_options=None, *, block_ro=None, models=None):
     if block.exterior is not None and set(block.photos) <= set(block.exterior.photo_ids):
         g = grow_block(block)
         return g.network, ("start values from exterior.csv",) + g.warnings
+    nav = block.navigation
+    if nav is not None and nav.imu is not None:
+        # GNSS and IMU orient the photos directly: no relative orientation, no chaining
+        g = navigation_start(block)
+        return g.network, g.warnings
     if block_ro is None:
         block_ro = orient_block(block, ro_options)
     if models is None:
@@ -103,6 +110,10 @@ def initial_network(block, ro_options=None, *, block_ro=None, models=None):
     try:
         a = assemble_block_detailed(block, ro_options, block_ro=block_ro, models=models)
     except DegenerateGeometryError as e:
+        if nav is not None:
+            # sparse control (4 corners, none): the model pieces go on the GNSS centres
+            g = navigation_start(block, models)
+            return g.network, tuple(block_ro.warnings) + g.warnings
         g = grow_block(block, models)
         resected = sorted(p for p, h in g.how.items() if h.startswith("resection"))
         # the chaining error names every strip: its first clause says enough here
@@ -124,7 +135,7 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
               reject_threshold: float | None = 4.0, covariance="check",
               centre_sigma_m: float | None = None, initial: Network | None = None,
               model_covariance: str = "intersection", crs=None,
-              progress=None) -> BlockRun:
+              progress=None, gnss: str | None = "auto") -> BlockRun:
     """Adjust a block by ``method`` and compare with its check and control points.
 
     Parameters
@@ -150,6 +161,11 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         axes (metres); ``initial`` must then be in that local frame.
     progress : callable, optional
         Called with a short message as each stage starts (the CLI prints them to stderr).
+    gnss : {"auto", "none", "shift", "shift-drift"} or None
+        Per-strip corrections of the GNSS antenna positions when the block has gnss.csv
+        (bundle only; ignored without it).  ``auto`` (the default,
+        :func:`resolve_gnss_mode`): ``shift`` when the control
+        fixes a translation, ``none`` without control.  None: GNSS/IMU not used.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
@@ -165,7 +181,7 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         else:
             log.info(msg)
 
-    if block.ground is None:
+    if block.ground is None and (block.navigation is None or gnss is None):
         raise DegenerateGeometryError(f"block {block.name} has no ground_points.csv: a block "
                                       "adjustment needs control")
     original = block
@@ -174,7 +190,8 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
     block, frame = localize(original, crs_override=crs)
     warnings: tuple = tuple(w for w in block.warnings if w not in original.warnings)
     block_ro = models = None
-    if initial is None or method == "independent-models":
+    direct = block.navigation is not None and block.navigation.imu is not None
+    if (initial is None and not direct) or method == "independent-models":
         n = len(block.models)
         stage(f"relative orientation and model formation of {n} model{'' if n == 1 else 's'}")
         # one RO of every model: the initial values and the independent models share it
@@ -187,9 +204,13 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         warnings = warnings + tuple(w0)
     stage(f"{method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(block.image)} observations")
+    mode = resolve_gnss_mode(block, gnss) if method == "bundle" else None
+    if mode is not None and gnss == "auto":
+        warnings = warnings + (f"GNSS corrections: {mode} (the default with gnss.csv; "
+                               "--gnss chooses)",)
     if method == "bundle":
         res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
-                            covariance=covariance, centre_sigma_m=centre_sigma_m)
+                            covariance=covariance, centre_sigma_m=centre_sigma_m, gnss=mode)
     else:
         warnings = tuple(warnings) + _model_warnings(block_ro, models, model_covariance)
         res = adjust_independent_models(block, models, initial, robust=robust,
@@ -203,11 +224,36 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         log.debug("rejected point %s on %s (w = %.1f, round %d)", rj.point, rj.photo, rj.w,
                   rj.round)
     net = res.network
-    check = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=CHECK_ROLES)
-    control = point_differences(net.point_ids, net.XYZ_m, block.ground, roles=CONTROL_ROLES)
-    check = frame.crs_point_differences(check, original.ground)
-    control = frame.crs_point_differences(control, original.ground)
+    ground = block.ground if block.ground is not None else _no_ground()
+    check = point_differences(net.point_ids, net.XYZ_m, ground, roles=CHECK_ROLES)
+    control = point_differences(net.point_ids, net.XYZ_m, ground, roles=CONTROL_ROLES)
+    if original.ground is not None:
+        check = frame.crs_point_differences(check, original.ground)
+        control = frame.crs_point_differences(control, original.ground)
     return BlockRun(block.name, method, res, check, control, tuple(warnings), frame)
+
+
+def _no_ground():
+    return GroundPoints((), (), np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+def resolve_gnss_mode(block, gnss: str | None) -> str | None:
+    """The GNSS correction model an adjustment uses: None without gnss.csv (or when
+    ``gnss`` is None), ``gnss`` as given, or for ``auto``: ``shift`` when the control
+    knows a point in plan and one in height (the per-strip datum offsets of GNSS are the
+    error production AT always corrects; a drift needs height control at the strip ends or
+    cross strips to be determined, so it is asked for, not assumed), else ``none`` (the
+    GNSS alone gives the datum)."""
+    if block.navigation is None or gnss is None:
+        return None
+    if gnss != "auto":
+        return gnss
+    used = block.ground.used_mask() if block.ground is not None else np.zeros((0, 3), bool)
+    roles = np.array(block.ground.roles if block.ground is not None else (), dtype=object)
+    ctrl = np.isin(roles, ("control", "horizontal", "vertical"))
+    plan = int(np.sum(ctrl & used[:, 0])) if len(roles) else 0
+    height = int(np.sum(ctrl & used[:, 2])) if len(roles) else 0
+    return "shift" if plan >= 1 and height >= 1 else "none"
 
 
 def _model_warnings(block_ro, models, model_covariance) -> tuple[str, ...]:

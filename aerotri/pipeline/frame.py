@@ -29,6 +29,8 @@ def block_origin(block):
         z = g[used[:, 2], 2]
     if len(xy) == 0 and block.exterior is not None and len(block.exterior.photo_ids):
         xy = block.exterior.XYZ_m[:, :2]
+    if len(xy) == 0 and block.navigation is not None:
+        xy = block.navigation.gnss.XYZ_m[:, :2]
     if len(xy) == 0:
         return None
     centre = 0.5 * (xy.min(axis=0) + xy.max(axis=0))
@@ -105,5 +107,21 @@ def localize(block, crs_override=None, origin=None, approx=None):
     if ex is not None and len(ex.photo_ids):
         changes["exterior"] = Exterior(ex.photo_ids, frame.to_local(ex.XYZ_m),
                                        frame.opk_to_local(ex.opk_rad, ex.XYZ_m), ex.line)
+    if block.navigation is not None:
+        changes["navigation"] = _localize_navigation(block.navigation, frame)
     changes["warnings"] = tuple(notes)
     return dataclasses.replace(block, **changes), frame
+
+
+def _localize_navigation(nav, frame):
+    """GNSS antenna positions through the same transformation as the control; IMU
+    attitudes turned into the local axes at each photo's antenna (the lever arm and the
+    boresight are in the camera frame and stay as they are)."""
+    g = nav.gnss
+    gnss = dataclasses.replace(g, XYZ_m=frame.to_local(g.XYZ_m))
+    imu = nav.imu
+    if imu is not None:
+        at = np.array([g.XYZ_m[g.get(p)] if g.get(p) is not None else frame.origin_crs
+                       for p in imu.photo_ids]).reshape(-1, 3)
+        imu = dataclasses.replace(imu, opk_rad=frame.opk_to_local(imu.opk_rad, at))
+    return dataclasses.replace(nav, gnss=gnss, imu=imu)

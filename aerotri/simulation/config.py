@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass, replace
 
 from aerotri.crs import resolve_crs
 from aerotri.errors import AerotriError
+from aerotri.simulation.gnss import check_config as _check_gnss
 
 TIE_PATTERNS = {
     # n points: (columns as fractions of the base, rows as fractions of d)
@@ -127,6 +128,14 @@ class SimulationConfig:
         Write the image points in pixels of this size (FORMAT v2): of the scan with
         ``fiducials``, else of a digital camera whose sensor is the format (the format must
         be a whole number of pixels).  None: photo mm (FORMAT v1, the default).
+    gnss : bool
+        Write gnss.csv: antenna positions with noise ``gnss_sigma_xy_m``,
+        ``gnss_sigma_z_m``, per-strip shifts (sigma ``gnss_shift_m``) and drifts (sigma
+        ``gnss_drift_m_per_s``), lever arm ``gnss_lever_arm_m`` (photo frame), exposure
+        times at ``gnss_speed_m_s`` (see :mod:`aerotri.simulation.gnss`).
+    imu : bool
+        Write imu.csv: attitudes with noise ``imu_sigma_deg`` through the boresight
+        ``imu_boresight_deg`` (omega, phi, kappa).
     """
 
     name: str = "simulated"
@@ -175,10 +184,22 @@ class SimulationConfig:
     fiducials: int = 0
     fiducial_sigma_mm: float = 0.002
     pixel_size_mm: float | None = None
+    gnss: bool = False
+    gnss_sigma_xy_m: float = 0.05
+    gnss_sigma_z_m: float = 0.08
+    gnss_shift_m: float = 0.0
+    gnss_drift_m_per_s: float = 0.0
+    gnss_lever_arm_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gnss_speed_m_s: float = 70.0
+    imu: bool = False
+    imu_sigma_deg: float = 0.005
+    imu_boresight_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         object.__setattr__(self, "format_mm", tuple(float(v) for v in self.format_mm))
         object.__setattr__(self, "origin_m", tuple(float(v) for v in self.origin_m))
+        for name in ("gnss_lever_arm_m", "imu_boresight_deg"):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         bad = _check_crs(self)
         if self.n_strips < 1:
             bad.append(f"n_strips must be >= 1, got {self.n_strips}")
@@ -237,6 +258,7 @@ class SimulationConfig:
         if self.n_check < 0:
             bad.append(f"n_check must be >= 0, got {self.n_check}")
         bad += _check_scan(self)
+        bad += _check_gnss(self)
         if self.relief_m >= 0.5 * self.H_m:
             bad.append(f"relief_m ({self.relief_m}) must be below half the flying height")
         if bad:

@@ -20,6 +20,7 @@ from aerotri.block import (
 )
 from aerotri.camera import CameraModel, block_photo_coordinates
 from aerotri.crs import LocalFrame
+from aerotri.navigation import NavigationTruth
 from aerotri.rotations import matrix_to_opk, opk_to_matrix, wrap_angle
 from aerotri.simulation.config import (
     CAMERA_FIELDS,
@@ -42,9 +43,10 @@ from aerotri.simulation.geometry import (
     photo_id,
     point_id,
 )
+from aerotri.simulation.gnss import GNSS_FIELDS, simulate_navigation
 
 _STREAMS = ("terrain", "exterior", "points", "check", "film", "noise", "blunders", "control",
-            "gaps", "control_blunders", "scan")
+            "gaps", "control_blunders", "scan", "gnss", "imu")
 """The independent random streams, spawned in this order from ``SeedSequence(seed)``:
 append new ones at the end, so that existing blocks keep their bytes."""
 
@@ -72,6 +74,9 @@ class Simulation:
     truth_local : Truth or None
         With a CRS: the truth in ``frame`` (metres, angles in the local axes); the images
         are the collinearity projection of this geometry.
+    navigation_truth : aerotri.simulation.gnss.NavigationTruth or None
+        With ``config.gnss``: the true per-strip GNSS shifts and drifts, the boresight and
+        the lever arm (in the simulation frame).
     """
 
     config: SimulationConfig
@@ -81,6 +86,7 @@ class Simulation:
     xy_systematic_mm: np.ndarray = field(repr=False)
     frame: LocalFrame | None = field(default=None, repr=False)
     truth_local: Truth | None = field(default=None, repr=False)
+    navigation_truth: NavigationTruth | None = field(default=None, repr=False)
 
     def readme(self, command: str | None = None) -> str:
         """The text of ``truth/README`` (:func:`truth_readme`)."""
@@ -273,12 +279,14 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     if frame is not None and not cfg.description:
         lon, lat, h = cfg.origin_lonlat_h
         description += f", in {cfg.crs} (centre lon {lon:g}, lat {lat:g}, h {h:g} m)"
+    navigation, nav_truth = simulate_navigation(cfg, streams["gnss"], streams["imu"], strips,
+                                                photo_ids, C, R, frame)
     block = Block(name=cfg.name, description=description, cameras={"camera": camera},
                   photo_camera={pid: "camera" for pid in photo_ids}, strips=tuple(strips),
                   image=image, ground=ground, exterior=exterior,
                   sigma_xy_m=float(cfg.control_sigma_xy_m),
                   sigma_z_m=float(cfg.control_sigma_z_m), crs=cfg.crs,
-                  measured=as_measured, interior=interior)
+                  measured=as_measured, interior=interior, navigation=navigation)
     truth_pts = np.sort(np.flatnonzero(measured))
     truth_pts = truth_pts[np.argsort(pids[truth_pts], kind="stable")]
     truth = Truth(photo_ids=tuple(photo_ids), C_m=C_out, opk_rad=opk,
@@ -292,7 +300,8 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
                             blunders=blunders, control_blunders=control_blunders,
                             gaps=gap_photos)
     return Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
-                      xy_systematic_mm=xy_sys, frame=frame, truth_local=truth_local)
+                      xy_systematic_mm=xy_sys, frame=frame, truth_local=truth_local,
+                      navigation_truth=nav_truth)
 
 
 def _measured_in_pixels(cfg: SimulationConfig, rng, camera: Camera,
@@ -371,6 +380,13 @@ def truth_readme(sim: Simulation, command: str | None = None) -> str:
               if cfg.pixel_size_mm is not None else []),
             (f"Blunders: rate {cfg.blunder_rate!r}, size {cfg.blunder_mm!r} mm, "
             f"{len(t.blunders)} injected (listed below and in blunders.csv)"),
+            *([f"GNSS: antenna noise {cfg.gnss_sigma_xy_m!r} m (plan), {cfg.gnss_sigma_z_m!r} m "
+               f"(height), per-strip shift sigma {cfg.gnss_shift_m!r} m, drift sigma "
+               f"{cfg.gnss_drift_m_per_s!r} m/s, lever arm {list(cfg.gnss_lever_arm_m)} m; "
+               "true corrections in gnss.csv"] if cfg.gnss else []),
+            *([f"IMU: noise {cfg.imu_sigma_deg!r} deg, boresight "
+               f"{list(cfg.imu_boresight_deg)} deg (omega, phi, kappa; in imu.csv)"]
+              if cfg.imu else []),
             f"Control: layout {cfg.control!r}, "
             + ("noisy" if cfg.control_noise else "exact truth")
             + f" (sigma_xy {cfg.control_sigma_xy_m!r} m, sigma_z {cfg.control_sigma_z_m!r} m); "
@@ -407,7 +423,7 @@ def truth_readme(sim: Simulation, command: str | None = None) -> str:
     defaults = SimulationConfig()
     out += [f"    {f.name} = {getattr(cfg, f.name)!r}" for f in fields(cfg)
             if (cfg.in_crs or f.name not in ("crs", "origin_lonlat_h"))
-            and (f.name not in FAULT_FIELDS + CAMERA_FIELDS
+            and (f.name not in FAULT_FIELDS + CAMERA_FIELDS + GNSS_FIELDS
                  or getattr(cfg, f.name) != getattr(defaults, f.name))]
     out += ["", "Injected blunders (photo point dx_mm dy_mm):"]
     out += [f"    {b.photo} {b.point} {b.dx_mm!r} {b.dy_mm!r}" for b in t.blunders] or ["    none"]

@@ -1,0 +1,300 @@
+"""``gnss.csv``, ``imu.csv`` and the ``[gnss]`` table of block.toml: reader and writer.
+
+FORMAT (``docs/formats.md``):
+
+* ``gnss.csv``: header ``photo,X,Y,Z`` (antenna phase centre, ground CRS, metres) with
+  optional ``sigma_X,sigma_Y,sigma_Z`` (metres) and ``time`` (seconds, any origin);
+* ``imu.csv``: header ``photo,omega,phi,kappa`` (degrees) with an optional ``convention``
+  column (``opk``, the block's omega-phi-kappa; the ``[gnss] imu_convention`` default);
+* ``[gnss]``: ``sigma_xy``, ``sigma_z`` (m), ``lever_arm = [x, y, z]`` (m, photo frame),
+  ``imu_sigma_deg`` (one value or three), ``boresight_deg = [omega, phi, kappa]``,
+  ``boresight_sigma_deg``, ``imu_convention``.
+
+Problems are collected with file, line and field like every other input
+(:mod:`aerotri.io.reader`, whose CSV helpers this module uses).
+"""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import numpy as np
+
+from aerotri.io import reader as _reader
+from aerotri.io.toml_schema import num
+from aerotri.navigation import (
+    IMU_CONVENTIONS,
+    GnssPositions,
+    GnssSettings,
+    ImuAttitudes,
+    Navigation,
+)
+
+GNSS_FILE = "gnss.csv"
+IMU_FILE = "imu.csv"
+SIGMA_COLUMNS = ("sigma_X", "sigma_Y", "sigma_Z")
+
+
+def _vector3(value, problems, file, field, line):
+    if (isinstance(value, (int, float)) and not isinstance(value, bool)):
+        value = [value] * 3
+    if (not isinstance(value, list) or len(value) != 3
+            or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in value)
+            or not all(np.isfinite(value))):
+        problems.add(f"expected three numbers [x, y, z], got {value!r}", file, line, field)
+        return None
+    return tuple(float(v) for v in value)
+
+
+def read_settings(table, problems, file: str, key_lines: dict) -> GnssSettings:
+    """The ``[gnss]`` table (an empty table or None: the defaults)."""
+    d = GnssSettings()
+    if table is None:
+        return d
+    if not isinstance(table, dict):
+        problems.add("[gnss] must be a table", file, key_lines.get(("gnss",)), "gnss")
+        return d
+
+    def line(k):
+        return key_lines.get(("gnss", k))
+
+    kw = {}
+    for key, name in (("sigma_xy", "sigma_xy_m"), ("sigma_z", "sigma_z_m")):
+        if key in table:
+            v = num(table[key], problems, file, f"gnss.{key}", positive=True)
+            if v is not None:
+                kw[name] = v
+    for key, name, scale in (("lever_arm", "lever_arm_m", 1.0),
+                             ("boresight_deg", "boresight_rad", np.pi / 180)):
+        if key in table:
+            v = _vector3(table[key], problems, file, f"gnss.{key}", line(key))
+            if v is not None:
+                kw[name] = tuple(scale * x for x in v)
+    if "imu_sigma_deg" in table:
+        v = _vector3(table["imu_sigma_deg"], problems, file, "gnss.imu_sigma_deg",
+                     line("imu_sigma_deg"))
+        if v is not None and min(v) <= 0:
+            problems.add(f"IMU sigmas must be > 0 degrees, got {list(v)}", file,
+                         line("imu_sigma_deg"), "gnss.imu_sigma_deg")
+        elif v is not None:
+            kw["imu_sigma_rad"] = tuple(np.radians(v))
+    if "boresight_sigma_deg" in table:
+        v = num(table["boresight_sigma_deg"], problems, file, "gnss.boresight_sigma_deg",
+                positive=True)
+        if v is not None:
+            kw["boresight_sigma_rad"] = float(np.radians(v))
+    if "imu_convention" in table:
+        c = table["imu_convention"]
+        if c not in IMU_CONVENTIONS:
+            problems.add(f"unknown IMU convention {c!r}; valid: {', '.join(IMU_CONVENTIONS)} "
+                         "(omega-phi-kappa of docs/conventions.md; convert roll-pitch-heading "
+                         "to it)", file, line("imu_convention"), "gnss.imu_convention")
+        else:
+            kw["imu_convention"] = c
+    return GnssSettings(**{**d.__dict__, **kw})
+
+
+def _read_gnss(path: Path, problems) -> GnssPositions | None:
+    file = str(path)
+    cols, lines = _reader._read_csv(path, ("photo", "X", "Y", "Z"), problems,
+                                    optional=SIGMA_COLUMNS + ("time",))
+    if cols is None:
+        return None
+    n0 = len(problems.items)
+    ids = _reader._ids(cols["photo"], lines, problems, file, "photo")
+    xyz = np.column_stack([_reader._floats(cols[c], lines, problems, file, c)[0]
+                           for c in "XYZ"]).reshape(-1, 3)
+    sig = np.full((len(ids), 3), np.nan)
+    for k, c in enumerate(SIGMA_COLUMNS):
+        if c in cols:
+            vals, empty = _reader._floats(cols[c], lines, problems, file, c, allow_empty=True)
+            for i in np.flatnonzero(~empty & np.isfinite(vals) & (vals <= 0))[:20]:
+                problems.add(f"sigma must be > 0 m, got {cols[c][i]!r}", file, int(lines[i]), c)
+            sig[:, k] = np.where(vals > 0, vals, np.nan)
+    t = np.full(len(ids), np.nan)
+    if "time" in cols:
+        t, empty = _reader._floats(cols["time"], lines, problems, file, "time",
+                                   allow_empty=True)
+        if np.any(empty) and not np.all(empty):
+            i = int(np.flatnonzero(empty)[0])
+            problems.add("time given on some rows only: give every exposure time or none "
+                         "(the drift then runs with the photo sequence)", file,
+                         int(lines[i]), "time")
+    _duplicates(ids, lines, problems, file)
+    if len(problems.items) > n0:
+        return None
+    return GnssPositions(tuple(ids.tolist()), xyz, sig, t, lines)
+
+
+def _read_imu(path: Path, problems, default_convention: str) -> ImuAttitudes | None:
+    file = str(path)
+    cols, lines = _reader._read_csv(path, ("photo", "omega", "phi", "kappa"), problems,
+                                    optional=("convention",))
+    if cols is None:
+        return None
+    n0 = len(problems.items)
+    ids = _reader._ids(cols["photo"], lines, problems, file, "photo")
+    opk = np.column_stack([_reader._floats(cols[c], lines, problems, file, c)[0]
+                           for c in ("omega", "phi", "kappa")]).reshape(-1, 3)
+    for i, c in enumerate(cols.get("convention", [])):
+        if (c or default_convention) not in IMU_CONVENTIONS:
+            problems.add(f"unknown attitude convention {c!r}; valid: "
+                         f"{', '.join(IMU_CONVENTIONS)} (omega-phi-kappa in degrees, "
+                         "docs/conventions.md; convert roll-pitch-heading to it)", file,
+                         int(lines[i]), "convention")
+            break
+    _duplicates(ids, lines, problems, file)
+    if len(problems.items) > n0:
+        return None
+    return ImuAttitudes(tuple(ids.tolist()), np.radians(opk), lines)
+
+
+def _duplicates(ids, lines, problems, file):
+    seen = {}
+    for i, p in enumerate(ids):
+        if p in seen:
+            problems.add(f"photo {p} listed twice (first on line {seen[p]})", file,
+                         int(lines[i]), "photo")
+        else:
+            seen[p] = int(lines[i])
+
+
+def read_navigation(root: Path, table, problems, key_lines: dict,
+                    strip_photos) -> tuple[Navigation | None, list[str]]:
+    """gnss.csv, imu.csv and ``[gnss]`` of a block directory.
+
+    Returns (Navigation or None without gnss.csv, warnings).  Problems (file, line, field)
+    are added to ``problems``; the caller raises them.
+    """
+    toml_file = str(root / "block.toml")
+    warnings = []
+    settings = read_settings(table, problems, toml_file, key_lines)
+    gfile, ifile = root / GNSS_FILE, root / IMU_FILE
+    if not gfile.exists():
+        if ifile.exists():
+            problems.add("imu.csv needs gnss.csv (the antenna positions): the attitudes are "
+                         "only used with them", str(ifile), 1)
+        elif table is not None:
+            warnings.append(f"{toml_file}: [gnss] given but no gnss.csv; ignored")
+        return None, warnings
+    gnss = _read_gnss(gfile, problems)
+    imu = _read_imu(ifile, problems, settings.imu_convention) if ifile.exists() else None
+    for obs, f in ((gnss, gfile), (imu, ifile)):
+        if obs is None:
+            continue
+        for i, p in enumerate(obs.photo_ids):
+            if p not in strip_photos:
+                problems.add(f"photo {p} is in no strip of block.toml", str(f),
+                             int(obs.line[i]), "photo")
+                break
+    if gnss is None or (ifile.exists() and imu is None):
+        return None, warnings
+    missing = [p for p in strip_photos if gnss.get(p) is None]
+    if missing:
+        warnings.append(f"{gfile}: {len(missing)} photo(s) without a GNSS position: "
+                        f"{', '.join(sorted(missing)[:10])}"
+                        + (" ..." if len(missing) > 10 else ""))
+    return Navigation(gnss, imu, settings), warnings
+
+
+# -- writer ------------------------------------------------------------------------------
+
+def _f(v) -> str:
+    v = float(v)
+    return "" if np.isnan(v) else repr(v)
+
+
+def _csv_id(s: str) -> str:
+    s = str(s)
+    if any(c in s for c in ',"\n\r') or s != s.strip():
+        return '"' + s.replace('"', '""') + '"'
+    return s
+
+
+def gnss_csv(nav: Navigation) -> str:
+    """gnss.csv text (sigma and time columns only when some row has them)."""
+    g = nav.gnss
+    with_sig = bool(np.any(np.isfinite(g.sigma_m)))
+    with_t = bool(np.any(np.isfinite(g.time_s)))
+    buf = io.StringIO()
+    buf.write("photo,X,Y,Z" + (",sigma_X,sigma_Y,sigma_Z" if with_sig else "")
+              + (",time" if with_t else "") + "\n")
+    for i, p in enumerate(g.photo_ids):
+        row = [_csv_id(p), *map(_f, g.XYZ_m[i])]
+        row += list(map(_f, g.sigma_m[i])) if with_sig else []
+        row += [_f(g.time_s[i])] if with_t else []
+        buf.write(",".join(row) + "\n")
+    return buf.getvalue()
+
+
+def imu_csv(nav: Navigation) -> str:
+    """imu.csv text (degrees)."""
+    deg = np.degrees(nav.imu.opk_rad)
+    lines = ["photo,omega,phi,kappa"]
+    lines += [",".join([_csv_id(p), *map(_f, deg[i])]) for i, p in enumerate(nav.imu.photo_ids)]
+    return "\n".join(lines) + "\n"
+
+
+def settings_toml(s: GnssSettings) -> list[str]:
+    """The ``[gnss]`` table's lines (every key, so the file states what was assumed)."""
+    def vec(v):
+        return "[" + ", ".join(_f(x) for x in v) + "]"
+
+    return ["[gnss]", f"sigma_xy = {_f(s.sigma_xy_m)}", f"sigma_z = {_f(s.sigma_z_m)}",
+            f"lever_arm = {vec(s.lever_arm_m)}",
+            f"imu_sigma_deg = {vec(np.degrees(s.imu_sigma_rad))}",
+            f"boresight_deg = {vec(np.degrees(s.boresight_rad))}",
+            f"boresight_sigma_deg = {_f(np.degrees(s.boresight_sigma_rad))}",
+            f'imu_convention = "{s.imu_convention}"', ""]
+
+
+# -- report ------------------------------------------------------------------------------
+
+def _num(v):
+    v = float(v)
+    return v if np.isfinite(v) else None
+
+
+def gnss_section(corr) -> dict:
+    """The ``gnss`` section of the JSON report from an
+    :class:`aerotri.adjust.gnss.GnssCorrections` (units in the keys; drift per second or
+    per photo as ``time_unit`` says; boresight in degrees)."""
+    per = "s" if corr.time_unit == "s" else "photo"
+    strips = []
+    for k, sid in enumerate(corr.strip_ids):
+        row = {"strip": sid}
+        for a, ax in enumerate("XYZ"):
+            row[f"shift_{ax}_m"] = _num(corr.shift_m[k, a])
+            row[f"shift_{ax}_sigma_m"] = _num(corr.shift_sigma_m[k, a])
+        for a, ax in enumerate("XYZ"):
+            row[f"drift_{ax}_m_per_{per}"] = _num(corr.drift_m[k, a])
+            row[f"drift_{ax}_sigma_m_per_{per}"] = _num(corr.drift_sigma_m[k, a])
+        strips.append(row)
+    rms = corr.gnss_rms_m
+    out = {"mode": corr.mode, "time_unit": corr.time_unit, "strips": strips,
+           "frame": "the adjustment's ground frame (local east-north-up with a CRS)",
+           "sigma_factor": float(corr.sigma_factor),
+           "gnss_rms_X_m": _num(rms[0]), "gnss_rms_Y_m": _num(rms[1]),
+           "gnss_rms_Z_m": _num(rms[2]), "gnss_photos": len(corr.photo_ids),
+           "parameters": list(corr.parameter_names),
+           "correlation": [[_num(v) for v in row] for row in np.asarray(corr.correlation)],
+           "photos": [{"photo": p, **{f"v{ax}_m": _num(corr.gnss_residual_m[i, a])
+                                      for a, ax in enumerate("XYZ")}}
+                      for i, p in enumerate(corr.photo_ids)],
+           "warnings": list(corr.warnings)}
+    if len(corr.imu_photo_ids):
+        irms = np.degrees(corr.imu_rms_rad)
+        out.update({f"boresight_{n}_deg": _num(np.degrees(corr.boresight_rad[a]))
+                    for a, n in enumerate(("omega", "phi", "kappa"))})
+        out.update({f"boresight_{n}_sigma_deg": _num(np.degrees(corr.boresight_sigma_rad[a]))
+                    for a, n in enumerate(("omega", "phi", "kappa"))})
+        out.update({f"imu_rms_{n}_deg": _num(irms[a])
+                    for a, n in enumerate(("omega", "phi", "kappa"))})
+        out["imu_photos"] = len(corr.imu_photo_ids)
+    return out
+
+
+CORRECTION_COLUMNS = ("strip", "shift_X_m", "shift_Y_m", "shift_Z_m", "shift_X_sigma_m",
+                      "shift_Y_sigma_m", "shift_Z_sigma_m")
+"""Leading columns of ``gnss_corrections.csv`` (the drift columns follow)."""
