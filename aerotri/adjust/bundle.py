@@ -305,7 +305,8 @@ def _optimise(graph, values, n_photos, alive, max_iter, extra_keys=()):
     # nothing on the benchmark blocks (docs/performance.md, section 3).
     params.setRelativeErrorTol(REL_ERROR_TOL)
     params.setAbsoluteErrorTol(1e-12)
-    params.setOrdering(_ordering(graph, n_photos, extra_keys))
+    params.setOrdering(_ordering(graph, n_photos, extra_keys) if len(extra_keys)
+                       else _ordering(graph, n_photos))
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     e0 = graph.error(values)
     result = opt.optimize()
@@ -402,12 +403,12 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     n_ph = len(prob.photo_ids)
     # the check points' joint marginal, eliminating the rest points first (Schur complement)
     sig, _ = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
-                             ordering=_ordering(adj.graph, n_ph, adj.extra_keys)
+                             ordering=_ordering(adj.graph, n_ph, *adj.ordering_extra)
                              if cov_idx else None)
     corr = None
     if setup is not None:
         corr = gnss_obs.corrections(setup, adj.graph, adj.values, adj.gnss_factors,
-                                    prob.photo_ids, _ordering(adj.graph, n_ph, adj.extra_keys),
+                                    prob.photo_ids, _ordering(adj.graph, n_ph, *adj.ordering_extra),
                                     sigma0)
         warnings += list(corr.warnings)
     if np.isnan(sig).any():
@@ -528,6 +529,8 @@ class _BundleProblem:
         self.prob, self.cpriors, self.centre_sigma_m = prob, cpriors, centre_sigma_m
         self.gnss = gnss
         self.extra_keys = gnss.extra_keys if gnss is not None else []
+        # _ordering's extra argument, only when there are extra keys
+        self.ordering_extra = (self.extra_keys,) if self.extra_keys else ()
         self.gnss_factors = []
         self.robust_rounds = robust_rounds
         self.max_iter, self.warnings = max_iter, warnings
@@ -550,10 +553,11 @@ class _BundleProblem:
         self.rejected_axes: dict[int, tuple[int, ...]] = {}
 
     def optimise(self, kernel: str) -> Solve:
-        self.graph = _build_graph(self.prob, self.active, kernel, self.cpriors,
-                                  self.centre_sigma_m, self.gnss)
-        if self.gnss is not None:
-            self.graph, self.gnss_factors = self.graph
+        args = (self.prob, self.active, kernel, self.cpriors, self.centre_sigma_m)
+        if self.gnss is None:
+            self.graph = _build_graph(*args)
+        else:
+            self.graph, self.gnss_factors = _build_graph(*args, gnss=self.gnss)
         self.graph_rows = _graph_rows(self.prob, self.active)
         self._hat = None
         n_ph = len(self.prob.photo_ids)
@@ -642,7 +646,7 @@ class _BundleProblem:
         keys = [point_key(j) for j, *_ in ctrl]
         _, cov = marginal_sigmas(self.graph, self.values, keys,
                                  ordering=_ordering(self.graph, len(self.prob.photo_ids),
-                                                    self.extra_keys),
+                                                    *self.ordering_extra),
                                  method="joint")
         if not np.all(np.isfinite(cov)):
             return None

@@ -16,6 +16,7 @@ from aerotri.pipeline.table4 import COLUMNS, PAPER_TABLE4, table4_row
 from aerotri.relative import ROOptions
 from aerotri.simulation import preset, simulate
 from aerotri.study import experiments as E
+from aerotri.study import gnss as G
 from aerotri.study import report as R
 from aerotri.study.pairs import make_pairs
 
@@ -23,8 +24,12 @@ TABLES = ("1", "2", "3", "iterations", "4")
 
 
 @click.command("study")
-@click.option("--table", "tables", type=click.Choice(TABLES + ("all",)), multiple=True,
-              default=("all",), show_default=True, help="Which experiment (repeatable).")
+@click.option("--table", "tables", type=click.Choice(TABLES + ("all", "gnss")), multiple=True,
+              default=("all",), show_default=True,
+              help="Which experiment (repeatable); gnss: the control-reduction study with "
+                   "GNSS (docs/gnss.md; not part of all, it runs 12 bundles per area).")
+@click.option("--areas", "gnss_areas", default="area1,area5", show_default=True,
+              help="--table gnss: presets whose geometry the study simulates (comma-separated).")
 @click.option("--pairs", "n_pairs", type=click.IntRange(1), default=120, show_default=True,
               help="Number of simulated stereo pairs (the paper used 120).")
 @click.option("--seed", type=int, default=0, show_default=True)
@@ -40,13 +45,20 @@ TABLES = ("1", "2", "3", "iterations", "4")
                    "under the current directory, else the same areas simulated from the "
                    "presets).")
 @json_opt
-def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, json_path):
+def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, gnss_areas,
+          json_path):
     """Rerun the paper's RO experiments on simulated pairs: Table 1 (RMS of the elements by
     method and point count), Table 2 (error distribution), Table 3 (with and without
     weights), iteration counts per initial-value strategy for large swings (20-25 deg), and
     Table 4 (check-point m_x, m_y, m_z of single strips and blocks, with and without weights)
     on the sample areas or the --blocks given."""
     want = set(TABLES) if "all" in tables else set(tables)
+    if "gnss" in tables:
+        areas = tuple(a.strip() for a in gnss_areas.split(",") if a.strip())
+        bad = [a for a in areas if a not in PAPER_TABLE4]
+        if bad:
+            raise click.BadParameter(f"unknown area {', '.join(bad)}; valid: "
+                                     f"{', '.join(PAPER_TABLE4)}", param_hint="--areas")
     blocks = []
     if "4" in want:
         if block_dirs:
@@ -91,6 +103,11 @@ def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, json_p
                                  tilt_sigma_deg=min(tilt_deg, 1.0), kappa_range_deg=(20.0, 25.0))
                 out["iterations"] = E.iterations(big, base)
                 text.append(R.format_iterations(out["iterations"]))
+    if "gnss" in tables:
+        cells = G.gnss_study(areas, progress=lambda m: click.echo(f"gnss study: {m}",
+                                                                  err=True))
+        out["gnss"] = G.cells_as_dicts(cells)
+        text.append(G.format_gnss_study(cells))
     if json_path == "-":
         click.echo(to_json_text(json.loads(json.dumps(out, default=float))), nl=False)
         click.echo("\n".join(text), err=True)

@@ -1,0 +1,161 @@
+"""GNSS/IMU-aided bundle: recovery of shifts, drifts and boresight, datum defects, weak
+corrections, start values, factor derivatives (aerotri/adjust/gnss.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from aerotri.adjust import gnss as G
+from aerotri.errors import DegenerateGeometryError
+from aerotri.pipeline.block import run_block
+from aerotri.simulation import SimulationConfig, simulate
+
+DRIFTING = dict(gnss=True, gnss_shift_m=0.3, gnss_drift_m_per_s=0.01,
+                gnss_lever_arm_m=(0.1, 0.2, 1.5), n_strips=4, photos_per_strip=10,
+                n_check=20, seed=3)
+
+
+@pytest.fixture(scope="module")
+def chains_imu():
+    cfg = SimulationConfig(control="corners-chains", imu=True,
+                           imu_boresight_deg=(0.05, -0.03, 0.1), **DRIFTING)
+    sim = simulate(cfg)
+    return sim, run_block(sim.block, gnss="shift-drift")
+
+
+@pytest.fixture(scope="module")
+def chains():
+    sim = simulate(SimulationConfig(control="corners-chains", **DRIFTING))
+    return sim, {m: run_block(sim.block, gnss=m) for m in ("shift", "shift-drift")}
+
+
+def _z(est, sd, truth):
+    return np.abs(np.asarray(est) - np.asarray(truth)) / np.asarray(sd)
+
+
+def test_shift_drift_boresight_recovered_within_3_sigma(chains_imu):
+    sim, run = chains_imu
+    t, g = sim.navigation_truth, run.result.gnss
+    assert g.mode == "shift-drift" and g.time_unit == "s"
+    assert np.all(_z(g.shift_m, g.shift_sigma_m, t.shift_m) < 3)
+    assert np.all(_z(g.drift_m, g.drift_sigma_m, t.drift_m_per_s) < 3)
+    assert np.all(_z(g.boresight_rad, g.boresight_sigma_rad, t.boresight_rad) < 3)
+    # the estimates say something: sigmas well below the simulated sizes
+    assert np.all(g.drift_sigma_m < 0.005) and np.all(g.boresight_sigma_rad < np.radians(0.01))
+    # sigma0 near 1: the GNSS/IMU noise models match the simulation
+    assert 0.8 < run.result.sigma0 < 1.2
+    assert g.correlation.shape == (4 * 6 + 3, 4 * 6 + 3)
+    assert np.allclose(np.diagonal(g.correlation), 1.0)
+
+
+def test_shift_only_on_drifting_data_is_worse(chains):
+    _, runs = chains
+    a_sd, a_s = runs["shift-drift"].accuracy, runs["shift"].accuracy
+    m = {k: np.sqrt(a.m_x ** 2 + a.m_y ** 2 + a.m_z ** 2) for k, a in (("sd", a_sd),
+                                                                      ("s", a_s))}
+    assert m["s"] > 1.5 * m["sd"]
+    assert runs["shift"].result.sigma0 > runs["shift-drift"].result.sigma0 + 0.1
+
+
+def test_corners_alone_warn_weak_corrections_and_name_the_fix():
+    sim = simulate(SimulationConfig(control="corners", **DRIFTING))
+    run = run_block(sim.block, gnss="shift-drift")   # chaining alone refuses this block
+    w = [x for x in run.result.warnings if "weakly determined" in x]
+    assert w and "both ends of every strip" in w[0] and "cross strips" in w[0]
+    assert "start values from GNSS" in " ".join(run.initial_warnings)
+
+
+def test_corners_with_chains_do_not_warn(chains_imu):
+    assert not any("weakly determined" in w for w in chains_imu[1].result.warnings)
+
+
+def test_no_control_reports_what_the_datum_lacks():
+    sim = simulate(SimulationConfig(control="none", **DRIFTING))
+    with pytest.raises(DegenerateGeometryError, match="translation undetermined"):
+        run_block(sim.block, gnss="shift")
+    with pytest.raises(DegenerateGeometryError, match="control alone"):
+        run_block(sim.block, gnss="shift-drift")
+    run = run_block(sim.block, gnss="none")
+    assert any("datum is the GNSS antenna positions' alone" in w for w in run.result.warnings)
+    # the shifts of 0.3 m per strip go into the block undetected: metres, not centimetres
+    assert 0.05 < run.accuracy.m_z < 2.0
+    assert run_block(sim.block).result.gnss.mode == "none"     # auto without control
+
+
+def test_auto_is_shift_with_control(chains):
+    sim, _ = chains
+    run = run_block(sim.block)
+    assert run.result.gnss.mode == "shift"
+    assert any("GNSS corrections: shift" in w for w in run.initial_warnings)
+
+
+def test_noise_free_recovery():
+    cfg = SimulationConfig(control="corners-chains", imu=True, sigma_mm=0.0,
+                           imu_sigma_deg=0.0, imu_boresight_deg=(0.05, -0.03, 0.1),
+                           **DRIFTING)
+    sim = simulate(cfg)
+    nav, t = sim.block.navigation, sim.navigation_truth
+    # exact antenna positions: truth + lever arm + shift + drift (the simulator's noise off)
+    tr = sim.truth
+    A = tr.C_m + np.einsum("nij,j->ni", tr.R_photo_to_ground, t.lever_arm_m)
+    times = nav.gnss.time_s
+    for k, st in enumerate(sim.block.strips):
+        rows = [tr.photo_ids.index(p) for p in st.photos]
+        A[rows] += t.shift_m[k] + (times[rows] - times[rows].mean())[:, None] * t.drift_m_per_s[k]
+    block = dataclasses.replace(sim.block, navigation=dataclasses.replace(
+        nav, gnss=dataclasses.replace(nav.gnss, XYZ_m=A)))
+    run = run_block(block, gnss="shift-drift", robust="none", reject_threshold=None)
+    g = run.result.gnss
+    # ~1e-6 m: LM stops when the cost drops by less than 1e-12 (absolute), which in the
+    # weakest direction (the common Y shift of the strips, sigma 0.12 m) leaves ~2e-6 m
+    assert np.max(np.abs(g.shift_m - t.shift_m)) < 5e-6
+    assert np.max(np.abs(g.drift_m - t.drift_m_per_s)) < 1e-7
+    assert np.max(np.abs(g.boresight_rad - t.boresight_rad)) < 1e-8
+    assert np.max(np.abs(run.check.dXYZ_m)) < 5e-6
+
+
+def test_factor_jacobians_match_finite_differences():
+    import gtsam
+
+    rng = np.random.default_rng(1)
+    pose = gtsam.Pose3(gtsam.Rot3.Expmap(rng.normal(0, 0.3, 3)), rng.normal(0, 100, 3))
+    B = gtsam.Rot3.Expmap(rng.normal(0, 0.01, 3))
+    corr = rng.normal(0, 0.3, 6)
+    lever, A, t = np.array([0.1, -0.2, 1.5]), rng.normal(0, 100, 3), 7.5
+    Rm = gtsam.Rot3.Expmap(rng.normal(0, 0.3, 3)).matrix()
+    for keys, fn, vals in (((1, 2), G._gnss_error(lever, A, t, 6), (pose, corr)),
+                           ((1, 3), G._imu_error(Rm), (pose, B))):
+        v = gtsam.Values()
+        v.insert(keys[0], vals[0])
+        v.insert(keys[1], vals[1])
+        f = gtsam.CustomFactor(gtsam.noiseModel.Unit.Create(3), list(keys), fn)
+        J = f.linearize(v).jacobian()[0]
+        num = np.zeros_like(J)
+        col = 0
+        for k, val in zip(keys, vals):
+            dim = 6 if k == 1 else (len(val) if isinstance(val, np.ndarray) else 3)
+            for a in range(dim):
+                d = np.zeros(dim)
+                d[a] = 1e-6
+                e = []
+                for sgn in (1, -1):
+                    w = gtsam.Values(v)
+                    w.update(k, _retract(v, k, sgn * d))
+                    e.append(f.unwhitenedError(w))
+                num[:, col] = (e[0] - e[1]) / 2e-6
+                col += 1
+        assert np.allclose(J, num, atol=1e-5), (J, num)
+
+
+def _retract(values, key, delta):
+    try:
+        return values.atPose3(key).retract(delta)
+    except RuntimeError:
+        pass
+    try:
+        return values.atRot3(key).retract(delta)
+    except RuntimeError:
+        return values.atVector(key) + delta
