@@ -409,7 +409,9 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     if setup is not None:
         corr = gnss_obs.corrections(setup, adj.graph, adj.values, adj.gnss_factors,
                                     prob.photo_ids, _ordering(adj.graph, n_ph, *adj.ordering_extra),
-                                    sigma0)
+                                    sigma0, gnss_obs.reference_sigma_m(C, X[alive],
+                                                                       prob.photo_f,
+                                                                       prob.photo_sigma))
         warnings += list(corr.warnings)
     if np.isnan(sig).any():
         warnings.append("marginal covariances are indeterminate (weak geometry)")

@@ -47,12 +47,15 @@ _B = ord("b") << 56
 BORESIGHT_KEY = _B
 """gtsam key of the block-wide boresight ``Rot3`` (``symbol('b', 0)``)."""
 
-WEAK_FACTOR = 3.0
-"""The per-strip corrections are weakly determined when the sigma of a strip's correction
-at its end photos (shift plus drift times the half-length) exceeds this many GNSS sigmas:
-the GNSS then fixes the strip ends no better than three times worse than it measures them.
-Measured on 4 strips x 10 photos (docs/gnss.md): corner control alone gives 0.9-2 m in Y, Z;
-corners plus height chains 0.03-0.12 m, with GNSS sigmas of 0.05 / 0.08 m."""
+WEAK_FACTOR = 5.0
+"""The per-strip corrections are weakly determined when the a-priori sigma of a strip's
+correction at its end photos (shift plus drift times the half-length) exceeds this many
+times the larger of the GNSS sigma and the photogrammetric precision of a projection
+centre (photo scale times the image sigma): even dense control leaves the corrections at
+about the latter (a centre's Y trades with its roll).  Measured (docs/gnss.md): 4 strips x
+10 photos at 1:8,000, 5 um: corners alone 0.9-2.2 m in Y and Z, corners plus height chains
+at most 0.16 m, limit 0.25 m; area1 (1:8,000, 10 um) with its dense strip control 0.18 m,
+limit 0.40 m."""
 
 
 def correction_key(k: int) -> int:
@@ -418,12 +421,13 @@ def _names(setup: GnssSetup) -> list[str]:
 
 
 def corrections(setup: GnssSetup, graph, values, factors, photo_ids, ordering=None,
-                sigma0: float = 1.0) -> GnssCorrections:
+                sigma0: float = 1.0, reference_m: float = 0.0) -> GnssCorrections:
     """The :class:`GnssCorrections` of a solved adjustment.
 
     ``ordering``: the adjustment's elimination ordering (the joint marginal of the
     corrections eliminates everything else first).  ``sigma0``: the sigmas are the
     a-priori ones times this when it exceeds 1 (an optimistic a-priori model).
+    ``reference_m``: :func:`reference_sigma_m` of the block (the weak-correction test).
     """
     import gtsam
 
@@ -452,6 +456,7 @@ def corrections(setup: GnssSetup, graph, values, factors, photo_ids, ordering=No
         flip = np.ones(len(names))
         flip[-2:] = -1.0
         cov = cov * flip[:, None] * flip[None, :]
+    cov_apriori = cov
     factor = max(1.0, float(sigma0)) if np.isfinite(sigma0) else 1.0
     sd = np.sqrt(np.clip(np.diagonal(cov), 0.0, None)) * factor
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -469,7 +474,7 @@ def corrections(setup: GnssSetup, graph, values, factors, photo_ids, ordering=No
     res_g = np.array([f.unwhitenedError(values) for f in factors[:n_g]]).reshape(-1, 3)
     res_i = np.array([P @ f.unwhitenedError(values)
                       for f in factors[n_g:n_g + len(setup.imu_photo)]]).reshape(-1, 3)
-    warnings = _weak_corrections(setup, cov, factor)
+    warnings = _weak_corrections(setup, cov_apriori, reference_m)
     del gtsam
     return GnssCorrections(setup.mode, setup.strip_ids, setup.time_unit, shift, shift_sd,
                            drift, drift_sd, bs, bs_sd, tuple(names), corr,
@@ -495,20 +500,29 @@ def end_sigmas(setup: GnssSetup, cov) -> np.ndarray:
     return out
 
 
-def _weak_corrections(setup: GnssSetup, cov, factor: float) -> list[str]:
-    """A warning naming the strips whose correction at the strip ends is known to worse
-    than :data:`WEAK_FACTOR` GNSS sigmas, and what control would fix it."""
+def reference_sigma_m(C_m, X_m, f_mm, sigma_mm) -> float:
+    """Photogrammetric precision of a projection centre, about the photo scale times the
+    image sigma: ``(median C_Z - median X_Z) / median f * median sigma``, metres."""
+    H = float(np.median(np.asarray(C_m)[:, 2]) - np.median(np.asarray(X_m)[:, 2])) \
+        if len(X_m) else 0.0
+    return abs(H) / float(np.median(f_mm)) * float(np.median(sigma_mm))
+
+
+def _weak_corrections(setup: GnssSetup, cov, reference_m: float) -> list[str]:
+    """A warning naming the strips whose correction at the strip ends is known worse than
+    :data:`WEAK_FACTOR` times the GNSS sigma or ``reference_m`` (the larger), and what
+    control would fix it."""
     if not setup.n_corr:
         return []
     what = "drifts" if setup.n_corr == 6 else "shifts"
-    end = end_sigmas(setup, cov) * factor
+    end = end_sigmas(setup, cov)
     if not np.all(np.isfinite(end)):
         return [f"the per-strip GNSS {what} are indeterminate (singular system): add height "
                 "control at both ends of every strip (height chains) or fly cross strips"]
     weak = []
     for k, sid in enumerate(setup.strip_ids):
         on = setup.strip == k
-        limit = WEAK_FACTOR * np.median(setup.sigma_m[on], axis=0)
+        limit = WEAK_FACTOR * np.maximum(np.median(setup.sigma_m[on], axis=0), reference_m)
         bad = [a for a in range(3) if end[k, a] > limit[a]]
         if bad:
             weak.append((sid, bad))
@@ -521,6 +535,7 @@ def _weak_corrections(setup: GnssSetup, cov, factor: float) -> list[str]:
         fixes += "; X needs plan control at the strip ends (or cross strips)"
     return [f"GNSS {what} weakly determined: on strip(s) {', '.join(s for s, _ in weak)} "
             f"the {'/'.join('XYZ'[a] for a in axes)} correction at the strip ends has a sigma "
-            f"of up to {float(np.nanmax(end)):.3f} m, more than {WEAK_FACTOR:g} GNSS sigmas: "
+            f"of up to {float(np.nanmax(end)):.3f} m a priori, more than {WEAK_FACTOR:g} times "
+            "the GNSS or photogrammetric precision of a projection centre: "
             "the control does not hold the strips (their roll and bending trade against the "
             f"corrections) and the GNSS adds little there. To fix it, {fixes}"]
