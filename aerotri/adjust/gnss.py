@@ -261,8 +261,6 @@ def _skew(v):
 
 def _gnss_error(l_cam, A, t, n_corr):
     """The error function of one photo's GNSS factor (pose, [corrections])."""
-    import gtsam  # noqa: F401 (the values' types)
-
     drift = n_corr == 6
 
     def error(this, values, jacobians):
@@ -429,8 +427,6 @@ def corrections(setup: GnssSetup, graph, values, factors, photo_ids, ordering=No
     a-priori ones times this when it exceeds 1 (an optimistic a-priori model).
     ``reference_m``: :func:`reference_sigma_m` of the block (the weak-correction test).
     """
-    import gtsam
-
     ns = len(setup.strip_ids)
     shift = np.full((ns, 3), np.nan)
     drift = np.full((ns, 3), np.nan)
@@ -475,7 +471,7 @@ def corrections(setup: GnssSetup, graph, values, factors, photo_ids, ordering=No
     res_i = np.array([P @ f.unwhitenedError(values)
                       for f in factors[n_g:n_g + len(setup.imu_photo)]]).reshape(-1, 3)
     warnings = _weak_corrections(setup, cov_apriori, reference_m)
-    del gtsam
+    warnings += _suspect_positions(setup, res_g, photo_ids, factor)
     return GnssCorrections(setup.mode, setup.strip_ids, setup.time_unit, shift, shift_sd,
                            drift, drift_sd, bs, bs_sd, tuple(names), corr,
                            tuple(photo_ids[i] for i in setup.photo), res_g,
@@ -498,6 +494,29 @@ def end_sigmas(setup: GnssSetup, cov) -> np.ndarray:
                               if per == 6 else 0.0) for t in ts]
             out[k, a] = np.sqrt(max(max(v), 0.0))
     return out
+
+
+SUSPECT_RESIDUAL = 4.0
+"""An antenna residual above this many sigmas (times sigma0 when > 1) names the photo as a
+suspect GNSS position (not rejected: data snooping covers the image observations and the
+control only)."""
+
+
+def _suspect_positions(setup: GnssSetup, residual_m, photo_ids, factor: float) -> list[str]:
+    """A warning naming the photos whose antenna residual exceeds
+    :data:`SUSPECT_RESIDUAL` sigmas (cycle slips, a wrong time match)."""
+    if not len(residual_m):
+        return []
+    z = np.abs(residual_m) / (setup.sigma_m * factor)
+    bad = np.flatnonzero(np.max(z, axis=1) > SUSPECT_RESIDUAL)
+    if not len(bad):
+        return []
+    worst = bad[np.argsort(-np.max(z[bad], axis=1))][:10]
+    return [f"GNSS position(s) of {len(bad)} photo(s) suspect (antenna residual above "
+            f"{SUSPECT_RESIDUAL:g} sigmas): " + ", ".join(
+                f"{photo_ids[setup.photo[i]]} ({float(np.max(np.abs(residual_m[i]))):.2f} m)"
+                for i in worst) + ("..." if len(bad) > 10 else "")
+            + "; check gnss.csv there (cycle slips, exposure time matching)"]
 
 
 def reference_sigma_m(C_m, X_m, f_mm, sigma_mm) -> float:

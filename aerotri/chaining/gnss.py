@@ -78,8 +78,15 @@ def gnss_pieces(block, models: Sequence[StereoModel]) -> list[Network]:
             continue
         pc.transform(fit.transform)
         photos = list(pc.photos)
-        out.append(_seed(photos, [pc.photos[p][0] for p in photos],
-                         [pc.photos[p][1] for p in photos]))
+        R = np.array([pc.photos[p][0] for p in photos])
+        C = np.array([pc.photos[p][1] for p in photos])
+        # a piece chained without control bends (hundreds of metres over a block): its
+        # photos take their centres from the GNSS, keeping the piece's rotations
+        lever = np.asarray(block.navigation.settings.lever_arm_m)
+        for k, p in enumerate(photos):
+            if g.get(p) is not None:
+                C[k] = g.XYZ_m[g.get(p)] - R[k] @ lever
+        out.append(_seed(photos, R, C))
     return sorted(out, key=lambda n: -len(n.photo_ids))
 
 

@@ -295,6 +295,14 @@ def gnss_section(corr) -> dict:
     return out
 
 
-CORRECTION_COLUMNS = ("strip", "shift_X_m", "shift_Y_m", "shift_Z_m", "shift_X_sigma_m",
-                      "shift_Y_sigma_m", "shift_Z_sigma_m")
-"""Leading columns of ``gnss_corrections.csv`` (the drift columns follow)."""
+def gnss_corrections_csv(section: dict) -> str:
+    """``gnss_corrections.csv`` of a report directory: one row per strip, the columns of
+    the ``gnss`` section's ``strips`` rows (metres, m/s or m/photo; empty where not
+    estimated)."""
+    rows = section["strips"]
+    cols = list(rows[0]) if rows else ["strip"]
+    lines = [",".join(cols)]
+    for r in rows:
+        lines.append(",".join(_csv_id(r[c]) if c == "strip" else
+                              ("" if r[c] is None else repr(float(r[c]))) for c in cols))
+    return "\n".join(lines) + "\n"

@@ -95,6 +95,31 @@ def _stats_table(rep):
                       numeric=[False] + [True] * 8 + [False, True, False])
 
 
+def _gnss_html(g) -> str:
+    """The GNSS/IMU corrections of the ``gnss`` section (cm, cm per s or photo, deg)."""
+    per = "s" if g["time_unit"] == "s" else "photo"
+    out = [f"<h2>GNSS corrections ({esc(g['mode'])})</h2>",
+           '<p class="meta">antenna residual RMS X Y Z '
+           + " ".join(_num(g[f"gnss_rms_{a}_m"], ".1f", 100) for a in "XYZ")
+           + f" cm on {g['gnss_photos']} photos</p>"]
+    if g["mode"] != "none":
+        head = ["strip"] + [f"shift {a} (cm)" for a in "XYZ"] + [f"+- {a}" for a in "XYZ"]
+        head += [f"drift {a} (cm/{per})" for a in "XYZ"] + [f"+- {a}" for a in "XYZ"]
+        rows = [[r["strip"], *(_num(r[f"shift_{a}_m"], ".1f", 100) for a in "XYZ"),
+                 *(_num(r[f"shift_{a}_sigma_m"], ".1f", 100) for a in "XYZ"),
+                 *(_num(r[f"drift_{a}_m_per_{per}"], ".2f", 100) for a in "XYZ"),
+                 *(_num(r[f"drift_{a}_sigma_m_per_{per}"], ".2f", 100) for a in "XYZ")]
+                for r in g["strips"]]
+        out.append(html_table(head, rows, table_id="gnss",
+                              numeric=[False] + [True] * 12))
+    if "boresight_omega_deg" in g:
+        out.append('<p class="meta">boresight (deg): ' + ", ".join(
+            f"{n} {_num(g[f'boresight_{n}_deg'], '.4f')} +- "
+            f"{_num(g[f'boresight_{n}_sigma_deg'], '.4f')}"
+            for n in ("omega", "phi", "kappa")) + "</p>")
+    return "".join(out)
+
+
 def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
                        title: str = "") -> str:
     """report.html of a block report.
@@ -188,6 +213,8 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
               _num(s["rms_vy_um"], ".1f")] for s in report["strips"]],
             table_id="strips", numeric=[False, True, True, True, True]))
 
+    if "gnss" in report:
+        parts.append(_gnss_html(report["gnss"]))
     parts.append("<h2>Exterior orientation</h2>")
     head = ["photo", "strip", "X (m)", "Y (m)", "Z (m)", "omega (deg)", "phi (deg)",
             "kappa (deg)", "sX (cm)", "sY (cm)", "sZ (cm)", "s omega (\")", "s phi (\")",

@@ -205,6 +205,9 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
     stage(f"{method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(block.image)} observations")
     mode = resolve_gnss_mode(block, gnss) if method == "bundle" else None
+    if method != "bundle" and block.navigation is not None and gnss is not None:
+        warnings = warnings + ("gnss.csv is used by the bundle only; the independent-model "
+                               "adjustment ignores it",)
     if mode is not None and gnss == "auto":
         warnings = warnings + (f"GNSS corrections: {mode} (the default with gnss.csv; "
                                "--gnss chooses)",)

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.io.atomic import atomic_write_bytes, atomic_write_text
+from aerotri.io.gnss import gnss_corrections_csv
 from aerotri.io.html import render_report_html
 from aerotri.io.plot import photo_rms_png, residuals_png, w_histogram_png
 from aerotri.io.report import write_report_files
@@ -25,6 +26,8 @@ def write_report_dir(run: BlockRun, block_obj, report: dict, directory, title: s
     write_report_files(report, d)
     atomic_write_text(d / "summary.txt", format_summary(run, report, title))
     atomic_write_text(d / "points.txt", format_point_table(report))
+    if "gnss" in report:
+        atomic_write_text(d / "gnss_corrections.csv", gnss_corrections_csv(report["gnss"]))
     _, fp = footprints(block_obj, run.result.network, frame=run.frame)
     # a rejected observation is drawn at its point: adjusted, or known when the point
     # left the adjustment whole

@@ -99,8 +99,9 @@ def format_gnss_study(cells) -> str:
             base = (" ".join(f"{m:5.1f}" for m in paper[2]) if paper and layout == "strip"
                     else "")
             lines.append(f"{area:6} {layout:15} " + " ".join(txt) + f"   {base}")
-    lines.append("w: aerotri warned that the per-strip corrections are weakly determined; "
-                 "--: refused (no GNSS on the 4 corners: no strip has control of its own)")
+    lines.append("w: aerotri warned that the per-strip corrections are weakly determined"
+                 + ("; --: refused (the reason is in the JSON)" if any(c.refused for c in cells)
+                    else ""))
     return "\n".join(lines) + "\n"
 
 

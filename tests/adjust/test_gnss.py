@@ -159,3 +159,46 @@ def _retract(values, key, delta):
         return values.atRot3(key).retract(delta)
     except RuntimeError:
         return values.atVector(key) + delta
+
+
+def test_block_in_a_crs_recovers_the_shifts():
+    # gnss.csv in the CRS goes through the same localization as the control
+    cfg = SimulationConfig(control="corners-chains", crs="EPSG:28404",
+                           origin_lonlat_h=(21.0, 55.0), **{**DRIFTING, "n_strips": 3,
+                                                            "photos_per_strip": 8,
+                                                            "n_check": 10})
+    sim = simulate(cfg)
+    run = run_block(sim.block, gnss="shift-drift")
+    t, g = sim.navigation_truth, run.result.gnss
+    assert np.all(_z(g.shift_m, g.shift_sigma_m, t.shift_m) < 3)
+    assert np.all(_z(g.drift_m, g.drift_sigma_m, t.drift_m_per_s) < 3)
+    assert run.accuracy.m_z < 0.2
+
+
+def test_photos_without_gnss_are_resected_and_adjusted():
+    sim = simulate(SimulationConfig(control="corners-chains", imu=True,
+                                    **{**DRIFTING, "n_strips": 3, "photos_per_strip": 8}))
+    nav = sim.block.navigation
+    keep = [i for i, p in enumerate(nav.gnss.photo_ids) if p not in ("1003", "2005")]
+    g = nav.gnss
+    gnss = type(g)(tuple(g.photo_ids[i] for i in keep), g.XYZ_m[keep], g.sigma_m[keep],
+                   g.time_s[keep])
+    block = dataclasses.replace(sim.block, navigation=dataclasses.replace(nav, gnss=gnss))
+    run = run_block(block, gnss="shift-drift")
+    assert len(run.result.network.photo_ids) == 24
+    assert len(run.result.gnss.photo_ids) == 22
+    assert run.accuracy.m_z < 0.2
+
+
+def test_a_gnss_blunder_is_named():
+    sim = simulate(SimulationConfig(control="corners-chains",
+                                    **{**DRIFTING, "n_strips": 3, "photos_per_strip": 8}))
+    nav = sim.block.navigation
+    A = np.array(nav.gnss.XYZ_m)
+    A[nav.gnss.get("2004"), 2] += 2.0          # a 2 m height blunder (a cycle slip)
+    block = dataclasses.replace(sim.block, navigation=dataclasses.replace(
+        nav, gnss=dataclasses.replace(nav.gnss, XYZ_m=A)))
+    w = [x for x in run_block(block, gnss="shift-drift").result.warnings if "suspect" in x]
+    assert w and "2004" in w[0]
+    assert not any("GNSS position" in x for x in run_block(sim.block, gnss="shift-drift")
+                   .result.warnings)

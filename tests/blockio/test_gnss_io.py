@@ -115,3 +115,9 @@ def test_cli_block_gnss_json_and_table(tmp_path):
     assert len(g["correlation"]) == 9 and len(g["photos"]) == 24
     res = CliRunner().invoke(cli, ["block", str(d), "--gnss", "bogus"])
     assert res.exit_code == 2
+    res = CliRunner().invoke(cli, ["block", str(d), "--gnss", "shift-drift", "--report",
+                                   str(tmp_path / "rep")])
+    assert res.exit_code == 0, res.output
+    csv = (tmp_path / "rep" / "gnss_corrections.csv").read_text().splitlines()
+    assert csv[0].startswith("strip,shift_X_m,shift_X_sigma_m") and len(csv) == 4
+    assert "GNSS corrections (shift-drift)" in (tmp_path / "rep" / "report.html").read_text()
