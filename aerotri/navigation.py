@@ -23,8 +23,10 @@ import numpy as np
 GNSS_MODES = ("none", "shift", "shift-drift")
 """Per-strip corrections of the GNSS positions: none, a constant shift, shift and linear
 drift."""
-IMU_CONVENTIONS = ("opk",)
-"""Attitude conventions ``imu.csv`` may state (omega-phi-kappa of :mod:`aerotri.rotations`)."""
+IMU_CONVENTIONS = ("opk", "rph")
+"""Attitude conventions of ``imu.csv``: omega-phi-kappa (:func:`aerotri.rotations.opk_to_matrix`)
+or roll-pitch-heading (:func:`aerotri.rotations.rph_to_matrix`); both are held as
+omega-phi-kappa once read."""
 
 
 def _frozen(a, shape_tail, name, dtype=float):

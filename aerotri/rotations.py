@@ -95,3 +95,39 @@ def wrap_angle(angle_rad):
     """Wrap angles to (-pi, pi]."""
     a = np.asarray(angle_rad, dtype=float)
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+# Navigation attitudes (IMU): roll, pitch, heading of a body frame x forward, y right,
+# z down, relative to north-east-down axes; the ground frame is east-north-up (X, Y, Z).
+_NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+_BODY_TO_PHOTO = np.diag([1.0, -1.0, -1.0])   # x forward, y right, z down -> y left, z up
+
+
+def rph_to_matrix(roll_rad, pitch_rad, heading_rad):
+    """Photo-to-ground rotation from navigation angles.
+
+    ``R = N Rz(heading) Ry(pitch) Rx(roll) B`` with ``N`` north-east-down to the ground's
+    east-north-up and ``B`` the photo frame to the body frame (x forward, y right, z down):
+    heading clockwise from the ground Y axis (grid north), pitch nose up, roll right wing
+    down.  Level flight due east (0, 0, 90 deg) gives omega = phi = kappa = 0.
+
+    Parameters
+    ----------
+    roll_rad, pitch_rad, heading_rad : array_like, shape (...,)
+
+    Returns
+    -------
+    R : ndarray, shape (..., 3, 3)
+    """
+    return _NED_TO_ENU @ rot_z(heading_rad) @ rot_y(pitch_rad) @ rot_x(roll_rad) @ _BODY_TO_PHOTO
+
+
+def matrix_to_rph(R):
+    """Inverse of :func:`rph_to_matrix`: (roll, pitch, heading), shape (..., 3), radians;
+    pitch in [-pi/2, pi/2], heading in [0, 2 pi)."""
+    M = _NED_TO_ENU.T @ np.asarray(R, dtype=float) @ _BODY_TO_PHOTO
+    # M = Rz(h) Ry(p) Rx(r): M[2,0] = -sin p, M[2,1] = cos p sin r, M[1,0] = sin h cos p
+    pitch = np.arcsin(np.clip(-M[..., 2, 0], -1.0, 1.0))
+    roll = np.arctan2(M[..., 2, 1], M[..., 2, 2])
+    heading = np.mod(np.arctan2(M[..., 1, 0], M[..., 0, 0]), 2.0 * np.pi)
+    return np.stack([roll, pitch, heading], -1)

@@ -122,4 +122,17 @@ def summarize(block: Block) -> dict:
         "observations": len(obs), "roles": dict(sorted(roles.items())),
         "rays_per_point": {str(k): int(v) for k, v in sorted(Counter(rays.tolist()).items())},
         "points_in_several_strips": int(sum(1 for v in in_strips.values() if v > 1)),
-        "ground_extent": extent, "strips": strips, "warnings": list(block.warnings)}
+        "ground_extent": extent, "strips": strips, "warnings": list(block.warnings),
+        "navigation": _navigation_summary(block)}
+
+
+def _navigation_summary(block: Block):
+    """GNSS/IMU counts and settings (None without gnss.csv)."""
+    nav = block.navigation
+    if nav is None:
+        return None
+    st = nav.settings
+    return {"gnss_photos": len(nav.gnss), "timed": nav.gnss.has_time,
+            "imu_photos": 0 if nav.imu is None else len(nav.imu),
+            "sigma_xy_m": st.sigma_xy_m, "sigma_z_m": st.sigma_z_m,
+            "lever_arm_m": list(st.lever_arm_m)}

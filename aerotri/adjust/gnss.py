@@ -209,6 +209,14 @@ def check_gnss_datum(setup: GnssSetup, control_rows) -> list[str]:
         When the control cannot supply what the GNSS model leaves free (message names it
         and the remedies).
     """
+    if setup.mode == "shift-drift":
+        n = np.bincount(setup.strip, minlength=len(setup.strip_ids))
+        lone = [sid for sid, k in zip(setup.strip_ids, n) if k < 2]
+        if lone:
+            raise DegenerateGeometryError(
+                f"--gnss shift-drift: strip(s) {', '.join(lone)} have fewer than two photos "
+                "with a GNSS position, which cannot determine a drift; use --gnss shift or "
+                "complete gnss.csv")
     plan = sum(r in ("control", "horizontal") for _, r, _, _ in control_rows)
     height = sum(r in ("control", "vertical") for _, r, _, _ in control_rows)
     have = f"the block has {plan} point(s) known in plan and {height} in height"

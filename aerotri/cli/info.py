@@ -55,6 +55,14 @@ def format_summary(s) -> str:
     lines.append(f"roles      {roles}")
     rays = ", ".join(f"{k} rays: {v}" for k, v in s["rays_per_point"].items())
     lines.append(f"rays       {rays}")
+    nav = s.get("navigation")
+    if nav:
+        lines.append(f"gnss       {nav['gnss_photos']} antenna positions"
+                     f"{' with exposure times' if nav['timed'] else ''}, sigma "
+                     f"{100 * nav['sigma_xy_m']:.1f} / {100 * nav['sigma_z_m']:.1f} cm, lever arm "
+                     + " ".join(f"{v:g}" for v in nav["lever_arm_m"]) + " m"
+                     + (f"; IMU attitudes of {nav['imu_photos']} photos" if nav["imu_photos"]
+                        else ""))
     if s["ground_extent"]:
         e = s["ground_extent"]
         lines.append(f"extent     X {e['X'][0]:.1f} .. {e['X'][1]:.1f}, Y {e['Y'][0]:.1f} .. "

@@ -4,8 +4,10 @@ FORMAT (``docs/formats.md``):
 
 * ``gnss.csv``: header ``photo,X,Y,Z`` (antenna phase centre, ground CRS, metres) with
   optional ``sigma_X,sigma_Y,sigma_Z`` (metres) and ``time`` (seconds, any origin);
-* ``imu.csv``: header ``photo,omega,phi,kappa`` (degrees) with an optional ``convention``
-  column (``opk``, the block's omega-phi-kappa; the ``[gnss] imu_convention`` default);
+* ``imu.csv``: header ``photo,omega,phi,kappa`` (degrees, the block's omega-phi-kappa) or
+  ``photo,roll,pitch,heading`` (degrees, :func:`aerotri.rotations.rph_to_matrix`: heading
+  clockwise from grid north), converted to omega-phi-kappa on reading; an optional
+  ``convention`` column (``opk`` or ``rph``) must agree with the header;
 * ``[gnss]``: ``sigma_xy``, ``sigma_z`` (m), ``lever_arm = [x, y, z]`` (m, photo frame),
   ``imu_sigma_deg`` (one value or three), ``boresight_deg = [omega, phi, kappa]``,
   ``boresight_sigma_deg``, ``imu_convention``.
@@ -30,6 +32,7 @@ from aerotri.navigation import (
     ImuAttitudes,
     Navigation,
 )
+from aerotri.rotations import matrix_to_opk, matrix_to_rph, opk_to_matrix, rph_to_matrix
 
 GNSS_FILE = "gnss.csv"
 IMU_FILE = "imu.csv"
@@ -88,8 +91,8 @@ def read_settings(table, problems, file: str, key_lines: dict) -> GnssSettings:
         c = table["imu_convention"]
         if c not in IMU_CONVENTIONS:
             problems.add(f"unknown IMU convention {c!r}; valid: {', '.join(IMU_CONVENTIONS)} "
-                         "(omega-phi-kappa of docs/conventions.md; convert roll-pitch-heading "
-                         "to it)", file, line("imu_convention"), "gnss.imu_convention")
+                         "(omega-phi-kappa or roll-pitch-heading, docs/gnss.md)", file,
+                         line("imu_convention"), "gnss.imu_convention")
         else:
             kw["imu_convention"] = c
     return GnssSettings(**{**d.__dict__, **kw})
@@ -127,27 +130,44 @@ def _read_gnss(path: Path, problems) -> GnssPositions | None:
     return GnssPositions(tuple(ids.tolist()), xyz, sig, t, lines)
 
 
-def _read_imu(path: Path, problems, default_convention: str) -> ImuAttitudes | None:
+_ANGLES = {"opk": ("omega", "phi", "kappa"), "rph": ("roll", "pitch", "heading")}
+
+
+def _read_imu(path: Path, problems, settings: GnssSettings, stated: bool):
+    """imu.csv as (ImuAttitudes or None, its convention): the header's angle names decide;
+    ``[gnss] imu_convention``, when ``stated``, must agree."""
     file = str(path)
-    cols, lines = _reader._read_csv(path, ("photo", "omega", "phi", "kappa"), problems,
+    header = _reader._header(path)
+    conv = ("opk" if "omega" in header else "rph" if "roll" in header
+            else settings.imu_convention)
+    if stated and conv != settings.imu_convention:
+        problems.add(f"the columns are {conv} ({', '.join(_ANGLES[conv])}) but [gnss] "
+                     f"imu_convention is {settings.imu_convention!r}", file, 1,
+                     _ANGLES[conv][0])
+    cols, lines = _reader._read_csv(path, ("photo",) + _ANGLES[conv], problems,
                                     optional=("convention",))
     if cols is None:
-        return None
+        return None, conv
     n0 = len(problems.items)
     ids = _reader._ids(cols["photo"], lines, problems, file, "photo")
-    opk = np.column_stack([_reader._floats(cols[c], lines, problems, file, c)[0]
-                           for c in ("omega", "phi", "kappa")]).reshape(-1, 3)
+    ang = np.column_stack([_reader._floats(cols[c], lines, problems, file, c)[0]
+                           for c in _ANGLES[conv]]).reshape(-1, 3)
     for i, c in enumerate(cols.get("convention", [])):
-        if (c or default_convention) not in IMU_CONVENTIONS:
-            problems.add(f"unknown attitude convention {c!r}; valid: "
-                         f"{', '.join(IMU_CONVENTIONS)} (omega-phi-kappa in degrees, "
-                         "docs/conventions.md; convert roll-pitch-heading to it)", file,
+        if c and c != conv:
+            known = c in IMU_CONVENTIONS
+            problems.add((f"convention {c!r} disagrees with the columns "
+                          f"({', '.join(_ANGLES[conv])} are {conv})" if known else
+                          f"unknown attitude convention {c!r}; valid: "
+                          f"{', '.join(IMU_CONVENTIONS)} (omega-phi-kappa or "
+                          "roll-pitch-heading in degrees, docs/gnss.md)"), file,
                          int(lines[i]), "convention")
             break
     _duplicates(ids, lines, problems, file)
     if len(problems.items) > n0:
-        return None
-    return ImuAttitudes(tuple(ids.tolist()), np.radians(opk), lines)
+        return None, conv
+    rad = np.radians(ang)
+    opk = rad if conv == "opk" else matrix_to_opk(rph_to_matrix(*rad.T))
+    return ImuAttitudes(tuple(ids.tolist()), opk, lines), conv
 
 
 def _duplicates(ids, lines, problems, file):
@@ -179,7 +199,11 @@ def read_navigation(root: Path, table, problems, key_lines: dict,
             warnings.append(f"{toml_file}: [gnss] given but no gnss.csv; ignored")
         return None, warnings
     gnss = _read_gnss(gfile, problems)
-    imu = _read_imu(ifile, problems, settings.imu_convention) if ifile.exists() else None
+    imu = None
+    if ifile.exists():
+        stated = isinstance(table, dict) and "imu_convention" in table
+        imu, conv = _read_imu(ifile, problems, settings, stated)
+        settings = GnssSettings(**{**settings.__dict__, "imu_convention": conv})
     for obs, f in ((gnss, gfile), (imu, ifile)):
         if obs is None:
             continue
@@ -229,9 +253,12 @@ def gnss_csv(nav: Navigation) -> str:
 
 
 def imu_csv(nav: Navigation) -> str:
-    """imu.csv text (degrees)."""
-    deg = np.degrees(nav.imu.opk_rad)
-    lines = ["photo,omega,phi,kappa"]
+    """imu.csv text (degrees) in the settings' convention."""
+    conv = nav.settings.imu_convention
+    o = nav.imu.opk_rad
+    rad = o if conv == "opk" else matrix_to_rph(opk_to_matrix(o[:, 0], o[:, 1], o[:, 2]))
+    deg = np.degrees(rad).reshape(-1, 3)
+    lines = ["photo," + ",".join(_ANGLES[conv])]
     lines += [",".join([_csv_id(p), *map(_f, deg[i])]) for i, p in enumerate(nav.imu.photo_ids)]
     return "\n".join(lines) + "\n"
 

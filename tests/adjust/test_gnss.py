@@ -202,3 +202,16 @@ def test_a_gnss_blunder_is_named():
     assert w and "2004" in w[0]
     assert not any("GNSS position" in x for x in run_block(sim.block, gnss="shift-drift")
                    .result.warnings)
+
+
+def test_a_strip_with_one_gnss_photo_cannot_drift(chains):
+    sim, _ = chains
+    nav = sim.block.navigation
+    keep = [i for i, p in enumerate(nav.gnss.photo_ids) if not p.startswith("3")
+            or p == "3001"]
+    g = nav.gnss
+    gnss = type(g)(tuple(g.photo_ids[i] for i in keep), g.XYZ_m[keep], g.sigma_m[keep],
+                   g.time_s[keep])
+    block = dataclasses.replace(sim.block, navigation=dataclasses.replace(nav, gnss=gnss))
+    with pytest.raises(DegenerateGeometryError, match=r"strip\(s\) 3 have fewer than two"):
+        run_block(block, gnss="shift-drift")

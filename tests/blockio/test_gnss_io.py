@@ -50,6 +50,9 @@ def test_read_and_round_trip(tmp_path):
     out = write_block(b, tmp_path / "copy")
     assert read_block(out) == b
     assert not any("[gnss]" in w for w in b.warnings)
+    res = CliRunner().invoke(cli, ["info", str(tmp_path / "copy")])
+    assert res.exit_code == 0 and "3 antenna positions with exposure times" in res.output
+    assert "IMU attitudes of 3 photos" in res.output
 
 
 @pytest.mark.parametrize("file,text,line,field,match", [
@@ -60,7 +63,10 @@ def test_read_and_round_trip(tmp_path):
     ("gnss.csv", "photo,X,Y,Z,sigma_X\na,0,0,0,-1\n", 2, "sigma_X", "> 0"),
     ("gnss.csv", "photo,X,Y,Z,time\na,0,0,0,1\nb,0,0,0,\n", 3, "time", "some rows only"),
     ("imu.csv", "photo,omega,phi,kappa,convention\na,0,0,0,rph\n", 2, "convention",
+     "disagrees"),
+    ("imu.csv", "photo,omega,phi,kappa,convention\na,0,0,0,ypr\n", 2, "convention",
      "roll-pitch-heading"),
+    ("imu.csv", "photo,roll,pitch,heading\na,0,0,x\n", 2, "heading", "expected a number"),
 ])
 def test_errors_name_file_line_field(tmp_path, file, text, line, field, match):
     d = _block(tmp_path)
@@ -121,3 +127,30 @@ def test_cli_block_gnss_json_and_table(tmp_path):
     csv = (tmp_path / "rep" / "gnss_corrections.csv").read_text().splitlines()
     assert csv[0].startswith("strip,shift_X_m,shift_X_sigma_m") and len(csv) == 4
     assert "GNSS corrections (shift-drift)" in (tmp_path / "rep" / "report.html").read_text()
+
+
+def test_roll_pitch_heading(tmp_path):
+    (tmp_path / "y").mkdir()
+    from aerotri.rotations import matrix_to_opk, matrix_to_rph, opk_to_matrix, rph_to_matrix
+
+    # level flight due east: the photo frame is the ground frame (omega = phi = kappa = 0);
+    # nose up tilts the optical axis forward, right wing down tilts it to the left
+    assert np.allclose(matrix_to_opk(rph_to_matrix(0.0, 0.0, np.pi / 2)), 0.0, atol=1e-15)
+    axis = rph_to_matrix(0.0, 0.01, np.pi / 2) @ [0, 0, -1]
+    assert axis[0] > 0.009 and abs(axis[1]) < 1e-12
+    axis = rph_to_matrix(0.01, 0.0, np.pi / 2) @ [0, 0, -1]
+    assert axis[1] > 0.009 and abs(axis[0]) < 1e-12
+    rng = np.random.default_rng(0)
+    a = np.column_stack([rng.uniform(-0.5, 0.5, (50, 2)), rng.uniform(0, 2 * np.pi, 50)])
+    assert np.allclose(matrix_to_rph(rph_to_matrix(*a.T)), a, atol=1e-12)
+    d = _block(tmp_path, imu="photo,roll,pitch,heading\na,1,2,30\nb,0,0,90\nc,0,0,270\n")
+    b = read_block(d)
+    assert b.navigation.settings.imu_convention == "rph"
+    o = b.navigation.imu.opk_rad
+    assert np.allclose(opk_to_matrix(*o[0]), rph_to_matrix(*np.radians([1, 2, 30])))
+    assert np.allclose(o[1], 0.0, atol=1e-12)
+    out = write_block(b, tmp_path / "copy")
+    assert (out / "imu.csv").read_text().startswith("photo,roll,pitch,heading")
+    assert read_block(out).equals(b, atol=1e-12)
+    with pytest.raises(BlockFormatError, match="imu_convention"):
+        read_block(_block(tmp_path / "y", toml=GNSS_TOML + 'imu_convention = "rph"\n'))
