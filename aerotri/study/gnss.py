@@ -2,13 +2,16 @@
 without GNSS and its per-strip corrections (``aerotri study --table gnss``).
 
 Blocks of the sample areas' geometry (the Table 4 presets) are simulated with GNSS antenna
-positions that drift (:data:`GNSS_ERRORS`) under three control layouts: ``strip`` (the
-sample areas' dense control: both ends and the middle of every strip), ``corners-chains``
+positions that drift (:data:`GNSS_ERRORS`) under four control layouts: ``strip`` (the
+sample areas' dense control: both ends and the middle of every strip), ``block`` (the
+classical block control: plan control on the perimeter every 2 bases, height chains across
+the strips every 4 bases), ``corners-chains``
 (4 full corner points plus height control at both ends of every strip) and ``corners``
 (the 4 corners alone).  Each is adjusted by the bundle without GNSS and with
 ``--gnss none``, ``shift``, ``shift-drift``; the paper's Table 4 block column is the
 no-GNSS baseline.  A run the geometry refuses (no GNSS on 4 corners: chaining cannot
-orient any strip) is a cell with its reason.
+orient any strip) is a cell with its reason.  The sparse layouts are compared with the
+dense ones without GNSS.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from aerotri.pipeline.block import run_block
 from aerotri.pipeline.table4 import PAPER_TABLE4
 from aerotri.simulation import preset, simulate
 
-LAYOUTS = ("strip", "corners-chains", "corners")
+LAYOUTS = ("strip", "block", "corners-chains", "corners")
 """Control layouts of the study (``aerotri simulate --control``)."""
 VARIANTS = ("no GNSS", "none", "shift", "shift-drift")
 """Adjustments: without gnss.csv, then ``--gnss`` none, shift, shift-drift."""

@@ -10,7 +10,7 @@ import pytest
 
 from aerotri.adjust import gnss as G
 from aerotri.errors import DegenerateGeometryError
-from aerotri.pipeline.block import run_block
+from aerotri.pipeline.block import initial_network, run_block
 from aerotri.simulation import SimulationConfig, simulate
 
 DRIFTING = dict(gnss=True, gnss_shift_m=0.3, gnss_drift_m_per_s=0.01,
@@ -74,15 +74,17 @@ def test_corners_with_chains_do_not_warn(chains_imu):
 
 def test_no_control_reports_what_the_datum_lacks():
     sim = simulate(SimulationConfig(control="none", **DRIFTING))
+    init, notes = initial_network(sim.block)       # no control: pieces on the GNSS
+    assert "start values from GNSS" in " ".join(notes)
     with pytest.raises(DegenerateGeometryError, match="translation undetermined"):
-        run_block(sim.block, gnss="shift")
+        run_block(sim.block, gnss="shift", initial=init)
     with pytest.raises(DegenerateGeometryError, match="control alone"):
-        run_block(sim.block, gnss="shift-drift")
-    run = run_block(sim.block, gnss="none")
+        run_block(sim.block, gnss="shift-drift", initial=init)
+    run = run_block(sim.block, initial=init)       # auto without control: none
+    assert run.result.gnss.mode == "none"
     assert any("datum is the GNSS antenna positions' alone" in w for w in run.result.warnings)
-    # the shifts of 0.3 m per strip go into the block undetected: metres, not centimetres
+    # the shifts of 0.3 m per strip go into the block undetected: decimetres
     assert 0.05 < run.accuracy.m_z < 2.0
-    assert run_block(sim.block).result.gnss.mode == "none"     # auto without control
 
 
 def test_auto_is_shift_with_control(chains):
