@@ -205,6 +205,8 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
     stage(f"{method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(block.image)} observations")
     mode = resolve_gnss_mode(block, gnss) if method == "bundle" else None
+    if block.navigation is None and gnss not in (None, "auto"):
+        warnings = warnings + (f"--gnss {gnss} ignored: the block has no gnss.csv",)
     if method != "bundle" and block.navigation is not None and gnss is not None:
         warnings = warnings + ("gnss.csv is used by the bundle only; the independent-model "
                                "adjustment ignores it",)
