@@ -487,6 +487,47 @@ def corrections(setup: GnssSetup, graph, values, factors, photo_ids, ordering=No
                            tuple(warnings))
 
 
+
+DRIFT_TEST_ALPHA = 1e-3
+"""Significance level of :func:`drift_test` (``--gnss auto`` keeps the shift model unless
+the drifts are significant at this level)."""
+
+
+@dataclass(frozen=True)
+class DriftTest:
+    """The F test of the per-strip drifts: ``shift`` (the null model) against
+    ``shift-drift``.
+
+    ``F = ((chi2_shift - chi2_drift) / q) / (chi2_drift / r_drift)``, with ``q`` the number
+    of drift parameters (3 per strip) and ``chi2 = sigma0^2 r`` of each solution; under the
+    null hypothesis (no drift) F follows Fisher's F(q, r_drift).
+    """
+
+    F: float
+    q: int
+    redundancy: int
+    p_value: float
+
+    @property
+    def significant(self) -> bool:
+        return self.p_value < DRIFT_TEST_ALPHA
+
+
+def drift_test(shift, drift) -> DriftTest:
+    """:class:`DriftTest` of two adjustment results of the same block (``shift`` and
+    ``shift-drift``; AdjustmentResult-like: ``sigma0``, ``redundancy``, ``gnss``)."""
+    from scipy.stats import f as fisher
+
+    q = 3 * int(np.sum(np.isfinite(drift.gnss.drift_m[:, 0])))
+    r = int(drift.redundancy)
+    c_s = float(shift.sigma0) ** 2 * int(shift.redundancy)
+    c_d = float(drift.sigma0) ** 2 * r
+    if q <= 0 or r <= 0 or not np.isfinite(c_s + c_d) or c_d <= 0:
+        return DriftTest(float("nan"), q, r, 1.0)
+    F = max(c_s - c_d, 0.0) / q / (c_d / r)
+    return DriftTest(float(F), q, r, float(fisher.sf(F, q, r)))
+
+
 def end_sigmas(setup: GnssSetup, cov) -> np.ndarray:
     """Sigma of each strip's GNSS correction ``s + d t`` at its first and last photo
     (the larger), per axis, shape (n_strips, 3), metres; from the joint covariance

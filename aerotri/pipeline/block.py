@@ -20,6 +20,7 @@ from aerotri.accuracy import (
     point_differences,
 )
 from aerotri.adjust.bundle import adjust_bundle
+from aerotri.adjust.gnss import drift_test
 from aerotri.adjust.independent import adjust_independent_models
 from aerotri.adjust.result import AdjustmentResult
 from aerotri.block import GroundPoints
@@ -210,12 +211,22 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
     if method != "bundle" and block.navigation is not None and gnss is not None:
         warnings = warnings + ("gnss.csv is used by the bundle only; the independent-model "
                                "adjustment ignores it",)
-    if mode is not None and gnss == "auto":
-        warnings = warnings + (f"GNSS corrections: {mode} (the default with gnss.csv; "
-                               "--gnss chooses)",)
     if method == "bundle":
         res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
                             covariance=covariance, centre_sigma_m=centre_sigma_m, gnss=mode)
+        if gnss == "auto" and mode == "shift":
+            res, w_drift = _drift_if_the_data_drift(
+                res, lambda: adjust_bundle(block, initial, robust=robust,
+                                           reject_threshold=reject_threshold,
+                                           covariance=covariance,
+                                           centre_sigma_m=centre_sigma_m,
+                                           gnss="shift-drift"))
+            warnings = warnings + w_drift
+        if gnss == "auto" and res.gnss is not None and res.gnss.mode == mode:
+            why = ("and control" if mode == "shift"
+                   else "and no control: the GNSS positions give the datum")
+            warnings = warnings + (f"GNSS corrections: {mode} (the default with gnss.csv "
+                                   f"{why}; --gnss chooses)",)
     else:
         warnings = tuple(warnings) + _model_warnings(block_ro, models, model_covariance)
         res = adjust_independent_models(block, models, initial, robust=robust,
@@ -240,6 +251,32 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
 
 def _no_ground():
     return GroundPoints((), (), np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+def _drift_if_the_data_drift(res, solve_drift):
+    """``--gnss auto`` with control: the ``shift`` solution ``res``, or the ``shift-drift``
+    one (``solve_drift()``) when its drifts are significant (the F test of
+    :func:`aerotri.adjust.gnss.drift_test`) and the control determines them (the drift
+    solution warns of no weak correction).  Returns the result and the warnings that say
+    which was chosen and why."""
+    if res.gnss is None:
+        return res, ()
+    alt = solve_drift()
+    test = drift_test(res, alt)
+    figures = (f"F {test.F:.1f} on {test.q} and {test.redundancy} degrees of freedom, "
+               f"p {test.p_value:.1e}; sigma0 {res.sigma0:.2f} with shift, "
+               f"{alt.sigma0:.2f} with shift-drift")
+    if not test.significant:
+        return res, (f"GNSS: the per-strip drifts are not significant ({figures}): "
+                     "shift kept",)
+    weak = [w for w in (alt.gnss.warnings if alt.gnss is not None else ())
+            if "weakly determined" in w or "indeterminate" in w]
+    if weak:
+        return res, (f"GNSS: the data drift ({figures}), but the control does not "
+                     "determine the drifts (see the next warning), so the shift solution is "
+                     "kept: its check points carry the drift",) + tuple(weak)
+    return alt, (f"GNSS corrections: shift-drift chosen, the drifts are significant "
+                 f"({figures})",)
 
 
 def resolve_gnss_mode(block, gnss: str | None) -> str | None:

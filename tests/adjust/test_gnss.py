@@ -87,11 +87,40 @@ def test_no_control_reports_what_the_datum_lacks():
     assert 0.05 < run.accuracy.m_z < 2.0
 
 
-def test_auto_is_shift_with_control(chains):
-    sim, _ = chains
+def test_auto_is_shift_with_control_when_the_data_do_not_drift():
+    sim = simulate(SimulationConfig(control="corners-chains",
+                                    **{**DRIFTING, "gnss_drift_m_per_s": 0.0}))
     run = run_block(sim.block)
     assert run.result.gnss.mode == "shift"
-    assert any("GNSS corrections: shift" in w for w in run.initial_warnings)
+    w = " ".join(run.initial_warnings)
+    assert "GNSS corrections: shift (the default" in w and "drifts are not significant" in w
+
+
+def test_auto_chooses_shift_drift_when_the_data_drift(chains):
+    sim, runs = chains
+    test = G.drift_test(runs["shift"].result, runs["shift-drift"].result)
+    assert test.q == 12 and test.significant and test.F > 10
+    run = run_block(sim.block)
+    assert run.result.gnss.mode == "shift-drift"
+    assert any("shift-drift chosen" in w for w in run.initial_warnings)
+    np.testing.assert_allclose(run.result.network.XYZ_m,
+                               runs["shift-drift"].result.network.XYZ_m, atol=1e-6)
+
+
+def test_drift_test_is_fishers_f():
+    from types import SimpleNamespace as NS
+
+    from scipy.stats import f as fisher
+
+    drift = NS(sigma0=1.0, redundancy=400, gnss=NS(drift_m=np.zeros((4, 3))))
+    shift = NS(sigma0=np.sqrt((400 + 12 * 2.0) / 412), redundancy=412)
+    t = G.drift_test(shift, drift)
+    # chi2 424 against 400: F = (24 / 12) / (400 / 400) = 2
+    assert t.q == 12 and t.redundancy == 400
+    assert t.F == pytest.approx(2.0, rel=1e-12)
+    assert t.p_value == pytest.approx(fisher.sf(2.0, 12, 400), rel=1e-12)
+    assert not t.significant and G.drift_test(
+        NS(sigma0=1.2, redundancy=412), drift).significant
 
 
 def test_noise_free_recovery():
