@@ -16,7 +16,7 @@ from aerotri.design.montecarlo import (
     run_study,
     summary_csv,
 )
-from aerotri.design.runner import backend_of, dask_available
+from aerotri.design.runner import backend_of, dask_available, local_workers
 from aerotri.io.atomic import atomic_write_text
 from aerotri.simulation import PRESETS, preset
 
@@ -33,7 +33,7 @@ from aerotri.simulation import PRESETS, preset
               help="First seed: realisation i uses seed + i (default: the design's seed).")
 @click.option("--workers", type=click.IntRange(min=0), default=None,
               help="Worker processes of the embedded Dask LocalCluster (default: the CPU "
-                   "count; 0: serial, no Dask).")
+                   "count; 0 or 1: serially in this process, no Dask).")
 @click.option("--serial", is_flag=True, help="Run in this process without Dask "
                                              "(same as --workers 0).")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
@@ -68,7 +68,8 @@ def montecarlo(preset_name, design_path, runs, seed, workers, serial, scheduler,
     if out_dir is None:
         out_dir = f"montecarlo-{design.name}-s{seed}"
     study = Study(design, runs, seed, block_only)
-    if workers != 0 and not scheduler and not dask_available() and not quiet():
+    if (local_workers(workers) > 1 and not scheduler and not dask_available()
+            and not quiet()):
         click.echo("aerotri: dask.distributed is not installed: running serially "
                    "(pip install 'aerotri[dask]')", err=True)
     backend = backend_of(workers, scheduler)

@@ -7,11 +7,11 @@ result and does the file output, so workers need no shared file system.
 
 Three back ends, the same results:
 
-* serial (``workers=0``, or dask not installed): the tasks in index order in this process;
-  dask is never imported;
+* serial (``workers`` 0 or 1, or dask not installed): the tasks in index order in this
+  process; dask is never imported (a cluster of one worker would only add its start-up);
 * an embedded ``dask.distributed.LocalCluster`` of ``workers`` processes with one thread
-  each (the pipeline is single-threaded numpy and gtsam: threads would only contend for the
-  GIL);
+  each (the pipeline is single-threaded numpy and gtsam and holds the GIL: two threads run
+  two realisations in the time of two serial ones, measured);
 * an existing cluster (``scheduler="tcp://host:8786"``).
 
 Nothing here depends on the order in which results arrive: the caller files them by task
@@ -19,6 +19,14 @@ index.  Every task runs with single-threaded BLAS (threadpoolctl, part of the ``
 extra): a Dask nanny starts its workers so (``OMP_NUM_THREADS=1``), and OpenBLAS's sums
 differ in the last bits with the thread count, so the serial path must do the same for its
 result files to be byte-identical.
+
+Start-up of the embedded cluster: on Linux its worker processes are forked from this
+process (``distributed.worker.multiprocessing-method = fork``) after ``warm_up`` has run
+here, so they start with numpy, gtsam, scipy and aerotri imported and warm instead of
+importing them again each (about 1 s of a process's start with ``spawn``, paid per worker
+on cores the tasks need).  Elsewhere (macOS, Windows: fork is unsafe or absent) dask's
+``spawn``.  The dashboard is off (it needs bokeh and a port; ``--scheduler`` clusters have
+their own).
 """
 
 from __future__ import annotations
@@ -26,6 +34,9 @@ from __future__ import annotations
 import contextlib
 import importlib.util
 import logging
+import multiprocessing
+import os
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -81,15 +92,44 @@ def backend_of(workers: int | None, scheduler: str | None) -> str:
             raise AerotriError("--scheduler needs dask.distributed: pip install "
                                "'aerotri[dask]' (or 'dask[distributed]')")
         return "scheduler"
-    if workers == 0 or not dask_available():
+    if local_workers(workers) <= 1 or not dask_available():
         return "serial"
     return "local"
+
+
+def local_workers(workers: int | None) -> int:
+    """Worker processes of an embedded cluster: ``workers``, default the CPU count."""
+    return (os.cpu_count() or 1) if workers is None else workers
+
+
+def local_start_method() -> str:
+    """How the embedded cluster starts its workers: ``fork`` on Linux, else ``spawn``."""
+    if sys.platform.startswith("linux") and "fork" in multiprocessing.get_all_start_methods():
+        return "fork"
+    return "spawn"
+
+
+def _local_cluster(workers: int | None, warm_up: Callable[[], Any] | None):
+    """A LocalCluster of :func:`local_workers` single-threaded processes, forked after
+    ``warm_up`` where fork is safe."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    method = local_start_method()
+    if method == "fork" and warm_up is not None:
+        # paid once here instead of once per worker
+        with single_threaded_blas():
+            warm_up()
+    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+        return LocalCluster(n_workers=local_workers(workers), threads_per_worker=1,
+                            processes=True, dashboard_address=None)
 
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
               workers: int | None = None, scheduler: str | None = None,
               on_result: Callable[[int, Any], None] | None = None,
-              key_prefix: str = "aerotri") -> str:
+              key_prefix: str = "aerotri",
+              warm_up: Callable[[], Any] | None = None) -> str:
     """Run ``fn(arg)`` for every ``(index, arg)`` of ``tasks``.
 
     Parameters
@@ -100,8 +140,8 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
     tasks : sequence of (int, object)
         Task index and argument.
     workers : int, optional
-        Worker processes of the embedded LocalCluster (default: the CPU count); 0 runs
-        serially in this process.
+        Worker processes of the embedded LocalCluster (default: the CPU count); 0 or 1
+        runs serially in this process.
     scheduler : str, optional
         Address of an existing Dask scheduler (``tcp://host:8786``); ``workers`` is then
         ignored.
@@ -110,6 +150,10 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
         completion order with Dask, index order serially).
     key_prefix : str
         Prefix of the Dask task keys (shown on the dashboard).
+    warm_up : callable, optional
+        ``warm_up()``, run in this process before the embedded cluster's workers are
+        forked from it (e.g. one small task, so that lazy imports and first calls are paid
+        once); not called serially nor with ``scheduler``.
 
     Returns
     -------
@@ -125,7 +169,7 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
         return backend
     if not tasks:
         return backend
-    from dask.distributed import Client, LocalCluster, as_completed
+    from dask.distributed import Client, as_completed
 
     _quiet_dask_logs()
     cluster = None
@@ -137,10 +181,7 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
                                "start one with 'dask scheduler' and workers with "
                                f"'dask worker {scheduler}'") from None
     else:
-        n = workers or None
-        # processes, one thread each: the pipeline holds the GIL most of the time
-        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                               dashboard_address=":0")
+        cluster = _local_cluster(workers, warm_up)
         client = Client(cluster)
     try:
         futures = {client.submit(call_single_threaded, fn, arg, key=f"{key_prefix}-{i}",

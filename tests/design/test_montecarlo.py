@@ -155,7 +155,8 @@ def test_serial_one_and_two_workers_byte_identical(tmp_path):
     st = Study(small_design(name="ident"), runs=4, seed=3)
     for name, workers in (("serial", 0), ("w1", 1), ("w2", 2)):
         out = run_study(st, tmp_path / name, workers=workers)
-        assert out.computed == 4 and out.backend == ("serial" if workers == 0 else "local")
+        # one worker runs in this process: a cluster of one would only add its start-up
+        assert out.computed == 4 and out.backend == ("local" if workers == 2 else "serial")
     ref = _files(tmp_path / "serial")
     assert len(ref) == 4 + 3
     assert _files(tmp_path / "w1") == ref

@@ -1,0 +1,102 @@
+"""``aerotri montecarlo`` with 1 and with 2 (or more) workers: wall time of the whole command,
+its CPU time (the command and the worker processes it forks), the study's own wall time
+(``timings.json``, without the interpreter's start and imports) and the ratio of medians;
+every run's result files are checked byte-identical to the first.
+
+The runs of the worker counts are interleaved (1, 2, 1, 2, ...) so that the load of other
+processes on the machine falls on both alike; the CPU time shows the overhead of a back end
+whatever that load (a perfect split of the same work has the same CPU time).
+
+    PYTHONPATH=. python benchmarks/bench_montecarlo_workers.py [--runs 8] [--repeat 5]
+    PYTHONPATH=. python benchmarks/bench_montecarlo_workers.py --tree /tmp/old-aerotri
+
+``--tree`` runs the command from another source tree (e.g. an older commit exported with
+``git archive``), to time before and after a change under the same conditions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import shutil
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from common import header, ratio, table
+
+
+def _files(d: Path) -> dict:
+    """The result files of a study directory (not its timings), as bytes."""
+    return {p.relative_to(d).as_posix(): p.read_bytes() for p in sorted(d.rglob("*"))
+            if p.is_file() and p.name != "timings.json"}
+
+
+def run_once(tree: Path, preset: str, runs: int, workers: int, out: Path) -> dict:
+    """One ``aerotri montecarlo`` in a fresh process: wall s, CPU s (with its children),
+    the study's wall s."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    cmd = [sys.executable, "-m", "aerotri", "-q", "montecarlo", "--preset", preset, "--runs",
+           str(runs), "--workers", str(workers), "--out", str(out)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    study = json.loads((out / "timings.json").read_text())["wall_s"]
+    return {"wall": wall, "cpu": cpu, "study": study}
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="area5")
+    ap.add_argument("--runs", type=int, default=8, help="realisations per command")
+    ap.add_argument("--workers", default="1,2", help="worker counts, comma-separated")
+    ap.add_argument("--repeat", type=int, default=5, help="commands per worker count")
+    ap.add_argument("--tree", type=Path, default=Path(__file__).resolve().parents[1],
+                    help="source tree to run aerotri from (default: this one)")
+    a = ap.parse_args(argv)
+    counts = [int(w) for w in a.workers.split(",")]
+    header(f"aerotri montecarlo --preset {a.preset} --runs {a.runs}, workers {counts}, "
+           f"{a.repeat} interleaved runs each, tree {a.tree}")
+    tmp = Path(tempfile.mkdtemp(prefix="bench-mc-"))
+    res: dict[int, list[dict]] = {w: [] for w in counts}
+    ref = None
+    try:
+        for k in range(a.repeat):
+            for w in counts:
+                out = tmp / f"w{w}-{k}"
+                res[w].append(run_once(a.tree, a.preset, a.runs, w, out))
+                files = _files(out)
+                if ref is None:
+                    ref = files
+                elif files != ref:
+                    raise SystemExit(f"results of {out.name} differ from the first run's")
+                shutil.rmtree(out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+    def med(w, key):
+        return statistics.median(r[key] for r in res[w])
+
+    rows = []
+    for w in counts:
+        rs = res[w]
+        rows.append([w, f"{med(w, 'wall'):.2f} [{min(r['wall'] for r in rs):.2f}-"
+                        f"{max(r['wall'] for r in rs):.2f}]",
+                     f"{med(w, 'study'):.2f}", f"{med(w, 'cpu'):.2f}",
+                     ratio(med(w, "wall"), med(counts[0], "wall")),
+                     ratio(med(w, "study"), med(counts[0], "study"))])
+    print(table(rows, ["workers", "command wall s (median [min-max])", "study wall s",
+                       "CPU s", "wall ratio", "study ratio"]))
+    print("# result files byte-identical across all runs: yes")
+
+
+if __name__ == "__main__":
+    main()
