@@ -1,6 +1,6 @@
 """Accuracy and reliability pre-analysis of a planned block, from its geometry alone.
 
-The image points are predicted by collinearity (:mod:`aerotri.io.planned`), so the
+The image points are predicted by collinearity (:mod:`aerotri.design.planned`), so the
 bundle adjustment is at its solution from the start: the planned values are the truth and
 the linearisation point.  From the normal equations there:
 
@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aerotri.adjust import adjust_bundle
+from aerotri.design.planned import PlannedBlock, project_mm
 from aerotri.errors import DegenerateGeometryError
-from aerotri.io.planned import PlannedBlock, project_mm
 from aerotri.io.report import _clean
 
 DELTA0 = 4.13
@@ -121,21 +121,28 @@ class PlanResult:
 
         b = self.planned.block
         every = np.arange(len(self.point_ids))
+        # coordinates in the design's CRS; sigmas in the axes of the adjustment's frame
+        XYZ = self.planned.XYZ_crs_m(self.XYZ_m)
+        dem = self.planned.dem
         out = {
             "block": b.name,
             "design": {"photos": len(b.photos), "points": len(self.point_ids),
                        "observations": len(self.obs_photo),
                        "generated_tie_points": self.planned.generated_ties,
-                       "terrain_Z_m": self.planned.terrain_Z_m},
+                       "terrain_Z_m": self.planned.terrain_Z_m,
+                       "crs": self.planned.crs,
+                       "dem": None if dem is None else dem.source},
             "adjustment": {"unknowns": self.n_unknowns, "redundancy": self.redundancy},
             "test": {"delta0": DELTA0, "alpha0": ALPHA0, "beta0": BETA0,
                      "note": "Baarda: minimal detectable blunder delta0 sigma / sqrt(r)"},
             "predicted": {"note": "a-priori sigmas (sigma0 = 1), metres; check points from "
-                                  "gtsam marginals, the others from the dense inverse",
+                                  "gtsam marginals, the others from the dense inverse"
+                                  + ("; in the local east, north, up axes of the CRS's "
+                                     "topocentric frame" if self.planned.crs else ""),
                           "check": rms(self.select("check")), "all": rms(every)},
             "reliability": self._reliability_summary(),
-            "points": [{"point": p, "role": self.roles[k], "X": self.XYZ_m[k, 0],
-                        "Y": self.XYZ_m[k, 1], "Z": self.XYZ_m[k, 2],
+            "points": [{"point": p, "role": self.roles[k], "X": XYZ[k, 0],
+                        "Y": XYZ[k, 1], "Z": XYZ[k, 2],
                         "rays": int(self.rays[k]), "sigma_X": self.sigma_m[k, 0],
                         "sigma_Y": self.sigma_m[k, 1], "sigma_Z": self.sigma_m[k, 2],
                         "r_min": self.r_min[k], "mdb_mm": self.mdb_mm[k],
@@ -274,7 +281,7 @@ def plan_block(pb: PlannedBlock, *, dense: bool | None = None) -> PlanResult:
     Parameters
     ----------
     pb : PlannedBlock
-        From :func:`aerotri.io.planned.read_planned_block`.
+        From :func:`aerotri.design.planned.read_planned_block`.
     dense : bool, optional
         Compute the redundancy numbers and blunders from the dense inverse (default: when
         the system has at most :data:`DENSE_MAX_UNKNOWNS` unknowns).
@@ -356,6 +363,10 @@ def format_plan(result: PlanResult, *, weakest: int = 10) -> str:
     lines = [f"{rep['block']}: plan of {d['photos']} photos, {d['points']} points "
              f"({d['generated_tie_points']} tie points generated), {d['observations']} "
              f"predicted image points; redundancy {rep['adjustment']['redundancy']}"]
+    if d["crs"] or d["dem"]:
+        lines.append("; ".join(filter(None, [
+            d["crs"] and f"ground CRS {d['crs']} (adjusted in its local east-north-up frame)",
+            d["dem"] and f"heights of generated points from the DEM {d['dem']}"])))
     for what in ("check", "all"):
         s = rep["predicted"][what]
         if s.get("n"):

@@ -13,12 +13,14 @@ from click.testing import CliRunner
 
 from aerotri.cli.main import cli
 from aerotri.design.plan import DELTA0, _dense_reliability, collinearity_jacobian, plan_block
-from aerotri.errors import AerotriError, BlockFormatError
-from aerotri.io.planned import project_mm, read_planned_block
+from aerotri.design.planned import project_mm, read_planned_block
+from aerotri.errors import BlockFormatError
 from aerotri.io.reader import read_block
+from aerotri.io.truth import load_truth, write_simulation
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
 from aerotri.rotations import opk_to_matrix
+from aerotri.simulation import SimulationConfig, simulate
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_blocks"
 
@@ -161,12 +163,102 @@ def test_image_points_give_the_observation_pattern_unless_geometry_only(tmp_path
     assert len(read_planned_block(d, geometry_only=True).block.image) > 0
 
 
-def test_crs_blocks_are_refused(tmp_path):
-    d = _design_of("demo", tmp_path / "demo")
-    text = (d / "block.toml").read_text().replace("[ground]", '[ground]\ncrs = "EPSG:32633"')
-    (d / "block.toml").write_text(text)
-    with pytest.raises(AerotriError, match="local Cartesian"):
-        read_planned_block(d)
+def _plan_dir_of(block_dir: Path, dest: Path) -> Path:
+    """The design of a written simulation (as ``_design_of`` for a sample block)."""
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("block.toml", "ground_points.csv"):
+        shutil.copy(block_dir / name, dest)
+    shutil.copy(block_dir / "truth" / "exterior.csv", dest / "exterior.csv")
+    shutil.copy(block_dir / "truth" / "points.csv", dest / "tie_points.csv")
+    return dest
+
+
+def test_crs_design_matches_the_bundle_in_the_same_local_frame(tmp_path):
+    """A design in UTM (EPSG:32634, 8 km across) is planned in the local topocentric frame
+    that ``aerotri block`` adjusts its measurements in: the same origin, the same image
+    points (the error-free ones the simulator measured before noise), and check sigmas
+    within 3 % of the least-squares bundle's; coordinates are reported in the CRS."""
+    cfg = SimulationConfig(name="utm", seed=3, n_strips=3, photos_per_strip=8, n_check=8,
+                           relief_m=40.0, crs="EPSG:32634", origin_lonlat_h=(21.0, 55.0, 100.0))
+    sim_dir = write_simulation(simulate(cfg), tmp_path / "sim")
+    pb = read_planned_block(_plan_dir_of(sim_dir, tmp_path / "plan"))
+    b = read_block(sim_dir)
+    assert b.crs == pb.crs == "EPSG:32634" and pb.block.crs is None
+    run = run_block(b, "bundle", ro_options_for(b), robust="none", reject_threshold=None)
+    np.testing.assert_allclose(pb.frame.origin_crs, run.frame.origin_crs, atol=1e-9)
+    res = plan_block(pb)
+    pos = {p: k for k, p in enumerate(res.point_ids)}
+    ids = run.result.predicted_ids
+    assert len(ids) == cfg.n_check
+    ratio = np.array([res.sigma_m[pos[p]] for p in ids]) / run.result.predicted_sigma_m
+    assert np.all(np.abs(ratio - 1) < 0.03), ratio
+    # the planned points are the truth: reported back in UTM to the conversion's 1e-6 m
+    t = load_truth(sim_dir)
+    truth = dict(zip(t.point_ids, t.XYZ_m))
+    rep = {p["point"]: p for p in res.report()["points"]}
+    for p in ids:
+        np.testing.assert_allclose([rep[p][c] for c in "XYZ"], truth[p], atol=1e-5)
+    assert "east, north, up" in res.report()["predicted"]["note"]
+
+
+def _sloped_dem(path: Path, x0, y0, n, step, z0, gx, gy, gxy=0.0) -> Path:
+    """An ESRI ASCII grid of z0 + gx (X - x0) + gy (Y - y0) + gxy (X - x0)(Y - y0) at the
+    cell centres (x0, y0 the centre of the lower-left cell)."""
+    X = x0 + step * np.arange(n)
+    Y = y0 + step * np.arange(n)
+    dX, dY = np.meshgrid(X - x0, Y - y0)
+    Z = z0 + gx * dX + gy * dY + gxy * dX * dY
+    rows = "\n".join(" ".join(repr(float(v)) for v in r) for r in Z[::-1])
+    path.write_text(f"ncols {n}\nnrows {n}\nxllcenter {x0}\nyllcenter {y0}\ncellsize {step}\n"
+                    f"NODATA_value -9999\n{rows}\n")
+    return path
+
+
+def test_sloped_dem_gives_the_generated_points_their_bilinear_heights(tmp_path):
+    d = _design_of("demo", tmp_path / "demo", ties=False)
+    flat = read_planned_block(d, terrain_Z_m=100.0)
+    g = read_block(SAMPLES / "demo").ground
+    lo = np.nanmin(g.XYZ_m[:, :2], axis=0) - 3000.0
+    # 2 % east, -1 % north and a twist: bilinear reproduces it exactly inside every cell
+    _sloped_dem(d / "dem.asc", lo[0], lo[1], 40, 250.0, 100.0, 0.02, -0.01, 1e-6)
+    pb = read_planned_block(d)
+    assert pb.dem is not None and pb.dem.source == "dem.asc"
+    net = pb.planned
+    gen = [k for k, p in enumerate(net.point_ids) if p.startswith("T")]
+    XY = net.XYZ_m[gen, :2]
+    dX, dY = XY[:, 0] - lo[0], XY[:, 1] - lo[1]
+    expect = 100.0 + 0.02 * dX - 0.01 * dY + 1e-6 * dX * dY
+    np.testing.assert_allclose(net.XYZ_m[gen, 2], expect, rtol=0, atol=1e-9)
+    assert np.ptp(net.XYZ_m[gen, 2]) > 20.0      # the slope really moved them
+    # same X, Y as on flat terrain (the layout does not depend on the heights)
+    fl = {p: X for p, X in zip(flat.planned.point_ids, flat.planned.XYZ_m)}
+    np.testing.assert_allclose([fl[net.point_ids[k]][:2] for k in gen], XY, atol=1e-9)
+    # the image points are those of the sloped terrain: collinearity of the new heights
+    res = plan_block(pb)
+    assert np.all(np.isfinite(res.sigma_m[res.select("check")]))
+    rep = res.report()
+    assert rep["design"]["dem"] == "dem.asc"
+    # --dem overrides the directory's file; a DEM the block is off keeps the terrain height
+    far = _sloped_dem(tmp_path / "far.asc", 1e6, 1e6, 3, 10.0, 500.0, 0.0, 0.0)
+    off = read_planned_block(d, dem=far, terrain_Z_m=100.0)
+    assert any("off the DEM far.asc" in w for w in off.warnings)
+    ids_off = [k for k, p in enumerate(off.planned.point_ids) if p.startswith("T")]
+    np.testing.assert_allclose(off.planned.XYZ_m[ids_off, 2], 100.0)
+
+
+def test_cli_plan_with_dem(tmp_path):
+    d = _design_of("demo", tmp_path / "demo", ties=False)
+    g = read_block(SAMPLES / "demo").ground
+    lo = np.nanmin(g.XYZ_m[:, :2], axis=0) - 3000.0
+    dem = _sloped_dem(tmp_path / "slope.asc", lo[0], lo[1], 40, 250.0, 100.0, 0.02, 0.0)
+    r = CliRunner().invoke(cli, ["plan", str(d), "--dem", str(dem), "--json",
+                                 str(tmp_path / "p.json")])
+    assert r.exit_code == 0, r.output
+    rep = json.loads((tmp_path / "p.json").read_text())
+    assert rep["design"]["dem"] == "slope.asc"
+    ties = [p for p in rep["points"] if p["role"] == "tie"]
+    np.testing.assert_allclose([p["Z"] for p in ties],
+                               [100.0 + 0.02 * (p["X"] - lo[0]) for p in ties], atol=1e-9)
 
 
 def test_cli_plan(tmp_path):
