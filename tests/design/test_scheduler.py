@@ -3,6 +3,7 @@ processes on loopback, shut down in a finally."""
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import subprocess
@@ -11,7 +12,9 @@ import time
 from pathlib import Path
 
 import pytest
+from click.testing import CliRunner
 
+from aerotri.cli.main import cli
 from aerotri.design.montecarlo import Study, run_study
 from aerotri.design.runner import dask_available
 from tests.design.conftest import small_design
@@ -68,6 +71,21 @@ def test_study_through_an_external_scheduler(tmp_path):
             assert (tmp_path / "remote" / name).read_bytes() == \
                 (tmp_path / "serial" / name).read_bytes()
         assert out.summary == ref.summary
+        # the same through the command line's --scheduler
+        design = tmp_path / "design.toml"
+        design.write_text('name = "remote-cli"\nseed = 11\nn_strips = 2\n'
+                          'photos_per_strip = 5\nn_check = 6\nrelief_m = 20.0\n')
+        runs = {}
+        for name, opt in (("cli-remote", ["--scheduler", address]), ("cli-serial", ["--serial"])):
+            r = CliRunner().invoke(cli, ["-q", "montecarlo", "--design", str(design), "--runs",
+                                         "2", "--block-only", "--out", str(tmp_path / name),
+                                         *opt])
+            assert r.exit_code == 0, r.output
+            runs[name] = json.loads((tmp_path / name / "timings.json").read_text())
+        assert runs["cli-remote"]["backend"] == "scheduler"
+        for f in ("results/000000.json", "results/000001.json", "summary.json"):
+            assert (tmp_path / "cli-remote" / f).read_bytes() == \
+                (tmp_path / "cli-serial" / f).read_bytes()
     finally:
         for p in reversed(procs):
             p.terminate()
