@@ -25,8 +25,8 @@ process (``distributed.worker.multiprocessing-method = fork``) after ``warm_up``
 here, so they start with numpy, gtsam, scipy and aerotri imported and warm instead of
 importing them again each (about 1 s of a process's start with ``spawn``, paid per worker
 on cores the tasks need).  Elsewhere (macOS, Windows: fork is unsafe or absent) dask's
-``spawn``.  The dashboard is off (it needs bokeh and a port; ``--scheduler`` clusters have
-their own).
+``spawn``.  The scheduler's HTTP server (and the dashboard, with bokeh) listens on a free
+port, so that two studies at once do not clash.
 """
 
 from __future__ import annotations
@@ -116,13 +116,13 @@ def _local_cluster(workers: int | None, warm_up: Callable[[], Any] | None):
     from dask.distributed import LocalCluster
 
     method = local_start_method()
-    if method == "fork" and warm_up is not None:
-        # paid once here instead of once per worker
-        with single_threaded_blas():
-            warm_up()
-    with dask.config.set({"distributed.worker.multiprocessing-method": method}):
+    # forked with single-threaded BLAS, the workers keep it (no OpenBLAS pool to restart)
+    with single_threaded_blas(), dask.config.set(
+            {"distributed.worker.multiprocessing-method": method}):
+        if method == "fork" and warm_up is not None:
+            warm_up()   # paid once here instead of once per worker
         return LocalCluster(n_workers=local_workers(workers), threads_per_worker=1,
-                            processes=True, dashboard_address=None)
+                            processes=True, dashboard_address=":0")
 
 
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
