@@ -40,6 +40,7 @@ from aerotri.io.planned import PlannedFiles, read_planned_files
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
 from aerotri.rotations import opk_to_matrix
+from aerotri.terrain import DemGrid
 
 MERGE_FRACTION = 0.25
 """Generated tie points closer than this fraction of the half strip spacing are one point."""
@@ -77,7 +78,7 @@ class PlannedBlock:
     warnings: tuple[str, ...] = field(default=())
     frame: LocalFrame = field(default_factory=LocalFrame.identity)
     crs: str | None = None
-    dem: object = None
+    dem: DemGrid | None = None
 
     @property
     def terrain_Z_local_m(self) -> float:
