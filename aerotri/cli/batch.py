@@ -19,7 +19,8 @@ from aerotri.io.report import to_json_text, write_json
               help="Write each block's report to DIR/NAME.json (the JSON of aerotri block) "
                    "and summary.json, summary.csv.")
 @click.option("--workers", type=click.IntRange(min=0), default=0, show_default=True,
-              help="Worker processes of an embedded Dask LocalCluster (0: serial).")
+              help="Worker processes of an embedded Dask LocalCluster (0 or 1: serially in "
+                   "this process).")
 @click.option("--scheduler", default=None, metavar="ADDRESS",
               help="Use an existing Dask cluster (the block paths must be visible to its "
                    "workers).")

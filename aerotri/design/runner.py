@@ -16,9 +16,9 @@ Three back ends, the same results:
 
 Nothing here depends on the order in which results arrive: the caller files them by task
 index.  Every task runs with single-threaded BLAS (threadpoolctl, part of the ``dask``
-extra): a Dask nanny starts its workers so (``OMP_NUM_THREADS=1``), and OpenBLAS's sums
-differ in the last bits with the thread count, so the serial path must do the same for its
-result files to be byte-identical.
+extra), serially too: a spawned Dask worker starts so (``OMP_NUM_THREADS=1``), and
+OpenBLAS's sums differ in the last bits with the thread count, so every back end must do
+the same for the result files to be byte-identical.
 
 Start-up of the embedded cluster: on Linux its worker processes are forked from this
 process (``distributed.worker.multiprocessing-method = fork``) after ``warm_up`` has run
