@@ -116,9 +116,12 @@ def _local_cluster(workers: int | None, warm_up: Callable[[], Any] | None):
     from dask.distributed import LocalCluster
 
     method = local_start_method()
-    # forked with single-threaded BLAS, the workers keep it (no OpenBLAS pool to restart)
+    # forked with single-threaded BLAS, the workers keep it (no OpenBLAS pool to restart);
+    # no statistical profiler: it samples every task's stack every 10 ms, for a dashboard
+    # tab (5-10 % of the CPU time of an area5 realisation, measured)
     with single_threaded_blas(), dask.config.set(
-            {"distributed.worker.multiprocessing-method": method}):
+            {"distributed.worker.multiprocessing-method": method,
+             "distributed.worker.profile.enabled": False}):
         if method == "fork" and warm_up is not None:
             warm_up()   # paid once here instead of once per worker
         return LocalCluster(n_workers=local_workers(workers), threads_per_worker=1,
