@@ -209,14 +209,17 @@ def test_area5_eight_runs_one_and_two_workers_byte_identical(tmp_path):
     assert _files(tmp_path / "1") == _files(tmp_path / "2")
 
 
-def test_serial_path_never_imports_dask(tmp_path):
+def test_serial_path_and_one_worker_never_import_dask(tmp_path):
     import subprocess
     import sys
 
     code = ("import sys\n"
             "from aerotri.design.montecarlo import Study, run_study\n"
             "from tests.design.conftest import small_design\n"
-            f"run_study(Study(small_design(), 1, 0, True), {str(tmp_path)!r}, workers=0)\n"
+            f"run_study(Study(small_design(), 1, 0, True), {str(tmp_path / 'w0')!r}, "
+            "workers=0)\n"
+            f"run_study(Study(small_design(), 1, 0, True), {str(tmp_path / 'w1')!r}, "
+            "workers=1)\n"
             "assert not any(m == 'dask' or m.startswith(('dask.', 'distributed'))\n"
             "               for m in sys.modules), 'dask imported'\n")
     repo = Path(__file__).resolve().parents[2]
