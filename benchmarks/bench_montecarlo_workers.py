@@ -37,6 +37,29 @@ def _files(d: Path) -> dict:
             if p.is_file() and p.name != "timings.json"}
 
 
+def _spin(n: int = 3_000_000) -> float:
+    t0 = time.perf_counter()
+    x = 0
+    for i in range(n):
+        x += i
+    return time.perf_counter() - t0
+
+
+def free_cores() -> float:
+    """Cores free for this benchmark right now: the speed of two identical CPU burns run at
+    once, relative to one alone (2.0 on an idle 2-core machine, 1.0 with one core free;
+    a rough figure: the two burns may not overlap exactly)."""
+    import multiprocessing
+
+    one, two = [], []
+    with multiprocessing.get_context("fork").Pool(2) as pool:
+        for _ in range(3):
+            one.append(_spin())
+            # each burn timed where it runs: the pool's start-up is not counted
+            two.append(max(pool.map(_spin, [3_000_000, 3_000_000], chunksize=1)))
+    return 2 * statistics.median(one) / statistics.median(two)
+
+
 def run_once(tree: Path, preset: str, runs: int, workers: int, out: Path) -> dict:
     """One ``aerotri montecarlo`` in a fresh process: wall s, CPU s (with its children),
     the study's wall s."""
@@ -65,6 +88,7 @@ def main(argv=None) -> None:
     counts = [int(w) for w in a.workers.split(",")]
     header(f"aerotri montecarlo --preset {a.preset} --runs {a.runs}, workers {counts}, "
            f"{a.repeat} interleaved runs each, tree {a.tree}")
+    print(f"# free cores (two CPU burns against one) before: {free_cores():.2f}")
     tmp = Path(tempfile.mkdtemp(prefix="bench-mc-"))
     res: dict[int, list[dict]] = {w: [] for w in counts}
     ref = None
@@ -96,6 +120,7 @@ def main(argv=None) -> None:
     print(table(rows, ["workers", "command wall s (median [min-max])", "study wall s",
                        "CPU s", "wall ratio", "study ratio"]))
     print("# result files byte-identical across all runs: yes")
+    print(f"# free cores after: {free_cores():.2f}")
 
 
 if __name__ == "__main__":
