@@ -8,10 +8,11 @@ processes on the machine falls on both alike; the CPU time shows the overhead of
 whatever that load (a perfect split of the same work has the same CPU time).
 
     PYTHONPATH=. python benchmarks/bench_montecarlo_workers.py [--runs 8] [--repeat 5]
-    PYTHONPATH=. python benchmarks/bench_montecarlo_workers.py --tree /tmp/old-aerotri
+    PYTHONPATH=. python benchmarks/bench_montecarlo_workers.py --tree /tmp/old-aerotri,.
 
-``--tree`` runs the command from another source tree (e.g. an older commit exported with
-``git archive``), to time before and after a change under the same conditions.
+``--tree`` runs the command from other source trees (e.g. an older commit exported with
+``git archive`` and the compiled kernel copied in), interleaved with this one, to time
+before and after a change under the same conditions.
 """
 
 from __future__ import annotations
@@ -45,10 +46,11 @@ def _spin(n: int = 3_000_000) -> float:
     return time.perf_counter() - t0
 
 
-def free_cores() -> float:
-    """Cores free for this benchmark right now: the speed of two identical CPU burns run at
-    once, relative to one alone (2.0 on an idle 2-core machine, 1.0 with one core free;
-    a rough figure: the two burns may not overlap exactly)."""
+def burn_speedup() -> float:
+    """What two processes gain over one right now: two identical CPU burns run at once
+    against one alone (2.0 on an idle 2-core machine, 1.0 with one core free; with many
+    other runnable processes two get two shares of the CPU, so it can exceed 1 on a busy
+    machine).  A rough figure: the two burns may not overlap exactly."""
     import multiprocessing
 
     one, two = [], []
@@ -82,45 +84,50 @@ def main(argv=None) -> None:
     ap.add_argument("--runs", type=int, default=8, help="realisations per command")
     ap.add_argument("--workers", default="1,2", help="worker counts, comma-separated")
     ap.add_argument("--repeat", type=int, default=5, help="commands per worker count")
-    ap.add_argument("--tree", type=Path, default=Path(__file__).resolve().parents[1],
-                    help="source tree to run aerotri from (default: this one)")
+    ap.add_argument("--tree", default=str(Path(__file__).resolve().parents[1]),
+                    help="source tree(s) to run aerotri from, comma-separated (default: "
+                         "this one); several trees are interleaved with the worker counts")
     a = ap.parse_args(argv)
     counts = [int(w) for w in a.workers.split(",")]
+    trees = [Path(t) for t in a.tree.split(",")]
     header(f"aerotri montecarlo --preset {a.preset} --runs {a.runs}, workers {counts}, "
-           f"{a.repeat} interleaved runs each, tree {a.tree}")
-    print(f"# free cores (two CPU burns against one) before: {free_cores():.2f}")
+           f"{a.repeat} interleaved runs each, trees {', '.join(map(str, trees))}")
+    print(f"# speed-up of two CPU burns over one, before: {burn_speedup():.2f}")
     tmp = Path(tempfile.mkdtemp(prefix="bench-mc-"))
-    res: dict[int, list[dict]] = {w: [] for w in counts}
+    keys = [(t, w) for t in trees for w in counts]
+    res: dict = {k: [] for k in keys}
     ref = None
     try:
         for k in range(a.repeat):
-            for w in counts:
+            for tree, w in keys:
                 out = tmp / f"w{w}-{k}"
-                res[w].append(run_once(a.tree, a.preset, a.runs, w, out))
+                res[tree, w].append(run_once(tree, a.preset, a.runs, w, out))
                 files = _files(out)
                 if ref is None:
                     ref = files
                 elif files != ref:
-                    raise SystemExit(f"results of {out.name} differ from the first run's")
+                    raise SystemExit(f"results of {tree} with {w} workers differ from the "
+                                     "first run's")
                 shutil.rmtree(out)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
-    def med(w, key):
-        return statistics.median(r[key] for r in res[w])
+    def med(key, what):
+        return statistics.median(r[what] for r in res[key])
 
     rows = []
-    for w in counts:
-        rs = res[w]
-        rows.append([w, f"{med(w, 'wall'):.2f} [{min(r['wall'] for r in rs):.2f}-"
-                        f"{max(r['wall'] for r in rs):.2f}]",
-                     f"{med(w, 'study'):.2f}", f"{med(w, 'cpu'):.2f}",
-                     ratio(med(w, "wall"), med(counts[0], "wall")),
-                     ratio(med(w, "study"), med(counts[0], "study"))])
-    print(table(rows, ["workers", "command wall s (median [min-max])", "study wall s",
+    for tree, w in keys:
+        rs, base = res[tree, w], (tree, counts[0])
+        walls = [r["wall"] for r in rs]
+        rows.append([str(tree), w, f"{med((tree, w), 'wall'):.2f} [{min(walls):.2f}-"
+                                   f"{max(walls):.2f}]",
+                     f"{med((tree, w), 'study'):.2f}", f"{med((tree, w), 'cpu'):.2f}",
+                     ratio(med((tree, w), "wall"), med(base, "wall")),
+                     ratio(med((tree, w), "study"), med(base, "study"))])
+    print(table(rows, ["tree", "workers", "command wall s (median [min-max])", "study wall s",
                        "CPU s", "wall ratio", "study ratio"]))
     print("# result files byte-identical across all runs: yes")
-    print(f"# free cores after: {free_cores():.2f}")
+    print(f"# speed-up of two CPU burns over one, after: {burn_speedup():.2f}")
 
 
 if __name__ == "__main__":
