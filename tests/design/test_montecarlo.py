@@ -155,7 +155,8 @@ def test_serial_one_and_two_workers_byte_identical(tmp_path):
     st = Study(small_design(name="ident"), runs=4, seed=3)
     for name, workers in (("serial", 0), ("w1", 1), ("w2", 2)):
         out = run_study(st, tmp_path / name, workers=workers)
-        assert out.computed == 4 and out.backend == ("serial" if workers == 0 else "local")
+        # one worker runs in this process: a cluster of one would only add its start-up
+        assert out.computed == 4 and out.backend == ("local" if workers == 2 else "serial")
     ref = _files(tmp_path / "serial")
     assert len(ref) == 4 + 3
     assert _files(tmp_path / "w1") == ref
@@ -208,14 +209,17 @@ def test_area5_eight_runs_one_and_two_workers_byte_identical(tmp_path):
     assert _files(tmp_path / "1") == _files(tmp_path / "2")
 
 
-def test_serial_path_never_imports_dask(tmp_path):
+def test_serial_path_and_one_worker_never_import_dask(tmp_path):
     import subprocess
     import sys
 
     code = ("import sys\n"
             "from aerotri.design.montecarlo import Study, run_study\n"
             "from tests.design.conftest import small_design\n"
-            f"run_study(Study(small_design(), 1, 0, True), {str(tmp_path)!r}, workers=0)\n"
+            f"run_study(Study(small_design(), 1, 0, True), {str(tmp_path / 'w0')!r}, "
+            "workers=0)\n"
+            f"run_study(Study(small_design(), 1, 0, True), {str(tmp_path / 'w1')!r}, "
+            "workers=1)\n"
             "assert not any(m == 'dask' or m.startswith(('dask.', 'distributed'))\n"
             "               for m in sys.modules), 'dask imported'\n")
     repo = Path(__file__).resolve().parents[2]
