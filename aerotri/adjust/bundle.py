@@ -37,6 +37,7 @@ from aerotri.adjust.covariance import (
 from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject, robust_sigma0
 from aerotri.adjust.result import AdjustmentResult, ControlTest, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
+from aerotri.adjust.selfcal import calibration_results
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import intersect_rays
 from aerotri.network import Network
@@ -162,7 +163,7 @@ def _centre_priors(block, photo_ids, centre_sigma_m):
     return out
 
 
-def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
+def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m, cal=None):
     import gtsam
 
     graph = gtsam.NonlinearFactorGraph()
@@ -182,7 +183,11 @@ def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
     insert = gtsam.utilities.insertProjectionFactors
     for i, cid in enumerate(prob.photo_cam):
         r = by_photo[starts[i]:starts[i + 1]]
-        if r.size:
+        if r.size and cal and cal.calibrates(cid):
+            # self-calibration (aerotri.adjust.selfcal): a factor on the camera's APs too
+            cal.add_photo_factors(graph, cid, pose_key(i), rows[r], keys[r].astype(int),
+                                  cam_noise[cid])
+        elif r.size:
             # one GenericProjectionFactorCal3_S2 per observation, built in C++
             insert(graph, pose_key(i), keys[r], np.ascontiguousarray(uv[r].T),
                    cam_noise[cid], cam_K[cid])
@@ -193,6 +198,8 @@ def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m):
         nc = gtsam.noiseModel.Isotropic.Sigma(3, float(centre_sigma_m))
         for i, C in centre_priors:
             graph.add(gtsam.PoseTranslationPrior3D(pose_key(i), C, nc))
+    if cal:
+        cal.add_priors(graph)
     return graph
 
 
@@ -226,7 +233,9 @@ def _unpack(values, n_photos, alive, X_prev):
     R = frames.cam_to_photo_rotation(P[:, :9].reshape(-1, 3, 3))
     C = np.array(P[:, 9:], float)
     X = np.array(X_prev, float, copy=True)
-    X[np.flatnonzero(alive)] = gtsam.utilities.extractPoint3(values).reshape(-1, 3)
+    alive_idx = np.flatnonzero(alive)
+    # the points' keys come first (a 3-vector of additional parameters reads as a Point3)
+    X[alive_idx] = gtsam.utilities.extractPoint3(values).reshape(-1, 3)[:len(alive_idx)]
     return R, C, X
 
 
@@ -300,7 +309,8 @@ def _optimise(graph, values, n_photos, alive, max_iter):
 def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
                   reject_threshold: float | None = None, max_reject_rounds: int = 10,
                   covariance="check", centre_sigma_m: float | None = None,
-                  max_iter: int = 50, robust_rounds: str = "first") -> AdjustmentResult:
+                  max_iter: int = 50, robust_rounds: str = "first",
+                  selfcal=None) -> AdjustmentResult:
     """Bundle adjustment of a block (or of some of its photos) to its ground control.
 
     Parameters
@@ -324,6 +334,10 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         Levenberg-Marquardt iterations per adjustment.
     robust_rounds : {"first", "all"}
         Rounds under the robust kernel (see :func:`aerotri.adjust.loop.adjust_test_reject`).
+    selfcal : (aerotri.adjust.selfcal.SelfCalibration, SelfCalOptions), optional
+        Additional parameters estimated with the block (use
+        :func:`aerotri.adjust.selfcal.adjust_selfcal`, which also selects them); the result's
+        ``calibration`` holds their estimates and tests.
 
     Returns
     -------
@@ -350,7 +364,9 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
                             prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
                             [i for i, _ in cpriors], point_xyz_m=prob.X0,
                             centre_xyz_m=[c for _, c in cpriors])
-    adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings, robust_rounds)
+    cal, cal_options = selfcal if selfcal is not None else (None, None)
+    adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings, robust_rounds,
+                         cal)
     loop = adjust_test_reject(adj, robust, reject_threshold, max_reject_rounds,
                               robust_rounds)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
@@ -361,6 +377,8 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     chi2 = res.chi2 + float(np.sum(noise.prior_residuals(X, prob.control) ** 2))
     if cpriors:
         chi2 += float(sum(np.sum((C[i] - c) ** 2) for i, c in cpriors) / centre_sigma_m ** 2)
+    if cal:
+        chi2 += cal.prior_chi2()
     sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
     last = loop.last
     converged = last.iterations < max_iter
@@ -380,13 +398,18 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         psig = photo_sigmas(adj.graph, adj.values, [pose_key(i) for i in range(n_ph)],
                             frames.cam_to_photo_rotation)
     v_out = np.where(active[:, None], adj.v, np.nan)
+    calibration, redundancy = (), res.redundancy
+    if cal:
+        calibration, sigma0, redundancy = calibration_results(
+            cal, adj.graph, adj.values, chi2, res.redundancy, prob.photo_ids, prob.photo_cam,
+            pose_key, cal_options)
     keep = np.flatnonzero(alive)
     net = Network(prob.photo_ids, R, C, [prob.point_ids[j] for j in keep], X[keep],
                   frame="ground")
     return AdjustmentResult(
         method="bundle", network=net, iterations=last.iterations,
         initial_error=last.initial_error, final_error=last.final_error, sigma0=sigma0,
-        redundancy=res.redundancy, n_observations=int(active.sum()), converged=converged,
+        redundancy=redundancy, n_observations=int(active.sum()), converged=converged,
         robust=robust, rejected=loop.rejected,
         predicted_ids=tuple(prob.point_ids[j] for j in cov_idx), predicted_sigma_m=sig,
         residuals=v_out, residual_photo=tuple(prob.photo_ids[i] for i in prob.obs_photo),
@@ -394,7 +417,7 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         redundancy_numbers=np.sum(loop.redundancy, axis=1), w=loop.w, photo_sigma=psig,
         control_tests=tests, sigma0_test=loop.sigma0_test,
         iterations_total=loop.iterations_total, warnings=tuple(warnings),
-        elapsed_s=time.perf_counter() - t0)
+        elapsed_s=time.perf_counter() - t0, calibration=calibration)
 
 
 _AXIS_NAMES = {(0, 1): "XY", (2,): "Z", (0, 1, 2): "XYZ"}
@@ -486,8 +509,9 @@ class _BundleProblem:
     start the next one (less the points that left)."""
 
     def __init__(self, prob: _Problem, cpriors, centre_sigma_m, max_iter: int, warnings,
-                 robust_rounds: str = "all"):
+                 robust_rounds: str = "all", cal=None):
         self.prob, self.cpriors, self.centre_sigma_m = prob, cpriors, centre_sigma_m
+        self.cal = cal
         self.robust_rounds = robust_rounds
         self.max_iter, self.warnings = max_iter, warnings
         n_pt = len(prob.point_ids)
@@ -499,6 +523,9 @@ class _BundleProblem:
         self.has_prior[[c[0] for c in prob.control]] = True
         self.R, self.C, self.X = prob.R0, prob.C0, prob.X0
         self.values = _values(self.R, self.C, self.X, self.alive)
+        if cal:
+            cal.insert_values(self.values)
+            cal.bind(prob.obs_photo, prob.obs_point, prob.photo_cam, prob.xy_mm, n_pt)
         self.graph = None
         self.graph_rows = np.zeros(0, int)
         self._hat = None
@@ -507,8 +534,10 @@ class _BundleProblem:
         self.rejected_axes: dict[int, tuple[int, ...]] = {}
 
     def optimise(self, kernel: str) -> Solve:
+        # the self-calibration's hook only when asked (the plain call stays as it was)
+        extra = {"cal": self.cal} if self.cal else {}
         self.graph = _build_graph(self.prob, self.active, kernel, self.cpriors,
-                                  self.centre_sigma_m)
+                                  self.centre_sigma_m, **extra)
         self.graph_rows = _graph_rows(self.prob, self.active)
         self._hat = None
         n_ph = len(self.prob.photo_ids)
@@ -520,12 +549,17 @@ class _BundleProblem:
         self.values, iters, e0, e1 = _optimise(self.graph, self.values, n_ph, self.alive,
                                                max_iter)
         self.R, self.C, self.X = _unpack(self.values, n_ph, self.alive, self.X)
+        if self.cal:
+            self.cal.update(self.values)
         return Solve(iters, e0, e1)
 
     def residuals(self) -> Residuals:
         prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
         self.v = prob.xy_mm - frames.project_mm(self.R[op], self.C[op], self.X[oq],
                                                 prob.photo_f[op])
+        if self.cal:
+            self.v = self.cal.image_residuals(self.v, prob.xy_mm, self.R[op], self.C[op],
+                                              self.X[oq], np.array(prob.photo_cam)[op])
         vw = self.v / prob.photo_sigma[op][:, None]
         n_prior = noise.n_prior_components(prob.control) + 3 * len(self.cpriors)
         redundancy = int(2 * self.active.sum() + n_prior - 6 * len(prob.photo_ids)
@@ -562,7 +596,8 @@ class _BundleProblem:
         out = redundancy_numbers_dense(self.graph, self.values)
         n_act = len(self.graph_rows)
         n_ctrl = len(self.prob.control)
-        if out is None or len(out) != 2 * n_act + 3 * n_ctrl + 3 * len(self.cpriors):
+        n_ap = self.cal.n_prior_rows if self.cal else 0
+        if out is None or len(out) != 2 * n_act + 3 * n_ctrl + 3 * len(self.cpriors) + n_ap:
             return None
         r_obs = np.full((len(self.prob.rows), 2), np.nan)
         r_obs[self.graph_rows] = out[:2 * n_act].reshape(-1, 2)

@@ -130,6 +130,9 @@ class AdjustmentResult:
         Levenberg-Marquardt iterations of every round (and of the least-squares start).
     warnings : tuple of str
     elapsed_s : float
+    calibration : tuple of aerotri.adjust.selfcal.CameraCalibration
+        The additional parameters of a self-calibrating bundle, per camera (empty
+        without).
     """
 
     method: str
@@ -156,6 +159,7 @@ class AdjustmentResult:
     iterations_total: int = 0
     warnings: tuple[str, ...] = ()
     elapsed_s: float = 0.0
+    calibration: tuple = ()
 
     def __repr__(self) -> str:
         return (f"AdjustmentResult({self.method}, {len(self.network.photo_ids)} photos, "

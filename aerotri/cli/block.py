@@ -9,12 +9,14 @@ import click
 
 from aerotri.cli.options import (
     block_arg,
+    calibrate_options,
     crs_opt,
     csv_opt,
     json_opt,
     load_block,
     network_ro_options,
     output_path_callback,
+    selfcal_options,
     stdout_outputs,
 )
 from aerotri.io.provenance import provenance
@@ -73,6 +75,7 @@ def report_covariance(block, report: bool, quiet: bool = False) -> str:
                    "joint covariance propagated through its relative orientation.")
 @click.option("--centre-sigma", "centre_sigma_m", type=float, default=None,
               help="Use exterior.csv projection centres as priors with this sigma (m).")
+@calibrate_options
 @json_opt
 @csv_opt
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
@@ -80,8 +83,8 @@ def report_covariance(block, report: bool, quiet: bool = False) -> str:
               help="Write a report to DIR: report.html, exterior.csv, points.csv, "
                    "observations.csv, report.json, text tables and PNG figures.")
 def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_tolerance_mm, ro_init,
-          crs, robust, reject_threshold, covariance, model_covariance, centre_sigma_m, json_path,
-          csv_path, report_dir):
+          crs, robust, reject_threshold, covariance, model_covariance, centre_sigma_m,
+          calibrate_spec, ap_prior_mm, ap_select, json_path, csv_path, report_dir):
     """Adjust BLOCK with gtsam to its ground control: initial values from relative
     orientation and model chaining, then a bundle (default) or independent-model
     adjustment; report the check-point errors m_x, m_y, m_z beside the predicted sigmas
@@ -102,21 +105,29 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
 
     threshold = reject_threshold if reject_threshold > 0 else None
     robust = robust or DEFAULT_ROBUST[method]
+    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select)
+    if calibrate is not None and method != "bundle":
+        raise click.BadParameter("self-calibration needs --method bundle",
+                                 param_hint="--calibrate")
     run = run_block(b, method, opts, robust=robust, progress=progress,
                     reject_threshold=threshold, covariance=covariance,
-                    centre_sigma_m=centre_sigma_m, model_covariance=model_covariance, crs=crs)
+                    centre_sigma_m=centre_sigma_m, model_covariance=model_covariance, crs=crs,
+                    calibrate=calibrate)
     options = {"method": method, "ro_method": ro_method, "ro_system": ro_system,
                "ro_weights": ro_weights, "ro_reject": ro_reject,
                "ro_tolerance_mm": ro_tolerance_mm, "ro_init": ro_init, "crs": crs,
                "robust": robust, "reject_threshold": threshold, "covariance": covariance,
-               "model_covariance": model_covariance, "centre_sigma_m": centre_sigma_m}
+               "model_covariance": model_covariance, "centre_sigma_m": centre_sigma_m,
+               **({"calibrate": calibrate_spec, "ap_prior_mm": ap_prior_mm,
+                   "ap_select": ap_select} if calibrate is not None else {})}
     rep = run.report(b, provenance=provenance(block, options))
     if json_path is not None:
         write_json(rep, json_path)
     if csv_path is not None:
         write_output(csv_path, rows_csv_text(rep["points"], POINT_COLUMNS))
     title = (f"{run.block_name}: block adjustment by {method}, RO {ro_method} ({ro_system}, "
-             f"weights {ro_weights}, reject {ro_reject}), robust {robust}")
+             f"weights {ro_weights}, reject {ro_reject}), robust {robust}"
+             + (f", self-calibration {calibrate_spec}" if calibrate is not None else ""))
     click.echo(format_summary(run, rep, title), nl=False, err=to_stdout)
     if report_dir is not None:
         d = write_report_dir(run, b, rep, report_dir, title, threshold)

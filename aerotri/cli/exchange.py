@@ -14,8 +14,10 @@ from aerotri.io.exchange.bal import export_bal, import_bal
 from aerotri.io.exchange.colmap import DEFAULT_PIXEL_SIZE_UM, export_colmap, import_colmap
 from aerotri.io.exchange.common import read_strip_file
 from aerotri.io.exchange.patb import ORI_MATRICES, export_patb, import_patb
+from aerotri.io.exchange.photomodeler import import_photomodeler
 
 FORMATS = ("colmap", "bal", "patb")
+IMPORT_FORMATS = FORMATS + ("photomodeler",)
 
 pixel_opt = click.option("--pixel-size-um", type=click.FloatRange(min=0, min_open=True),
                          default=DEFAULT_PIXEL_SIZE_UM, show_default=True,
@@ -27,7 +29,7 @@ ori_opt = click.option("--ori-matrix", type=click.Choice(ORI_MATRICES),
 
 
 @click.command("import")
-@click.argument("fmt", metavar="FORMAT", type=click.Choice(FORMATS))
+@click.argument("fmt", metavar="FORMAT", type=click.Choice(IMPORT_FORMATS))
 @click.argument("inputs", metavar="IN...", nargs=-1, required=True,
                 type=click.Path(exists=True))
 @click.argument("out_block", type=click.Path(file_okay=False))
@@ -50,14 +52,21 @@ def import_(fmt, inputs, out_block, pixel_size_um, ori_matrix, strip_file, units
     """Read a COLMAP model (directory with cameras/images/points3D .txt, or .bin with
     pycolmap), a BAL file or PAT-B files (a directory, or the .im/.con/.ori/.at files) and
     write the block directory OUT_BLOCK (with exterior.csv and the foreign 3-D points as
-    points.csv)."""
-    if fmt != "patb" and len(inputs) != 1:
+    points.csv).  photomodeler: a PhotoModeler text export and, optionally, a control file
+    id,label,X,Y,Z[,sigma] (fixed without sigma); docs/camera.md."""
+    if fmt == "photomodeler" and len(inputs) > 2:
+        raise click.BadParameter("photomodeler takes the export and optionally a control "
+                                 f"file, got {len(inputs)} inputs", param_hint="IN")
+    if fmt not in ("patb", "photomodeler") and len(inputs) != 1:
         raise click.BadParameter(f"{fmt} takes one input, got {len(inputs)}",
                                  param_hint="IN")
     strips = read_strip_file(strip_file) if strip_file else None
     name = name or Path(out_block).resolve().name
     sigma_mm = sigma_um / 1000.0
-    if fmt == "colmap":
+    if fmt == "photomodeler":
+        imp = import_photomodeler(inputs[0], inputs[1] if len(inputs) > 1 else None,
+                                  name=name)
+    elif fmt == "colmap":
         imp = import_colmap(inputs[0], pixel_size_um=pixel_size_um, sigma_mm=sigma_mm,
                             strips=strips, name=name)
     elif fmt == "bal":

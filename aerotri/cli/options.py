@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import click
 
+from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
+from aerotri.adjust.selfcal import PRIOR_MM, SelfCalOptions
 from aerotri.errors import OutputPathError
 from aerotri.io.atomic import check_output_path
 from aerotri.io.reader import read_block
@@ -102,3 +104,47 @@ def load_block(path):
         for w in blk.warnings:
             click.echo(f"aerotri: warning: {w}", err=True)
     return blk
+
+
+def _calibrate_callback(ctx, param, value):
+    """Check the ``--calibrate`` text when the options are parsed (bad: exit 2, listing the
+    valid models and parameters)."""
+    try:
+        parse_calibrate(value)
+    except CalibrationSpecError as e:
+        raise click.BadParameter(str(e)) from None
+    return value
+
+
+def calibrate_options(f):
+    """``--calibrate``, ``--ap-prior``, ``--ap-select``: the self-calibrating bundle
+    (docs/camera.md); the command gets ``calibrate`` (a SelfCalOptions or None)."""
+    opts = [
+        click.option("--calibrate", "calibrate_spec", default="none", show_default=True,
+                     callback=_calibrate_callback,
+                     help="Self-calibration: none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 b2), "
+                          "ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
+                          "brown:k1,k2,p1,p2), per camera."),
+        click.option("--ap-prior", "ap_prior_mm", type=float, default=PRIOR_MM,
+                     show_default=True,
+                     help="A-priori sigma of every additional parameter, as its displacement "
+                          "(mm) at the reference radius (Brown r0, Ebner grid spacing)."),
+        click.option("--ap-select", type=click.Choice(["drop", "flag"]), default="drop",
+                     show_default=True,
+                     help="Parameters correlated > 0.9 with the exterior orientation, then "
+                          "insignificant ones (|t| < 2; of a pair correlated > 0.9 the weaker "
+                          "first): drop them and re-solve, or keep and flag them.  A "
+                          "significant parameter correlated with another is kept, flagged."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str):
+    """The SelfCalOptions of the ``calibrate_options`` values (None for ``none``)."""
+    if parse_calibrate(calibrate_spec) is None:
+        return None
+    if not ap_prior_mm > 0:
+        raise click.BadParameter(f"must be > 0 mm, got {ap_prior_mm}", param_hint="--ap-prior")
+    return SelfCalOptions(calibrate_spec, prior_mm=ap_prior_mm, select=ap_select)

@@ -6,12 +6,12 @@ from dataclasses import asdict
 
 import click
 
-from aerotri.cli.options import json_opt, load_block
+from aerotri.cli.options import calibrate_options, json_opt, load_block, selfcal_options
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import input_checksum, provenance
 from aerotri.io.report import to_json_text, write_json
 from aerotri.io.tables import format_table4
-from aerotri.pipeline.table4 import COLUMNS, PAPER_TABLE4, table4_row
+from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, table4_row
 
 
 @click.group("report")
@@ -30,25 +30,32 @@ def report():
               default="bundle", show_default=True, help="Block adjustment.")
 @click.option("--reject-threshold", type=float, default=4.0, show_default=True,
               help="Normalised-residual threshold of the block adjustment (0 = none).")
+@calibrate_options
 @json_opt
-def table4(blocks, strip_method, block_method, reject_threshold, json_path):
+def table4(blocks, strip_method, block_method, reject_threshold, calibrate_spec, ap_prior_mm,
+           ap_select, json_path):
     """Single strips and the block of every BLOCK, with (propagated) and without (equal)
-    parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4."""
+    parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4; with
+    --calibrate a column of the self-calibrating bundle too."""
+    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select)
     rows = []
     for path in blocks:
         b = load_block(path)
         click.echo(f"{b.name}: running ...", err=True)
         rows.append(table4_row(b, strip_method=strip_method, block_method=block_method,
                                reject_threshold=reject_threshold if reject_threshold > 0
-                               else None))
+                               else None, calibrate=calibrate))
     to_stdout = json_path == "-"
     title = (f"Table 4: check-point RMS errors (cm); single strips by {strip_method}, "
-             f"block by {block_method}; with = propagated parallax weights, without = equal")
-    click.echo(format_table4(rows, columns=COLUMNS, paper=PAPER_TABLE4, title=title), nl=False,
-               err=to_stdout)
+             f"block by {block_method}; with = propagated parallax weights, without = equal"
+             + (f"; self-calibrated: {calibrate_spec}" if calibrate is not None else ""))
+    click.echo(format_table4(rows, columns=columns_for(calibrate), paper=PAPER_TABLE4,
+                             title=title), nl=False, err=to_stdout)
     if json_path is not None:
         options = {"strip_method": strip_method, "block_method": block_method,
-                   "reject_threshold": reject_threshold}
+                   "reject_threshold": reject_threshold,
+                   **({"calibrate": calibrate_spec, "ap_prior_mm": ap_prior_mm,
+                       "ap_select": ap_select} if calibrate is not None else {})}
         prov = provenance(None, options)
         prov["inputs"] = [input_checksum(p) for p in blocks]
         rep = {"schema": "aerotri.table4/1", "provenance": prov,

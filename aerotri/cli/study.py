@@ -9,10 +9,10 @@ from pathlib import Path
 
 import click
 
-from aerotri.cli.options import json_opt, load_block
+from aerotri.cli.options import calibrate_options, json_opt, load_block, selfcal_options
 from aerotri.io.report import to_json_text, write_json
 from aerotri.io.tables import format_table4
-from aerotri.pipeline.table4 import COLUMNS, PAPER_TABLE4, table4_row
+from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, table4_row
 from aerotri.relative import ROOptions
 from aerotri.simulation import preset, simulate
 from aerotri.study import experiments as E
@@ -39,13 +39,17 @@ TABLES = ("1", "2", "3", "iterations", "4")
               help="Blocks for Table 4 (repeatable; default: sample_blocks/area1..area6 "
                    "under the current directory, else the same areas simulated from the "
                    "presets).")
+@calibrate_options
 @json_opt
-def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, json_path):
+def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, calibrate_spec,
+          ap_prior_mm, ap_select, json_path):
     """Rerun the paper's RO experiments on simulated pairs: Table 1 (RMS of the elements by
     method and point count), Table 2 (error distribution), Table 3 (with and without
     weights), iteration counts per initial-value strategy for large swings (20-25 deg), and
     Table 4 (check-point m_x, m_y, m_z of single strips and blocks, with and without weights)
-    on the sample areas or the --blocks given."""
+    on the sample areas or the --blocks given (with --calibrate, a column of the
+    self-calibrating bundle)."""
+    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select)
     want = set(TABLES) if "all" in tables else set(tables)
     blocks = []
     if "4" in want:
@@ -80,12 +84,13 @@ def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, json_p
                 out["table3"] = E.table3(pairs, base)
                 text.append(R.format_table3(out["table3"]))
             elif t == "4":
-                rows = [table4_row(b) for b in blocks]
+                rows = [table4_row(b, calibrate=calibrate) for b in blocks]
                 out["table4"] = [asdict(r) for r in rows]
                 text.append(format_table4(
-                    rows, columns=COLUMNS, paper=PAPER_TABLE4,
+                    rows, columns=columns_for(calibrate), paper=PAPER_TABLE4,
                     title="Table 4: check-point RMS errors (cm), single strips (polynomial2) "
-                          "and blocks (bundle)"))
+                          "and blocks (bundle)" + (f"; self-calibrated: {calibrate_spec}"
+                                                   if calibrate is not None else "")))
             else:
                 big = make_pairs(n_pairs, seed=seed + 1, sigma_mm=sigma_mm,
                                  tilt_sigma_deg=min(tilt_deg, 1.0), kappa_range_deg=(20.0, 25.0))

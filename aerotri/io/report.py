@@ -436,6 +436,14 @@ def predicted_section(run) -> dict:
     return out
 
 
+def calibration_section(result) -> list | None:
+    """The ``calibration`` section: one entry per camera of a self-calibrating bundle
+    (:meth:`aerotri.adjust.selfcal.CameraCalibration.as_dict`; docs/camera.md), None
+    without self-calibration."""
+    cal = getattr(result, "calibration", ())
+    return [c.as_dict() for c in cal] if cal else None
+
+
 def block_report(run, block, *, provenance: dict | None = None) -> dict:
     """The complete JSON-ready report of a block adjustment (schema
     :data:`BLOCK_SCHEMA`, every field in ``docs/outputs.md``).
@@ -464,6 +472,9 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
            "strips": strip_rms,
            "points": adjusted_point_rows(run, block),
            "observations": obs}
+    cal = calibration_section(run.result)
+    if cal is not None:
+        out["calibration"] = cal          # only a self-calibrating bundle has the section
     big = {k: out.pop(k) for k in ("points", "observations")}
     out = _clean(out)
     # the long lists hold only str, bool, int and Python floats: a flat pass is enough

@@ -130,7 +130,8 @@ def format_summary(run, report: dict, title: str = "") -> str:
                          + ", ".join(f"{k} ({n})" for k, n in counts.items()))
     for w in tuple(adj["initial_warnings"]) + tuple(adj["warnings"]):
         lines.append(f"warning: {w}")
-    return "\n".join(lines) + "\n"
+    cal = format_calibration(report.get("calibration"))
+    return "\n".join(lines) + "\n" + cal
 
 
 def format_point_table(report: dict) -> str:
@@ -171,12 +172,18 @@ def format_table4(rows, *, columns: Sequence[str], paper: dict | None = None,
                      + "|".join(f"{_cm3(r.cells.get(c)):>{w - 1}} " for c in columns))
         p = paper.get(r.block)
         if p is not None:
+            # the paper has the first four columns (a self-calibration column has none)
+            cells = [_paper3(v) for v in p[:4]] + [""] * (len(columns) - 4)
             lines.append(f"{'  paper':<{nw}}{p[4]:>6}{p[5]:>7} |"
-                         + "|".join(f"{_paper3(v):>{w - 1}} " for v in p[:4]))
+                         + "|".join(f"{c:>{w - 1}} " for c in cells[:len(columns)]))
     lines.append("-" * len(head))
     for r in rows:
         t = ", ".join(f"{c} {s:.1f} s" for c, s in r.seconds.items())
         lines.append(f"{r.block}: {t}")
+        s0 = getattr(r, "sigma0", {})
+        if s0:
+            lines.append(f"{r.block}: sigma0 " + ", ".join(f"{c} {v:.2f}"
+                                                           for c, v in s0.items()))
         for c in columns:
             if isinstance(r.cells.get(c), str):
                 lines.append(f"{r.block}: {c}: {r.cells[c]}")
@@ -263,3 +270,39 @@ def format_ro_table(models, style: str = "dms",
         s0 = f"{r.sigma0_mm * 1000:.1f}" if math.isfinite(r.sigma0_mm) else "-"
         rows.append(row + [str(r.iterations) + ("" if r.converged else "!"), s0, rej])
     return header, rows
+
+
+def _gs(v, fmt=".4g"):
+    return "-" if v is None else format(v, fmt)
+
+
+def format_calibration(section) -> str:
+    """The additional parameters of every camera as text tables ("" without)."""
+    if not section:
+        return ""
+    out = []
+    for cam in section:
+        pd = cam["principal_distance_mm"]
+        s = cam["principal_distance_sigma_mm"]
+        head = (f"self-calibration, camera {cam['camera']}: {cam['model']} (r0 "
+                f"{cam['r0_mm']:g} mm, grid b {cam['b_mm']:g} mm); principal distance "
+                f"{pd:.4f} mm" + (f" +- {s:.4f}" if s is not None else " (a priori)"))
+        rows = [[p["name"], p["unit"], _gs(p["value"]), _gs(p["sigma"], ".2g"),
+                 _gs(p["t"], ".1f"),
+                 f"{_gs(p['max_corr_ap'], '.2f')} {p['max_corr_ap_with'] or ''}".strip(),
+                 f"{_gs(p['max_corr_eo'], '.2f')} {p['max_corr_eo_with'] or ''}".strip(),
+                 p["flag"] or "ok"] for p in cam["parameters"]]
+        lines = [head]
+        if rows:
+            lines.append(table(["param", "unit", "value", "sigma", "t", "max corr AP",
+                                "max corr EO", "test"], rows).rstrip("\n"))
+        else:
+            lines.append("  no parameter left")
+        for d in cam["dropped"]:
+            why = d["reason"]
+            if d.get("correlated_with"):
+                why += f" ({d['correlated_with']}, {_gs(d['correlation'], '.2f')})"
+            lines.append(f"  dropped {d['name']}: {_gs(d['value'])} {d['unit']} +- "
+                         f"{_gs(d['sigma'], '.2g')} (t {_gs(d['t'], '.1f')}), {why}")
+        out.append("\n".join(lines))
+    return "\n".join(out) + "\n"

@@ -22,6 +22,7 @@ from aerotri.accuracy import (
 from aerotri.adjust.bundle import adjust_bundle
 from aerotri.adjust.independent import adjust_independent_models
 from aerotri.adjust.result import AdjustmentResult
+from aerotri.adjust.selfcal import SelfCalOptions, adjust_selfcal
 from aerotri.chaining import assemble_block_detailed, grow_block
 from aerotri.crs import LocalFrame
 from aerotri.errors import DegenerateGeometryError
@@ -124,7 +125,7 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
               reject_threshold: float | None = 4.0, covariance="check",
               centre_sigma_m: float | None = None, initial: Network | None = None,
               model_covariance: str = "intersection", crs=None,
-              progress=None) -> BlockRun:
+              progress=None, calibrate: SelfCalOptions | None = None) -> BlockRun:
     """Adjust a block by ``method`` and compare with its check and control points.
 
     Parameters
@@ -150,6 +151,9 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         axes (metres); ``initial`` must then be in that local frame.
     progress : callable, optional
         Called with a short message as each stage starts (the CLI prints them to stderr).
+    calibrate : aerotri.adjust.selfcal.SelfCalOptions, optional
+        Self-calibration of the bundle (additional parameters per camera, selected by
+        their tests); None or spec ``none``: the plain bundle.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
@@ -157,6 +161,10 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         ro_options = ROOptions()
     if robust is None:
         robust = DEFAULT_ROBUST[method]
+    if calibrate is not None and calibrate.spec.strip().lower() in ("", "none"):
+        calibrate = None
+    if calibrate is not None and method != "bundle":
+        raise ValueError("self-calibration (--calibrate) needs the bundle method")
 
     def stage(msg):
         # one channel per message: the caller's progress lines, or the log
@@ -187,7 +195,14 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         warnings = warnings + tuple(w0)
     stage(f"{method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(block.image)} observations")
-    if method == "bundle":
+    if method == "bundle" and calibrate is not None:
+        what = ("failing parameters dropped" if calibrate.select.value == "drop"
+                else "failing parameters flagged")
+        stage(f"self-calibration {calibrate.spec} ({what})")
+        res = adjust_selfcal(block, initial, calibrate, robust=robust,
+                             reject_threshold=reject_threshold, covariance=covariance,
+                             centre_sigma_m=centre_sigma_m)
+    elif method == "bundle":
         res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
                             covariance=covariance, centre_sigma_m=centre_sigma_m)
     else:

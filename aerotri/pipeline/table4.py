@@ -7,6 +7,10 @@ so they reach the block through the models: with ``--block-method independent-mo
 (the paper's kind of block adjustment) directly, with ``bundle`` only through the initial
 values (the bundle's observations are the image coordinates themselves, so its result
 hardly depends on them).
+
+With a self-calibration (``calibrate``) a fifth column is the block with propagated weights
+adjusted by the self-calibrating bundle (:mod:`aerotri.adjust.selfcal`); every block
+column's sigma0 is kept in ``Table4Row.sigma0``.
 """
 
 from __future__ import annotations
@@ -15,6 +19,7 @@ import time
 from dataclasses import dataclass, field
 
 from aerotri.accuracy import Accuracy, accuracy, concat
+from aerotri.adjust.selfcal import SelfCalOptions
 from aerotri.errors import AerotriError
 from aerotri.pipeline.block import run_block
 from aerotri.pipeline.strip import ro_options_for, run_strips
@@ -31,6 +36,14 @@ PAPER_TABLE4 = {
 }
 COLUMNS = ("single, with weights", "single, without", "block, with weights", "block, without")
 WEIGHTS = {"with": "propagated", "without": "equal"}
+SELFCAL_COLUMN = "block, self-calibrated"
+"""The column of the self-calibrating bundle (propagated weights)."""
+
+
+def columns_for(calibrate: SelfCalOptions | None) -> tuple[str, ...]:
+    """The table's columns: :data:`COLUMNS`, and :data:`SELFCAL_COLUMN` with a
+    self-calibration."""
+    return COLUMNS + ((SELFCAL_COLUMN,) if calibrate is not None else ())
 
 
 @dataclass
@@ -45,11 +58,14 @@ class Table4Row:
     cells: dict[str, Accuracy | str] = field(default_factory=dict)
     seconds: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    sigma0: dict[str, float] = field(default_factory=dict)
 
 
 def table4_row(block, *, strip_method: str = "polynomial2", block_method: str = "bundle",
-               reject_threshold: float | None = 4.0) -> Table4Row:
-    """Run single strips and the block with and without parallax weights."""
+               reject_threshold: float | None = 4.0,
+               calibrate: SelfCalOptions | None = None) -> Table4Row:
+    """Run single strips and the block with and without parallax weights (and, with
+    ``calibrate``, the self-calibrating bundle with propagated weights)."""
     n_check = len(block.ground.with_role("check")) if block.ground is not None else 0
     row = Table4Row(block.name, len(block.strips), n_check)
     for label, weights in WEIGHTS.items():
@@ -69,9 +85,34 @@ def table4_row(block, *, strip_method: str = "polynomial2", block_method: str = 
             run = run_block(block, block_method, ro_options_for(block, ro_weights=weights),
                             reject_threshold=reject_threshold, covariance="none")
             row.cells[col] = run.accuracy
+            row.sigma0[col] = run.result.sigma0
             for rj in run.result.rejected:
                 row.notes.append(f"{col}: rejected {rj.point} on {rj.photo}")
         except AerotriError as e:
             row.cells[col] = str(e)
         row.seconds[col] = time.perf_counter() - t0
+    if calibrate is not None:
+        _selfcal_cell(row, block, block_method, reject_threshold, calibrate)
     return row
+
+
+def _selfcal_cell(row: Table4Row, block, block_method, reject_threshold, calibrate):
+    col = SELFCAL_COLUMN
+    t0 = time.perf_counter()
+    if block_method != "bundle":
+        row.cells[col] = "self-calibration needs the bundle"
+        return
+    try:
+        run = run_block(block, "bundle", ro_options_for(block, ro_weights="propagated"),
+                        reject_threshold=reject_threshold, covariance="none",
+                        calibrate=calibrate)
+        row.cells[col] = run.accuracy
+        row.sigma0[col] = run.result.sigma0
+        for cc in run.result.calibration:
+            est = ", ".join(f"{n} {v:.3g} (t {t:.1f})"
+                            for n, v, t in zip(cc.model.names, cc.value, cc.t))
+            row.notes.append(f"{col}: {calibrate.spec} camera {cc.camera}: {est or 'none'}"
+                             f"; dropped {len(cc.dropped)}")
+    except AerotriError as e:
+        row.cells[col] = str(e)
+    row.seconds[col] = time.perf_counter() - t0

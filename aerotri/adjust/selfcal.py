@@ -1,0 +1,768 @@
+"""The self-calibrating bundle: additional parameters (Brown, Ebner) estimated jointly with
+the exterior orientation and the points.
+
+One vector variable per calibrated camera (key ``c<k>``) holds the selected parameters of
+:mod:`aerotri.adjust.calibration`.  Each image observation of a calibrated camera is a
+``gtsam.CustomFactor`` on (pose, point, parameters) whose error is, in gtsam's image
+coordinates (u, v) = (x, -y), mm::
+
+    e = (f + dc) (qx / qz, qy / qz) - (xc, -yc)
+    (xc, yc) = w - D(w; k, p, b | e1..e12),   w = (x, y) - (dx0, dy0)
+
+with q the ground point in the camera frame, (x, y) the measurement reduced to the camera's
+a-priori principal point and D the model's displacement without dc, dx0, dy0.  This is the
+*correction* form: the displacement is evaluated at the measured point, as PhotoModeler and
+DBAT do (``docs/camera.md``); to first order it is ``x_measured = x_ideal + dxy`` of
+:func:`aerotri.adjust.calibration.corrections` (dc, dx0, dy0 enter exactly: a principal
+distance ``f + dc``, a principal point ``x0 + dx0``).  Every Jacobian is analytic (the pose
+and point blocks from ``Pose3.transformTo``), tested against finite differences.
+
+A weak prior (``prior_mm``: the sigma of each parameter's displacement at the model's
+reference radius) keeps the normal equations regular where a parameter is not determined;
+it counts as an observation, so the redundancy is that of the bundle without the APs.
+
+Measured cost (docs/camera.md): a Python callback per observation per linearisation,
+about 40 us; area4 (1,346 observations) adjusts in a few seconds.  The C++ factors keep the
+default (``--calibrate none``) path: only a camera being calibrated gets custom factors.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from aerotri.adjust.calibration import (
+    UNITS,
+    APFamily,
+    APModel,
+    CalibrationSpecError,
+    jacobian,
+    model_for_camera,
+)
+
+_C = ord("c") << 56
+EXACT = ("dc", "dx0", "dy0")
+"""Brown's parameters that enter the observation exactly (principal distance and point)."""
+
+T_MIN = 2.0
+"""|estimate / sigma| below which a parameter is insignificant (about 95 %, two-sided)."""
+CORR_MAX = 0.9
+"""|correlation| with another parameter or an exterior-orientation element above which a
+parameter is flagged (and, by default, the less significant of the pair dropped)."""
+PRIOR_MM = 1.0
+"""Default a-priori sigma of every parameter, as its displacement at the reference radius
+(Brown: r0; Ebner: one grid spacing), mm: loose for aerial film and close-range cameras
+alike, so that it regularises without biasing."""
+MAX_PASSES = 5
+"""Most adjustments of the drop-and-re-solve selection (correlated, then insignificant
+parameters, then the check that nothing else fails)."""
+
+
+def ap_key(k: int) -> int:
+    """gtsam key of the additional parameters of calibrated camera k (``symbol('c', k)``)."""
+    return _C + int(k)
+
+
+class Select(enum.Enum):
+    """What the significance and correlation tests do: drop (re-solve without) or flag."""
+
+    DROP = "drop"
+    FLAG = "flag"
+
+
+class Reason(enum.Enum):
+    """Why a parameter failed the tests."""
+
+    INSIGNIFICANT = "insignificant"
+    CORRELATED_AP = "correlated with another parameter"
+    CORRELATED_EO = "correlated with the exterior orientation"
+
+
+@dataclass(frozen=True)
+class SelfCalOptions:
+    """Options of the self-calibrating bundle.
+
+    Attributes
+    ----------
+    spec : str
+        ``--calibrate`` text (:func:`aerotri.adjust.calibration.parse_calibrate`).
+    prior_mm : float
+        A-priori sigma of each parameter as its displacement at the reference radius, mm.
+    select : Select
+        Drop the parameters that fail the tests and re-solve, or only flag them.
+    t_min, corr_max : float
+        Thresholds of the tests (:data:`T_MIN`, :data:`CORR_MAX`).
+    """
+
+    spec: str = "none"
+    prior_mm: float = PRIOR_MM
+    select: Select = Select.DROP
+    t_min: float = T_MIN
+    corr_max: float = CORR_MAX
+
+    def __post_init__(self):
+        object.__setattr__(self, "select", Select(self.select))
+        if not (np.isfinite(self.prior_mm) and self.prior_mm > 0):
+            raise CalibrationSpecError(f"the a-priori sigma of the additional parameters must "
+                                       f"be > 0 mm, got {self.prior_mm}")
+
+
+# --- the observation model (batched; one observation is a batch of one) -----------------
+
+@dataclass(frozen=True)
+class Layout:
+    """Where each parameter of a camera's vector enters the observation.
+
+    Attributes
+    ----------
+    model : APModel
+        The selected parameters (their order is the vector's).
+    f_mm : float
+        The camera's a-priori principal distance.
+    i_dc, i_dx0, i_dy0 : int
+        Index of dc, dx0, dy0 in the vector (-1 where not selected).
+    d_model : APModel
+        The parameters of the displacement D (all but dc, dx0, dy0).
+    d_index : ndarray of int
+        Their indices in the vector.
+    """
+
+    model: APModel
+    f_mm: float
+    i_dc: int
+    i_dx0: int
+    i_dy0: int
+    d_model: APModel
+    d_index: np.ndarray
+
+    @classmethod
+    def of(cls, model: APModel, f_mm: float) -> Layout:
+        names = model.names
+        brown = model.family is APFamily.BROWN
+        idx = {n: (names.index(n) if brown and n in names else -1) for n in EXACT}
+        rest = tuple(n for n in names if not (brown and n in EXACT))
+        return cls(model, float(f_mm), idx["dc"], idx["dx0"], idx["dy0"],
+                   replace(model, names=rest),
+                   np.array([names.index(n) for n in rest], int))
+
+    def __len__(self):
+        return len(self.model)
+
+
+def brown_gradient(params_d, xy_mm, model: APModel) -> np.ndarray:
+    """Derivative of Brown's displacement D (k, p, b terms) by the image coordinates.
+
+    Parameters
+    ----------
+    params_d : array_like, shape (k,)
+        Values of ``model.names`` (dc, dx0, dy0 must not be among them).
+    xy_mm : array_like, shape (n, 2)
+    model : APModel
+
+    Returns
+    -------
+    G : ndarray, shape (n, 2, 2)
+        ``G[i, a, b] = d D_a / d xy_b``, dimensionless.
+    """
+    xy = np.asarray(xy_mm, float).reshape(-1, 2)
+    p = dict(zip(model.names, np.asarray(params_d, float)))
+    r0 = model.r0_mm
+    x, y = xy[:, 0], xy[:, 1]
+    rho2 = (x * x + y * y) / r0 ** 2
+    k1, k2, k3 = (p.get(n, 0.0) for n in ("k1", "k2", "k3"))
+    p1, p2, b1, b2 = (p.get(n, 0.0) for n in ("p1", "p2", "b1", "b2"))
+    R = k1 * rho2 + k2 * rho2 ** 2 + k3 * rho2 ** 3
+    dR = (k1 + 2 * k2 * rho2 + 3 * k3 * rho2 ** 2) * 2.0 / r0 ** 2   # dR/d(x^2 + y^2) * 2
+    G = np.empty((len(xy), 2, 2))
+    G[:, 0, 0] = R + x * dR * x + (6 * p1 * x + 2 * p2 * y) / r0 + b1
+    G[:, 0, 1] = x * dR * y + (2 * p1 * y + 2 * p2 * x) / r0 + b2
+    G[:, 1, 0] = y * dR * x + (2 * p1 * y + 2 * p2 * x) / r0
+    G[:, 1, 1] = R + y * dR * y + (2 * p1 * x + 6 * p2 * y) / r0
+    return G
+
+
+def corrected(xy_mm, params, layout: Layout):
+    """The corrected measurement ``w - D(w)`` and its derivative by the parameters.
+
+    Parameters
+    ----------
+    xy_mm : array_like, shape (n, 2)
+        Measurements reduced to the a-priori principal point, mm (aerotri's x, y).
+    params : array_like, shape (k,)
+    layout : Layout
+
+    Returns
+    -------
+    xy_c : ndarray, shape (n, 2), mm
+    d_xy_c : ndarray, shape (n, 2, k)
+        Derivative of ``xy_c`` by the parameters (the dc column is zero: dc enters the
+        projection).
+    """
+    xy = np.asarray(xy_mm, float).reshape(-1, 2)
+    a = np.asarray(params, float)
+    w = xy.copy()
+    if layout.i_dx0 >= 0:
+        w[:, 0] -= a[layout.i_dx0]
+    if layout.i_dy0 >= 0:
+        w[:, 1] -= a[layout.i_dy0]
+    ad = a[layout.d_index]
+    Jd = jacobian(None, w, layout.d_model)                   # (n, 2, kd)
+    out = np.zeros((len(xy), 2, len(a)))
+    out[:, :, layout.d_index] = -Jd
+    xy_c = w - np.einsum("nik,k->ni", Jd, ad)
+    if layout.i_dx0 >= 0 or layout.i_dy0 >= 0:
+        G = brown_gradient(ad, w, layout.d_model) if layout.d_model.family is \
+            APFamily.BROWN else np.zeros((len(xy), 2, 2))
+        IG = np.eye(2) - G                                   # d xy_c / d w
+        for i, col in ((layout.i_dx0, 0), (layout.i_dy0, 1)):
+            if i >= 0:
+                out[:, :, i] = -IG[:, :, col]
+    return xy_c, out
+
+
+def residual_uv(q_cam, xy_mm, params, layout: Layout):
+    """gtsam error of the observations and its derivatives (batched).
+
+    Parameters
+    ----------
+    q_cam : array_like, shape (n, 3)
+        Ground point in gtsam's camera frame.
+    xy_mm : array_like, shape (n, 2)
+    params : array_like, shape (k,)
+    layout : Layout
+
+    Returns
+    -------
+    e : ndarray, shape (n, 2)
+        Projection minus corrected measurement in gtsam's (u, v), mm.
+    de_dq : ndarray, shape (n, 2, 3)
+    de_dparams : ndarray, shape (n, 2, k)
+    """
+    q = np.asarray(q_cam, float).reshape(-1, 3)
+    a = np.asarray(params, float)
+    f = layout.f_mm + (a[layout.i_dc] if layout.i_dc >= 0 else 0.0)
+    ray = q[:, :2] / q[:, 2:3]
+    xy_c, d = corrected(xy_mm, a, layout)
+    e = f * ray - np.column_stack([xy_c[:, 0], -xy_c[:, 1]])
+    dq = np.zeros((len(q), 2, 3))
+    dq[:, 0, 0] = dq[:, 1, 1] = f / q[:, 2]
+    dq[:, :, 2] = -f * ray / q[:, 2:3]
+    dp = -d
+    dp[:, 1, :] *= -1.0
+    if layout.i_dc >= 0:
+        dp[:, :, layout.i_dc] = ray
+    return e, dq, dp
+
+
+def pose_jacobians(R_cam_to_ground, q_cam):
+    """Derivatives of ``Pose3.transformTo`` (the camera-frame point ``q = R^T (X - t)``) by
+    gtsam's pose tangent (rotation, then translation, both in the camera frame) and by the
+    point: ``[skew(q), -I]`` and ``R^T`` (batched).
+
+    Returns dq_dpose (n, 3, 6), dq_dpoint (n, 3, 3).
+    """
+    q = np.asarray(q_cam, float).reshape(-1, 3)
+    n = len(q)
+    dpose = np.zeros((n, 3, 6))
+    dpose[:, 0, 1], dpose[:, 0, 2] = -q[:, 2], q[:, 1]
+    dpose[:, 1, 0], dpose[:, 1, 2] = q[:, 2], -q[:, 0]
+    dpose[:, 2, 0], dpose[:, 2, 1] = -q[:, 1], q[:, 0]
+    dpose[:, :, 3:] = -np.eye(3)
+    return dpose, np.swapaxes(np.asarray(R_cam_to_ground, float).reshape(n, 3, 3), 1, 2)
+
+
+class _Batch:
+    """Errors and Jacobians of every calibrated observation, computed for all of them at
+    once whenever a factor meets variables its last batch did not see.
+
+    A factor's error depends only on its pose, point and parameters: when those equal the
+    ones the batch was computed from, the batch's row is the factor's exact answer, so the
+    per-factor callback only compares and copies (a few us instead of the ~0.2 ms of the
+    numpy formulas on one row).
+    """
+
+    def __init__(self, cal, rows, obs_photo, obs_point, obs_cam, xy_mm, n_points):
+        self.cal = cal
+        self.rows = np.asarray(rows, int)              # observation rows (block order)
+        self.photo = np.asarray(obs_photo, int)[self.rows]
+        self.point = np.asarray(obs_point, int)[self.rows]
+        self.cam = np.asarray(obs_cam)[self.rows]
+        self.xy = np.asarray(xy_mm, float)[self.rows]
+        self.n_points = int(n_points)
+        self.local = np.zeros(len(self.rows), int)
+        for c in cal.cameras:
+            m = self.cam == c
+            self.local[m] = np.arange(int(m.sum()))
+        self.index = {int(r): k for k, r in enumerate(self.rows)}
+        self.P = None
+
+    def evaluate(self, values):
+        import gtsam
+
+        P = gtsam.utilities.extractPose3(values).reshape(-1, 12)
+        keys = np.array(list(values.keys()), dtype=np.uint64)
+        pts = np.sort(keys[keys < np.uint64(_C)]).astype(int)
+        X = np.full((self.n_points, 3), np.nan)
+        X[pts] = gtsam.utilities.extractPoint3(values).reshape(-1, 3)[:len(pts)]
+        A = {c: np.array(values.atVector(self.cal.key[c]), float) for c in self.cal.cameras}
+        R = P[:, :9].reshape(-1, 3, 3)[self.photo]
+        t = P[:, 9:][self.photo]
+        q = np.einsum("nji,nj->ni", R, X[self.point] - t)
+        dq_pose, dq_pt = pose_jacobians(R, q)
+        self.e = np.zeros((len(q), 2))
+        self.J_pose = np.zeros((len(q), 2, 6))
+        self.J_pt = np.zeros((len(q), 2, 3))
+        self.J_ap = {}
+        for c in self.cal.cameras:
+            m = np.flatnonzero(self.cam == c)
+            e, dq, dp = residual_uv(q[m], self.xy[m], A[c], self.cal.layouts[c])
+            self.e[m] = e
+            self.J_pose[m] = dq @ dq_pose[m]
+            self.J_pt[m] = dq @ dq_pt[m]
+            self.J_ap[c] = dp
+        self.P = P
+        # what the factors compare their variables with (numpy's C-order float64 bytes,
+        # as gtsam hands them over)
+        self.snap_P = [np.ascontiguousarray(p[:9].reshape(3, 3)).tobytes()
+                       + np.ascontiguousarray(p[9:]).tobytes() for p in P]
+        Xp = X[self.point]
+        self.snap_X = [np.ascontiguousarray(x).tobytes() for x in Xp]
+        self.snap_A = {c: a.tobytes() for c, a in A.items()}
+
+    def fresh(self, k, pose, X, a) -> bool:
+        """Whether the batch saw this factor's pose, point and parameters (bytes compared:
+        numpy's comparisons cost more than the formulas they save)."""
+        if self.P is None:
+            return False
+        return (self.snap_X[k] == X.tobytes() and self.snap_A[self.cam[k]] == a.tobytes()
+                and self.snap_P[self.photo[k]] == pose.rotation().matrix().tobytes()
+                + pose.translation().tobytes())
+
+    def factor(self, row, pose_k, point_k, ap_k, noise_model):
+        """The ``gtsam.CustomFactor`` of observation ``row`` on (pose, point, parameters)."""
+        import gtsam
+
+        k = self.index[int(row)]
+        c = self.cam[k]
+
+        def error(this, values, H):
+            pose = values.atPose3(pose_k)
+            X = values.atPoint3(point_k)
+            a = values.atVector(ap_k)
+            if not self.fresh(k, pose, X, a):
+                self.evaluate(values)
+            if H is not None:
+                H[0] = self.J_pose[k]
+                H[1] = self.J_pt[k]
+                H[2] = self.J_ap[c][self.local[k]]
+            return self.e[k]
+
+        return gtsam.CustomFactor(noise_model, gtsam.KeyVector([pose_k, point_k, ap_k]),
+                                  error)
+
+
+# --- the hook object the bundle calls ---------------------------------------------------
+
+def _prior_sigmas(model: APModel, prior_mm: float) -> np.ndarray:
+    """Sigma of each parameter whose largest displacement on the reference circle (radius
+    r0 for Brown, one grid spacing b for Ebner, at 8 directions) is ``prior_mm``."""
+    rad = model.r0_mm if model.family is APFamily.BROWN else model.b_mm
+    t = np.arange(8) * np.pi / 4
+    pts = rad * np.column_stack([np.cos(t), np.sin(t)])
+    if model.family is APFamily.EBNER:
+        pts = np.vstack([pts, model.b_mm * np.array([[1, 1], [-1, 1], [1, -1], [-1, -1]])])
+    J = jacobian(None, pts, model)                            # (8, 2, k)
+    size = np.max(np.hypot(J[:, 0], J[:, 1]), axis=0)
+    return prior_mm / size
+
+
+class SelfCalibration:
+    """The additional parameters of one adjustment (what :func:`adjust_bundle` calls).
+
+    Parameters
+    ----------
+    models : dict
+        Camera id -> APModel of the cameras to calibrate (others keep the C++ factors).
+    f_mm : dict
+        Camera id -> a-priori principal distance.
+    prior_mm : float
+    """
+
+    def __init__(self, models: dict, f_mm: dict, prior_mm: float = PRIOR_MM):
+        self.cameras = tuple(c for c, m in models.items() if m is not None and len(m))
+        self.layouts = {c: Layout.of(models[c], f_mm[c]) for c in self.cameras}
+        self.key = {c: ap_key(k) for k, c in enumerate(self.cameras)}
+        self.params = {c: np.zeros(len(self.layouts[c])) for c in self.cameras}
+        self.prior_sigma = {c: _prior_sigmas(self.layouts[c].model, prior_mm)
+                            for c in self.cameras}
+        self.prior_mm = float(prior_mm)
+
+    def __bool__(self):
+        return bool(self.cameras)
+
+    def calibrates(self, camera: str) -> bool:
+        return camera in self.layouts
+
+    @property
+    def n_prior_rows(self) -> int:
+        return int(sum(len(self.layouts[c]) for c in self.cameras))
+
+    def insert_values(self, values) -> None:
+        for c in self.cameras:
+            values.insert(self.key[c], self.params[c].copy())
+
+    def bind(self, obs_photo, obs_point, photo_cam, xy_mm, n_points) -> None:
+        """The observations of the adjustment: photo, point index and measured (n, 2) mm
+        of every row; ``photo_cam`` the camera of each photo."""
+        cam = np.asarray(photo_cam)[np.asarray(obs_photo, int)]
+        rows = np.flatnonzero(np.isin(cam, self.cameras))
+        self.batch = _Batch(self, rows, obs_photo, obs_point, cam, xy_mm, n_points)
+
+    def add_photo_factors(self, graph, camera, pose_k, rows, point_keys, noise_model):
+        """The factors of observation ``rows`` (of :meth:`bind`) of one photo."""
+        ak = self.key[camera]
+        for r, j in zip(rows, point_keys):
+            graph.add(self.batch.factor(r, pose_k, int(j), ak, noise_model))
+
+    def add_priors(self, graph) -> None:
+        import gtsam
+
+        for c in self.cameras:
+            graph.add(gtsam.PriorFactorVector(
+                self.key[c], np.zeros(len(self.layouts[c])),
+                gtsam.noiseModel.Diagonal.Sigmas(self.prior_sigma[c])))
+
+    def update(self, values) -> None:
+        for c in self.cameras:
+            self.params[c] = np.array(values.atVector(self.key[c]), float)
+
+    def prior_chi2(self) -> float:
+        return float(sum(np.sum((self.params[c] / self.prior_sigma[c]) ** 2)
+                         for c in self.cameras))
+
+    def image_residuals(self, v, xy_mm, R, C, X, photo_cam):
+        """Measured minus computed (mm, aerotri's frame) of every observation: ``v`` (the
+        plain collinearity residuals, (n, 2)) replaced on the calibrated cameras' rows.
+
+        R, C, X : (n, 3, 3), (n, 3), (n, 3) per observation; photo_cam (n,) camera id
+        per observation.
+        """
+        from aerotri.adjust.frames import P_PHOTO_TO_CAM
+
+        out = np.array(v, float, copy=True)
+        cam = np.asarray(photo_cam)
+        for c in self.cameras:
+            rows = np.flatnonzero(cam == c)
+            if not rows.size:
+                continue
+            vp = np.einsum("nji,nj->ni", R[rows], X[rows] - C[rows])   # photo frame
+            q = vp @ P_PHOTO_TO_CAM
+            e, _, _ = residual_uv(q, xy_mm[rows], self.params[c], self.layouts[c])
+            out[rows] = np.column_stack([-e[:, 0], e[:, 1]])
+        return out
+
+
+# --- results --------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class CameraCalibration:
+    """The additional parameters of one camera after the adjustment.
+
+    Attributes
+    ----------
+    camera : str
+    model : APModel
+        The parameters estimated in the final adjustment.
+    value : ndarray, shape (k,)
+        Estimates, in :data:`aerotri.adjust.calibration.UNITS`.
+    sigma : ndarray, shape (k,)
+        A-posteriori sigmas (a priori times sigma0).
+    t : ndarray, shape (k,)
+        ``value / sigma``.
+    correlation : ndarray, shape (k, k)
+    corr_eo : ndarray, shape (k,)
+        Largest |correlation| with an exterior-orientation element of the camera's photos.
+    corr_eo_with : tuple of str
+        That element (``"Z0 1003"``, ``"phi 2005"``; X0 Y0 Z0 on ground axes, the
+        rotations about them).
+    prior_sigma : ndarray, shape (k,)
+    f_mm : float
+        The a-priori principal distance.
+    flags : tuple of str
+        Per parameter: "" or the failed tests (``Reason`` values joined by "; ").
+    dropped : tuple of dict
+        Parameters dropped by the selection: name, unit, value, sigma, t, reason, and the
+        parameter or element it was correlated with.
+    """
+
+    camera: str
+    model: APModel
+    value: np.ndarray
+    sigma: np.ndarray
+    t: np.ndarray
+    correlation: np.ndarray
+    corr_eo: np.ndarray
+    corr_eo_with: tuple[str, ...]
+    prior_sigma: np.ndarray
+    f_mm: float
+    flags: tuple[str, ...] = ()
+    dropped: tuple = ()
+
+    def __repr__(self):
+        body = ", ".join(f"{n} {v:.3g}+-{s:.2g}" for n, v, s in
+                         zip(self.model.names, self.value, self.sigma))
+        return f"CameraCalibration({self.camera}, {self.model.family.value}: {body})"
+
+    def get(self, name: str):
+        """(value, sigma) of a parameter estimated in the final adjustment (0, NaN if not)."""
+        if name in self.model.names:
+            i = self.model.names.index(name)
+            return float(self.value[i]), float(self.sigma[i])
+        return 0.0, float("nan")
+
+    @property
+    def principal_distance_mm(self) -> float:
+        return self.f_mm + self.get("dc")[0]
+
+    def as_dict(self) -> dict:
+        def num(x):
+            return float(x) if np.isfinite(x) else None
+
+        k = len(self.model)
+        params = []
+        for i, n in enumerate(self.model.names):
+            others = [j for j in range(k) if j != i]
+            jmax = max(others, key=lambda j: abs(self.correlation[i, j])) if others else None
+            params.append({
+                "name": n, "unit": UNITS[n], "value": num(self.value[i]),
+                "sigma": num(self.sigma[i]), "t": num(self.t[i]),
+                "prior_sigma": num(self.prior_sigma[i]),
+                "max_corr_ap": num(abs(self.correlation[i, jmax])) if jmax is not None
+                else None,
+                "max_corr_ap_with": self.model.names[jmax] if jmax is not None else None,
+                "max_corr_eo": num(self.corr_eo[i]), "max_corr_eo_with": self.corr_eo_with[i],
+                "flag": self.flags[i] if self.flags else ""})
+        return {"camera": self.camera, "model": self.model.family.value,
+                "f_apriori_mm": self.f_mm, "r0_mm": self.model.r0_mm,
+                "b_mm": self.model.b_mm,
+                "principal_distance_mm": self.principal_distance_mm,
+                "principal_distance_sigma_mm": num(self.get("dc")[1]),
+                "parameters": params,
+                "correlation": [[num(x) for x in row] for row in self.correlation],
+                "dropped": [dict(d) for d in self.dropped]}
+
+
+_EO_NAMES = ("omega", "phi", "kappa", "X0", "Y0", "Z0")
+
+
+def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redundancy: int,
+                        photo_ids, photo_cam, pose_key, options: SelfCalOptions):
+    """Estimates, sigmas, correlations and tests of every calibrated camera, and sigma0.
+
+    The joint marginal covariance of the parameters and the poses of the camera's photos
+    (gtsam tangent: rotation, then translation in the camera frame) is turned to ground
+    axes (``R`` of each pose on both blocks) for the correlations with the exterior
+    orientation.
+
+    The priors on the parameters regularise; they are not measurements.  A prior's share
+    of the redundancy is ``1 - Q / sigma_prior^2`` (Q the parameter's a-priori marginal
+    variance): ~1 for a weak prior on a determined parameter, whose residual is tiny for
+    no statistical reason.  sigma0 is ``sqrt(chi2 / r)`` with that share taken out, so a
+    determined parameter costs one redundancy, as in a bundle without the priors (DBAT's
+    count), and one the prior alone fixes costs none.
+
+    Parameters
+    ----------
+    chi2 : float
+        Squared whitened residuals of every observation and prior.
+    redundancy : int
+        Observation components (control priors included) minus the unknowns of the bundle
+        without the parameters.
+
+    Returns
+    -------
+    calibration : tuple of CameraCalibration
+    sigma0 : float
+    redundancy : int
+    """
+    import gtsam
+
+    marg = gtsam.Marginals(graph, values)
+    covs = {}
+    shares = 0.0
+    for c in cal.cameras:
+        photos = [i for i, pc in enumerate(photo_cam) if pc == c]
+        keys = gtsam.KeyVector([cal.key[c]] + [pose_key(i) for i in photos])
+        covs[c] = (photos, marg.jointMarginalCovariance(keys).fullMatrix())
+        k = len(cal.layouts[c])
+        shares += float(np.sum(np.clip(np.diagonal(covs[c][1])[:k]
+                                       / cal.prior_sigma[c] ** 2, 0.0, 1.0)))
+    # with the priors as observations the count is unchanged (k more of each); less the
+    # priors' shares sum(1 - Q / sigma_prior^2) = k - shares
+    red = int(round(redundancy - cal.n_prior_rows + shares))
+    sigma0 = float(np.sqrt(chi2 / red)) if red > 0 else float("nan")
+    s0 = sigma0 if np.isfinite(sigma0) else 1.0
+    out = []
+    for c in cal.cameras:
+        lay = cal.layouts[c]
+        k = len(lay)
+        photos, S = covs[c]
+        T = np.eye(len(S))
+        for m, i in enumerate(photos):
+            Rw = values.atPose3(pose_key(i)).rotation().matrix()
+            o = k + 6 * m
+            T[o:o + 3, o:o + 3] = Rw
+            T[o + 3:o + 6, o + 3:o + 6] = Rw
+        S = T @ S @ T.T
+        d = np.sqrt(np.clip(np.diagonal(S), 1e-300, None))
+        corr = S / np.outer(d, d)
+        val = cal.params[c].copy()
+        sig = s0 * d[:k]
+        t = val / sig
+        ce = np.abs(corr[:k, k:]) if photos else np.zeros((k, 1))
+        arg = np.argmax(ce, axis=1)
+        with_ = tuple(f"{_EO_NAMES[a % 6]} {photo_ids[photos[a // 6]]}" if photos else ""
+                      for a in arg)
+        out.append(CameraCalibration(c, lay.model, val, sig, t, corr[:k, :k],
+                                     ce[np.arange(k), arg], with_, cal.prior_sigma[c],
+                                     lay.f_mm, _flags(t, corr[:k, :k], ce[np.arange(k), arg],
+                                                      options)))
+    return tuple(out), sigma0, red
+
+
+def _flags(t, corr, corr_eo, options: SelfCalOptions) -> tuple[str, ...]:
+    k = len(t)
+    out = []
+    for i in range(k):
+        why = []
+        if abs(t[i]) < options.t_min:
+            why.append(Reason.INSIGNIFICANT.value)
+        if any(abs(corr[i, j]) > options.corr_max for j in range(k) if j != i):
+            why.append(Reason.CORRELATED_AP.value)
+        if corr_eo[i] > options.corr_max:
+            why.append(Reason.CORRELATED_EO.value)
+        out.append("; ".join(why))
+    return tuple(out)
+
+
+def to_drop(cc: CameraCalibration, options: SelfCalOptions) -> list[dict]:
+    """Parameters the selection drops after one adjustment, each with its figures and the
+    reason.
+
+    Correlations first: a parameter correlated above the threshold with the exterior
+    orientation (the exterior orientation absorbs it: a principal point offset on a
+    near-flat aerial block is a shift of the photos, whatever its t), and the less
+    significant of each pair correlated above it when that one is insignificant.  Only
+    when none is, the insignificant ones: a parameter correlated with another has an
+    inflated sigma, so its t says little until the pair is broken (k1 beside k2 and k3
+    on an aerial block).  A parameter significant in spite of a high correlation with
+    another parameter stays, flagged (k2 and k3 of a close-range calibration: both
+    determined, correlated 0.98).
+    """
+    names, t, corr = cc.model.names, np.abs(cc.t), cc.correlation
+    weak = t < options.t_min
+    out = {}
+
+    def add(i, reason, with_=None, r=None):
+        if names[i] not in out:
+            out[names[i]] = {"name": names[i], "unit": UNITS[names[i]],
+                             "value": float(cc.value[i]), "sigma": float(cc.sigma[i]),
+                             "t": float(cc.t[i]), "reason": reason.value,
+                             "correlated_with": with_, "correlation": r}
+
+    for i in range(len(names)):
+        if cc.corr_eo[i] > options.corr_max:
+            add(i, Reason.CORRELATED_EO, cc.corr_eo_with[i], float(cc.corr_eo[i]))
+    # pairs, most correlated first; the less significant goes when it is insignificant
+    pairs = sorted(((abs(corr[i, j]), i, j) for i in range(len(names))
+                    for j in range(i + 1, len(names)) if abs(corr[i, j]) > options.corr_max),
+                   reverse=True)
+    for r, i, j in pairs:
+        if names[i] in out or names[j] in out:
+            continue
+        lo, hi = (i, j) if t[i] < t[j] else (j, i)
+        if weak[lo]:
+            add(lo, Reason.CORRELATED_AP, names[hi], float(r))
+    if out:
+        return list(out.values())
+    for i in range(len(names)):
+        if weak[i]:
+            add(i, Reason.INSIGNIFICANT)
+    return list(out.values())
+
+
+def models_for_block(block, spec: str, cameras=None) -> dict:
+    """camera id -> APModel of ``spec`` for every camera of the block (or of ``cameras``);
+    r0 is the camera's distortion radius where it has one."""
+    out = {}
+    for cid, cam in block.cameras.items():
+        if cameras is not None and cid not in cameras:
+            continue
+        r0 = None
+        if cam.model is not None and cam.model.distortion is not None:
+            r0 = getattr(cam.model.distortion, "r0_mm", None)
+        out[cid] = model_for_camera(spec, cam.f_mm, cam.format_mm, r0_mm=r0)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class SelfCalRun:
+    """The passes of the selection (for the report): the models adjusted in each."""
+
+    passes: tuple = field(default=())
+
+
+def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
+    """Self-calibrating bundle with the significance and correlation selection.
+
+    Adjusts with every parameter of ``options.spec``; with ``Select.DROP`` the
+    parameters that fail the tests (:func:`to_drop`) leave and the block is adjusted
+    again, until none fails (at most :data:`MAX_PASSES` adjustments).  Every dropped
+    parameter is listed in the result's ``calibration[...].dropped``.
+
+    Parameters
+    ----------
+    block, initial
+        As :func:`aerotri.adjust.bundle.adjust_bundle`.
+    options : SelfCalOptions
+    **bundle_kwargs
+        Passed to :func:`aerotri.adjust.bundle.adjust_bundle`.
+
+    Returns
+    -------
+    AdjustmentResult
+        With ``calibration``: a :class:`CameraCalibration` per calibrated camera.
+    """
+    from aerotri.adjust.bundle import adjust_bundle
+
+    models = models_for_block(block, options.spec)
+    f_mm = {c: block.cameras[c].f_mm for c in models}
+    dropped: dict[str, list] = {c: [] for c in models}
+    res = None
+    for _ in range(MAX_PASSES):
+        cal = SelfCalibration(models, f_mm, options.prior_mm)
+        res = adjust_bundle(block, initial, selfcal=(cal, options), **bundle_kwargs)
+        if options.select is Select.FLAG:
+            break
+        changed = False
+        for cc in res.calibration:
+            drop = to_drop(cc, options)
+            if drop:
+                dropped[cc.camera] += drop
+                gone = {d["name"] for d in drop}
+                models[cc.camera] = replace(cc.model, names=tuple(
+                    n for n in cc.model.names if n not in gone))
+                changed = True
+        if not changed:
+            break
+    cals = tuple(replace(cc, dropped=tuple(dropped[cc.camera])) for cc in res.calibration)
+    # cameras whose every parameter was dropped: an empty entry that lists them
+    done = {cc.camera for cc in cals}
+    for c, m in models.items():
+        if c not in done and dropped.get(c):
+            z = np.zeros(0)
+            cals += (CameraCalibration(c, m, z, z, z, np.zeros((0, 0)), z, (),
+                                       z, f_mm[c], (), tuple(dropped[c])),)
+    return replace(res, calibration=cals)

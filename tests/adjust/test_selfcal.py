@@ -1,0 +1,204 @@
+"""The self-calibrating bundle (aerotri.adjust.selfcal): Jacobians against finite
+differences, noise-free recovery, recovery of the simulator's named systematic errors within
+their sigmas, check-point accuracy of a block with undeclared errors, the outputs."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from aerotri.adjust.bundle import adjust_bundle
+from aerotri.adjust.calibration import APFamily, APModel, jacobian
+from aerotri.adjust.selfcal import (
+    Layout,
+    SelfCalOptions,
+    adjust_selfcal,
+    brown_gradient,
+    corrected,
+    pose_jacobians,
+    residual_uv,
+)
+from aerotri.cli.main import cli
+from aerotri.network import Network
+from aerotri.pipeline.block import run_block
+from aerotri.simulation import SimulationConfig, simulate
+
+BROWN = APModel(APFamily.BROWN, ("dc", "dx0", "dy0", "k1", "k2", "k3", "p1", "p2", "b1", "b2"),
+                f_mm=100.0, r0_mm=90.0)
+BROWN_P = np.array([0.05, 0.02, -0.03, 3e-4, -1e-4, 5e-5, 2e-5, -3e-5, 2e-4, -1e-4])
+EBNER = APModel(APFamily.EBNER, tuple(f"e{i}" for i in range(1, 13)), b_mm=72.0)
+
+
+def _fd(fun, x, h):
+    x = np.asarray(x, float)
+    cols = []
+    for i in range(len(x)):
+        d = np.zeros_like(x)
+        d[i] = h if np.ndim(h) == 0 else h[i]
+        cols.append((fun(x + d) - fun(x - d)) / (2 * d[i]))
+    return np.stack(cols, -1)
+
+
+@pytest.mark.parametrize("model, params", [(BROWN, BROWN_P),
+                                            (EBNER, np.linspace(-0.01, 0.012, 12))])
+def test_residual_jacobians_match_finite_differences(model, params):
+    rng = np.random.default_rng(1)
+    lay = Layout.of(model, model.f_mm)
+    q = np.column_stack([rng.uniform(-300, 300, (5, 2)), rng.uniform(700, 900, 5)])
+    xy = rng.uniform(-85, 85, (5, 2))
+    e, dq, dp = residual_uv(q, xy, params, lay)
+    for n in range(5):
+        qn, xyn = q[n:n + 1], xy[n:n + 1]
+        num_q = _fd(lambda v, xyn=xyn: residual_uv(v[None], xyn, params, lay)[0][0], q[n],
+                    1e-3)
+        num_p = _fd(lambda a, qn=qn, xyn=xyn: residual_uv(qn, xyn, a, lay)[0][0], params,
+                    1e-6 * np.maximum(1.0, np.abs(params)))
+        np.testing.assert_allclose(dq[n], num_q, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(dp[n], num_p, rtol=1e-6, atol=1e-8)
+
+
+def test_brown_gradient_matches_finite_differences():
+    d_model = replace(BROWN, names=BROWN.names[3:])
+    pd = BROWN_P[3:]
+    xy = np.array([[60.0, -40.0], [-10.0, 85.0], [0.0, 0.0]])
+    G = brown_gradient(pd, xy, d_model)
+    for n in range(len(xy)):
+        num = _fd(lambda v: (jacobian(None, v[None], d_model)[0] @ pd), xy[n], 1e-4)
+        np.testing.assert_allclose(G[n], num, rtol=1e-7, atol=1e-11)
+
+
+def test_corrected_is_the_first_order_inverse_of_corrections():
+    # the correction form w - D(w) undoes the displacement of calibration.corrections to
+    # first order (second order: D's gradient times D, below 1e-3 um here)
+    lay = Layout.of(replace(BROWN, names=("k1", "p1", "b1")), 100.0)
+    a = np.array([2e-5, 1e-6, 1e-5])
+    ideal = np.array([[80.0, 60.0], [-30.0, 10.0]])
+    measured = ideal + jacobian(None, ideal, lay.d_model) @ a
+    back, _ = corrected(measured, a, lay)
+    np.testing.assert_allclose(back, ideal, atol=1e-6)
+
+
+def test_pose_jacobians_equal_gtsam():
+    import gtsam
+
+    rng = np.random.default_rng(2)
+    for _ in range(3):
+        pose = gtsam.Pose3(gtsam.Rot3.RzRyRx(*rng.normal(0, 0.5, 3)), rng.normal(0, 10, 3))
+        X = rng.normal(0, 10, 3)
+        H1, H2 = np.zeros((3, 6), order="F"), np.zeros((3, 3), order="F")
+        q = pose.transformTo(X, H1, H2)
+        a, b = pose_jacobians(pose.rotation().matrix()[None], q[None])
+        np.testing.assert_allclose(a[0], H1, atol=1e-12)
+        np.testing.assert_allclose(b[0], H2, atol=1e-12)
+
+
+def _sim(**kw):
+    base = dict(n_strips=3, photos_per_strip=8, seed=5, relief_m=80.0, control="block",
+                n_check=20, sigma_mm=0.005)
+    base.update(kw)
+    return simulate(SimulationConfig(**base))
+
+
+def _truth_network(sim):
+    t = sim.truth
+    ids = set(sim.block.image.point_ids)
+    pts = [p for p in t.point_ids if p in ids]
+    return Network(t.photo_ids, t.R_photo_to_ground, t.C_m, pts, t.point_xyz(pts))
+
+
+def test_noise_free_recovery():
+    sim = _sim(sigma_mm=0.0)
+    names = ("dc", "dx0", "dy0", "k1", "k2", "p1", "p2", "b1", "b2")
+    model = APModel(APFamily.BROWN, names, f_mm=100.0, r0_mm=90.0)
+    lay = Layout.of(model, 100.0)
+    true = np.array([0.03, 0.015, -0.02, 2e-4, -5e-5, 1e-5, -2e-5, 2e-4, 1e-4])
+    # measurements in the bundle's correction form: w - D(w) = (f + dc) / f x_exact
+    target = sim.xy_exact_mm * (100.0 + true[0]) / 100.0
+    xm = target.copy()
+    for _ in range(60):
+        xc, _ = corrected(xm, true, lay)
+        xm = xm + (target - xc)
+    assert np.abs(corrected(xm, true, lay)[0] - target).max() < 1e-12
+    block = replace(sim.block, image=replace(sim.block.image, xy_mm=xm))
+    res = adjust_selfcal(block, _truth_network(sim),
+                         SelfCalOptions("brown:" + ",".join(names), prior_mm=1e4,
+                                        select="flag"), reject_threshold=None)
+    (cc,) = res.calibration
+    scale = np.array([1, 1, 1, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3])
+    assert np.abs((cc.value - true) * 1e-3 / scale).max() < 1e-8 * 1e3
+    assert np.abs(cc.value - true).max() < 1e-8
+    assert res.sigma0 < 1e-5
+
+
+def test_simulated_distortion_and_affinity_recovered_within_sigmas():
+    k1, aff, shear = 1.5e-8, 3e-4, 1.5e-4
+    sim = _sim(k1_per_mm2=k1, film_affinity=aff, film_shear=shear)
+    res = adjust_selfcal(sim.block, _truth_network(sim),
+                         SelfCalOptions("brown:k1,b1,b2", select="flag"),
+                         reject_threshold=None)
+    (cc,) = res.calibration
+    r0 = cc.model.r0_mm
+    expected = {"k1": k1 * r0 ** 2, "b1": aff, "b2": shear}
+    for name, want in expected.items():
+        v, s = cc.get(name)
+        assert abs(v - want) < 3 * s, (name, v, want, s)
+        assert s < 0.5 * abs(want)            # and the sigmas say they are determined
+    assert 0.85 < res.sigma0 < 1.15
+    assert cc.correlation.shape == (3, 3) and np.all(np.abs(np.diag(cc.correlation) - 1)
+                                                      < 1e-9)
+
+
+def test_undeclared_errors_calibrated_block_as_accurate_as_error_free():
+    kw = dict(seed=11, n_strips=4, photos_per_strip=8, sigma_mm=0.006, n_check=30)
+    clean = _sim(**kw)
+    dirty = _sim(k1_per_mm2=2e-8, film_affinity=4e-4, film_shear=2e-4, **kw)
+    init = _truth_network(clean)
+    ref = run_block(clean.block, initial=init, reject_threshold=None)
+    plain = run_block(dirty.block, initial=init, reject_threshold=None)
+    cal = run_block(dirty.block, initial=init, reject_threshold=None,
+                    calibrate=SelfCalOptions("brown"))
+    rms = {k: float(np.sqrt(np.mean(np.square([r.accuracy.m_x, r.accuracy.m_y,
+                                                r.accuracy.m_z]))))
+           for k, r in (("ref", ref), ("plain", plain), ("cal", cal))}
+    assert rms["plain"] > 1.5 * rms["ref"]         # the errors matter without calibration
+    assert rms["cal"] < 1.25 * rms["ref"], rms
+    assert 0.85 < cal.result.sigma0 < 1.15
+    assert plain.result.sigma0 > 1.3
+    (cc,) = cal.result.calibration
+    assert {"k1", "b1", "b2"} <= set(cc.model.names)
+    assert {d["name"] for d in cc.dropped} >= {"dc"}   # dc goes with the flying height
+
+
+def test_calibrate_none_is_the_plain_bundle():
+    sim = _sim()
+    init = _truth_network(sim)
+    a = adjust_bundle(sim.block, init)
+    b = run_block(sim.block, initial=init, reject_threshold=None, robust="none",
+                  calibrate=SelfCalOptions("none")).result
+    assert b.calibration == () and a.sigma0 == pytest.approx(b.sigma0, rel=1e-12)
+
+
+def test_cli_block_calibrate_outputs(tmp_path):
+    sim = _sim()
+    from aerotri.io.truth import write_simulation
+
+    write_simulation(sim, tmp_path / "blk", command="test")
+    out = tmp_path / "r.json"
+    res = CliRunner().invoke(cli, ["-q", "block", str(tmp_path / "blk"), "--calibrate",
+                                   "brown:k1,b1", "--ap-select", "flag", "--json", str(out),
+                                   "--report", str(tmp_path / "rep")],
+                             catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    assert "self-calibration, camera" in res.output and "max corr EO" in res.output
+    rep = json.loads(out.read_text())
+    (cam,) = rep["calibration"]
+    assert [p["name"] for p in cam["parameters"]] == ["k1", "b1"]
+    assert {"value", "sigma", "t", "unit", "max_corr_eo", "flag"} <= set(cam["parameters"][0])
+    assert rep["provenance"]["options"]["calibrate"] == "brown:k1,b1"
+    assert "self-calibration" in (tmp_path / "rep" / "summary.txt").read_text()
+    bad = CliRunner().invoke(cli, ["block", str(tmp_path / "blk"), "--calibrate", "brown:k9"])
+    assert bad.exit_code == 2 and "valid:" in bad.output
