@@ -245,3 +245,34 @@ def model_for_camera(spec: str, f_mm: float, format_mm=None, r0_mm: float | None
     if b_mm is None:
         b_mm = 0.4 * format_mm[0] if format_mm else 92.0
     return APModel(family, names, f_mm=f_mm, r0_mm=r0_mm, b_mm=b_mm)
+
+
+def parse_ap_values(text: str) -> tuple[APFamily, tuple[str, ...], np.ndarray] | None:
+    """Parse named parameter values, ``family:name=value,...`` (e.g.
+    ``brown:k2=-2e-5,p1=1e-5`` or ``ebner:e3=0.004``), in :data:`UNITS`; the simulator's
+    named systematic errors.  Returns (family, names in the family's order, values) or
+    None for an empty text.
+
+    Raises
+    ------
+    CalibrationSpecError
+        An unknown family or parameter, a missing or non-numeric value.
+    """
+    text = str(text).strip()
+    if not text:
+        return None
+    family_text, sep, body = text.partition(":")
+    pairs = [p.strip() for p in body.split(",") if p.strip()]
+    if not sep or not pairs or any("=" not in p for p in pairs):
+        raise CalibrationSpecError(f"systematic errors {text!r}: expected family:name=value,"
+                                   "... (e.g. brown:k2=-2e-5,p1=1e-5 or ebner:e3=0.004)")
+    vals = {}
+    for p in pairs:
+        name, _, v = (s.strip() for s in p.partition("="))
+        try:
+            vals[name.lower()] = float(v)
+        except ValueError:
+            raise CalibrationSpecError(f"systematic error {name}: {v!r} is not a number") \
+                from None
+    family, names = parse_calibrate(f"{family_text}:{','.join(vals)}")
+    return family, names, np.array([vals[n] for n in names], float)

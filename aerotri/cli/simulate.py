@@ -67,6 +67,9 @@ _OPTIONS = [
     ("film_affinity", "--film-affinity", float, "Film affinity (x scale 1 + a)."),
     ("film_shear", "--film-shear", float, "Film shear."),
     ("film_sigma", "--film-sigma", float, "Per-photo random film deformation, sigma."),
+    ("systematic", "--systematic", str,
+     "Named lens errors as self-calibration parameters, FAMILY:NAME=VALUE,... (e.g. "
+     "brown:k2=-2e-5,p1=1e-5 or ebner:e3=0.004; docs/camera.md)."),
     ("control_sigma_xy_m", "--control-sigma-xy", float, "Control precision X, Y, m."),
     ("control_sigma_z_m", "--control-sigma-z", float, "Control precision Z, m."),
     ("control_noise", "--control-noise/--exact-control", bool,

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, replace
 
+from aerotri.adjust.calibration import CalibrationSpecError, parse_ap_values
 from aerotri.crs import resolve_crs
 from aerotri.errors import AerotriError
 
@@ -21,8 +22,9 @@ CONTROL_BLUNDER_AXES = ("z", "xy")
 FAULT_FIELDS = ("triple_gaps", "gap_keep", "control_blunders", "control_blunder_m",
                 "control_blunder_axis")
 """Fault options: listed in truth/README only when set, so older blocks keep their bytes."""
-CAMERA_FIELDS = ("fiducials", "fiducial_sigma_mm", "pixel_size_mm")
-"""Scan and fiducial options: listed in truth/README only when set (as FAULT_FIELDS)."""
+CAMERA_FIELDS = ("fiducials", "fiducial_sigma_mm", "pixel_size_mm", "systematic")
+"""Scan, fiducial and named lens-error options: listed in truth/README only when set (as
+FAULT_FIELDS)."""
 FIDUCIAL_COUNTS = (0, 4, 8)
 EXTERIOR_CHOICES = ("none", "nominal", "true")
 CAMERA_SIGMA_FLOOR_MM = 0.001
@@ -87,6 +89,13 @@ class SimulationConfig:
         Fraction of observations with a blunder, and its size.
     k1_per_mm2, film_affinity, film_shear, film_sigma : float
         Systematic image errors (see the module docstring).
+    systematic : str
+        Further named lens errors as additional parameters of the self-calibration,
+        ``family:name=value,...`` (``brown:k2=-2e-5,p1=1e-5``, ``ebner:e3=0.004``; units
+        and formulas of :mod:`aerotri.adjust.calibration`, r0 and b the defaults of
+        :func:`aerotri.adjust.calibration.model_for_camera` for the format): the
+        displacement of the ideal point, added with the radial ``k1`` before the film
+        deformation.  Empty: none.
     control_sigma_xy_m, control_sigma_z_m : float
         Precisions written for the ground points.
     triple_gaps, gap_keep : int
@@ -161,6 +170,7 @@ class SimulationConfig:
     film_affinity: float = 0.0
     film_shear: float = 0.0
     film_sigma: float = 0.0
+    systematic: str = ""
     control_sigma_xy_m: float = 0.05
     control_sigma_z_m: float = 0.05
     control_noise: bool = False
@@ -237,6 +247,10 @@ class SimulationConfig:
         if self.n_check < 0:
             bad.append(f"n_check must be >= 0, got {self.n_check}")
         bad += _check_scan(self)
+        try:
+            parse_ap_values(self.systematic)
+        except CalibrationSpecError as e:
+            bad.append(str(e))
         if self.relief_m >= 0.5 * self.H_m:
             bad.append(f"relief_m ({self.relief_m}) must be below half the flying height")
         if bad:

@@ -39,6 +39,7 @@ from aerotri.simulation.geometry import (
     _systematic,
     _terrain,
     fiducial_marks,
+    lens_displacement,
     photo_id,
     point_id,
 )
@@ -176,7 +177,7 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
         xy = -cfg.f_mm * v[:, :2] / v[:, 2:3]
     sysx = np.full_like(xy, np.nan)
     sysx[ok] = _systematic(xy[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
-                           film[pi[ok]])
+                           film[pi[ok]], lens_displacement(cfg, xy[ok]))
     with np.errstate(invalid="ignore"):
         inside = ok & np.all(np.abs(sysx) <= half, axis=1)
     inside &= ~gap[pj]                    # tie points left out at the gaps
@@ -362,7 +363,10 @@ def truth_readme(sim: Simulation, command: str | None = None) -> str:
             "(x += x k1 r^2); film deformation: affinity "
             f"{cfg.film_affinity!r}, shear {cfg.film_shear!r}, per-photo random sigma "
             f"{cfg.film_sigma!r} (x' = (1 + affinity + e_x) x + (shear + e_s) y, "
-            "y' = (1 + e_y) y)"),
+            "y' = (1 + e_y) y)"
+             + (f"; named lens errors {cfg.systematic} (aerotri.adjust.calibration, "
+                "displacing the ideal point before the film deformation)"
+                if cfg.systematic else "")),
             *([f"Fiducials: {cfg.fiducials} marks measured with noise "
                f"{cfg.fiducial_sigma_mm!r} mm, scanned at {cfg.pixel_size_mm!r} mm (FORMAT v2, "
                "pixels; the interior orientation removes the film deformation)"]

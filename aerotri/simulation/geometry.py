@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 
+from aerotri.adjust.calibration import corrections, model_for_camera, parse_ap_values
 from aerotri.crs import LocalFrame
 from aerotri.simulation.config import TIE_PATTERNS, SimulationConfig, SimulationError
 
@@ -181,6 +182,9 @@ def _max_image_radius(cfg: SimulationConfig, film) -> tuple[float, float]:
     if not smin > 0:
         return math.inf, math.inf
     rho = math.hypot(*cfg.format_mm) / 2 / smin
+    # a named lens error moves a point by at most the bound: a point that far outside can
+    # still come into the frame (generous: only the window widens)
+    rho += _lens_bound_mm(cfg, 2.0 * rho)
     k1 = cfg.k1_per_mm2
     if k1 >= 0:
         return rho, math.inf
@@ -242,11 +246,35 @@ def _candidate_pairs(cfg: SimulationConfig, R, C, XYZ, film, window: bool = True
     return pairs["i"].astype(np.int64), pairs["j"].astype(np.int64)
 
 
-def _systematic(xy, k1, affinity, shear, film):
-    """Radial distortion then film deformation.  xy (n, 2) mm; film (n, 3) per-row
-    random (e_x, e_y, e_s)."""
+def lens_displacement(cfg: SimulationConfig, xy) -> np.ndarray | None:
+    """The named lens errors of ``cfg.systematic`` at the ideal points xy (n, 2) mm: the
+    displacement (n, 2) mm, or None without."""
+    parsed = parse_ap_values(cfg.systematic)
+    if parsed is None:
+        return None
+    family, names, values = parsed
+    model = model_for_camera(f"{family.value}:{','.join(names)}", cfg.f_mm, cfg.format_mm)
+    return corrections(values, np.asarray(xy, float).reshape(-1, 2), model)
+
+
+def _lens_bound_mm(cfg: SimulationConfig, radius_mm: float) -> float:
+    """A bound of |lens_displacement| within ``radius_mm`` (its value on 16 directions of
+    that circle and of the half radius, doubled: the terms are polynomials)."""
+    if not cfg.systematic:
+        return 0.0
+    t = np.arange(16) * np.pi / 8
+    pts = np.vstack([r * np.column_stack([np.cos(t), np.sin(t)])
+                     for r in (radius_mm, 0.5 * radius_mm)])
+    return 2.0 * float(np.max(np.hypot(*lens_displacement(cfg, pts).T)))
+
+
+def _systematic(xy, k1, affinity, shear, film, lens=None):
+    """Radial distortion (and the named lens errors ``lens``, (n, 2) mm, when given) then
+    film deformation.  xy (n, 2) mm; film (n, 3) per-row random (e_x, e_y, e_s)."""
     r2 = np.sum(xy * xy, axis=1, keepdims=True)
     d = xy * (1.0 + k1 * r2)
+    if lens is not None:
+        d = d + lens
     x = (1.0 + affinity + film[:, 0]) * d[:, 0] + (shear + film[:, 2]) * d[:, 1]
     y = (1.0 + film[:, 1]) * d[:, 1]
     return np.column_stack([x, y])

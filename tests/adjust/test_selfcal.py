@@ -202,3 +202,38 @@ def test_cli_block_calibrate_outputs(tmp_path):
     assert "self-calibration" in (tmp_path / "rep" / "summary.txt").read_text()
     bad = CliRunner().invoke(cli, ["block", str(tmp_path / "blk"), "--calibrate", "brown:k9"])
     assert bad.exit_code == 2 and "valid:" in bad.output
+
+
+@pytest.mark.parametrize("systematic, spec, other", [
+    ("brown:p1=6e-5,p2=-5e-5", "brown:k1,p1,p2,b1",
+     {"k1_per_mm2": 1.5e-8, "film_affinity": 3e-4}),
+    # Ebner's set has no cubic radial term: the other errors are left out
+    ("ebner:e3=0.004,e6=-0.005,e9=0.006", "ebner:e2,e3,e6,e9", {}),
+])
+def test_named_lens_errors_of_the_simulator_recovered(systematic, spec, other):
+    from aerotri.adjust.calibration import parse_ap_values
+
+    sim = _sim(systematic=systematic, **other)
+    res = adjust_selfcal(sim.block, _truth_network(sim), SelfCalOptions(spec, select="flag"),
+                         reject_threshold=None)
+    (cc,) = res.calibration
+    _, names, values = parse_ap_values(systematic)
+    expected = dict(zip(names, values))
+    if other:
+        expected.update(k1=1.5e-8 * cc.model.r0_mm ** 2, b1=3e-4)
+    for name in cc.model.names:
+        v, s = cc.get(name)
+        want = expected.get(name, 0.0)
+        assert abs(v - want) < 3 * s, (name, v, want, s)
+        if want:
+            assert s < 0.5 * abs(want), (name, s)
+    assert 0.85 < res.sigma0 < 1.15
+
+
+def test_simulator_systematic_spec_is_checked():
+    from aerotri.simulation import SimulationError
+
+    with pytest.raises(SimulationError, match="valid: dc"):
+        SimulationConfig(systematic="brown:p9=1")
+    with pytest.raises(SimulationError, match="name=value"):
+        SimulationConfig(systematic="brown:p1")
