@@ -183,9 +183,9 @@ def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m, 
     insert = gtsam.utilities.insertProjectionFactors
     for i, cid in enumerate(prob.photo_cam):
         r = by_photo[starts[i]:starts[i + 1]]
-        if r.size and cal and cal.calibrates(cid):
-            # self-calibration (aerotri.adjust.selfcal): a factor on the camera's APs too
-            cal.add_photo_factors(graph, cid, pose_key(i), rows[r], keys[r].astype(int),
+        if r.size and cal and cal.calibrates_photo(i):
+            # self-calibration (aerotri.adjust.selfcal): a factor on the photo's APs too
+            cal.add_photo_factors(graph, i, pose_key(i), rows[r], keys[r].astype(int),
                                   cam_noise[cid])
         elif r.size:
             # one GenericProjectionFactorCal3_S2 per observation, built in C++
@@ -401,8 +401,8 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     calibration, redundancy = (), res.redundancy
     if cal:
         calibration, sigma0, redundancy = calibration_results(
-            cal, adj.graph, adj.values, chi2, res.redundancy, prob.photo_ids, prob.photo_cam,
-            pose_key, cal_options)
+            cal, adj.graph, adj.values, chi2, res.redundancy, prob.photo_ids, pose_key,
+            cal_options)
     keep = np.flatnonzero(alive)
     net = Network(prob.photo_ids, R, C, [prob.point_ids[j] for j in keep], X[keep],
                   frame="ground")
@@ -525,7 +525,8 @@ class _BundleProblem:
         self.values = _values(self.R, self.C, self.X, self.alive)
         if cal:
             cal.insert_values(self.values)
-            cal.bind(prob.obs_photo, prob.obs_point, prob.photo_cam, prob.xy_mm, n_pt)
+            cal.bind(prob.photo_ids, prob.photo_cam, prob.obs_photo, prob.obs_point,
+                     prob.xy_mm, n_pt)
         self.graph = None
         self.graph_rows = np.zeros(0, int)
         self._hat = None
@@ -559,7 +560,7 @@ class _BundleProblem:
                                                 prob.photo_f[op])
         if self.cal:
             self.v = self.cal.image_residuals(self.v, prob.xy_mm, self.R[op], self.C[op],
-                                              self.X[oq], np.array(prob.photo_cam)[op])
+                                              self.X[oq])
         vw = self.v / prob.photo_sigma[op][:, None]
         n_prior = noise.n_prior_components(prob.control) + 3 * len(self.cpriors)
         redundancy = int(2 * self.active.sum() + n_prior - 6 * len(prob.photo_ids)

@@ -29,7 +29,7 @@ default (``--calibrate none``) path: only a camera being calibrated gets custom 
 from __future__ import annotations
 
 import enum
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -46,8 +46,11 @@ _C = ord("c") << 56
 EXACT = ("dc", "dx0", "dy0")
 """Brown's parameters that enter the observation exactly (principal distance and point)."""
 
-T_MIN = 2.0
-"""|estimate / sigma| below which a parameter is insignificant (about 95 %, two-sided)."""
+T_MIN = 3.0
+"""|estimate / sigma| below which a parameter is insignificant (99.7 %, two-sided).  At 2
+(95 %) one parameter in twenty of an error-free camera passes by chance, and on the
+sample areas such chance parameters (t 2.1-2.8) made the check points worse
+(docs/camera.md)."""
 CORR_MAX = 0.9
 """|correlation| with another parameter or an exterior-orientation element above which a
 parameter is flagged (and, by default, the less significant of the pair dropped)."""
@@ -55,9 +58,10 @@ PRIOR_MM = 1.0
 """Default a-priori sigma of every parameter, as its displacement at the reference radius
 (Brown: r0; Ebner: one grid spacing), mm: loose for aerial film and close-range cameras
 alike, so that it regularises without biasing."""
-MAX_PASSES = 5
-"""Most adjustments of the drop-and-re-solve selection (correlated, then insignificant
-parameters, then the check that nothing else fails)."""
+MAX_PASSES = 3
+"""Most adjustments of the selection: all parameters, then those the backward elimination
+on that solution keeps (:func:`to_drop`), and once more if that adjustment still drops one
+(rejections and the non-linearity can move a borderline t)."""
 
 
 def ap_key(k: int) -> int:
@@ -70,6 +74,13 @@ class Select(enum.Enum):
 
     DROP = "drop"
     FLAG = "flag"
+
+
+class Per(enum.Enum):
+    """One parameter set per camera, or per strip (of each camera)."""
+
+    CAMERA = "camera"
+    STRIP = "strip"
 
 
 class Reason(enum.Enum):
@@ -94,6 +105,8 @@ class SelfCalOptions:
         Drop the parameters that fail the tests and re-solve, or only flag them.
     t_min, corr_max : float
         Thresholds of the tests (:data:`T_MIN`, :data:`CORR_MAX`).
+    per : Per
+        One parameter set per camera (default) or per strip.
     """
 
     spec: str = "none"
@@ -101,9 +114,11 @@ class SelfCalOptions:
     select: Select = Select.DROP
     t_min: float = T_MIN
     corr_max: float = CORR_MAX
+    per: Per = Per.CAMERA
 
     def __post_init__(self):
         object.__setattr__(self, "select", Select(self.select))
+        object.__setattr__(self, "per", Per(self.per))
         if not (np.isfinite(self.prior_mm) and self.prior_mm > 0):
             raise CalibrationSpecError(f"the a-priori sigma of the additional parameters must "
                                        f"be > 0 mm, got {self.prior_mm}")
@@ -384,13 +399,19 @@ class SelfCalibration:
     Parameters
     ----------
     models : dict
-        Camera id -> APModel of the cameras to calibrate (others keep the C++ factors).
+        Group -> APModel of the parameter sets to estimate: a camera id, or with
+        ``photo_group`` any name (a camera's strip); photos of no group keep the C++
+        factors.
     f_mm : dict
-        Camera id -> a-priori principal distance.
+        Group -> a-priori principal distance.
     prior_mm : float
+    photo_group : dict, optional
+        Photo id -> group (default: the photo's camera id).
     """
 
-    def __init__(self, models: dict, f_mm: dict, prior_mm: float = PRIOR_MM):
+    def __init__(self, models: dict, f_mm: dict, prior_mm: float = PRIOR_MM,
+                 photo_group: dict | None = None):
+        self.photo_group = photo_group
         self.cameras = tuple(c for c, m in models.items() if m is not None and len(m))
         self.layouts = {c: Layout.of(models[c], f_mm[c]) for c in self.cameras}
         self.key = {c: ap_key(k) for k, c in enumerate(self.cameras)}
@@ -402,8 +423,14 @@ class SelfCalibration:
     def __bool__(self):
         return bool(self.cameras)
 
-    def calibrates(self, camera: str) -> bool:
-        return camera in self.layouts
+    def group_of(self, photo: str, camera: str):
+        """The parameter group of a photo, None when it has none."""
+        g = camera if self.photo_group is None else self.photo_group.get(photo)
+        return g if g in self.layouts else None
+
+    def calibrates_photo(self, i: int) -> bool:
+        """Whether photo i of :meth:`bind` has parameters."""
+        return self.groups[i] is not None
 
     @property
     def n_prior_rows(self) -> int:
@@ -413,16 +440,19 @@ class SelfCalibration:
         for c in self.cameras:
             values.insert(self.key[c], self.params[c].copy())
 
-    def bind(self, obs_photo, obs_point, photo_cam, xy_mm, n_points) -> None:
-        """The observations of the adjustment: photo, point index and measured (n, 2) mm
-        of every row; ``photo_cam`` the camera of each photo."""
-        cam = np.asarray(photo_cam)[np.asarray(obs_photo, int)]
-        rows = np.flatnonzero(np.isin(cam, self.cameras))
-        self.batch = _Batch(self, rows, obs_photo, obs_point, cam, xy_mm, n_points)
+    def bind(self, photo_ids, photo_cam, obs_photo, obs_point, xy_mm, n_points) -> None:
+        """The photos (ids, camera of each) and observations (photo, point index and
+        measured (n, 2) mm of every row) of the adjustment."""
+        self.groups = [self.group_of(p, c) for p, c in zip(photo_ids, photo_cam)]
+        self.obs_group = np.array([g if g is not None else "" for g in self.groups],
+                                  object)[np.asarray(obs_photo, int)]
+        rows = np.flatnonzero(np.isin(self.obs_group, self.cameras))
+        self.batch = _Batch(self, rows, obs_photo, obs_point, self.obs_group, xy_mm,
+                            n_points)
 
-    def add_photo_factors(self, graph, camera, pose_k, rows, point_keys, noise_model):
-        """The factors of observation ``rows`` (of :meth:`bind`) of one photo."""
-        ak = self.key[camera]
+    def add_photo_factors(self, graph, i, pose_k, rows, point_keys, noise_model):
+        """The factors of observation ``rows`` (of :meth:`bind`) of photo i."""
+        ak = self.key[self.groups[i]]
         for r, j in zip(rows, point_keys):
             graph.add(self.batch.factor(r, pose_k, int(j), ak, noise_model))
 
@@ -442,17 +472,14 @@ class SelfCalibration:
         return float(sum(np.sum((self.params[c] / self.prior_sigma[c]) ** 2)
                          for c in self.cameras))
 
-    def image_residuals(self, v, xy_mm, R, C, X, photo_cam):
-        """Measured minus computed (mm, aerotri's frame) of every observation: ``v`` (the
-        plain collinearity residuals, (n, 2)) replaced on the calibrated cameras' rows.
-
-        R, C, X : (n, 3, 3), (n, 3), (n, 3) per observation; photo_cam (n,) camera id
-        per observation.
-        """
+    def image_residuals(self, v, xy_mm, R, C, X):
+        """Measured minus computed (mm, aerotri's frame) of every observation of
+        :meth:`bind`: ``v`` (the plain collinearity residuals, (n, 2)) replaced on the
+        calibrated rows.  R, C, X : (n, 3, 3), (n, 3), (n, 3) per observation."""
         from aerotri.adjust.frames import P_PHOTO_TO_CAM
 
         out = np.array(v, float, copy=True)
-        cam = np.asarray(photo_cam)
+        cam = self.obs_group
         for c in self.cameras:
             rows = np.flatnonzero(cam == c)
             if not rows.size:
@@ -495,6 +522,11 @@ class CameraCalibration:
     dropped : tuple of dict
         Parameters dropped by the selection: name, unit, value, sigma, t, reason, and the
         parameter or element it was correlated with.
+    joint_cov : ndarray, shape (k + 6 m, 6 k + 6 m) or None
+        A-posteriori covariance of the parameters and the m photos' exterior orientation
+        (rotations, then the centre, on ground axes) -- what the selection conditions on.
+    eo_labels : tuple of str, shape (6 m,)
+        The exterior-orientation element of each of its columns after the parameters.
     """
 
     camera: str
@@ -509,6 +541,8 @@ class CameraCalibration:
     f_mm: float
     flags: tuple[str, ...] = ()
     dropped: tuple = ()
+    joint_cov: np.ndarray | None = None
+    eo_labels: tuple[str, ...] = ()
 
     def __repr__(self):
         body = ", ".join(f"{n} {v:.3g}+-{s:.2g}" for n, v, s in
@@ -558,7 +592,7 @@ _EO_NAMES = ("omega", "phi", "kappa", "X0", "Y0", "Z0")
 
 
 def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redundancy: int,
-                        photo_ids, photo_cam, pose_key, options: SelfCalOptions):
+                        photo_ids, pose_key, options: SelfCalOptions):
     """Estimates, sigmas, correlations and tests of every calibrated camera, and sigma0.
 
     The joint marginal covariance of the parameters and the poses of the camera's photos
@@ -593,7 +627,7 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
     covs = {}
     shares = 0.0
     for c in cal.cameras:
-        photos = [i for i, pc in enumerate(photo_cam) if pc == c]
+        photos = [i for i, g in enumerate(cal.groups) if g == c]
         keys = gtsam.KeyVector([cal.key[c]] + [pose_key(i) for i in photos])
         covs[c] = (photos, marg.jointMarginalCovariance(keys).fullMatrix())
         k = len(cal.layouts[c])
@@ -615,21 +649,29 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
             o = k + 6 * m
             T[o:o + 3, o:o + 3] = Rw
             T[o + 3:o + 6, o + 3:o + 6] = Rw
-        S = T @ S @ T.T
-        d = np.sqrt(np.clip(np.diagonal(S), 1e-300, None))
-        corr = S / np.outer(d, d)
+        S = s0 ** 2 * (T @ S @ T.T)
+        labels = tuple(f"{_EO_NAMES[a % 6]} {photo_ids[photos[a // 6]]}"
+                       for a in range(6 * len(photos)))
         val = cal.params[c].copy()
-        sig = s0 * d[:k]
-        t = val / sig
-        ce = np.abs(corr[:k, k:]) if photos else np.zeros((k, 1))
-        arg = np.argmax(ce, axis=1)
-        with_ = tuple(f"{_EO_NAMES[a % 6]} {photo_ids[photos[a // 6]]}" if photos else ""
-                      for a in arg)
-        out.append(CameraCalibration(c, lay.model, val, sig, t, corr[:k, :k],
-                                     ce[np.arange(k), arg], with_, cal.prior_sigma[c],
-                                     lay.f_mm, _flags(t, corr[:k, :k], ce[np.arange(k), arg],
-                                                      options)))
+        sig, t, corr, ce, with_ = _statistics(val, S, k, labels)
+        out.append(CameraCalibration(c, lay.model, val, sig, t, corr, ce, with_,
+                                     cal.prior_sigma[c], lay.f_mm,
+                                     _flags(t, corr, ce, options), joint_cov=S,
+                                     eo_labels=labels))
     return tuple(out), sigma0, red
+
+
+def _statistics(value, cov, k: int, eo_labels):
+    """sigma, t, the k x k correlations and the largest |correlation| with an
+    exterior-orientation column (and its label) of k parameters whose joint covariance
+    with the exterior orientation is ``cov``."""
+    d = np.sqrt(np.clip(np.diagonal(cov), 1e-300, None))
+    corr = cov / np.outer(d, d)
+    sig = d[:k]
+    ce = np.abs(corr[:k, k:]) if cov.shape[0] > k else np.zeros((k, 1))
+    arg = np.argmax(ce, axis=1)
+    with_ = tuple(eo_labels[a] if eo_labels else "" for a in arg)
+    return sig, np.asarray(value) / sig, corr[:k, :k], ce[np.arange(k), arg], with_
 
 
 def _flags(t, corr, corr_eo, options: SelfCalOptions) -> tuple[str, ...]:
@@ -648,49 +690,70 @@ def _flags(t, corr, corr_eo, options: SelfCalOptions) -> tuple[str, ...]:
 
 
 def to_drop(cc: CameraCalibration, options: SelfCalOptions) -> list[dict]:
-    """Parameters the selection drops after one adjustment, each with its figures and the
-    reason.
+    """Parameters the selection drops after one adjustment, one at a time, each with its
+    figures when it went and the reason.
 
-    Correlations first: a parameter correlated above the threshold with the exterior
-    orientation (the exterior orientation absorbs it: a principal point offset on a
-    near-flat aerial block is a shift of the photos, whatever its t), and the less
-    significant of each pair correlated above it when that one is insignificant.  Only
-    when none is, the insignificant ones: a parameter correlated with another has an
-    inflated sigma, so its t says little until the pair is broken (k1 beside k2 and k3
-    on an aerial block).  A parameter significant in spite of a high correlation with
-    another parameter stays, flagged (k2 and k3 of a close-range calibration: both
-    determined, correlated 0.98).
+    Backward elimination on the adjustment's solution: fixing parameters D at zero moves
+    the others by ``-S_RD S_DD^-1 x_D`` and leaves them the covariance ``S_RR - S_RD
+    S_DD^-1 S_DR`` (exact for the linearised problem), so every step re-tests the rest
+    without a new adjustment; the caller re-adjusts once with what is left.  Each step
+    drops, in this order: of the most correlated pair of parameters above the threshold,
+    the less significant when it is insignificant (the later in the family's order, the
+    higher-order term, when both are: a correlation inflates both sigmas, so it is
+    resolved first); else the parameter most correlated above the threshold with the
+    exterior orientation (which absorbs it: a principal point offset on a near-flat aerial
+    block is a shift of the photos, whatever its t); else the least significant when it is
+    insignificant.  A parameter significant in spite of a high correlation with another
+    stays, flagged (k2 and k3 of a close-range calibration: both determined, correlated
+    0.98).
     """
-    names, t, corr = cc.model.names, np.abs(cc.t), cc.correlation
-    weak = t < options.t_min
-    out = {}
-
-    def add(i, reason, with_=None, r=None):
-        if names[i] not in out:
-            out[names[i]] = {"name": names[i], "unit": UNITS[names[i]],
-                             "value": float(cc.value[i]), "sigma": float(cc.sigma[i]),
-                             "t": float(cc.t[i]), "reason": reason.value,
-                             "correlated_with": with_, "correlation": r}
-
-    for i in range(len(names)):
-        if cc.corr_eo[i] > options.corr_max:
-            add(i, Reason.CORRELATED_EO, cc.corr_eo_with[i], float(cc.corr_eo[i]))
-    # pairs, most correlated first; the less significant goes when it is insignificant
-    pairs = sorted(((abs(corr[i, j]), i, j) for i in range(len(names))
-                    for j in range(i + 1, len(names)) if abs(corr[i, j]) > options.corr_max),
-                   reverse=True)
-    for r, i, j in pairs:
-        if names[i] in out or names[j] in out:
-            continue
-        lo, hi = (i, j) if t[i] < t[j] else (j, i)
-        if weak[lo]:
-            add(lo, Reason.CORRELATED_AP, names[hi], float(r))
-    if out:
-        return list(out.values())
-    for i in range(len(names)):
-        if weak[i]:
-            add(i, Reason.INSIGNIFICANT)
-    return list(out.values())
+    names = cc.model.names
+    k = len(names)
+    S = cc.joint_cov
+    if S is None or not k:
+        return []
+    x = np.asarray(cc.value, float)
+    keep = list(range(k))
+    out = []
+    while keep:
+        gone = [i for i in range(k) if i not in keep]
+        rest = keep + list(range(k, len(S)))
+        Sc = S[np.ix_(rest, rest)]
+        xc = x[keep]
+        if gone:
+            G = np.linalg.solve(S[np.ix_(gone, gone)], S[np.ix_(gone, rest)])   # S_DD^-1 S_DO
+            Sc = Sc - S[np.ix_(rest, gone)] @ G
+            xc = xc - G[:, :len(keep)].T @ x[gone]
+        sig, t, corr, ce, with_ = _statistics(xc, Sc, len(keep), cc.eo_labels)
+        at = np.abs(t)
+        weak = at < options.t_min
+        pick = None
+        a = np.abs(corr - np.eye(len(keep)))
+        pairs = sorted(((a[i, j], i, j) for i in range(len(keep))
+                        for j in range(i + 1, len(keep)) if a[i, j] > options.corr_max),
+                       reverse=True)
+        for r, i, j in pairs:
+            # both insignificant: the later of the family's order goes (the higher order
+            # term: k3 before k2 before k1, Ebner's by degree); else the weaker
+            lo, hi = (j, i) if weak[i] and weak[j] else ((i, j) if at[i] < at[j] else (j, i))
+            if weak[lo]:
+                pick = (lo, Reason.CORRELATED_AP, names[keep[hi]], float(r))
+                break
+        if pick is None and np.any(ce > options.corr_max):
+            m = int(np.argmax(ce))
+            pick = (m, Reason.CORRELATED_EO, with_[m], float(ce[m]))
+        if pick is None and np.any(weak):
+            m = int(np.argmin(at))
+            pick = (m, Reason.INSIGNIFICANT, None, None)
+        if pick is None:
+            break
+        m, reason, with_m, r = pick
+        i = keep[m]
+        out.append({"name": names[i], "unit": UNITS[names[i]], "value": float(xc[m]),
+                    "sigma": float(sig[m]), "t": float(t[m]), "reason": reason.value,
+                    "correlated_with": with_m, "correlation": r})
+        keep.remove(i)
+    return out
 
 
 def models_for_block(block, spec: str, cameras=None) -> dict:
@@ -707,11 +770,24 @@ def models_for_block(block, spec: str, cameras=None) -> dict:
     return out
 
 
-@dataclass(frozen=True, eq=False)
-class SelfCalRun:
-    """The passes of the selection (for the report): the models adjusted in each."""
-
-    passes: tuple = field(default=())
+def groups_for_block(block, options: SelfCalOptions):
+    """The parameter sets of a block: (group -> APModel, group -> f_mm, photo -> group or
+    None).  Per camera the group is the camera id; per strip ``"<camera> strip <id>"``
+    for every camera of every strip (a photo in two strips takes its first)."""
+    models = models_for_block(block, options.spec)
+    if options.per is Per.CAMERA:
+        return models, {c: block.cameras[c].f_mm for c in models}, None
+    photo_group, out, f_mm = {}, {}, {}
+    for s in block.strips:
+        for p in s.photos:
+            if p in photo_group:
+                continue
+            cid = block.photo_camera[p]
+            g = f"{cid} strip {s.id}"
+            photo_group[p] = g
+            out[g] = models[cid]
+            f_mm[g] = block.cameras[cid].f_mm
+    return out, f_mm, photo_group
 
 
 def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
@@ -733,16 +809,16 @@ def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
     Returns
     -------
     AdjustmentResult
-        With ``calibration``: a :class:`CameraCalibration` per calibrated camera.
+        With ``calibration``: a :class:`CameraCalibration` per calibrated camera (or per
+        strip: its ``camera`` is then ``"<camera> strip <id>"``).
     """
     from aerotri.adjust.bundle import adjust_bundle
 
-    models = models_for_block(block, options.spec)
-    f_mm = {c: block.cameras[c].f_mm for c in models}
+    models, f_mm, photo_group = groups_for_block(block, options)
     dropped: dict[str, list] = {c: [] for c in models}
     res = None
     for _ in range(MAX_PASSES):
-        cal = SelfCalibration(models, f_mm, options.prior_mm)
+        cal = SelfCalibration(models, f_mm, options.prior_mm, photo_group)
         res = adjust_bundle(block, initial, selfcal=(cal, options), **bundle_kwargs)
         if options.select is Select.FLAG:
             break

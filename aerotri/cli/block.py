@@ -84,7 +84,7 @@ def report_covariance(block, report: bool, quiet: bool = False) -> str:
                    "observations.csv, report.json, text tables and PNG figures.")
 def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_tolerance_mm, ro_init,
           crs, robust, reject_threshold, covariance, model_covariance, centre_sigma_m,
-          calibrate_spec, ap_prior_mm, ap_select, json_path, csv_path, report_dir):
+          calibrate_spec, ap_prior_mm, ap_select, ap_per, json_path, csv_path, report_dir):
     """Adjust BLOCK with gtsam to its ground control: initial values from relative
     orientation and model chaining, then a bundle (default) or independent-model
     adjustment; report the check-point errors m_x, m_y, m_z beside the predicted sigmas
@@ -105,7 +105,7 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
 
     threshold = reject_threshold if reject_threshold > 0 else None
     robust = robust or DEFAULT_ROBUST[method]
-    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select)
+    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select, ap_per)
     if calibrate is not None and method != "bundle":
         raise click.BadParameter("self-calibration needs --method bundle",
                                  param_hint="--calibrate")
@@ -119,7 +119,8 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
                "robust": robust, "reject_threshold": threshold, "covariance": covariance,
                "model_covariance": model_covariance, "centre_sigma_m": centre_sigma_m,
                **({"calibrate": calibrate_spec, "ap_prior_mm": ap_prior_mm,
-                   "ap_select": ap_select} if calibrate is not None else {})}
+                   "ap_select": ap_select, "ap_per": ap_per} if calibrate is not None
+                  else {})}
     rep = run.report(b, provenance=provenance(block, options))
     if json_path is not None:
         write_json(rep, json_path)

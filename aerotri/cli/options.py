@@ -117,7 +117,7 @@ def _calibrate_callback(ctx, param, value):
 
 
 def calibrate_options(f):
-    """``--calibrate``, ``--ap-prior``, ``--ap-select``: the self-calibrating bundle
+    """``--calibrate``, ``--ap-prior``, ``--ap-select``, ``--ap-per``: the self-calibrating bundle
     (docs/camera.md); the command gets ``calibrate`` (a SelfCalOptions or None)."""
     opts = [
         click.option("--calibrate", "calibrate_spec", default="none", show_default=True,
@@ -132,19 +132,23 @@ def calibrate_options(f):
         click.option("--ap-select", type=click.Choice(["drop", "flag"]), default="drop",
                      show_default=True,
                      help="Parameters correlated > 0.9 with the exterior orientation, then "
-                          "insignificant ones (|t| < 2; of a pair correlated > 0.9 the weaker "
+                          "insignificant ones (|t| < 3; of a pair correlated > 0.9 the weaker "
                           "first): drop them and re-solve, or keep and flag them.  A "
                           "significant parameter correlated with another is kept, flagged."),
+        click.option("--ap-per", type=click.Choice(["camera", "strip"]), default="camera",
+                     show_default=True,
+                     help="One set of additional parameters per camera or per strip."),
     ]
     for o in reversed(opts):
         f = o(f)
     return f
 
 
-def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str):
+def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str,
+                    ap_per: str = "camera"):
     """The SelfCalOptions of the ``calibrate_options`` values (None for ``none``)."""
     if parse_calibrate(calibrate_spec) is None:
         return None
     if not ap_prior_mm > 0:
         raise click.BadParameter(f"must be > 0 mm, got {ap_prior_mm}", param_hint="--ap-prior")
-    return SelfCalOptions(calibrate_spec, prior_mm=ap_prior_mm, select=ap_select)
+    return SelfCalOptions(calibrate_spec, prior_mm=ap_prior_mm, select=ap_select, per=ap_per)

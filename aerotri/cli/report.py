@@ -33,11 +33,11 @@ def report():
 @calibrate_options
 @json_opt
 def table4(blocks, strip_method, block_method, reject_threshold, calibrate_spec, ap_prior_mm,
-           ap_select, json_path):
+           ap_select, ap_per, json_path):
     """Single strips and the block of every BLOCK, with (propagated) and without (equal)
     parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4; with
     --calibrate a column of the self-calibrating bundle too."""
-    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select)
+    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select, ap_per)
     rows = []
     for path in blocks:
         b = load_block(path)
@@ -55,7 +55,8 @@ def table4(blocks, strip_method, block_method, reject_threshold, calibrate_spec,
         options = {"strip_method": strip_method, "block_method": block_method,
                    "reject_threshold": reject_threshold,
                    **({"calibrate": calibrate_spec, "ap_prior_mm": ap_prior_mm,
-                       "ap_select": ap_select} if calibrate is not None else {})}
+                       "ap_select": ap_select, "ap_per": ap_per} if calibrate is not None
+                  else {})}
         prov = provenance(None, options)
         prov["inputs"] = [input_checksum(p) for p in blocks]
         rep = {"schema": "aerotri.table4/1", "provenance": prov,

@@ -42,14 +42,14 @@ TABLES = ("1", "2", "3", "iterations", "4")
 @calibrate_options
 @json_opt
 def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, calibrate_spec,
-          ap_prior_mm, ap_select, json_path):
+          ap_prior_mm, ap_select, ap_per, json_path):
     """Rerun the paper's RO experiments on simulated pairs: Table 1 (RMS of the elements by
     method and point count), Table 2 (error distribution), Table 3 (with and without
     weights), iteration counts per initial-value strategy for large swings (20-25 deg), and
     Table 4 (check-point m_x, m_y, m_z of single strips and blocks, with and without weights)
     on the sample areas or the --blocks given (with --calibrate, a column of the
     self-calibrating bundle)."""
-    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select)
+    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select, ap_per)
     want = set(TABLES) if "all" in tables else set(tables)
     blocks = []
     if "4" in want:

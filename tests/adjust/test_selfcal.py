@@ -237,3 +237,40 @@ def test_simulator_systematic_spec_is_checked():
         SimulationConfig(systematic="brown:p9=1")
     with pytest.raises(SimulationError, match="name=value"):
         SimulationConfig(systematic="brown:p1")
+
+
+def test_per_strip_parameters():
+    # strip 2's film has an affinity the others lack: per strip it shows there only
+    sim = _sim(film_affinity=0.0)
+    b = sim.block
+    s2 = set(b.strip("2").photos)
+    rows = np.array([b.image.photo_ids[i] in s2 for i in b.image.photo_idx])
+    xy = b.image.xy_mm.copy()
+    xy[rows, 0] *= 1.0 + 4e-4
+    block = replace(b, image=replace(b.image, xy_mm=xy))
+    res = adjust_selfcal(block, _truth_network(sim),
+                         SelfCalOptions("brown:b1", select="flag", per="strip"),
+                         reject_threshold=None)
+    got = {cc.camera: cc.get("b1") for cc in res.calibration}
+    assert set(got) == {f"camera strip {s.id}" for s in b.strips}
+    for g, (v, s) in got.items():
+        want = 4e-4 if g.endswith("strip 2") else 0.0
+        assert abs(v - want) < 3 * s, (g, v, s)
+    assert got["camera strip 2"][0] > 5 * got["camera strip 2"][1]
+
+
+def test_table4_self_calibration_column(tmp_path):
+    from aerotri.io.truth import write_simulation
+    from aerotri.simulation import preset
+
+    sim = simulate(preset("demo", k1_per_mm2=1.5e-8, film_affinity=3e-4))
+    write_simulation(sim, tmp_path / "demo", command="test")
+    res = CliRunner().invoke(cli, ["report", "table4", str(tmp_path / "demo"), "--calibrate",
+                                   "brown:k1,b1", "--json", str(tmp_path / "t4.json")],
+                             catch_exceptions=False)
+    assert res.exit_code == 0, res.output
+    assert "block, self-calibrated" in res.output and "sigma0" in res.output
+    (row,) = json.loads((tmp_path / "t4.json").read_text())["rows"]
+    cell = row["cells"]["block, self-calibrated"]
+    assert cell["m_z"] < row["cells"]["block, with weights"]["m_z"]
+    assert set(row["sigma0"]) >= {"block, with weights", "block, self-calibrated"}
