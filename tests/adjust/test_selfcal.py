@@ -274,3 +274,26 @@ def test_table4_self_calibration_column(tmp_path):
     cell = row["cells"]["block, self-calibrated"]
     assert cell["m_z"] < row["cells"]["block, with weights"]["m_z"]
     assert set(row["sigma0"]) >= {"block, with weights", "block, self-calibrated"}
+
+
+def test_selection_conditions_on_the_dropped_parameters():
+    from aerotri.adjust.selfcal import CameraCalibration, to_drop
+
+    # k1 and k2 correlated -0.95, each t < 3 alone; fixing k2 at 0 leaves k1 with sigma
+    # 0.5 sqrt(1 - 0.95^2) = 0.156 and t 6.4: k2 goes, k1 stays
+    model = APModel(APFamily.BROWN, ("k1", "k2"), f_mm=100.0, r0_mm=90.0)
+    S = 0.25 * np.array([[1.0, -0.95], [-0.95, 1.0]])
+    x = np.array([1.0, 0.0])
+    cc = CameraCalibration("c", model, x, np.sqrt(np.diag(S)), x / np.sqrt(np.diag(S)),
+                           np.array([[1.0, -0.95], [-0.95, 1.0]]), np.zeros(2), ("", ""),
+                           np.ones(2), 100.0, joint_cov=S)
+    (d,) = to_drop(cc, SelfCalOptions("brown:k1,k2"))
+    assert d["name"] == "k2" and d["reason"] == "correlated with another parameter"
+    assert d["correlated_with"] == "k1" and d["correlation"] == pytest.approx(0.95)
+    # an insignificant k2 uncorrelated with a significant k1: dropped as insignificant,
+    # with its unconditioned figures
+    S2 = np.diag([0.01, 0.25])
+    cc2 = replace(cc, joint_cov=S2, value=np.array([1.0, 0.3]))
+    (d2,) = to_drop(cc2, SelfCalOptions("brown:k1,k2"))
+    assert d2["name"] == "k2" and d2["reason"] == "insignificant"
+    assert d2["t"] == pytest.approx(0.6) and d2["sigma"] == pytest.approx(0.5)
