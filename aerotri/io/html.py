@@ -95,6 +95,26 @@ def _stats_table(rep):
                       numeric=[False] + [True] * 8 + [False, True, False])
 
 
+def _calibration_parts(section) -> list[str]:
+    """The self-calibration's parameters and the dropped ones (none without)."""
+    out = []
+    for cam in section or ():
+        out.append(f"<h2>Self-calibration, camera {esc(cam['camera'])}: {esc(cam['model'])}"
+                   "</h2>")
+        rows = [[p["name"], p["unit"], _num(p["value"], ".4g"), _num(p["sigma"], ".2g"),
+                 _num(p["t"], ".1f"), _num(p["max_corr_ap"], ".2f"),
+                 f"{_num(p['max_corr_eo'], '.2f')} {p['max_corr_eo_with'] or ''}",
+                 p["flag"] or "ok"] for p in cam["parameters"]]
+        out.append(html_table(["parameter", "unit", "value", "sigma", "t", "max corr AP",
+                               "max corr EO", "test"], rows, table_id="calibration",
+                              numeric=[False, False, True, True, True, True, False, False]))
+        if cam["dropped"]:
+            out.append("<p class=\"meta\">dropped: " + esc("; ".join(
+                f"{d['name']} (t {d['t']:.1f}, {d['reason']})" for d in cam["dropped"]))
+                + "</p>")
+    return out
+
+
 def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
                        title: str = "") -> str:
     """report.html of a block report.
@@ -153,6 +173,7 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
                  "standard deviations (a posteriori = a priori times sigma0); empirical: "
                  "RMS of adjusted minus known.</p>")
 
+    parts += _calibration_parts(report.get("calibration"))
     if "residuals" in images:
         parts.append("<h2>Check-point residuals over the photo footprints</h2>")
         parts.append(png_img(images["residuals"], "check-point residual vectors"))

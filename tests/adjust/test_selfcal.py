@@ -200,6 +200,7 @@ def test_cli_block_calibrate_outputs(tmp_path):
     assert {"value", "sigma", "t", "unit", "max_corr_eo", "flag"} <= set(cam["parameters"][0])
     assert rep["provenance"]["options"]["calibrate"] == "brown:k1,b1"
     assert "self-calibration" in (tmp_path / "rep" / "summary.txt").read_text()
+    assert "Self-calibration, camera" in (tmp_path / "rep" / "report.html").read_text()
     bad = CliRunner().invoke(cli, ["block", str(tmp_path / "blk"), "--calibrate", "brown:k9"])
     assert bad.exit_code == 2 and "valid:" in bad.output
 
