@@ -11,17 +11,16 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from aerotri.adjust.bundle import adjust_bundle
-from aerotri.adjust.calibration import APFamily, APModel, jacobian
-from aerotri.adjust.selfcal import (
+from aerotri.adjust.apfactor import (
     Layout,
-    SelfCalOptions,
-    adjust_selfcal,
     brown_gradient,
     corrected,
     pose_jacobians,
     residual_uv,
 )
+from aerotri.adjust.bundle import adjust_bundle
+from aerotri.adjust.calibration import APFamily, APModel, jacobian
+from aerotri.adjust.selfcal import SelfCalOptions, adjust_selfcal
 from aerotri.cli.main import cli
 from aerotri.network import Network
 from aerotri.pipeline.block import run_block
