@@ -47,6 +47,9 @@ PRIOR_MM = 1.0
 """Default a-priori sigma of every parameter, as its displacement at the reference radius
 (Brown: r0; Ebner: one grid spacing), mm: loose for aerial film and close-range cameras
 alike, so that it regularises without biasing."""
+SIGMA0_WARN = 1.3
+"""sigma0 of the self-calibrated block above which the output warns that its remaining
+errors are not what block-invariant parameters model."""
 MAX_PASSES = 3
 """Most adjustments of the selection: all parameters, then those the backward elimination
 on that solution keeps (:func:`to_drop`), and once more if that adjustment still drops one
@@ -576,4 +579,10 @@ def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
             z = np.zeros(0)
             cals += (CameraCalibration(c, m, z, z, z, np.zeros((0, 0)), z, (),
                                        z, f_mm[c], (), tuple(dropped[c])),)
-    return replace(res, calibration=cals)
+    warnings = res.warnings
+    if np.isfinite(res.sigma0) and res.sigma0 > SIGMA0_WARN:
+        warnings += (f"self-calibration leaves sigma0 at {res.sigma0:.2f}: the remaining image "
+                     "errors are not one camera's (or strip's) systematic errors -- e.g. a "
+                     "deformation of each film, which the fiducial interior orientation "
+                     "removes; parameters estimated from them may harm the block",)
+    return replace(res, calibration=cals, warnings=warnings)
