@@ -134,6 +134,9 @@ class AdjustmentResult:
     gnss : aerotri.adjust.gnss.GnssCorrections or None
         The GNSS/IMU corrections (shift, drift, boresight with sigmas and correlations)
         when the bundle used ``block.navigation``.
+    calibration : tuple of aerotri.adjust.selfcal.CameraCalibration
+        The additional parameters of a self-calibrating bundle, per camera (empty
+        without).
     """
 
     method: str
@@ -161,6 +164,7 @@ class AdjustmentResult:
     warnings: tuple[str, ...] = ()
     elapsed_s: float = 0.0
     gnss: GnssCorrections | None = None
+    calibration: tuple = ()
 
     def __repr__(self) -> str:
         return (f"AdjustmentResult({self.method}, {len(self.network.photo_ids)} photos, "

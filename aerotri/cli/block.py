@@ -9,12 +9,14 @@ import click
 
 from aerotri.cli.options import (
     block_arg,
+    calibrate_options,
     crs_opt,
     csv_opt,
     json_opt,
     load_block,
     network_ro_options,
     output_path_callback,
+    selfcal_options,
     stdout_outputs,
 )
 from aerotri.io.provenance import provenance
@@ -77,7 +79,10 @@ def report_covariance(block, report: bool, quiet: bool = False) -> str:
               default="auto", show_default=True,
               help="Per-strip corrections of the gnss.csv antenna positions (bundle): none, "
                    "a shift, or shift and linear drift; auto = shift when the control knows "
-                   "a point in plan and one in height, none without control (docs/gnss.md).")
+                   "a point in plan and one in height (shift-drift when an F test finds the "
+                   "drifts significant and the control holds them), none without control "
+                   "(docs/gnss.md).")
+@calibrate_options
 @json_opt
 @csv_opt
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
@@ -86,7 +91,7 @@ def report_covariance(block, report: bool, quiet: bool = False) -> str:
                    "observations.csv, report.json, text tables and PNG figures.")
 def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_tolerance_mm, ro_init,
           crs, robust, reject_threshold, covariance, model_covariance, centre_sigma_m, gnss,
-          json_path, csv_path, report_dir):
+          calibrate_spec, ap_prior_mm, ap_select, ap_per, json_path, csv_path, report_dir):
     """Adjust BLOCK with gtsam to its ground control: initial values from relative
     orientation and model chaining, then a bundle (default) or independent-model
     adjustment; report the check-point errors m_x, m_y, m_z beside the predicted sigmas
@@ -107,23 +112,31 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
 
     threshold = reject_threshold if reject_threshold > 0 else None
     robust = robust or DEFAULT_ROBUST[method]
+    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select, ap_per)
+    if calibrate is not None and method != "bundle":
+        raise click.BadParameter("self-calibration needs --method bundle",
+                                 param_hint="--calibrate")
     run = run_block(b, method, opts, robust=robust, progress=progress,
                     reject_threshold=threshold, covariance=covariance,
                     centre_sigma_m=centre_sigma_m, model_covariance=model_covariance, crs=crs,
-                    gnss=gnss)
+                    gnss=gnss, calibrate=calibrate)
     options = {"method": method, "ro_method": ro_method, "ro_system": ro_system,
                "ro_weights": ro_weights, "ro_reject": ro_reject,
                "ro_tolerance_mm": ro_tolerance_mm, "ro_init": ro_init, "crs": crs,
                "robust": robust, "reject_threshold": threshold, "covariance": covariance,
                "model_covariance": model_covariance, "centre_sigma_m": centre_sigma_m,
-               "gnss": gnss}
+               "gnss": gnss,
+               **({"calibrate": calibrate_spec, "ap_prior_mm": ap_prior_mm,
+                   "ap_select": ap_select, "ap_per": ap_per} if calibrate is not None
+                  else {})}
     rep = run.report(b, provenance=provenance(block, options))
     if json_path is not None:
         write_json(rep, json_path)
     if csv_path is not None:
         write_output(csv_path, rows_csv_text(rep["points"], POINT_COLUMNS))
     title = (f"{run.block_name}: block adjustment by {method}, RO {ro_method} ({ro_system}, "
-             f"weights {ro_weights}, reject {ro_reject}), robust {robust}")
+             f"weights {ro_weights}, reject {ro_reject}), robust {robust}"
+             + (f", self-calibration {calibrate_spec}" if calibrate is not None else ""))
     click.echo(format_summary(run, rep, title), nl=False, err=to_stdout)
     if report_dir is not None:
         d = write_report_dir(run, b, rep, report_dir, title, threshold)

@@ -23,6 +23,7 @@ from aerotri.adjust.bundle import adjust_bundle
 from aerotri.adjust.gnss import drift_test
 from aerotri.adjust.independent import adjust_independent_models
 from aerotri.adjust.result import AdjustmentResult
+from aerotri.adjust.selfcal import SelfCalOptions, adjust_selfcal
 from aerotri.block import GroundPoints
 from aerotri.chaining import assemble_block_detailed, grow_block
 from aerotri.chaining.gnss import navigation_start
@@ -136,7 +137,8 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
               reject_threshold: float | None = 4.0, covariance="check",
               centre_sigma_m: float | None = None, initial: Network | None = None,
               model_covariance: str = "intersection", crs=None,
-              progress=None, gnss: str | None = "auto") -> BlockRun:
+              progress=None, gnss: str | None = "auto",
+              calibrate: SelfCalOptions | None = None) -> BlockRun:
     """Adjust a block by ``method`` and compare with its check and control points.
 
     Parameters
@@ -165,8 +167,13 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
     gnss : {"auto", "none", "shift", "shift-drift"} or None
         Per-strip corrections of the GNSS antenna positions when the block has gnss.csv
         (bundle only; ignored without it).  ``auto`` (the default,
-        :func:`resolve_gnss_mode`): ``shift`` when the control
-        fixes a translation, ``none`` without control.  None: GNSS/IMU not used.
+        :func:`resolve_gnss_mode`): ``shift`` when the control fixes a translation
+        (``shift-drift`` when the drifts are significant and determined:
+        :func:`_drift_if_the_data_drift`), ``none`` without control.  None: GNSS/IMU not
+        used.
+    calibrate : aerotri.adjust.selfcal.SelfCalOptions, optional
+        Self-calibration of the bundle (additional parameters per camera, selected by
+        their tests); None or spec ``none``: the plain bundle.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; valid: {', '.join(METHODS)}")
@@ -174,6 +181,10 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         ro_options = ROOptions()
     if robust is None:
         robust = DEFAULT_ROBUST[method]
+    if calibrate is not None and calibrate.spec.strip().lower() in ("", "none"):
+        calibrate = None
+    if calibrate is not None and method != "bundle":
+        raise ValueError("self-calibration (--calibrate) needs the bundle method")
 
     def stage(msg):
         # one channel per message: the caller's progress lines, or the log
@@ -212,15 +223,21 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         warnings = warnings + ("gnss.csv is used by the bundle only; the independent-model "
                                "adjustment ignores it",)
     if method == "bundle":
-        res = adjust_bundle(block, initial, robust=robust, reject_threshold=reject_threshold,
-                            covariance=covariance, centre_sigma_m=centre_sigma_m, gnss=mode)
+        kw = dict(robust=robust, reject_threshold=reject_threshold, covariance=covariance,
+                  centre_sigma_m=centre_sigma_m)
+        if calibrate is not None:
+            what = ("failing parameters dropped" if calibrate.select.value == "drop"
+                    else "failing parameters flagged")
+            stage(f"self-calibration {calibrate.spec} ({what})")
+
+            def solve(m):
+                return adjust_selfcal(block, initial, calibrate, gnss=m, **kw)
+        else:
+            def solve(m):
+                return adjust_bundle(block, initial, gnss=m, **kw)
+        res = solve(mode)
         if gnss == "auto" and mode == "shift":
-            res, w_drift = _drift_if_the_data_drift(
-                res, lambda: adjust_bundle(block, initial, robust=robust,
-                                           reject_threshold=reject_threshold,
-                                           covariance=covariance,
-                                           centre_sigma_m=centre_sigma_m,
-                                           gnss="shift-drift"))
+            res, w_drift = _drift_if_the_data_drift(res, lambda: solve("shift-drift"))
             warnings = warnings + w_drift
         if gnss == "auto" and res.gnss is not None and res.gnss.mode == mode:
             why = ("and control" if mode == "shift"

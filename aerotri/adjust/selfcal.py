@@ -1,0 +1,588 @@
+"""The self-calibrating bundle: additional parameters (Brown, Ebner) estimated jointly with
+the exterior orientation and the points, their tests and their selection.
+
+One vector variable per calibrated camera (or strip; key ``c<k>``) holds the selected
+parameters of :mod:`aerotri.adjust.calibration`.  Each image observation of a calibrated
+camera is a ``gtsam.CustomFactor`` on (pose, point, parameters) whose error and analytic
+Jacobians are in :mod:`aerotri.adjust.apfactor` (the correction form: the displacement at
+the measured point, as PhotoModeler and DBAT; dc, dx0, dy0 enter exactly).  Photos of other
+cameras keep the C++ factors, so ``--calibrate none`` is the plain bundle.
+
+A weak prior (``prior_mm``: the sigma of each parameter's displacement at the model's
+reference radius) keeps the normal equations regular where a parameter is not determined;
+sigma0 takes the priors' share of the redundancy out (:func:`calibration_results`).
+
+:class:`SelfCalibration` is what :func:`aerotri.adjust.bundle.adjust_bundle` calls (its
+``selfcal`` argument); :func:`adjust_selfcal` adjusts, tests (t, correlations with the
+other parameters and with the exterior orientation) and drops or flags
+(:func:`to_drop`).  Cost: docs/camera.md.
+"""
+
+from __future__ import annotations
+
+import enum
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from aerotri.adjust.apfactor import AP_KEY_BASE, Batch, Layout, residual_uv
+from aerotri.adjust.calibration import (
+    UNITS,
+    APFamily,
+    APModel,
+    CalibrationSpecError,
+    jacobian,
+    model_for_camera,
+)
+
+T_MIN = 3.0
+"""|estimate / sigma| below which a parameter is insignificant (99.7 %, two-sided).  At 2
+(95 %) one parameter in twenty of an error-free camera passes by chance, and on the
+sample areas such chance parameters (t 2.1-2.8) made the check points worse
+(docs/camera.md)."""
+CORR_MAX = 0.9
+"""|correlation| with another parameter or an exterior-orientation element above which a
+parameter is flagged (and, by default, the less significant of the pair dropped)."""
+PRIOR_MM = 1.0
+"""Default a-priori sigma of every parameter, as its displacement at the reference radius
+(Brown: r0; Ebner: one grid spacing), mm: loose for aerial film and close-range cameras
+alike, so that it regularises without biasing."""
+SIGMA0_WARN = 1.3
+"""sigma0 of the self-calibrated block above which the output warns that its remaining
+errors are not what block-invariant parameters model."""
+MAX_PASSES = 3
+"""Most adjustments of the selection: all parameters, then those the backward elimination
+on that solution keeps (:func:`to_drop`), and once more if that adjustment still drops one
+(rejections and the non-linearity can move a borderline t)."""
+
+
+def ap_key(k: int) -> int:
+    """gtsam key of the additional parameters of calibrated camera k (``symbol('c', k)``)."""
+    return AP_KEY_BASE + int(k)
+
+
+class Select(enum.Enum):
+    """What the significance and correlation tests do: drop (re-solve without) or flag."""
+
+    DROP = "drop"
+    FLAG = "flag"
+
+
+class Per(enum.Enum):
+    """One parameter set per camera, or per strip (of each camera)."""
+
+    CAMERA = "camera"
+    STRIP = "strip"
+
+
+class Reason(enum.Enum):
+    """Why a parameter failed the tests."""
+
+    INSIGNIFICANT = "insignificant"
+    CORRELATED_AP = "correlated with another parameter"
+    CORRELATED_EO = "correlated with the exterior orientation"
+
+
+@dataclass(frozen=True)
+class SelfCalOptions:
+    """Options of the self-calibrating bundle.
+
+    Attributes
+    ----------
+    spec : str
+        ``--calibrate`` text (:func:`aerotri.adjust.calibration.parse_calibrate`).
+    prior_mm : float
+        A-priori sigma of each parameter as its displacement at the reference radius, mm.
+    select : Select
+        Drop the parameters that fail the tests and re-solve, or only flag them.
+    t_min, corr_max : float
+        Thresholds of the tests (:data:`T_MIN`, :data:`CORR_MAX`).
+    per : Per
+        One parameter set per camera (default) or per strip.
+    """
+
+    spec: str = "none"
+    prior_mm: float = PRIOR_MM
+    select: Select = Select.DROP
+    t_min: float = T_MIN
+    corr_max: float = CORR_MAX
+    per: Per = Per.CAMERA
+
+    def __post_init__(self):
+        object.__setattr__(self, "select", Select(self.select))
+        object.__setattr__(self, "per", Per(self.per))
+        if not (np.isfinite(self.prior_mm) and self.prior_mm > 0):
+            raise CalibrationSpecError(f"the a-priori sigma of the additional parameters must "
+                                       f"be > 0 mm, got {self.prior_mm}")
+
+
+# --- the hook object the bundle calls ---------------------------------------------------
+
+def _prior_sigmas(model: APModel, prior_mm: float) -> np.ndarray:
+    """Sigma of each parameter whose largest displacement on the reference circle (radius
+    r0 for Brown, one grid spacing b for Ebner, at 8 directions) is ``prior_mm``."""
+    rad = model.r0_mm if model.family is APFamily.BROWN else model.b_mm
+    t = np.arange(8) * np.pi / 4
+    pts = rad * np.column_stack([np.cos(t), np.sin(t)])
+    if model.family is APFamily.EBNER:
+        pts = np.vstack([pts, model.b_mm * np.array([[1, 1], [-1, 1], [1, -1], [-1, -1]])])
+    J = jacobian(None, pts, model)                            # (8, 2, k)
+    size = np.max(np.hypot(J[:, 0], J[:, 1]), axis=0)
+    return prior_mm / size
+
+
+class SelfCalibration:
+    """The additional parameters of one adjustment (what :func:`adjust_bundle` calls).
+
+    Parameters
+    ----------
+    models : dict
+        Group -> APModel of the parameter sets to estimate: a camera id, or with
+        ``photo_group`` any name (a camera's strip); photos of no group keep the C++
+        factors.
+    f_mm : dict
+        Group -> a-priori principal distance.
+    prior_mm : float
+    photo_group : dict, optional
+        Photo id -> group (default: the photo's camera id).
+    """
+
+    def __init__(self, models: dict, f_mm: dict, prior_mm: float = PRIOR_MM,
+                 photo_group: dict | None = None):
+        self.photo_group = photo_group
+        self.cameras = tuple(c for c, m in models.items() if m is not None and len(m))
+        self.layouts = {c: Layout.of(models[c], f_mm[c]) for c in self.cameras}
+        self.key = {c: ap_key(k) for k, c in enumerate(self.cameras)}
+        self.params = {c: np.zeros(len(self.layouts[c])) for c in self.cameras}
+        self.prior_sigma = {c: _prior_sigmas(self.layouts[c].model, prior_mm)
+                            for c in self.cameras}
+        self.prior_mm = float(prior_mm)
+
+    def __bool__(self):
+        return bool(self.cameras)
+
+    def group_of(self, photo: str, camera: str):
+        """The parameter group of a photo, None when it has none."""
+        g = camera if self.photo_group is None else self.photo_group.get(photo)
+        return g if g in self.layouts else None
+
+    def calibrates_photo(self, i: int) -> bool:
+        """Whether photo i of :meth:`bind` has parameters."""
+        return self.groups[i] is not None
+
+    @property
+    def n_prior_rows(self) -> int:
+        return int(sum(len(self.layouts[c]) for c in self.cameras))
+
+    def insert_values(self, values) -> None:
+        for c in self.cameras:
+            values.insert(self.key[c], self.params[c].copy())
+
+    def bind(self, photo_ids, photo_cam, obs_photo, obs_point, xy_mm, n_points) -> None:
+        """The photos (ids, camera of each) and observations (photo, point index and
+        measured (n, 2) mm of every row) of the adjustment."""
+        self.groups = [self.group_of(p, c) for p, c in zip(photo_ids, photo_cam)]
+        self.obs_group = np.array([g if g is not None else "" for g in self.groups],
+                                  object)[np.asarray(obs_photo, int)]
+        rows = np.flatnonzero(np.isin(self.obs_group, self.cameras))
+        self.batch = Batch(self, rows, obs_photo, obs_point, self.obs_group, xy_mm,
+                            n_points)
+
+    def add_photo_factors(self, graph, i, pose_k, rows, point_keys, noise_model):
+        """The factors of observation ``rows`` (of :meth:`bind`) of photo i."""
+        ak = self.key[self.groups[i]]
+        for r, j in zip(rows, point_keys):
+            graph.add(self.batch.factor(r, pose_k, int(j), ak, noise_model))
+
+    def add_priors(self, graph) -> None:
+        import gtsam
+
+        for c in self.cameras:
+            graph.add(gtsam.PriorFactorVector(
+                self.key[c], np.zeros(len(self.layouts[c])),
+                gtsam.noiseModel.Diagonal.Sigmas(self.prior_sigma[c])))
+
+    def update(self, values) -> None:
+        for c in self.cameras:
+            self.params[c] = np.array(values.atVector(self.key[c]), float)
+
+    def prior_chi2(self) -> float:
+        return float(sum(np.sum((self.params[c] / self.prior_sigma[c]) ** 2)
+                         for c in self.cameras))
+
+    def image_residuals(self, v, xy_mm, R, C, X):
+        """Measured minus computed (mm, aerotri's frame) of every observation of
+        :meth:`bind`: ``v`` (the plain collinearity residuals, (n, 2)) replaced on the
+        calibrated rows.  R, C, X : (n, 3, 3), (n, 3), (n, 3) per observation."""
+        from aerotri.adjust.frames import P_PHOTO_TO_CAM
+
+        out = np.array(v, float, copy=True)
+        cam = self.obs_group
+        for c in self.cameras:
+            rows = np.flatnonzero(cam == c)
+            if not rows.size:
+                continue
+            vp = np.einsum("nji,nj->ni", R[rows], X[rows] - C[rows])   # photo frame
+            q = vp @ P_PHOTO_TO_CAM
+            e, _, _ = residual_uv(q, xy_mm[rows], self.params[c], self.layouts[c])
+            out[rows] = np.column_stack([-e[:, 0], e[:, 1]])
+        return out
+
+
+# --- results --------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class CameraCalibration:
+    """The additional parameters of one camera after the adjustment.
+
+    Attributes
+    ----------
+    camera : str
+    model : APModel
+        The parameters estimated in the final adjustment.
+    value : ndarray, shape (k,)
+        Estimates, in :data:`aerotri.adjust.calibration.UNITS`.
+    sigma : ndarray, shape (k,)
+        A-posteriori sigmas (a priori times sigma0).
+    t : ndarray, shape (k,)
+        ``value / sigma``.
+    correlation : ndarray, shape (k, k)
+    corr_eo : ndarray, shape (k,)
+        Largest |correlation| with an exterior-orientation element of the camera's photos.
+    corr_eo_with : tuple of str
+        That element (``"Z0 1003"``, ``"phi 2005"``; X0 Y0 Z0 on ground axes, the
+        rotations about them).
+    prior_sigma : ndarray, shape (k,)
+    f_mm : float
+        The a-priori principal distance.
+    flags : tuple of str
+        Per parameter: "" or the failed tests (``Reason`` values joined by "; ").
+    dropped : tuple of dict
+        Parameters dropped by the selection: name, unit, value, sigma, t, reason, and the
+        parameter or element it was correlated with.
+    joint_cov : ndarray, shape (k + 6 m, 6 k + 6 m) or None
+        A-posteriori covariance of the parameters and the m photos' exterior orientation
+        (rotations, then the centre, on ground axes) -- what the selection conditions on.
+    eo_labels : tuple of str, shape (6 m,)
+        The exterior-orientation element of each of its columns after the parameters.
+    """
+
+    camera: str
+    model: APModel
+    value: np.ndarray
+    sigma: np.ndarray
+    t: np.ndarray
+    correlation: np.ndarray
+    corr_eo: np.ndarray
+    corr_eo_with: tuple[str, ...]
+    prior_sigma: np.ndarray
+    f_mm: float
+    flags: tuple[str, ...] = ()
+    dropped: tuple = ()
+    joint_cov: np.ndarray | None = None
+    eo_labels: tuple[str, ...] = ()
+
+    def __repr__(self):
+        body = ", ".join(f"{n} {v:.3g}+-{s:.2g}" for n, v, s in
+                         zip(self.model.names, self.value, self.sigma))
+        return f"CameraCalibration({self.camera}, {self.model.family.value}: {body})"
+
+    def get(self, name: str):
+        """(value, sigma) of a parameter estimated in the final adjustment (0, NaN if not)."""
+        if name in self.model.names:
+            i = self.model.names.index(name)
+            return float(self.value[i]), float(self.sigma[i])
+        return 0.0, float("nan")
+
+    @property
+    def principal_distance_mm(self) -> float:
+        return self.f_mm + self.get("dc")[0]
+
+    def as_dict(self) -> dict:
+        def num(x):
+            return float(x) if np.isfinite(x) else None
+
+        k = len(self.model)
+        params = []
+        for i, n in enumerate(self.model.names):
+            others = [j for j in range(k) if j != i]
+            jmax = max(others, key=lambda j: abs(self.correlation[i, j])) if others else None
+            params.append({
+                "name": n, "unit": UNITS[n], "value": num(self.value[i]),
+                "sigma": num(self.sigma[i]), "t": num(self.t[i]),
+                "prior_sigma": num(self.prior_sigma[i]),
+                "max_corr_ap": num(abs(self.correlation[i, jmax])) if jmax is not None
+                else None,
+                "max_corr_ap_with": self.model.names[jmax] if jmax is not None else None,
+                "max_corr_eo": num(self.corr_eo[i]), "max_corr_eo_with": self.corr_eo_with[i],
+                "flag": self.flags[i] if self.flags else ""})
+        return {"camera": self.camera, "model": self.model.family.value,
+                "f_apriori_mm": self.f_mm, "r0_mm": self.model.r0_mm,
+                "b_mm": self.model.b_mm,
+                "principal_distance_mm": self.principal_distance_mm,
+                "principal_distance_sigma_mm": num(self.get("dc")[1]),
+                "parameters": params,
+                "correlation": [[num(x) for x in row] for row in self.correlation],
+                "dropped": [dict(d) for d in self.dropped]}
+
+
+_EO_NAMES = ("omega", "phi", "kappa", "X0", "Y0", "Z0")
+
+
+def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redundancy: int,
+                        photo_ids, pose_key, options: SelfCalOptions):
+    """Estimates, sigmas, correlations and tests of every calibrated camera, and sigma0.
+
+    The joint marginal covariance of the parameters and the poses of the camera's photos
+    (gtsam tangent: rotation, then translation in the camera frame) is turned to ground
+    axes (``R`` of each pose on both blocks) for the correlations with the exterior
+    orientation.
+
+    The priors on the parameters regularise; they are not measurements.  A prior's share
+    of the redundancy is ``1 - Q / sigma_prior^2`` (Q the parameter's a-priori marginal
+    variance): ~1 for a weak prior on a determined parameter, whose residual is tiny for
+    no statistical reason.  sigma0 is ``sqrt(chi2 / r)`` with that share taken out, so a
+    determined parameter costs one redundancy, as in a bundle without the priors (DBAT's
+    count), and one the prior alone fixes costs none.
+
+    Parameters
+    ----------
+    chi2 : float
+        Squared whitened residuals of every observation and prior.
+    redundancy : int
+        Observation components (control priors included) minus the unknowns of the bundle
+        without the parameters.
+
+    Returns
+    -------
+    calibration : tuple of CameraCalibration
+    sigma0 : float
+    redundancy : int
+    """
+    import gtsam
+
+    marg = gtsam.Marginals(graph, values)
+    covs = {}
+    shares = 0.0
+    for c in cal.cameras:
+        photos = [i for i, g in enumerate(cal.groups) if g == c]
+        keys = gtsam.KeyVector([cal.key[c]] + [pose_key(i) for i in photos])
+        covs[c] = (photos, marg.jointMarginalCovariance(keys).fullMatrix())
+        k = len(cal.layouts[c])
+        shares += float(np.sum(np.clip(np.diagonal(covs[c][1])[:k]
+                                       / cal.prior_sigma[c] ** 2, 0.0, 1.0)))
+    # with the priors as observations the count is unchanged (k more of each); less the
+    # priors' shares sum(1 - Q / sigma_prior^2) = k - shares
+    red = int(round(redundancy - cal.n_prior_rows + shares))
+    sigma0 = float(np.sqrt(chi2 / red)) if red > 0 else float("nan")
+    s0 = sigma0 if np.isfinite(sigma0) else 1.0
+    out = []
+    for c in cal.cameras:
+        lay = cal.layouts[c]
+        k = len(lay)
+        photos, S = covs[c]
+        T = np.eye(len(S))
+        for m, i in enumerate(photos):
+            Rw = values.atPose3(pose_key(i)).rotation().matrix()
+            o = k + 6 * m
+            T[o:o + 3, o:o + 3] = Rw
+            T[o + 3:o + 6, o + 3:o + 6] = Rw
+        S = s0 ** 2 * (T @ S @ T.T)
+        labels = tuple(f"{_EO_NAMES[a % 6]} {photo_ids[photos[a // 6]]}"
+                       for a in range(6 * len(photos)))
+        val = cal.params[c].copy()
+        sig, t, corr, ce, with_ = _statistics(val, S, k, labels)
+        out.append(CameraCalibration(c, lay.model, val, sig, t, corr, ce, with_,
+                                     cal.prior_sigma[c], lay.f_mm,
+                                     _flags(t, corr, ce, options), joint_cov=S,
+                                     eo_labels=labels))
+    return tuple(out), sigma0, red
+
+
+def _statistics(value, cov, k: int, eo_labels):
+    """sigma, t, the k x k correlations and the largest |correlation| with an
+    exterior-orientation column (and its label) of k parameters whose joint covariance
+    with the exterior orientation is ``cov``."""
+    d = np.sqrt(np.clip(np.diagonal(cov), 1e-300, None))
+    corr = cov / np.outer(d, d)
+    sig = d[:k]
+    ce = np.abs(corr[:k, k:]) if cov.shape[0] > k else np.zeros((k, 1))
+    arg = np.argmax(ce, axis=1)
+    with_ = tuple(eo_labels[a] if eo_labels else "" for a in arg)
+    return sig, np.asarray(value) / sig, corr[:k, :k], ce[np.arange(k), arg], with_
+
+
+def _flags(t, corr, corr_eo, options: SelfCalOptions) -> tuple[str, ...]:
+    k = len(t)
+    out = []
+    for i in range(k):
+        why = []
+        if abs(t[i]) < options.t_min:
+            why.append(Reason.INSIGNIFICANT.value)
+        if any(abs(corr[i, j]) > options.corr_max for j in range(k) if j != i):
+            why.append(Reason.CORRELATED_AP.value)
+        if corr_eo[i] > options.corr_max:
+            why.append(Reason.CORRELATED_EO.value)
+        out.append("; ".join(why))
+    return tuple(out)
+
+
+def to_drop(cc: CameraCalibration, options: SelfCalOptions) -> list[dict]:
+    """Parameters the selection drops after one adjustment, one at a time, each with its
+    figures when it went and the reason.
+
+    Backward elimination on the adjustment's solution: fixing parameters D at zero moves
+    the others by ``-S_RD S_DD^-1 x_D`` and leaves them the covariance ``S_RR - S_RD
+    S_DD^-1 S_DR`` (exact for the linearised problem), so every step re-tests the rest
+    without a new adjustment; the caller re-adjusts once with what is left.  Each step
+    drops, in this order: of the most correlated pair of parameters above the threshold,
+    the less significant when it is insignificant (the later in the family's order, the
+    higher-order term, when both are: a correlation inflates both sigmas, so it is
+    resolved first); else the parameter most correlated above the threshold with the
+    exterior orientation (which absorbs it: a principal point offset on a near-flat aerial
+    block is a shift of the photos, whatever its t); else the least significant when it is
+    insignificant.  A parameter significant in spite of a high correlation with another
+    stays, flagged (k2 and k3 of a close-range calibration: both determined, correlated
+    0.98).
+    """
+    names = cc.model.names
+    k = len(names)
+    S = cc.joint_cov
+    if S is None or not k:
+        return []
+    x = np.asarray(cc.value, float)
+    keep = list(range(k))
+    out = []
+    while keep:
+        gone = [i for i in range(k) if i not in keep]
+        rest = keep + list(range(k, len(S)))
+        Sc = S[np.ix_(rest, rest)]
+        xc = x[keep]
+        if gone:
+            G = np.linalg.solve(S[np.ix_(gone, gone)], S[np.ix_(gone, rest)])   # S_DD^-1 S_DO
+            Sc = Sc - S[np.ix_(rest, gone)] @ G
+            xc = xc - G[:, :len(keep)].T @ x[gone]
+        sig, t, corr, ce, with_ = _statistics(xc, Sc, len(keep), cc.eo_labels)
+        at = np.abs(t)
+        weak = at < options.t_min
+        pick = None
+        a = np.abs(corr - np.eye(len(keep)))
+        pairs = sorted(((a[i, j], i, j) for i in range(len(keep))
+                        for j in range(i + 1, len(keep)) if a[i, j] > options.corr_max),
+                       reverse=True)
+        for r, i, j in pairs:
+            # both insignificant: the later of the family's order goes (the higher order
+            # term: k3 before k2 before k1, Ebner's by degree); else the weaker
+            lo, hi = (j, i) if weak[i] and weak[j] else ((i, j) if at[i] < at[j] else (j, i))
+            if weak[lo]:
+                pick = (lo, Reason.CORRELATED_AP, names[keep[hi]], float(r))
+                break
+        if pick is None and np.any(ce > options.corr_max):
+            m = int(np.argmax(ce))
+            pick = (m, Reason.CORRELATED_EO, with_[m], float(ce[m]))
+        if pick is None and np.any(weak):
+            m = int(np.argmin(at))
+            pick = (m, Reason.INSIGNIFICANT, None, None)
+        if pick is None:
+            break
+        m, reason, with_m, r = pick
+        i = keep[m]
+        out.append({"name": names[i], "unit": UNITS[names[i]], "value": float(xc[m]),
+                    "sigma": float(sig[m]), "t": float(t[m]), "reason": reason.value,
+                    "correlated_with": with_m, "correlation": r})
+        keep.remove(i)
+    return out
+
+
+def models_for_block(block, spec: str, cameras=None) -> dict:
+    """camera id -> APModel of ``spec`` for every camera of the block (or of ``cameras``);
+    r0 is the camera's distortion radius where it has one."""
+    out = {}
+    for cid, cam in block.cameras.items():
+        if cameras is not None and cid not in cameras:
+            continue
+        r0 = None
+        if cam.model is not None and cam.model.distortion is not None:
+            r0 = getattr(cam.model.distortion, "r0_mm", None)
+        out[cid] = model_for_camera(spec, cam.f_mm, cam.format_mm, r0_mm=r0)
+    return out
+
+
+def groups_for_block(block, options: SelfCalOptions):
+    """The parameter sets of a block: (group -> APModel, group -> f_mm, photo -> group or
+    None).  Per camera the group is the camera id; per strip ``"<camera> strip <id>"``
+    for every camera of every strip (a photo in two strips takes its first)."""
+    models = models_for_block(block, options.spec)
+    if options.per is Per.CAMERA:
+        return models, {c: block.cameras[c].f_mm for c in models}, None
+    photo_group, out, f_mm = {}, {}, {}
+    for s in block.strips:
+        for p in s.photos:
+            if p in photo_group:
+                continue
+            cid = block.photo_camera[p]
+            g = f"{cid} strip {s.id}"
+            photo_group[p] = g
+            out[g] = models[cid]
+            f_mm[g] = block.cameras[cid].f_mm
+    return out, f_mm, photo_group
+
+
+def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
+    """Self-calibrating bundle with the significance and correlation selection.
+
+    Adjusts with every parameter of ``options.spec``; with ``Select.DROP`` the
+    parameters that fail the tests (:func:`to_drop`) leave and the block is adjusted
+    again, until none fails (at most :data:`MAX_PASSES` adjustments).  Every dropped
+    parameter is listed in the result's ``calibration[...].dropped``.
+
+    Parameters
+    ----------
+    block, initial
+        As :func:`aerotri.adjust.bundle.adjust_bundle`.
+    options : SelfCalOptions
+    **bundle_kwargs
+        Passed to :func:`aerotri.adjust.bundle.adjust_bundle`.
+
+    Returns
+    -------
+    AdjustmentResult
+        With ``calibration``: a :class:`CameraCalibration` per calibrated camera (or per
+        strip: its ``camera`` is then ``"<camera> strip <id>"``).
+    """
+    from aerotri.adjust.bundle import adjust_bundle
+
+    models, f_mm, photo_group = groups_for_block(block, options)
+    dropped: dict[str, list] = {c: [] for c in models}
+    res = None
+    for _ in range(MAX_PASSES):
+        cal = SelfCalibration(models, f_mm, options.prior_mm, photo_group)
+        res = adjust_bundle(block, initial, selfcal=(cal, options), **bundle_kwargs)
+        if options.select is Select.FLAG:
+            break
+        changed = False
+        for cc in res.calibration:
+            drop = to_drop(cc, options)
+            if drop:
+                dropped[cc.camera] += drop
+                gone = {d["name"] for d in drop}
+                models[cc.camera] = replace(cc.model, names=tuple(
+                    n for n in cc.model.names if n not in gone))
+                changed = True
+        if not changed:
+            break
+    cals = tuple(replace(cc, dropped=tuple(dropped[cc.camera])) for cc in res.calibration)
+    # cameras whose every parameter was dropped: an empty entry that lists them
+    done = {cc.camera for cc in cals}
+    for c, m in models.items():
+        if c not in done and dropped.get(c):
+            z = np.zeros(0)
+            cals += (CameraCalibration(c, m, z, z, z, np.zeros((0, 0)), z, (),
+                                       z, f_mm[c], (), tuple(dropped[c])),)
+    warnings = res.warnings
+    if np.isfinite(res.sigma0) and res.sigma0 > SIGMA0_WARN:
+        warnings += (f"self-calibration leaves sigma0 at {res.sigma0:.2f}: the remaining image "
+                     "errors are not one camera's (or strip's) systematic errors -- e.g. a "
+                     "deformation of each film, which the fiducial interior orientation "
+                     "removes; parameters estimated from them may harm the block",)
+    return replace(res, calibration=cals, warnings=warnings)
