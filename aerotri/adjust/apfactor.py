@@ -23,6 +23,10 @@ from aerotri.adjust.calibration import APFamily, APModel, jacobian
 AP_KEY_BASE = ord("c") << 56
 """gtsam keys of the additional parameters start here (``symbol('c', 0)``); the bundle's
 point keys are plain integers below it."""
+POINT_KEY_LIMIT = 1 << 53
+"""Point keys are below this (they pass through doubles: aerotri.adjust.bundle.point_key);
+every other key (photos, additional parameters, GNSS corrections, boresight) is a
+``gtsam.symbol`` far above."""
 EXACT = ("dc", "dx0", "dy0")
 """Brown's parameters that enter the observation exactly (principal distance and point)."""
 
@@ -219,7 +223,9 @@ class Batch:
 
         P = gtsam.utilities.extractPose3(values).reshape(-1, 12)
         keys = np.array(list(values.keys()), dtype=np.uint64)
-        pts = np.sort(keys[keys < np.uint64(AP_KEY_BASE)]).astype(int)
+        # point keys are the plain integers below 2**53 (bundle.point_key); photos,
+        # additional parameters and GNSS corrections/boresight are symbol keys far above
+        pts = np.sort(keys[keys < np.uint64(POINT_KEY_LIMIT)]).astype(int)
         X = np.full((self.n_points, 3), np.nan)
         X[pts] = gtsam.utilities.extractPoint3(values).reshape(-1, 3)[:len(pts)]
         A = {c: np.array(values.atVector(self.cal.key[c]), float) for c in self.cal.cameras}

@@ -246,3 +246,17 @@ def test_a_strip_with_one_gnss_photo_cannot_drift(chains):
     block = dataclasses.replace(sim.block, navigation=dataclasses.replace(nav, gnss=gnss))
     with pytest.raises(DegenerateGeometryError, match=r"strip\(s\) 3 have fewer than two"):
         run_block(block, gnss="shift-drift")
+
+
+def test_gnss_imu_with_self_calibration():
+    # the self-calibration's factors find the points among GNSS/IMU variables too
+    from aerotri.adjust.selfcal import SelfCalOptions
+
+    sim = simulate(SimulationConfig(control="corners-chains", imu=True, **DRIFTING))
+    plain = run_block(sim.block, gnss="shift-drift")
+    run = run_block(sim.block, gnss="shift-drift",
+                    calibrate=SelfCalOptions("brown:k1", select="flag"))
+    assert run.result.gnss.mode == "shift-drift" and len(run.result.calibration) == 1
+    # no lens error simulated: k1 insignificant, the block as without it
+    assert abs(run.result.calibration[0].t[0]) < 3
+    assert abs(run.accuracy.m_z - plain.accuracy.m_z) < 0.2 * plain.accuracy.m_z
