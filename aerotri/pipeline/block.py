@@ -229,6 +229,14 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
             what = ("failing parameters dropped" if calibrate.select.value == "drop"
                     else "failing parameters flagged")
             stage(f"self-calibration {calibrate.spec} ({what})")
+            if len(block.strips) == 1:
+                warnings = warnings + (
+                    "self-calibration of a single strip: the principal distance, "
+                    "distortion and affinity are barely separable from the strip's exterior "
+                    "orientation and its few control points, so parameters that pass the "
+                    "tests may fit the control rather than the camera; compare the check "
+                    "points with and without --calibrate, or calibrate on a block of "
+                    "several strips",)
 
             def solve(m):
                 return adjust_selfcal(block, initial, calibrate, gnss=m, **kw)
