@@ -38,6 +38,7 @@ import numpy as np
 
 from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
 from aerotri.io.atomic import atomic_write_text
+from aerotri.io.rows import flat_rows_csv, flat_rows_json
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
 from aerotri.rotations import matrix_to_opk
 
@@ -124,8 +125,10 @@ def _encode(v, level: int = 0) -> str:
         items = [f"{pad}  {json.dumps(k)}: {_encode(x, level + 1)}" for k, x in v.items()]
         return "{\n" + ",\n".join(items) + f"\n{pad}}}"
     if isinstance(v, list) and v and all(isinstance(x, (dict, list)) for x in v):
-        return ("[\n" + ",\n".join(f"{pad}  {_encode(x, level + 1)}" for x in v)
-                + f"\n{pad}]")
+        # long lists of flat rows (observations, points) column by column, same text
+        flat = flat_rows_json(v)
+        items = flat if flat is not None else (_encode(x, level + 1) for x in v)
+        return "[\n" + ",\n".join(f"{pad}  {x}" for x in items) + f"\n{pad}]"
     return json.dumps(v, allow_nan=False)
 
 
@@ -256,16 +259,16 @@ def observation_rows(run, block) -> list[dict]:
         names, cols = ("vX_model", "vY_model", "vZ_model"), [_values(v[:, j]) for j in range(3)]
     cols += [_values(rn), _values(w)]
     names += ("r", "w")
-    role: dict = {}
-    rows = []
-    for i, (ph, pt) in enumerate(zip(r.residual_photo, r.residual_point)):
-        if pt not in role:
-            role[pt] = block.point_role(pt)
-        row = {"photo" if bundle else "model": ph, "point": pt, "role": role[pt]}
-        row.update(zip(names, (c[i] for c in cols)))
-        row["rejected"] = bool(bad[i]) or (ph, pt) in rejected
-        rows.append(row)
-    return rows
+    role = {p: block.point_role(p) for p in dict.fromkeys(r.residual_point)}
+    roles = list(map(role.__getitem__, r.residual_point))
+    gone = bad.tolist()
+    if rejected:
+        gone = [g or pair in rejected for g, pair in zip(gone, zip(r.residual_photo,
+                                                                     r.residual_point))]
+    keys = ("photo" if bundle else "model", "point", "role", *names, "rejected")
+    # column by column, one dict per row at the end (no Python work per cell)
+    return [dict(zip(keys, t))
+            for t in zip(r.residual_photo, r.residual_point, roles, *cols, gone)]
 
 
 def _values(a) -> list:
@@ -286,24 +289,30 @@ def photo_rms_rows(run, block, obs=None) -> tuple[list[dict], list[dict]]:
         return [], []
     obs = observation_rows(run, block) if obs is None else obs
     strip_of = _photo_strip(block)
+    photo = [o["photo"] for o in obs]
+    kept = ~np.array([o["rejected"] for o in obs], bool)
+    v = np.array([[o["vx_um"], o["vy_um"]] for o in obs], float).reshape(-1, 2)
 
-    def rms_of(key, ids, rows_of):
+    def rms_of(key, ids, group_of_obs):
+        # the observations of each group in their order (a stable sort): the same sums
+        # as a list per group
+        index = {k: i for i, k in enumerate(ids)}
+        g = np.array([index.get(k, -1) for k in group_of_obs], int)
+        order = np.argsort(g, kind="stable")
+        starts = np.searchsorted(g[order], np.arange(len(ids) + 1))
         out = []
-        for k in ids:
-            rows = rows_of.get(k, [])
-            kept = [o for o in rows if not o["rejected"]]
-            out.append({key: k, "n_obs": len(kept), "n_rejected": len(rows) - len(kept),
-                        "rms_vx_um": _rms([o["vx_um"] for o in kept]),
-                        "rms_vy_um": _rms([o["vy_um"] for o in kept])})
+        for i, k in enumerate(ids):
+            rows = order[starts[i]:starts[i + 1]]
+            rows_kept = rows[kept[rows]]
+            out.append({key: k, "n_obs": len(rows_kept),
+                        "n_rejected": len(rows) - len(rows_kept),
+                        "rms_vx_um": _rms(v[rows_kept, 0]), "rms_vy_um": _rms(v[rows_kept, 1])})
         return out
 
-    by_photo: dict = {}
-    by_strip: dict = {}
-    for o in obs:
-        by_photo.setdefault(o["photo"], []).append(o)
-        by_strip.setdefault(strip_of.get(o["photo"], "-"), []).append(o)
-    photos = rms_of("photo", run.result.network.photo_ids, by_photo)
-    strips = rms_of("strip", [s.id for s in block.strips if s.id in by_strip], by_strip)
+    strip = [strip_of.get(p, "-") for p in photo]
+    have = set(strip)
+    photos = rms_of("photo", list(run.result.network.photo_ids), photo)
+    strips = rms_of("strip", [s.id for s in block.strips if s.id in have], strip)
     return photos, strips
 
 
@@ -367,26 +376,28 @@ def adjusted_point_rows(run, block) -> list[dict]:
             diff[p] = d.dXYZ_m[i]
     sig = {p: s for p, s in zip(r.predicted_ids, np.asarray(r.predicted_sigma_m, float))}
     s0 = float(r.sigma0) if math.isfinite(r.sigma0) else float("nan")
-    rays: dict = {}
     img = block.image
-    rej = {(j.photo, j.point) for j in r.rejected}
-    for ph, pt in zip(np.asarray(img.photo_ids, object)[img.photo_idx],
-                      np.asarray(img.point_ids, object)[img.point_idx]):
-        if (ph, pt) not in rej:
-            rays[pt] = rays.get(pt, 0) + 1
+    # rays kept per point: the image observations less the rejected (photo, point) pairs
+    ph_index = {p: i for i, p in enumerate(img.photo_ids)}
+    pt_index = {p: i for i, p in enumerate(img.point_ids)}
+    n_pt = len(img.point_ids)
+    pair = np.asarray(img.photo_idx, np.int64) * n_pt + np.asarray(img.point_idx, np.int64)
+    rej = np.array([ph_index[j.photo] * n_pt + pt_index[j.point] for j in r.rejected
+                    if j.photo in ph_index and j.point in pt_index], np.int64)
+    kept = ~np.isin(pair, rej)
+    n_rays = np.bincount(np.asarray(img.point_idx)[kept], minlength=n_pt).tolist()
     nan3 = np.full(3, np.nan)
-    rows = []
-    for i, p in enumerate(net.point_ids):
-        d = diff.get(p, nan3)
-        s = sig.get(p, nan3)
-        rows.append({"point": p, "role": block.point_role(p),
-                     "X_m": float(X[i, 0]), "Y_m": float(X[i, 1]), "Z_m": float(X[i, 2]),
-                     "dX_m": float(d[0]), "dY_m": float(d[1]), "dZ_m": float(d[2]),
-                     "sX_m": float(s[0] * s0), "sY_m": float(s[1] * s0),
-                     "sZ_m": float(s[2] * s0),
-                     "sX_apriori_m": float(s[0]), "sY_apriori_m": float(s[1]),
-                     "sZ_apriori_m": float(s[2]), "rays": rays.get(p, 0)})
-    return rows
+    n = len(net.point_ids)
+    d = np.array([diff.get(p, nan3) for p in net.point_ids], float).reshape(n, 3)
+    s = np.array([sig.get(p, nan3) for p in net.point_ids], float).reshape(n, 3)
+    X = np.asarray(X, float).reshape(n, 3)
+    cols = [_values(a) for a in (*X.T, *d.T, *(s * s0).T, *s.T)]
+    role = [block.point_role(p) for p in net.point_ids]
+    rays = [n_rays[pt_index[p]] if p in pt_index else 0 for p in net.point_ids]
+    keys = ("point", "role", "X_m", "Y_m", "Z_m", "dX_m", "dY_m", "dZ_m", "sX_m", "sY_m",
+            "sZ_m", "sX_apriori_m", "sY_apriori_m", "sZ_apriori_m", "rays")
+    # NaN already None (JSON-ready), column by column
+    return [dict(zip(keys, t)) for t in zip(net.point_ids, role, *cols, rays)]
 
 
 def adjustment_section(run, block, obs=None) -> dict:
@@ -466,10 +477,8 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
            "observations": obs}
     big = {k: out.pop(k) for k in ("points", "observations")}
     out = _clean(out)
-    # the long lists hold only str, bool, int and Python floats: a flat pass is enough
-    for k, rows in big.items():
-        out[k] = [{c: (None if isinstance(x, float) and not math.isfinite(x) else x)
-                   for c, x in row.items()} for row in rows]
+    # the long lists are JSON-ready as built (str, bool, int, Python floats, None for NaN)
+    out.update(big)
     return out
 
 
@@ -494,6 +503,10 @@ def rows_csv_text(rows, columns, digits: dict | None = None) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(columns)
+    cells = flat_rows_csv(rows, columns, col_digits)
+    if cells is not None:
+        w.writerows(cells)
+        return buf.getvalue()
     for r in rows:
         w.writerow([_csv_cell(r.get(c), d) for c, d in zip(columns, col_digits)])
     return buf.getvalue()
