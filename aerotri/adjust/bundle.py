@@ -230,7 +230,7 @@ def _unpack(values, n_photos, alive, X_prev):
     return R, C, X
 
 
-ROBUST_ROUND_MAX_ITER = 8
+ROBUST_ROUND_MAX_ITER = 4
 """Most LM iterations of an exploratory round under a robust kernel (``robust_rounds=
 "first"``)."""
 PHOTO_SIGMA_MAX = 300
@@ -278,7 +278,7 @@ def _ordering(graph, n_photos):
     return gtsam.Ordering.ColamdConstrainedLastNonlinearFactorGraph(graph, poses)
 
 
-def _optimise(graph, values, n_photos, alive, max_iter):
+def _optimise(graph, values, n_photos, alive, max_iter, ordering=None):
     import gtsam
 
     params = gtsam.LevenbergMarquardtParams()
@@ -290,7 +290,7 @@ def _optimise(graph, values, n_photos, alive, max_iter):
     # nothing on the benchmark blocks (docs/performance.md, section 3).
     params.setRelativeErrorTol(REL_ERROR_TOL)
     params.setAbsoluteErrorTol(1e-12)
-    params.setOrdering(_ordering(graph, n_photos))
+    params.setOrdering(_ordering(graph, n_photos) if ordering is None else ordering)
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     e0 = graph.error(values)
     result = opt.optimize()
@@ -350,7 +350,9 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
                             prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
                             [i for i, _ in cpriors], point_xyz_m=prob.X0,
                             centre_xyz_m=[c for _, c in cpriors])
-    adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings, robust_rounds)
+    # without rejection the one round is the last: run to convergence, not capped
+    adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings,
+                         robust_rounds if reject_threshold is not None else "all")
     loop = adjust_test_reject(adj, robust, reject_threshold, max_reject_rounds,
                               robust_rounds)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
@@ -371,7 +373,7 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     n_ph = len(prob.photo_ids)
     # the check points' joint marginal, eliminating the rest points first (Schur complement)
     sig, _ = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
-                             ordering=_ordering(adj.graph, n_ph) if cov_idx else None)
+                             ordering=adj.ordering() if cov_idx else None)
     if np.isnan(sig).any():
         warnings.append("marginal covariances are indeterminate (weak geometry)")
     psig = np.full((n_ph, 6), np.nan)
@@ -500,27 +502,50 @@ class _BundleProblem:
         self.R, self.C, self.X = prob.R0, prob.C0, prob.X0
         self.values = _values(self.R, self.C, self.X, self.alive)
         self.graph = None
+        self._graph_key = None
+        self._ordering, self._ordering_alive = None, -1
         self.graph_rows = np.zeros(0, int)
         self._hat = None
         self.v = np.zeros((len(prob.rows), 2))
         self.control0 = list(prob.control)         # as given (prob.control loses rejections)
         self.rejected_axes: dict[int, tuple[int, ...]] = {}
 
-    def optimise(self, kernel: str) -> Solve:
-        self.graph = _build_graph(self.prob, self.active, kernel, self.cpriors,
-                                  self.centre_sigma_m)
-        self.graph_rows = _graph_rows(self.prob, self.active)
-        self._hat = None
+    def optimise(self, kernel: str, max_iter: int | None = None) -> Solve:
+        # the graph and its ordering are rebuilt only when the observations, the control
+        # or the points in the adjustment changed (the loop's last round continues a
+        # one-iteration step on the same graph)
+        key = (kernel, int(self.active.sum()), tuple(c[1] for c in self.prob.control))
+        if self.graph is None or key != self._graph_key:
+            self.graph = _build_graph(self.prob, self.active, kernel, self.cpriors,
+                                      self.centre_sigma_m)
+            self.graph_rows = _graph_rows(self.prob, self.active)
+            self._graph_key = key
         n_ph = len(self.prob.photo_ids)
-        max_iter = self.max_iter
+        if self._ordering is None or self._ordering_alive != int(self.alive.sum()):
+            self._ordering = _ordering(self.graph, n_ph)
+            self._ordering_alive = int(self.alive.sum())
+        self._hat = None
+        max_iter = self.max_iter if max_iter is None else min(self.max_iter, max_iter)
         if kernel != "none" and self.robust_rounds == "first":
             # an exploratory round (least squares follows): LM under a kernel creeps to
             # its minimum (50 iterations at 1,000 photos); a few expose the blunders
             max_iter = min(max_iter, ROBUST_ROUND_MAX_ITER)
         self.values, iters, e0, e1 = _optimise(self.graph, self.values, n_ph, self.alive,
-                                               max_iter)
+                                               max_iter, self._ordering)
         self.R, self.C, self.X = _unpack(self.values, n_ph, self.alive, self.X)
         return Solve(iters, e0, e1)
+
+    def step(self) -> Solve:
+        """One least-squares iteration from the current solution (see
+        :func:`aerotri.adjust.loop.adjust_test_reject`)."""
+        return self.optimise("none", max_iter=1)
+
+    def ordering(self):
+        """The points-first elimination ordering of the current graph."""
+        if self._ordering is None or self._ordering_alive != int(self.alive.sum()):
+            self._ordering = _ordering(self.graph, len(self.prob.photo_ids))
+            self._ordering_alive = int(self.alive.sum())
+        return self._ordering
 
     def residuals(self) -> Residuals:
         prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
@@ -592,8 +617,7 @@ class _BundleProblem:
             return None
         keys = [point_key(j) for j, *_ in ctrl]
         _, cov = marginal_sigmas(self.graph, self.values, keys,
-                                 ordering=_ordering(self.graph, len(self.prob.photo_ids)),
-                                 method="joint")
+                                 ordering=self.ordering(), method="joint")
         if not np.all(np.isfinite(cov)):
             return None
         r = np.full((self.n_unknowns, 3), np.nan)

@@ -259,57 +259,89 @@ def adjust_test_reject(problem: Problem, robust: str, reject_threshold: float | 
     rounds = max_rounds if reject_threshold is not None else 0
     rejected: list[Rejection] = []
     rejected_control: list = []
+    # a least-squares round after a rejection starts at the last solution, a small step
+    # from its own minimum: one iteration (``problem.step``) is enough to test it; the
+    # round is run to convergence only when its test rejects nothing (it is the last)
+    step = getattr(problem, "step", None)
     for rnd in range(rounds + 1):
         kernel = robust if (rnd == 0 or robust_rounds == "all") else "none"
-        run = problem.optimise(kernel)
+        quick = step is not None and kernel == "none" and 0 < rnd < rounds
+        run = step() if quick else problem.optimise(kernel)
         total += run.iterations
-        res = problem.residuals()
-        act = problem.active.copy()
-        testable = act if res.untestable is None else act & ~res.untestable
-        r = np.full(res.whitened.shape, np.nan)
-        r[act] = _redundancy(problem, res, act)
-        s0 = robust_sigma0(res.whitened[testable], r[testable])
-        s0 = s0 if np.isfinite(s0) else 1.0
-        s0_row = np.full(len(res.whitened), s0)
-        if res.group is not None:
-            # a variance component per group, where the group has enough redundancy
-            for gr in np.unique(res.group[testable]):
-                rows = testable & (res.group == gr)
-                if np.nansum(r[rows]) >= GROUP_MIN_REDUNDANCY:
-                    sg = robust_sigma0(res.whitened[rows], r[rows])
-                    s0_row[res.group == gr] = sg if np.isfinite(sg) else s0
-        w = np.full(len(res.whitened), np.nan)
-        # a component with r near 0 is untestable: its w stays bounded
-        w[act] = normalised_residuals(res.whitened[act], np.clip(r[act], 1e-3, 1.0)) \
-            / np.maximum(1.0, s0_row[act])
-        if res.untestable is not None:
-            w[res.untestable & act] = 0.0
-        control = _control_tests(problem, act, s0)
-        if rnd == rounds:
+        while True:
+            res, act, r, s0, w, control = _test(problem)
+            if rnd == rounds:
+                action = "stop"
+                break
+            # under the kernel only the gross blunders go: its heavier tails put good
+            # observations near systematic errors above the least-squares threshold
+            thr = reject_threshold * (ROBUST_ROUND_FACTOR if kernel != "none" else 1.0)
+            action, arg = _decide(problem, w, act, control, reject_threshold, thr)
+            if action != "stop" or not quick:
+                break
+            more = problem.optimise("none")          # converge the last round
+            total += more.iterations
+            run = Solve(run.iterations + more.iterations, run.initial_error, more.final_error)
+            quick = False
+        if action == "stop" and rnd == rounds:
             break
-        # under the kernel only the gross blunders go: its heavier tails put good
-        # observations near systematic errors above the least-squares threshold
-        thr = reject_threshold * (ROBUST_ROUND_FACTOR if kernel != "none" else 1.0)
-        w_img = np.where(act, np.nan_to_num(w, nan=0.0), 0.0)
-        # a control coordinate before the image observations when it fails by more
-        # (each against its own threshold): its rays only follow it
-        if control is not None and np.nanmax(control.w) > reject_threshold \
-                and np.nanmax(control.w) / reject_threshold >= w_img.max() / thr:
-            k, _ = np.unravel_index(np.nanargmax(control.w), control.w.shape)
-            # the coordinates of the point that fail the test (plan or height)
-            fail = control.w[k] > reject_threshold
-            axes = ((0, 1) if fail[:2].any() else ()) + ((2,) if fail[2] else ())
-            if problem.reject_prior(int(control.unknown[k]), axes):
-                rejected_control.append((int(control.unknown[k]), axes, control.w[k],
-                                         control.redundancy[k], rnd + 1))
-                continue
-        bad = worst_per_point(np.nan_to_num(w, nan=-np.inf), problem.obs_unknown, act,
-                              thr, problem.obs_group)
-        if bad.size == 0:
+        if action == "control":
+            k, axes = arg
+            rejected_control.append((int(control.unknown[k]), axes, control.w[k],
+                                     control.redundancy[k], rnd + 1))
+            continue
+        if action == "stop":
             if kernel != "none" and robust_rounds == "first":
                 continue                 # the final adjustment and test by least squares
             break
-        rejected += problem.reject(bad, w, rnd + 1)
+        rejected += problem.reject(arg, w, rnd + 1)
     return LoopResult(run, total, tuple(rejected), res, np.where(problem.active, w, np.nan),
                       np.where(problem.active[:, None], r, np.nan), s0, control,
                       tuple(rejected_control))
+
+
+def _test(problem):
+    """Residuals, redundancy numbers, robust sigma0, w and control tests at the current
+    solution: (res, active rows, r (n, d), sigma0, w (n,), ControlTests or None)."""
+    res = problem.residuals()
+    act = problem.active.copy()
+    testable = act if res.untestable is None else act & ~res.untestable
+    r = np.full(res.whitened.shape, np.nan)
+    r[act] = _redundancy(problem, res, act)
+    s0 = robust_sigma0(res.whitened[testable], r[testable])
+    s0 = s0 if np.isfinite(s0) else 1.0
+    s0_row = np.full(len(res.whitened), s0)
+    if res.group is not None:
+        # a variance component per group, where the group has enough redundancy
+        for gr in np.unique(res.group[testable]):
+            rows = testable & (res.group == gr)
+            if np.nansum(r[rows]) >= GROUP_MIN_REDUNDANCY:
+                sg = robust_sigma0(res.whitened[rows], r[rows])
+                s0_row[res.group == gr] = sg if np.isfinite(sg) else s0
+    w = np.full(len(res.whitened), np.nan)
+    # a component with r near 0 is untestable: its w stays bounded
+    w[act] = normalised_residuals(res.whitened[act], np.clip(r[act], 1e-3, 1.0)) \
+        / np.maximum(1.0, s0_row[act])
+    if res.untestable is not None:
+        w[res.untestable & act] = 0.0
+    return res, act, r, s0, w, _control_tests(problem, act, s0)
+
+
+def _decide(problem, w, act, control, reject_threshold, thr):
+    """What the round's test leads to: ("control", (k, axes)) after the problem took
+    those control coordinates out, ("reject", rows) of the image observations to take
+    out, or ("stop", None)."""
+    w_img = np.where(act, np.nan_to_num(w, nan=0.0), 0.0)
+    # a control coordinate before the image observations when it fails by more
+    # (each against its own threshold): its rays only follow it
+    if control is not None and np.nanmax(control.w) > reject_threshold \
+            and np.nanmax(control.w) / reject_threshold >= w_img.max() / thr:
+        k, _ = np.unravel_index(np.nanargmax(control.w), control.w.shape)
+        # the coordinates of the point that fail the test (plan or height)
+        fail = control.w[k] > reject_threshold
+        axes = ((0, 1) if fail[:2].any() else ()) + ((2,) if fail[2] else ())
+        if problem.reject_prior(int(control.unknown[k]), axes):
+            return "control", (int(k), axes)
+    bad = worst_per_point(np.nan_to_num(w, nan=-np.inf), problem.obs_unknown, act,
+                          thr, problem.obs_group)
+    return ("reject", bad) if bad.size else ("stop", None)
