@@ -13,10 +13,14 @@ Two routes, the same numbers (tested against each other):
   elimination ordering: points first, then photos -- the Schur complement), which leaves a
   small dense Bayes net on the wanted points; its information matrix is inverted.  One
   elimination, about the cost of one Levenberg-Marquardt iteration;
-* many points: ``gtsam.Marginals`` (one factorisation as a Bayes tree, then each marginal
-  from it).  Per point it walks the tree from the point's clique to the root, which is
-  slow for a point deep in a large block (about 0.4 s per point at 5,000 photos): the
-  first route avoids it.
+* many points: one factorisation as a Bayes tree in the same ordering, then a selected
+  inversion down the tree (:func:`_tree_route`): each clique's joint covariance from its
+  conditional ``R x_F + S x_S = d`` and its separator's covariance (a block of its
+  parent's), ``Sigma_FF = R^-1 R^-T + G Sigma_SS G^T``, ``Sigma_FS = G Sigma_SS`` with
+  ``G = -R^-1 S``, only on the paths from the root to the wanted points.  A point's own
+  clique costs a few 3 x 3 products; the camera cliques on the paths are shared.
+  ``gtsam.Marginals`` (``method="marginals"``), which walks the tree from each point to
+  the root again, took 2.2 ms per point at 1,000 photos and about 0.4 s at 5,000.
 """
 
 from __future__ import annotations
@@ -24,6 +28,11 @@ from __future__ import annotations
 import numpy as np
 
 from aerotri.rotations import matrix_to_opk, wrap_angle
+
+try:                      # optional: one BLAS thread for the many small products
+    from threadpoolctl import threadpool_limits
+except ImportError:       # pragma: no cover - without it, numpy's default threads
+    threadpool_limits = None
 
 JOINT_MAX = 300
 """Most points whose covariances come from one joint marginal (a dense 3k x 3k matrix)."""
@@ -54,6 +63,96 @@ def _joint_route(graph, values, keys, ordering):
     return full[idx[:, :, None], idx[:, None, :]]
 
 
+def _tree_cliques(bt, keys, dim):
+    """The cliques of ``keys`` and of all their ancestors: dict first frontal key ->
+    (keys, number of frontal keys, R, S, parent's first frontal key or None), and the
+    clique of each wanted key."""
+    info, own = {}, []
+    for k in keys:
+        c, first = bt[k], True
+        while c is not None:
+            cond = c.conditional()
+            fid = cond.firstFrontalKey()
+            if first:
+                own.append(fid)
+                first = False
+            if fid in info:
+                break
+            parent = None if c.isRoot() else c.parent()
+            ks = list(cond.keys())
+            R = cond.R()
+            nf, nd = 0, 0
+            while nd < R.shape[0]:
+                nd += dim(ks[nf])
+                nf += 1
+            model = cond.get_model()
+            if model is not None and not np.allclose(model.sigmas(), 1.0):
+                raise RuntimeError("Bayes tree conditional with a non-unit noise model")
+            info[fid] = (ks, nf, np.triu(R), cond.S(),
+                         None if parent is None else parent.conditional().firstFrontalKey())
+            c = parent
+    return info, own
+
+
+def _tree_route(graph, values, keys, ordering):
+    """3x3 covariances of Point3 ``keys`` by selected inversion of the Bayes tree (see the
+    module docstring), shape (k, 3, 3)."""
+    from scipy.linalg import solve_triangular
+
+    lin = graph.linearize(values)
+    bt = lin.eliminateMultifrontal() if ordering is None else lin.eliminateMultifrontal(ordering)
+    grad = lin.gradientAtZero()              # a vector per variable: its dimension
+    dim_of: dict = {}
+
+    def dim(k):
+        if k not in dim_of:
+            dim_of[k] = int(np.size(grad.at(k)))
+        return dim_of[k]
+
+    info, own = _tree_cliques(bt, keys, dim)
+    children: dict = {}
+    roots = []
+    for fid, (*_, pid) in info.items():
+        (roots if pid is None else children.setdefault(pid, [])).append(fid)
+    wanted: dict = {}
+    for k, fid in zip(keys, own):
+        wanted.setdefault(fid, []).append(k)
+    out = {}
+    # depth first: a clique's joint covariance is kept only while its children need it
+    stack = [(r, None) for r in roots]
+    while stack:
+        fid, parent = stack.pop()
+        ks, nf, R, S, _ = info[fid]
+        dims = [dim(k) for k in ks]
+        off = np.concatenate([[0], np.cumsum(dims)]).astype(int)
+        nF = off[nf]
+        Rinv = solve_triangular(R, np.eye(nF))
+        leaf = fid not in children
+        if nf == len(ks):
+            cov = Rinv @ Rinv.T
+        else:
+            p_off, p_cov = parent
+            idx = np.concatenate([np.arange(p_off[k], p_off[k] + dim(k)) for k in ks[nf:]])
+            Sss = p_cov[np.ix_(idx, idx)]
+            G = -Rinv @ S
+            GS = G @ Sss
+            if leaf:                     # a point's clique: its own block is enough
+                cov = Rinv @ Rinv.T + GS @ G.T
+            else:
+                cov = np.empty((off[-1], off[-1]))
+                cov[:nF, :nF] = Rinv @ Rinv.T + GS @ G.T
+                cov[:nF, nF:] = GS
+                cov[nF:, :nF] = GS.T
+                cov[nF:, nF:] = Sss
+        offs = {k: int(off[i]) for i, k in enumerate(ks)}
+        for k in wanted.get(fid, ()):
+            o = offs[k]
+            out[k] = cov[o:o + 3, o:o + 3]
+        for ch in children.get(fid, ()):
+            stack.append((ch, (offs, cov)))
+    return np.array([out[k] for k in keys]).reshape(-1, 3, 3)
+
+
 def _marginals_route(graph, values, keys):
     import gtsam
 
@@ -74,9 +173,9 @@ def marginal_sigmas(graph, values, keys, ordering=None, method: str = "auto"):
     ordering : gtsam.Ordering, optional
         Elimination ordering of the whole graph (e.g. the adjustment's points-first one);
         the wanted keys are taken out of it and eliminated last.  Default: COLAMD.
-    method : {"auto", "joint", "marginals"}
-        ``auto``: the joint marginal for up to :data:`JOINT_MAX` keys, else
-        ``gtsam.Marginals``.
+    method : {"auto", "joint", "tree", "marginals"}
+        ``auto``: the joint marginal for up to :data:`JOINT_MAX` keys, else the selected
+        inversion of the Bayes tree (``tree``); ``marginals``: ``gtsam.Marginals``.
 
     Returns
     -------
@@ -89,12 +188,21 @@ def marginal_sigmas(graph, values, keys, ordering=None, method: str = "auto"):
     cov = np.full((len(keys), 3, 3), np.nan)
     if not keys:
         return np.zeros((0, 3)), cov
-    if method not in ("auto", "joint", "marginals"):
-        raise ValueError(f"unknown method {method!r}; valid: auto, joint, marginals")
-    joint = method == "joint" or (method == "auto" and len(keys) <= JOINT_MAX)
+    if method not in ("auto", "joint", "tree", "marginals"):
+        raise ValueError(f"unknown method {method!r}; valid: auto, joint, tree, marginals")
+    if method == "auto":
+        method = "joint" if len(keys) <= JOINT_MAX else "tree"
     try:
-        cov = (_joint_route(graph, values, keys, ordering) if joint
-               else _marginals_route(graph, values, keys))
+        if method == "joint":
+            cov = _joint_route(graph, values, keys, ordering)
+        elif method == "marginals":
+            cov = _marginals_route(graph, values, keys)
+        elif threadpool_limits is not None:
+            # hundreds of small products: BLAS threads only contend on a shared machine
+            with threadpool_limits(1):
+                cov = _tree_route(graph, values, keys, ordering)
+        else:
+            cov = _tree_route(graph, values, keys, ordering)
     except (RuntimeError, np.linalg.LinAlgError):
         return np.full((len(keys), 3), np.nan), cov
     if not np.all(np.isfinite(cov)):
