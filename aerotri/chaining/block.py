@@ -72,10 +72,11 @@ def _scale_number(net: Network, block) -> float:
     return abs(H) / f
 
 
-def _build_strips(block, block_ro: BlockRO,
-                  models: Sequence[StereoModel]) -> dict[str, StripNetwork]:
+def _build_strips(block, block_ro: BlockRO, models: Sequence[StereoModel],
+                  failed: dict | None = None) -> dict[str, StripNetwork]:
     """Every strip chained on its own (the first failing strip raises, as strip after
-    strip would), the connections of all strips in one batch."""
+    strip would, unless ``failed`` collects strip id -> error), the connections of all
+    strips in one batch."""
     formed, got = [], {}
     for s in block.strips:
         try:
@@ -88,13 +89,16 @@ def _build_strips(block, block_ro: BlockRO,
         got[sid] = net
     for s in block.strips:
         if isinstance(got[s.id], Exception):
-            raise got[s.id]
-    return {s.id: got[s.id] for s in block.strips}
+            if failed is None:
+                raise got[s.id]
+            failed[s.id] = got[s.id]
+    return {s.id: got[s.id] for s in block.strips if s.id not in (failed or {})}
 
 
 def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
                             block_ro: BlockRO | None = None,
-                            models: Sequence[StereoModel] | None = None) -> BlockAssembly:
+                            models: Sequence[StereoModel] | None = None,
+                            partial: bool = False) -> BlockAssembly:
     """Strips -> block in the ground frame (see the module docstring).
 
     Parameters
@@ -107,6 +111,10 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
         The relative orientations already solved (then ``ro_options`` is not used).
     models : sequence of StereoModel, optional
         The models already formed from ``block_ro``.
+    partial : bool
+        Leave out the strips that do not chain or cannot be put on the ground (their
+        reason in ``attached``: ``"left out: ..."``) instead of raising: the pieces that
+        do chain, as seeds of block growing (:func:`aerotri.chaining.grow.grow_block`).
 
     Raises
     ------
@@ -118,8 +126,11 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
         block_ro = orient_block(block, ro_options)
     if models is None:
         models = form_models(block_ro)
-    built = _build_strips(block, block_ro, models)
+    failed: dict | None = {} if partial else None
+    built = _build_strips(block, block_ro, models, failed)
     ground_nets, attached, reasons = {}, {}, {}
+    for sid, e in (failed or {}).items():
+        attached[sid] = f"left out: {e}"
     for sid, sn in built.items():
         try:
             ground_nets[sid] = orient_strip(sn, block.ground, "similarity").network
@@ -144,6 +155,10 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
                 best = (sid, ties, pos)
         sid, ties, pos = best
         sn = built[sid]
+        if len(ties) < MIN_TIES and partial:
+            for sid in pending:
+                attached[sid] = f"left out: {reasons[sid]}; too few ties to the oriented strips"
+            break
         if len(ties) < MIN_TIES:
             labels = ", ".join(m.label for m in sn.models)
             raise DegenerateGeometryError(
@@ -177,6 +192,8 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
     photos, R, C = [], [], []
     seen = set()
     for s in block.strips:
+        if s.id not in ground_nets:
+            continue                     # left out (partial)
         gn = ground_nets[s.id]
         for p in s.photos:
             if p in seen:
@@ -188,6 +205,8 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
             C.append(gn.C_m[i])
     sums, counts = {}, {}
     for s in block.strips:
+        if s.id not in ground_nets:
+            continue
         gn = ground_nets[s.id]
         for p, X in zip(gn.point_ids, gn.XYZ_m):
             sums[p] = sums.get(p, 0.0) + X

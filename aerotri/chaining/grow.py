@@ -43,6 +43,17 @@ MIN_RESECTION = 6
 """Fewest known ground points a photo must see to be resected (6: a blunder can be
 told)."""
 HUBER_K = 2.0
+RESECTION_MAX_RMS_MM = 1.0
+"""Largest robust RMS image residual (mm) of a resection taken in a first pass.  The
+ground points a photo is resected from carry the start values' errors (metres: ~0.1 mm
+in the image at 1:8,000); a resection that fits worse than 1 mm stands on blunders
+(measured at 1,000 photos with 5 % blunders of 0.5 mm: median 0.13 mm, the diverged ones
+33 mm to 6 m) and waits for more points."""
+HEIGHT_TOLERANCE = 0.5
+"""When no photo passes :data:`RESECTION_MAX_RMS_MM` any more, a resection is taken when
+its pose is plausible: height above its points within this fraction of the oriented
+photos' median height, centre within two such heights of its points (a diverged
+resection lands kilometres away)."""
 MIN_RAY_ANGLE_RAD = 0.02
 """Rays closer than this (about 1 degree) do not intersect a point."""
 MIN_EIGENVALUE = float(np.sin(MIN_RAY_ANGLE_RAD) ** 2 / 2)
@@ -279,17 +290,24 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
         for i, p in enumerate(g.ids):
             if full[i] and g.roles[i] in ("control",):
                 known[p] = g.XYZ_m[i]
+    loose: list[_Piece] = []
     if len(poses) < len(block.photos):
-        for pc in _ground_pieces(_merge_pieces(_pieces(models)), block.ground):
+        merged = _merge_pieces(_pieces(models))
+        grounded = _ground_pieces(merged, block.ground)
+        for pc in grounded:
             for p, pose in pc.photos.items():
                 if p not in poses:
                     poses[p], how[p] = pose, "piece"
+        loose = [pc for pc in merged if all(pc is not g for g in grounded)]
     point_ids = img.point_ids
     n_pts = len(point_ids)
+    strict = True
     while True:
         X_all = _intersect_known(poses, img, xy, f_obs, photo_of, point_of, n_pts)
         pts = {point_ids[i]: X_all[i] for i in range(n_pts) if np.all(np.isfinite(X_all[i]))}
         pts.update({p: x for p, x in known.items() if p not in pts})
+        if loose and _attach_pieces(loose, poses, how, pts):
+            continue                     # new photos: intersect again first
         todo = []
         for p in block.photos:
             if p in poses or p not in img.photo_ids:
@@ -300,13 +318,23 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
                 todo.append((len(have), p, have))
         if not todo:
             break
+        added = False
+        H = _median_height(poses, pts, img, photo_of, point_of)
         for n, p, rows in sorted(todo, key=lambda t: -t[0]):
             X = np.array([pts[point_ids[point_of[r]]] for r in rows])
             R, C, rms = resect(xy[rows], X, float(f_obs[rows[0]]))
-            if np.isfinite(rms):
+            # a resection on blundered points fits badly; a diverged one lands far away:
+            # either would seed wrong points
+            if np.isfinite(rms) and (rms <= RESECTION_MAX_RMS_MM if strict
+                                     else _plausible(C, X, H)):
                 poses[p], how[p] = (R, C), f"resection ({n} points)"
-        if not any(p in poses for _, p, _ in todo):
-            break
+                added = True
+        if not added:
+            if not strict:
+                if _interpolate_in_strips(block, poses, how, {p for _, p, _ in todo}):
+                    continue
+                break
+            strict = False
     missing = [p for p in block.photos if p not in poses]
     if missing:
         parts = []
@@ -340,6 +368,71 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
                   np.array([poses[p][1] for p in photos]), tuple(pids), X_all[keep],
                   frame="ground")
     return GrownBlock(net, how, tuple(warnings))
+
+
+def _attach_pieces(loose: list, poses, how, pts) -> bool:
+    """Put pieces without control of their own on the ground through their points that
+    have ground coordinates and their photos already oriented (centres), a similarity
+    each (Huber with five or more); attached pieces leave ``loose``.  Returns whether a
+    photo got a start value."""
+    added = False
+    for pc in list(loose):
+        ids = [p for p in pc.points if p in pts]
+        phs = [p for p in pc.photos if p in poses]
+        if len(ids) + len(phs) < MIN_COMMON:
+            continue
+        src = np.array([pc.points[p] for p in ids] + [pc.photos[p][1] for p in phs])
+        dst = np.array([pts[p] for p in ids] + [poses[p][1] for p in phs])
+        fit = fit_similarity(src, dst, robust="huber" if len(src) >= 5 else "none")
+        if not fit.ok:
+            continue
+        pc.transform(fit.transform)
+        loose.remove(pc)
+        for p, pose in pc.photos.items():
+            if p not in poses:
+                poses[p], how[p] = pose, "piece"
+                added = True
+    return added
+
+
+def _interpolate_in_strips(block, poses, how, candidates) -> bool:
+    """Start values of ``candidates`` (photos whose resection never fitted) between their
+    oriented neighbours in the strip: the mean centre and the rotation of the previous
+    photo; the bundle takes it from there.  Returns whether any photo got one."""
+    added = False
+    for st in block.strips:
+        ph = list(st.photos)
+        for k, p in enumerate(ph):
+            if p not in candidates or p in poses:
+                continue
+            nb = [ph[j] for j in (k - 1, k + 1) if 0 <= j < len(ph) and ph[j] in poses]
+            if len(nb) < 2:
+                continue
+            C = np.mean([poses[q][1] for q in nb], axis=0)
+            poses[p], how[p] = (poses[nb[0]][0], C), "between its strip neighbours"
+            added = True
+    return added
+
+
+def _median_height(poses, pts, img, photo_of, point_of) -> float:
+    """Median height (m) of the oriented photos above the known points they see."""
+    z = np.full(len(img.point_ids), np.nan)
+    for i, p in enumerate(img.point_ids):
+        if p in pts:
+            z[i] = pts[p][2]
+    ori = np.array([poses[p][1][2] if p in poses else np.nan for p in img.photo_ids])
+    h = ori[photo_of] - z[point_of]
+    h = h[np.isfinite(h)]
+    return float(np.median(h)) if h.size else float("nan")
+
+
+def _plausible(C, X, H) -> bool:
+    """A resected centre C (3,) over its points X (n, 3) at about the block's height H."""
+    if not np.isfinite(H) or H <= 0:
+        return True
+    dz = C[2] - np.mean(X[:, 2])
+    plan = np.linalg.norm(C[:2] - X[:, :2].mean(axis=0))
+    return bool(abs(dz - H) <= HEIGHT_TOLERANCE * H and plan <= 2.0 * H)
 
 
 def _intersect_known(poses, img, xy, f_obs, photo_of, point_of, n_pts):

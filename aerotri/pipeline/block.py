@@ -103,7 +103,7 @@ def initial_network(block, ro_options=None, *, block_ro=None, models=None):
     try:
         a = assemble_block_detailed(block, ro_options, block_ro=block_ro, models=models)
     except DegenerateGeometryError as e:
-        g = grow_block(block, models)
+        g = _grow_from_chained(block, ro_options, block_ro, models)
         resected = sorted(p for p, h in g.how.items() if h.startswith("resection"))
         # the chaining error names every strip: its first clause says enough here
         why = str(e) if len(str(e)) <= 160 else str(e)[:157].rstrip() + "..."
@@ -112,6 +112,22 @@ def initial_network(block, ro_options=None, *, block_ro=None, models=None):
                                          if resected else ""))
         return g.network, tuple(block_ro.warnings) + (note,) + g.warnings
     return a.network, tuple(block_ro.warnings) + tuple(a.warnings)
+
+
+def _grow_from_chained(block, ro_options, block_ro, models):
+    """Block growing seeded with the strips that chain and orient: their photos keep
+    their chained poses, the others are resected photo by photo from the points those
+    photos intersect.  Merging every model into pieces instead accumulates the models'
+    errors over the whole block (kilometres at 1,000 photos, clean or not) and is
+    quadratic in the models; it stays the way when no strip chains."""
+    try:
+        part = assemble_block_detailed(block, ro_options, block_ro=block_ro, models=models,
+                                       partial=True)
+    except DegenerateGeometryError:
+        return grow_block(block, models)
+    left_out = {sid for sid, how in part.attached.items() if how.startswith("left out")}
+    return grow_block(block, [m for m in models if m.strip in left_out],
+                      seeds=(part.network,))
 
 
 DEFAULT_ROBUST = {"bundle": "huber", "independent-models": "none"}
