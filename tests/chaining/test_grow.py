@@ -141,3 +141,22 @@ def test_nominal_exterior_start_reaches_the_chained_minimum():
     assert "exterior.csv" in got.initial_warnings[0]
     np.testing.assert_allclose(_rms(got.accuracy), _rms(want.accuracy), rtol=1e-6)
     assert abs(got.result.sigma0 - want.result.sigma0) < 1e-9
+
+
+@pytest.mark.slow
+def test_long_strips_with_a_failing_connection_grow_from_the_chained_strips():
+    """12 strips of 24 photos with 5 % blunders of 0.5 mm: chaining fails in some strips;
+    the strips that chain seed the growth, so the start values stay within metres of the
+    truth (merging every model into one piece put this block kilometres off) and the
+    default adjustment lands on the bundle from the truth."""
+    sim = simulate(SimulationConfig(n_strips=12, photos_per_strip=24, sigma_mm=0.005,
+                                    seed=3, tie_points=16, control="block", n_check=20,
+                                    blunder_rate=0.05, blunder_mm=0.5))
+    net, warnings = initial_network(sim.block)
+    t = sim.truth
+    idx = [t.photo_ids.index(p) for p in net.photo_ids]
+    dC = np.linalg.norm(net.C_m - t.C_m[idx], axis=1)
+    assert np.median(dC) < 30.0, np.median(dC)
+    run = run_block(sim.block, initial=net)
+    _, ref = bundle_from_truth(sim.block, sim.truth)
+    np.testing.assert_array_less(_rms(run.accuracy), 1.5 * _rms(ref))
