@@ -39,9 +39,15 @@ def one(n_photos: int, seed: int, rate: float, size_mm: float):
     dc = np.linalg.norm([net.C_m[i] - true_c[p] for i, p in enumerate(net.photo_ids)], axis=1)
     run = run_block(block, "bundle", opts, initial=net)
     a = accuracy(run.check)
-    return dict(start="grown" if grown else "chained", dc_med=float(np.median(dc)),
+    # the check points without a blunder on their own rays (a blunder along the base of
+    # a two-ray point moves it with redundancy 0: no test sees it)
+    bad = {b.point for b in sim.truth.blunders}
+    d = np.asarray(run.check.dXYZ_m, float)[[p not in bad for p in run.check.ids]]
+    own = float(np.sqrt(np.nanmean(np.sum(d ** 2, axis=1)))) if len(d) else float("nan")
+    return dict(own=own, start="grown" if grown else "chained", dc_med=float(np.median(dc)),
                 dc_max=float(dc.max()), m=(a.m_x, a.m_y, a.m_z),
-                rms3=float(np.sqrt(a.m_x ** 2 + a.m_y ** 2 + a.m_z ** 2)),
+                rms3=float(np.sqrt(np.nanmean(np.sum(np.asarray(run.check.dXYZ_m, float) ** 2,
+                                                     axis=1)))),
                 rejected=len(run.result.rejected), iters=run.result.iterations_total,
                 t=time.perf_counter() - t0)
 
@@ -54,18 +60,19 @@ def main(argv=None):
     ap.add_argument("--sizes-mm", default="0.1,0.5")
     a = ap.parse_args(argv)
     print("photos seed  rate    mm  start     dC med/max m   m_x   m_y   m_z cm  3-D/clean"
-          "  rejected  iter      s")
+          " (own rays clean)  rejected  iter      s")
     for seed in map(int, a.seeds.split(",")):
         cases = [(0.0, 0.1)] + [(float(r), float(s)) for r in a.rates.split(",")
                                 for s in a.sizes_mm.split(",")]
         clean = None
         for rate, size in cases:
             r = one(a.photos, seed, rate, size)
-            clean = r["rms3"] if clean is None else clean
+            clean = (r["rms3"], r["own"]) if clean is None else clean
             print(f"{a.photos:6d} {seed:4d} {rate:5.2f} {size:5.2f}  {r['start']:8} "
                   f"{r['dc_med']:7.1f}/{r['dc_max']:<9.1f} "
                   + " ".join(f"{100 * m:5.1f}" for m in r["m"])
-                  + f"  {r['rms3'] / clean:8.2f}x  {r['rejected']:8d}  {r['iters']:4d}"
+                  + f"  {r['rms3'] / clean[0]:5.2f}x / {r['own'] / clean[1]:4.2f}x"
+                  f"  {r['rejected']:8d}  {r['iters']:4d}"
                   f"  {r['t']:5.1f}", flush=True)
 
 
