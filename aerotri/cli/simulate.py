@@ -108,6 +108,8 @@ _OPTIONS = [
     ("imu_sigma_deg", "--imu-sigma", float, "IMU attitude noise, degrees."),
     ("imu_boresight_deg", "--boresight", (float, float, float),
      "True boresight misalignment omega, phi, kappa, degrees."),
+    ("cross_strips", "--cross-strips", click.Choice(["0", "2"]),
+     "Cross strips flown along Y over the first and last photo columns (0 or 2)."),
     ("origin_lonlat_h", "--origin", "lonlat",
      ("With --crs: LON,LAT[,H] of the block centre (degrees on the CRS's datum, "
       "ellipsoidal height in m; H defaults to --terrain-z).")),
@@ -186,7 +188,7 @@ def simulate(output, preset, force, **opts):
         v = opts[_param_name(field)]
         if v is None:
             continue
-        if field == "tie_points":
+        if field in ("tie_points", "cross_strips"):
             v = int(v)
         given[field] = v
         parts.append(_option_text(opt.split(" ")[0], v))

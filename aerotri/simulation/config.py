@@ -21,12 +21,14 @@ TIE_PATTERNS = {
 CONTROL_LAYOUTS = ("strip", "block", "corners", "corners-chains", "none")
 CONTROL_BLUNDER_AXES = ("z", "xy")
 FAULT_FIELDS = ("triple_gaps", "gap_keep", "control_blunders", "control_blunder_m",
-                "control_blunder_axis")
-"""Fault options: listed in truth/README only when set, so older blocks keep their bytes."""
+                "control_blunder_axis", "cross_strips")
+"""Fault (and flight-plan) options: listed in truth/README only when set, so older blocks
+keep their bytes."""
 CAMERA_FIELDS = ("fiducials", "fiducial_sigma_mm", "pixel_size_mm", "systematic")
 """Scan, fiducial and named lens-error options: listed in truth/README only when set (as
 FAULT_FIELDS)."""
 FIDUCIAL_COUNTS = (0, 4, 8)
+CROSS_STRIP_COUNTS = (0, 2)
 EXTERIOR_CHOICES = ("none", "nominal", "true")
 CAMERA_SIGMA_FLOOR_MM = 0.001
 """Camera sigma written when the simulated noise is 0 (a sigma must be > 0)."""
@@ -145,6 +147,13 @@ class SimulationConfig:
     imu : bool
         Write imu.csv: attitudes with noise ``imu_sigma_deg`` through the boresight
         ``imu_boresight_deg`` (omega, phi, kappa).
+    cross_strips : int
+        0 or 2 cross strips flown northward (kappa about 90 deg, along the block's Y) over
+        the first and the last photo column, same camera and height, base ``base_m``,
+        covering the whole width of the point grid: strips ``n_strips + 1`` and
+        ``n_strips + 2`` (:func:`aerotri.simulation.geometry.cross_strip_plan`); their
+        random orientation, film and GNSS errors come from their own stream, so the normal
+        strips keep their values.
     """
 
     name: str = "simulated"
@@ -204,6 +213,7 @@ class SimulationConfig:
     imu: bool = False
     imu_sigma_deg: float = 0.005
     imu_boresight_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    cross_strips: int = 0
 
     def __post_init__(self):
         object.__setattr__(self, "format_mm", tuple(float(v) for v in self.format_mm))
@@ -267,6 +277,9 @@ class SimulationConfig:
                        f", got {self.control_blunder_axis!r}")
         if self.n_check < 0:
             bad.append(f"n_check must be >= 0, got {self.n_check}")
+        if self.cross_strips not in CROSS_STRIP_COUNTS:
+            bad.append(f"cross_strips must be 0 or 2 (one at each end of the block), got "
+                       f"{self.cross_strips}")
         bad += _check_scan(self)
         bad += _check_gnss(self)
         try:

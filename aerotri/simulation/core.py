@@ -39,6 +39,7 @@ from aerotri.simulation.geometry import (
     _scan,
     _systematic,
     _terrain,
+    cross_strip_plan,
     fiducial_marks,
     lens_displacement,
     photo_id,
@@ -47,7 +48,7 @@ from aerotri.simulation.geometry import (
 from aerotri.simulation.gnss import GNSS_FIELDS, simulate_navigation
 
 _STREAMS = ("terrain", "exterior", "points", "check", "film", "noise", "blunders", "control",
-            "gaps", "control_blunders", "scan", "gnss", "imu")
+            "gaps", "control_blunders", "scan", "gnss", "imu", "cross")
 """The independent random streams, spawned in this order from ``SeedSequence(seed)``:
 append new ones at the end, so that existing blocks keep their bytes."""
 
@@ -134,15 +135,16 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
         photo_ids += ids
         C_nom += [(X0 + j * B, Y0 + s * A, cfg.terrain_Z_m + cfg.H_m) for j in order]
         heading += [np.pi if west else 0.0] * n
-    C_nom = np.array(C_nom)
-    heading = np.array(heading)
+    cross, C_cross, heading_cross, XY_cross, ids_cross = cross_strip_plan(cfg)
+    strips += [Strip(id=sid, photos=ids) for sid, ids in cross]
+    photo_ids += [i for _, ids in cross for i in ids]
+    C_nom = np.vstack([np.array(C_nom), C_cross])
+    heading = np.concatenate([heading, heading_cross])
     p = len(photo_ids)
-    rng = streams["exterior"]
-    tilt = np.radians(cfg.tilt_sigma_deg) * rng.standard_normal((p, 2))
-    swing = (np.radians(cfg.kappa_sigma_deg) * rng.standard_normal(p)
-             + np.radians(cfg.kappa_max_deg) * rng.uniform(-1.0, 1.0, p))
-    dC = rng.standard_normal((p, 3)) * np.array([cfg.position_sigma_m, cfg.position_sigma_m,
-                                                 cfg.height_sigma_m])
+    # the cross strips draw from their own stream, after the normal photos' draws
+    normal = _exterior_errors(cfg, streams["exterior"], p - len(C_cross))
+    extra = _exterior_errors(cfg, streams["cross"], len(C_cross))
+    tilt, swing, dC = (np.concatenate([a, b]) for a, b in zip(normal, extra))
     opk = np.column_stack([tilt, wrap_angle(heading + swing)])
     C = C_nom + dC
     R = opk_to_matrix(opk[:, 0], opk[:, 1], opk[:, 2])
@@ -160,6 +162,14 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     pids = np.array([point_id(r + 1, c + 1) for r, c in zip(rr, cc)], dtype=object)
     role = roles_grid[rr, cc]
     gap, gap_cols = _gap_nodes(cfg, streams["gaps"], row_keys, col_keys, roles_grid)
+    n_grid = len(pids)
+    if len(ids_cross):
+        # the cross strips' own tie points, after the grid (its row-major indices stay)
+        XY_cross = XY_cross + streams["cross"].uniform(-jitter, jitter, XY_cross.shape)
+        XYZ = np.vstack([XYZ, np.column_stack([XY_cross, surface(*XY_cross.T)])])
+        pids = np.concatenate([pids, ids_cross])
+        role = np.concatenate([role, np.full(len(ids_cross), "", dtype=object)])
+        gap = np.concatenate([gap, np.zeros(len(ids_cross), bool)])
     # photo number of the physical column j of strip s (westward strips are flown back)
     gap_photos = tuple(photo_id(s, n + 1 - j if cfg.alternate and s % 2 == 0 else j)
                        for s, j in gap_cols)
@@ -174,7 +184,8 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
 
     # -- image coordinates (vectorised over the candidate (photo, point) pairs) ----------
     frng = streams["film"]
-    film = cfg.film_sigma * frng.standard_normal((p, 3))
+    film = cfg.film_sigma * np.vstack([frng.standard_normal((p - len(C_cross), 3)),
+                                       streams["cross"].standard_normal((len(C_cross), 3))])
     half = np.array(cfg.format_mm) / 2
     pi, pj = _candidate_pairs(cfg, R, C, XYZ, film, window)
     v = np.einsum("nji,nj->ni", R[pi], XYZ[pj] - C[pi])
@@ -222,7 +233,10 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     measured[used_pts] = True
     role = _move_lost_control(role.copy(), measured, len(col_keys))
     ctl = measured & (role != "")
+    # check points from the grid only: a block with cross strips keeps the check points
+    # of the same block without them
     free = np.flatnonzero(measured & (role == ""))
+    free = free[free < n_grid]
     free = free[np.argsort(pids[free], kind="stable")]
     if cfg.n_check > len(free):
         raise SimulationError(f"{cfg.n_check} check points requested but only {len(free)} "
@@ -303,6 +317,17 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     return Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
                       xy_systematic_mm=xy_sys, frame=frame, truth_local=truth_local,
                       navigation_truth=nav_truth)
+
+
+def _exterior_errors(cfg: SimulationConfig, rng, p: int):
+    """Random deviations of ``p`` photos from the flight plan: tilts (omega, phi) shape
+    (p, 2) and swing (p,) in radians, centre offsets (p, 3) metres."""
+    tilt = np.radians(cfg.tilt_sigma_deg) * rng.standard_normal((p, 2))
+    swing = (np.radians(cfg.kappa_sigma_deg) * rng.standard_normal(p)
+             + np.radians(cfg.kappa_max_deg) * rng.uniform(-1.0, 1.0, p))
+    dC = rng.standard_normal((p, 3)) * np.array([cfg.position_sigma_m, cfg.position_sigma_m,
+                                                 cfg.height_sigma_m])
+    return tilt, swing, dC
 
 
 def _measured_in_pixels(cfg: SimulationConfig, rng, camera: Camera,

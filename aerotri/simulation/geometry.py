@@ -55,6 +55,56 @@ def point_id(row: int, col: int) -> str:
     return f"{row:02d}{col:03d}"
 
 
+def cross_strip_plan(cfg: SimulationConfig):
+    """The flight plan of the ``cfg.cross_strips`` cross strips: flown northward (heading
+    pi / 2, photo x along the block's +Y) over the first and the last photo column
+    (X0 and X0 + (n - 1) B), at the strips' height, every base ``B`` along Y, centred on
+    the block and covering the whole width ``n_strips A`` of the point grid (its outer rows
+    lie d = A / 2 outside the outer strip axes), so every row is seen by two cross photos.
+
+    Each cross strip has its own tie points at the standard positions of its models
+    (``cfg.tie_points``: along its flight every fraction of the base, across at -d, 0, +d
+    with d = A / 2), half of them outside the block, so its models are as well connected
+    as the normal strips' ones; they are ties only (never control or check points).
+
+    Returns
+    -------
+    strips : list of (strip id str, photo ids tuple)
+        Strip ids ``n_strips + 1``, ``n_strips + 2``.
+    C_nom : ndarray, shape (m, 3)
+        Nominal projection centres of their photos (in flight order, strip by strip).
+    heading_rad : ndarray, shape (m,)
+    point_XY : ndarray, shape (q, 2)
+        Standard plan positions of their tie points (before the jitter).
+    point_ids : ndarray of str, shape (q,)
+        ``SSJJJR``: strip, position along the flight (1-based), position across (1-based);
+        six characters, never a grid point's id (:func:`point_id`, five).
+    """
+    if not cfg.cross_strips:
+        return [], np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2)), np.zeros(0, object)
+    ns, n = cfg.n_strips, cfg.photos_per_strip
+    B, A = cfg.base_m, cfg.strip_spacing_m
+    X0, Y0 = cfg.origin_m
+    m = math.ceil(ns * A / B - 1e-9) + 1
+    Y = Y0 + 0.5 * (ns - 1) * A + (np.arange(m) - 0.5 * (m - 1)) * B
+    Z = cfg.terrain_Z_m + cfg.H_m
+    cols, rows = TIE_PATTERNS[cfg.tie_points]
+    along = sorted({6 * j + round(6 * c) for j in range(m - 1) for c in cols})
+    strips, C, XY, ids = [], [], [], []
+    for k, X in enumerate((X0, X0 + (n - 1) * B)[:cfg.cross_strips]):
+        sid = ns + k + 1
+        strips.append((str(sid), tuple(photo_id(sid, j + 1) for j in range(m))))
+        C += [(X, y, Z) for y in Y]
+        for a, key in enumerate(along):
+            for r, frac in enumerate(rows):
+                # photo y (left of a northward flight) is -X
+                XY.append((X - frac * A / 2, Y[0] + key * B / 6))
+                ids.append(f"{sid:02d}{a + 1:03d}{r + 1}")
+    C = np.array(C)
+    return (strips, C, np.full(len(C), 0.5 * np.pi), np.array(XY),
+            np.array(ids, dtype=object))
+
+
 def _grid(cfg: SimulationConfig):
     """Standard positions of the whole block.
 

@@ -97,11 +97,15 @@ def simulate_navigation(cfg, rng_gnss, rng_imu, strips, photo_ids, C_local, R_lo
     """
     if not cfg.gnss:
         return None, None
-    ns = len(strips)
-    shift = cfg.gnss_shift_m * rng_gnss.standard_normal((ns, 3))
-    drift = cfg.gnss_drift_m_per_s * rng_gnss.standard_normal((ns, 3))
+    # the cross strips (the last ones, their photos last) draw after the normal strips,
+    # so that these keep their values
     sig = np.array([cfg.gnss_sigma_xy_m, cfg.gnss_sigma_xy_m, cfg.gnss_sigma_z_m])
-    noise = sig * rng_gnss.standard_normal((len(photo_ids), 3))
+    shift, drift, noise = [], [], []
+    for st in (strips[:len(strips) - cfg.cross_strips], strips[len(strips) - cfg.cross_strips:]):
+        shift.append(cfg.gnss_shift_m * rng_gnss.standard_normal((len(st), 3)))
+        drift.append(cfg.gnss_drift_m_per_s * rng_gnss.standard_normal((len(st), 3)))
+        noise.append(sig * rng_gnss.standard_normal((sum(len(s.photos) for s in st), 3)))
+    shift, drift, noise = np.vstack(shift), np.vstack(drift), np.vstack(noise)
     times = exposure_times(cfg, strips)
     pos = {p: i for i, p in enumerate(photo_ids)}
     lever = np.asarray(cfg.gnss_lever_arm_m, float)
