@@ -2,16 +2,19 @@
 without GNSS and its per-strip corrections (``aerotri study --table gnss``).
 
 Blocks of the sample areas' geometry (the Table 4 presets) are simulated with GNSS antenna
-positions that drift (:data:`GNSS_ERRORS`) under four control layouts: ``strip`` (the
+positions that drift (:data:`GNSS_ERRORS`) under six control layouts: ``strip`` (the
 sample areas' dense control: both ends and the middle of every strip), ``block`` (the
 classical block control: plan control on the perimeter every 2 bases, height chains across
-the strips every 4 bases), ``corners-chains``
-(4 full corner points plus height control at both ends of every strip) and ``corners``
-(the 4 corners alone).  Each is adjusted by the bundle without GNSS and with
-``--gnss none``, ``shift``, ``shift-drift``; the paper's Table 4 block column is the
-no-GNSS baseline.  A run the geometry refuses (no GNSS on 4 corners: chaining cannot
-orient any strip) is a cell with its reason.  The sparse layouts are compared with the
-dense ones without GNSS.
+the strips every 4 bases), ``corners-chains`` (4 full corner points plus height control at
+both ends of every strip), ``corners`` (the 4 corners alone), and these two sparse ones
+with two cross strips flown over the first and last photo columns (``corners+cross``,
+``corners-chains+cross``; same seed, so the normal strips, their GNSS errors and the check
+points are those of the other layouts).  Each is adjusted by the bundle without GNSS and
+with ``--gnss none``, ``shift``, ``shift-drift``, and ``shift-drift`` with self-calibration
+of the presets' radial distortion and film affinity (:data:`CALIBRATE`); the paper's
+Table 4 block column is the no-GNSS baseline.  A run the geometry refuses (no GNSS on 4
+corners: chaining cannot orient any strip) is a cell with its reason.  The sparse layouts
+are compared with the dense ones without GNSS.
 """
 
 from __future__ import annotations
@@ -20,15 +23,24 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from aerotri.adjust.selfcal import SelfCalOptions
 from aerotri.errors import AerotriError
 from aerotri.pipeline.block import run_block
 from aerotri.pipeline.table4 import PAPER_TABLE4
 from aerotri.simulation import preset, simulate
 
-LAYOUTS = ("strip", "block", "corners-chains", "corners")
-"""Control layouts of the study (``aerotri simulate --control``)."""
-VARIANTS = ("no GNSS", "none", "shift", "shift-drift")
-"""Adjustments: without gnss.csv, then ``--gnss`` none, shift, shift-drift."""
+LAYOUTS = ("strip", "block", "corners-chains", "corners", "corners+cross",
+           "corners-chains+cross")
+"""Control layouts of the study (``aerotri simulate --control``; ``+cross``: with the two
+cross strips at the block ends, ``--cross-strips 2``)."""
+CROSS_SUFFIX = "+cross"
+VARIANTS = ("no GNSS", "none", "shift", "shift-drift", "shift-drift+cal")
+"""Adjustments: without gnss.csv, then ``--gnss`` none, shift, shift-drift, and
+shift-drift with self-calibration of the presets' systematic image errors
+(:data:`CALIBRATE`)."""
+CALIBRATE = "brown:k1,b1"
+"""``--calibrate`` of the ``+cal`` variant: the radial distortion and the film affinity the
+presets simulate (``k1_per_mm2``, ``film_affinity``)."""
 GNSS_ERRORS = {"gnss": True, "gnss_sigma_xy_m": 0.05, "gnss_sigma_z_m": 0.08,
                "gnss_shift_m": 0.3, "gnss_drift_m_per_s": 0.005,
                "gnss_lever_arm_m": (0.0, 0.0, 1.5)}
@@ -59,17 +71,28 @@ def gnss_study(areas=("area1", "area5"), seed_offset: int = 0, progress=None) ->
     out = []
     for area in areas:
         for layout in LAYOUTS:
-            cfg = preset(area, control=layout, seed=preset(area).seed + seed_offset,
+            control = layout.removesuffix(CROSS_SUFFIX)
+            cfg = preset(area, control=control, seed=preset(area).seed + seed_offset,
+                         cross_strips=2 if layout.endswith(CROSS_SUFFIX) else 0,
                          **GNSS_ERRORS)
             block = simulate(cfg).block
             for variant in VARIANTS:
                 if progress is not None:
                     progress(f"{area} {layout} {variant}")
                 b = replace(block, navigation=None) if variant == "no GNSS" else block
+                cal = variant.endswith("+cal")
                 try:
-                    run = run_block(b, gnss=None if variant == "no GNSS" else variant)
+                    run = run_block(b, gnss=None if variant == "no GNSS"
+                                    else variant.removesuffix("+cal"),
+                                    calibrate=SelfCalOptions(spec=CALIBRATE) if cal else None)
                 except AerotriError as e:
                     out.append(GnssCell(area, layout, variant, refused=str(e).split(";")[0]))
+                    continue
+                except RuntimeError as e:
+                    # gtsam's IndeterminateSystemException: the self-calibration's
+                    # marginals on 4 corners alone (a cell of the table, not a crash)
+                    out.append(GnssCell(area, layout, variant,
+                                        refused=str(e).strip().splitlines()[0]))
                     continue
                 a = run.accuracy
                 warned = any("weakly determined" in w for w in run.result.warnings)
@@ -83,7 +106,7 @@ def format_gnss_study(cells) -> str:
     block (with weights) beside each area."""
     lines = ["Control reduction with GNSS: check-point RMS m_x m_y m_z (cm), bundle; "
              "GNSS simulated with per-strip shift and drift",
-             f"{'area':6} {'control':15} " + " ".join(f"{v:>18}" for v in VARIANTS)
+             f"{'area':6} {'control':20} " + " ".join(f"{v:>18}" for v in VARIANTS)
              + "   paper Table 4 block"]
     for area in dict.fromkeys(c.area for c in cells):
         paper = PAPER_TABLE4.get(area)
@@ -101,7 +124,7 @@ def format_gnss_study(cells) -> str:
                     txt.append(f"{s + (' w' if c.warned else '  '):>18}")
             base = (" ".join(f"{m:5.1f}" for m in paper[2]) if paper and layout == "strip"
                     else "")
-            lines.append(f"{area:6} {layout:15} " + " ".join(txt) + f"   {base}")
+            lines.append(f"{area:6} {layout:20} " + " ".join(txt) + f"   {base}")
     lines.append("w: aerotri warned that the per-strip corrections are weakly determined"
                  + ("; --: refused (the reason is in the JSON)" if any(c.refused for c in cells)
                     else ""))

@@ -43,3 +43,15 @@ def test_cli_rejects_an_unknown_area():
 
     res = CliRunner().invoke(cli, ["study", "--table", "gnss", "--areas", "area9"])
     assert res.exit_code == 2 and "area9" in res.output
+
+
+def test_cross_layouts_in_the_table():
+    from aerotri.study.gnss import LAYOUTS, VARIANTS
+
+    assert {"corners+cross", "corners-chains+cross"} <= set(LAYOUTS)
+    assert VARIANTS[-1] == "shift-drift+cal"
+    cells = [GnssCell("area5", "corners-chains+cross", "shift-drift+cal", 0.061, 0.095, 0.115,
+                      55)]
+    line = format_gnss_study(cells).splitlines()[2]
+    assert line.startswith("area5  corners-chains+cross ") and line.rstrip().endswith(
+        "6.1   9.5  11.5")
