@@ -264,14 +264,14 @@ def measure(n_photos, a, colmap, rows, notes):
                   f"iterations, {len(run.result.rejected)} rejected)", flush=True)
             t1 = time.perf_counter()
             try:
-                from aerotri.io.report import write_json
                 from aerotri.io.tables import format_summary
                 from aerotri.pipeline.report import write_report_dir
 
+                # what `aerotri block DIR --report OUT` writes: the directory holds
+                # report.json (a separate --json would encode it a second time)
                 title = f"{block.name}: benchmark"
                 rep = run.report(block)
                 format_summary(run, rep, title)
-                write_json(rep, work / "report.json")
                 write_report_dir(run, block, rep, work / "report", title)
                 t_report = time.perf_counter() - t1
             except Exception as exc:  # noqa: BLE001 - keep the other measurements

@@ -34,6 +34,7 @@ from aerotri.adjust.calibration import (
     jacobian,
     model_for_camera,
 )
+from aerotri.errors import DegenerateGeometryError
 
 T_MIN = 3.0
 """|estimate / sigma| below which a parameter is insignificant (99.7 %, two-sided).  At 2
@@ -361,7 +362,17 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
     """
     import gtsam
 
-    marg = gtsam.Marginals(graph, values)
+    try:
+        marg = gtsam.Marginals(graph, values)
+    except RuntimeError as e:      # gtsam's IndeterminateSystemException
+        names = sorted({n for c in cal.cameras for n in cal.layouts[c].model.names})
+        raise DegenerateGeometryError(
+            "self-calibration: the block with its additional parameters "
+            f"({', '.join(names)}) has "
+            "singular normal equations, so no sigmas or tests can be computed: the control "
+            "and the geometry do not determine the parameters together with the datum "
+            "(e.g. 4 corner points only). Calibrate fewer parameters (--calibrate "
+            "brown:k1,b1), add control, or adjust without --calibrate") from e
     covs = {}
     shares = 0.0
     for c in cal.cameras:

@@ -22,9 +22,10 @@ from aerotri.adjust.bundle import adjust_bundle
 from aerotri.adjust.calibration import APFamily, APModel, jacobian
 from aerotri.adjust.selfcal import SelfCalOptions, adjust_selfcal
 from aerotri.cli.main import cli
+from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 from aerotri.pipeline.block import run_block
-from aerotri.simulation import SimulationConfig, simulate
+from aerotri.simulation import SimulationConfig, preset, simulate
 
 BROWN = APModel(APFamily.BROWN, ("dc", "dx0", "dy0", "k1", "k2", "k3", "p1", "p2", "b1", "b2"),
                 f_mm=100.0, r0_mm=90.0)
@@ -297,3 +298,10 @@ def test_selection_conditions_on_the_dropped_parameters():
     (d2,) = to_drop(cc2, SelfCalOptions("brown:k1,k2"))
     assert d2["name"] == "k2" and d2["reason"] == "insignificant"
     assert d2["t"] == pytest.approx(0.6) and d2["sigma"] == pytest.approx(0.5)
+
+
+def test_indeterminate_calibration_is_a_clear_error_not_a_traceback():
+    # 4 corner points, GNSS shift-drift and the full Brown set: the marginals are singular
+    cfg = replace(preset("area5"), control="corners", gnss=True, gnss_drift_m_per_s=0.005)
+    with pytest.raises(DegenerateGeometryError, match="singular normal equations.*fewer"):
+        run_block(simulate(cfg).block, gnss="shift-drift", calibrate=SelfCalOptions("brown"))
