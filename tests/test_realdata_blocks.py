@@ -100,3 +100,22 @@ def test_whu_strip_default_options_reproduce_the_reference_bundle():
     np.testing.assert_allclose([a.m_x, a.m_y, a.m_z], want,
                                atol=exp["tolerances_suggested"]["check_rms_tolerance_m"])
     assert not run.result.rejected
+
+
+@pytest.mark.skipif(not LPS.is_dir(), reason="real data not present")
+def test_lps_independent_models_keep_the_control_and_land_within_their_precision():
+    """Independent models with default options: the model points of the (poorly measured)
+    control are tested against their own variance component, as the bundle's control rays,
+    and never all rejected.  Before, snooping against the tie points' sigma0 removed six
+    control model points and the heights landed 1.37 m off (3 m at worst); now 0.39 m,
+    inside the adjustment's own a-posteriori precision (0.74 m RMS in Z)."""
+    b = read_block(LPS / "block")
+    run = run_block(b, "independent-models")
+    assert run.result.converged
+    control = {p for p, ro in zip(b.ground.ids, b.ground.roles) if ro == "control"}
+    assert not any(r.point in control for r in run.result.rejected)
+    a = run.accuracy
+    sig = np.asarray(run.result.predicted_sigma_m, float) * run.result.sigma0
+    rms_sigma = np.sqrt(np.nanmean(sig ** 2, axis=0))
+    assert np.all(np.array([a.m_x, a.m_y, a.m_z]) < rms_sigma)
+    assert a.m_z < 0.6                   # measured 0.39 m; 1.37 m before

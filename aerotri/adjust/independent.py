@@ -515,8 +515,20 @@ class _ModelProblem:
             t = _chol_whiten(obs.cov, self.v)
             chi2 = float(np.sum(t[self.active] ** 2))
             self._A = np.linalg.solve(np.linalg.cholesky(obs.cov), sR)
-        # projection centres are exact in their joint model (its datum): never rejected
-        return Residuals(t, chi2, redundancy, obs.is_centre if self.joint else None)
+        # the model points of control points (measured by hand, on the rays with the
+        # largest parallaxes on real blocks) have a variance component of their own, as
+        # the bundle's control rays; the last model point of a control point is never
+        # rejected (its control would no longer act on the block), and projection centres
+        # are exact in their joint model (its datum)
+        ctrl = np.zeros(self.n_unknowns, bool)
+        n_pt = len(obs.point_ids)
+        ctrl[[p[0] for p in self.priors if p[0] < n_pt]] = True
+        oc = ctrl[obs.unknown]
+        left = np.bincount(obs.unknown[self.active], minlength=self.n_unknowns)
+        untestable = self.active & oc & (left[obs.unknown] == 1)
+        if self.joint:
+            untestable = untestable | obs.is_centre
+        return Residuals(t, chi2, redundancy, untestable, group=oc.astype(int))
 
     def point_jacobians(self) -> np.ndarray:
         return self._A
