@@ -124,7 +124,7 @@ def _read_gnss(path: Path, problems) -> GnssPositions | None:
             problems.add("time given on some rows only: give every exposure time or none "
                          "(the drift then runs with the photo sequence)", file,
                          int(lines[i]), "time")
-    _duplicates(ids, lines, problems, file)
+    _reader._duplicate_ids(ids, lines, problems, file, "photo")
     if len(problems.items) > n0:
         return None
     return GnssPositions(tuple(ids.tolist()), xyz, sig, t, lines)
@@ -162,22 +162,12 @@ def _read_imu(path: Path, problems, settings: GnssSettings, stated: bool):
                           "roll-pitch-heading in degrees, docs/gnss.md)"), file,
                          int(lines[i]), "convention")
             break
-    _duplicates(ids, lines, problems, file)
+    _reader._duplicate_ids(ids, lines, problems, file, "photo")
     if len(problems.items) > n0:
         return None, conv
     rad = np.radians(ang)
     opk = rad if conv == "opk" else matrix_to_opk(rph_to_matrix(*rad.T))
     return ImuAttitudes(tuple(ids.tolist()), opk, lines), conv
-
-
-def _duplicates(ids, lines, problems, file):
-    seen = {}
-    for i, p in enumerate(ids):
-        if p in seen:
-            problems.add(f"photo {p} listed twice (first on line {seen[p]})", file,
-                         int(lines[i]), "photo")
-        else:
-            seen[p] = int(lines[i])
 
 
 def read_navigation(root: Path, table, problems, key_lines: dict,

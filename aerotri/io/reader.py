@@ -393,6 +393,17 @@ def _ids(values, lines, problems, file, field, limit=20):
     return arr
 
 
+def _duplicate_ids(ids, lines, problems, file, field):
+    """A problem for every id listed a second time, naming the line of the first."""
+    seen = {}
+    for i, p in enumerate(ids):
+        if p in seen:
+            problems.add(f"{field} {p} listed twice (first on line {seen[p]})", file,
+                         int(lines[i]), field)
+        else:
+            seen[p] = int(lines[i])
+
+
 def _header(path: Path) -> list[str]:
     """Column names of a CSV file's first line (empty when unreadable)."""
     try:
@@ -518,13 +529,7 @@ def _read_ground(path: Path, problems: _Problems, sxy, sz):
     approx[roles == "vertical", :2] = xyz[roles == "vertical", :2]
     xyz[roles == "horizontal", 2] = np.nan
     xyz[roles == "vertical", :2] = np.nan
-    seen = {}
-    for i, p in enumerate(ids):
-        if p in seen:
-            problems.add(f"point {p} listed twice (first on line {seen[p]})", file,
-                         int(lines[i]), "point")
-        else:
-            seen[p] = int(lines[i])
+    _duplicate_ids(ids, lines, problems, file, "point")
     if len(problems.items) > n0:
         return None
     return GroundPoints(ids=tuple(ids.tolist()), roles=tuple(roles.tolist()), XYZ_m=xyz,
