@@ -119,3 +119,14 @@ def test_lps_independent_models_keep_the_control_and_land_within_their_precision
     rms_sigma = np.sqrt(np.nanmean(sig ** 2, axis=0))
     assert np.all(np.array([a.m_x, a.m_y, a.m_z]) < rms_sigma)
     assert a.m_z < 0.6                   # measured 0.39 m; 1.37 m before
+
+
+@pytest.mark.skipif(not (LPS.is_dir() and WHU.is_dir()), reason="real data not present")
+def test_the_self_calibration_hint_follows_sigma0():
+    """A bundle whose sigma0 is far above 1 (the LPS strip: 4.4, LPS's optimistic a-priori
+    sigma) points to --calibrate; one at sigma0 0.9 (the WHU strip) does not."""
+    lps = run_block(read_block(LPS / "block"))
+    whu = run_block(read_block(WHU / "block"))
+    assert lps.result.sigma0 > 3 and whu.result.sigma0 < 1.1
+    assert any("--calibrate brown:k1,b1" in w for w in lps.initial_warnings)
+    assert not any("--calibrate" in w for w in whu.initial_warnings)

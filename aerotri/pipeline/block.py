@@ -268,6 +268,13 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
                    else "and no control: the GNSS positions give the datum")
             warnings = warnings + (f"GNSS corrections: {mode} (the default with gnss.csv "
                                    f"{why}; --gnss chooses)",)
+        if calibrate is None and res.sigma0 > SYSTEMATIC_HINT_SIGMA0:
+            warnings = warnings + (
+                f"sigma0 {res.sigma0:.2f}: where the image residuals are systematic (lens "
+                "distortion, film affinity: the residual plot of --report shows them), a "
+                "self-calibration may take them up, e.g. --calibrate brown:k1,b1 "
+                "(docs/camera.md); a deformation of each film needs the fiducial interior "
+                "orientation instead",)
     else:
         warnings = tuple(warnings) + _model_warnings(block_ro, models, model_covariance)
         res = adjust_independent_models(block, models, initial, robust=robust,
@@ -292,6 +299,12 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
 
 def _no_ground():
     return GroundPoints((), (), np.zeros((0, 3)), np.zeros((0, 3)))
+
+
+SYSTEMATIC_HINT_SIGMA0 = 1.4
+"""sigma0 of a bundle without self-calibration above which the user is pointed to
+``--calibrate`` (the sample areas, with undeclared distortion and film errors, show
+1.29-1.84; a block whose a-priori sigma is right, 0.9-1.1)."""
 
 
 def _drift_if_the_data_drift(res, solve_drift):
