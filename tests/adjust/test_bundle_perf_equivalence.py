@@ -234,7 +234,9 @@ def test_bundle_with_custom_factor_priors_same_minimum(sim, initial, monkeypatch
     np.testing.assert_allclose(fast.predicted_sigma_m, ref.predicted_sigma_m, rtol=1e-7)
 
 
-def test_joint_marginal_equals_gtsam_marginals(sim, initial):
+def _marginals_case(sim, initial, step):
+    """The solved graph of the block, every ``step``-th point's key and gtsam.Marginals'
+    covariance of it: the reference of the covariance routes."""
     import gtsam
 
     block = sim.block
@@ -245,14 +247,23 @@ def test_joint_marginal_equals_gtsam_marginals(sim, initial):
     values, *_ = bundle_mod._optimise(graph, bundle_mod._values(prob.R0, prob.C0, prob.X0,
                                                                 alive),
                                       len(prob.photo_ids), alive, 50)
-    keys = [bundle_mod.point_key(j) for j in range(0, len(prob.point_ids), 5)]
+    keys = [bundle_mod.point_key(j) for j in range(0, len(prob.point_ids), step)]
     marg = gtsam.Marginals(graph, values)
     ref = np.array([marg.marginalCovariance(k) for k in keys])
-    for ordering in (None, bundle_mod._ordering(graph, len(prob.photo_ids))):
-        sig, cov = marginal_sigmas(graph, values, keys, ordering=ordering, method="joint")
+    return graph, values, keys, ref, len(prob.photo_ids)
+
+
+def _assert_route_equals(graph, values, keys, ref, n_photos, method):
+    for ordering in (None, bundle_mod._ordering(graph, n_photos)):
+        sig, cov = marginal_sigmas(graph, values, keys, ordering=ordering, method=method)
         np.testing.assert_allclose(cov, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
         np.testing.assert_allclose(sig, np.sqrt(np.diagonal(ref, axis1=1, axis2=2)),
                                    rtol=1e-8)
+
+
+def test_joint_marginal_equals_gtsam_marginals(sim, initial):
+    graph, values, keys, ref, n_photos = _marginals_case(sim, initial, 5)
+    _assert_route_equals(graph, values, keys, ref, n_photos, "joint")
     _, cov_m = marginal_sigmas(graph, values, keys, method="marginals")
     np.testing.assert_allclose(cov_m, ref, rtol=1e-12)
 
@@ -260,21 +271,5 @@ def test_joint_marginal_equals_gtsam_marginals(sim, initial):
 def test_tree_route_equals_gtsam_marginals(sim, initial):
     """The selected inversion of the Bayes tree gives gtsam.Marginals' covariances, in the
     adjustment's points-first ordering and in COLAMD's, for points and control alike."""
-    import gtsam
-
-    block = sim.block
-    prob = bundle_mod._Problem(block, initial, tuple(dict.fromkeys(block.photos)), [])
-    active = np.ones(len(prob.rows), bool)
-    alive = np.ones(len(prob.point_ids), bool)
-    graph = bundle_mod._build_graph(prob, active, "none", [], None)
-    values, *_ = bundle_mod._optimise(graph, bundle_mod._values(prob.R0, prob.C0, prob.X0,
-                                                                alive),
-                                      len(prob.photo_ids), alive, 50)
-    keys = [bundle_mod.point_key(j) for j in range(0, len(prob.point_ids), 2)]
-    marg = gtsam.Marginals(graph, values)
-    ref = np.array([marg.marginalCovariance(k) for k in keys])
-    for ordering in (None, bundle_mod._ordering(graph, len(prob.photo_ids))):
-        sig, cov = marginal_sigmas(graph, values, keys, ordering=ordering, method="tree")
-        np.testing.assert_allclose(cov, ref, rtol=1e-8, atol=1e-10 * np.abs(ref).max())
-        np.testing.assert_allclose(sig, np.sqrt(np.diagonal(ref, axis1=1, axis2=2)),
-                                   rtol=1e-8)
+    graph, values, keys, ref, n_photos = _marginals_case(sim, initial, 2)
+    _assert_route_equals(graph, values, keys, ref, n_photos, "tree")
