@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.io import reader as _reader
+from aerotri.io.text import csv_field, float_text
 from aerotri.io.toml_schema import num
 from aerotri.navigation import (
     IMU_CONVENTIONS,
@@ -214,18 +215,6 @@ def read_navigation(root: Path, table, problems, key_lines: dict,
 
 # -- writer ------------------------------------------------------------------------------
 
-def _f(v) -> str:
-    v = float(v)
-    return "" if np.isnan(v) else repr(v)
-
-
-def _csv_id(s: str) -> str:
-    s = str(s)
-    if any(c in s for c in ',"\n\r') or s != s.strip():
-        return '"' + s.replace('"', '""') + '"'
-    return s
-
-
 def gnss_csv(nav: Navigation) -> str:
     """gnss.csv text (sigma and time columns only when some row has them)."""
     g = nav.gnss
@@ -235,9 +224,9 @@ def gnss_csv(nav: Navigation) -> str:
     buf.write("photo,X,Y,Z" + (",sigma_X,sigma_Y,sigma_Z" if with_sig else "")
               + (",time" if with_t else "") + "\n")
     for i, p in enumerate(g.photo_ids):
-        row = [_csv_id(p), *map(_f, g.XYZ_m[i])]
-        row += list(map(_f, g.sigma_m[i])) if with_sig else []
-        row += [_f(g.time_s[i])] if with_t else []
+        row = [csv_field(p), *map(float_text, g.XYZ_m[i])]
+        row += list(map(float_text, g.sigma_m[i])) if with_sig else []
+        row += [float_text(g.time_s[i])] if with_t else []
         buf.write(",".join(row) + "\n")
     return buf.getvalue()
 
@@ -249,20 +238,22 @@ def imu_csv(nav: Navigation) -> str:
     rad = o if conv == "opk" else matrix_to_rph(opk_to_matrix(o[:, 0], o[:, 1], o[:, 2]))
     deg = np.degrees(rad).reshape(-1, 3)
     lines = ["photo," + ",".join(_ANGLES[conv])]
-    lines += [",".join([_csv_id(p), *map(_f, deg[i])]) for i, p in enumerate(nav.imu.photo_ids)]
+    lines += [",".join([csv_field(p), *map(float_text, deg[i])])
+              for i, p in enumerate(nav.imu.photo_ids)]
     return "\n".join(lines) + "\n"
 
 
 def settings_toml(s: GnssSettings) -> list[str]:
     """The ``[gnss]`` table's lines (every key, so the file states what was assumed)."""
     def vec(v):
-        return "[" + ", ".join(_f(x) for x in v) + "]"
+        return "[" + ", ".join(float_text(x) for x in v) + "]"
 
-    return ["[gnss]", f"sigma_xy = {_f(s.sigma_xy_m)}", f"sigma_z = {_f(s.sigma_z_m)}",
+    return ["[gnss]", f"sigma_xy = {float_text(s.sigma_xy_m)}",
+            f"sigma_z = {float_text(s.sigma_z_m)}",
             f"lever_arm = {vec(s.lever_arm_m)}",
             f"imu_sigma_deg = {vec(np.degrees(s.imu_sigma_rad))}",
             f"boresight_deg = {vec(np.degrees(s.boresight_rad))}",
-            f"boresight_sigma_deg = {_f(np.degrees(s.boresight_sigma_rad))}",
+            f"boresight_sigma_deg = {float_text(np.degrees(s.boresight_sigma_rad))}",
             f'imu_convention = "{s.imu_convention}"', ""]
 
 
@@ -320,6 +311,6 @@ def gnss_corrections_csv(section: dict) -> str:
     cols = list(rows[0]) if rows else ["strip"]
     lines = [",".join(cols)]
     for r in rows:
-        lines.append(",".join(_csv_id(r[c]) if c == "strip" else
+        lines.append(",".join(csv_field(r[c]) if c == "strip" else
                               ("" if r[c] is None else repr(float(r[c]))) for c in cols))
     return "\n".join(lines) + "\n"

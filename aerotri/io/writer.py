@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -20,14 +19,8 @@ import numpy as np
 from aerotri.block import Block, Camera
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_csv, imu_csv, settings_toml
-
-
-def _f(v) -> str:
-    """Shortest exact text of a float; empty for NaN."""
-    v = float(v)
-    if math.isnan(v):
-        return ""
-    return repr(v)
+from aerotri.io.text import csv_field as _csv
+from aerotri.io.text import float_text as _f
 
 
 def _toml_str(s: str) -> str:
@@ -146,13 +139,6 @@ def fiducials_csv(block: Block) -> str:
                    for p, f, (x, y) in zip(m.fiducial_photos, m.fiducial_ids,
                                            m.fiducial_xy.tolist()))
     return buf.getvalue()
-
-
-def _csv(s: str) -> str:
-    s = str(s)
-    if any(c in s for c in ',"\n\r') or s != s.strip():
-        return '"' + s.replace('"', '""') + '"'
-    return s
 
 
 def ground_points_csv(block: Block) -> str:
