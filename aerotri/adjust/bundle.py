@@ -543,6 +543,17 @@ def _sigma_warnings(prob: _Problem, loop, active) -> list[str]:
             out.append(f"rays of control points: block.toml sigma {1000 * s_mm:.1f} um; they "
                        f"show {1000 * s_mm * s0:.1f} um (robust sigma0 {s0:.2f}, tie points "
                        f"{loop.sigma0_test:.2f}): they are tested against their own")
+    c = loop.control
+    for axis, name in ((0, "plan"), (2, "height")):
+        if (c is None or c.own_sigma0 is None or not c.own_sigma0[axis]
+                or not c.sigma0[axis] > OPTIMISTIC_SIGMA0 * max(1.0, loop.sigma0_test)):
+            continue
+        n = int(np.sum(np.isfinite(c.whitened[:, axis])))
+        out.append(f"control {name} coordinates: their residuals are {c.sigma0[axis]:.1f}x "
+                   f"their a-priori sigmas (robust sigma0 over {n} control points; that of "
+                   f"the image observations {loop.sigma0_test:.2f}): systematic errors of the "
+                   "block (film deformation, distortion: see --calibrate) or optimistic "
+                   "control sigmas; they are tested against their own")
     return out
 
 

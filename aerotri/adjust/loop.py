@@ -145,13 +145,25 @@ class ControlTests:
     redundancy : ndarray, shape (k, 3)
         Redundancy numbers of the coordinates (NaN where free).
     w : ndarray, shape (k, 3)
-        Normalised residuals (divided by the estimated sigma0 when that exceeds 1).
+        Normalised residuals (divided by ``sigma0`` when that exceeds 1).
+    sigma0 : ndarray, shape (3,)
+        The variance components the X, Y, Z coordinates were tested against
+        (:func:`_control_sigma0`; plan and height apart).
+    own_sigma0 : ndarray of bool, shape (3,)
+        Where ``sigma0`` is the control coordinates' own (enough redundancy), not the
+        image observations'.
+    w_image : ndarray, shape (k, 3)
+        The normalised residuals against the image observations' sigma0 (what decides
+        between a control point's coordinates and its rays, see :func:`_decide`).
     """
 
     unknown: np.ndarray
     whitened: np.ndarray
     redundancy: np.ndarray
     w: np.ndarray
+    sigma0: np.ndarray | None = None
+    own_sigma0: np.ndarray | None = None
+    w_image: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -203,6 +215,38 @@ def _redundancy(problem, res: Residuals, act) -> np.ndarray:
                             problem.n_unknowns, res.redundancy, problem.prior_information())
 
 
+def _control_sigma0(vw, r, s0: float) -> tuple[np.ndarray, np.ndarray]:
+    """The variance components the control coordinates are tested against, plan (X, Y)
+    and height (Z) apart: their own robust sigma0 where their redundancy numbers sum to
+    :data:`GROUP_MIN_REDUNDANCY` or more, else the image observations' ``s0``.
+
+    Control residuals show the block's systematic errors (an unmodelled film deformation
+    bends a strip by decimetres in plan at the control) and the control's own accuracy,
+    neither of which the image sigma0 measures: tested against the image sigma0, every good
+    control point at a strip end failed on such a block (sample area1: four of them in Y at
+    w 4.0-4.6).  Plan and height apart: the plan residuals there must not hide a height
+    blunder (a 2 m height error bent into a few decimetres).  The median-based estimate is
+    not moved by a few blunders among the coordinates.
+
+    Returns
+    -------
+    sigma0 : ndarray, shape (3,)
+        Per coordinate (X, Y, Z).
+    own : ndarray of bool, shape (3,)
+        Where ``sigma0`` is the control's own.
+    """
+    out, own = np.full(3, float(s0)), np.zeros(3, bool)
+    for axes in ((0, 1), (2,)):
+        v, rr = vw[:, axes], r[:, axes]
+        ok = np.isfinite(v) & np.isfinite(rr) & (rr >= CONTROL_R_MIN)
+        if np.sum(rr[ok]) < GROUP_MIN_REDUNDANCY:
+            continue
+        sc = robust_sigma0(v[ok], rr[ok])
+        if np.isfinite(sc):
+            out[list(axes)], own[list(axes)] = sc, True
+    return out, own
+
+
 def _control_tests(problem, act, s0: float) -> ControlTests | None:
     get = getattr(problem, "prior_whitened", None)
     if get is None:
@@ -226,10 +270,12 @@ def _control_tests(problem, act, s0: float) -> ControlTests | None:
     else:
         r = r[has]
     r = np.where(np.isfinite(vw[has]), np.clip(r, 0.0, 1.0), np.nan)
-    w = np.abs(vw[has]) / np.sqrt(np.clip(r, 1e-3, 1.0)) / max(1.0, s0)
+    s0_c, own = _control_sigma0(vw[has], r, s0)
+    w_unit = np.abs(vw[has]) / np.sqrt(np.clip(r, 1e-3, 1.0))
     # a coordinate the rays hardly check (it fixes the datum alone) cannot be tested
-    w = np.where(r < CONTROL_R_MIN, 0.0, w)
-    return ControlTests(has, vw[has], r, w)
+    w_unit = np.where(r < CONTROL_R_MIN, 0.0, w_unit)
+    return ControlTests(has, vw[has], r, w_unit / np.maximum(1.0, s0_c), s0_c, own,
+                        w_unit / max(1.0, s0))
 
 
 def adjust_test_reject(problem: Problem, robust: str, reject_threshold: float | None,
@@ -286,8 +332,8 @@ def adjust_test_reject(problem: Problem, robust: str, reject_threshold: float | 
         if action == "stop" and rnd == rounds:
             break
         if action == "control":
-            k, axes = arg
-            rejected_control.append((int(control.unknown[k]), axes, control.w[k],
+            k, axes, w_k = arg
+            rejected_control.append((int(control.unknown[k]), axes, w_k,
                                      control.redundancy[k], rnd + 1))
             continue
         if action == "stop":
@@ -328,9 +374,9 @@ def _test(problem):
 
 
 def _decide(problem, w, act, control, reject_threshold, thr):
-    """What the round's test leads to: ("control", (k, axes)) after the problem took
-    those control coordinates out, ("reject", rows) of the image observations to take
-    out, or ("stop", None)."""
+    """What the round's test leads to: ("control", (k, axes, w (3,) it failed with))
+    after the problem took those control coordinates out, ("reject", rows) of the image
+    observations to take out, or ("stop", None)."""
     w_img = np.where(act, np.nan_to_num(w, nan=0.0), 0.0)
     # a control coordinate before the image observations when it fails by more
     # (each against its own threshold): its rays only follow it
@@ -341,7 +387,35 @@ def _decide(problem, w, act, control, reject_threshold, thr):
         fail = control.w[k] > reject_threshold
         axes = ((0, 1) if fail[:2].any() else ()) + ((2,) if fail[2] else ())
         if problem.reject_prior(int(control.unknown[k]), axes):
-            return "control", (int(k), axes)
+            return "control", (int(k), axes, control.w[k])
     bad = worst_per_point(np.nan_to_num(w, nan=-np.inf), problem.obs_unknown, act,
                           thr, problem.obs_group)
+    k = _control_behind_rays(problem, control, bad, reject_threshold)
+    if k is not None:
+        fail = control.w_image[k] > reject_threshold
+        axes = ((0, 1) if fail[:2].any() else ()) + ((2,) if fail[2] else ())
+        if problem.reject_prior(int(control.unknown[k]), axes):
+            return "control", (int(k), axes, control.w_image[k])
     return ("reject", bad) if bad.size else ("stop", None)
+
+
+def _control_behind_rays(problem, control, bad, reject_threshold) -> int | None:
+    """The control point (index into ``control``) whose coordinates to reject instead of
+    its rays among ``bad``, or None.
+
+    A wrong control coordinate pulls every ray of its point; where the control test's own
+    variance component (inflated by the block's systematic errors) keeps its w under the
+    threshold, the snooping would strip the point of its rays one round after another
+    (area1, a 2 m plan error: three of four rays, the error left in the block).  So when a
+    ray to be rejected belongs to a control point whose coordinates fail the test against
+    the image observations' sigma0, the coordinates go (the worst such point); the point
+    stays a tie point and keeps its rays.
+    """
+    if control is None or control.w_image is None or bad.size == 0:
+        return None
+    w_img = np.nan_to_num(control.w_image, nan=0.0)
+    cand = np.flatnonzero(np.isin(control.unknown, problem.obs_unknown[bad])
+                          & (w_img.max(axis=1) > reject_threshold))
+    if cand.size == 0:
+        return None
+    return int(cand[np.argmax(w_img[cand].max(axis=1))])

@@ -126,6 +126,56 @@ def test_control_blunder_found_named_and_its_coordinates_rejected():
     assert _check_rms(sim, plain) > rms
 
 
+def test_control_variance_components_plan_and_height_apart():
+    from aerotri.adjust.loop import GROUP_MIN_REDUNDANCY, _control_sigma0
+
+    rng = np.random.default_rng(7)
+    n = 300
+    r = rng.uniform(0.1, 0.9, (n, 3))
+    scale = np.array([3.0, 3.0, 0.8])        # plan scatters 3x its sigma, height 0.8x
+    vw = scale * np.sqrt(r) * rng.standard_normal((n, 3))
+    vw[:5] += 60.0                            # a few blunders do not move it
+    vw[::7, 2] = np.nan                       # plan-only points
+    s, own = _control_sigma0(vw, r, 1.2)
+    # median-based sigma of 600 (plan) and ~257 (height) values: sd <= 1.25 s / sqrt(n)
+    assert np.all(own)
+    assert abs(s[0] - 3.0) < 0.35 and s[0] == s[1]
+    assert abs(s[2] - 0.8) < 0.15
+    # too little redundancy: the image sigma0 is used
+    few = np.full((2, 3), GROUP_MIN_REDUNDANCY / 8)
+    s, own = _control_sigma0(vw[:2], few, 1.2)
+    assert np.all(s == 1.2) and not np.any(own)
+
+
+def test_good_control_not_rejected_where_the_film_deforms():
+    # area1's films deform (affinity 1e-4 and 2.5e-4 per photo, not modelled): the strip
+    # ends miss exact control by decimetres.  Tested against the image sigma0 four good
+    # control points failed (w 4.0-4.6) and their plan coordinates were rejected; against
+    # the control's own variance component none is, and the check points are better for it
+    sim = simulate(preset("area1", blunder_rate=0.0))
+    res = adjust_bundle(sim.block, _truth_network(sim), covariance="none", robust="huber",
+                        reject_threshold=4.0)
+    assert not any(t.rejected for t in res.control_tests)
+    assert not any(w.startswith("control point") for w in res.warnings)
+
+
+def test_control_plan_blunder_taken_from_its_coordinates_not_its_rays():
+    # area1's film deformation inflates the control's plan variance component (about 3):
+    # against it a 2 m plan error at 05001 stays under the threshold while its rays fail,
+    # and the snooping took three of its four rays in turn, leaving the error in the block.
+    # Rays follow their control point: its coordinates go, its rays stay
+    sim = simulate(preset("area1", blunder_rate=0.0, control="block", control_blunders=1,
+                          control_blunder_m=2.0, control_blunder_axis="xy"))
+    (bad,) = sim.truth.control_blunders
+    res = adjust_bundle(sim.block, _truth_network(sim), covariance="none", robust="huber",
+                        reject_threshold=4.0)
+    t = {c.point: c for c in res.control_tests}[bad.point]
+    assert t.rejected == "XY" and t.kept
+    assert not any(r.point == bad.point for r in res.rejected)
+    assert np.nanmax(t.w[:2]) > 4.0                      # the warning shows why
+    assert [c.point for c in res.control_tests if c.suspect] == [bad.point]
+
+
 def _check_rms(sim, res):
     from aerotri.accuracy import point_differences
 
