@@ -390,7 +390,7 @@ def _decide(problem, w, act, control, reject_threshold, thr):
             return "control", (int(k), axes, control.w[k])
     bad = worst_per_point(np.nan_to_num(w, nan=-np.inf), problem.obs_unknown, act,
                           thr, problem.obs_group)
-    k = _control_behind_rays(problem, control, bad, reject_threshold)
+    k = _control_behind_rays(problem, control, bad, act, reject_threshold)
     if k is not None:
         fail = control.w_image[k] > reject_threshold
         axes = ((0, 1) if fail[:2].any() else ()) + ((2,) if fail[2] else ())
@@ -399,7 +399,7 @@ def _decide(problem, w, act, control, reject_threshold, thr):
     return ("reject", bad) if bad.size else ("stop", None)
 
 
-def _control_behind_rays(problem, control, bad, reject_threshold) -> int | None:
+def _control_behind_rays(problem, control, bad, act, reject_threshold) -> int | None:
     """The control point (index into ``control``) whose coordinates to reject instead of
     its rays among ``bad``, or None.
 
@@ -407,15 +407,19 @@ def _control_behind_rays(problem, control, bad, reject_threshold) -> int | None:
     variance component (inflated by the block's systematic errors) keeps its w under the
     threshold, the snooping would strip the point of its rays one round after another
     (area1, a 2 m plan error: three of four rays, the error left in the block).  So when a
-    ray to be rejected belongs to a control point whose coordinates fail the test against
-    the image observations' sigma0, the coordinates go (the worst such point); the point
-    stays a tie point and keeps its rays.
+    ray to be rejected belongs to a control point that has lost a ray in an earlier round
+    already and whose coordinates fail the test against the image observations' sigma0,
+    the coordinates go (the worst such point); the point stays a tie point and keeps its
+    other rays.  A blunder of one ray fails once: its rejection leaves the others fitting
+    (one failing ray, or two of a point where the blunder smears, is not evidence against
+    the coordinates: at 5 % image blunders that rule took good control).
     """
     if control is None or control.w_image is None or bad.size == 0:
         return None
-    w_img = np.nan_to_num(control.w_image, nan=0.0)
+    wc = np.nan_to_num(control.w_image, nan=0.0).max(axis=1)
+    lost = problem.obs_unknown[~act]
     cand = np.flatnonzero(np.isin(control.unknown, problem.obs_unknown[bad])
-                          & (w_img.max(axis=1) > reject_threshold))
+                          & np.isin(control.unknown, lost) & (wc > reject_threshold))
     if cand.size == 0:
         return None
-    return int(cand[np.argmax(w_img[cand].max(axis=1))])
+    return int(cand[np.argmax(wc[cand])])

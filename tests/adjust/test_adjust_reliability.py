@@ -163,7 +163,8 @@ def test_control_plan_blunder_taken_from_its_coordinates_not_its_rays():
     # area1's film deformation inflates the control's plan variance component (about 3):
     # against it a 2 m plan error at 05001 stays under the threshold while its rays fail,
     # and the snooping took three of its four rays in turn, leaving the error in the block.
-    # Rays follow their control point: its coordinates go, its rays stay
+    # Rays follow their control point: when a second of its rays is to go, its coordinates
+    # go instead, and its other rays stay
     sim = simulate(preset("area1", blunder_rate=0.0, control="block", control_blunders=1,
                           control_blunder_m=2.0, control_blunder_axis="xy"))
     (bad,) = sim.truth.control_blunders
@@ -171,9 +172,19 @@ def test_control_plan_blunder_taken_from_its_coordinates_not_its_rays():
                         reject_threshold=4.0)
     t = {c.point: c for c in res.control_tests}[bad.point]
     assert t.rejected == "XY" and t.kept
-    assert not any(r.point == bad.point for r in res.rejected)
+    assert sum(r.point == bad.point for r in res.rejected) <= 1
     assert np.nanmax(t.w[:2]) > 4.0                      # the warning shows why
     assert [c.point for c in res.control_tests if c.suspect] == [bad.point]
+
+
+def test_image_blunders_on_control_rays_do_not_cost_the_control():
+    # 5 % of the image coordinates 0.5 mm off, exact control: a blunder on a control ray
+    # smears into the point's other rays; taking its coordinates for that (a rule on two
+    # failing rays did) lost three good control points and 1.5x the check RMS
+    sim = simulate(preset("area1", blunder_rate=0.05, blunder_mm=0.5))
+    res = adjust_bundle(sim.block, _truth_network(sim), covariance="none", robust="huber",
+                        reject_threshold=4.0)
+    assert not any(t.rejected for t in res.control_tests)
 
 
 def _check_rms(sim, res):
