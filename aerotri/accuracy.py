@@ -191,3 +191,63 @@ def accuracy(d: PointDifferences) -> Accuracy:
 def summarize(d: PointDifferences) -> dict:
     """:func:`accuracy` as the dict of the JSON reports (:meth:`Accuracy.as_dict`)."""
     return accuracy(d).as_dict()
+
+
+FAR_CHECK_FACTOR = 8.0
+"""A check-point difference further than this many robust spreads from the median of its
+axis is named (:func:`far_check_points`).  Measured: on the clean sample areas 1-6 (whose
+unmodelled film deformation gives heavy tails) the largest is 6.0; a check point with a
+blunder on its own rays is at 10-80."""
+FAR_CHECK_MIN_POINTS = 8
+"""Fewest check coordinates of an axis for its robust spread."""
+
+
+@dataclass(frozen=True, eq=False)
+class FarCheckPoints:
+    """Check points whose differences stand far from the others'.
+
+    Attributes
+    ----------
+    index : ndarray of int, shape (k,)
+        Rows of the :class:`PointDifferences` tested.
+    ratio : ndarray, shape (k, 3)
+        ``|d - median| / spread`` per axis (NaN where unknown).
+    spread_m : ndarray, shape (3,)
+        The robust spread of each axis, ``1.4826 median |d - median|``, metres (NaN with
+        fewer than :data:`FAR_CHECK_MIN_POINTS` coordinates).
+    """
+
+    index: np.ndarray
+    ratio: np.ndarray
+    spread_m: np.ndarray
+
+
+def far_check_points(d: PointDifferences, factor: float = FAR_CHECK_FACTOR) -> FarCheckPoints:
+    """The check points lying ``factor`` robust spreads or more from the median
+    difference of an axis.
+
+    A check point whose own rays carry a blunder is off by the blunder's effect, which
+    its adjustment cannot show when the point has two rays (a blunder along the base moves
+    its height with redundancy zero); a wrong known coordinate looks the same.  Either way
+    one such point can rule the check RMS (a 3 m height among 5 cm ones), so it is named
+    rather than left to the RMS.  The scale is the check points' own (median absolute
+    deviation), not their predicted sigmas: a block's systematic errors widen every
+    difference alike and must not name points.
+    """
+    dx = np.asarray(d.dXYZ_m, float).reshape(-1, 3)
+    spread = np.full(3, np.nan)
+    ratio = np.full(dx.shape, np.nan)
+    for j in range(3):
+        v = dx[:, j]
+        ok = np.isfinite(v)
+        if ok.sum() < FAR_CHECK_MIN_POINTS:
+            continue
+        med = np.median(v[ok])
+        s = 1.4826 * np.median(np.abs(v[ok] - med))
+        if not s > 0:
+            continue
+        spread[j] = s
+        ratio[:, j] = np.abs(v - med) / s
+    far = np.flatnonzero(np.nanmax(np.nan_to_num(ratio, nan=0.0), axis=1, initial=0.0)
+                         >= factor)
+    return FarCheckPoints(far, ratio[far], spread)

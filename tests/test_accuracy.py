@@ -79,3 +79,50 @@ def test_select_and_shape_validation():
         PointDifferences(("a",), ("check",), np.zeros((2, 3)), np.zeros((1, 3)), np.zeros((1, 3)))
     with pytest.raises(ValueError):
         point_differences(["a", "b"], [[0, 0, 0]], g)
+
+
+def _diffs(d):
+    d = np.asarray(d, float)
+    ids = [f"p{i}" for i in range(len(d))]
+    return PointDifferences(ids, ["check"] * len(d), d, np.zeros_like(d), d)
+
+
+def test_far_check_points_names_the_point_off_the_others():
+    from aerotri.accuracy import FAR_CHECK_FACTOR, far_check_points
+
+    rng = np.random.default_rng(3)
+    d = rng.normal(0.0, [0.05, 0.05, 0.10], (60, 3))
+    d[7, 2] = 2.5                     # a height 25 sigma off
+    d[11, :2] = np.nan                # a vertical point
+    far = far_check_points(_diffs(d))
+    assert far.index.tolist() == [7]
+    # the spread is the points' own: MAD of 60 normal values is within ~20 % of sigma
+    assert np.allclose(far.spread_m, [0.05, 0.05, 0.10], rtol=0.25)
+    assert far.ratio[0, 2] > FAR_CHECK_FACTOR and np.all(far.ratio[0, :2] < 4)
+    # a block-wide widening (systematic errors) names nobody: the scale follows it
+    assert far_check_points(_diffs(rng.normal(0, 1.0, d.shape))).index.size == 0
+
+
+def test_far_check_points_needs_enough_points():
+    from aerotri.accuracy import FAR_CHECK_MIN_POINTS, far_check_points
+
+    d = np.zeros((FAR_CHECK_MIN_POINTS - 1, 3)) + np.arange(FAR_CHECK_MIN_POINTS - 1)[:, None]
+    d[0] = 100.0
+    assert far_check_points(_diffs(d)).index.size == 0
+
+
+def test_block_names_a_two_ray_check_point_with_a_blunder():
+    # 5 % of the image coordinates 0.2 mm off: check point 01012 has two rays, one with a
+    # blunder along the base: its height moves 2.3 m with nothing for a test to see, and
+    # it alone makes the check RMS ten times the rest's
+    from aerotri.pipeline.block import run_block
+    from aerotri.simulation import SimulationConfig, simulate
+
+    sim = simulate(SimulationConfig(sigma_mm=0.005, seed=1, n_strips=3, photos_per_strip=8,
+                                    blunder_rate=0.05, blunder_mm=0.2))
+    assert "01012" in {b.point for b in sim.truth.blunders}
+    run = run_block(sim.block)
+    (msg,) = [w for w in run.initial_warnings if "far off the others" in w]
+    assert "01012 (2 rays:" in msg
+    rest = float(msg.split("m_z ")[1].split(" cm")[0])
+    assert rest < 0.2 * 100 * run.accuracy.m_z

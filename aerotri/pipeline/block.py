@@ -14,9 +14,11 @@ import numpy as np
 from aerotri.accuracy import (
     CHECK_ROLES,
     CONTROL_ROLES,
+    FAR_CHECK_FACTOR,
     Accuracy,
     PointDifferences,
     accuracy,
+    far_check_points,
     point_differences,
 )
 from aerotri.adjust.bundle import adjust_bundle
@@ -294,7 +296,45 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
     if original.ground is not None:
         check = frame.crs_point_differences(check, original.ground)
         control = frame.crs_point_differences(control, original.ground)
-    return BlockRun(block.name, method, res, check, control, tuple(warnings), frame)
+    warnings = tuple(warnings) + _far_check_warnings(check, res, method)
+    return BlockRun(block.name, method, res, check, control, warnings, frame)
+
+
+FAR_CHECK_LISTED = 10
+"""Most far check points named in the warning."""
+
+
+def _far_check_warnings(check: PointDifferences, res, method: str) -> tuple[str, ...]:
+    """Name the check points far off the others (:func:`aerotri.accuracy.far_check_points`)
+    with their rays and the check RMS without them."""
+    far = far_check_points(check)
+    if far.index.size == 0:
+        return ()
+    pts = np.asarray(res.residual_point, dtype=object)
+    kept = np.all(np.isfinite(np.asarray(res.residuals, float).reshape(len(pts), -1)), axis=1)
+    unit = "ray" if method == "bundle" else "model"
+    order = np.argsort(-np.nanmax(far.ratio, axis=1))
+    parts = []
+    for k in order[:FAR_CHECK_LISTED]:
+        i = far.index[k]
+        n = int(np.sum(kept & (pts == check.ids[i])))
+        axes = [j for j in range(3) if far.ratio[k, j] >= FAR_CHECK_FACTOR]
+        parts.append(f"{check.ids[i]} ({n} {unit}{'' if n == 1 else 's'}: "
+                     + ", ".join(f"{'XYZ'[j]} {check.dXYZ_m[i, j]:+.3f} m, "
+                                 f"{far.ratio[k, j]:.0f}x" for j in axes) + ")")
+    more = far.index.size - FAR_CHECK_LISTED
+    keep = np.setdiff1d(np.arange(len(check)), far.index)
+    rest = accuracy(PointDifferences([check.ids[i] for i in keep],
+                                     [check.roles[i] for i in keep], check.XYZ_m[keep],
+                                     check.known_m[keep], check.dXYZ_m[keep]))
+    spread = " / ".join("-" if not np.isfinite(v) else f"{100 * v:.1f}" for v in far.spread_m)
+    return (f"{far.index.size} check point(s) far off the others (over {FAR_CHECK_FACTOR:g}x "
+            f"the check points' robust spread X / Y / Z {spread} cm): " + "; ".join(parts)
+            + (f"; and {more} more" if more > 0 else "")
+            + f".  Likely a blunder on their own {unit}s (on two rays one along the base "
+            "cannot show) or a wrong known coordinate; they are in the check RMS, which "
+            f"without them is m_x {100 * rest.m_x:.1f}, m_y {100 * rest.m_y:.1f}, m_z "
+            f"{100 * rest.m_z:.1f} cm over {rest.n} points",)
 
 
 def _no_ground():
