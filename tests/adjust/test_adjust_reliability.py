@@ -157,6 +157,10 @@ def test_good_control_not_rejected_where_the_film_deforms():
                         reject_threshold=4.0)
     assert not any(t.rejected for t in res.control_tests)
     assert not any(w.startswith("control point") for w in res.warnings)
+    # the component is named (the plan residuals scatter 2.4x their 5 cm), the heights not
+    (msg,) = [w for w in res.warnings if w.startswith("control ")]
+    assert msg.startswith("control plan coordinates: their residuals are ")
+    assert 1.8 < float(msg.split("are ")[1].split("x")[0]) < 3.5
 
 
 def test_control_plan_blunder_taken_from_its_coordinates_not_its_rays():
