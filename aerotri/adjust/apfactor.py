@@ -193,15 +193,51 @@ def pose_jacobians(R_cam_to_ground, q_cam):
     return dpose, np.swapaxes(np.asarray(R_cam_to_ground, float).reshape(n, 3, 3), 1, 2)
 
 
-class Batch:
-    """Errors and Jacobians of every calibrated observation, computed for all of them at
-    once whenever a factor meets variables its last batch did not see.
+class RowCache:
+    """Errors and Jacobians of many ``gtsam.CustomFactor``s, computed for all of them at
+    once (numpy, batched) whenever a factor meets variables its last batch did not see.
 
-    A factor's error depends only on its pose, point and parameters: when those equal the
-    ones the batch was computed from, the batch's row is the factor's exact answer, so the
-    per-factor callback only compares and copies (a few us instead of the ~0.2 ms of the
-    numpy formulas on one row).
+    A factor's error depends only on its variables: when those equal the ones the batch
+    was computed from, the batch's row is the factor's exact answer, so the per-factor
+    callback only compares and copies (a few us instead of the ~0.2 ms of the numpy
+    formulas on one row).  Any caller (an optimiser, ``linearize``, ``Marginals``) gets
+    the exact answer: a factor whose variables changed recomputes the batch.
+
+    Subclasses implement :meth:`evaluate` (the batch at ``values``), :meth:`fresh` (the
+    batch saw this factor's variables) and :meth:`row` (the factor's error and Jacobians).
     """
+
+    def evaluate(self, values) -> None:
+        raise NotImplementedError
+
+    def fresh(self, k: int, values, keys) -> bool:
+        raise NotImplementedError
+
+    def row(self, k: int):
+        """Error (d,) and Jacobians (one (d, dim) per key) of factor ``k``."""
+        raise NotImplementedError
+
+    def custom_factor(self, k: int, keys, noise_model):
+        """The ``gtsam.CustomFactor`` of batch row ``k`` on ``keys``."""
+        import gtsam
+
+        keys = [int(x) for x in keys]
+
+        def error(this, values, H):
+            if not self.fresh(k, values, keys):
+                self.evaluate(values)
+            e, J = self.row(k)
+            if H is not None:
+                for i, Ji in enumerate(J):
+                    H[i] = Ji
+            return e
+
+        return gtsam.CustomFactor(noise_model, gtsam.KeyVector(keys), error)
+
+
+class Batch(RowCache):
+    """Errors and Jacobians of every calibrated observation (a :class:`RowCache` on
+    pose, point and additional parameters)."""
 
     def __init__(self, cal, rows, obs_photo, obs_point, obs_cam, xy_mm, n_points):
         self.cal = cal
@@ -253,33 +289,20 @@ class Batch:
         self.snap_X = [np.ascontiguousarray(x).tobytes() for x in Xp]
         self.snap_A = {c: a.tobytes() for c, a in A.items()}
 
-    def fresh(self, k, pose, X, a) -> bool:
+    def fresh(self, k, values, keys) -> bool:
         """Whether the batch saw this factor's pose, point and parameters (bytes compared:
         numpy's comparisons cost more than the formulas they save)."""
         if self.P is None:
             return False
-        return (self.snap_X[k] == X.tobytes() and self.snap_A[self.cam[k]] == a.tobytes()
+        pose = values.atPose3(keys[0])
+        return (self.snap_X[k] == values.atPoint3(keys[1]).tobytes()
+                and self.snap_A[self.cam[k]] == values.atVector(keys[2]).tobytes()
                 and self.snap_P[self.photo[k]] == pose.rotation().matrix().tobytes()
                 + pose.translation().tobytes())
 
+    def row(self, k: int):
+        return self.e[k], (self.J_pose[k], self.J_pt[k], self.J_ap[self.cam[k]][self.local[k]])
+
     def factor(self, row, pose_k, point_k, ap_k, noise_model):
         """The ``gtsam.CustomFactor`` of observation ``row`` on (pose, point, parameters)."""
-        import gtsam
-
-        k = self.index[int(row)]
-        c = self.cam[k]
-
-        def error(this, values, H):
-            pose = values.atPose3(pose_k)
-            X = values.atPoint3(point_k)
-            a = values.atVector(ap_k)
-            if not self.fresh(k, pose, X, a):
-                self.evaluate(values)
-            if H is not None:
-                H[0] = self.J_pose[k]
-                H[1] = self.J_pt[k]
-                H[2] = self.J_ap[c][self.local[k]]
-            return self.e[k]
-
-        return gtsam.CustomFactor(noise_model, gtsam.KeyVector([pose_k, point_k, ap_k]),
-                                  error)
+        return self.custom_factor(self.index[int(row)], [pose_k, point_k, ap_k], noise_model)
