@@ -28,7 +28,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerotri.adjust import noise
+from aerotri.adjust.apfactor import RowCache
 from aerotri.adjust.covariance import marginal_sigmas, points_for_covariance
+from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
@@ -41,7 +43,8 @@ _C = ord("c") << 56
 
 
 def _skew(X):
-    """Cross-product matrices [X]x of points X (n, 3) -> (n, 3, 3)."""
+    """Cross-product matrices [X]x of points X (n, 3) -> (n, 3, 3) (any (..., 3) is
+    flattened to (n, 3))."""
     X = np.asarray(X, float).reshape(-1, 3)
     Z = np.zeros((len(X), 3, 3))
     Z[:, 0, 1], Z[:, 0, 2] = -X[:, 2], X[:, 1]
@@ -52,32 +55,81 @@ def _skew(X):
 
 def similarity_point_error(R, t, s, X, m):
     """Error and analytic Jacobians of the "similarity maps ground point to model point"
-    factor.
+    factor (batched: any leading shape ``...``; one point is a batch without one).
 
     Parameters
     ----------
-    R : ndarray, shape (3, 3); t : ndarray, shape (3,); s : float
+    R : ndarray, shape (..., 3, 3); t : ndarray, shape (..., 3); s : float or (...)
         The similarity ``X -> s (R X + t)`` (gtsam ``Similarity3(R, t, s)``).
-    X : ndarray, shape (3,)
+    X : ndarray, shape (..., 3)
         Ground point.
-    m : ndarray, shape (3,)
+    m : ndarray, shape (..., 3)
         Measured model point.
 
     Returns
     -------
-    e : ndarray, shape (3,)
+    e : ndarray, shape (..., 3)
         ``s (R X + t) - m``.
-    J_S : ndarray, shape (3, 7)
+    J_S : ndarray, shape (..., 3, 7)
         Derivative with respect to the tangent (omega, u, lambda) of gtsam's retraction
         ``S Exp(xi)``: ``s R [-[X]x, I, X]`` (first-order ``Exp(xi) X = X + omega x X + u
         + lambda X``).
-    J_X : ndarray, shape (3, 3)
+    J_X : ndarray, shape (..., 3, 3)
         ``s R``.
     """
-    sR = s * R
-    e = sR @ X + s * t - m
-    J_S = np.hstack([-sR @ _skew(X)[0], sR, (sR @ X)[:, None]])
+    R, t, X = (np.asarray(a, float) for a in (R, t, X))
+    s = np.asarray(s, float)
+    sR = s[..., None, None] * R
+    sRX = np.einsum("...ij,...j->...i", sR, X)
+    e = sRX + s[..., None] * t - m
+    J_S = np.concatenate([-sR @ _skew(X).reshape(X.shape + (3,)), sR, sRX[..., None]],
+                         axis=-1)
     return e, J_S, sR
+
+
+class _PointRows(RowCache):
+    """The point factors of an independent-model adjustment, evaluated for every model
+    point at once (:class:`aerotri.adjust.apfactor.RowCache`).
+
+    Rows ``k`` are the observation rows ``rows``: similarity ``sim_keys[model[k]]`` maps
+    point ``point_keys[k]`` to the model point ``m[k]``.
+    """
+
+    def __init__(self, sim_keys, model, point_keys, m):
+        self.sim_keys = [int(k) for k in sim_keys]
+        self.model = np.asarray(model, int)
+        self.point_keys = np.asarray(point_keys, np.uint64)
+        self.m = np.asarray(m, float).reshape(-1, 3)
+        self.snap_S = None
+
+    def evaluate(self, values) -> None:
+        import gtsam
+
+        S = [values.atSimilarity3(k) for k in self.sim_keys]
+        R = np.array([x.rotation().matrix() for x in S]).reshape(-1, 3, 3)
+        t = np.array([x.translation() for x in S], float).reshape(-1, 3)
+        s = np.array([x.scale() for x in S], float)
+        # every Point3 of the values, in key order (gtsam's Values are sorted by key)
+        keys = np.array(list(values.keys()), np.uint64)
+        P = gtsam.utilities.extractPoint3(values).reshape(-1, 3)
+        pkeys = np.sort(keys[np.isin(keys, self.point_keys)])
+        X = P[np.searchsorted(pkeys, self.point_keys)] if len(P) == len(pkeys) else \
+            np.array([values.atPoint3(int(k)) for k in self.point_keys]).reshape(-1, 3)
+        k = self.model
+        self.e, self.J_S, self.J_X = similarity_point_error(R[k], t[k], s[k], X, self.m)
+        # what the factors compare their variables with (the bytes gtsam hands them)
+        self.snap_S = [x.matrix().tobytes() for x in S]
+        self.snap_X = [np.ascontiguousarray(x).tobytes() for x in X]
+
+    def fresh(self, k: int, values, keys) -> bool:
+        if self.snap_S is None:
+            return False
+        return (self.snap_X[k] == values.atPoint3(keys[1]).tobytes()
+                and self.snap_S[self.model[k]] == values.atSimilarity3(keys[0]).matrix()
+                .tobytes())
+
+    def row(self, k: int):
+        return self.e[k], (self.J_S[k], self.J_X[k])
 
 
 def _factor_error(m, this, values, jacobians):
@@ -452,11 +504,16 @@ class _ModelProblem:
                                        obs.m[rows], _joint_cov(self.models[k].full_cov,
                                                                obs.slot[rows])))
         else:
-            for r in np.flatnonzero(self.active):
+            rows = np.flatnonzero(self.active)
+            keys = [self._key(int(u)) for u in obs.unknown[rows]]
+            # the errors and Jacobians of all model points in one numpy batch per
+            # linearisation; each factor's callback copies its row
+            batch = _PointRows([_S + k for k in range(len(self.models))], obs.model[rows],
+                               keys, obs.m[rows])
+            for q, (r, key) in enumerate(zip(rows, keys)):
                 # model point: its intersection covariance (model units squared)
                 nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs.cov[r]), kernel)
-                graph.add(similarity_factor(_S + int(obs.model[r]),
-                                            self._key(int(obs.unknown[r])), obs.m[r], nm))
+                graph.add(batch.custom_factor(q, [_S + int(obs.model[r]), key], nm))
         for j, role, known, sigma in self.priors:
             # control (and centre) priors fix the datum of the block
             graph.add(noise.control_prior(self._key(j), role, known, sigma))
@@ -471,23 +528,31 @@ class _ModelProblem:
             values.insert(_S + k, gtsam.Similarity3(gtsam.Rot3(R), t, s))
         for u in range(self.n_unknowns):
             values.insertPoint3(self._key(u), self.U[u])
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(int(self.max_iter))
-        params.setRelativeErrorTol(1e-10)
-        params.setAbsoluteErrorTol(1e-12)
-        if self.joint:
-            # the stiff centre directions of joint models need Marquardt's scaled damping
-            params.setDiagonalDamping(True)
         o = gtsam.Ordering()
         # points first (each touches only its models), then the similarities
         for u in range(self.n_unknowns):
             o.push_back(self._key(u))
         for k in range(len(self.models)):
             o.push_back(_S + k)
-        params.setOrdering(o)
-        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-        e0 = float(graph.error(values))
-        values = opt.optimize()
+        if self.joint:
+            params = gtsam.LevenbergMarquardtParams()
+            params.setMaxIterations(int(self.max_iter))
+            params.setRelativeErrorTol(1e-10)
+            params.setAbsoluteErrorTol(1e-12)
+            # the stiff centre directions of joint models need Marquardt's scaled damping
+            params.setDiagonalDamping(True)
+            params.setOrdering(o)
+            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+            e0 = float(graph.error(values))
+            values = opt.optimize()
+            run = Solve(int(opt.iterations()), e0, float(graph.error(values)))
+        else:
+            # one factor per model point: gtsam's optimiser would copy the Values into
+            # every callback (aerotri.adjust.lm); the same iteration driven from Python
+            lm = levenberg_marquardt(graph, values, o, max_iter=int(self.max_iter),
+                                     rel_tol=1e-10, abs_tol=1e-12)
+            values = lm.values
+            run = Solve(lm.iterations, lm.initial_error, lm.final_error)
         self.graph, self.values = graph, values
         self.sims = []
         for k in range(len(self.models)):
@@ -495,7 +560,7 @@ class _ModelProblem:
             self.sims.append((S.rotation().matrix(), np.asarray(S.translation(), float),
                               S.scale()))
         self.U = np.array([values.atPoint3(self._key(u)) for u in range(self.n_unknowns)])
-        return Solve(int(opt.iterations()), e0, float(graph.error(values)))
+        return run
 
     def residuals(self) -> Residuals:
         obs = self.obs

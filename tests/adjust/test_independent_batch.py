@@ -1,0 +1,150 @@
+"""The independent models' batched point factors (aerotri.adjust.apfactor.RowCache) and
+the Python-driven Levenberg-Marquardt (aerotri.adjust.lm): the batch's Jacobians against
+finite differences and against the single factor, the iteration against gtsam's own, and
+noise-free recovery."""
+
+import gtsam
+import numpy as np
+import pytest
+from adjust_synth import make_block, perturb, truth_models
+from test_adjust_independent import _central_differences
+
+from aerotri.adjust import adjust_independent_models
+from aerotri.adjust import independent as ind
+from aerotri.adjust.lm import levenberg_marquardt
+from aerotri.rotations import opk_to_matrix
+
+
+def _random_similarities(rng, n):
+    R = np.array([opk_to_matrix(*rng.uniform(-np.pi, np.pi, 3)) for _ in range(n)])
+    return R, rng.normal(0, 100, (n, 3)), rng.uniform(1e-3, 2.0, n)
+
+
+def test_batched_error_is_the_single_error_and_its_finite_differences():
+    rng = np.random.default_rng(7)
+    R, t, s = _random_similarities(rng, 5)
+    X, m = rng.normal(0, 500, (5, 3)), rng.normal(0, 1, (5, 3))
+    e, JS, JX = ind.similarity_point_error(R, t, s, X, m)
+    assert e.shape == (5, 3) and JS.shape == (5, 3, 7) and JX.shape == (5, 3, 3)
+    for i in range(5):
+        e1, JS1, JX1 = ind.similarity_point_error(R[i], t[i], s[i], X[i], m[i])
+        np.testing.assert_array_equal(e[i], e1)
+        np.testing.assert_allclose(JS[i], JS1, rtol=1e-15, atol=1e-12)
+        S = gtsam.Similarity3(gtsam.Rot3(R[i]), t[i], s[i])
+        nJS, nJX = _central_differences(S, X[i], m[i])
+        np.testing.assert_allclose(JS[i], nJS, rtol=1e-6, atol=1e-6 * np.abs(nJS).max())
+        np.testing.assert_allclose(JX[i], nJX, rtol=1e-9, atol=1e-10)
+
+
+def _rows_case(rng):
+    """3 similarities, 4 points, 8 rows: the batch's graph, the single factors' graph and
+    their values."""
+    R, t, s = _random_similarities(rng, 3)
+    X = rng.normal(0, 500, (4, 3))
+    model = np.array([0, 0, 1, 1, 2, 2, 0, 1])
+    point = np.array([0, 1, 1, 2, 2, 3, 3, 0])
+    m = rng.normal(0, 1, (8, 3))
+    sim_keys = [ind._S + k for k in range(3)]
+    keys = [ind._L + int(j) for j in point]
+    batch = ind._PointRows(sim_keys, model, keys, m)
+    unit = gtsam.noiseModel.Unit.Create(3)
+    batched = [batch.custom_factor(q, [sim_keys[model[q]], keys[q]], unit) for q in range(8)]
+    single = [ind.similarity_factor(sim_keys[model[q]], keys[q], m[q], unit) for q in range(8)]
+    values = gtsam.Values()
+    for k in range(3):
+        values.insert(sim_keys[k], gtsam.Similarity3(gtsam.Rot3(R[k]), t[k], s[k]))
+    for j in range(4):
+        values.insertPoint3(ind._L + j, X[j])
+    return batched, single, values
+
+
+def _assert_same_linearisation(batched, single, values):
+    for fb, fs in zip(batched, single):
+        Ab, bb = fb.linearize(values).jacobian()
+        As, bs = fs.linearize(values).jacobian()
+        np.testing.assert_allclose(Ab, As, rtol=1e-14, atol=1e-12)
+        np.testing.assert_allclose(bb, bs, rtol=1e-14, atol=1e-12)
+        assert fb.error(values) == pytest.approx(fs.error(values), rel=1e-14)
+
+
+def test_row_cache_linearises_as_the_single_factors_and_follows_the_values():
+    rng = np.random.default_rng(3)
+    batched, single, values = _rows_case(rng)
+    _assert_same_linearisation(batched, single, values)
+    # new values (as an optimiser's trial step): every factor sees them, in any order
+    moved = values.retract(gtsam.VectorValues(_delta(values, rng)))
+    _assert_same_linearisation(batched[::-1], single[::-1], moved)
+    _assert_same_linearisation(batched, single, values)
+
+
+def _delta(values, rng):
+    zero = values.zeroVectors()
+    out = {}
+    for k in values.keys():
+        out[k] = rng.normal(0, 1e-3, len(zero.at(k)))
+    vv = gtsam.VectorValues()
+    for k, d in out.items():
+        vv.insert(k, d)
+    return vv
+
+
+def _model_graph(seed=4):
+    """The independent-model graph of a small noisy block, as adjust_independent_models
+    builds it, with its start values and points-first ordering."""
+    syn = make_block(n_strips=3, n_photos=5, sigma_mm=0.005, seed=seed, sigma_ctrl_m=0.01)
+    models = truth_models(syn, noisy=True)
+    init = perturb(syn.truth)
+    obs = ind._Observations.of(syn.block, models, init, [])
+    priors = ind._priors(syn.block, obs, None)
+    sims, U = ind._initial_unknowns(models, obs, init)
+    adj = ind._ModelProblem(models, obs, priors, False, sims, U, 50)
+    graph = adj._graph("none")
+    values = gtsam.Values()
+    for k, (R, t, s) in enumerate(sims):
+        values.insert(ind._S + k, gtsam.Similarity3(gtsam.Rot3(R), t, s))
+    for u in range(adj.n_unknowns):
+        values.insertPoint3(adj._key(u), U[u])
+    order = gtsam.Ordering()
+    for u in range(adj.n_unknowns):
+        order.push_back(adj._key(u))
+    for k in range(len(models)):
+        order.push_back(ind._S + k)
+    return adj, graph, values, order
+
+
+def test_python_driven_lm_is_gtsams_iteration():
+    adj, graph, values, order = _model_graph()
+    params = gtsam.LevenbergMarquardtParams()
+    params.setRelativeErrorTol(1e-10)
+    params.setAbsoluteErrorTol(1e-12)
+    params.setOrdering(order)
+    opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+    ref = opt.optimize()
+    run = levenberg_marquardt(graph, values, order, rel_tol=1e-10, abs_tol=1e-12)
+    assert run.iterations == opt.iterations()
+    assert run.final_error == pytest.approx(opt.error(), rel=1e-12)
+    assert run.initial_error == pytest.approx(graph.error(values), rel=1e-15)
+    for u in range(adj.n_unknowns):
+        k = adj._key(u)
+        np.testing.assert_allclose(run.values.atPoint3(k), ref.atPoint3(k), rtol=0, atol=1e-8)
+    for k in range(len(adj.models)):
+        a, b = run.values.atSimilarity3(ind._S + k), ref.atSimilarity3(ind._S + k)
+        np.testing.assert_allclose(a.matrix(), b.matrix(), rtol=1e-9, atol=1e-12)
+
+
+def test_python_driven_lm_stops_at_its_iteration_limit():
+    _, graph, values, order = _model_graph()
+    run = levenberg_marquardt(graph, values, order, max_iter=1)
+    assert run.iterations == 1 and run.final_error < run.initial_error
+
+
+def test_noise_free_block_recovered_to_1e_8():
+    syn = make_block(n_strips=3, n_photos=5, west_east=True, sigma_ctrl_m=0.01)
+    res = adjust_independent_models(syn.block, truth_models(syn), perturb(syn.truth),
+                                    covariance="none")
+    t = syn.truth
+    X = np.array([t.XYZ_m[t.point_index(p)] for p in res.network.point_ids])
+    C = np.array([t.C_m[t.photo_index(p)] for p in res.network.photo_ids])
+    assert res.converged
+    assert np.abs(res.network.XYZ_m - X).max() < 1e-8
+    assert np.abs(res.network.C_m - C).max() < 1e-8
