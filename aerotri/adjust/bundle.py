@@ -31,6 +31,8 @@ import numpy as np
 
 from aerotri.adjust import frames, noise
 from aerotri.adjust import gnss as gnss_obs
+from aerotri.adjust.control import control_tests, fixes_datum, without_axes
+from aerotri.adjust.control import control_warnings as _control_warnings
 from aerotri.adjust.covariance import (
     JOINT_MAX,
     marginal_sigmas,
@@ -462,56 +464,11 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         elapsed_s=time.perf_counter() - t0, gnss=corr, calibration=calibration)
 
 
-_AXIS_NAMES = {(0, 1): "XY", (2,): "Z", (0, 1, 2): "XYZ"}
-
-
 def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:
-    """A :class:`ControlTest` for every control point given (its rejected coordinates with
-    the test values at their rejection)."""
-    last = {}
-    if loop.control is not None:
-        last = {int(u): k for k, u in enumerate(loop.control.unknown)}
-    at_rejection = {}
-    for u, axes, w, r, _ in loop.rejected_control:
-        for a in axes:
-            at_rejection[(u, a)] = (w[a], r[a])
-    out = []
-    for j, role, known, _ in adj.control0:
-        w = np.full(3, np.nan)
-        r = np.full(3, np.nan)
-        if j in last:
-            k = last[j]
-            w, r = loop.control.w[k].copy(), loop.control.redundancy[k].copy()
-        for a in range(3):
-            if (j, a) in at_rejection:
-                w[a], r[a] = at_rejection[(j, a)]
-        ax = list(noise.AXES_OF_ROLE[role])
-        resid = np.full(3, np.nan)
-        resid[ax] = adj.X[j, ax] - known[ax]
-        rej = _AXIS_NAMES.get(adj.rejected_axes.get(j, ()), "")
-        fails = threshold is not None and bool(np.nanmax(np.r_[w, 0.0]) > threshold)
-        out.append(ControlTest(adj.prob.point_ids[j], role, resid, w, r,
-                               suspect=bool(rej) or fails, rejected=rej,
-                               kept=bool(adj.alive[j])))
-    return tuple(out)
-
-
-def _control_warnings(tests) -> list[str]:
-    out = []
-    for t in tests:
-        if not t.suspect:
-            continue
-        what = ", ".join(f"{'XYZ'[a]} {t.residual_m[a]:+.3f} m (w {t.w[a]:.1f}, r "
-                         f"{t.redundancy[a]:.2f})" for a in range(3) if np.isfinite(t.w[a]))
-        if t.rejected:
-            fate = ("the point kept as a tie point" if t.kept else
-                    "the point left the adjustment (fewer than two rays)")
-            out.append(f"control point {t.point} ({t.role}) fails the test: {what}; its "
-                       f"{t.rejected} rejected, {fate}")
-        else:
-            out.append(f"control point {t.point} ({t.role}) fails the test: {what}; "
-                       "suspected blunder in its coordinates")
-    return out
+    """A :class:`ControlTest` for every control point given
+    (:func:`aerotri.adjust.control.control_tests`)."""
+    return control_tests(adj.prob.point_ids, adj.control0, adj.X, adj.rejected_axes,
+                         adj.alive, loop, threshold)
 
 
 OPTIMISTIC_SIGMA0 = 1.5
@@ -724,16 +681,9 @@ class _BundleProblem:
         return out
 
     def reject_prior(self, j: int, axes) -> bool:
-        ctrl = self.prob.control
-        k = next(k for k, c in enumerate(ctrl) if c[0] == j)
-        _, role, known, sigma = ctrl[k]
-        left = tuple(a for a in noise.AXES_OF_ROLE[role] if a not in axes)
-        new_role = {(0, 1, 2): "control", (0, 1): "horizontal", (2,): "vertical"}.get(left)
-        rest = ctrl[:k] + ([(j, new_role, known, sigma)] if new_role else []) + ctrl[k + 1:]
-        plan = sum(r in ("control", "horizontal") for _, r, _, _ in rest)
-        height = sum(r in ("control", "vertical") for _, r, _, _ in rest)
+        rest, new_role = without_axes(self.prob.control, j, axes)
         gnss_datum = self.gnss is not None and self.gnss.mode == "none"
-        if (plan < 2 or height < 3) and len(self.cpriors) < 3 and not gnss_datum:
+        if not fixes_datum(rest) and len(self.cpriors) < 3 and not gnss_datum:
             name = self.prob.point_ids[j]
             note = (f"control point {name} fails the test but is kept: without it the "
                     "control would not fix the datum")

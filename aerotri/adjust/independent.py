@@ -29,7 +29,8 @@ import numpy as np
 
 from aerotri.adjust import noise
 from aerotri.adjust.apfactor import RowCache
-from aerotri.adjust.covariance import marginal_sigmas, points_for_covariance
+from aerotri.adjust.control import control_tests, control_warnings, fixes_datum, without_axes
+from aerotri.adjust.covariance import JOINT_MAX, marginal_sigmas, points_for_covariance
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
@@ -310,7 +311,11 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     adj = _ModelProblem(models, obs, priors, joint, sims, U, max_iter)
     loop = adjust_test_reject(adj, robust, reject_threshold, max_reject_rounds)
     res = loop.residuals
-    chi2 = res.chi2 + float(np.sum(noise.prior_residuals(adj.U, priors) ** 2))
+    n_pt = len(obs.point_ids)
+    tests = control_tests(obs.point_ids, adj.control0, adj.U[:n_pt],
+                          adj.rejected_axes, np.ones(n_pt, bool), loop, reject_threshold)
+    warnings += adj.warnings + control_warnings(tests)
+    chi2 = res.chi2 + float(np.sum(noise.prior_residuals(adj.U, adj.priors) ** 2))
     sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
     last = loop.last
     converged = last.iterations < max_iter
@@ -318,7 +323,6 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
     cov_idx = points_for_covariance(covariance, obs.point_ids, block)
     sig, _ = marginal_sigmas(adj.graph, adj.values, [_L + j for j in cov_idx])
-    n_pt = len(obs.point_ids)
     net = Network(obs.photo_ids, _photo_rotations(models, adj.Rs, obs),
                   adj.U[n_pt:] + origin, obs.point_ids, adj.U[:n_pt] + origin, frame="ground")
     return AdjustmentResult(
@@ -330,6 +334,8 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         residuals=np.where(adj.active[:, None], adj.v, np.nan),
         residual_photo=tuple(models[k].name for k in obs.model),
         residual_point=tuple(obs.unknown_name(u) for u in obs.unknown),
+        redundancy_numbers=np.sum(loop.redundancy, axis=1), w=loop.w,
+        control_tests=tests, sigma0_test=loop.sigma0_test,
         iterations_total=loop.iterations_total, warnings=tuple(warnings),
         elapsed_s=time.perf_counter() - t0)
 
@@ -487,6 +493,15 @@ class _ModelProblem:
         self.Rs = np.zeros((len(models), 3, 3))
         self.v = np.zeros_like(obs.m)
         self._A = None
+        n_pt = len(obs.point_ids)
+        # the control of points as given (self.priors loses rejected coordinates) and the
+        # projection-centre priors (never tested: they are not measured coordinates)
+        self.control0 = [p for p in priors if p[0] < n_pt]
+        self.centre_priors = [p for p in priors if p[0] >= n_pt]
+        self.rejected_axes: dict[int, tuple[int, ...]] = {}
+        self.warnings: list[str] = []
+        self._order = None
+        self._r_prior = None
 
     def _key(self, u: int) -> int:
         n_pt = len(self.obs.point_ids)
@@ -534,6 +549,7 @@ class _ModelProblem:
             o.push_back(self._key(u))
         for k in range(len(self.models)):
             o.push_back(_S + k)
+        self._order, self._r_prior = o, None
         if self.joint:
             params = gtsam.LevenbergMarquardtParams()
             params.setMaxIterations(int(self.max_iter))
@@ -586,8 +602,7 @@ class _ModelProblem:
         # rejected (its control would no longer act on the block), and projection centres
         # are exact in their joint model (its datum)
         ctrl = np.zeros(self.n_unknowns, bool)
-        n_pt = len(obs.point_ids)
-        ctrl[[p[0] for p in self.priors if p[0] < n_pt]] = True
+        ctrl[[p[0] for p in self.control0]] = True
         oc = ctrl[obs.unknown]
         left = np.bincount(obs.unknown[self.active], minlength=self.n_unknowns)
         untestable = self.active & oc & (left[obs.unknown] == 1)
@@ -600,6 +615,53 @@ class _ModelProblem:
 
     def prior_information(self) -> np.ndarray:
         return noise.prior_information(self.priors, self.n_unknowns)
+
+    def prior_whitened(self) -> np.ndarray:
+        """(adjusted - known) / sigma of the control coordinates, (n_unknowns, 3), NaN
+        where none."""
+        out = np.full((self.n_unknowns, 3), np.nan)
+        for j, role, known, sigma in self.priors[:len(self.priors) - len(self.centre_priors)]:
+            ax = list(noise.AXES_OF_ROLE[role])
+            out[j, ax] = (self.U[j, ax] - known[ax]) / sigma[ax]
+        return out
+
+    def exact_prior_redundancy(self):
+        """Redundancy numbers ``1 - Sigma_aa / sigma_a^2`` of the control coordinates from
+        the points' joint marginal covariance in the whole adjustment (the similarities
+        float with the control: numbers with the models held fixed would overstate them,
+        as the bundle's with the photos fixed); None above :data:`JOINT_MAX` points."""
+        if self._r_prior is not None:
+            return self._r_prior if len(self._r_prior) else None
+        self._r_prior = np.zeros(0)
+        ctrl = self.priors[:len(self.priors) - len(self.centre_priors)]
+        if not ctrl or len(ctrl) > JOINT_MAX or self.graph is None:
+            return None
+        _, cov = marginal_sigmas(self.graph, self.values, [_L + j for j, *_ in ctrl],
+                                 ordering=self._order, method="joint")
+        if not np.all(np.isfinite(cov)):
+            return None
+        r = np.full((self.n_unknowns, 3), np.nan)
+        for (j, role, _, sigma), c in zip(ctrl, cov):
+            ax = list(noise.AXES_OF_ROLE[role])
+            r[j, ax] = 1.0 - np.diagonal(c)[ax] / sigma[ax] ** 2
+        self._r_prior = r
+        return r
+
+    def reject_prior(self, j: int, axes) -> bool:
+        """Take control coordinates ``axes`` of point ``j`` out (it stays a tie point of
+        its models); False, with a warning, when the rest would not fix the datum."""
+        point_rows = self.priors[:len(self.priors) - len(self.centre_priors)]
+        rest, _ = without_axes(point_rows, j, axes)
+        if not fixes_datum(rest) and len(self.centre_priors) < 3:
+            note = (f"control point {self.obs.point_ids[j]} fails the test but is kept: "
+                    "without it the control would not fix the datum")
+            if note not in self.warnings:
+                self.warnings.append(note)
+            return False
+        # control rows first, then the centre priors (prior_whitened relies on it)
+        self.priors = rest + self.centre_priors
+        self.rejected_axes[j] = tuple(sorted(set(self.rejected_axes.get(j, ())) | set(axes)))
+        return True
 
     def reject(self, rows, w, round_: int) -> list[Rejection]:
         self.active[rows] = False

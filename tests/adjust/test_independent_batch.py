@@ -148,3 +148,56 @@ def test_noise_free_block_recovered_to_1e_8():
     assert res.converged
     assert np.abs(res.network.XYZ_m - X).max() < 1e-8
     assert np.abs(res.network.C_m - C).max() < 1e-8
+
+
+def _control_blunder_case(dz_m=2.0, seed=5):
+    syn = make_block(n_strips=3, n_photos=6, sigma_mm=0.005, seed=seed, sigma_ctrl_m=0.01)
+    g = syn.block.ground
+    ctrl = [i for i, r in enumerate(g.roles) if r == "control"]
+    # a control point inside the block's outline (seen in several models)
+    count = {}
+    for m in truth_models(syn):
+        for p in m.point_ids:
+            count[p] = count.get(p, 0) + 1
+    i = max(ctrl, key=lambda i: count.get(g.ids[i], 0))
+    XYZ = g.XYZ_m.copy()
+    XYZ[i, 2] += dz_m
+    from dataclasses import replace
+    block = replace(syn.block, ground=replace(g, XYZ_m=XYZ))
+    return syn, block, g.ids[i]
+
+
+def test_a_control_blunder_is_named_and_its_height_rejected():
+    syn, block, name = _control_blunder_case()
+    res = adjust_independent_models(block, truth_models(syn, noisy=True), perturb(syn.truth),
+                                    reject_threshold=4.0, covariance="none")
+    suspects = [t for t in res.control_tests if t.suspect]
+    assert [t.point for t in suspects] == [name]
+    t = suspects[0]
+    # its height; its plan too where the bent block had pushed it over (the test values
+    # are those at the rejection, the residuals those of the end)
+    assert t.rejected in ("Z", "XYZ") and t.kept
+    assert t.w[2] > 4.0 and 0.0 < t.redundancy[2] < 1.0
+    assert t.residual_m[2] == pytest.approx(-2.0, abs=0.2)
+    # its model points are not blamed, and the point lands at its true height
+    assert not any(r.point == name for r in res.rejected)
+    truth = syn.truth.XYZ_m[syn.truth.point_index(name)]
+    assert abs(res.network.XYZ_m[res.network.point_index(name), 2] - truth[2]) < 0.2
+    msg = [w for w in res.warnings if w.startswith(f"control point {name} (control) fails")]
+    assert msg and msg[0].endswith(f"its {t.rejected} rejected, the point kept as a tie point")
+    assert [s["point"] for s in res.summary()["control_suspects"]] == [name]
+    # every control point is tested, and w has a row per observation
+    g = block.ground
+    in_adjustment = {p for p in res.network.point_ids
+                     if g.get(p) is not None and g.roles[g.get(p)] == "control"}
+    assert {t.point for t in res.control_tests} == in_adjustment
+    assert res.w.shape == (len(res.residuals),) and np.isfinite(res.sigma0_test)
+
+
+def test_a_clean_block_has_no_control_suspect():
+    syn, block, _ = _control_blunder_case(dz_m=0.0)
+    res = adjust_independent_models(block, truth_models(syn, noisy=True), perturb(syn.truth),
+                                    reject_threshold=4.0, covariance="none")
+    assert not [t for t in res.control_tests if t.suspect]
+    w = np.concatenate([t.w for t in res.control_tests])
+    assert np.nanmax(w) < 4.0
