@@ -123,8 +123,7 @@ class AdjustmentResult:
         phi, kappa in radians; multiply by sigma0 for a-posteriori values), NaN where not
         computed.
     control_tests : tuple of ControlTest
-        The test of every control point's coordinates (bundle; empty for independent
-        models).
+        The test of every control point's coordinates (both methods).
     sigma0_test : float
         The robust estimate of sigma0 the last test used (NaN where not computed).
     iterations_total : int

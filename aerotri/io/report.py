@@ -425,6 +425,7 @@ def adjustment_section(run, block, obs=None) -> dict:
         "w": bool(np.isfinite(np.asarray(r.w, float)).any())}
     out.update(rejected=s["rejected"], rejected_by_photo=s["rejected_by_photo"],
                rejected_by_point=s["rejected_by_point"],
+               control_suspects=s["control_suspects"],
                gtsam_cost_initial=s["initial_error"], gtsam_cost_final=s["final_error"],
                warnings=s["warnings"], initial_warnings=list(run.initial_warnings),
                elapsed_s=s["elapsed_s"])

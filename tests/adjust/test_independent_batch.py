@@ -3,15 +3,20 @@ the Python-driven Levenberg-Marquardt (aerotri.adjust.lm): the batch's Jacobians
 finite differences and against the single factor, the iteration against gtsam's own, and
 noise-free recovery."""
 
+import json
+from pathlib import Path
+
 import gtsam
 import numpy as np
 import pytest
 from adjust_synth import make_block, perturb, truth_models
+from click.testing import CliRunner
 from test_adjust_independent import _central_differences
 
 from aerotri.adjust import adjust_independent_models
 from aerotri.adjust import independent as ind
 from aerotri.adjust.lm import levenberg_marquardt
+from aerotri.cli.main import cli
 from aerotri.rotations import opk_to_matrix
 
 
@@ -201,3 +206,15 @@ def test_a_clean_block_has_no_control_suspect():
     assert not [t for t in res.control_tests if t.suspect]
     w = np.concatenate([t.w for t in res.control_tests])
     assert np.nanmax(w) < 4.0
+
+
+def test_the_json_report_lists_the_control_suspects():
+    area = Path(__file__).resolve().parents[2] / "sample_blocks" / "area2"
+    res = CliRunner().invoke(cli, ["-q", "block", str(area), "--method", "independent-models",
+                                   "--json", "-"], catch_exceptions=False)
+    assert res.exit_code == 0
+    adj = json.loads(res.stdout)["adjustment"]
+    sus = adj["control_suspects"]
+    assert sus and all(s["suspect"] and s["kept"] for s in sus)
+    assert all(any(w.startswith(f"control point {s['point']} ") for w in adj["warnings"])
+               for s in sus)
