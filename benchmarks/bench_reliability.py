@@ -10,6 +10,7 @@ the strategies are compared, not the start values.
 
     PYTHONPATH=. python benchmarks/bench_reliability.py [--areas area1,area5]
     PYTHONPATH=. python benchmarks/bench_reliability.py --control-blunders
+        [--method independent-models]
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from aerotri.accuracy import point_differences
 from aerotri.adjust.bundle import adjust_bundle
 from aerotri.network import Network
+from aerotri.pipeline.block import run_block
 from aerotri.simulation import preset, simulate
 
 STRATEGIES = {
@@ -57,24 +59,33 @@ def truth_network(sim) -> Network:
                    frame="ground")
 
 
-def control_table(areas, seeds=(0, 1, 2)):
+def _adjust(method: str, sim, **kw):
+    """The adjustment of ``method`` from the truth: the bundle with run_block's default
+    kernel (Huber first), or run_block's independent models (their relative orientations
+    and models from the block, no kernel)."""
+    if method == "bundle":
+        return adjust_bundle(sim.block, truth_network(sim), covariance="none",
+                             robust="huber" if kw.get("reject_threshold") else "none", **kw)
+    return run_block(sim.block, method, initial=truth_network(sim), covariance="none",
+                     **kw).result
+
+
+def control_table(areas, seeds=(0, 1, 2), method: str = "bundle"):
     """Control blunders (2 m, one point, in Z and in plan): found, named, check RMS."""
     print("area   seed axis  blunder  found  rejected  named  check RMS / clean (plain LS)")
-    kw = dict(covariance="none", robust="huber", reject_threshold=4.0)
     for area in areas:
         for seed in seeds:
             base = preset(area)
             clean = simulate(replace(base, seed=base.seed + seed, blunder_rate=0.0,
                                      control="block"))
-            ref = _rms3(clean, adjust_bundle(clean.block, truth_network(clean), **kw))
+            ref = _rms3(clean, _adjust(method, clean, reject_threshold=4.0))
             for axis in ("z", "xy"):
                 sim = simulate(replace(base, seed=base.seed + seed, blunder_rate=0.0,
                                        control="block", control_blunders=1,
                                        control_blunder_m=2.0, control_blunder_axis=axis))
                 (bad,) = sim.truth.control_blunders
-                res = adjust_bundle(sim.block, truth_network(sim), **kw)
-                plain = adjust_bundle(sim.block, truth_network(sim), covariance="none",
-                                      reject_threshold=None)
+                res = _adjust(method, sim, reject_threshold=4.0)
+                plain = _adjust(method, sim, reject_threshold=None)
                 t = {c.point: c for c in res.control_tests}[bad.point]
                 named = any(w.startswith(f"control point {bad.point} ") for w in res.warnings)
                 others = [c.point for c in res.control_tests if c.suspect and c.point != bad.point]
@@ -95,9 +106,11 @@ def main(argv=None):
                     help="for a tree before robust_rounds existed (all rounds robust)")
     ap.add_argument("--control-blunders", action="store_true",
                     help="the control-blunder table instead")
+    ap.add_argument("--method", default="bundle", choices=("bundle", "independent-models"),
+                    help="adjustment of the control-blunder table")
     a = ap.parse_args(argv)
     if a.control_blunders:
-        control_table(a.areas.split(","))
+        control_table(a.areas.split(","), method=a.method)
         return
     strategies = a.strategies.split(",")
     print("area   rate  mm   " + "  ".join(f"{s:>23}" for s in strategies))

@@ -17,6 +17,13 @@ seven-parameter similarity per model and ground coordinates of every point:
 The factor's analytic Jacobians (:func:`similarity_point_error`) are those of gtsam's
 right-multiplicative retraction of ``Similarity3`` (tangent (omega, u, lambda)):
 ``S (+) xi = S Exp(xi)`` gives ``de/dxi = s R [-[X]x, I, X]`` and ``de/dX = s R``.
+
+Speed: the point factors share one numpy batch per linearisation (:class:`_PointRows`, an
+:class:`aerotri.adjust.apfactor.RowCache`), and the adjustment runs gtsam's
+Levenberg-Marquardt iteration from Python (:mod:`aerotri.adjust.lm`: inside gtsam's
+optimiser every callback would receive a copy of the whole Values).  The control
+coordinates are tested and rejected as observations, as in the bundle
+(:mod:`aerotri.adjust.control`).
 """
 
 from __future__ import annotations
@@ -92,8 +99,9 @@ class _PointRows(RowCache):
     """The point factors of an independent-model adjustment, evaluated for every model
     point at once (:class:`aerotri.adjust.apfactor.RowCache`).
 
-    Rows ``k`` are the observation rows ``rows``: similarity ``sim_keys[model[k]]`` maps
-    point ``point_keys[k]`` to the model point ``m[k]``.
+    Row ``k`` (the k-th active observation): similarity ``sim_keys[model[k]]`` maps point
+    ``point_keys[k]`` to the model point ``m[k]`` (k, 3), model units.  The values hold
+    the similarities and Point3s only.
     """
 
     def __init__(self, sim_keys, model, point_keys, m):
@@ -110,10 +118,11 @@ class _PointRows(RowCache):
         R = np.array([x.rotation().matrix() for x in S]).reshape(-1, 3, 3)
         t = np.array([x.translation() for x in S], float).reshape(-1, 3)
         s = np.array([x.scale() for x in S], float)
-        # every Point3 of the values, in key order (gtsam's Values are sorted by key)
+        # every Point3 of the values (all but the similarities), in key order: gtsam's
+        # Values are sorted by key
         keys = np.array(list(values.keys()), np.uint64)
         P = gtsam.utilities.extractPoint3(values).reshape(-1, 3)
-        pkeys = np.sort(keys[np.isin(keys, self.point_keys)])
+        pkeys = np.sort(keys[~np.isin(keys, np.array(self.sim_keys, np.uint64))])
         X = P[np.searchsorted(pkeys, self.point_keys)] if len(P) == len(pkeys) else \
             np.array([values.atPoint3(int(k)) for k in self.point_keys]).reshape(-1, 3)
         k = self.model
