@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -110,8 +111,15 @@ def test_lps_independent_models_keep_the_control_and_land_within_their_precision
     control model points and the heights landed 1.37 m off (3 m at worst); now 0.39 m,
     inside the adjustment's own a-posteriori precision (0.74 m RMS in Z)."""
     b = read_block(LPS / "block")
-    run = run_block(b, "independent-models")
+    with warnings.catch_warnings():
+        # no numpy warning on the way (the issue saw one with NaN predicted sigmas)
+        warnings.simplefilter("error", RuntimeWarning)
+        run = run_block(b, "independent-models")
     assert run.result.converged
+    assert np.all(np.isfinite(run.result.predicted_sigma_m))
+    # the control is tested as in the bundle: every control point, none suspect here
+    assert len(run.result.control_tests) == 6
+    assert not any(t.suspect for t in run.result.control_tests)
     control = {p for p, ro in zip(b.ground.ids, b.ground.roles) if ro == "control"}
     assert not any(r.point in control for r in run.result.rejected)
     a = run.accuracy

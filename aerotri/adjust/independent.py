@@ -566,7 +566,10 @@ class _ModelProblem:
             params.setAbsoluteErrorTol(1e-12)
             # the stiff centre directions of joint models need Marquardt's scaled damping
             params.setDiagonalDamping(True)
-            params.setOrdering(o)
+            # a joint model factor ties all its points: eliminating them first merges the
+            # models of a strip into one dense front; COLAMD's ordering halves the time
+            # (area1 --model-covariance propagated: 14.8 -> 7.0 s)
+            self._order = None
             opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
             e0 = float(graph.error(values))
             values = opt.optimize()
