@@ -17,6 +17,13 @@ seven-parameter similarity per model and ground coordinates of every point:
 The factor's analytic Jacobians (:func:`similarity_point_error`) are those of gtsam's
 right-multiplicative retraction of ``Similarity3`` (tangent (omega, u, lambda)):
 ``S (+) xi = S Exp(xi)`` gives ``de/dxi = s R [-[X]x, I, X]`` and ``de/dX = s R``.
+
+Speed: the point factors share one numpy batch per linearisation (:class:`_PointRows`, an
+:class:`aerotri.adjust.apfactor.RowCache`), and the adjustment runs gtsam's
+Levenberg-Marquardt iteration from Python (:mod:`aerotri.adjust.lm`: inside gtsam's
+optimiser every callback would receive a copy of the whole Values).  The control
+coordinates are tested and rejected as observations, as in the bundle
+(:mod:`aerotri.adjust.control`).
 """
 
 from __future__ import annotations
@@ -28,7 +35,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerotri.adjust import noise
-from aerotri.adjust.covariance import marginal_sigmas, points_for_covariance
+from aerotri.adjust.apfactor import RowCache
+from aerotri.adjust.control import control_tests, control_warnings, fixes_datum, without_axes
+from aerotri.adjust.covariance import JOINT_MAX, marginal_sigmas, points_for_covariance
+from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
@@ -41,7 +51,8 @@ _C = ord("c") << 56
 
 
 def _skew(X):
-    """Cross-product matrices [X]x of points X (n, 3) -> (n, 3, 3)."""
+    """Cross-product matrices [X]x of points X (n, 3) -> (n, 3, 3) (any (..., 3) is
+    flattened to (n, 3))."""
     X = np.asarray(X, float).reshape(-1, 3)
     Z = np.zeros((len(X), 3, 3))
     Z[:, 0, 1], Z[:, 0, 2] = -X[:, 2], X[:, 1]
@@ -52,32 +63,83 @@ def _skew(X):
 
 def similarity_point_error(R, t, s, X, m):
     """Error and analytic Jacobians of the "similarity maps ground point to model point"
-    factor.
+    factor (batched: any leading shape ``...``; one point is a batch without one).
 
     Parameters
     ----------
-    R : ndarray, shape (3, 3); t : ndarray, shape (3,); s : float
+    R : ndarray, shape (..., 3, 3); t : ndarray, shape (..., 3); s : float or (...)
         The similarity ``X -> s (R X + t)`` (gtsam ``Similarity3(R, t, s)``).
-    X : ndarray, shape (3,)
+    X : ndarray, shape (..., 3)
         Ground point.
-    m : ndarray, shape (3,)
+    m : ndarray, shape (..., 3)
         Measured model point.
 
     Returns
     -------
-    e : ndarray, shape (3,)
+    e : ndarray, shape (..., 3)
         ``s (R X + t) - m``.
-    J_S : ndarray, shape (3, 7)
+    J_S : ndarray, shape (..., 3, 7)
         Derivative with respect to the tangent (omega, u, lambda) of gtsam's retraction
         ``S Exp(xi)``: ``s R [-[X]x, I, X]`` (first-order ``Exp(xi) X = X + omega x X + u
         + lambda X``).
-    J_X : ndarray, shape (3, 3)
+    J_X : ndarray, shape (..., 3, 3)
         ``s R``.
     """
-    sR = s * R
-    e = sR @ X + s * t - m
-    J_S = np.hstack([-sR @ _skew(X)[0], sR, (sR @ X)[:, None]])
+    R, t, X = (np.asarray(a, float) for a in (R, t, X))
+    s = np.asarray(s, float)
+    sR = s[..., None, None] * R
+    sRX = np.einsum("...ij,...j->...i", sR, X)
+    e = sRX + s[..., None] * t - m
+    J_S = np.concatenate([-sR @ _skew(X).reshape(X.shape + (3,)), sR, sRX[..., None]],
+                         axis=-1)
     return e, J_S, sR
+
+
+class _PointRows(RowCache):
+    """The point factors of an independent-model adjustment, evaluated for every model
+    point at once (:class:`aerotri.adjust.apfactor.RowCache`).
+
+    Row ``k`` (the k-th active observation): similarity ``sim_keys[model[k]]`` maps point
+    ``point_keys[k]`` to the model point ``m[k]`` (k, 3), model units.  The values hold
+    the similarities and Point3s only.
+    """
+
+    def __init__(self, sim_keys, model, point_keys, m):
+        self.sim_keys = [int(k) for k in sim_keys]
+        self.model = np.asarray(model, int)
+        self.point_keys = np.asarray(point_keys, np.uint64)
+        self.m = np.asarray(m, float).reshape(-1, 3)
+        self.snap_S = None
+
+    def evaluate(self, values) -> None:
+        import gtsam
+
+        S = [values.atSimilarity3(k) for k in self.sim_keys]
+        R = np.array([x.rotation().matrix() for x in S]).reshape(-1, 3, 3)
+        t = np.array([x.translation() for x in S], float).reshape(-1, 3)
+        s = np.array([x.scale() for x in S], float)
+        # every Point3 of the values (all but the similarities), in key order: gtsam's
+        # Values are sorted by key
+        keys = np.array(list(values.keys()), np.uint64)
+        P = gtsam.utilities.extractPoint3(values).reshape(-1, 3)
+        pkeys = np.sort(keys[~np.isin(keys, np.array(self.sim_keys, np.uint64))])
+        X = P[np.searchsorted(pkeys, self.point_keys)] if len(P) == len(pkeys) else \
+            np.array([values.atPoint3(int(k)) for k in self.point_keys]).reshape(-1, 3)
+        k = self.model
+        self.e, self.J_S, self.J_X = similarity_point_error(R[k], t[k], s[k], X, self.m)
+        # what the factors compare their variables with (the bytes gtsam hands them)
+        self.snap_S = [x.matrix().tobytes() for x in S]
+        self.snap_X = [np.ascontiguousarray(x).tobytes() for x in X]
+
+    def fresh(self, k: int, values, keys) -> bool:
+        if self.snap_S is None:
+            return False
+        return (self.snap_X[k] == values.atPoint3(keys[1]).tobytes()
+                and self.snap_S[self.model[k]] == values.atSimilarity3(keys[0]).matrix()
+                .tobytes())
+
+    def row(self, k: int):
+        return self.e[k], (self.J_S[k], self.J_X[k])
 
 
 def _factor_error(m, this, values, jacobians):
@@ -258,7 +320,11 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     adj = _ModelProblem(models, obs, priors, joint, sims, U, max_iter)
     loop = adjust_test_reject(adj, robust, reject_threshold, max_reject_rounds)
     res = loop.residuals
-    chi2 = res.chi2 + float(np.sum(noise.prior_residuals(adj.U, priors) ** 2))
+    n_pt = len(obs.point_ids)
+    tests = control_tests(obs.point_ids, adj.control0, adj.U[:n_pt],
+                          adj.rejected_axes, np.ones(n_pt, bool), loop, reject_threshold)
+    warnings += adj.warnings + control_warnings(tests)
+    chi2 = res.chi2 + float(np.sum(noise.prior_residuals(adj.U, adj.priors) ** 2))
     sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
     last = loop.last
     converged = last.iterations < max_iter
@@ -266,7 +332,6 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
     cov_idx = points_for_covariance(covariance, obs.point_ids, block)
     sig, _ = marginal_sigmas(adj.graph, adj.values, [_L + j for j in cov_idx])
-    n_pt = len(obs.point_ids)
     net = Network(obs.photo_ids, _photo_rotations(models, adj.Rs, obs),
                   adj.U[n_pt:] + origin, obs.point_ids, adj.U[:n_pt] + origin, frame="ground")
     return AdjustmentResult(
@@ -278,6 +343,8 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         residuals=np.where(adj.active[:, None], adj.v, np.nan),
         residual_photo=tuple(models[k].name for k in obs.model),
         residual_point=tuple(obs.unknown_name(u) for u in obs.unknown),
+        redundancy_numbers=np.sum(loop.redundancy, axis=1), w=loop.w,
+        control_tests=tests, sigma0_test=loop.sigma0_test,
         iterations_total=loop.iterations_total, warnings=tuple(warnings),
         elapsed_s=time.perf_counter() - t0)
 
@@ -435,6 +502,15 @@ class _ModelProblem:
         self.Rs = np.zeros((len(models), 3, 3))
         self.v = np.zeros_like(obs.m)
         self._A = None
+        n_pt = len(obs.point_ids)
+        # the control of points as given (self.priors loses rejected coordinates) and the
+        # projection-centre priors (never tested: they are not measured coordinates)
+        self.control0 = [p for p in priors if p[0] < n_pt]
+        self.centre_priors = [p for p in priors if p[0] >= n_pt]
+        self.rejected_axes: dict[int, tuple[int, ...]] = {}
+        self.warnings: list[str] = []
+        self._order = None
+        self._r_prior = None
 
     def _key(self, u: int) -> int:
         n_pt = len(self.obs.point_ids)
@@ -452,11 +528,16 @@ class _ModelProblem:
                                        obs.m[rows], _joint_cov(self.models[k].full_cov,
                                                                obs.slot[rows])))
         else:
-            for r in np.flatnonzero(self.active):
+            rows = np.flatnonzero(self.active)
+            keys = [self._key(int(u)) for u in obs.unknown[rows]]
+            # the errors and Jacobians of all model points in one numpy batch per
+            # linearisation; each factor's callback copies its row
+            batch = _PointRows([_S + k for k in range(len(self.models))], obs.model[rows],
+                               keys, obs.m[rows])
+            for q, (r, key) in enumerate(zip(rows, keys)):
                 # model point: its intersection covariance (model units squared)
                 nm = robustify(gtsam.noiseModel.Gaussian.Covariance(obs.cov[r]), kernel)
-                graph.add(similarity_factor(_S + int(obs.model[r]),
-                                            self._key(int(obs.unknown[r])), obs.m[r], nm))
+                graph.add(batch.custom_factor(q, [_S + int(obs.model[r]), key], nm))
         for j, role, known, sigma in self.priors:
             # control (and centre) priors fix the datum of the block
             graph.add(noise.control_prior(self._key(j), role, known, sigma))
@@ -471,23 +552,35 @@ class _ModelProblem:
             values.insert(_S + k, gtsam.Similarity3(gtsam.Rot3(R), t, s))
         for u in range(self.n_unknowns):
             values.insertPoint3(self._key(u), self.U[u])
-        params = gtsam.LevenbergMarquardtParams()
-        params.setMaxIterations(int(self.max_iter))
-        params.setRelativeErrorTol(1e-10)
-        params.setAbsoluteErrorTol(1e-12)
-        if self.joint:
-            # the stiff centre directions of joint models need Marquardt's scaled damping
-            params.setDiagonalDamping(True)
         o = gtsam.Ordering()
         # points first (each touches only its models), then the similarities
         for u in range(self.n_unknowns):
             o.push_back(self._key(u))
         for k in range(len(self.models)):
             o.push_back(_S + k)
-        params.setOrdering(o)
-        opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-        e0 = float(graph.error(values))
-        values = opt.optimize()
+        self._order, self._r_prior = o, None
+        if self.joint:
+            params = gtsam.LevenbergMarquardtParams()
+            params.setMaxIterations(int(self.max_iter))
+            params.setRelativeErrorTol(1e-10)
+            params.setAbsoluteErrorTol(1e-12)
+            # the stiff centre directions of joint models need Marquardt's scaled damping
+            params.setDiagonalDamping(True)
+            # a joint model factor ties all its points: eliminating them first merges the
+            # models of a strip into one dense front; COLAMD's ordering halves the time
+            # (area1 --model-covariance propagated: 14.8 -> 7.0 s)
+            self._order = None
+            opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
+            e0 = float(graph.error(values))
+            values = opt.optimize()
+            run = Solve(int(opt.iterations()), e0, float(graph.error(values)))
+        else:
+            # one factor per model point: gtsam's optimiser would copy the Values into
+            # every callback (aerotri.adjust.lm); the same iteration driven from Python
+            lm = levenberg_marquardt(graph, values, o, max_iter=int(self.max_iter),
+                                     rel_tol=1e-10, abs_tol=1e-12)
+            values = lm.values
+            run = Solve(lm.iterations, lm.initial_error, lm.final_error)
         self.graph, self.values = graph, values
         self.sims = []
         for k in range(len(self.models)):
@@ -495,7 +588,7 @@ class _ModelProblem:
             self.sims.append((S.rotation().matrix(), np.asarray(S.translation(), float),
                               S.scale()))
         self.U = np.array([values.atPoint3(self._key(u)) for u in range(self.n_unknowns)])
-        return Solve(int(opt.iterations()), e0, float(graph.error(values)))
+        return run
 
     def residuals(self) -> Residuals:
         obs = self.obs
@@ -521,8 +614,7 @@ class _ModelProblem:
         # rejected (its control would no longer act on the block), and projection centres
         # are exact in their joint model (its datum)
         ctrl = np.zeros(self.n_unknowns, bool)
-        n_pt = len(obs.point_ids)
-        ctrl[[p[0] for p in self.priors if p[0] < n_pt]] = True
+        ctrl[[p[0] for p in self.control0]] = True
         oc = ctrl[obs.unknown]
         left = np.bincount(obs.unknown[self.active], minlength=self.n_unknowns)
         untestable = self.active & oc & (left[obs.unknown] == 1)
@@ -535,6 +627,53 @@ class _ModelProblem:
 
     def prior_information(self) -> np.ndarray:
         return noise.prior_information(self.priors, self.n_unknowns)
+
+    def prior_whitened(self) -> np.ndarray:
+        """(adjusted - known) / sigma of the control coordinates, (n_unknowns, 3), NaN
+        where none."""
+        out = np.full((self.n_unknowns, 3), np.nan)
+        for j, role, known, sigma in self.priors[:len(self.priors) - len(self.centre_priors)]:
+            ax = list(noise.AXES_OF_ROLE[role])
+            out[j, ax] = (self.U[j, ax] - known[ax]) / sigma[ax]
+        return out
+
+    def exact_prior_redundancy(self):
+        """Redundancy numbers ``1 - Sigma_aa / sigma_a^2`` of the control coordinates from
+        the points' joint marginal covariance in the whole adjustment (the similarities
+        float with the control: numbers with the models held fixed would overstate them,
+        as the bundle's with the photos fixed); None above :data:`JOINT_MAX` points."""
+        if self._r_prior is not None:
+            return self._r_prior if len(self._r_prior) else None
+        self._r_prior = np.zeros(0)
+        ctrl = self.priors[:len(self.priors) - len(self.centre_priors)]
+        if not ctrl or len(ctrl) > JOINT_MAX or self.graph is None:
+            return None
+        _, cov = marginal_sigmas(self.graph, self.values, [_L + j for j, *_ in ctrl],
+                                 ordering=self._order, method="joint")
+        if not np.all(np.isfinite(cov)):
+            return None
+        r = np.full((self.n_unknowns, 3), np.nan)
+        for (j, role, _, sigma), c in zip(ctrl, cov):
+            ax = list(noise.AXES_OF_ROLE[role])
+            r[j, ax] = 1.0 - np.diagonal(c)[ax] / sigma[ax] ** 2
+        self._r_prior = r
+        return r
+
+    def reject_prior(self, j: int, axes) -> bool:
+        """Take control coordinates ``axes`` of point ``j`` out (it stays a tie point of
+        its models); False, with a warning, when the rest would not fix the datum."""
+        point_rows = self.priors[:len(self.priors) - len(self.centre_priors)]
+        rest, _ = without_axes(point_rows, j, axes)
+        if not fixes_datum(rest) and len(self.centre_priors) < 3:
+            note = (f"control point {self.obs.point_ids[j]} fails the test but is kept: "
+                    "without it the control would not fix the datum")
+            if note not in self.warnings:
+                self.warnings.append(note)
+            return False
+        # control rows first, then the centre priors (prior_whitened relies on it)
+        self.priors = rest + self.centre_priors
+        self.rejected_axes[j] = tuple(sorted(set(self.rejected_axes.get(j, ())) | set(axes)))
+        return True
 
     def reject(self, rows, w, round_: int) -> list[Rejection]:
         self.active[rows] = False
