@@ -39,6 +39,7 @@ from aerotri.adjust.covariance import (
     photo_sigmas,
     points_for_covariance,
 )
+from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject, robust_sigma0
 from aerotri.adjust.result import AdjustmentResult, ControlTest, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
@@ -308,8 +309,18 @@ def _ordering(graph, n_photos, extra_keys=()):
     return gtsam.Ordering.ColamdConstrainedLastNonlinearFactorGraph(graph, poses)
 
 
-def _optimise(graph, values, n_photos, alive, max_iter, ordering=None):
+def _optimise(graph, values, n_photos, alive, max_iter, ordering=None, python_lm=False):
+    """Levenberg-Marquardt on ``graph``: gtsam's optimiser, or with ``python_lm`` the same
+    iteration driven from Python (:func:`aerotri.adjust.lm.levenberg_marquardt`), for
+    graphs with ``CustomFactor``s (self-calibration, GNSS corrections, IMU): inside gtsam's
+    optimiser every callback gets a copy of the whole Values."""
     import gtsam
+
+    if python_lm:
+        run = levenberg_marquardt(graph, values,
+                                  _ordering(graph, n_photos) if ordering is None else ordering,
+                                  max_iter=int(max_iter), rel_tol=REL_ERROR_TOL, abs_tol=1e-12)
+        return run.values, run.iterations, run.initial_error, run.final_error
 
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(int(max_iter))
@@ -577,8 +588,10 @@ class _BundleProblem:
             # an exploratory round (least squares follows): LM under a kernel creeps to
             # its minimum (50 iterations at 1,000 photos); a few expose the blunders
             max_iter = min(max_iter, ROBUST_ROUND_MAX_ITER)
+        # Python callbacks in the graph: LM driven from Python (no Values copy per call)
+        custom = bool(self.cal) or (self.gnss is not None and self.gnss.has_custom_factors)
         self.values, iters, e0, e1 = _optimise(self.graph, self.values, n_ph, self.alive,
-                                               max_iter, self.ordering())
+                                               max_iter, self.ordering(), python_lm=custom)
         self.R, self.C, self.X = _unpack(self.values, n_ph, self.alive, self.X,
                                          self.extra_keys)
         if self.cal:

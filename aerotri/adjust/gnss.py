@@ -124,6 +124,12 @@ class GnssSetup:
         return len(self.imu_photo) > 0
 
     @property
+    def has_custom_factors(self) -> bool:
+        """True when :func:`add_factors` adds Python ``CustomFactor``s (corrections or
+        IMU); ``none`` without IMU is gtsam's C++ ``GPSFactorArm`` alone."""
+        return self.n_corr > 0 or self.has_imu
+
+    @property
     def extra_keys(self) -> list[int]:
         """Keys of the variables besides photos and points (corrections, boresight)."""
         keys = [correction_key(k) for k in range(len(self.strip_ids))] if self.n_corr else []

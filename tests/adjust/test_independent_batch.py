@@ -4,7 +4,6 @@ finite differences and against the single factor, the iteration against gtsam's 
 noise-free recovery."""
 
 import json
-from pathlib import Path
 
 import gtsam
 import numpy as np
@@ -208,13 +207,20 @@ def test_a_clean_block_has_no_control_suspect():
     assert np.nanmax(w) < 4.0
 
 
-def test_the_json_report_lists_the_control_suspects():
-    area = Path(__file__).resolve().parents[2] / "sample_blocks" / "area2"
+def test_the_json_report_lists_the_control_suspects(tmp_path):
+    # a block with one control point 2 m off (the simulator's fault), through the CLI
+    area = tmp_path / "b"
+    made = CliRunner().invoke(cli, ["-q", "simulate", "--preset", "area5", "--control",
+                                    "block", "--control-blunders", "1", str(area)],
+                              catch_exceptions=False)
+    assert made.exit_code == 0, made.output
     res = CliRunner().invoke(cli, ["-q", "block", str(area), "--method", "independent-models",
                                    "--json", "-"], catch_exceptions=False)
     assert res.exit_code == 0
     adj = json.loads(res.stdout)["adjustment"]
     sus = adj["control_suspects"]
     assert sus and all(s["suspect"] and s["kept"] for s in sus)
+    bad = (area / "truth" / "control_blunders.csv").read_text().splitlines()[1].split(",")[0]
+    assert bad in {s["point"] for s in sus}
     assert all(any(w.startswith(f"control point {s['point']} ") for w in adj["warnings"])
                for s in sus)
