@@ -218,7 +218,8 @@ def _redundancy(problem, res: Residuals, act) -> np.ndarray:
 def _control_sigma0(vw, r, s0: float) -> tuple[np.ndarray, np.ndarray]:
     """The variance components the control coordinates are tested against, plan (X, Y)
     and height (Z) apart: their own robust sigma0 where their redundancy numbers sum to
-    :data:`GROUP_MIN_REDUNDANCY` or more, else the image observations' ``s0``.
+    :data:`GROUP_MIN_REDUNDANCY` or more and it exceeds the image observations' ``s0``,
+    else ``s0``.
 
     Control residuals show the block's systematic errors (an unmodelled film deformation
     bends a strip by decimetres in plan at the control) and the control's own accuracy,
@@ -226,14 +227,17 @@ def _control_sigma0(vw, r, s0: float) -> tuple[np.ndarray, np.ndarray]:
     control point at a strip end failed on such a block (sample area1: four of them in Y at
     w 4.0-4.6).  Plan and height apart: the plan residuals there must not hide a height
     blunder (a 2 m height error bent into a few decimetres).  The median-based estimate is
-    not moved by a few blunders among the coordinates.
+    not moved by a few blunders among the coordinates.  Never below ``s0``: the control
+    residuals carry the block's image-driven errors, and a smaller estimate (27 points give
+    it a sampling error of about 15 %) made the independent models' control tests name
+    good points beside a blunder (area1, 01013 and 13001 beside 01017).
 
     Returns
     -------
     sigma0 : ndarray, shape (3,)
         Per coordinate (X, Y, Z).
     own : ndarray of bool, shape (3,)
-        Where ``sigma0`` is the control's own.
+        Where ``sigma0`` is the control's own (larger than ``s0``).
     """
     out, own = np.full(3, float(s0)), np.zeros(3, bool)
     for axes in ((0, 1), (2,)):
@@ -242,7 +246,7 @@ def _control_sigma0(vw, r, s0: float) -> tuple[np.ndarray, np.ndarray]:
         if np.sum(rr[ok]) < GROUP_MIN_REDUNDANCY:
             continue
         sc = robust_sigma0(v[ok], rr[ok])
-        if np.isfinite(sc):
+        if np.isfinite(sc) and sc > s0:
             out[list(axes)], own[list(axes)] = sc, True
     return out, own
 
@@ -384,19 +388,26 @@ def _decide(problem, w, act, control, reject_threshold, thr):
             and np.nanmax(control.w) / reject_threshold >= w_img.max() / thr:
         k, _ = np.unravel_index(np.nanargmax(control.w), control.w.shape)
         # the coordinates of the point that fail the test (plan or height)
-        fail = control.w[k] > reject_threshold
-        axes = ((0, 1) if fail[:2].any() else ()) + ((2,) if fail[2] else ())
+        axes = _worst_axes(control.w[k])
         if problem.reject_prior(int(control.unknown[k]), axes):
             return "control", (int(k), axes, control.w[k])
     bad = worst_per_point(np.nan_to_num(w, nan=-np.inf), problem.obs_unknown, act,
                           thr, problem.obs_group)
     k = _control_behind_rays(problem, control, bad, act, reject_threshold)
     if k is not None:
-        fail = control.w_image[k] > reject_threshold
-        axes = ((0, 1) if fail[:2].any() else ()) + ((2,) if fail[2] else ())
+        axes = _worst_axes(control.w_image[k])
         if problem.reject_prior(int(control.unknown[k]), axes):
             return "control", (int(k), axes, control.w_image[k])
     return ("reject", bad) if bad.size else ("stop", None)
+
+
+def _worst_axes(w) -> tuple[int, ...]:
+    """The coordinates of a failing control point to reject: plan (0, 1) or height (2),
+    whichever fails by more; the other is tested again in the next round.  A 2 m height
+    error bends the block until the plan coordinates fail too (w just over 4): rejected
+    together, the point lost good plan control."""
+    w = np.nan_to_num(np.asarray(w, float), nan=0.0)
+    return (0, 1) if w[:2].max() >= w[2] else (2,)
 
 
 def _control_behind_rays(problem, control, bad, act, reject_threshold) -> int | None:

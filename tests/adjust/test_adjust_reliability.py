@@ -137,10 +137,13 @@ def test_control_variance_components_plan_and_height_apart():
     vw[:5] += 60.0                            # a few blunders do not move it
     vw[::7, 2] = np.nan                       # plan-only points
     s, own = _control_sigma0(vw, r, 1.2)
-    # median-based sigma of 600 (plan) and ~257 (height) values: sd <= 1.25 s / sqrt(n)
-    assert np.all(own)
+    # median-based sigma of 600 plan values: sd ~ 1.25 s / sqrt(n) ~ 0.15
+    assert own.tolist() == [True, True, False]
     assert abs(s[0] - 3.0) < 0.35 and s[0] == s[1]
-    assert abs(s[2] - 0.8) < 0.15
+    # the heights' own 0.8 is below the image sigma0: never tested more strictly than it
+    assert s[2] == 1.2
+    s, own = _control_sigma0(vw, r, 0.5)
+    assert own.tolist() == [True, True, True] and abs(s[2] - 0.8) < 0.15
     # too little redundancy: the image sigma0 is used
     few = np.full((2, 3), GROUP_MIN_REDUNDANCY / 8)
     s, own = _control_sigma0(vw[:2], few, 1.2)
@@ -244,3 +247,12 @@ def test_lps_strip_defaults_keep_the_control_rays(realdata):
     assert max(acc.m_x, acc.m_y) < 0.03 and acc.m_z < 0.06
     assert any(w.startswith("rays of control points: block.toml sigma 8.2 um") for w in
                res.warnings)
+
+
+def test_only_the_worse_of_plan_and_height_goes_in_one_round():
+    from aerotri.adjust.loop import _worst_axes
+
+    assert _worst_axes([4.2, 1.0, 6.5]) == (2,)          # a height error bending the plan
+    assert _worst_axes([1.0, 7.0, 4.5]) == (0, 1)
+    assert _worst_axes([float("nan"), float("nan"), 5.0]) == (2,)   # a vertical point
+    assert _worst_axes([5.0, 0.0, float("nan")]) == (0, 1)          # a horizontal point
