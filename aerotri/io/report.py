@@ -32,6 +32,8 @@ import math
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from itertools import repeat
+from operator import itemgetter, or_
 from pathlib import Path
 
 import numpy as np
@@ -125,11 +127,12 @@ def _encode(v, level: int = 0) -> str:
     if isinstance(v, dict) and any(isinstance(x, (dict, list)) for x in v.values()):
         items = [f"{pad}  {json.dumps(k)}: {_encode(x, level + 1)}" for k, x in v.items()]
         return "{\n" + ",\n".join(items) + f"\n{pad}}}"
-    if isinstance(v, list) and v and all(isinstance(x, (dict, list)) for x in v):
+    if isinstance(v, list) and v and (set(map(type, v)) <= {dict, list}
+                                      or all(isinstance(x, (dict, list)) for x in v)):
         # long lists of flat rows (observations, points) column by column, same text
         flat = flat_rows_json(v)
         items = flat if flat is not None else (_encode(x, level + 1) for x in v)
-        return "[\n" + ",\n".join(f"{pad}  {x}" for x in items) + f"\n{pad}]"
+        return f"[\n{pad}  " + f",\n{pad}  ".join(items) + f"\n{pad}]"
     return json.dumps(v, allow_nan=False)
 
 
@@ -264,17 +267,25 @@ def observation_rows(run, block) -> list[dict]:
     roles = list(map(role.__getitem__, r.residual_point))
     gone = bad.tolist()
     if rejected:
-        gone = [g or pair in rejected for g, pair in zip(gone, zip(r.residual_photo,
-                                                                     r.residual_point))]
+        gone = list(map(or_, gone, map(rejected.__contains__, zip(r.residual_photo,
+                                                                  r.residual_point))))
     keys = ("photo" if bundle else "model", "point", "role", *names, "rejected")
     # column by column, one dict per row at the end (no Python work per cell)
-    return [dict(zip(keys, t))
-            for t in zip(r.residual_photo, r.residual_point, roles, *cols, gone)]
+    return _dict_rows(keys, (r.residual_photo, r.residual_point, roles, *cols, gone))
+
+
+def _dict_rows(keys, columns) -> list[dict]:
+    """One dict per row of ``columns`` (sequences of equal length) with ``keys``."""
+    return list(map(dict, map(zip, repeat(keys), zip(*columns))))
 
 
 def _values(a) -> list:
     """An array as a list of Python floats, None for NaN and inf (JSON-ready, fast)."""
-    return [x if math.isfinite(x) else None for x in np.asarray(a, float).tolist()]
+    a = np.asarray(a, float)
+    out = a.tolist()
+    for i in np.flatnonzero(~np.isfinite(a)).tolist():
+        out[i] = None
+    return out
 
 
 def photo_rms_rows(run, block, obs=None) -> tuple[list[dict], list[dict]]:
@@ -290,15 +301,16 @@ def photo_rms_rows(run, block, obs=None) -> tuple[list[dict], list[dict]]:
         return [], []
     obs = observation_rows(run, block) if obs is None else obs
     strip_of = _photo_strip(block)
-    photo = [o["photo"] for o in obs]
-    kept = ~np.array([o["rejected"] for o in obs], bool)
-    v = np.array([[o["vx_um"], o["vy_um"]] for o in obs], float).reshape(-1, 2)
+    # the columns by one C-level pass each (None -> NaN)
+    photo = list(map(itemgetter("photo"), obs))
+    kept = ~np.fromiter(map(itemgetter("rejected"), obs), bool, len(obs))
+    v = np.array(list(map(itemgetter("vx_um", "vy_um"), obs)), float).reshape(-1, 2)
 
     def rms_of(key, ids, group_of_obs):
         # the observations of each group in their order (a stable sort): the same sums
         # as a list per group
         index = {k: i for i, k in enumerate(ids)}
-        g = np.array([index.get(k, -1) for k in group_of_obs], int)
+        g = np.fromiter(map(index.get, group_of_obs, repeat(-1)), int, len(group_of_obs))
         order = np.argsort(g, kind="stable")
         starts = np.searchsorted(g[order], np.arange(len(ids) + 1))
         out = []
@@ -398,7 +410,7 @@ def adjusted_point_rows(run, block) -> list[dict]:
     keys = ("point", "role", "X_m", "Y_m", "Z_m", "dX_m", "dY_m", "dZ_m", "sX_m", "sY_m",
             "sZ_m", "sX_apriori_m", "sY_apriori_m", "sZ_apriori_m", "rays")
     # NaN already None (JSON-ready), column by column
-    return [dict(zip(keys, t)) for t in zip(net.point_ids, role, *cols, rays)]
+    return _dict_rows(keys, (net.point_ids, role, *cols, rays))
 
 
 def adjustment_section(run, block, obs=None) -> dict:

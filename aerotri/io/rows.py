@@ -4,10 +4,11 @@ C-level passes per column.
 
 A 20,000-photo block report holds ~570,000 observation and ~180,000 point rows; encoding
 them one ``json.dumps`` per row and one Python call per CSV cell took most of the report's
-34 s (docs/performance.md).  Here a column of numbers is encoded by one ``json.dumps`` of
-the column (its tokens never contain the ``", "`` it is split on), strings by the C string
-encoder, and the rows are joined with ``str.join`` over ``zip`` of the columns.  Any row
-or value the fast path does not cover returns None, and the caller encodes row by row.
+34 s (docs/performance.md).  Here the rows are checked and taken apart with ``map`` over
+the rows (no Python frame per row), a column of numbers is encoded by one ``json.dumps``
+of the column (its tokens never contain the ``", "`` it is split on), strings by the C
+string encoder, and each JSON row is put together by one ``%`` of a row template.  Any row or value the fast path does not cover
+returns None, and the caller encodes row by row.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 from json.encoder import encode_basestring_ascii
+from operator import itemgetter
 
 _NUMBER_TYPES = {float, int, bool, type(None)}
 
@@ -22,12 +24,13 @@ _NUMBER_TYPES = {float, int, bool, type(None)}
 def _columns(rows):
     """The rows' keys and value columns when every row is a dict with the same keys in
     the same order and scalar values; else None."""
-    if not rows or not all(type(r) is dict for r in rows):
+    if not rows or set(map(type, rows)) != {dict}:
         return None
     keys = tuple(rows[0])
-    if not keys or any(tuple(r) != keys for r in rows):
+    if not keys or not all(map(keys.__eq__, map(tuple, rows))):
         return None
-    return keys, list(zip(*(r.values() for r in rows)))
+    # one pass per column (zip(*rows) would make an iterator per row)
+    return keys, [list(map(itemgetter(k), rows)) for k in keys]
 
 
 def _json_column(col):
@@ -36,7 +39,7 @@ def _json_column(col):
     if types <= _NUMBER_TYPES:
         # float repr, int, true/false, null: none contains ", " (NaN raises ValueError,
         # as json.dumps of the row would)
-        return json.dumps(list(col), allow_nan=False)[1:-1].split(", ")
+        return json.dumps(col, allow_nan=False)[1:-1].split(", ")
     if types == {str}:
         return list(map(encode_basestring_ascii, col))
     if types <= _NUMBER_TYPES | {str}:
@@ -67,14 +70,15 @@ def flat_rows_json(rows) -> list[str] | None:
     if cols is None:
         return None
     keys, columns = cols
-    enc = []
-    for k, col in zip(keys, columns):
+    tokens = []
+    for col in columns:
         tok = _json_column(col)
         if tok is None:
             return None
-        prefix = json.dumps(k) + ": "
-        enc.append([prefix + t for t in tok])
-    return ["{" + s + "}" for s in map(", ".join, zip(*enc))]
+        tokens.append(tok)
+    # one row: '{"k1": %s, "k2": %s}' % (token1, token2)
+    template = "{" + ", ".join(json.dumps(k).replace("%", "%%") + ": %s" for k in keys) + "}"
+    return list(map(template.__mod__, zip(*tokens)))
 
 
 def _csv_column(col, digits: int):

@@ -49,3 +49,15 @@ def test_csv_matches_cell_by_cell():
     mixed = [{"a": 1}, {"a": 2.5}]
     assert flat_rows_csv(mixed, ("a",), (4,)) is None
     assert rows_csv_text(mixed, ("a",)) == "a\n1\n2.5000\n"
+
+
+def test_json_template_edge_cases():
+    # keys with % and quotes (the row template), ids with commas, quotes, braces and
+    # non-ASCII, negative zero, the extreme floats, ints beside None
+    rows = [{"100%": -0.0, 'k"q': "a, b", "n": None, "v": 5e-324, "s": '}, {"100%": 1'},
+            {"100%": 1.7976931348623157e308, 'k"q': 'x"y\\', "n": 10 ** 20, "v": 1e16,
+             "s": "é\n"},
+            {"100%": 1e-5, 'k"q': "", "n": -3, "v": 123456789.123456789, "s": "%s %d"}]
+    assert flat_rows_json(rows) == [json.dumps(r, allow_nan=False) for r in rows]
+    with pytest.raises(ValueError):
+        flat_rows_json([{"a": 1.0}, {"a": float("inf")}])
