@@ -62,13 +62,13 @@ def shape_of(n_photos: int) -> tuple[int, int]:
     return s, max(2, round(n_photos / s))
 
 
-def config(n_photos: int, seed: int = 1):
+def config(n_photos: int, seed: int = 1, n_check: int = 20):
     from aerotri.simulation import SimulationConfig
 
     ns, pp = shape_of(n_photos)
     return SimulationConfig(name=f"scaling{ns * pp}", seed=seed, n_strips=ns,
                             photos_per_strip=pp, tie_points=16, control="block",
-                            n_check=20, sigma_mm=0.005)
+                            n_check=n_check, sigma_mm=0.005)
 
 
 # ---------------------------------------------------------------------------------------
@@ -228,14 +228,14 @@ def measure(n_photos, a, colmap, rows, notes):
     from aerotri.pipeline.block import initial_network, run_block
     from aerotri.simulation import simulate
 
-    cfg = config(n_photos, a.seed)
+    cfg = config(n_photos, a.seed, a.n_check)
     t0 = time.perf_counter()
     sim = simulate(cfg)
     t_sim = time.perf_counter() - t0
     n_ph = len(sim.block.photos)
     n_obs = len(sim.block.image.photo_idx)
     print(f"# {n_ph} photos ({cfg.n_strips} x {cfg.photos_per_strip}), "
-          f"{len(sim.block.image.point_ids)} points, {n_obs} image points = "
+          f"{len(sim.block.image.point_ids)} points ({cfg.n_check} check), {n_obs} image points = "
           f"{2 * n_obs / n_ph:.1f} coordinates per photo; generated in {t_sim:.2f} s",
           flush=True)
     work = Path(tempfile.mkdtemp(prefix="bench_block_"))
@@ -351,6 +351,9 @@ def main(argv=None):
                     help="photos per block, comma separated (160,1000,5000,20000)")
     ap.add_argument("--repeat", type=int, default=3, help="runs of each adjustment")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--n-check", type=int, default=20,
+                    help="check points of each block (their marginal covariances are part of "
+                         "the default adjustment; e.g. 2000 at 1,000 photos)")
     ap.add_argument("--no-cli-process", dest="cli_process", action="store_false",
                     help="do not also time `aerotri block` in a fresh process")
     ap.add_argument("--no-colmap", action="store_true")

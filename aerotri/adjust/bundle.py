@@ -320,9 +320,11 @@ def _optimise(graph, values, n_photos, alive, max_iter, ordering=None):
     params.setAbsoluteErrorTol(1e-12)
     params.setOrdering(_ordering(graph, n_photos) if ordering is None else ordering)
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
-    e0 = graph.error(values)
+    # the optimiser holds the graph error of its values (computed on construction and
+    # for every accepted step): a second graph.error is a pass over every factor
+    e0 = opt.error()
     result = opt.optimize()
-    return result, int(opt.iterations()), float(e0), float(graph.error(result))
+    return result, int(opt.iterations()), float(e0), float(opt.error())
 
 
 def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
@@ -585,6 +587,8 @@ class _BundleProblem:
         self._hat = None
         self.v = np.zeros((len(prob.rows), 2))
         self.control0 = list(prob.control)         # as given (prob.control loses rejections)
+        self._jacobians = None          # point_jacobians of the current solution
+        self._prior_info = None         # (control list, its prior_information)
         self.rejected_axes: dict[int, tuple[int, ...]] = {}
 
     def optimise(self, kernel: str, max_iter: int | None = None) -> Solve:
@@ -609,6 +613,7 @@ class _BundleProblem:
             # an exploratory round (least squares follows): LM under a kernel creeps to
             # its minimum (50 iterations at 1,000 photos); a few expose the blunders
             max_iter = min(max_iter, ROBUST_ROUND_MAX_ITER)
+        self._jacobians = None
         self.values, iters, e0, e1 = _optimise(self.graph, self.values, n_ph, self.alive,
                                                max_iter, self.ordering())
         self.R, self.C, self.X = _unpack(self.values, n_ph, self.alive, self.X,
@@ -654,13 +659,21 @@ class _BundleProblem:
                          untestable=last, group=ctrl[oq].astype(int))
 
     def point_jacobians(self) -> np.ndarray:
-        prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
-        return frames.project_jacobian_point(self.R[op], self.C[op], self.X[oq],
-                                             prob.photo_f[op]) \
-            / prob.photo_sigma[op][:, None, None]
+        # one computation per solution: the redundancy numbers and the control tests of
+        # a round both ask (the values change only in optimise)
+        if self._jacobians is None:
+            prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
+            self._jacobians = frames.project_jacobian_point(
+                self.R[op], self.C[op], self.X[oq], prob.photo_f[op]) \
+                / prob.photo_sigma[op][:, None, None]
+        return self._jacobians
 
     def prior_information(self) -> np.ndarray:
-        return noise.prior_information(self.prob.control, self.n_unknowns)
+        # the control list is replaced (not changed) when a control point is rejected
+        if self._prior_info is None or self._prior_info[0] is not self.prob.control:
+            self._prior_info = (self.prob.control,
+                                noise.prior_information(self.prob.control, self.n_unknowns))
+        return self._prior_info[1]
 
     def _exact(self):
         """Exact redundancy numbers of the active rows and of the control priors from the

@@ -62,9 +62,9 @@ def local_redundancy(A_whitened, point_idx, n_points: int, redundancy: int,
         ``1 - diag(A (N_j)^-1 A^T)`` with ``N_j`` the point's normal matrix.
     """
     A = np.asarray(A_whitened, float)
-    N = np.zeros((n_points, 3, 3)) if prior_information is None else \
-        np.array(prior_information, float, copy=True)
-    np.add.at(N, point_idx, np.einsum("nki,nkj->nij", A, A))
+    P = np.zeros((n_points, 3, 3)) if prior_information is None else \
+        np.asarray(prior_information, float)
+    N = _sum_per_point(P, point_idx, np.einsum("nki,nkj->nij", A, A))
     N += np.eye(3) * 1e-12 * np.trace(N, axis1=1, axis2=2)[:, None, None].clip(1e-30)
     Ninv = np.linalg.inv(N)
     h = np.einsum("nki,nij,nkj->nk", A, Ninv[point_idx], A)
@@ -73,6 +73,20 @@ def local_redundancy(A_whitened, point_idx, n_points: int, redundancy: int,
     if total > 0 and redundancy > 0:
         r = r * min(redundancy / total, 1.0)
     return np.clip(r, 1e-3, 1.0)
+
+
+def _sum_per_point(start, point_idx, terms):
+    """``np.add.at(start.copy(), point_idx, terms)`` for (m, 3, 3) ``start`` and (n, 3, 3)
+    ``terms`` by one ``bincount`` per entry: each bin adds its weights in array order from
+    zero, so putting ``start`` first gives the same sums, bit for bit, as ``add.at``'s
+    sequential updates (which take ~0.25 s per call at 570,000 observations)."""
+    m = len(start)
+    idx = np.concatenate([np.arange(m), np.asarray(point_idx, np.int64)])
+    w = np.concatenate([start.reshape(m, 9), terms.reshape(-1, 9)])
+    out = np.empty((m, 9))
+    for e in range(9):
+        out[:, e] = np.bincount(idx, weights=w[:, e], minlength=m)
+    return out.reshape(m, 3, 3)
 
 
 def normalised_residuals(v_whitened, r):

@@ -7,8 +7,8 @@ them one ``json.dumps`` per row and one Python call per CSV cell took most of th
 34 s (docs/performance.md).  Here the rows are checked and taken apart with ``map`` over
 the rows (no Python frame per row), a column of numbers is encoded by one ``json.dumps``
 of the column (its tokens never contain the ``", "`` it is split on), strings by the C
-string encoder, and each JSON row is put together by one ``%`` of a row template.  Any row or value the fast path does not cover
-returns None, and the caller encodes row by row.
+string encoder, and each JSON row is put together by one ``%`` of a row template.  Any
+row or value the fast path does not cover returns None, and the caller encodes row by row.
 """
 
 from __future__ import annotations
