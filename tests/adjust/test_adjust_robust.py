@@ -2,7 +2,12 @@
 
 import numpy as np
 
-from aerotri.adjust.robust import local_redundancy, normalised_residuals, worst_per_point
+from aerotri.adjust.robust import (
+    _sum_per_point,
+    local_redundancy,
+    normalised_residuals,
+    worst_per_point,
+)
 
 
 def test_local_redundancy_of_repeated_direct_observations():
@@ -32,3 +37,15 @@ def test_rejection_one_per_point_and_group():
     assert rows.tolist() == [0, 4]
     w2 = normalised_residuals(np.array([[1.0, -2.0]]), np.array([[1.0, 0.25]]))
     assert w2[0] == 4.0
+
+
+def test_sum_per_point_is_add_at_bit_for_bit():
+    # local_redundancy's normals: bincount in array order, the start first, gives the
+    # very sums of np.add.at's sequential updates (the redundancy numbers stay identical)
+    rng = np.random.default_rng(1)
+    start = rng.standard_normal((50, 3, 3)) * 1e3
+    idx = rng.integers(0, 50, 4000)
+    terms = rng.standard_normal((4000, 3, 3)) * 10.0 ** rng.integers(-8, 8, (4000, 1, 1))
+    ref = start.copy()
+    np.add.at(ref, idx, terms)
+    assert np.array_equal(_sum_per_point(start, idx, terms), ref)
