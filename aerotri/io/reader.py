@@ -40,6 +40,7 @@ from aerotri.block import (
 from aerotri.camera import block_photo_coordinates
 from aerotri.crs import CRSError, resolve_crs
 from aerotri.errors import AerotriError, BlockFormatError
+from aerotri.gc_pause import gc_paused
 from aerotri.io.gnss import read_navigation
 from aerotri.io.toml_schema import camera_v2, flag_warnings, key_lines, num, unknown_keys
 from aerotri.plausibility import Severity, check_block
@@ -577,6 +578,7 @@ def _common_counts(obs, models):
             for m in models]
 
 
+@gc_paused()
 def read_block(path, *, plausibility: bool = True) -> Block:
     """Read and validate a FORMAT v1 or v2 block directory.
 

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
+from aerotri.gc_pause import gc_paused
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
 from aerotri.io.rows import flat_rows_csv, flat_rows_json
@@ -136,6 +137,7 @@ def _encode(v, level: int = 0) -> str:
     return json.dumps(v, allow_nan=False)
 
 
+@gc_paused()
 def to_json_text(report: dict) -> str:
     """JSON text of a report (NaN as null; layout of :func:`_encode`); a report already
     JSON-ready (as :func:`block_report` returns) is written without a second cleaning."""
@@ -468,6 +470,7 @@ def calibration_section(result) -> list | None:
     return [c.as_dict() for c in cal] if cal else None
 
 
+@gc_paused()
 def block_report(run, block, *, provenance: dict | None = None) -> dict:
     """The complete JSON-ready report of a block adjustment (schema
     :data:`BLOCK_SCHEMA`, every field in ``docs/outputs.md``).

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aerotri.gc_pause import gc_paused
 from aerotri.io.atomic import atomic_write_bytes, atomic_write_text
 from aerotri.io.gnss import gnss_corrections_csv
 from aerotri.io.html import render_report_html
@@ -17,6 +18,7 @@ from aerotri.io.tables import format_point_table, format_summary
 from aerotri.pipeline.block import BlockRun, footprints
 
 
+@gc_paused()
 def write_report_dir(run: BlockRun, block_obj, report: dict, directory, title: str,
                      reject_threshold: float | None = None) -> Path:
     """``--report DIR``: report.html, exterior.csv, points.csv, observations.csv,
