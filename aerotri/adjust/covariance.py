@@ -107,11 +107,27 @@ def _tree_cliques(bt, keys, dim):
     return info, own
 
 
+def _inv_upper(R):
+    """``scipy.linalg.solve_triangular(R, I)`` for an upper triangular float64 ``R`` by
+    the LAPACK call it makes (the same bits), without its per-call validation: the tree
+    route inverts one R per clique, thousands of small ones."""
+    from scipy.linalg.lapack import dtrtrs
+
+    if not np.isfinite(R).all():
+        raise ValueError("array must not contain infs or NaNs")
+    eye = np.eye(len(R))
+    if R.flags.f_contiguous:
+        x, info = dtrtrs(R, eye, lower=0, trans=0)
+    else:                            # as solve_triangular: the transposed system
+        x, info = dtrtrs(R.T, eye, lower=1, trans=1)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"singular matrix: resolution failed at diagonal {info - 1}")
+    return x
+
+
 def _tree_route(graph, values, keys, ordering):
     """3x3 covariances of Point3 ``keys`` by selected inversion of the Bayes tree (see the
     module docstring), shape (k, 3, 3)."""
-    from scipy.linalg import solve_triangular
-
     lin = graph.linearize(values)
     bt = lin.eliminateMultifrontal() if ordering is None else lin.eliminateMultifrontal(ordering)
     grad = lin.gradientAtZero()              # a vector per variable: its dimension
@@ -139,7 +155,7 @@ def _tree_route(graph, values, keys, ordering):
         dims = [dim(k) for k in ks]
         off = np.concatenate([[0], np.cumsum(dims)]).astype(int)
         nF = off[nf]
-        Rinv = solve_triangular(R, np.eye(nF))
+        Rinv = _inv_upper(R)
         leaf = fid not in children
         if nf == len(ks):
             cov = Rinv @ Rinv.T

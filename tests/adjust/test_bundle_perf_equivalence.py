@@ -11,11 +11,12 @@ ordering against the natural points-first one.  (The reader's fast CSV path is t
 
 import numpy as np
 import pytest
+from scipy.linalg import solve_triangular
 
 from aerotri.adjust import adjust_bundle
 from aerotri.adjust import bundle as bundle_mod
 from aerotri.adjust import noise as adj_noise
-from aerotri.adjust.covariance import marginal_sigmas
+from aerotri.adjust.covariance import _inv_upper, marginal_sigmas
 from aerotri.chaining import assemble_block
 from aerotri.chaining.similarity import Similarity, fit_similarity, fit_similarity_batch
 from aerotri.chaining.strip import PC_WEIGHT, connect_models, strip_models
@@ -273,3 +274,17 @@ def test_tree_route_equals_gtsam_marginals(sim, initial):
     adjustment's points-first ordering and in COLAMD's, for points and control alike."""
     graph, values, keys, ref, n_photos = _marginals_case(sim, initial, 2)
     _assert_route_equals(graph, values, keys, ref, n_photos, "tree")
+
+
+def test_inv_upper_is_solve_triangular_bit_for_bit():
+    # the tree route's per-clique inverse: the LAPACK call solve_triangular makes, either
+    # memory order, the same bits; a NaN is refused as solve_triangular refuses it
+    rng = np.random.default_rng(0)
+    for n in (3, 6, 9, 30):
+        for order in ("C", "F"):
+            R = np.array(np.triu(rng.standard_normal((n, n)) + 5 * np.eye(n)), order=order)
+            assert np.array_equal(_inv_upper(R), solve_triangular(R, np.eye(n)))
+    with pytest.raises(ValueError):
+        _inv_upper(np.array([[np.nan]]))
+    with pytest.raises(np.linalg.LinAlgError):
+        _inv_upper(np.zeros((3, 3)))
