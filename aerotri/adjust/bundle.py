@@ -31,10 +31,14 @@ import numpy as np
 
 from aerotri.adjust import frames, noise
 from aerotri.adjust import gnss as gnss_obs
-from aerotri.adjust.control import control_tests, fixes_datum, without_axes
+from aerotri.adjust.control import (
+    control_tests,
+    fixes_datum,
+    prior_redundancy,
+    without_axes,
+)
 from aerotri.adjust.control import control_warnings as _control_warnings
 from aerotri.adjust.covariance import (
-    JOINT_MAX,
     marginal_sigmas,
     photo_sigmas,
     points_for_covariance,
@@ -697,18 +701,9 @@ class _BundleProblem:
         if e is not None:
             return e[1]
         ctrl = self.prob.control
-        if not ctrl or len(ctrl) > JOINT_MAX:
-            return None
-        keys = [point_key(j) for j, *_ in ctrl]
-        _, cov = marginal_sigmas(self.graph, self.values, keys,
-                                 ordering=self.ordering(), method="joint")
-        if not np.all(np.isfinite(cov)):
-            return None
-        r = np.full((self.n_unknowns, 3), np.nan)
-        for (j, role, _, sigma), c in zip(ctrl, cov):
-            ax = list(noise.AXES_OF_ROLE[role])
-            r[j, ax] = 1.0 - np.diagonal(c)[ax] / sigma[ax] ** 2
-        return r
+        return prior_redundancy(self.graph, self.values, ctrl,
+                                [point_key(j) for j, *_ in ctrl], self.n_unknowns,
+                                self.ordering())
 
     def prior_whitened(self) -> np.ndarray:
         out = np.full((self.n_unknowns, 3), np.nan)

@@ -12,11 +12,47 @@ from __future__ import annotations
 import numpy as np
 
 from aerotri.adjust import noise
+from aerotri.adjust.covariance import JOINT_MAX, marginal_sigmas
 from aerotri.adjust.result import ControlTest
 
 AXIS_NAMES = {(0, 1): "XY", (2,): "Z", (0, 1, 2): "XYZ"}
 """Names of the coordinate groups a control test rejects."""
 _ROLE_OF_AXES = {(0, 1, 2): "control", (0, 1): "horizontal", (2,): "vertical"}
+
+
+def prior_redundancy(graph, values, rows, keys, n_unknowns: int, ordering):
+    """Redundancy numbers ``1 - Sigma_aa / sigma_a^2`` of the control coordinates from the
+    points' joint marginal covariance in the whole adjustment.
+
+    Parameters
+    ----------
+    graph, values
+        The adjustment's gtsam graph and solution.
+    rows : list
+        Control rows ``(j, role, known, sigma)``.
+    keys : list of int
+        The gtsam key of each row's point.
+    n_unknowns : int
+        Points of the adjustment (rows of the result).
+    ordering
+        Elimination ordering for the marginal.
+
+    Returns
+    -------
+    ndarray, shape (n_unknowns, 3), or None
+        NaN where a point has no control coordinate; None above :data:`JOINT_MAX` rows or
+        when the marginal is not finite.
+    """
+    if not rows or len(rows) > JOINT_MAX:
+        return None
+    _, cov = marginal_sigmas(graph, values, keys, ordering=ordering, method="joint")
+    if not np.all(np.isfinite(cov)):
+        return None
+    r = np.full((n_unknowns, 3), np.nan)
+    for (j, role, _, sigma), c in zip(rows, cov):
+        ax = list(noise.AXES_OF_ROLE[role])
+        r[j, ax] = 1.0 - np.diagonal(c)[ax] / sigma[ax] ** 2
+    return r
 
 
 def without_axes(rows, j: int, axes) -> tuple[list, str | None]:

@@ -36,8 +36,14 @@ import numpy as np
 
 from aerotri.adjust import noise
 from aerotri.adjust.apfactor import RowCache
-from aerotri.adjust.control import control_tests, control_warnings, fixes_datum, without_axes
-from aerotri.adjust.covariance import JOINT_MAX, marginal_sigmas, points_for_covariance
+from aerotri.adjust.control import (
+    control_tests,
+    control_warnings,
+    fixes_datum,
+    prior_redundancy,
+    without_axes,
+)
+from aerotri.adjust.covariance import marginal_sigmas, points_for_covariance
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
@@ -646,17 +652,12 @@ class _ModelProblem:
             return self._r_prior if len(self._r_prior) else None
         self._r_prior = np.zeros(0)
         ctrl = self.priors[:len(self.priors) - len(self.centre_priors)]
-        if not ctrl or len(ctrl) > JOINT_MAX or self.graph is None:
+        if self.graph is None:
             return None
-        _, cov = marginal_sigmas(self.graph, self.values, [_L + j for j, *_ in ctrl],
-                                 ordering=self._order, method="joint")
-        if not np.all(np.isfinite(cov)):
-            return None
-        r = np.full((self.n_unknowns, 3), np.nan)
-        for (j, role, _, sigma), c in zip(ctrl, cov):
-            ax = list(noise.AXES_OF_ROLE[role])
-            r[j, ax] = 1.0 - np.diagonal(c)[ax] / sigma[ax] ** 2
-        self._r_prior = r
+        r = prior_redundancy(self.graph, self.values, ctrl, [_L + j for j, *_ in ctrl],
+                             self.n_unknowns, self._order)
+        if r is not None:
+            self._r_prior = r
         return r
 
     def reject_prior(self, j: int, axes) -> bool:
