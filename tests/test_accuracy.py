@@ -126,3 +126,17 @@ def test_block_names_a_two_ray_check_point_with_a_blunder():
     assert "01012 (2 rays:" in msg
     rest = float(msg.split("m_z ")[1].split(" cm")[0])
     assert rest < 0.2 * 100 * run.accuracy.m_z
+
+
+def test_a_bundle_far_from_any_solution_is_refused_not_reported():
+    # corners and height chains at 5 % x 0.5 mm blunders: strip chaining fails, block
+    # growing from the models starts 1.5 km off, and LM stalls with image residuals of
+    # 14 cm; that was exit 0 with check errors of kilometres and a self-calibration hint
+    from aerotri.errors import NotConvergedError
+    from aerotri.pipeline.block import run_block
+    from aerotri.simulation import preset, simulate
+
+    sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.05,
+                          blunder_mm=0.5))
+    with pytest.raises(NotConvergedError, match="far from any solution.*start values"):
+        run_block(sim.block)

@@ -453,8 +453,11 @@ def predicted_section(run) -> dict:
     s = np.asarray(r.predicted_sigma_m, float).reshape(-1, 3)
     sel = np.array([p in chk for p in r.predicted_ids], bool)
     out = {"points_with_marginals": len(r.predicted_ids)}
-    rms = (np.sqrt(np.nanmean(s[sel] ** 2, axis=0)) if sel.any()
-           else np.full(3, np.nan))
+    # the RMS of the finite sigmas of each axis (NaN, without numpy's empty-slice warning,
+    # where the marginals were indeterminate)
+    sq = s[sel] ** 2
+    n = np.sum(np.isfinite(sq), axis=0)
+    rms = np.sqrt(np.where(n > 0, np.nansum(sq, axis=0) / np.maximum(n, 1), np.nan))
     a = accuracy(run.check)
     for k, j in (("X", 0), ("Y", 1), ("Z", 2)):
         out[f"check_s{k}_apriori_m"] = float(rms[j])

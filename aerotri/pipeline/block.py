@@ -30,7 +30,7 @@ from aerotri.block import GroundPoints
 from aerotri.chaining import assemble_block_detailed, grow_block
 from aerotri.chaining.gnss import navigation_start
 from aerotri.crs import LocalFrame
-from aerotri.errors import DegenerateGeometryError
+from aerotri.errors import DegenerateGeometryError, NotConvergedError
 from aerotri.io.report import GroupDifferences, block_report
 from aerotri.model import form_models
 from aerotri.network import Network
@@ -289,6 +289,8 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
     for rj in res.rejected:
         log.debug("rejected point %s on %s (w = %.1f, round %d)", rj.point, rj.photo, rj.w,
                   rj.round)
+    if method == "bundle":
+        _refuse_implausible(block, res, warnings)
     net = res.network
     ground = block.ground if block.ground is not None else _no_ground()
     check = point_differences(net.point_ids, net.XYZ_m, ground, roles=CHECK_ROLES)
@@ -298,6 +300,51 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         control = frame.crs_point_differences(control, original.ground)
     warnings = tuple(warnings) + _far_check_warnings(check, res, method)
     return BlockRun(block.name, method, res, check, control, warnings, frame)
+
+
+IMPLAUSIBLE_SIGMA_FACTOR = 100.0
+"""An image residual RMS above this many a-priori sigmas ..."""
+IMPLAUSIBLE_FORMAT_SHARE = 0.01
+"""... and above this share of the larger format side is no solution (see
+:func:`_refuse_implausible`)."""
+
+
+def _refuse_implausible(block, res, warnings) -> None:
+    """Raise when the bundle ended far from any solution of the measurements.
+
+    A wrong start (strip chaining failed and block growing assembled the models wrongly,
+    measured: area5 with corners and height chains at 5 % x 0.5 mm blunders, start values
+    1.5 km off) leaves Levenberg-Marquardt in a local minimum with image residuals of
+    centimetres to decimetres: check errors of kilometres, exit 0, and a sigma0 hint at
+    self-calibration.  Residuals of 1 % of the format and 100 sigmas are no camera or
+    film error; an a-priori sigma typed too small (residuals of a few um against 0.1 um)
+    does not reach the format share.
+    """
+    v = np.asarray(res.residuals, float).reshape(len(res.residuals), -1)
+    v = v[np.all(np.isfinite(v), axis=1)]
+    if not len(v):
+        return
+    rms_mm = float(np.sqrt(np.mean(v ** 2)))
+    sigma_mm = float(np.median([c.sigma_mm for c in block.cameras.values()]))
+    sides = [max(c.format_mm) for c in block.cameras.values() if c.format_mm is not None]
+    side_mm = max(sides) if sides else 2.0 * float(np.max(np.abs(block.image.xy_mm)))
+    if rms_mm <= max(IMPLAUSIBLE_SIGMA_FACTOR * sigma_mm, IMPLAUSIBLE_FORMAT_SHARE * side_mm):
+        return
+    why = next((w for w in warnings if w.startswith("strip chaining failed (")), None)
+    if why is not None:
+        # the chaining error's first clause: where it broke
+        why = why[len("strip chaining failed ("):].split(" (need")[0].split("; ")[0]
+    raise NotConvergedError(
+        f"{block.name}: the bundle ended far from any solution: image residual RMS "
+        f"{rms_mm:.3f} mm ({rms_mm / sigma_mm:.0f} times the a-priori sigma {1000 * sigma_mm:.1f} "
+        f"um, {100 * rms_mm / side_mm:.1f} % of the {side_mm:g} mm format), sigma0 "
+        f"{res.sigma0:.1f}, {len(res.rejected)} observations rejected.  Likely cause: wrong "
+        "start values" + (f" (strip chaining failed, {why}, and block growing from the "
+                          "models gave them)" if why else "") + ", or gross errors "
+        "(image coordinates of the wrong points, a wrong camera).  Give approximate "
+        "exterior orientations (exterior.csv or gnss.csv/imu.csv), more control (plan "
+        "control at the strip ends lets each strip chain on its own), or look at the "
+        "relative orientations with 'aerotri strip'")
 
 
 FAR_CHECK_LISTED = 10
