@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aerotri.arrays import arrays_equal, frozen_array
+
 GNSS_MODES = ("none", "shift", "shift-drift")
 """Per-strip corrections of the GNSS positions: none, a constant shift, shift and linear
 drift."""
@@ -27,17 +29,6 @@ IMU_CONVENTIONS = ("opk", "rph")
 """Attitude conventions of ``imu.csv``: omega-phi-kappa (:func:`aerotri.rotations.opk_to_matrix`)
 or roll-pitch-heading (:func:`aerotri.rotations.rph_to_matrix`); both are held as
 omega-phi-kappa once read."""
-
-
-def _frozen(a, shape_tail, name, dtype=float):
-    arr = np.array(a, dtype=dtype, copy=True)
-    if arr.size == 0:
-        arr = arr.reshape((0,) + shape_tail)
-    if arr.shape[1:] != shape_tail:
-        raise ValueError(f"{name} must have shape (n, {', '.join(map(str, shape_tail))}), "
-                         f"got {arr.shape}")
-    arr.flags.writeable = False
-    return arr
 
 
 @dataclass(frozen=True)
@@ -114,9 +105,9 @@ class GnssPositions:
     def __post_init__(self):
         object.__setattr__(self, "photo_ids", tuple(map(str, self.photo_ids)))
         n = len(self.photo_ids)
-        xyz = _frozen(self.XYZ_m, (3,), "XYZ_m")
-        sig = _frozen(np.full((n, 3), np.nan) if self.sigma_m is None else self.sigma_m,
-                      (3,), "sigma_m")
+        xyz = frozen_array(self.XYZ_m, shape_tail=(3,), name="XYZ_m")
+        sig = frozen_array(np.full((n, 3), np.nan) if self.sigma_m is None else self.sigma_m,
+                           shape_tail=(3,), name="sigma_m")
         t = np.array(np.full(n, np.nan) if self.time_s is None else self.time_s, float)
         t.flags.writeable = False
         line = np.array(np.zeros(n) if self.line is None else self.line, np.int64)
@@ -148,11 +139,10 @@ class GnssPositions:
         return f"GnssPositions({len(self)} photos{', timed' if self.has_time else ''})"
 
     def equals(self, other: GnssPositions, atol: float = 0.0) -> bool:
-        def eq(a, b):
-            return a.shape == b.shape and bool(np.all((np.abs(a - b) <= atol)
-                                                      | (np.isnan(a) & np.isnan(b))))
-        return (self.photo_ids == other.photo_ids and eq(self.XYZ_m, other.XYZ_m)
-                and eq(self.sigma_m, other.sigma_m) and eq(self.time_s, other.time_s))
+        return (self.photo_ids == other.photo_ids
+                and arrays_equal(self.XYZ_m, other.XYZ_m, atol)
+                and arrays_equal(self.sigma_m, other.sigma_m, atol)
+                and arrays_equal(self.time_s, other.time_s, atol))
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -174,7 +164,7 @@ class ImuAttitudes:
     def __post_init__(self):
         object.__setattr__(self, "photo_ids", tuple(map(str, self.photo_ids)))
         n = len(self.photo_ids)
-        opk = _frozen(self.opk_rad, (3,), "opk_rad")
+        opk = frozen_array(self.opk_rad, shape_tail=(3,), name="opk_rad")
         line = np.array(np.zeros(n) if self.line is None else self.line, np.int64)
         line.flags.writeable = False
         if len(opk) != n or len(line) != n:
@@ -197,8 +187,8 @@ class ImuAttitudes:
         return f"ImuAttitudes({len(self)} photos)"
 
     def equals(self, other: ImuAttitudes, atol: float = 0.0) -> bool:
-        return (self.photo_ids == other.photo_ids and self.opk_rad.shape == other.opk_rad.shape
-                and bool(np.all(np.abs(self.opk_rad - other.opk_rad) <= atol)))
+        return (self.photo_ids == other.photo_ids
+                and arrays_equal(self.opk_rad, other.opk_rad, atol))
 
 
 @dataclass(frozen=True, eq=False, repr=False)
