@@ -68,10 +68,13 @@ class PointDifferences:
 
     def select(self, roles: Sequence[str]) -> PointDifferences:
         """The subset of points whose role is one of ``roles``."""
-        keep = np.isin(np.array(self.roles, dtype=object), tuple(roles))
-        return PointDifferences(tuple(np.array(self.ids, dtype=object)[keep]),
-                                tuple(np.array(self.roles, dtype=object)[keep]),
-                                self.XYZ_m[keep], self.known_m[keep], self.dXYZ_m[keep])
+        return self.take(np.isin(np.array(self.roles, dtype=object), tuple(roles)))
+
+    def take(self, rows) -> PointDifferences:
+        """The points of ``rows`` (a boolean mask or indices), in their order."""
+        return PointDifferences(tuple(np.array(self.ids, dtype=object)[rows]),
+                                tuple(np.array(self.roles, dtype=object)[rows]),
+                                self.XYZ_m[rows], self.known_m[rows], self.dXYZ_m[rows])
 
 
 def point_differences(point_ids, XYZ_adjusted_m, ground, roles=CHECK_ROLES) -> PointDifferences:

@@ -320,10 +320,11 @@ def _optimise(graph, values, n_photos, alive, max_iter, ordering=None, python_lm
     optimiser every callback gets a copy of the whole Values."""
     import gtsam
 
+    if ordering is None:
+        ordering = _ordering(graph, n_photos)
     if python_lm:
-        run = levenberg_marquardt(graph, values,
-                                  _ordering(graph, n_photos) if ordering is None else ordering,
-                                  max_iter=int(max_iter), rel_tol=REL_ERROR_TOL, abs_tol=1e-12)
+        run = levenberg_marquardt(graph, values, ordering, max_iter=int(max_iter),
+                                  rel_tol=REL_ERROR_TOL, abs_tol=1e-12)
         return run.values, run.iterations, run.initial_error, run.final_error
 
     params = gtsam.LevenbergMarquardtParams()
@@ -335,7 +336,7 @@ def _optimise(graph, values, n_photos, alive, max_iter, ordering=None, python_lm
     # nothing on the benchmark blocks (docs/performance.md, section 3).
     params.setRelativeErrorTol(REL_ERROR_TOL)
     params.setAbsoluteErrorTol(1e-12)
-    params.setOrdering(_ordering(graph, n_photos) if ordering is None else ordering)
+    params.setOrdering(ordering)
     opt = gtsam.LevenbergMarquardtOptimizer(graph, values, params)
     # the optimiser holds the graph error of its values (computed on construction and
     # for every accepted step): a second graph.error is a pass over every factor

@@ -387,18 +387,20 @@ def _decide(problem, w, act, control, reject_threshold, thr):
     if control is not None and np.nanmax(control.w) > reject_threshold \
             and np.nanmax(control.w) / reject_threshold >= w_img.max() / thr:
         k, _ = np.unravel_index(np.nanargmax(control.w), control.w.shape)
-        # the coordinates of the point that fail the test (plan or height)
-        axes = _worst_axes(control.w[k])
-        if problem.reject_prior(int(control.unknown[k]), axes):
-            return "control", (int(k), axes, control.w[k])
+        if _reject_control(problem, control, k, control.w[k]):
+            return "control", (int(k), _worst_axes(control.w[k]), control.w[k])
     bad = worst_per_point(np.nan_to_num(w, nan=-np.inf), problem.obs_unknown, act,
                           thr, problem.obs_group)
     k = _control_behind_rays(problem, control, bad, act, reject_threshold)
-    if k is not None:
-        axes = _worst_axes(control.w_image[k])
-        if problem.reject_prior(int(control.unknown[k]), axes):
-            return "control", (int(k), axes, control.w_image[k])
+    if k is not None and _reject_control(problem, control, k, control.w_image[k]):
+        return "control", (int(k), _worst_axes(control.w_image[k]), control.w_image[k])
     return ("reject", bad) if bad.size else ("stop", None)
+
+
+def _reject_control(problem, control, k, w_k) -> bool:
+    """Take the worse-failing coordinates (:func:`_worst_axes` of ``w_k``) of control point
+    ``k`` out; False when the problem keeps them (the datum needs them)."""
+    return problem.reject_prior(int(control.unknown[k]), _worst_axes(w_k))
 
 
 def _worst_axes(w) -> tuple[int, ...]:

@@ -370,10 +370,7 @@ def _far_check_warnings(check: PointDifferences, res, method: str) -> tuple[str,
                      + ", ".join(f"{'XYZ'[j]} {check.dXYZ_m[i, j]:+.3f} m, "
                                  f"{far.ratio[k, j]:.0f}x" for j in axes) + ")")
     more = far.index.size - FAR_CHECK_LISTED
-    keep = np.setdiff1d(np.arange(len(check)), far.index)
-    rest = accuracy(PointDifferences([check.ids[i] for i in keep],
-                                     [check.roles[i] for i in keep], check.XYZ_m[keep],
-                                     check.known_m[keep], check.dXYZ_m[keep]))
+    rest = accuracy(check.take(np.setdiff1d(np.arange(len(check)), far.index)))
     spread = " / ".join("-" if not np.isfinite(v) else f"{100 * v:.1f}" for v in far.spread_m)
     return (f"{far.index.size} check point(s) far off the others (over {FAR_CHECK_FACTOR:g}x "
             f"the check points' robust spread X / Y / Z {spread} cm): " + "; ".join(parts)
