@@ -10,6 +10,12 @@ whatever that load (a perfect split of the same work has the same CPU time).
     PYTHONPATH=. python benchmarks/bench_montecarlo_workers.py [--runs 8] [--repeat 5]
     PYTHONPATH=. python benchmarks/bench_montecarlo_workers.py --tree /tmp/old-aerotri,.
 
+``--floor`` adds what no back end can beat: the same realisations split over plain
+``os.fork`` children of a process that imported what the command imports (no Dask, no
+files written), two children for two workers, timed the same way.  The serial start (the
+interpreter, the imports, the first task's lazy imports) is in it, so with short
+realisations its ratio is above one half too.
+
 ``--tree`` runs the command from other source trees (e.g. an older commit exported with
 ``git archive`` and the compiled kernel copied in), interleaved with this one, to time
 before and after a change under the same conditions.
@@ -78,6 +84,48 @@ def run_once(tree: Path, preset: str, runs: int, workers: int, out: Path) -> dic
     return {"wall": wall, "cpu": cpu, "study": study}
 
 
+def floor_child(preset: str, runs: int, children: int) -> None:
+    """Run in a fresh interpreter (``--floor-child``): the realisations split over
+    ``children`` forked processes, realisation i in child i % children."""
+    import aerotri.cli.montecarlo  # noqa: F401  (what the command imports before its work)
+    from aerotri.design.montecarlo import Study, timed_realisation
+    from aerotri.design.runner import single_threaded_blas
+    from aerotri.simulation import preset as preset_config
+
+    design = preset_config(preset)
+    study = Study(design, runs, design.seed, False)
+    pids = []
+    with single_threaded_blas():
+        for k in range(children):
+            pid = os.fork()
+            if pid == 0:
+                code = 0
+                try:
+                    for i in range(k, runs, children):
+                        timed_realisation(study.task(i))
+                except BaseException:   # noqa: BLE001  (a child must not return)
+                    code = 1
+                os._exit(code)
+            pids.append(pid)
+    failed = [pid for pid in pids if os.waitpid(pid, 0)[1] != 0]
+    if failed:
+        raise SystemExit(f"{len(failed)} floor child(ren) failed")
+
+
+def run_floor(tree: Path, preset: str, runs: int, children: int) -> dict:
+    """:func:`floor_child` in a fresh process: wall s, CPU s with its children."""
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    cmd = [sys.executable, str(Path(__file__).resolve()), "--floor-child", "--preset", preset,
+           "--runs", str(runs), "--workers", str(children)]
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return {"wall": wall, "cpu": cpu, "study": float("nan")}
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="area5")
@@ -87,7 +135,14 @@ def main(argv=None) -> None:
     ap.add_argument("--tree", default=str(Path(__file__).resolve().parents[1]),
                     help="source tree(s) to run aerotri from, comma-separated (default: "
                          "this one); several trees are interleaved with the worker counts")
+    ap.add_argument("--floor", action="store_true",
+                    help="also time plain os.fork children (no Dask): the best any back "
+                         "end could do")
+    ap.add_argument("--floor-child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.floor_child:
+        floor_child(a.preset, a.runs, int(a.workers))
+        return
     counts = [int(w) for w in a.workers.split(",")]
     trees = [Path(t) for t in a.tree.split(",")]
     header(f"aerotri montecarlo --preset {a.preset} --runs {a.runs}, workers {counts}, "
@@ -95,6 +150,7 @@ def main(argv=None) -> None:
     print(f"# speed-up of two CPU burns over one, before: {burn_speedup():.2f}")
     tmp = Path(tempfile.mkdtemp(prefix="bench-mc-"))
     keys = [(t, w) for t in trees for w in counts]
+    floors = [w for w in counts if w > 1] if a.floor else []
     res: dict = {k: [] for k in keys}
     ref = None
     try:
@@ -109,6 +165,9 @@ def main(argv=None) -> None:
                     raise SystemExit(f"results of {tree} with {w} workers differ from the "
                                      "first run's")
                 shutil.rmtree(out)
+            for w in floors:
+                res.setdefault(("floor", w), []).append(run_floor(trees[0], a.preset,
+                                                                   a.runs, w))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 
@@ -124,6 +183,13 @@ def main(argv=None) -> None:
                      f"{med((tree, w), 'study'):.2f}", f"{med((tree, w), 'cpu'):.2f}",
                      ratio(med((tree, w), "wall"), med(base, "wall")),
                      ratio(med((tree, w), "study"), med(base, "study"))])
+    base = (trees[0], counts[0])
+    for w in floors:
+        walls = [r["wall"] for r in res["floor", w]]
+        rows.append([f"{w} plain forks, no Dask (floor)", w,
+                     f"{med(('floor', w), 'wall'):.2f} [{min(walls):.2f}-{max(walls):.2f}]",
+                     "", f"{med(('floor', w), 'cpu'):.2f}",
+                     ratio(med(("floor", w), "wall"), med(base, "wall")), ""])
     print(table(rows, ["tree", "workers", "command wall s (median [min-max])", "study wall s",
                        "CPU s", "wall ratio", "study ratio"]))
     print("# result files byte-identical across all runs: yes")

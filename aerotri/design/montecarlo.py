@@ -376,18 +376,6 @@ def timed_realisation(task: Task) -> tuple[str, float]:
     return text, time.perf_counter() - t0
 
 
-WARM_UP_DESIGN = SimulationConfig(name="warm-up", seed=1, n_strips=2, photos_per_strip=4,
-                                  n_check=4)
-"""A design of 8 photos (0.1 s) run once before an embedded cluster forks its workers."""
-
-
-def warm_up() -> None:
-    """One realisation of :data:`WARM_UP_DESIGN`, result discarded: every lazy import of
-    the pipeline (gtsam, scipy.spatial, pyproj) and its first calls, paid once in the
-    client before the workers are forked from it (:func:`aerotri.design.runner.run_tasks`)."""
-    run_realisation(Task(0, WARM_UP_DESIGN))
-
-
 def run_study(study: Study, directory, *, workers: int | None = None,
               scheduler: str | None = None,
               progress: Callable[[int, int], None] | None = None) -> StudyOutcome:
@@ -426,8 +414,7 @@ def run_study(study: Study, directory, *, workers: int | None = None,
 
     backend = run_tasks(timed_realisation, [(i, study.task(i)) for i in todo],
                         workers=workers, scheduler=scheduler, on_result=on_result,
-                        key_prefix=f"aerotri-mc-{study.design.name}-{study.seed}",
-                        warm_up=warm_up)
+                        key_prefix=f"aerotri-mc-{study.design.name}-{study.seed}")
     results = [store.load(i) for i in range(study.runs)]
     missing = [i for i, r in enumerate(results) if r is None]
     if missing:

@@ -21,12 +21,17 @@ OpenBLAS's sums differ in the last bits with the thread count, so every back end
 the same for the result files to be byte-identical.
 
 Start-up of the embedded cluster: on Linux its worker processes are forked from this
-process (``distributed.worker.multiprocessing-method = fork``) after ``warm_up`` has run
-here, so they start with numpy, gtsam, scipy and aerotri imported and warm instead of
-importing them again each (about 1 s of a process's start with ``spawn``, paid per worker
-on cores the tasks need).  Elsewhere (macOS, Windows: fork is unsafe or absent) dask's
-``spawn``.  The scheduler's HTTP server (and the dashboard, with bokeh) listens on a free
-port, so that two studies at once do not clash.
+process (``distributed.worker.multiprocessing-method = fork``), so they start with numpy,
+gtsam, click and aerotri already imported instead of importing them again each (dask's
+``spawn``: about 1 s per worker, on the cores the tasks need).  They are forked cold: the
+lazy imports and first calls of a task (scipy, pyproj: about 0.45 s) are paid by each
+worker in its first task, at the same time on their own cores.  Paying them here once
+before the fork took as long on one core while the others waited, and the workers' first
+writes to the inherited warm heap then cost them a copy of its pages (measured: 2 workers
+at 8 realisations of area5, 0.95 of the serial time with the warm-up here, 0.83 without).
+Elsewhere (macOS, Windows: fork is unsafe or absent) dask's ``spawn``.  The scheduler's
+HTTP server (and the dashboard, with bokeh) listens on a free port, so that two studies at
+once do not clash.
 """
 
 from __future__ import annotations
@@ -109,9 +114,9 @@ def local_start_method() -> str:
     return "spawn"
 
 
-def _local_cluster(workers: int | None, warm_up: Callable[[], Any] | None):
-    """A LocalCluster of :func:`local_workers` single-threaded processes, forked after
-    ``warm_up`` where fork is safe."""
+def _local_cluster(workers: int | None):
+    """A LocalCluster of :func:`local_workers` single-threaded processes, forked from this
+    one where fork is safe."""
     import dask
     from dask.distributed import LocalCluster
 
@@ -122,8 +127,6 @@ def _local_cluster(workers: int | None, warm_up: Callable[[], Any] | None):
     with single_threaded_blas(), dask.config.set(
             {"distributed.worker.multiprocessing-method": method,
              "distributed.worker.profile.enabled": False}):
-        if method == "fork" and warm_up is not None:
-            warm_up()   # paid once here instead of once per worker
         return LocalCluster(n_workers=local_workers(workers), threads_per_worker=1,
                             processes=True, dashboard_address=":0")
 
@@ -131,8 +134,7 @@ def _local_cluster(workers: int | None, warm_up: Callable[[], Any] | None):
 def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
               workers: int | None = None, scheduler: str | None = None,
               on_result: Callable[[int, Any], None] | None = None,
-              key_prefix: str = "aerotri",
-              warm_up: Callable[[], Any] | None = None) -> str:
+              key_prefix: str = "aerotri") -> str:
     """Run ``fn(arg)`` for every ``(index, arg)`` of ``tasks``.
 
     Parameters
@@ -153,11 +155,6 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
         completion order with Dask, index order serially).
     key_prefix : str
         Prefix of the Dask task keys (shown on the dashboard).
-    warm_up : callable, optional
-        ``warm_up()``, run in this process before the embedded cluster's workers are
-        forked from it (e.g. one small task, so that lazy imports and first calls are paid
-        once); not called serially nor with ``scheduler``.
-
     Returns
     -------
     str
@@ -184,7 +181,7 @@ def run_tasks(fn: Callable[[Any], Any], tasks: Sequence[tuple[int, Any]], *,
                                "start one with 'dask scheduler' and workers with "
                                f"'dask worker {scheduler}'") from None
     else:
-        cluster = _local_cluster(workers, warm_up)
+        cluster = _local_cluster(workers)
         client = Client(cluster)
     try:
         futures = {client.submit(call_single_threaded, fn, arg, key=f"{key_prefix}-{i}",

@@ -1,5 +1,5 @@
-"""The task runner: which back end a worker count picks, the warm-up before an embedded
-cluster forks its workers, and results filed by index whatever the completion order."""
+"""The task runner: which back end a worker count picks, an embedded cluster's workers
+forked from this process, and results filed by index whatever the completion order."""
 
 from __future__ import annotations
 
@@ -37,11 +37,11 @@ def test_default_worker_count_is_the_cpu_count(monkeypatch):
     assert backend_of(None, None) == "local"
 
 
-def test_serial_runs_in_index_order_without_warm_up():
-    got, warm = [], []
-    assert run_tasks(_square, [(2, 3), (0, 5)], workers=1, on_result=lambda i, r:
-                     got.append((i, r)), warm_up=lambda: warm.append(1)) == "serial"
-    assert got == [(2, 9), (0, 25)] and warm == []
+def test_serial_runs_in_index_order_in_this_process():
+    got = []
+    assert run_tasks(_pid, [(2, 3), (0, 5)], workers=1,
+                     on_result=lambda i, r: got.append((i, r))) == "serial"
+    assert got == [(2, os.getpid()), (0, os.getpid())]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="fork on Linux only")
@@ -49,11 +49,26 @@ def test_workers_are_forked_on_linux():
     assert local_start_method() == "fork"
 
 
+def _imported_here(_):
+    """Where the task ran, and whether it sees state set in this process before the run
+    (a forked worker inherits it; a spawned one imports this module afresh)."""
+    return os.getpid(), _MARK.get("set", False)
+
+
+_MARK: dict = {}
+
+
 @needs_dask
-def test_local_cluster_warms_up_here_then_runs_in_other_processes():
-    warm, got = [], {}
-    backend = run_tasks(_pid, [(i, i) for i in range(4)], workers=2,
-                        on_result=got.__setitem__, warm_up=lambda: warm.append(os.getpid()))
+def test_local_cluster_runs_in_other_processes_forked_from_this_one():
+    _MARK["set"] = True     # state a forked worker inherits, a spawned one does not
+    got = {}
+    try:
+        backend = run_tasks(_imported_here, [(i, i) for i in range(4)], workers=2,
+                            on_result=got.__setitem__)
+    finally:
+        _MARK.clear()
     assert backend == "local"
-    assert warm == [os.getpid()] if local_start_method() == "fork" else warm == []
-    assert sorted(got) == [0, 1, 2, 3] and os.getpid() not in got.values()
+    assert sorted(got) == [0, 1, 2, 3]
+    assert os.getpid() not in {pid for pid, _ in got.values()}
+    forked = local_start_method() == "fork"
+    assert all(inherited == forked for _, inherited in got.values())
