@@ -32,6 +32,7 @@ import numpy as np
 from aerotri.adjust import frames, noise
 from aerotri.adjust import gnss as gnss_obs
 from aerotri.adjust.control import (
+    control_sigma_warnings,
     control_tests,
     fixes_datum,
     prior_redundancy,
@@ -44,7 +45,13 @@ from aerotri.adjust.covariance import (
     points_for_covariance,
 )
 from aerotri.adjust.lm import levenberg_marquardt
-from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject, robust_sigma0
+from aerotri.adjust.loop import (
+    OPTIMISTIC_SIGMA0,
+    Residuals,
+    Solve,
+    adjust_test_reject,
+    robust_sigma0,
+)
 from aerotri.adjust.result import AdjustmentResult, ControlTest, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
 from aerotri.adjust.selfcal import calibration_results
@@ -489,10 +496,6 @@ def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:
                          adj.alive, loop, threshold)
 
 
-OPTIMISTIC_SIGMA0 = 1.5
-"""Robust sigma0 above which the a-priori image sigma is reported as optimistic."""
-
-
 def _sigma_warnings(prob: _Problem, loop, active) -> list[str]:
     """Name the cameras (and the rays of control points) whose a-priori sigma the
     residuals show to be optimistic."""
@@ -518,17 +521,7 @@ def _sigma_warnings(prob: _Problem, loop, active) -> list[str]:
             out.append(f"rays of control points: block.toml sigma {1000 * s_mm:.1f} um; they "
                        f"show {1000 * s_mm * s0:.1f} um (robust sigma0 {s0:.2f}, tie points "
                        f"{loop.sigma0_test:.2f}): they are tested against their own")
-    c = loop.control
-    for axis, name in ((0, "plan"), (2, "height")):
-        if (c is None or c.own_sigma0 is None or not c.own_sigma0[axis]
-                or not c.sigma0[axis] > OPTIMISTIC_SIGMA0 * max(1.0, loop.sigma0_test)):
-            continue
-        n = int(np.sum(np.isfinite(c.whitened[:, axis])))
-        out.append(f"control {name} coordinates: their residuals are {c.sigma0[axis]:.1f}x "
-                   f"their a-priori sigmas (robust sigma0 over {n} control points; that of "
-                   f"the image observations {loop.sigma0_test:.2f}): systematic errors of the "
-                   "block (film deformation, distortion: see --calibrate) or optimistic "
-                   "control sigmas; they are tested against their own")
+    out += control_sigma_warnings(loop)
     return out
 
 

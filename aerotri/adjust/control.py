@@ -13,6 +13,7 @@ import numpy as np
 
 from aerotri.adjust import noise
 from aerotri.adjust.covariance import JOINT_MAX, marginal_sigmas
+from aerotri.adjust.loop import OPTIMISTIC_SIGMA0
 from aerotri.adjust.result import ControlTest
 
 AXIS_NAMES = {(0, 1): "XY", (2,): "Z", (0, 1, 2): "XYZ"}
@@ -146,4 +147,32 @@ def control_warnings(tests) -> list[str]:
         else:
             out.append(f"control point {t.point} ({t.role}) fails the test: {what}; "
                        "suspected blunder in its coordinates")
+    return out
+
+
+def control_sigma_warnings(loop, observations: str = "image") -> list[str]:
+    """Name the control plan or height coordinates whose residuals show their a-priori
+    sigmas to be optimistic: those tested against a variance component of their own
+    (``loop.control.own_sigma0``) that is more than :data:`OPTIMISTIC_SIGMA0` times the
+    image (or model) observations' robust sigma0.
+
+    Parameters
+    ----------
+    loop : aerotri.adjust.loop.LoopResult
+    observations : str
+        What the adjustment's other observations are (``"image"``, ``"model"``), named in
+        the message.
+    """
+    out = []
+    c = loop.control
+    for axis, name in ((0, "plan"), (2, "height")):
+        if (c is None or c.own_sigma0 is None or not c.own_sigma0[axis]
+                or not c.sigma0[axis] > OPTIMISTIC_SIGMA0 * max(1.0, loop.sigma0_test)):
+            continue
+        n = int(np.sum(np.isfinite(c.whitened[:, axis])))
+        out.append(f"control {name} coordinates: their residuals are {c.sigma0[axis]:.1f}x "
+                   f"their a-priori sigmas (robust sigma0 over {n} control points; that of "
+                   f"the {observations} observations {loop.sigma0_test:.2f}): systematic "
+                   "errors of the block (film deformation, distortion: see --calibrate) or "
+                   "optimistic control sigmas; they are tested against their own")
     return out

@@ -37,6 +37,7 @@ import numpy as np
 from aerotri.adjust import noise
 from aerotri.adjust.apfactor import RowCache
 from aerotri.adjust.control import (
+    control_sigma_warnings,
     control_tests,
     control_warnings,
     fixes_datum,
@@ -44,8 +45,9 @@ from aerotri.adjust.control import (
     without_axes,
 )
 from aerotri.adjust.covariance import marginal_sigmas, points_for_covariance
+from aerotri.adjust.datum import check_control_geometry
 from aerotri.adjust.lm import levenberg_marquardt
-from aerotri.adjust.loop import Residuals, Solve, adjust_test_reject
+from aerotri.adjust.loop import OPTIMISTIC_SIGMA0, Residuals, Solve, adjust_test_reject
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
 from aerotri.errors import DegenerateGeometryError
@@ -323,13 +325,18 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
                 obs.unknown, list(obs.point_ids) + [f"centre {p}" for p in obs.photo_ids],
                 priors)
     sims, U = _initial_unknowns(models, obs, initial)
+    # the geometry of the control, as the bundle checks it: ground control against the
+    # extent of the initial points, known projection centres as a height datum of their own
+    n_pt = len(obs.point_ids)
+    warnings += check_control_geometry(obs.point_ids, [r for r in priors if r[0] < n_pt],
+                                       U[:n_pt], [r[2] for r in priors if r[0] >= n_pt])
     adj = _ModelProblem(models, obs, priors, joint, sims, U, max_iter)
     loop = adjust_test_reject(adj, robust, reject_threshold, max_reject_rounds)
     res = loop.residuals
-    n_pt = len(obs.point_ids)
     tests = control_tests(obs.point_ids, adj.control0, adj.U[:n_pt],
                           adj.rejected_axes, np.ones(n_pt, bool), loop, reject_threshold)
-    warnings += adj.warnings + control_warnings(tests)
+    warnings += (adj.warnings + control_warnings(tests) + _model_sigma_warnings(loop, joint)
+                 + control_sigma_warnings(loop, "model"))
     chi2 = res.chi2 + float(np.sum(noise.prior_residuals(adj.U, adj.priors) ** 2))
     sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
     last = loop.last
@@ -353,6 +360,25 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         control_tests=tests, sigma0_test=loop.sigma0_test,
         iterations_total=loop.iterations_total, warnings=tuple(warnings),
         elapsed_s=time.perf_counter() - t0)
+
+
+def _model_sigma_warnings(loop, joint: bool) -> list[str]:
+    """The model coordinates' residuals against the sigmas propagated to them from the
+    image sigma (the independent-model analogue of the bundle's camera warning).  With
+    per-point intersection covariances (``joint`` False) the likeliest cause is named
+    first: they leave out the errors of each model's relative orientation."""
+    s0 = loop.sigma0_test
+    if not (np.isfinite(s0) and s0 > OPTIMISTIC_SIGMA0):
+        return []
+    why = ("the per-point intersection covariances, which leave out the errors of each "
+           "model's relative orientation (--model-covariance propagated carries them), "
+           "systematic errors of the models (film deformation, lens distortion) or an "
+           "optimistic image sigma" if not joint else
+           "systematic errors of the models (film deformation, lens distortion: the "
+           "bundle's --calibrate models some) or an optimistic image sigma")
+    return [f"model coordinates: their residuals are {s0:.2f}x the sigmas propagated from "
+            f"the image sigma of block.toml (robust sigma0): {why}; the tests use the "
+            "estimate"]
 
 
 def _origin(net: Network) -> np.ndarray:

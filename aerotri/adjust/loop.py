@@ -187,6 +187,11 @@ class LoopResult:
     rejected_control: tuple = ()
 
 
+OPTIMISTIC_SIGMA0 = 1.5
+"""Robust sigma0 above which an observation group's a-priori sigma is reported as
+optimistic (both adjustments' warnings)."""
+
+
 def robust_sigma0(v_whitened, r) -> float:
     """Robust estimate of sigma0 from normalised residual components.
 

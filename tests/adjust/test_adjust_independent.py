@@ -183,3 +183,56 @@ def test_independent_models_converge_on_utm_coordinates():
                   - bundle.network.XYZ_m[i] for i, p in enumerate(bundle.network.point_ids)
                   if run.result.network.point_index(p) is not None])
     assert np.sqrt(np.mean(d ** 2, axis=0)).max() < 0.2
+
+
+def _optimistic(models, factor):
+    """The models with covariances ``factor`` times too small in sigma."""
+    from dataclasses import replace
+    return [replace(m, cov=m.cov / factor ** 2) for m in models]
+
+
+def test_optimistic_model_sigmas_are_named_and_right_ones_are_not():
+    syn = make_block(n_strips=3, n_photos=5, sigma_mm=0.005, seed=4, sigma_ctrl_m=0.001)
+    models = truth_models(syn, noisy=True)
+    init = perturb(syn.truth)
+    right = adjust_independent_models(syn.block, models, init, covariance="none")
+    assert 0.7 < right.sigma0_test < 1.3
+    assert not any(w.startswith("model coordinates") for w in right.warnings)
+    off = adjust_independent_models(syn.block, _optimistic(models, 3.0), init,
+                                    covariance="none")
+    # robust sigma0 of the model residuals about 3 (the same residuals, sigmas a third)
+    assert 2.4 < off.sigma0_test < 3.6
+    named = [w for w in off.warnings if w.startswith("model coordinates")]
+    assert len(named) == 1 and f"{off.sigma0_test:.2f}x" in named[0]
+    # per-point intersection covariances: the relative orientation's errors named first
+    assert "--model-covariance propagated" in named[0]
+
+
+def test_control_on_one_line_refused_like_the_bundle():
+    # full control only along the southern edge of the block (one line): the block could
+    # roll about it; adjust_bundle refuses that too (test_adjust_datum)
+    from dataclasses import replace
+
+    from aerotri.block import GroundPoints
+    syn = make_block(n_strips=3, n_photos=6)
+    g = syn.block.ground
+    xyz = np.asarray(g.XYZ_m, float)
+    ctrl = [k for k, r in enumerate(g.roles) if r == "control"]
+    y0 = xyz[ctrl, 1].min()
+    line = {k for k in ctrl if xyz[k, 1] < y0 + 50}
+    assert len(line) >= 3
+    roles = tuple("check" if r == "control" and k not in line else r
+                  for k, r in enumerate(g.roles))
+    b2 = replace(syn.block, ground=GroundPoints(g.ids, roles, g.XYZ_m, g.sigma_m))
+    with pytest.raises(DegenerateGeometryError, match="lies on one line"):
+        adjust_independent_models(b2, truth_models(syn), syn.truth, covariance="none")
+    # a control coordinate of 1e30 (a block built in code: the reader refuses it)
+    xyz2 = xyz.copy()
+    xyz2[ctrl[0], 0] = 1e30
+    b3 = replace(syn.block, ground=GroundPoints(g.ids, g.roles, xyz2, g.sigma_m))
+    with pytest.raises(DegenerateGeometryError, match=f"{g.ids[ctrl[0]]} lie .* from the"):
+        adjust_independent_models(b3, truth_models(syn), syn.truth, covariance="none")
+    # the block's own control: no datum warning
+    res = adjust_independent_models(syn.block, truth_models(syn), syn.truth,
+                                    covariance="none")
+    assert not any("line" in w or "outside" in w or "spans" in w for w in res.warnings)
