@@ -68,18 +68,23 @@ def burn_speedup() -> float:
     return 2 * statistics.median(one) / statistics.median(two)
 
 
-def run_once(tree: Path, preset: str, runs: int, workers: int, out: Path) -> dict:
-    """One ``aerotri montecarlo`` in a fresh process: wall s, CPU s (with its children),
-    the study's wall s."""
+def _timed(tree: Path, cmd: list) -> tuple[float, float]:
+    """Run ``cmd`` with aerotri from ``tree``: its wall s and CPU s (with its children)."""
     env = dict(os.environ, PYTHONPATH=str(tree))
-    cmd = [sys.executable, "-m", "aerotri", "-q", "montecarlo", "--preset", preset, "--runs",
-           str(runs), "--workers", str(workers), "--out", str(out)]
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
     wall = time.perf_counter() - t0
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def run_once(tree: Path, preset: str, runs: int, workers: int, out: Path) -> dict:
+    """One ``aerotri montecarlo`` in a fresh process: wall s, CPU s (with its children),
+    the study's wall s."""
+    wall, cpu = _timed(tree, [sys.executable, "-m", "aerotri", "-q", "montecarlo", "--preset",
+                              preset, "--runs", str(runs), "--workers", str(workers),
+                              "--out", str(out)])
     study = json.loads((out / "timings.json").read_text())["wall_s"]
     return {"wall": wall, "cpu": cpu, "study": study}
 
@@ -114,15 +119,9 @@ def floor_child(preset: str, runs: int, children: int) -> None:
 
 def run_floor(tree: Path, preset: str, runs: int, children: int) -> dict:
     """:func:`floor_child` in a fresh process: wall s, CPU s with its children."""
-    env = dict(os.environ, PYTHONPATH=str(tree))
-    cmd = [sys.executable, str(Path(__file__).resolve()), "--floor-child", "--preset", preset,
-           "--runs", str(runs), "--workers", str(children)]
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t0 = time.perf_counter()
-    subprocess.run(cmd, env=env, check=True, stdout=subprocess.DEVNULL)
-    wall = time.perf_counter() - t0
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    wall, cpu = _timed(tree, [sys.executable, str(Path(__file__).resolve()), "--floor-child",
+                              "--preset", preset, "--runs", str(runs), "--workers",
+                              str(children)])
     return {"wall": wall, "cpu": cpu, "study": float("nan")}
 
 
