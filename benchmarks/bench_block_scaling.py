@@ -254,7 +254,8 @@ def measure(n_photos, a, colmap, rows, notes):
             print("#   initial values: truth perturbed (no chaining, no block path)",
                   flush=True)
         else:
-            peak_c, _, (net, warn) = peak_rss_during(lambda: initial_network(block, opts))
+            peak_c, _, start = peak_rss_during(lambda: initial_network(block, opts))
+            net, warn = start.network, start.warnings
             t_chain = time.perf_counter() - t0 - t_read
             print(f"#   read {t_read:.2f} s, chain {t_chain:.2f} s", flush=True)
             t1 = time.perf_counter()

@@ -33,7 +33,8 @@ def one(n_photos: int, seed: int, rate: float, size_mm: float):
     block = sim.block
     opts = ro_options_for(block)
     t0 = time.perf_counter()
-    net, warn = initial_network(block, opts)
+    start = initial_network(block, opts)
+    net, warn = start.network, start.warnings
     grown = any("block growing" in w for w in warn)
     true_c = dict(zip(sim.truth.photo_ids, sim.truth.C_m))
     dc = np.linalg.norm([net.C_m[i] - true_c[p] for i, p in enumerate(net.photo_ids)], axis=1)

@@ -27,7 +27,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     for imu in (False, True):
         b = simulate(preset("area1", control="corners-chains", imu=imu, **GNSS_ERRORS)).block
-        init, _ = initial_network(b)
+        init = initial_network(b).network
         for mode in (None, "none", "shift", "shift-drift"):
             ts = []
             for _ in range(args.repeat):

@@ -138,5 +138,7 @@ def test_a_bundle_far_from_any_solution_is_refused_not_reported():
 
     sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.05,
                           blunder_mm=0.5))
-    with pytest.raises(NotConvergedError, match="far from any solution.*start values"):
+    with pytest.raises(NotConvergedError, match=r"far from any solution.*start values "
+                       r"\(strip chaining failed, strip 1: model \d+ .*share 1 usable "
+                       r"point\(s\) in the triple overlap, and block growing"):
         run_block(sim.block)

@@ -57,7 +57,7 @@ def test_lps_ro_keeps_the_control_of_each_model():
 @pytest.mark.skipif(not LPS.is_dir(), reason="real data not present")
 def test_lps_from_own_start_values_reproduces_lps_without_rejection():
     b = read_block(LPS / "block")
-    net, warnings = initial_network(b)
+    net = initial_network(b).network
     assert len(net.photo_ids) == 3 and len(net.point_ids) == 138
     run = run_block(b, initial=net, robust="none", reject_threshold=None)  # as LPS: plain LS
     tol = _lps_expected()["tolerances_suggested"]

@@ -89,24 +89,51 @@ class BlockRun:
         return block_report(self, block, provenance=provenance)
 
 
-def initial_network(block, ro_options=None, *, block_ro=None, models=None):
+@dataclass(frozen=True)
+class StartValues:
+    """Initial values of a block adjustment and how they were found.
+
+    Attributes
+    ----------
+    network : Network
+        Photos (rotations, centres) and points in the ground frame.
+    warnings : tuple of str
+        Of the relative orientation policy and of chaining.
+    chaining_failure : str or None
+        Where strip chaining broke (the first clause of its error) when block growing from
+        the models gave the start instead; None when chaining (or exterior.csv, GNSS/IMU)
+        gave it.
+    """
+
+    network: Network
+    warnings: tuple[str, ...]
+    chaining_failure: str | None = None
+
+
+CHAINING_FAILURE_CHARS = 160
+"""Longest chaining error quoted whole in the note (longer ones are cut)."""
+
+
+def initial_network(block, ro_options=None, *, block_ro=None, models=None) -> StartValues:
     """Initial values of a block adjustment: the chained and oriented block network.
 
     ``block_ro`` and ``models``: the relative orientations and models when already
     solved (see :func:`aerotri.chaining.assemble_block_detailed`).
 
-    Returns (Network, warnings of the relative orientation policy and of chaining).  Errors
-    of chaining (a strip without tie or control) propagate as
-    :class:`aerotri.errors.AerotriError` naming the strip.
+    Returns
+    -------
+    StartValues
+        Errors of chaining (a strip without tie or control) that block growing cannot
+        repair propagate as :class:`aerotri.errors.AerotriError` naming the strip.
     """
     if block.exterior is not None and set(block.photos) <= set(block.exterior.photo_ids):
         g = grow_block(block)
-        return g.network, ("start values from exterior.csv",) + g.warnings
+        return StartValues(g.network, ("start values from exterior.csv",) + g.warnings)
     nav = block.navigation
     if nav is not None and nav.imu is not None:
         # GNSS and IMU orient the photos directly: no relative orientation, no chaining
         g = navigation_start(block)
-        return g.network, g.warnings
+        return StartValues(g.network, g.warnings)
     if block_ro is None:
         block_ro = orient_block(block, ro_options)
     if models is None:
@@ -117,16 +144,19 @@ def initial_network(block, ro_options=None, *, block_ro=None, models=None):
         if nav is not None:
             # sparse control (4 corners, none): the model pieces go on the GNSS centres
             g = navigation_start(block, models)
-            return g.network, tuple(block_ro.warnings) + g.warnings
+            return StartValues(g.network, tuple(block_ro.warnings) + g.warnings)
         g = _grow_from_chained(block, ro_options, block_ro, models)
         resected = sorted(p for p, h in g.how.items() if h.startswith("resection"))
-        # the chaining error names every strip: its first clause says enough here
-        why = str(e) if len(str(e)) <= 160 else str(e)[:157].rstrip() + "..."
+        msg = str(e)
+        why = (msg if len(msg) <= CHAINING_FAILURE_CHARS
+               else msg[:CHAINING_FAILURE_CHARS - 3].rstrip() + "...")
         note = (f"strip chaining failed ({why}); start values by block growing from the "
                 f"models that solved" + (f", photo(s) {', '.join(resected)} by resection"
                                          if resected else ""))
-        return g.network, tuple(block_ro.warnings) + (note,) + g.warnings
-    return a.network, tuple(block_ro.warnings) + tuple(a.warnings)
+        # the chaining error names every strip: its first clause says where it broke
+        where = msg.split(" (need")[0].split("; ")[0]
+        return StartValues(g.network, tuple(block_ro.warnings) + (note,) + g.warnings, where)
+    return StartValues(a.network, tuple(block_ro.warnings) + tuple(a.warnings))
 
 
 def _grow_from_chained(block, ro_options, block_ro, models):
@@ -228,10 +258,12 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         block_ro = orient_block(block, ro_options)
         models = form_models(block_ro, covariance="none" if method == "bundle"
                              else model_covariance)
+    chaining_failure = None
     if initial is None:
         stage("initial values: chaining of the models into strips and the block")
-        initial, w0 = initial_network(block, block_ro=block_ro, models=models)
-        warnings = warnings + tuple(w0)
+        start = initial_network(block, block_ro=block_ro, models=models)
+        initial, chaining_failure = start.network, start.chaining_failure
+        warnings = warnings + start.warnings
     stage(f"{method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(block.image)} observations")
     mode = resolve_gnss_mode(block, gnss) if method == "bundle" else None
@@ -290,7 +322,7 @@ def run_block(block, method: str = "bundle", ro_options=None, *, robust: str | N
         log.debug("rejected point %s on %s (w = %.1f, round %d)", rj.point, rj.photo, rj.w,
                   rj.round)
     if method == "bundle":
-        _refuse_implausible(block, res, warnings)
+        _refuse_implausible(block, res, chaining_failure)
     net = res.network
     ground = block.ground if block.ground is not None else _no_ground()
     check = point_differences(net.point_ids, net.XYZ_m, ground, roles=CHECK_ROLES)
@@ -309,7 +341,7 @@ IMPLAUSIBLE_FORMAT_SHARE = 0.01
 :func:`_refuse_implausible`)."""
 
 
-def _refuse_implausible(block, res, warnings) -> None:
+def _refuse_implausible(block, res, chaining_failure: str | None) -> None:
     """Raise when the bundle ended far from any solution of the measurements.
 
     A wrong start (strip chaining failed and block growing assembled the models wrongly,
@@ -318,7 +350,8 @@ def _refuse_implausible(block, res, warnings) -> None:
     centimetres to decimetres: check errors of kilometres, exit 0, and a sigma0 hint at
     self-calibration.  Residuals of 1 % of the format and 100 sigmas are no camera or
     film error; an a-priori sigma typed too small (residuals of a few um against 0.1 um)
-    does not reach the format share.
+    does not reach the format share.  ``chaining_failure``: where strip chaining broke
+    (:attr:`StartValues.chaining_failure`), named as the likely cause.
     """
     v = np.asarray(res.residuals, float).reshape(len(res.residuals), -1)
     v = v[np.all(np.isfinite(v), axis=1)]
@@ -330,10 +363,7 @@ def _refuse_implausible(block, res, warnings) -> None:
     side_mm = max(sides) if sides else 2.0 * float(np.max(np.abs(block.image.xy_mm)))
     if rms_mm <= max(IMPLAUSIBLE_SIGMA_FACTOR * sigma_mm, IMPLAUSIBLE_FORMAT_SHARE * side_mm):
         return
-    why = next((w for w in warnings if w.startswith("strip chaining failed (")), None)
-    if why is not None:
-        # the chaining error's first clause: where it broke
-        why = why[len("strip chaining failed ("):].split(" (need")[0].split("; ")[0]
+    why = chaining_failure
     raise NotConvergedError(
         f"{block.name}: the bundle ended far from any solution: image residual RMS "
         f"{rms_mm:.3f} mm ({rms_mm / sigma_mm:.0f} times the a-priori sigma {1000 * sigma_mm:.1f} "

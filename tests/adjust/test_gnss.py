@@ -74,7 +74,8 @@ def test_corners_with_chains_do_not_warn(chains_imu):
 
 def test_no_control_reports_what_the_datum_lacks():
     sim = simulate(SimulationConfig(control="none", **DRIFTING))
-    init, notes = initial_network(sim.block)       # no control: pieces on the GNSS
+    start = initial_network(sim.block)       # no control: pieces on the GNSS
+    init, notes = start.network, start.warnings
     assert "start values from GNSS" in " ".join(notes)
     with pytest.raises(DegenerateGeometryError, match="translation undetermined"):
         run_block(sim.block, gnss="shift", initial=init)

@@ -48,13 +48,13 @@ def test_fault_block_adjusts_like_the_bundle_from_truth(fault):
 @pytest.mark.parametrize("fault", ["triple gaps", "corner control"])
 def test_fault_block_says_how_it_started(fault):
     sim = _sim(1, **FAULTS[fault])
-    _, warnings = initial_network(sim.block)
+    warnings = initial_network(sim.block).warnings
     assert any("start values by block growing" in w for w in warnings)
 
 
 def test_grown_start_values_near_truth():
     sim = _sim(1, control="corners")
-    net, _ = initial_network(sim.block)
+    net = initial_network(sim.block).network
     t = sim.truth
     idx = [t.photo_ids.index(p) for p in net.photo_ids]
     dC = np.linalg.norm(net.C_m - t.C_m[idx], axis=1)
@@ -99,7 +99,8 @@ def test_exterior_gives_start_values_without_chaining():
     b = sim.block
     ext = Exterior(t.photo_ids, t.C_m + 1.0, t.opk_rad + 1e-4)
     b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, b.ground, ext)
-    net, warnings = initial_network(b2)
+    start = initial_network(b2)
+    net, warnings = start.network, start.warnings
     assert "exterior.csv" in warnings[0]
     np.testing.assert_allclose(net.C_m, t.C_m + 1.0)
     assert len(net.point_ids) == len(set(b.image.point_ids))
@@ -126,7 +127,7 @@ def test_strip_tied_to_nothing_else_is_a_warning():
     img2 = ImageObservations(img.photo_ids, img.point_ids, img.photo_idx[keep],
                              img.point_idx[keep], img.xy_mm[keep])
     b2 = Block(blk.name, blk.cameras, blk.photo_camera, blk.strips, img2, blk.ground)
-    _, warnings = initial_network(b2)
+    warnings = initial_network(b2).warnings
     assert any("strip 2 shares" in w and "tied to nothing else" in w for w in warnings)
 
 
@@ -152,7 +153,7 @@ def test_long_strips_with_a_failing_connection_grow_from_the_chained_strips():
     sim = simulate(SimulationConfig(n_strips=12, photos_per_strip=24, sigma_mm=0.005,
                                     seed=3, tie_points=16, control="block", n_check=20,
                                     blunder_rate=0.05, blunder_mm=0.5))
-    net, warnings = initial_network(sim.block)
+    net = initial_network(sim.block).network
     t = sim.truth
     idx = [t.photo_ids.index(p) for p in net.photo_ids]
     dC = np.linalg.norm(net.C_m - t.C_m[idx], axis=1)

@@ -45,7 +45,7 @@ def test_brown_selfcalibration_reproduces_dbat(camcal):
     want = json.loads((CAMCAL / "expected.json").read_text())["dbat"][
         "model1_backward_K1K2K3P1P2"]
     b = camcal.block
-    init, _ = initial_network(b)
+    init = initial_network(b).network
     res = adjust_selfcal(b, init, SelfCalOptions(DBAT_MODEL1, select="flag"),
                          reject_threshold=None, robust="none")
     got = photomodeler_camera(res.calibration[0], b.cameras["camera"])
