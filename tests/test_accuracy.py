@@ -129,15 +129,16 @@ def test_block_names_a_two_ray_check_point_with_a_blunder():
 
 
 def test_a_bundle_far_from_any_solution_is_refused_not_reported():
-    # corners and height chains at 5 % x 0.5 mm blunders: strip chaining fails, block
-    # growing from the models starts 1.5 km off, and LM stalls with image residuals of
-    # 14 cm; that was exit 0 with check errors of kilometres and a self-calibration hint
+    # corners and height chains at 10 % x 1 mm blunders (seed 1): strip chaining fails,
+    # block growing starts far off, and LM stalls with image residuals of 2.6 mm; that was
+    # exit 0 with check errors of kilometres and a self-calibration hint (the 5 % x 0.5 mm
+    # block of session 5 adjusts since block growing chains runs of each strip)
     from aerotri.errors import NotConvergedError
     from aerotri.pipeline.block import run_block
     from aerotri.simulation import preset, simulate
 
-    sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.05,
-                          blunder_mm=0.5))
+    sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.1,
+                          blunder_mm=1.0, seed=1))
     with pytest.raises(NotConvergedError, match=r"far from any solution.*start values "
                        r"\(strip chaining failed, strip 1: model \d+ .*share 1 usable "
                        r"point\(s\) in the triple overlap, and block growing"):

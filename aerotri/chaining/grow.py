@@ -4,10 +4,12 @@ Strip chaining (:mod:`aerotri.chaining.block`) needs every connection of a strip
 one strip at least, enough control of its own.  Where that fails, :func:`grow_block`
 builds the start values from the pieces that do chain, then grows them photo by photo:
 
-1. pieces: every model that solved is a piece (its two photos and its points in the
-   model frame); pieces are merged greedily, the pair with the most common points and
-   projection centres first, by a 7-parameter similarity (Huber-reweighted with five
-   common points or more), in and across strips;
+1. pieces: the models that solved are chained strip by strip with strip chaining's own
+   connections, cut only where a connection fails (:func:`_strip_pieces`); each chained
+   run, and each model left alone, is a piece (photos and points in its own frame);
+   pieces are merged greedily, the pair with the most common points and projection
+   centres first, by a 7-parameter similarity (Huber-reweighted with five common points
+   or more), in and across strips;
 2. ground: every piece whose control determines a similarity is put on the ground,
    the one with the most control first; with ``exterior.csv`` its photos are on the
    ground from the start;
@@ -32,6 +34,7 @@ import numpy as np
 
 from aerotri.chaining.orient import control_of
 from aerotri.chaining.similarity import Similarity, fit_similarity
+from aerotri.chaining.strip import connect_strips
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel, intersect_rays
 from aerotri.network import Network
@@ -105,6 +108,52 @@ def _pieces(models: Sequence[StereoModel]) -> list[_Piece]:
                     m.right: (np.asarray(m.R_right), np.asarray(m.C_right))},
                    dict(zip(m.point_ids, np.asarray(m.XYZ))))
             for m in models if len(m.point_ids)]
+
+
+def _strip_pieces(models: Sequence[StereoModel]) -> list[_Piece]:
+    """Pieces of the runs of consecutive models of each strip that chain (strip chaining's
+    own connections: triple-overlap points and the shared projection centre); a run is cut
+    where a connection fails, and a model left alone is a piece of its own.
+
+    Every connection is tested on its own first (a connection depends on its two models
+    only), so one failing connection costs its strip one cut, not the whole strip."""
+    runs: list[tuple[str, list]] = []
+    by_strip: dict[str, list] = {}
+    for m in models:
+        if len(m.point_ids):
+            by_strip.setdefault(m.strip, []).append(m)
+    for sid, ms in by_strip.items():
+        ms = sorted(ms, key=lambda m: m.index)
+        run = [ms[0]]
+        for m in ms[1:]:
+            if m.left == run[-1].right:
+                run.append(m)
+            else:
+                runs.append((sid, run))
+                run = [m]
+        runs.append((sid, run))
+    pairs = [(sid, run[k - 1:k + 1]) for sid, run in runs for k in range(1, len(run))]
+    ok = iter([not isinstance(r, Exception) for r in connect_strips(pairs)])
+    cut: list[tuple[str, list]] = []
+    for sid, run in runs:
+        part = [run[0]]
+        for m in run[1:]:
+            if next(ok):
+                part.append(m)
+            else:
+                cut.append((sid, part))
+                part = [m]
+        cut.append((sid, part))
+    chained = [c for c in cut if len(c[1]) > 1]
+    pieces = _pieces([ms[0] for _, ms in cut if len(ms) == 1])
+    for net in connect_strips(chained):
+        if isinstance(net, Exception):      # not expected: every connection passed alone
+            raise net
+        n = net.network
+        pieces.append(_Piece({p: (R, C) for p, R, C in zip(n.photo_ids, n.R_photo_to_frame,
+                                                           n.C_m)},
+                             dict(zip(n.point_ids, n.XYZ_m))))
+    return pieces
 
 
 def _common(a: _Piece, b: _Piece):
@@ -292,7 +341,7 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
                 known[p] = g.XYZ_m[i]
     loose: list[_Piece] = []
     if len(poses) < len(block.photos):
-        merged = _merge_pieces(_pieces(models))
+        merged = _merge_pieces(_strip_pieces(models))
         grounded = _ground_pieces(merged, block.ground)
         for pc in grounded:
             for p, pose in pc.photos.items():

@@ -267,8 +267,8 @@ def _connection_warnings(models, connections, factor: float = 10.0) -> tuple[str
     an RMS ``factor`` times the strip's median (a blunder left in the triple overlap)."""
     out = []
     med = float(np.median([c.rms for c in connections])) if connections else 0.0
-    for c in connections:
-        label = models[c.index].label
+    for m, c in zip(models[1:], connections):    # connection k joins models[k] (k >= 1)
+        label = m.label
         if c.downweighted:
             out.append(f"connection of {label}: point(s) {', '.join(c.downweighted)} "
                        "downweighted by the robust estimate")

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from aerotri.block import Block, Exterior, ImageObservations
-from aerotri.chaining.grow import MIN_EIGENVALUE, grow_block, resect
+from aerotri.chaining.grow import MIN_EIGENVALUE, _strip_pieces, grow_block, resect
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import intersect_rays
 from aerotri.pipeline.block import initial_network, run_block
@@ -59,10 +59,57 @@ def test_grown_start_values_near_truth():
     idx = [t.photo_ids.index(p) for p in net.photo_ids]
     dC = np.linalg.norm(net.C_m - t.C_m[idx], axis=1)
     H = float(np.median(t.C_m[:, 2]) - np.median(t.XYZ_m[:, 2]))
-    # start values, not a solution: 21 models chained in model frames onto 4 corner points
-    # deform (measured: 17-37 m, up to 4.6 % of H); the bundle converges from there
-    assert dC.max() < 0.06 * H
-    assert np.median(dC) > 0.005 * H      # honest: not the truth fed back
+    # start values, not a solution: each strip chained in its own frame, the strips merged
+    # through their side overlaps and put on 4 corner points (measured: 0.2-1.4 m; 17-37 m,
+    # up to 4.6 % of H, when every model was a piece of its own)
+    assert dC.max() < 0.005 * H
+    assert np.median(dC) > 0.05           # honest: not the truth fed back (metres)
+
+
+def test_strip_pieces_cut_a_strip_at_its_failing_connections_only():
+    from aerotri.chaining.strip import connect_strips
+    from aerotri.model import form_models
+    from aerotri.relative.block import orient_block
+
+    sim = _sim(1, triple_gaps=2)
+    models = form_models(orient_block(sim.block))
+    pieces = _strip_pieces(models)
+    # where a connection fails on its own, its strip is cut there and nowhere else
+    by_strip = {}
+    for m in models:
+        by_strip.setdefault(m.strip, []).append(m)
+    runs = [(sid, sorted(ms, key=lambda m: m.index)) for sid, ms in by_strip.items()]
+    pairs = [(sid, ms[k - 1:k + 1]) for sid, ms in runs for k in range(1, len(ms))]
+    n_fail = sum(isinstance(r, Exception) for r in connect_strips(pairs))
+    assert n_fail >= 1
+    assert len(pieces) == len(runs) + n_fail
+    photos = [p for m in models for p in (m.left, m.right)]
+    assert sorted({p for pc in pieces for p in pc.photos}) == sorted(set(photos))
+    order = {p: (st.id, k) for st in sim.block.strips for k, p in enumerate(st.photos)}
+    for pc in pieces:            # one strip's consecutive photos each
+        where = sorted(order[p] for p in pc.photos)
+        assert len({sid for sid, _ in where}) == 1 and len(where) >= 2
+        assert [k for _, k in where] == list(range(where[0][1], where[0][1] + len(where)))
+
+
+def test_corners_and_height_chains_under_heavy_blunders_start_near_the_solution():
+    # area5 with 4 corner points and height chains, 5 % blunders of 0.5 mm: relative
+    # orientation's rejection leaves 5 of the 6 strips a triple overlap of one point.
+    # Every model a piece of its own merged into a start 1.5 km off (median; the bundle
+    # was refused); runs of chained models per strip start within metres, and the bundle
+    # reaches the minimum the truth-started bundle reaches (21.7 / 10.0 / 42.0 cm)
+    from aerotri.simulation import preset
+
+    sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.05,
+                          blunder_mm=0.5))
+    start = initial_network(sim.block)
+    assert start.chaining_failure is not None and start.chaining_failure.startswith("strip")
+    t = sim.truth
+    idx = [t.photo_ids.index(p) for p in start.network.photo_ids]
+    dC = np.linalg.norm(start.network.C_m - t.C_m[idx], axis=1)
+    assert np.median(dC) < 50.0
+    acc = run_block(sim.block, initial=start.network).accuracy
+    np.testing.assert_array_less(_rms(acc), 1.1 * np.array([0.217, 0.100, 0.420]))
 
 
 def test_resection_of_a_tilted_photo_recovers_it():
