@@ -421,7 +421,8 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     warnings += check_datum(prob.photo_ids, [strip_of.get(p, "?") for p in prob.photo_ids],
                             prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
                             [i for i, _ in cpriors + gnss_centres], point_xyz_m=prob.X0,
-                            centre_xyz_m=[c for _, c in cpriors + gnss_centres])
+                            centre_xyz_m=[c for _, c in cpriors + gnss_centres],
+                            attitude_priors=setup is not None and len(setup.imu_photo) > 0)
     cal, cal_options = selfcal if selfcal is not None else (None, None)
     # without rejection the one round is the last: run to convergence, not capped
     adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings,

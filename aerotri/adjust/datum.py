@@ -72,7 +72,33 @@ def line_spread(xy):
     return float(across.max()), float(along.max() - along.min())
 
 
-def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=()):
+def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[str]:
+    """The height datum carried by projection-centre priors (fewer than three height
+    control points): refused when the centres and that height control lie on one line in
+    plan (a single strip: the block can roll about its flight line), a warning when nearly.
+    """
+    xy = [np.asarray(control_rows[k][2], float)[:2] for k in height_rows]
+    # vertical control has no known plan position: its initial one
+    xy = [x if np.all(np.isfinite(x)) else np.asarray(XYZ_m, float)[control_rows[k][0], :2]
+          for x, k in zip(xy, height_rows)]
+    carriers = np.vstack([C[:, :2]] + ([np.array(xy)] if xy else []))
+    across, _ = line_spread(carriers)
+    names = _names(point_ids[control_rows[k][0]] for k in height_rows)
+    what = (f"the height datum is {len(C)} projection-centre priors"
+            + (f" and the height control {names}" if height_rows else ""))
+    where = f"within {across:.2f} m of one line in plan, in a {L:.0f} m block"
+    if across < DEGENERATE * L:
+        raise DegenerateGeometryError(
+            f"{what}, all {where}: the block can roll about that line (a single strip's "
+            "flight line) and the adjustment would not see it; add height control off the "
+            "line, a cross strip, or attitude observations (imu.csv)")
+    if across < WEAK * L:
+        return [f"{what}, nearly on one line ({where}): the tilt across it is weak"]
+    return []
+
+
+def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
+                           attitude_priors: bool = False):
     """Refuse control that cannot fix the datum by its geometry; warn where it is weak.
 
     Parameters
@@ -87,6 +113,9 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=()):
     centre_xyz_m : array_like, shape (k, 3)
         Projection centres with a prior (a height datum of their own when three of them
         are off one line).
+    attitude_priors : bool
+        Photo attitudes are observed (IMU): they fix the tilts, so centres on one line
+        are no defect.
 
     Returns
     -------
@@ -98,9 +127,13 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=()):
         Naming the points and what is missing.
     """
     warnings: list[str] = []
+    centre, L = block_extent(XYZ_m)
+    C = np.asarray(centre_xyz_m, float).reshape(-1, 3)
+    height_rows = [k for k, (_, r, _, _) in enumerate(control_rows) if r in HEIGHT_ROLES]
+    if len(height_rows) < 3 and len(C) >= 3 and not attitude_priors:
+        warnings += _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids)
     if not control_rows:
         return warnings
-    centre, L = block_extent(XYZ_m)
     names = [point_ids[j] for j, *_ in control_rows]
     known = np.array([np.where(np.isfinite(k), k, np.nan) for _, _, k, _ in control_rows])
     roles = [r for _, r, _, _ in control_rows]

@@ -232,7 +232,8 @@ def components(n_photos: int, obs_photo, obs_point, n_points: int):
 
 
 def check_datum(photo_ids, photo_strip, obs_photo, obs_point, point_ids, control_rows,
-                centre_prior_photos=(), point_xyz_m=None, centre_xyz_m=()):
+                centre_prior_photos=(), point_xyz_m=None, centre_xyz_m=(),
+                attitude_priors: bool = False):
     """Raise :class:`DegenerateGeometryError` naming the strips of a part of the block
     that control does not fix.
 
@@ -256,6 +257,8 @@ def check_datum(photo_ids, photo_strip, obs_photo, obs_point, point_ids, control
         Initial coordinates of the points (the block extent of the geometry checks).
     centre_xyz_m : array_like, shape (k, 3)
         The projection-centre priors' positions.
+    attitude_priors : bool
+        Photo attitudes are observed (IMU).
 
     Returns
     -------
@@ -295,4 +298,5 @@ def check_datum(photo_ids, photo_strip, obs_photo, obs_point, point_ids, control
             "add control points")
     if point_xyz_m is None:
         return []
-    return check_control_geometry(point_ids, control_rows, point_xyz_m, centre_xyz_m)
+    return check_control_geometry(point_ids, control_rows, point_xyz_m, centre_xyz_m,
+                                  attitude_priors)

@@ -120,3 +120,46 @@ def test_bundle_refuses_a_control_coordinate_of_1e30():
     b2 = replace(sim.block, ground=GroundPoints(g.ids, g.roles, xyz, g.sigma_m))
     with pytest.raises(DegenerateGeometryError, match=f"{g.ids[k]} lie .* from the block"):
         adjust_bundle(b2, _truth_network(sim), covariance="none")
+
+
+def _strip_centres(n=8, base=600.0, wiggle=5.0, H=800.0):
+    """Projection centres of one strip: along X, a few metres off the line."""
+    rng = np.random.default_rng(0)
+    return np.column_stack([np.arange(n) * base, rng.normal(0, wiggle, n),
+                            H + rng.normal(0, wiggle, n)])
+
+
+def test_centre_priors_on_one_line_refused_unless_attitudes_or_height_control_fix_the_roll():
+    pts = _grid(extent=4200.0)
+    C = _strip_centres()
+    with pytest.raises(DegenerateGeometryError, match=r"8 projection-centre priors, all "
+                                                      r"within .* can roll about that line"):
+        check_control_geometry(_ids(len(pts)), [], pts, centre_xyz_m=C)
+    # observed attitudes (IMU) fix the tilts
+    assert check_control_geometry(_ids(len(pts)), [], pts, centre_xyz_m=C,
+                                  attitude_priors=True) == []
+    # one height control point well off the flight line fixes the roll
+    off = [(0, "vertical", np.array([np.nan, np.nan, 0.0]), S)]
+    pts_off = pts.copy()
+    pts_off[0] = [2100.0, 1500.0, 0.0]
+    assert check_control_geometry(_ids(len(pts)), off, pts_off, centre_xyz_m=C) == []
+    # two strips of centres: off one line by half the strip spacing (weak below 10 %)
+    C2 = np.vstack([C, C + [0, 1000.0, 0]])
+    assert check_control_geometry(_ids(len(pts)), [], pts, centre_xyz_m=C2) == []
+
+
+def test_bundle_refuses_a_single_strip_on_projection_centres_alone():
+    # one strip, no ground control, exterior.csv centres as priors: the adjustment had
+    # check errors of 5.9 m in Y and 3.3 m in Z and no word about the roll
+    from aerotri.block import Exterior
+    from aerotri.rotations import matrix_to_opk
+
+    sim = simulate(SimulationConfig(n_strips=1, photos_per_strip=8, sigma_mm=0.005, seed=1,
+                                    n_check=10))
+    g, t = sim.block.ground, sim.truth
+    ext = Exterior(t.photo_ids, t.C_m, np.array([matrix_to_opk(R)
+                                                 for R in t.R_photo_to_ground]))
+    b2 = replace(sim.block, ground=GroundPoints(g.ids, ("check",) * len(g.ids), g.XYZ_m,
+                                                g.sigma_m), exterior=ext)
+    with pytest.raises(DegenerateGeometryError, match="can roll about that line"):
+        adjust_bundle(b2, _truth_network(sim), covariance="none", centre_sigma_m=0.05)
