@@ -73,10 +73,10 @@ def line_spread(xy):
 
 
 def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[str]:
-    """The height datum carried by projection-centre priors (fewer than three height
-    control points): refused when the centres and that height control lie on one line in
-    plan (a single strip: the block can roll about its flight line), a warning when nearly.
-    """
+    """The datum carried by projection-centre priors, with no plan control and fewer than
+    three height control points: refused when the centres and that height control lie on
+    one line in plan (a single strip: the block can roll about its flight line, to first
+    order, moving no centre and no known height), a warning when nearly."""
     xy = [np.asarray(control_rows[k][2], float)[:2] for k in height_rows]
     # vertical control has no known plan position: its initial one
     xy = [x if np.all(np.isfinite(x)) else np.asarray(XYZ_m, float)[control_rows[k][0], :2]
@@ -130,7 +130,11 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     centre, L = block_extent(XYZ_m)
     C = np.asarray(centre_xyz_m, float).reshape(-1, 3)
     height_rows = [k for k, (_, r, _, _) in enumerate(control_rows) if r in HEIGHT_ROLES]
-    if len(height_rows) < 3 and len(C) >= 3 and not attitude_priors:
+    plan_rows = [k for k, (_, r, _, _) in enumerate(control_rows) if r in PLAN_ROLES]
+    # a point known in plan lies a flying height below the centres: a roll about their
+    # line moves it sideways, so plan control fixes the roll; only vertical control and
+    # the centres are left to do it without
+    if not plan_rows and len(height_rows) < 3 and len(C) >= 3 and not attitude_priors:
         warnings += _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids)
     if not control_rows:
         return warnings

@@ -163,3 +163,13 @@ def test_bundle_refuses_a_single_strip_on_projection_centres_alone():
                                                 g.sigma_m), exterior=ext)
     with pytest.raises(DegenerateGeometryError, match="can roll about that line"):
         adjust_bundle(b2, _truth_network(sim), covariance="none", centre_sigma_m=0.05)
+
+
+def test_plan_control_under_the_flight_line_fixes_the_roll():
+    # a full control point a flying height below the centres' line: a roll about that
+    # line moves it sideways by H x angle, against its known plan position
+    pts = _grid(extent=4200.0)
+    C = _strip_centres()
+    ctrl = np.array([[1500.0, 0.0, 0.0], [2700.0, 0.0, 0.0]])
+    X = np.vstack([ctrl, pts])
+    assert check_control_geometry(_ids(len(X)), _rows(ctrl), X, centre_xyz_m=C) == []
