@@ -73,14 +73,12 @@ def line_spread(xy):
 
 
 def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[str]:
-    """The datum carried by projection-centre priors, with no plan control and fewer than
-    three height control points: refused when the centres and that height control lie on
-    one line in plan (a single strip: the block can roll about its flight line, to first
-    order, moving no centre and no known height), a warning when nearly."""
-    xy = [np.asarray(control_rows[k][2], float)[:2] for k in height_rows]
+    """The datum carried by projection-centre priors and vertical control (no plan
+    control): refused when the centres and the height control lie on one line in plan (a
+    single strip: the block can roll about its flight line, to first order moving no
+    centre and no known height), a warning when nearly."""
     # vertical control has no known plan position: its initial one
-    xy = [x if np.all(np.isfinite(x)) else np.asarray(XYZ_m, float)[control_rows[k][0], :2]
-          for x, k in zip(xy, height_rows)]
+    xy = [np.asarray(XYZ_m, float)[control_rows[k][0], :2] for k in height_rows]
     carriers = np.vstack([C[:, :2]] + ([np.array(xy)] if xy else []))
     across, _ = line_spread(carriers)
     names = _names(point_ids[control_rows[k][0]] for k in height_rows)
@@ -131,10 +129,13 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     C = np.asarray(centre_xyz_m, float).reshape(-1, 3)
     height_rows = [k for k, (_, r, _, _) in enumerate(control_rows) if r in HEIGHT_ROLES]
     plan_rows = [k for k, (_, r, _, _) in enumerate(control_rows) if r in PLAN_ROLES]
-    # a point known in plan lies a flying height below the centres: a roll about their
-    # line moves it sideways, so plan control fixes the roll; only vertical control and
-    # the centres are left to do it without
-    if not plan_rows and len(height_rows) < 3 and len(C) >= 3 and not attitude_priors:
+    # with projection-centre priors a roll must keep the centres: its axis is their line.
+    # A point known in plan lies a flying height below them and would move sideways, so
+    # plan control fixes the roll; without it, only height control off the centres' line
+    # does (to first order a roll about a line moves heights in proportion to their plan
+    # distance from it)
+    centred = len(C) >= 1 and not attitude_priors
+    if centred and not plan_rows:
         warnings += _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids)
     if not control_rows:
         return warnings
@@ -173,19 +174,17 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
             warnings.append(f"plan control {pts} spans only {span:.0f} m of a {L:.0f} m "
                             "block: scale and rotation weakly determined")
     height = [i for i, r in enumerate(roles) if r in HEIGHT_ROLES]
-    if len(height) >= 3:
+    if len(height) >= 3 and len(C) == 0:
+        # no centre priors: a roll about a ground line moves no plan point (flat ground)
+        # and no height on it; the height control alone must be off one line
         across, _ = line_spread(xy[height])
-        c_across = 0.0
-        C = np.asarray(centre_xyz_m, float).reshape(-1, 3)
-        if len(C) >= 3:
-            c_across, _ = line_spread(C[:, :2])
         pts = _names(names[i] for i in height)
-        if across < DEGENERATE * L and c_across < WEAK * L:
+        if across < DEGENERATE * L:
             raise DegenerateGeometryError(
                 f"height control {pts} lies on one line (within {across:.2f} m across a "
                 f"{L:.0f} m block): the block can roll about that line; add height control "
                 "off the line")
-        if across < WEAK * L and c_across < WEAK * L:
+        if across < WEAK * L:
             warnings.append(f"height control {pts} is nearly on one line ({across:.0f} m "
                             f"across a {L:.0f} m block): the tilt across it is weak")
     return warnings

@@ -173,3 +173,24 @@ def test_plan_control_under_the_flight_line_fixes_the_roll():
     ctrl = np.array([[1500.0, 0.0, 0.0], [2700.0, 0.0, 0.0]])
     X = np.vstack([ctrl, pts])
     assert check_control_geometry(_ids(len(X)), _rows(ctrl), X, centre_xyz_m=C) == []
+
+
+def test_height_control_on_the_flight_line_with_centre_priors():
+    # four points on the ground under the centres' line (a single strip on its axis)
+    pts = _grid(extent=4200.0)
+    C = _strip_centres()
+    line = np.array([[600.0, 1.0, 0.0], [1800.0, -2.0, 0.0], [3000.0, 2.0, 0.0],
+                     [3900.0, 0.0, 0.0]])
+    X = np.vstack([line, pts])
+    # full control: a roll about the centres' line moves them sideways, a roll about
+    # their own line moves the centres: fixed (this was refused before session 6)
+    assert check_control_geometry(_ids(len(X)), _rows(line), X, centre_xyz_m=C) == []
+    # vertical control under the centres: the roll about the flight line is free
+    vert = [(j, "vertical", np.array([np.nan, np.nan, x[2]]), S) for j, x in enumerate(line)]
+    with pytest.raises(DegenerateGeometryError, match="centre priors and the height control "
+                                                      "p0, p1, p2, p3, all within"):
+        check_control_geometry(_ids(len(X)), vert, X, centre_xyz_m=C)
+    # vertical control on a line 1.5 km beside the flight line: fixed
+    X2 = X.copy()
+    X2[:4, 1] += 1500.0
+    assert check_control_geometry(_ids(len(X2)), vert, X2, centre_xyz_m=C) == []
