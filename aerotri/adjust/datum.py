@@ -109,8 +109,8 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
         Initial coordinates of every point of the adjustment (their plan spread is the
         block extent).
     centre_xyz_m : array_like, shape (k, 3)
-        Projection centres with a prior (a height datum of their own when three of them
-        are off one line).
+        Projection centres with a prior: with them the tilts are fixed by plan control, or
+        by the centres and the height control off one line together.
     attitude_priors : bool
         Photo attitudes are observed (IMU): they fix the tilts, so centres on one line
         are no defect.
@@ -162,10 +162,9 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     if far:
         warnings.append(f"control far outside the block (extent {L:.0f} m, distance from "
                         f"its centre): {_names(far)}")
-    plan = [i for i, r in enumerate(roles) if r in PLAN_ROLES]
-    if len(plan) >= 2:
-        _, span = line_spread(xy[plan])
-        pts = _names(names[i] for i in plan)
+    if len(plan_rows) >= 2:
+        _, span = line_spread(xy[plan_rows])
+        pts = _names(names[i] for i in plan_rows)
         if span < DEGENERATE * L:
             raise DegenerateGeometryError(
                 f"plan control {pts} spans only {span:.2f} m of a {L:.0f} m block: it "
@@ -173,12 +172,11 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
         if span < WEAK * L:
             warnings.append(f"plan control {pts} spans only {span:.0f} m of a {L:.0f} m "
                             "block: scale and rotation weakly determined")
-    height = [i for i, r in enumerate(roles) if r in HEIGHT_ROLES]
-    if len(height) >= 3 and len(C) == 0:
+    if len(height_rows) >= 3 and len(C) == 0:
         # no centre priors: a roll about a ground line moves no plan point (flat ground)
         # and no height on it; the height control alone must be off one line
-        across, _ = line_spread(xy[height])
-        pts = _names(names[i] for i in height)
+        across, _ = line_spread(xy[height_rows])
+        pts = _names(names[i] for i in height_rows)
         if across < DEGENERATE * L:
             raise DegenerateGeometryError(
                 f"height control {pts} lies on one line (within {across:.2f} m across a "

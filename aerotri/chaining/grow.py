@@ -117,21 +117,13 @@ def _strip_pieces(models: Sequence[StereoModel]) -> list[_Piece]:
 
     Every connection is tested on its own first (a connection depends on its two models
     only), so one failing connection costs its strip one cut, not the whole strip."""
-    runs: list[tuple[str, list]] = []
     by_strip: dict[str, list] = {}
     for m in models:
         if len(m.point_ids):
             by_strip.setdefault(m.strip, []).append(m)
-    for sid, ms in by_strip.items():
-        ms = sorted(ms, key=lambda m: m.index)
-        run = [ms[0]]
-        for m in ms[1:]:
-            if m.left == run[-1].right:
-                run.append(m)
-            else:
-                runs.append((sid, run))
-                run = [m]
-        runs.append((sid, run))
+    # in flight order; two models that share no photo (one missing between them) fail
+    # their connection like any other
+    runs = [(sid, sorted(ms, key=lambda m: m.index)) for sid, ms in by_strip.items()]
     pairs = [(sid, run[k - 1:k + 1]) for sid, run in runs for k in range(1, len(run))]
     ok = iter([not isinstance(r, Exception) for r in connect_strips(pairs)])
     cut: list[tuple[str, list]] = []

@@ -363,16 +363,16 @@ def _refuse_implausible(block, res, chaining_failure: str | None) -> None:
     side_mm = max(sides) if sides else 2.0 * float(np.max(np.abs(block.image.xy_mm)))
     if rms_mm <= max(IMPLAUSIBLE_SIGMA_FACTOR * sigma_mm, IMPLAUSIBLE_FORMAT_SHARE * side_mm):
         return
-    why = chaining_failure
     raise NotConvergedError(
         f"{block.name}: the bundle ended far from any solution: image residual RMS "
         f"{rms_mm:.3f} mm ({rms_mm / sigma_mm:.0f} times the a-priori sigma {1000 * sigma_mm:.1f} "
         f"um, {100 * rms_mm / side_mm:.1f} % of the {side_mm:g} mm format), sigma0 "
         f"{res.sigma0:.1f}, {len(res.rejected)} observations rejected.  Likely cause: wrong "
-        "start values" + (f" (strip chaining failed, {why}, and block growing from the "
-                          "models gave them)" if why else "") + ", or gross errors "
-        "(image coordinates of the wrong points, a wrong camera).  Give approximate "
-        "exterior orientations (exterior.csv or gnss.csv/imu.csv), more control (plan "
+        "start values"
+        + (f" (strip chaining failed, {chaining_failure}, and block growing from the models "
+           "gave them)" if chaining_failure else "")
+        + ", or gross errors (image coordinates of the wrong points, a wrong camera).  Give "
+        "approximate exterior orientations (exterior.csv or gnss.csv/imu.csv), more control (plan "
         "control at the strip ends lets each strip chain on its own), or look at the "
         "relative orientations with 'aerotri strip'")
 
