@@ -9,7 +9,39 @@ from __future__ import annotations
 
 
 class AerotriError(Exception):
-    """Root of every error aerotri raises on purpose."""
+    """Root of every error aerotri raises on purpose.
+
+    Parameters
+    ----------
+    message : str
+        What is wrong, what the likely cause is and what the user can do.
+    code : str, optional
+        Stable identifier of the refusal (as :class:`aerotri.diagnostics.Diagnostic` codes;
+        default: the class's :attr:`code`).  Programs and tests decide on it, never on the
+        message.
+    photos, points, strips : iterable of str, optional
+        The objects the refusal names.
+    figures : mapping, optional
+        Named numbers of the refusal, the unit in the name.
+    """
+
+    code = "error"
+
+    def __init__(self, message: str = "", *args, code: str | None = None, photos=(),
+                 points=(), strips=(), figures=None):
+        super().__init__(message, *args)
+        if code is not None:
+            self.code = code
+        self.photos = tuple(str(p) for p in photos)
+        self.points = tuple(str(p) for p in points)
+        self.strips = tuple(str(s) for s in strips)
+        self.figures = dict(figures or {})
+
+    def diagnostic(self):
+        """The refusal as a :class:`aerotri.diagnostics.Diagnostic` (severity ``refusal``)."""
+        from aerotri.diagnostics import Diagnostic
+        return Diagnostic(self.code, str(self), photos=self.photos, points=self.points,
+                          strips=self.strips, figures=self.figures, severity="refusal")
 
 
 class BlockFormatError(AerotriError, ValueError):
@@ -27,8 +59,10 @@ class BlockFormatError(AerotriError, ValueError):
         Column or key name.
     """
 
+    code = "format.invalid"
+
     def __init__(self, message: str, file: str | None = None, line: int | None = None,
-                 field: str | None = None):
+                 field: str | None = None, *, code: str | None = None):
         self.file = file
         self.line = line
         self.field = field
@@ -39,22 +73,30 @@ class BlockFormatError(AerotriError, ValueError):
         if field is not None:
             where.append(f"field '{field}'")
         prefix = ", ".join(where)
-        super().__init__(f"{prefix}: {message}" if prefix else message)
+        super().__init__(f"{prefix}: {message}" if prefix else message, code=code)
 
 
 class BlockIOError(AerotriError, OSError):
     """A file could not be read or written."""
+
+    code = "io.failed"
 
 
 class OutputPathError(BlockIOError):
     """An output path cannot be written (a directory where a file is expected, a missing or
     read-only parent directory); raised before any work is done."""
 
+    code = "io.output_path"
+
 
 class DegenerateGeometryError(AerotriError, ValueError):
     """The geometry does not determine the unknowns (too few or collinear points...)."""
 
+    code = "geometry.degenerate"
+
 
 class NotConvergedError(AerotriError, RuntimeError):
     """An iterative estimate did not converge."""
+
+    code = "solution.not_converged"
 
