@@ -67,3 +67,30 @@ class Network:
     def point_index(self, point: str):
         """Row of a point or None."""
         return self._point_pos.get(point)
+
+
+def footprints(block, net, Z_m: float | None = None, frame=None):
+    """Ground outline of every adjusted photo (frame corners projected to height Z).
+
+    Returns
+    -------
+    photo_ids : tuple of str
+    corners : ndarray, shape (n, 4, 2)
+        X, Y of the four frame corners, metres (format from the camera, 180 mm if absent);
+        in the CRS when ``frame`` (the local frame of ``net``) is given.
+    """
+    if Z_m is None:
+        Z_m = float(np.nanmedian(net.XYZ_m[:, 2])) if len(net.point_ids) else 0.0
+    out = []
+    for p, R, C in zip(net.photo_ids, net.R_photo_to_frame, net.C_m):
+        cam = block.camera_of(p)
+        w, h = cam.format_mm or (180.0, 180.0)
+        rays = np.array([[sx * w / 2, sy * h / 2, -cam.f_mm]
+                         for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]) @ R.T
+        lam = (Z_m - C[2]) / rays[:, 2]
+        out.append(C[:2] + lam[:, None] * rays[:, :2])
+    corners = np.array(out).reshape(-1, 4, 2)
+    if frame is not None and not frame.is_identity and len(corners):
+        flat = np.column_stack([corners.reshape(-1, 2), np.full(corners.size // 2, Z_m)])
+        corners = frame.to_crs(flat)[:, :2].reshape(-1, 4, 2)
+    return net.photo_ids, corners

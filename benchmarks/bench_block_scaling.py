@@ -201,12 +201,12 @@ def profile_stages(block, opts, net, top=12):
     import pstats
 
     from aerotri.adjust import adjust_bundle
-    from aerotri.pipeline.block import initial_network
+    from aerotri.pipeline.block import start_values
 
-    for label, fn in (("chaining (initial_network)", lambda: initial_network(block, opts)),
+    for label, fn in (("chaining (start_values)", lambda: start_values(block, opts)),
                       ("LM adjustment (adjust_bundle, no rejection, no covariance)",
                        lambda: adjust_bundle(block, net, reject_threshold=None,
-                                             covariance="none"))):
+                                             covariance="none", robust="none"))):
         pr = cProfile.Profile()
         pr.enable()
         fn()
@@ -225,7 +225,7 @@ def measure(n_photos, a, colmap, rows, notes):
     from aerotri.io.reader import read_block
     from aerotri.io.writer import write_block
     from aerotri.pipeline import ro_options_for
-    from aerotri.pipeline.block import initial_network, run_block
+    from aerotri.pipeline.block import run_block, start_values
     from aerotri.simulation import simulate
 
     cfg = config(n_photos, a.seed, a.n_check)
@@ -254,12 +254,12 @@ def measure(n_photos, a, colmap, rows, notes):
             print("#   initial values: truth perturbed (no chaining, no block path)",
                   flush=True)
         else:
-            peak_c, _, start = peak_rss_during(lambda: initial_network(block, opts))
+            peak_c, _, start = peak_rss_during(lambda: start_values(block, opts))
             net, warn = start.network, start.warnings
             t_chain = time.perf_counter() - t0 - t_read
             print(f"#   read {t_read:.2f} s, chain {t_chain:.2f} s", flush=True)
             t1 = time.perf_counter()
-            run = run_block(block, "bundle", opts, initial=net)
+            run = run_block(block, ro=opts, initial=net)
             t_adj_cli = time.perf_counter() - t1
             print(f"#   adjust (CLI defaults) {t_adj_cli:.2f} s ({run.result.iterations_total} LM "
                   f"iterations, {len(run.result.rejected)} rejected)", flush=True)
@@ -296,7 +296,7 @@ def measure(n_photos, a, colmap, rows, notes):
         for _ in range(a.repeat):
             t1 = time.perf_counter()
             pk, bs, res = peak_rss_during(lambda: adjust_bundle(block, net, reject_threshold=None,
-                                                                covariance="none"))
+                                                                covariance="none", robust="none"))
             runs.append(time.perf_counter() - t1)
             peak_a = max(peak_a, pk)
             base_a = bs

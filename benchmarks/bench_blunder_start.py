@@ -23,7 +23,7 @@ from bench_block_scaling import config
 
 from aerotri.accuracy import accuracy
 from aerotri.pipeline import ro_options_for
-from aerotri.pipeline.block import initial_network, run_block
+from aerotri.pipeline.block import run_block, start_values
 from aerotri.simulation import simulate
 
 
@@ -33,12 +33,12 @@ def one(n_photos: int, seed: int, rate: float, size_mm: float):
     block = sim.block
     opts = ro_options_for(block)
     t0 = time.perf_counter()
-    start = initial_network(block, opts)
+    start = start_values(block, opts)
     net, warn = start.network, start.warnings
     grown = any("block growing" in w for w in warn)
     true_c = dict(zip(sim.truth.photo_ids, sim.truth.C_m))
     dc = np.linalg.norm([net.C_m[i] - true_c[p] for i, p in enumerate(net.photo_ids)], axis=1)
-    run = run_block(block, "bundle", opts, initial=net)
+    run = run_block(block, ro=opts, initial=net)
     a = accuracy(run.check)
     # the check points without a blunder on their own rays (a blunder along the base of
     # a two-ray point moves it with redundancy 0: no test sees it)

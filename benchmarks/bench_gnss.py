@@ -16,7 +16,7 @@ import statistics
 import time
 
 from aerotri.adjust.bundle import adjust_bundle
-from aerotri.pipeline.block import initial_network
+from aerotri.pipeline.block import start_values
 from aerotri.simulation import preset, simulate
 from aerotri.study.gnss import GNSS_ERRORS
 
@@ -27,7 +27,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     for imu in (False, True):
         b = simulate(preset("area1", control="corners-chains", imu=imu, **GNSS_ERRORS)).block
-        init = initial_network(b).network
+        init = start_values(b).network
         for mode in (None, "none", "shift", "shift-drift"):
             ts = []
             for _ in range(args.repeat):

@@ -66,7 +66,7 @@ def _adjust(method: str, sim, **kw):
     if method == "bundle":
         return adjust_bundle(sim.block, truth_network(sim), covariance="none",
                              robust="huber" if kw.get("reject_threshold") else "none", **kw)
-    return run_block(sim.block, method, initial=truth_network(sim), covariance="none",
+    return run_block(sim.block, method=method, ro=initial=truth_network(sim), covariance="none",
                      **kw).result
 
 

@@ -285,9 +285,9 @@ def test_ro_gives_the_published_engo431_elements():
 
 
 def test_large_block_report_computes_check_sigmas_only_and_says_so(tmp_path, monkeypatch):
-    import aerotri.cli.block as cli_block
+    import aerotri.pipeline.report as pipeline_report
 
-    monkeypatch.setattr(cli_block, "ALL_POINTS_MAX", 10)
+    monkeypatch.setattr(pipeline_report, "ALL_POINTS_MAX", 10)
     out = tmp_path / "r"
     res = _run(["block", str(DEMO), "--report", str(out)])
     assert res.exit_code == 0, res.output

@@ -16,9 +16,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aerotri.diagnostics import codes
 from aerotri.io.reader import read_block
 from aerotri.io.report import exterior_rows
-from aerotri.pipeline.block import initial_network, run_block
+from aerotri.pipeline.block import run_block, start_values
 from aerotri.relative.block import orient_block
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
@@ -57,7 +58,7 @@ def test_lps_ro_keeps_the_control_of_each_model():
 @pytest.mark.skipif(not LPS.is_dir(), reason="real data not present")
 def test_lps_from_own_start_values_reproduces_lps_without_rejection():
     b = read_block(LPS / "block")
-    net = initial_network(b).network
+    net = start_values(b).network
     assert len(net.photo_ids) == 3 and len(net.point_ids) == 138
     run = run_block(b, initial=net, robust="none", reject_threshold=None)  # as LPS: plain LS
     tol = _lps_expected()["tolerances_suggested"]
@@ -114,7 +115,7 @@ def test_lps_independent_models_keep_the_control_and_land_within_their_precision
     with warnings.catch_warnings():
         # no numpy warning on the way (the issue saw one with NaN predicted sigmas)
         warnings.simplefilter("error", RuntimeWarning)
-        run = run_block(b, "independent-models")
+        run = run_block(b, method="independent-models")
     assert run.result.converged
     assert np.all(np.isfinite(run.result.predicted_sigma_m))
     # the control is tested as in the bundle: every control point, none suspect here
@@ -136,5 +137,5 @@ def test_the_self_calibration_hint_follows_sigma0():
     lps = run_block(read_block(LPS / "block"))
     whu = run_block(read_block(WHU / "block"))
     assert lps.result.sigma0 > 3 and whu.result.sigma0 < 1.1
-    assert any("--calibrate brown:k1,b1" in w for w in lps.initial_warnings)
-    assert not any("--calibrate" in w for w in whu.initial_warnings)
+    assert "bundle.sigma0_systematic_hint" in codes(lps.initial_warnings)
+    assert "bundle.sigma0_systematic_hint" not in codes(whu.initial_warnings)

@@ -44,6 +44,7 @@ from aerotri.adjust.covariance import (
     photo_sigmas,
     points_for_covariance,
 )
+from aerotri.adjust.gnss_mode import resolve_gnss_mode
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import (
     OPTIMISTIC_SIGMA0,
@@ -52,8 +53,9 @@ from aerotri.adjust.loop import (
     adjust_test_reject,
     robust_sigma0,
 )
+from aerotri.adjust.options import AdjustOptions
 from aerotri.adjust.result import AdjustmentResult, ControlTest, Rejection, check_datum
-from aerotri.adjust.robust import ROBUST_KERNELS, robustify
+from aerotri.adjust.robust import robustify
 from aerotri.adjust.selfcal import calibration_results
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import intersect_rays
@@ -352,11 +354,8 @@ def _optimise(graph, values, n_photos, alive, max_iter, ordering=None, python_lm
     return result, int(opt.iterations()), float(e0), float(opt.error())
 
 
-def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
-                  reject_threshold: float | None = None, max_reject_rounds: int = 10,
-                  covariance="check", centre_sigma_m: float | None = None,
-                  max_iter: int = 50, robust_rounds: str = "first",
-                  gnss: str | None = None, selfcal=None) -> AdjustmentResult:
+def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None, *,
+                  photos=None, selfcal=None, **changes) -> AdjustmentResult:
     """Bundle adjustment of a block (or of some of its photos) to its ground control.
 
     Parameters
@@ -365,25 +364,15 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     initial : Network
         Initial values in the ground frame (photos and points), e.g. from
         :func:`aerotri.chaining.assemble_block`.  Points missing from it are left out.
+    options : AdjustOptions, optional
+        Robust kernel, rejection threshold, covariance, centre priors, iteration limits and
+        the GNSS corrections (``options.gnss``: ``auto`` is resolved by
+        :func:`aerotri.adjust.gnss_mode.resolve_gnss_mode`; None: navigation not used; the
+        estimates are ``result.gnss``).  Default ``AdjustOptions()``; ``changes`` replace
+        fields (:meth:`AdjustOptions.of`).  The method is the bundle whatever
+        ``options.method`` says.
     photos : sequence of str, optional
         Photos to adjust (default: every photo of the block).
-    robust : {"none", "huber", "cauchy"}
-        M-estimator on the image observations.
-    reject_threshold : float, optional
-        Normalised-residual threshold of the adjust-then-reject loop (None: no rejection).
-    max_reject_rounds : int
-    covariance : "check" | "all" | "none" | sequence of point ids
-        Points whose marginal covariance gives the predicted sigmas.
-    centre_sigma_m : float, optional
-        Sigma of projection-centre priors from ``block.exterior`` (None: no such priors).
-    max_iter : int
-        Levenberg-Marquardt iterations per adjustment.
-    robust_rounds : {"first", "all"}
-        Rounds under the robust kernel (see :func:`aerotri.adjust.loop.adjust_test_reject`).
-    gnss : {"none", "shift", "shift-drift"}, optional
-        Use ``block.navigation`` (GNSS antenna positions, IMU attitudes) as observations
-        with these per-strip corrections (:mod:`aerotri.adjust.gnss`); None: not used.
-        The estimates are ``result.gnss``.
     selfcal : (aerotri.adjust.selfcal.SelfCalibration, SelfCalOptions), optional
         Additional parameters estimated with the block (use
         :func:`aerotri.adjust.selfcal.adjust_selfcal`, which also selects them); the result's
@@ -403,8 +392,10 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         When control does not fix the datum of some strips (named in the message).
     """
     t0 = time.perf_counter()
-    if robust not in ROBUST_KERNELS:
-        raise ValueError(f"unknown robust kernel {robust!r}; valid: {', '.join(ROBUST_KERNELS)}")
+    o = AdjustOptions.of(options, **changes)
+    robust, reject_threshold, covariance = o.robust_kernel, o.reject_threshold, o.covariance
+    centre_sigma_m, max_iter = o.centre_sigma_m, o.max_iter
+    gnss = resolve_gnss_mode(block, o.gnss)
     warnings: list[str] = []
     photos = tuple(dict.fromkeys(block.photos)) if photos is None else tuple(photos)
     prob = _Problem(block, initial, photos, warnings)
@@ -426,10 +417,10 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     cal, cal_options = selfcal if selfcal is not None else (None, None)
     # without rejection the one round is the last: run to convergence, not capped
     adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings,
-                         robust_rounds if reject_threshold is not None else "all",
+                         o.robust_rounds if reject_threshold is not None else "all",
                          gnss=setup, cal=cal)
-    loop = adjust_test_reject(adj, robust, reject_threshold, max_reject_rounds,
-                              robust_rounds)
+    loop = adjust_test_reject(adj, robust, reject_threshold, o.max_reject_rounds,
+                              o.robust_rounds)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
     tests = _control_tests(adj, loop, reject_threshold)
     warnings += _control_warnings(tests)
@@ -761,7 +752,8 @@ class _BundleProblem:
                 for r in np.sort(np.concatenate([rows, extra]))]
 
 
-def strip_bundle(block, strip_id: str, initial: Network, **kwargs) -> AdjustmentResult:
+def strip_bundle(block, strip_id: str, initial: Network, options: AdjustOptions | None = None,
+                 **changes) -> AdjustmentResult:
     """Bundle adjustment of one strip alone, to the control measured in it.
 
     Parameters
@@ -770,9 +762,8 @@ def strip_bundle(block, strip_id: str, initial: Network, **kwargs) -> Adjustment
     strip_id : str
     initial : Network
         Initial values of (at least) the strip's photos and points in the ground frame.
-    **kwargs
-        As :func:`adjust_bundle` (except ``photos``); ``reject_threshold`` defaults to 4
-        here (``aerotri strip --method bundle`` has no option for it).
+    options, **changes
+        As :func:`adjust_bundle`.
 
     Raises
     ------
@@ -786,8 +777,7 @@ def strip_bundle(block, strip_id: str, initial: Network, **kwargs) -> Adjustment
         raise DegenerateGeometryError(
             f"strip {strip_id} has no control point; a single strip needs its own control "
             "(at least 2 points in plan and 3 in height)")
-    kwargs.setdefault("reject_threshold", 4.0)
-    res = adjust_bundle(block, initial, photos=strip.photos, **kwargs)
+    res = adjust_bundle(block, initial, options, photos=strip.photos, **changes)
     if res.rejected:
         note = "rejected in the bundle: " + ", ".join(f"{r.point} on {r.photo} (w {r.w:.1f})"
                                                       for r in res.rejected)

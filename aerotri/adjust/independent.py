@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import functools
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -48,8 +48,9 @@ from aerotri.adjust.covariance import marginal_sigmas, points_for_covariance
 from aerotri.adjust.datum import check_control_geometry
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import OPTIMISTIC_SIGMA0, Residuals, Solve, adjust_test_reject
+from aerotri.adjust.options import AdjustOptions
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
-from aerotri.adjust.robust import ROBUST_KERNELS, robustify
+from aerotri.adjust.robust import robustify
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -274,11 +275,9 @@ def _chol_whiten(cov, r):
     return np.linalg.solve(L, r[..., None])[..., 0]
 
 
-def adjust_independent_models(block, models, initial: Network, *, robust: str = "none",
-                              reject_threshold: float | None = None,
-                              max_reject_rounds: int = 10, covariance="check",
-                              centre_sigma_m: float | None = None,
-                              max_iter: int = 50) -> AdjustmentResult:
+def adjust_independent_models(block, models, initial: Network,
+                              options: AdjustOptions | None = None,
+                              **changes) -> AdjustmentResult:
     """Independent-model adjustment of a block to its ground control.
 
     Parameters
@@ -291,9 +290,11 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     initial : Network
         Initial ground coordinates of the points (and projection centres) from chaining;
         each model's initial similarity is fitted to them.
-    robust, reject_threshold, max_reject_rounds, covariance, centre_sigma_m, max_iter
-        As :func:`aerotri.adjust.bundle.adjust_bundle` (projection-centre priors act on
-        the centre points ``c<i>``).
+    options : AdjustOptions, optional
+        Robust kernel, rejection threshold, covariance, centre priors (acting on the centre
+        points ``c<i>``), iteration limits; default ``AdjustOptions()`` with ``changes``
+        (:meth:`AdjustOptions.of`).  The method is independent models whatever
+        ``options.method`` says (so the robust kernel defaults to none).
 
     Returns
     -------
@@ -302,8 +303,10 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         of model points then projection centres, ``residual_photo`` the model names.
     """
     t0 = time.perf_counter()
-    if robust not in ROBUST_KERNELS:
-        raise ValueError(f"unknown robust kernel {robust!r}; valid: {', '.join(ROBUST_KERNELS)}")
+    o = replace(AdjustOptions.of(options, **changes), method="independent-models")
+    robust, reject_threshold, covariance = o.robust_kernel, o.reject_threshold, o.covariance
+    centre_sigma_m, max_iter = o.centre_sigma_m, o.max_iter
+    max_reject_rounds = o.max_reject_rounds
     warnings: list[str] = []
     models = list(models)
     if not models:

@@ -8,6 +8,7 @@ import numpy as np
 
 from aerotri.adjust.datum import check_control_geometry
 from aerotri.adjust.gnss import GnssCorrections
+from aerotri.diagnostics import as_records
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -190,7 +191,7 @@ class AdjustmentResult:
             "rejected_by_point": _count(r.point for r in self.rejected),
             "sigma0_test": float(self.sigma0_test),
             "control_suspects": [t.as_dict() for t in self.control_tests if t.suspect],
-            "warnings": list(self.warnings),
+            "warnings": as_records(self.warnings),
             "elapsed_s": float(self.elapsed_s),
         }
 

@@ -539,7 +539,7 @@ def groups_for_block(block, options: SelfCalOptions):
     return out, f_mm, photo_group
 
 
-def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
+def adjust_selfcal(block, initial, options=None, **changes):
     """Self-calibrating bundle with the significance and correlation selection.
 
     Adjusts with every parameter of ``options.spec``; with ``Select.DROP`` the
@@ -551,9 +551,10 @@ def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
     ----------
     block, initial
         As :func:`aerotri.adjust.bundle.adjust_bundle`.
-    options : SelfCalOptions
-    **bundle_kwargs
-        Passed to :func:`aerotri.adjust.bundle.adjust_bundle`.
+    options : aerotri.adjust.options.AdjustOptions, optional
+        The bundle's options with ``calibrate`` (a :class:`SelfCalOptions`: which
+        parameters, their priors, the selection); ``changes`` replace fields
+        (:meth:`AdjustOptions.of <aerotri.adjust.options.AdjustOptions.of>`).
 
     Returns
     -------
@@ -562,13 +563,18 @@ def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
         strip: its ``camera`` is then ``"<camera> strip <id>"``).
     """
     from aerotri.adjust.bundle import adjust_bundle
+    from aerotri.adjust.options import AdjustOptions
 
+    bundle_options = AdjustOptions.of(options, **changes)
+    options = bundle_options.calibrate
+    if options is None:
+        raise ValueError("adjust_selfcal needs options.calibrate (a SelfCalOptions)")
     models, f_mm, photo_group = groups_for_block(block, options)
     dropped: dict[str, list] = {c: [] for c in models}
     res = None
     for _ in range(MAX_PASSES):
         cal = SelfCalibration(models, f_mm, options.prior_mm, photo_group)
-        res = adjust_bundle(block, initial, selfcal=(cal, options), **bundle_kwargs)
+        res = adjust_bundle(block, initial, bundle_options, selfcal=(cal, options))
         if options.select is Select.FLAG:
             break
         changed = False

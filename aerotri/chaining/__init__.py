@@ -3,10 +3,10 @@
 The models come from :func:`aerotri.model.form_models` (one :class:`aerotri.model.StereoModel`
 per model); the public API::
 
-    from aerotri.chaining import assemble_block, build_strip, orient_strip, grow_block
+    from aerotri.chaining import assemble_block_detailed, connect_models, orient_strip, grow_block
 """
 
-from aerotri.chaining.block import BlockAssembly, assemble_block, assemble_block_detailed
+from aerotri.chaining.block import BlockAssembly, assemble_block_detailed
 from aerotri.chaining.grow import GrownBlock, grow_block, resect
 from aerotri.chaining.orient import METHODS, OrientedStrip, orient_strip
 from aerotri.chaining.polynomial import StripPolynomial, fit_polynomial
@@ -14,7 +14,6 @@ from aerotri.chaining.similarity import Similarity, SimilarityFit, fit_similarit
 from aerotri.chaining.strip import (
     Connection,
     StripNetwork,
-    build_strip,
     connect_models,
     strip_models,
 )
@@ -29,9 +28,7 @@ __all__ = [
     "SimilarityFit",
     "StripNetwork",
     "StripPolynomial",
-    "assemble_block",
     "assemble_block_detailed",
-    "build_strip",
     "connect_models",
     "fit_polynomial",
     "fit_similarity",

@@ -27,10 +27,9 @@ from aerotri.chaining.orient import control_of, orient_strip
 from aerotri.chaining.similarity import fit_similarity
 from aerotri.chaining.strip import StripNetwork, connect_strips, strip_models
 from aerotri.errors import DegenerateGeometryError
-from aerotri.model import StereoModel, form_models
+from aerotri.model import StereoModel
 from aerotri.network import Network
-from aerotri.relative import ROOptions
-from aerotri.relative.block import BlockRO, orient_block
+from aerotri.relative.block import BlockRO
 
 MIN_TIES = 3
 
@@ -95,22 +94,18 @@ def _build_strips(block, block_ro: BlockRO, models: Sequence[StereoModel],
     return {s.id: got[s.id] for s in block.strips if s.id not in (failed or {})}
 
 
-def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
-                            block_ro: BlockRO | None = None,
-                            models: Sequence[StereoModel] | None = None,
+def assemble_block_detailed(block, *, block_ro: BlockRO, models: Sequence[StereoModel],
                             partial: bool = False) -> BlockAssembly:
     """Strips -> block in the ground frame (see the module docstring).
 
     Parameters
     ----------
     block : Block
-    ro_options : aerotri.relative.ROOptions, optional
-        Options of the relative orientations (default ``ROOptions()``; the image
-        precision is each camera's, see :func:`aerotri.relative.block.orient_block`).
-    block_ro : BlockRO, optional
-        The relative orientations already solved (then ``ro_options`` is not used).
-    models : sequence of StereoModel, optional
-        The models already formed from ``block_ro``.
+    block_ro : BlockRO
+        The relative orientations of the block's models
+        (:func:`aerotri.relative.block.orient_block`).
+    models : sequence of StereoModel
+        The models formed from ``block_ro`` (:func:`aerotri.model.form_models`).
     partial : bool
         Leave out the strips that do not chain or cannot be put on the ground (their
         reason in ``attached``: ``"left out: ..."``) instead of raising: the pieces that
@@ -122,10 +117,6 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
         Naming the strip (and its models) that cannot be built, or that has neither
         control nor enough tie points to the others.
     """
-    if block_ro is None:
-        block_ro = orient_block(block, ro_options)
-    if models is None:
-        models = form_models(block_ro)
     failed: dict | None = {} if partial else None
     built = _build_strips(block, block_ro, models, failed)
     ground_nets, attached, reasons = {}, {}, {}
@@ -235,12 +226,3 @@ def _untied(built: dict[str, StripNetwork]) -> tuple[str, ...]:
             out.append(f"strip {sid} shares {n} tie point(s) with the other strips: it is "
                        "tied to nothing else and stands on its own control only")
     return tuple(out)
-
-
-def assemble_block(block, ro_options: ROOptions | None = None) -> Network:
-    """The block in the ground frame: every photo's ``R_photo_to_frame`` and ``C_m`` and
-    every measured point's ``XYZ_m``, the initial values of the block adjustment.
-
-    See :func:`assemble_block_detailed`.
-    """
-    return assemble_block_detailed(block, ro_options).network

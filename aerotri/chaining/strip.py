@@ -30,8 +30,7 @@ from aerotri.chaining.similarity import Similarity, fit_similarity_batch
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel, form_models
 from aerotri.network import Network
-from aerotri.relative import ROOptions
-from aerotri.relative.block import BlockRO, orient_block
+from aerotri.relative.block import BlockRO
 
 PC_WEIGHT = 100.0
 """Weight of the shared projection centre relative to a triple-overlap point: the centre
@@ -305,14 +304,3 @@ def strip_models(block_ro: BlockRO, strip_id: str,
     if models is None:
         models = form_models(BlockRO(block_ro.block_name, mine, block_ro.options))
     return tuple(m for m in models if m.strip == strip_id)
-
-
-def build_strip(block, strip_id: str, ro_options: ROOptions | None = None,
-                **kw) -> StripNetwork:
-    """Models of a strip by relative orientation (:func:`orient_block`), chained into the
-    strip frame (``kw``: as :func:`connect_models`)."""
-    strip = block.strip(strip_id)
-    if len(strip.photos) < 2:
-        raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model")
-    block_ro = orient_block(block, ro_options, strip=strip_id)
-    return connect_models(strip_id, strip_models(block_ro, strip_id), **kw)

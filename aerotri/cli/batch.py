@@ -4,7 +4,14 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import csv_opt, json_opt, output_path_callback, quiet
+from aerotri.cli.options import (
+    adjust_from,
+    adjust_options,
+    csv_opt,
+    json_opt,
+    output_path_callback,
+    quiet,
+)
 from aerotri.design.batch import format_batch, run_batch, summary_csv, summary_rows
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.report import to_json_text, write_json
@@ -12,8 +19,7 @@ from aerotri.io.report import to_json_text, write_json
 
 @click.command("batch")
 @click.argument("blocks", nargs=-1, required=True, type=click.Path(file_okay=False))
-@click.option("--method", type=click.Choice(["bundle", "independent-models"]),
-              default="bundle", show_default=True, help="Block adjustment.")
+@adjust_options("method")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False), default=None,
               callback=output_path_callback,
               help="Write each block's report to DIR/NAME.json (the JSON of aerotri block) "
@@ -26,7 +32,7 @@ from aerotri.io.report import to_json_text, write_json
                    "workers).")
 @json_opt
 @csv_opt
-def batch(blocks, method, out_dir, workers, scheduler, json_path, csv_path):
+def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
     """Adjust every BLOCK with the defaults of 'aerotri block' (initial values from
     relative orientation and chaining, bundle, rejection at |w| > 4) and print a summary
     table (cm).  A block that fails is reported and the others carry on; the exit code is 1
@@ -47,10 +53,11 @@ def batch(blocks, method, out_dir, workers, scheduler, json_path, csv_path):
             click.echo(f"[{len(done)}/{n}] {item.name}: {state} ({item.seconds:.1f} s)",
                        err=True)
 
-    items = run_batch(list(blocks), method=method, workers=workers, scheduler=scheduler,
+    options = adjust_from(params)
+    items = run_batch(list(blocks), options, workers=workers, scheduler=scheduler,
                       on_item=on_item)
     rows = summary_rows(items)
-    summary = {"method": method, "blocks": rows,
+    summary = {"method": options.method, "blocks": rows,
                "failed": [r["block"] for r in rows if not r["ok"]]}
     click.echo(format_batch(items), nl=False, err=json_path == "-")
     if out is not None:

@@ -2,13 +2,32 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import click
 
 from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
+from aerotri.adjust.options import (
+    COVARIANCES,
+    DEFAULT_ROBUST,
+    GNSS_MODES,
+    MODEL_COVARIANCES,
+    AdjustOptions,
+)
+from aerotri.adjust.options import METHODS as ADJUST_METHODS
+from aerotri.adjust.robust import ROBUST_KERNELS
 from aerotri.adjust.selfcal import PRIOR_MM, SelfCalOptions
 from aerotri.errors import OutputPathError
 from aerotri.io.atomic import check_output_path
 from aerotri.io.reader import read_block
+from aerotri.pipeline.report import ALL_POINTS_MAX
+from aerotri.pipeline.ro import ro_options_for
+from aerotri.relative import ROOptions
+from aerotri.relative.elements import SYSTEMS
+from aerotri.relative.initial import INITS
+from aerotri.relative.options import METHODS as RO_METHODS
+from aerotri.relative.rejection import REJECTS
+from aerotri.relative.weights import WEIGHTS
 
 block_arg = click.argument("block", type=click.Path(exists=True, file_okay=False))
 
@@ -45,34 +64,52 @@ csv_opt = click.option("--csv", "csv_path", type=click.Path(allow_dash=True), de
 
 
 def make_ro_options(method_flag: str = "--method"):
-    """A decorator adding the relative-orientation options of ``aerotri ro``.
+    """A decorator adding the relative-orientation options of ``aerotri ro``; their choices
+    and defaults are those of :class:`aerotri.relative.ROOptions` and its modules, and
+    :func:`ro_from` turns the parsed values into one.
 
     ``strip`` and ``block`` use ``--method`` for their own method (how a strip is oriented,
     bundle or independent models) and take the RO method as ``--ro-method``.
-    Defaults: lpi, independent, propagated, tolerance, dorozhinsky.
     """
+    d = _defaults(ROOptions)
+    opts = [
+        click.option(method_flag, "ro_method", type=click.Choice(RO_METHODS),
+                     default=d["method"], show_default=True, help="Relative orientation method."),
+        click.option("--system", "ro_system", type=click.Choice(SYSTEMS),
+                     default=d["system"], show_default=True,
+                     help="System of elements: independent (1st) or dependent (2nd)."),
+        click.option("--weights", "ro_weights", type=click.Choice(WEIGHTS),
+                     default=d["weights"], show_default=True, help="Weights of the y-parallaxes."),
+        click.option("--reject", "ro_reject", type=click.Choice(REJECTS),
+                     default=d["reject"], show_default=True, help="Automatic point rejection."),
+        click.option("--tolerance", "ro_tolerance_mm",
+                     type=click.FloatRange(min=0, min_open=True), default=d["tolerance_mm"],
+                     help="Rejection tolerance of a residual parallax, mm "
+                          "(default: 3 sigma of a y-parallax)."),
+        click.option("--init", "ro_init", type=click.Choice(INITS), default=d["init"],
+                     show_default=True, help="Initial values."),
+    ]
+    return _stack(opts)
+
+
+RO_PARAMS = {"ro_method": "method", "ro_system": "system", "ro_weights": "weights",
+             "ro_reject": "reject", "ro_tolerance_mm": "tolerance_mm", "ro_init": "init"}
+"""The parameters of :func:`make_ro_options` and the ROOptions fields they set."""
+
+
+def ro_from(block, params: dict, strip_id=None) -> ROOptions:
+    """The ROOptions of the parsed RO options in ``params`` (removed from it), with the
+    block's image precision (:func:`aerotri.pipeline.ro_options_for`)."""
+    changes = {field: params.pop(name) for name, field in RO_PARAMS.items() if name in params}
+    return ro_options_for(block, strip_id, **changes)
+
+
+def _defaults(cls) -> dict:
+    return {f.name: f.default for f in dataclasses.fields(cls)}
+
+
+def _stack(opts):
     def decorate(f):
-        opts = [
-            click.option(method_flag, "ro_method",
-                         type=click.Choice(["lpi", "lobanov", "small-angle"]),
-                         default="lpi", show_default=True, help="Relative orientation method."),
-            click.option("--system", "ro_system", type=click.Choice(["independent", "dependent"]),
-                         default="independent", show_default=True,
-                         help="System of elements: independent (1st) or dependent (2nd)."),
-            click.option("--weights", "ro_weights",
-                         type=click.Choice(["equal", "antipov", "propagated"]),
-                         default="propagated", show_default=True,
-                         help="Weights of the y-parallaxes."),
-            click.option("--reject", "ro_reject",
-                         type=click.Choice(["none", "tolerance", "snooping"]),
-                         default="tolerance", show_default=True, help="Automatic point rejection."),
-            click.option("--tolerance", "ro_tolerance_mm", type=float, default=None,
-                         help="Rejection tolerance of a residual parallax, mm "
-                              "(default: 3 sigma of a y-parallax)."),
-            click.option("--init", "ro_init",
-                         type=click.Choice(["zero", "dorozhinsky", "closed-form"]),
-                         default="dorozhinsky", show_default=True, help="Initial values."),
-        ]
         for o in reversed(opts):
             f = o(f)
         return f
@@ -88,6 +125,75 @@ network_ro_options = make_ro_options("--ro-method")
 crs_opt = click.option("--crs", "crs", default=None, metavar="CRS",
                        help="Ground CRS of the block (anything pyproj accepts, e.g. EPSG:28404); "
                             "overrides [ground] crs of block.toml.")
+
+
+def adjust_options(*names: str, method_flag: str = "--method"):
+    """A decorator adding the adjustment options ``names`` (fields of
+    :class:`aerotri.adjust.options.AdjustOptions`: method, robust, reject_threshold,
+    covariance, model_covariance, centre_sigma_m, gnss, calibrate, crs) with the choices and
+    defaults of AdjustOptions; :func:`adjust_from` turns the parsed values into one."""
+    d = _defaults(AdjustOptions)
+    table = {
+        "method": click.option(
+            method_flag, "method", type=click.Choice(ADJUST_METHODS), default=d["method"],
+            show_default=True, help="Block adjustment: bundle (collinearity) or independent "
+            "models (a 7-parameter similarity per model)."),
+        "robust": click.option(
+            "--robust", type=click.Choice(ROBUST_KERNELS), default=None,
+            help="Robust kernel of the first adjustment round, before data snooping "
+                 "(default: " + ", ".join(f"{k} for {m}" for m, k in DEFAULT_ROBUST.items())
+                 + "; measured in docs/reliability.md)."),
+        "reject_threshold": click.option(
+            "--reject-threshold", type=click.FloatRange(min=0), default=d["reject_threshold"],
+            show_default=True, help="Reject observations whose normalised residual exceeds "
+            "this, one per point and photo per round (0 = no rejection)."),
+        "covariance": click.option(
+            "--covariance", type=click.Choice(COVARIANCES), default=None,
+            help="Points whose sigmas are computed [default: all with --report up to "
+                 f"{ALL_POINTS_MAX} points, else check]."),
+        "model_covariance": click.option(
+            "--model-covariance", type=click.Choice(MODEL_COVARIANCES),
+            default=d["model_covariance"], show_default=True,
+            help="Independent models: per-point intersection covariances, or each model's "
+                 "joint covariance propagated through its relative orientation."),
+        "centre_sigma_m": click.option(
+            "--centre-sigma", "centre_sigma_m", type=click.FloatRange(min=0, min_open=True),
+            default=d["centre_sigma_m"],
+            help="Use exterior.csv projection centres as priors with this sigma (m)."),
+        "gnss": click.option(
+            "--gnss", "gnss", type=click.Choice(GNSS_MODES), default=d["gnss"],
+            show_default=True,
+            help="Per-strip corrections of the gnss.csv antenna positions (bundle): none, a "
+                 "shift, or shift and linear drift; auto = shift when the control knows a "
+                 "point in plan and one in height (shift-drift when an F test finds the "
+                 "drifts significant and the control holds them), none without control "
+                 "(docs/gnss.md)."),
+        "calibrate": calibrate_options,
+        "crs": crs_opt,
+    }
+    bad = [n for n in names if n not in table]
+    if bad:
+        raise ValueError(f"no adjustment option {bad}")
+    return _stack([table[n] for n in names])
+
+
+CALIBRATE_PARAMS = ("calibrate_spec", "ap_prior_mm", "ap_select", "ap_per")
+ADJUST_PARAMS = ("method", "robust", "reject_threshold", "covariance", "model_covariance",
+                 "centre_sigma_m", "gnss", "crs")
+
+
+def adjust_from(params: dict, **changes) -> AdjustOptions:
+    """The AdjustOptions of the parsed adjustment options in ``params`` (removed from it),
+    with ``changes``; a combination AdjustOptions refuses is a bad option (exit 2)."""
+    kw = {n: params.pop(n) for n in ADJUST_PARAMS if n in params}
+    if "covariance" in kw and kw["covariance"] is None:
+        del kw["covariance"]
+    if "calibrate_spec" in params:
+        kw["calibrate"] = selfcal_options(*(params.pop(n) for n in CALIBRATE_PARAMS))
+    try:
+        return AdjustOptions(**{**kw, **changes})
+    except ValueError as e:
+        raise click.UsageError(str(e)) from None
 
 
 def quiet() -> bool:

@@ -6,11 +6,12 @@ from dataclasses import asdict
 
 import click
 
-from aerotri.cli.options import calibrate_options, json_opt, load_block, selfcal_options
+from aerotri.cli.options import adjust_from, adjust_options, json_opt, load_block
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import input_checksum, provenance
 from aerotri.io.report import to_json_text, write_json
 from aerotri.io.tables import format_table4
+from aerotri.pipeline.strip import STRIP_METHODS
 from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, table4_row
 
 
@@ -22,46 +23,33 @@ def report():
 @report.command("table4")
 @click.argument("blocks", nargs=-1, required=True,
                 type=click.Path(exists=True, file_okay=False))
-@click.option("--strip-method", type=click.Choice(["similarity", "polynomial2", "polynomial3",
-                                                   "bundle"]),
-              default="polynomial2", show_default=True,
-              help="How single strips are oriented to their own control.")
-@click.option("--block-method", type=click.Choice(["bundle", "independent-models"]),
-              default="bundle", show_default=True, help="Block adjustment.")
-@click.option("--reject-threshold", type=float, default=4.0, show_default=True,
-              help="Normalised-residual threshold of the block adjustment (0 = none).")
-@calibrate_options
+@click.option("--strip-method", type=click.Choice(STRIP_METHODS), default="polynomial2",
+              show_default=True, help="How single strips are oriented to their own control.")
+@adjust_options("method", "reject_threshold", "calibrate", method_flag="--block-method")
 @json_opt
-def table4(blocks, strip_method, block_method, reject_threshold, calibrate_spec, ap_prior_mm,
-           ap_select, ap_per, json_path):
+def table4(blocks, strip_method, json_path, **params):
     """Single strips and the block of every BLOCK, with (propagated) and without (equal)
     parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4; with
     --calibrate a column of the self-calibrating bundle too."""
-    calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select, ap_per)
+    options = adjust_from(params)
+    calibrate = options.calibrate
     rows = []
     for path in blocks:
         b = load_block(path)
         click.echo(f"{b.name}: running ...", err=True)
-        rows.append(table4_row(b, strip_method=strip_method, block_method=block_method,
-                               reject_threshold=reject_threshold if reject_threshold > 0
-                               else None, calibrate=calibrate))
+        rows.append(table4_row(b, options, strip_method=strip_method))
     to_stdout = json_path == "-"
     title = (f"Table 4: check-point RMS errors (cm); single strips by {strip_method}, "
-             f"block by {block_method}; with = propagated parallax weights, without = equal"
-             + (f"; self-calibrated: {calibrate_spec}" if calibrate is not None else ""))
+             f"block by {options.method}; with = propagated parallax weights, without = equal"
+             + (f"; self-calibrated: {calibrate.spec}" if calibrate is not None else ""))
     click.echo(format_table4(rows, columns=columns_for(calibrate), paper=PAPER_TABLE4,
                              title=title), nl=False, err=to_stdout)
     if json_path is not None:
-        options = {"strip_method": strip_method, "block_method": block_method,
-                   "reject_threshold": reject_threshold,
-                   **({"calibrate": calibrate_spec, "ap_prior_mm": ap_prior_mm,
-                       "ap_select": ap_select, "ap_per": ap_per} if calibrate is not None
-                  else {})}
-        prov = provenance(None, options)
+        prov = provenance(None, {"strip_method": strip_method, **options.as_dict()})
         prov["inputs"] = [input_checksum(p) for p in blocks]
         rep = {"schema": "aerotri.table4/1", "provenance": prov,
                "units": {"m_x, m_y, m_z": "m", "seconds": "s"},
-               "strip_method": strip_method, "block_method": block_method,
+               "strip_method": strip_method, "block_method": options.method,
                "rows": [asdict(r) for r in rows]}
         if to_stdout:
             click.echo(to_json_text(rep), nl=False)

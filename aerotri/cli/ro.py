@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import click
 
-from aerotri.cli.options import block_arg, json_opt, load_block, quiet, ro_options
+from aerotri.cli.options import block_arg, json_opt, load_block, quiet, ro_from, ro_options
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import provenance
 from aerotri.io.report import ro_report, write_json
@@ -27,31 +29,25 @@ from aerotri.pipeline import orient_models
                    "phi, kappa of the right photo relative to the left (Rx Ry Rz) and "
                    "b_y, b_z in the left photo's frame, as textbooks publish them.")
 @json_opt
-def ro(block, strip_id, pair, ro_method, ro_system, ro_weights, ro_reject, ro_tolerance_mm,
-       ro_init, angles, elements, json_path):
+def ro(block, strip_id, pair, angles, elements, json_path, **params):
     """Relative orientation of the models of BLOCK (successive photos of each strip):
     an aligned table of the elements with their sigmas (arc seconds; b_y, b_z as fractions
     of b_x), iterations, sigma0 and rejected points; --json writes both sets of elements
     (the method's in radians, opk in degrees) and mm (fields in docs/outputs.md)."""
-    if ro_tolerance_mm is not None and ro_tolerance_mm <= 0:
-        raise click.BadParameter("must be > 0 mm", param_hint="--tolerance")
     blk = load_block(block)
-    models = orient_models(blk, strip=strip_id, pair=pair, method=ro_method, system=ro_system,
-                           weights=ro_weights, reject=ro_reject, tolerance_mm=ro_tolerance_mm,
-                           init=ro_init)
-    options = {"ro_method": ro_method, "ro_system": ro_system, "ro_weights": ro_weights,
-               "ro_reject": ro_reject, "ro_tolerance_mm": ro_tolerance_mm, "ro_init": ro_init,
-               "strip": strip_id, "pair": list(pair) if pair else None}
+    opts = ro_from(blk, params, strip_id)
+    models = orient_models(blk, opts, strip=strip_id, pair=pair)
+    options = {"ro": asdict(opts), "strip": strip_id, "pair": list(pair) if pair else None}
     doc = ro_report(models, provenance=provenance(block, options))
     if json_path == "-":
         write_json(doc, "-")
     else:
         header, rows = format_ro_table(models, angles, elements)
-        what = (f"{ro_system} system" if elements == "method" else
-                f"{ro_system} system, shown as omega, phi, kappa of the right photo (Rx Ry Rz) "
+        what = (f"{opts.system} system" if elements == "method" else
+                f"{opts.system} system, shown as omega, phi, kappa of the right photo (Rx Ry Rz) "
                 "and b_y, b_z in the left photo's frame")
-        click.echo(f"relative orientation: {ro_method}, {what}, {ro_weights} weights, "
-                   f"reject {ro_reject}, init {ro_init}")
+        click.echo(f"relative orientation: {opts.method}, {what}, {opts.weights} weights, "
+                   f"reject {opts.reject}, init {opts.init}")
         click.echo(table(header, rows) if rows else "no models")
         if json_path:
             write_json(doc, json_path)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import asdict
+
 import click
 
 from aerotri.cli.options import (
@@ -11,22 +13,21 @@ from aerotri.cli.options import (
     json_opt,
     load_block,
     network_ro_options,
+    ro_from,
     stdout_outputs,
 )
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import provenance
 from aerotri.io.report import STRIP_SCHEMA, write_json, write_points_csv
 from aerotri.io.tables import format_table
-from aerotri.pipeline import run_strips
-
-ORIENT_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
+from aerotri.pipeline.strip import STRIP_METHODS, run_strips
 
 
 @click.command("strip")
 @block_arg
 @click.option("--strip", "strip_ids", multiple=True, metavar="ID",
               help="Strip to build (repeatable; default: every strip).")
-@click.option("--method", "method", type=click.Choice(ORIENT_METHODS), default="similarity",
+@click.option("--method", "method", type=click.Choice(STRIP_METHODS), default="similarity",
               show_default=True,
               help="Orientation to control: 7-parameter similarity, similarity plus 2nd or "
                    "3rd degree polynomial, or a gtsam bundle adjustment of the strip alone.")
@@ -34,29 +35,26 @@ ORIENT_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
 @crs_opt
 @json_opt
 @csv_opt
-def strip(block, strip_ids, method, ro_method, ro_system, ro_weights, ro_reject,
-          ro_tolerance_mm, ro_init, crs, json_path, csv_path):
+def strip(block, strip_ids, method, crs, json_path, csv_path, **params):
     """Build every strip of BLOCK (or those named) by relative orientation and successive
     connection of its models, orient it on its own control and report the control
     residuals and the check-point errors m_x, m_y, m_z (a table like the paper's Table 4;
     centimetres on screen, metres in JSON and CSV)."""
     to_stdout = stdout_outputs(json_path=json_path, csv_path=csv_path)
-    result = run_strips(load_block(block), strip_ids, method, crs=crs, ro_method=ro_method,
-                        ro_system=ro_system, ro_weights=ro_weights, ro_reject=ro_reject,
-                        ro_tolerance_mm=ro_tolerance_mm, ro_init=ro_init)
+    b = load_block(block)
+    ro = ro_from(b, params)
+    result = run_strips(b, strip_ids, method, ro=ro, crs=crs)
     groups = result.groups()
     if json_path is not None:
         rep = result.report()
         options = {"method": method, "strips": list(strip_ids), "crs": crs,
-                   "ro_method": ro_method, "ro_system": ro_system, "ro_weights": ro_weights,
-                   "ro_reject": ro_reject, "ro_tolerance_mm": ro_tolerance_mm,
-                   "ro_init": ro_init}
+                   "ro": asdict(ro)}
         write_json({"schema": STRIP_SCHEMA, "provenance": provenance(block, options),
                     "units": {"coordinates": "m"}, **rep}, json_path)
     if csv_path is not None:
         write_points_csv(groups, csv_path)
-    title = (f"{result.block}: single strips, orientation by {method}, RO {ro_method} "
-             f"({ro_system}, weights {ro_weights}, reject {ro_reject})")
+    title = (f"{result.block}: single strips, orientation by {method}, RO {ro.method} "
+             f"({ro.system}, weights {ro.weights}, reject {ro.reject})")
     click.echo(format_table(groups, title=title), nl=False, err=to_stdout)
     for r in result.runs:
         if r.rejected:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import click
 
+from aerotri.adjust.options import AdjustOptions
 from aerotri.cli.options import calibrate_options, json_opt, load_block, selfcal_options
 from aerotri.io.report import to_json_text, write_json
 from aerotri.io.tables import format_table4
@@ -95,7 +96,7 @@ def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, gnss_a
                 out["table3"] = E.table3(pairs, base)
                 text.append(R.format_table3(out["table3"]))
             elif t == "4":
-                rows = [table4_row(b, calibrate=calibrate) for b in blocks]
+                rows = [table4_row(b, AdjustOptions(calibrate=calibrate)) for b in blocks]
                 out["table4"] = [asdict(r) for r in rows]
                 text.append(format_table4(
                     rows, columns=columns_for(calibrate), paper=PAPER_TABLE4,

@@ -17,15 +17,13 @@ from pathlib import Path
 
 import numpy as np
 
+from aerotri.adjust.options import AdjustOptions
 from aerotri.design.runner import run_tasks
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import provenance
 from aerotri.io.reader import read_block
-from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
 
-REJECT_THRESHOLD = 4.0
-"""The default of ``aerotri block --reject-threshold``."""
 _ERRORS = (AerotriError, RuntimeError, ValueError, np.linalg.LinAlgError, OSError)
 
 
@@ -44,17 +42,14 @@ class BatchItem:
         return not self.error
 
 
-def adjust_one(task: tuple[str, str, str]) -> BatchItem:
-    """Read and adjust one block (Dask task): ``(name, path, method)``."""
-    name, path, method = task
+def adjust_one(task: tuple[str, str, AdjustOptions]) -> BatchItem:
+    """Read and adjust one block (Dask task): ``(name, path, options)``."""
+    name, path, options = task
     t0 = time.perf_counter()
     try:
         block = read_block(path)
-        run = run_block(block, method, ro_options_for(block),
-                        reject_threshold=REJECT_THRESHOLD, covariance="check")
-        rep = run.report(block, provenance=provenance(
-            path, {"method": method, "reject_threshold": REJECT_THRESHOLD,
-                   "covariance": "check"}))
+        run = run_block(block, options)
+        rep = run.report(block, provenance=provenance(path, options.as_dict()))
         return BatchItem(name, path, rep, seconds=time.perf_counter() - t0)
     except _ERRORS as e:
         return BatchItem(name, path, None, f"{type(e).__name__}: {e}",
@@ -72,7 +67,8 @@ def unique_names(paths: Sequence[str]) -> list[str]:
     return out
 
 
-def run_batch(paths: Sequence[str], *, method: str = "bundle", workers: int | None = 0,
+def run_batch(paths: Sequence[str], options: AdjustOptions | None = None, *,
+              workers: int | None = 0,
               scheduler: str | None = None,
               on_item: Callable[[BatchItem], None] | None = None) -> list[BatchItem]:
     """Adjust every block; results in the order of ``paths``.
@@ -81,12 +77,15 @@ def run_batch(paths: Sequence[str], *, method: str = "bundle", workers: int | No
     ----------
     paths : sequence of str
         Block directories.
-    method : {"bundle", "independent-models"}
+    options : AdjustOptions, optional
+        The adjustment of every block (default ``AdjustOptions()``: what ``aerotri block``
+        does with its defaults; covariances of the check points).
     workers, scheduler
         See :func:`aerotri.design.runner.run_tasks` (default: serial).
     on_item : callable, optional
         Called with each :class:`BatchItem` as it is done (e.g. to write its report).
     """
+    options = AdjustOptions.of(options)
     names = unique_names(paths)
     items: dict[int, BatchItem] = {}
 
@@ -95,7 +94,7 @@ def run_batch(paths: Sequence[str], *, method: str = "bundle", workers: int | No
         if on_item is not None:
             on_item(item)
 
-    run_tasks(adjust_one, [(i, (n, str(p), method)) for i, (n, p) in
+    run_tasks(adjust_one, [(i, (n, str(p), options)) for i, (n, p) in
                            enumerate(zip(names, paths))],
               workers=workers, scheduler=scheduler, on_result=done, key_prefix="aerotri-batch")
     return [items[i] for i in range(len(paths))]

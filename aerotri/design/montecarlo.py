@@ -44,7 +44,6 @@ AXES = ("m_x", "m_y", "m_z")
 BLOCK_COLUMN = "block, with weights"
 """The column of the default ``aerotri block`` run (bundle, propagated weights)."""
 STRIP_METHOD = "polynomial2"
-REJECT_THRESHOLD = 4.0
 PERCENTILES = (5.0, 95.0)
 _COMPUTE_ERRORS = (AerotriError, RuntimeError, ValueError, np.linalg.LinAlgError)
 """Failures of one column of one realisation (recorded, the study goes on)."""
@@ -146,8 +145,7 @@ def _stats(acc: Accuracy) -> dict:
 
 
 def _block_cell(block, weights: str, covariance: str):
-    run = run_block(block, "bundle", ro_options_for(block, ro_weights=weights),
-                    reject_threshold=REJECT_THRESHOLD, covariance=covariance)
+    run = run_block(block, covariance=covariance, ro=ro_options_for(block, weights=weights))
     cell = {**_stats(run.accuracy), "rejected": len(run.result.rejected),
             "sigma0": float(run.result.sigma0)}
     return cell, run
@@ -189,7 +187,7 @@ def run_realisation(task: Task) -> dict:
         tag = "with weights" if label == "with" else "without"
         if not task.block_only:
             try:
-                sr = run_strips(block, None, STRIP_METHOD, ro_weights=weights)
+                sr = run_strips(block, None, STRIP_METHOD, weights=weights)
                 cell = _stats(sr.accuracy)
                 cell["failed_strips"] = [r.strip for r in sr.failed]
                 out["cells"][f"single, {tag}"] = cell

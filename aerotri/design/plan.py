@@ -295,7 +295,7 @@ def plan_block(pb: PlannedBlock, *, dense: bool | None = None) -> PlanResult:
     warnings = list(pb.warnings)
     check = [p for p in net.point_ids if b.point_role(p) == "check"]
     # the planned values are the solution: the bundle starts there and stops at once
-    res = adjust_bundle(b, net, covariance=check, reject_threshold=None)
+    res = adjust_bundle(b, net, covariance=check, reject_threshold=None, robust="none")
     warnings += list(res.warnings)
     point_pos = {p: j for j, p in enumerate(net.point_ids)}
     photo_pos = {p: i for i, p in enumerate(net.photo_ids)}

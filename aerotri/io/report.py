@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
+from aerotri.diagnostics import as_records
 from aerotri.gc_pause import gc_paused
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
@@ -441,7 +442,7 @@ def adjustment_section(run, block, obs=None) -> dict:
                rejected_by_point=s["rejected_by_point"],
                control_suspects=s["control_suspects"],
                gtsam_cost_initial=s["initial_error"], gtsam_cost_final=s["final_error"],
-               warnings=s["warnings"], initial_warnings=list(run.initial_warnings),
+               warnings=s["warnings"], initial_warnings=as_records(run.initial_warnings),
                elapsed_s=s["elapsed_s"])
     return out
 

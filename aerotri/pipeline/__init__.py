@@ -6,9 +6,9 @@ paper's Table 4), ``frame`` (a block moved into its local topocentric frame).  S
 packages (relative, chaining, adjust) never import this package.
 """
 
-from aerotri.pipeline.block import BlockRun, run_block
-from aerotri.pipeline.ro import orient_models
-from aerotri.pipeline.strip import StripRun, StripsResult, ro_options_for, run_strip, run_strips
+from aerotri.pipeline.block import BlockRun, run_block, start_values
+from aerotri.pipeline.ro import orient_models, ro_options_for
+from aerotri.pipeline.strip import StripRun, StripsResult, run_strip, run_strips
 
 __all__ = ["BlockRun", "StripRun", "StripsResult", "orient_models", "ro_options_for",
-           "run_block", "run_strip", "run_strips"]
+           "run_block", "run_strip", "run_strips", "start_values"]

@@ -77,32 +77,8 @@ def localize(block, crs_override=None, origin=None, approx=None):
     notes = list(block.warnings)
     gp = block.ground
     if gp is not None and len(gp):
-        used = gp.used_mask()
-        # the file's values of coordinates a role ignores serve as approximations
-        raw = np.where(np.isnan(gp.XYZ_m), gp.approx_m, gp.XYZ_m)
-        known = np.where(used, raw, np.nan)
-        fill = np.where(np.isfinite(raw), raw, frame.origin_crs)
-        have_approx = np.zeros(len(gp), bool)
-        if approx:
-            rows = [i for i, p in enumerate(gp.ids) if p in approx]
-            if rows:
-                app = frame.to_crs(np.array([approx[gp.ids[i]] for i in rows], float))
-                fill[rows] = np.where(np.isfinite(app), app, fill[rows])
-                have_approx[rows] = True
-        local = frame.to_local(known, fill=fill)
-        v_only = ~used[:, 0] & used[:, 2] & ~have_approx & ~np.all(np.isfinite(raw[:, :2]), 1)
-        h_only = used[:, 0] & ~used[:, 2] & ~have_approx & ~np.isfinite(raw[:, 2])
-        if np.any(v_only):
-            notes.append(f"{int(v_only.sum())} vertical-only control point(s) converted to the "
-                         "local frame at the block centre's X, Y: their heights are off by "
-                         "the curvature drop d^2/2R (7.8 m at 10 km from the centre); "
-                         "re-run localize with approx= from a first adjustment")
-        if np.any(h_only):
-            notes.append(f"{int(h_only.sum())} horizontal-only control point(s) converted at "
-                         f"the mean control height {frame.origin_crs[2]:.1f} m: their E, N "
-                         "are off by |h - mean| d/R (0.16 m per 100 m at 10 km); re-run "
-                         "localize with approx= from a first adjustment")
-        changes["ground"] = GroundPoints(gp.ids, gp.roles, local, gp.sigma_m, gp.line)
+        changes["ground"], partial = _localize_ground(gp, frame, approx)
+        notes += partial
     ex = block.exterior
     if ex is not None and len(ex.photo_ids):
         changes["exterior"] = Exterior(ex.photo_ids, frame.to_local(ex.XYZ_m),
@@ -111,6 +87,38 @@ def localize(block, crs_override=None, origin=None, approx=None):
         changes["navigation"] = _localize_navigation(block.navigation, frame)
     changes["warnings"] = tuple(notes)
     return dataclasses.replace(block, **changes), frame
+
+
+def _localize_ground(gp, frame, approx):
+    """Ground points in the local frame, and the notes on partial control converted with
+    the origin's values (see :func:`localize`)."""
+    notes = []
+    used = gp.used_mask()
+    # the file's values of coordinates a role ignores serve as approximations
+    raw = np.where(np.isnan(gp.XYZ_m), gp.approx_m, gp.XYZ_m)
+    known = np.where(used, raw, np.nan)
+    fill = np.where(np.isfinite(raw), raw, frame.origin_crs)
+    have_approx = np.zeros(len(gp), bool)
+    if approx:
+        rows = [i for i, p in enumerate(gp.ids) if p in approx]
+        if rows:
+            app = frame.to_crs(np.array([approx[gp.ids[i]] for i in rows], float))
+            fill[rows] = np.where(np.isfinite(app), app, fill[rows])
+            have_approx[rows] = True
+    local = frame.to_local(known, fill=fill)
+    v_only = ~used[:, 0] & used[:, 2] & ~have_approx & ~np.all(np.isfinite(raw[:, :2]), 1)
+    h_only = used[:, 0] & ~used[:, 2] & ~have_approx & ~np.isfinite(raw[:, 2])
+    if np.any(v_only):
+        notes.append(f"{int(v_only.sum())} vertical-only control point(s) converted to the "
+                     "local frame at the block centre's X, Y: their heights are off by "
+                     "the curvature drop d^2/2R (7.8 m at 10 km from the centre); "
+                     "re-run localize with approx= from a first adjustment")
+    if np.any(h_only):
+        notes.append(f"{int(h_only.sum())} horizontal-only control point(s) converted at "
+                     f"the mean control height {frame.origin_crs[2]:.1f} m: their E, N "
+                     "are off by |h - mean| d/R (0.16 m per 100 m at 10 km); re-run "
+                     "localize with approx= from a first adjustment")
+    return GroundPoints(gp.ids, gp.roles, local, gp.sigma_m, gp.line), notes
 
 
 def _localize_navigation(nav, frame):

@@ -15,7 +15,26 @@ from aerotri.io.html import render_report_html
 from aerotri.io.plot import photo_rms_png, residuals_png, w_histogram_png
 from aerotri.io.report import write_report_files
 from aerotri.io.tables import format_point_table, format_summary
-from aerotri.pipeline.block import BlockRun, footprints
+from aerotri.network import footprints
+from aerotri.pipeline.block import BlockRun
+
+ALL_POINTS_MAX = 3000
+"""Up to this many points ``--report`` computes the sigmas of every point by default: the
+marginals of all points take ~12 ms a point on a large block (45,000 points: 9 minutes)."""
+
+
+def report_covariance(block, report: bool) -> tuple[str, str | None]:
+    """The default covariance of a run and why: ``all`` for a report of a block of up to
+    :data:`ALL_POINTS_MAX` points, else ``check``, with a note for the user when a report
+    gets the check points' sigmas only."""
+    n = len(block.image.point_ids)
+    if not report:
+        return "check", None
+    if n <= ALL_POINTS_MAX:
+        return "all", None
+    return "check", (f"{n} points: sigmas of the check points only (the marginals of all "
+                     f"points take minutes beyond {ALL_POINTS_MAX}; --covariance all "
+                     "computes them)")
 
 
 @gc_paused()

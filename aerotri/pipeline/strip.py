@@ -21,38 +21,24 @@ from aerotri.accuracy import (
     point_differences,
 )
 from aerotri.adjust import strip_bundle
+from aerotri.adjust.options import AdjustOptions
 from aerotri.chaining.orient import orient_strip
-from aerotri.chaining.strip import build_strip
-from aerotri.errors import AerotriError
+from aerotri.chaining.strip import connect_models, strip_models
+from aerotri.diagnostics import Diagnostic, as_records
+from aerotri.errors import AerotriError, DegenerateGeometryError
 from aerotri.io.report import GroupDifferences, differences_report
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
+from aerotri.pipeline.ro import ro_options_for
 from aerotri.relative import ROOptions
+from aerotri.relative.block import orient_block
 
 STRIP_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
 
-
-def ro_options_for(block, strip_id=None, **options):
-    """:class:`aerotri.relative.ROOptions` from user options, with the image precision of
-    the block's camera (of the strip's first photo) unless ``sigma_mm`` is given.
-
-    ``options`` may use the CLI names (``ro_method``, ``ro_system``, ``ro_weights``,
-    ``ro_reject``, ``ro_tolerance_mm``, ``ro_init``) or the ROOptions names; None values
-    are left at their defaults (except ``tolerance_mm``, where None is meaningful).
-    """
-    kw = {}
-    for k, v in options.items():
-        name = k.removeprefix("ro_")
-        if v is not None or name == "tolerance_mm":
-            kw[name] = v
-    if "sigma_mm" not in kw:
-        try:
-            photos = block.strip(strip_id).photos if strip_id is not None else block.photos
-        except KeyError as e:           # names the strips there are
-            raise AerotriError(str(e.args[0])) from None
-        if photos:
-            kw["sigma_mm"] = block.camera_of(photos[0]).sigma_mm
-    return ROOptions(**kw)
+STRIP_BUNDLE = AdjustOptions(robust="none", gnss=None, covariance="check")
+"""The adjustment of ``aerotri strip --method bundle``: least squares with data snooping at
+the default threshold (the strip's few control points carry no robust first round), without
+GNSS (a single network on its own control)."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -76,6 +62,8 @@ class StripRun:
         Adjusted minus known.
     error : str
         Why the strip failed ("" when it did not).
+    failure : Diagnostic or None
+        The refusal that failed it (its code and the objects it names).
     warnings : tuple of str
     model_details : tuple of dict
         Per model: photos, points used, points rejected in RO, RO sigma0 (mm), RMS
@@ -92,8 +80,9 @@ class StripRun:
     check: PointDifferences
     control: PointDifferences
     error: str = ""
-    warnings: tuple[str, ...] = ()
+    warnings: tuple = ()
     model_details: tuple[dict, ...] = ()
+    failure: Diagnostic | None = None
 
     def __repr__(self) -> str:
         if self.error:
@@ -117,8 +106,10 @@ class StripRun:
                  "model_details": [dict(d) for d in self.model_details]}
         if self.error:
             extra["error"] = self.error
+        if self.failure is not None:
+            extra["failure"] = self.failure.as_dict()
         if self.warnings:
-            extra["warnings"] = list(self.warnings)
+            extra["warnings"] = as_records(self.warnings)
         return GroupDifferences(self.strip, self.check, self.control, extra)
 
 
@@ -171,8 +162,11 @@ def _empty():
     return PointDifferences((), (), e, e, e)
 
 
-def run_strip(block, strip_id: str, method: str = "similarity", ro_options=None) -> StripRun:
+def run_strip(block, strip_id: str, method: str = "similarity",
+              ro: ROOptions | None = None) -> StripRun:
     """Build one strip, orient it on its own control and compare its check points.
+
+    ``ro``: the relative orientation options (default :func:`ro_options_for` of the strip).
 
     Raises
     ------
@@ -181,13 +175,17 @@ def run_strip(block, strip_id: str, method: str = "similarity", ro_options=None)
     """
     if method not in STRIP_METHODS:
         raise ValueError(f"unknown method {method!r}; valid: {', '.join(STRIP_METHODS)}")
-    opts = ro_options if ro_options is not None else ro_options_for(block, strip_id)
-    sn = build_strip(block, strip_id, opts)
+    if len(block.strip(strip_id).photos) < 2:
+        raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model",
+                                      code="chaining.strip_too_short", strips=[strip_id])
+    block_ro = orient_block(block, ro if ro is not None else ro_options_for(block, strip_id),
+                            strip=strip_id)
+    sn = connect_models(strip_id, strip_models(block_ro, strip_id))
     oriented = orient_strip(sn, block.ground, "similarity" if method == "bundle" else method)
     net = oriented.network
     warnings = tuple(sn.warnings)
     if method == "bundle":
-        res = strip_bundle(block, strip_id, net)
+        res = strip_bundle(block, strip_id, net, STRIP_BUNDLE)
         net = res.network
         warnings += tuple(res.warnings)
     return StripRun(strip_id, len(sn.models), tuple((m + 1, p) for m, p in sn.rejected),
@@ -212,8 +210,8 @@ def _model_details(sn) -> tuple[dict, ...]:
     return tuple(out)
 
 
-def run_strips(block, strip_ids=None, method: str = "similarity", crs=None,
-               **ro) -> StripsResult:
+def run_strips(block, strip_ids=None, method: str = "similarity", *,
+               ro: ROOptions | None = None, crs=None, **changes) -> StripsResult:
     """Every strip (or those named) as a single network on its own control.
 
     A strip that fails is kept in the result with its error (the others carry on).
@@ -223,37 +221,39 @@ def run_strips(block, strip_ids=None, method: str = "similarity", crs=None,
     block : Block
     strip_ids : sequence of str, optional
     method : {"similarity", "polynomial2", "polynomial3", "bundle"}
+    ro : ROOptions, optional
+        Relative orientation options, with ``changes`` to its fields; default
+        :func:`ro_options_for` of each strip (its camera's image precision).
     crs : str, optional
         Overrides ``block.crs`` (the ``--crs`` option).
-    **ro
-        RO options (see :func:`ro_options_for`).
     """
     ids = [s.id for s in block.strips] if not strip_ids else list(dict.fromkeys(strip_ids))
-    known = {s.id for s in block.strips}
-    bad = [s for s in ids if s not in known]
+    bad = [s for s in ids if s not in {s.id for s in block.strips}]
     if bad:
         raise AerotriError(f"no strip {', '.join(bad)} in block {block.name}; strips: "
-                           f"{', '.join(s.id for s in block.strips)}")
+                           f"{', '.join(s.id for s in block.strips)}",
+                           code="block.unknown_strip", strips=bad)
     if block.ground is None:
         raise AerotriError(f"block {block.name} has no ground_points.csv: strips cannot be "
-                           "oriented without control")
+                           "oriented without control", code="datum.no_control")
     # map coordinates are not Cartesian (earth curvature, projection scale): compute in
     # the local topocentric frame, report in the CRS
     local, frame = localize(block, crs_override=crs)
     runs = []
     for sid in ids:
-        opts = ro_options_for(block, sid, **ro)
         try:
-            run = run_strip(local, sid, method, opts)
+            run = run_strip(local, sid, method, ro_options_for(block, sid, ro, **changes))
             if not frame.is_identity:
                 run = replace(run, check=frame.crs_point_differences(run.check, block.ground),
                               control=frame.crs_point_differences(run.control, block.ground))
             runs.append(run)
         except AerotriError as e:
             runs.append(StripRun(sid, len(block.strip(sid).models), (), (), method, None,
-                                 _empty(), _empty(), error=str(e)))
-    return StripsResult(block.name, method, tuple(runs), ro_options_for(block, ids[0], **ro))
+                                 _empty(), _empty(), error=str(e),
+                                 failure=e.diagnostic()))
+    return StripsResult(block.name, method, tuple(runs),
+                        ro_options_for(block, ids[0], ro, **changes))
 
 
-__all__ = ["STRIP_METHODS", "StripRun", "StripsResult", "ro_options_for", "run_strip",
+__all__ = ["STRIP_BUNDLE", "STRIP_METHODS", "StripRun", "StripsResult", "run_strip",
            "run_strips"]

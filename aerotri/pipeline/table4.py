@@ -16,13 +16,15 @@ column's sigma0 is kept in ``Table4Row.sigma0``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from aerotri.accuracy import Accuracy, accuracy, concat
+from aerotri.adjust.options import AdjustOptions
 from aerotri.adjust.selfcal import SelfCalOptions
 from aerotri.errors import AerotriError
 from aerotri.pipeline.block import run_block
-from aerotri.pipeline.strip import ro_options_for, run_strips
+from aerotri.pipeline.ro import ro_options_for
+from aerotri.pipeline.strip import run_strips
 
 PAPER_TABLE4 = {
     # (m_x, m_y, m_z) cm: single with weights, single without, block with, block without;
@@ -61,58 +63,52 @@ class Table4Row:
     sigma0: dict[str, float] = field(default_factory=dict)
 
 
-def table4_row(block, *, strip_method: str = "polynomial2", block_method: str = "bundle",
-               reject_threshold: float | None = 4.0,
-               calibrate: SelfCalOptions | None = None) -> Table4Row:
+def table4_row(block, options: AdjustOptions | None = None, *,
+               strip_method: str = "polynomial2") -> Table4Row:
     """Run single strips and the block with and without parallax weights (and, with
-    ``calibrate``, the self-calibrating bundle with propagated weights)."""
+    ``options.calibrate``, the self-calibrating bundle with propagated weights).
+
+    ``options``: the block adjustment's (its method, rejection threshold, calibration);
+    covariances are not computed.  Default ``AdjustOptions()``.
+    """
+    o = AdjustOptions.of(options, covariance="none")
+    plain = replace(o, calibrate=None)
     n_check = len(block.ground.with_role("check")) if block.ground is not None else 0
     row = Table4Row(block.name, len(block.strips), n_check)
     for label, weights in WEIGHTS.items():
-        col = f"single, {'with weights' if label == 'with' else 'without'}"
-        t0 = time.perf_counter()
-        try:
-            sr = run_strips(block, None, strip_method, ro_weights=weights)
-            row.cells[col] = accuracy(concat([r.check for r in sr.runs if r.ok]))
-            for r in sr.failed:
-                row.notes.append(f"{col}: strip {r.strip} failed: {r.error}")
-        except AerotriError as e:
-            row.cells[col] = str(e)
-        row.seconds[col] = time.perf_counter() - t0
-        col = f"block, {'with weights' if label == 'with' else 'without'}"
-        t0 = time.perf_counter()
-        try:
-            run = run_block(block, block_method, ro_options_for(block, ro_weights=weights),
-                            reject_threshold=reject_threshold, covariance="none")
-            row.cells[col] = run.accuracy
-            row.sigma0[col] = run.result.sigma0
-            for rj in run.result.rejected:
-                row.notes.append(f"{col}: rejected {rj.point} on {rj.photo}")
-        except AerotriError as e:
-            row.cells[col] = str(e)
-        row.seconds[col] = time.perf_counter() - t0
-    if calibrate is not None:
-        _selfcal_cell(row, block, block_method, reject_threshold, calibrate)
+        which = "with weights" if label == "with" else "without"
+        _strips_cell(row, f"single, {which}", block, strip_method, weights)
+        _block_cell(row, f"block, {which}", block, plain, weights)
+    if o.calibrate is not None:
+        _block_cell(row, SELFCAL_COLUMN, block, o, "propagated")
     return row
 
 
-def _selfcal_cell(row: Table4Row, block, block_method, reject_threshold, calibrate):
-    col = SELFCAL_COLUMN
+def _strips_cell(row: Table4Row, col: str, block, strip_method: str, weights: str) -> None:
     t0 = time.perf_counter()
-    if block_method != "bundle":
-        row.cells[col] = "self-calibration needs the bundle"
-        return
     try:
-        run = run_block(block, "bundle", ro_options_for(block, ro_weights="propagated"),
-                        reject_threshold=reject_threshold, covariance="none",
-                        calibrate=calibrate)
+        sr = run_strips(block, None, strip_method, weights=weights)
+        row.cells[col] = accuracy(concat([r.check for r in sr.runs if r.ok]))
+        for r in sr.failed:
+            row.notes.append(f"{col}: strip {r.strip} failed: {r.error}")
+    except AerotriError as e:
+        row.cells[col] = str(e)
+    row.seconds[col] = time.perf_counter() - t0
+
+
+def _block_cell(row: Table4Row, col: str, block, options: AdjustOptions, weights: str) -> None:
+    t0 = time.perf_counter()
+    try:
+        run = run_block(block, options, ro=ro_options_for(block, weights=weights))
         row.cells[col] = run.accuracy
         row.sigma0[col] = run.result.sigma0
+        for rj in run.result.rejected:
+            row.notes.append(f"{col}: rejected {rj.point} on {rj.photo}")
         for cc in run.result.calibration:
             est = ", ".join(f"{n} {v:.3g} (t {t:.1f})"
                             for n, v, t in zip(cc.model.names, cc.value, cc.t))
-            row.notes.append(f"{col}: {calibrate.spec} camera {cc.camera}: {est or 'none'}"
-                             f"; dropped {len(cc.dropped)}")
+            row.notes.append(f"{col}: {options.calibrate.spec} camera {cc.camera}: "
+                             f"{est or 'none'}; dropped {len(cc.dropped)}")
     except AerotriError as e:
         row.cells[col] = str(e)
     row.seconds[col] = time.perf_counter() - t0

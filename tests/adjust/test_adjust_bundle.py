@@ -17,7 +17,8 @@ def _truth_xyz(syn, ids):
 
 def test_noise_free_block_recovered_to_1mm():
     syn = make_block(n_strips=3, n_photos=5, west_east=True)
-    res = adjust_bundle(syn.block, perturb(syn.truth), covariance="none")
+    res = adjust_bundle(syn.block, perturb(syn.truth), covariance="none", robust="none",
+                        reject_threshold=None)
     assert res.converged and res.iterations <= 10
     net = res.network
     assert np.abs(net.XYZ_m - _truth_xyz(syn, net.point_ids)).max() < 1e-3
@@ -45,7 +46,8 @@ def test_horizontal_and_vertical_control_roles():
     syn = make_block(n_strips=2, n_photos=4, roles_extra=extra)
     roles = syn.block.ground.roles
     assert "horizontal" in roles and "vertical" in roles
-    res = adjust_bundle(syn.block, perturb(syn.truth), covariance="none")
+    res = adjust_bundle(syn.block, perturb(syn.truth), covariance="none", robust="none",
+                        reject_threshold=None)
     net = res.network
     assert np.abs(net.XYZ_m - _truth_xyz(syn, net.point_ids)).max() < 1e-3
 
@@ -76,12 +78,13 @@ def test_strip_without_tie_named():
                          tuple(b.ground.roles[i] for i in keep),
                          b.ground.XYZ_m[keep], b.ground.sigma_m[keep])
         adjust_bundle(Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g),
-                      perturb(syn.truth))
+                      perturb(syn.truth), robust="none", reject_threshold=None)
 
 
 def test_untied_strip_with_own_control_is_adjusted():
     syn = make_block(n_strips=2, n_photos=4, tie_between=False)
-    res = adjust_bundle(syn.block, perturb(syn.truth), covariance="none")
+    res = adjust_bundle(syn.block, perturb(syn.truth), covariance="none", robust="none",
+                        reject_threshold=None)
     assert np.abs(res.network.XYZ_m - _truth_xyz(syn, res.network.point_ids)).max() < 1e-3
 
 
@@ -92,12 +95,12 @@ def test_strip_bundle_no_control_named():
     g = GroundPoints((), (), np.zeros((0, 3)), np.zeros((0, 3)))
     with pytest.raises(DegenerateGeometryError, match="strip 2 has no control"):
         strip_bundle(Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g), "2",
-                     syn.truth)
+                     syn.truth, robust="none")
 
 
 def test_strip_bundle_adjusts_one_strip():
     syn = make_block(n_strips=2, n_photos=5)
-    res = strip_bundle(syn.block, "1", perturb(syn.truth), covariance="none")
+    res = strip_bundle(syn.block, "1", perturb(syn.truth), covariance="none", robust="none")
     assert set(res.network.photo_ids) == {p for p in syn.block.strip("1").photos}
     assert np.abs(res.network.XYZ_m - _truth_xyz(syn, res.network.point_ids)).max() < 1e-3
 
@@ -135,7 +138,7 @@ def test_huber_reduces_blunder_effect_without_rejection():
     j = img.point_ids[img.point_idx[row]]
     errs = {}
     for kern in ("none", "huber"):
-        res = adjust_bundle(b, syn.truth, robust=kern, covariance="none")
+        res = adjust_bundle(b, syn.truth, robust=kern, covariance="none", reject_threshold=None)
         k = res.network.point_index(j)
         truth = syn.truth.XYZ_m[syn.truth.point_index(j)]
         errs[kern] = np.linalg.norm(res.network.XYZ_m[k] - truth)
@@ -147,7 +150,8 @@ def _empirical_vs_predicted(seeds, n_strips, n_photos):
     for seed in seeds:
         syn = make_block(n_strips=n_strips, n_photos=n_photos, sigma_mm=0.005, seed=seed,
                          sigma_ctrl_m=0.001)
-        res = adjust_bundle(syn.block, perturb(syn.truth, seed=seed + 100))
+        res = adjust_bundle(syn.block, perturb(syn.truth, seed=seed + 100), robust="none",
+                            reject_threshold=None)
         ids = res.predicted_ids
         d = res.network.XYZ_m[[res.network.point_index(p) for p in ids]] - _truth_xyz(syn, ids)
         d2.append(d ** 2)
@@ -173,8 +177,9 @@ def test_projection_centre_priors_fix_the_datum_without_control():
     t = syn.truth
     b2 = without_control(syn)  # check points only: no control at all
     with pytest.raises(DegenerateGeometryError):
-        adjust_bundle(b2, perturb(t), covariance="none")
-    res = adjust_bundle(b2, perturb(t), covariance="none", centre_sigma_m=0.05)
+        adjust_bundle(b2, perturb(t), covariance="none", robust="none", reject_threshold=None)
+    res = adjust_bundle(b2, perturb(t), covariance="none", centre_sigma_m=0.05, robust="none",
+                        reject_threshold=None)
     assert np.abs(res.network.XYZ_m - _truth_xyz(syn, res.network.point_ids)).max() < 1e-3
     n_prior = 3 * len(t.photo_ids)
     assert res.redundancy == (2 * res.n_observations + n_prior - 6 * len(t.photo_ids)

@@ -29,10 +29,10 @@ def runs(tmp_path_factory):
     loc = write_simulation(simulate(SimulationConfig(**BLOCK, name="loc")), tmp / "loc")
     opts = ROOptions(sigma_mm=0.005)
     b_gk = read_block(gk)
-    out = {"gk": run_block(b_gk, "bundle", opts), "gk_block": b_gk,
-           "local": run_block(read_block(loc), "bundle", opts),
+    out = {"gk": run_block(b_gk, ro=opts), "gk_block": b_gk,
+           "local": run_block(read_block(loc), ro=opts),
            # the same files with the CRS ignored: map coordinates taken as Cartesian
-           "misread": run_block(_without_crs(b_gk), "bundle", opts)}
+           "misread": run_block(_without_crs(b_gk), ro=opts)}
     return out
 
 

@@ -104,9 +104,11 @@ def test_bundle_refuses_control_on_one_line():
     roles = tuple(r if r != "control" or p in line else "check" for p, r in zip(g.ids, g.roles))
     b2 = replace(b, ground=GroundPoints(g.ids, roles, g.XYZ_m, g.sigma_m))
     with pytest.raises(DegenerateGeometryError, match="lies on one line"):
-        adjust_bundle(b2, _truth_network(sim), covariance="none")
+        adjust_bundle(b2, _truth_network(sim), covariance="none", robust="none",
+                      reject_threshold=None)
     # the good control adjusts without a datum warning
-    res = adjust_bundle(b, _truth_network(sim), covariance="none")
+    res = adjust_bundle(b, _truth_network(sim), covariance="none", robust="none",
+                        reject_threshold=None)
     assert not any("line" in w or "outside" in w for w in res.warnings)
 
 
@@ -119,7 +121,8 @@ def test_bundle_refuses_a_control_coordinate_of_1e30():
     xyz[k, 0] = 1e30
     b2 = replace(sim.block, ground=GroundPoints(g.ids, g.roles, xyz, g.sigma_m))
     with pytest.raises(DegenerateGeometryError, match=f"{g.ids[k]} lie .* from the block"):
-        adjust_bundle(b2, _truth_network(sim), covariance="none")
+        adjust_bundle(b2, _truth_network(sim), covariance="none", robust="none",
+                      reject_threshold=None)
 
 
 def _strip_centres(n=8, base=600.0, wiggle=5.0, H=800.0):
@@ -162,7 +165,8 @@ def test_bundle_refuses_a_single_strip_on_projection_centres_alone():
     b2 = replace(sim.block, ground=GroundPoints(g.ids, ("check",) * len(g.ids), g.XYZ_m,
                                                 g.sigma_m), exterior=ext)
     with pytest.raises(DegenerateGeometryError, match="can roll about that line"):
-        adjust_bundle(b2, _truth_network(sim), covariance="none", centre_sigma_m=0.05)
+        adjust_bundle(b2, _truth_network(sim), covariance="none", centre_sigma_m=0.05,
+                      robust="none", reject_threshold=None)
 
 
 def test_plan_control_under_the_flight_line_fixes_the_roll():

@@ -95,7 +95,7 @@ def test_intersection_covariance_normal_case():
 def test_noise_free_block_recovered_to_1mm():
     syn = make_block(n_strips=3, n_photos=5, west_east=True)
     res = adjust_independent_models(syn.block, truth_models(syn), perturb(syn.truth),
-                                    covariance="none")
+                                    covariance="none", reject_threshold=None)
     net = res.network
     X = np.array([syn.truth.XYZ_m[syn.truth.point_index(p)] for p in net.point_ids])
     assert np.abs(net.XYZ_m - X).max() < 1e-3
@@ -109,9 +109,9 @@ def test_noise_free_block_recovered_to_1mm():
 def test_bundle_and_independent_models_agree_within_predicted_precision():
     syn = make_block(n_strips=3, n_photos=5, sigma_mm=0.005, seed=4, sigma_ctrl_m=0.001)
     init = perturb(syn.truth)
-    rb = adjust_bundle(syn.block, init, covariance="all")
+    rb = adjust_bundle(syn.block, init, covariance="all", robust="none", reject_threshold=None)
     ri = adjust_independent_models(syn.block, truth_models(syn, noisy=True), init,
-                                   covariance="all")
+                                   covariance="all", reject_threshold=None)
     common, z = normalised_differences(rb, ri)
     assert len(common) > 100
     # normalised differences: RMS about 1 or less (the two share the image noise, so
@@ -147,7 +147,7 @@ def test_no_control_named():
     g = GroundPoints((), (), np.zeros((0, 3)), np.zeros((0, 3)))
     b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, g)
     with pytest.raises(DegenerateGeometryError, match="strip 1, 2: not enough control"):
-        adjust_independent_models(b2, truth_models(syn), syn.truth)
+        adjust_independent_models(b2, truth_models(syn), syn.truth, reject_threshold=None)
 
 
 def test_projection_centre_priors_fix_the_datum_without_control():
@@ -156,9 +156,9 @@ def test_projection_centre_priors_fix_the_datum_without_control():
     b2 = without_control(syn)
     models = truth_models(syn)
     with pytest.raises(DegenerateGeometryError):
-        adjust_independent_models(b2, models, perturb(t), covariance="none")
+        adjust_independent_models(b2, models, perturb(t), covariance="none", reject_threshold=None)
     res = adjust_independent_models(b2, models, perturb(t), covariance="none",
-                                    centre_sigma_m=0.05)
+                                    centre_sigma_m=0.05, reject_threshold=None)
     X = np.array([t.XYZ_m[t.point_index(p)] for p in res.network.point_ids])
     assert np.abs(res.network.XYZ_m - X).max() < 1e-3
 
@@ -195,11 +195,12 @@ def test_optimistic_model_sigmas_are_named_and_right_ones_are_not():
     syn = make_block(n_strips=3, n_photos=5, sigma_mm=0.005, seed=4, sigma_ctrl_m=0.001)
     models = truth_models(syn, noisy=True)
     init = perturb(syn.truth)
-    right = adjust_independent_models(syn.block, models, init, covariance="none")
+    right = adjust_independent_models(syn.block, models, init, covariance="none",
+                                      reject_threshold=None)
     assert 0.7 < right.sigma0_test < 1.3
     assert not any(w.startswith("model coordinates") for w in right.warnings)
     off = adjust_independent_models(syn.block, _optimistic(models, 3.0), init,
-                                    covariance="none")
+                                    covariance="none", reject_threshold=None)
     # robust sigma0 of the model residuals about 3 (the same residuals, sigmas a third)
     assert 2.4 < off.sigma0_test < 3.6
     named = [w for w in off.warnings if w.startswith("model coordinates")]
@@ -225,14 +226,16 @@ def test_control_on_one_line_refused_like_the_bundle():
                   for k, r in enumerate(g.roles))
     b2 = replace(syn.block, ground=GroundPoints(g.ids, roles, g.XYZ_m, g.sigma_m))
     with pytest.raises(DegenerateGeometryError, match="lies on one line"):
-        adjust_independent_models(b2, truth_models(syn), syn.truth, covariance="none")
+        adjust_independent_models(b2, truth_models(syn), syn.truth, covariance="none",
+                                  reject_threshold=None)
     # a control coordinate of 1e30 (a block built in code: the reader refuses it)
     xyz2 = xyz.copy()
     xyz2[ctrl[0], 0] = 1e30
     b3 = replace(syn.block, ground=GroundPoints(g.ids, g.roles, xyz2, g.sigma_m))
     with pytest.raises(DegenerateGeometryError, match=f"{g.ids[ctrl[0]]} lie .* from the"):
-        adjust_independent_models(b3, truth_models(syn), syn.truth, covariance="none")
+        adjust_independent_models(b3, truth_models(syn), syn.truth, covariance="none",
+                                  reject_threshold=None)
     # the block's own control: no datum warning
     res = adjust_independent_models(syn.block, truth_models(syn), syn.truth,
-                                    covariance="none")
+                                    covariance="none", reject_threshold=None)
     assert not any("line" in w or "outside" in w or "spans" in w for w in res.warnings)

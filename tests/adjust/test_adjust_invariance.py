@@ -12,7 +12,8 @@ from aerotri.network import Network
 from aerotri.rotations import opk_to_matrix
 
 SYN = make_block(n_strips=2, n_photos=4, sigma_mm=0.005, seed=11, sigma_ctrl_m=0.02)
-BASE = adjust_bundle(SYN.block, perturb(SYN.truth), covariance="all")
+BASE = adjust_bundle(SYN.block, perturb(SYN.truth), covariance="all", robust="none",
+                     reject_threshold=None)
 
 
 def _moved_block(R, T):
@@ -33,7 +34,7 @@ def test_rigid_motion_of_ground_frame(a, b, c, tx, ty, tz):
     R = opk_to_matrix(b, c, a)
     T = np.array([tx, ty, tz])
     blk, init = _moved_block(R, T)
-    res = adjust_bundle(blk, perturb(init), covariance="all")
+    res = adjust_bundle(blk, perturb(init), covariance="all", robust="none", reject_threshold=None)
     X = BASE.network.XYZ_m @ R.T + T
     np.testing.assert_allclose(res.network.XYZ_m, X, atol=1e-5)
     np.testing.assert_allclose(res.network.R_photo_to_frame,
@@ -51,6 +52,7 @@ def test_order_of_observations():
     img2 = ImageObservations(img.photo_ids, img.point_ids, img.photo_idx[perm],
                              img.point_idx[perm], img.xy_mm[perm])
     b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, img2, b.ground)
-    res = adjust_bundle(b2, perturb(SYN.truth), covariance="none")
+    res = adjust_bundle(b2, perturb(SYN.truth), covariance="none", robust="none",
+                        reject_threshold=None)
     order = [res.network.point_index(p) for p in BASE.network.point_ids]
     np.testing.assert_allclose(res.network.XYZ_m[order], BASE.network.XYZ_m, atol=1e-6)

@@ -72,7 +72,7 @@ def test_model_factor_stacks_the_point_factor():
 def test_noise_free_block_recovered_with_joint_model_covariances():
     sim = simulate(SimulationConfig(seed=3, n_strips=3, photos_per_strip=6, sigma_mm=0.0,
                                     n_check=20, control_sigma_xy_m=0.01, control_sigma_z_m=0.01))
-    run = run_block(sim.block, "independent-models", ro_options_for(sim.block),
+    run = run_block(sim.block, method="independent-models", ro=ro_options_for(sim.block),
                     covariance="none", reject_threshold=None, model_covariance="propagated")
     net = run.result.network
     assert not any("not used" in w for w in run.result.warnings)

@@ -24,7 +24,7 @@ def small():
     sim = simulate(SimulationConfig(seed=11, n_strips=2, photos_per_strip=4, n_check=6,
                                     sigma_mm=0.005, tie_points=9))
     res = adjust_bundle(sim.block, _truth_network(sim), covariance="check",
-                        reject_threshold=None)
+                        reject_threshold=None, robust="none")
     return sim, res
 
 
@@ -98,7 +98,8 @@ def test_photo_sigmas_from_the_marginals(small):
     assert np.all(np.isfinite(ps)) and np.all(ps > 0)
     # decimetres and below at 1:8000, angles below 1e-3 rad; none without covariances
     assert np.all(ps[:, :3] < 1.0) and np.all(ps[:, 3:] < 1e-3)
-    none = adjust_bundle(sim.block, _truth_network(sim), covariance="none")
+    none = adjust_bundle(sim.block, _truth_network(sim), covariance="none", robust="none",
+                         reject_threshold=None)
     assert np.all(np.isnan(none.photo_sigma))
 
 
@@ -122,7 +123,7 @@ def test_control_blunder_found_named_and_its_coordinates_rejected():
     rms = _check_rms(sim, res)
     assert rms < 1.2 * _check_rms(clean, ref)
     plain = adjust_bundle(sim.block, _truth_network(sim), covariance="none",
-                          reject_threshold=None)
+                          reject_threshold=None, robust="none")
     assert _check_rms(sim, plain) > rms
 
 
@@ -208,7 +209,8 @@ def test_optimistic_image_sigma_warned_with_both_numbers():
     b = sim.block
     cams = {k: replace(c, sigma_mm=0.002) for k, c in b.cameras.items()}
     b2 = replace(b, cameras=cams)
-    res = adjust_bundle(b2, _truth_network(sim), covariance="none", reject_threshold=4.0)
+    res = adjust_bundle(b2, _truth_network(sim), covariance="none", reject_threshold=4.0,
+                        robust="none")
     msg = [w for w in res.warnings if "block.toml sigma 2.0 um" in w]
     assert len(msg) == 1 and "the adjustment shows" in msg[0]
     shown = float(msg[0].split("shows ")[1].split(" um")[0])

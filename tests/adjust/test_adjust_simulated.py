@@ -24,7 +24,7 @@ def test_noise_free_simulated_block_recovered_to_1mm(method, control):
                photos=8 if control == "block" else 6, control=control)
     if control == "block":
         assert {"horizontal", "vertical"} <= set(sim.block.ground.roles)
-    run = run_block(sim.block, method, ro_options_for(sim.block), covariance="none",
+    run = run_block(sim.block, method=method, ro=ro_options_for(sim.block), covariance="none",
                     reject_threshold=None)
     net = run.result.network
     assert len(net.point_ids) == len(sim.truth.point_ids)
@@ -41,7 +41,7 @@ def _ratio(seeds, method, model_covariance="intersection", **kw):
         sim = _sim(seed, 0.005, **kw)
         b = sim.block
         ties = [p for p in b.image.point_ids if b.point_role(p) in ("tie", "check")]
-        run = run_block(b, method, ro_options_for(b), covariance=ties, reject_threshold=None,
+        run = run_block(b, method=method, ro=ro_options_for(b), covariance=ties, reject_threshold=None,
                         model_covariance=model_covariance)
         net, ids = run.result.network, run.result.predicted_ids
         d = net.XYZ_m[[net.point_index(p) for p in ids]] - sim.truth.point_xyz(ids)
@@ -68,7 +68,7 @@ def test_bundle_and_independent_models_agree_on_simulated_block():
     sim = _sim(5, 0.005)
     b = sim.block
     ties = [p for p in b.image.point_ids if b.point_role(p) in ("tie", "check")]
-    runs = {m: run_block(b, m, ro_options_for(b), covariance=ties, reject_threshold=None)
+    runs = {m: run_block(b, method=m, ro=ro_options_for(b), covariance=ties, reject_threshold=None)
             for m in ("bundle", "independent-models")}
     rb, ri = runs["bundle"].result, runs["independent-models"].result
     common, z = normalised_differences(rb, ri)

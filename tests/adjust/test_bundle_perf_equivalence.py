@@ -17,11 +17,10 @@ from aerotri.adjust import adjust_bundle
 from aerotri.adjust import bundle as bundle_mod
 from aerotri.adjust import noise as adj_noise
 from aerotri.adjust.covariance import _inv_upper, marginal_sigmas
-from aerotri.chaining import assemble_block
 from aerotri.chaining.similarity import Similarity, fit_similarity, fit_similarity_batch
 from aerotri.chaining.strip import PC_WEIGHT, connect_models, strip_models
 from aerotri.model import form_models, intersect_models
-from aerotri.pipeline import ro_options_for
+from aerotri.pipeline import ro_options_for, start_values
 from aerotri.relative.block import orient_block
 from aerotri.rotations import opk_to_matrix
 from aerotri.simulation import SimulationConfig, simulate
@@ -37,7 +36,7 @@ def sim():
 
 @pytest.fixture(scope="module")
 def initial(sim):
-    return assemble_block(sim.block, ro_options_for(sim.block))
+    return start_values(sim.block, ro_options_for(sim.block)).network
 
 
 def _problems(seed, k=60, n=9):
@@ -180,7 +179,7 @@ def test_fast_partial_prior_equals_custom_factor(axes):
 def test_bundle_with_custom_factor_priors_same_minimum(sim, initial, monkeypatch):
     block = sim.block
     assert {"horizontal", "vertical"} <= set(block.ground.roles)
-    fast = adjust_bundle(block, initial, reject_threshold=None, covariance="check")
+    fast = adjust_bundle(block, initial, reject_threshold=None, covariance="check", robust="none")
 
     original = adj_noise.control_prior
 
@@ -225,7 +224,7 @@ def test_bundle_with_custom_factor_priors_same_minimum(sim, initial, monkeypatch
 
     monkeypatch.setattr(bundle_mod, "_ordering", natural_ordering)
     monkeypatch.setattr(bundle_mod, "_build_graph", loop_graph)
-    ref = adjust_bundle(block, initial, reject_threshold=None, covariance="check")
+    ref = adjust_bundle(block, initial, reject_threshold=None, covariance="check", robust="none")
     assert ref.network.point_ids == fast.network.point_ids
     np.testing.assert_allclose(fast.network.XYZ_m, ref.network.XYZ_m, atol=1e-7)
     np.testing.assert_allclose(fast.network.C_m, ref.network.C_m, atol=1e-7)

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from aerotri.adjust import gnss as G
+from aerotri.diagnostics import codes, with_code
 from aerotri.errors import DegenerateGeometryError
-from aerotri.pipeline.block import initial_network, run_block
+from aerotri.pipeline.block import run_block, start_values
 from aerotri.simulation import SimulationConfig, simulate
 
 DRIFTING = dict(gnss=True, gnss_shift_m=0.3, gnss_drift_m_per_s=0.01,
@@ -74,7 +75,7 @@ def test_corners_with_chains_do_not_warn(chains_imu):
 
 def test_no_control_reports_what_the_datum_lacks():
     sim = simulate(SimulationConfig(control="none", **DRIFTING))
-    start = initial_network(sim.block)       # no control: pieces on the GNSS
+    start = start_values(sim.block)       # no control: pieces on the GNSS
     init, notes = start.network, start.warnings
     assert "start values from GNSS" in " ".join(notes)
     with pytest.raises(DegenerateGeometryError, match="translation undetermined"):
@@ -93,8 +94,11 @@ def test_auto_is_shift_with_control_when_the_data_do_not_drift():
                                     **{**DRIFTING, "gnss_drift_m_per_s": 0.0}))
     run = run_block(sim.block)
     assert run.result.gnss.mode == "shift"
-    w = " ".join(run.initial_warnings)
-    assert "GNSS corrections: shift (the default" in w and "drifts are not significant" in w
+    assert {"gnss.mode_chosen", "gnss.drift_not_significant"} <= set(codes(run.initial_warnings))
+    (chosen,) = with_code(run.initial_warnings, "gnss.mode_chosen")
+    assert chosen.figure("mode") == "shift"
+    (test,) = with_code(run.initial_warnings, "gnss.drift_not_significant")
+    assert test.figure("p_value") > 0.01
 
 
 def test_auto_chooses_shift_drift_when_the_data_drift(chains):
@@ -103,7 +107,8 @@ def test_auto_chooses_shift_drift_when_the_data_drift(chains):
     assert test.q == 12 and test.significant and test.F > 10
     run = run_block(sim.block)
     assert run.result.gnss.mode == "shift-drift"
-    assert any("shift-drift chosen" in w for w in run.initial_warnings)
+    (chosen,) = with_code(run.initial_warnings, "gnss.drift_chosen")
+    assert chosen.figure("F") == pytest.approx(test.F)
     np.testing.assert_allclose(run.result.network.XYZ_m,
                                runs["shift-drift"].result.network.XYZ_m, atol=1e-6)
 

@@ -145,7 +145,7 @@ def test_python_driven_lm_stops_at_its_iteration_limit():
 def test_noise_free_block_recovered_to_1e_8():
     syn = make_block(n_strips=3, n_photos=5, west_east=True, sigma_ctrl_m=0.01)
     res = adjust_independent_models(syn.block, truth_models(syn), perturb(syn.truth),
-                                    covariance="none")
+                                    covariance="none", reject_threshold=None)
     t = syn.truth
     X = np.array([t.XYZ_m[t.point_index(p)] for p in res.network.point_ids])
     C = np.array([t.C_m[t.photo_index(p)] for p in res.network.photo_ids])

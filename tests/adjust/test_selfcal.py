@@ -125,8 +125,8 @@ def test_noise_free_recovery():
     assert np.abs(corrected(xm, true, lay)[0] - target).max() < 1e-12
     block = replace(sim.block, image=replace(sim.block.image, xy_mm=xm))
     res = adjust_selfcal(block, _truth_network(sim),
-                         SelfCalOptions("brown:" + ",".join(names), prior_mm=1e4,
-                                        select="flag"), reject_threshold=None)
+                         calibrate=SelfCalOptions("brown:" + ",".join(names), prior_mm=1e4,
+                                        select="flag"), reject_threshold=None, robust="none")
     (cc,) = res.calibration
     scale = np.array([1, 1, 1, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3, 1e-3])
     assert np.abs((cc.value - true) * 1e-3 / scale).max() < 1e-8 * 1e3
@@ -138,8 +138,8 @@ def test_simulated_distortion_and_affinity_recovered_within_sigmas():
     k1, aff, shear = 1.5e-8, 3e-4, 1.5e-4
     sim = _sim(k1_per_mm2=k1, film_affinity=aff, film_shear=shear)
     res = adjust_selfcal(sim.block, _truth_network(sim),
-                         SelfCalOptions("brown:k1,b1,b2", select="flag"),
-                         reject_threshold=None)
+                         calibrate=SelfCalOptions("brown:k1,b1,b2", select="flag"),
+                         reject_threshold=None, robust="none")
     (cc,) = res.calibration
     r0 = cc.model.r0_mm
     expected = {"k1": k1 * r0 ** 2, "b1": aff, "b2": shear}
@@ -176,7 +176,7 @@ def test_undeclared_errors_calibrated_block_as_accurate_as_error_free():
 def test_calibrate_none_is_the_plain_bundle():
     sim = _sim()
     init = _truth_network(sim)
-    a = adjust_bundle(sim.block, init)
+    a = adjust_bundle(sim.block, init, robust="none", reject_threshold=None)
     b = run_block(sim.block, initial=init, reject_threshold=None, robust="none",
                   calibrate=SelfCalOptions("none")).result
     assert b.calibration == () and a.sigma0 == pytest.approx(b.sigma0, rel=1e-12)
@@ -198,7 +198,7 @@ def test_cli_block_calibrate_outputs(tmp_path):
     (cam,) = rep["calibration"]
     assert [p["name"] for p in cam["parameters"]] == ["k1", "b1"]
     assert {"value", "sigma", "t", "unit", "max_corr_eo", "flag"} <= set(cam["parameters"][0])
-    assert rep["provenance"]["options"]["calibrate"] == "brown:k1,b1"
+    assert rep["provenance"]["options"]["calibrate"]["spec"] == "brown:k1,b1"
     assert "self-calibration" in (tmp_path / "rep" / "summary.txt").read_text()
     assert "Self-calibration, camera" in (tmp_path / "rep" / "report.html").read_text()
     bad = CliRunner().invoke(cli, ["block", str(tmp_path / "blk"), "--calibrate", "brown:k9"])
@@ -215,8 +215,9 @@ def test_named_lens_errors_of_the_simulator_recovered(systematic, spec, other):
     from aerotri.adjust.calibration import parse_ap_values
 
     sim = _sim(systematic=systematic, **other)
-    res = adjust_selfcal(sim.block, _truth_network(sim), SelfCalOptions(spec, select="flag"),
-                         reject_threshold=None)
+    res = adjust_selfcal(sim.block, _truth_network(sim), calibrate=SelfCalOptions(spec,
+                                                                                  select="flag"),
+                         reject_threshold=None, robust="none")
     (cc,) = res.calibration
     _, names, values = parse_ap_values(systematic)
     expected = dict(zip(names, values))
@@ -250,8 +251,8 @@ def test_per_strip_parameters():
     xy[rows, 0] *= 1.0 + 4e-4
     block = replace(b, image=replace(b.image, xy_mm=xy))
     res = adjust_selfcal(block, _truth_network(sim),
-                         SelfCalOptions("brown:b1", select="flag", per="strip"),
-                         reject_threshold=None)
+                         calibrate=SelfCalOptions("brown:b1", select="flag", per="strip"),
+                         reject_threshold=None, robust="none")
     got = {cc.camera: cc.get("b1") for cc in res.calibration}
     assert set(got) == {f"camera strip {s.id}" for s in b.strips}
     for g, (v, s) in got.items():

@@ -7,17 +7,25 @@ import pytest
 from click.testing import CliRunner
 
 from aerotri.block import GroundPoints, ImageObservations
-from aerotri.chaining import assemble_block, assemble_block_detailed
+from aerotri.chaining import assemble_block_detailed
 from aerotri.cli.main import cli
 from aerotri.errors import DegenerateGeometryError
 from aerotri.io.writer import write_block
+from aerotri.model import form_models
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
 from aerotri.relative import ROOptions
+from aerotri.relative.block import orient_block
 from aerotri.rotations import matrix_to_opk
 
 from .synth import make_block
 
+
+def _assemble(block, ro=None):
+    """The block's strips chained into the ground frame from its own relative orientations
+    (what the pipeline hands to chaining)."""
+    block_ro = orient_block(block, ro if ro is not None else ROOptions())
+    return assemble_block_detailed(block, block_ro=block_ro, models=form_models(block_ro))
 
 def _truth_errors(syn, net):
     tr = syn.truth
@@ -30,7 +38,7 @@ def _truth_errors(syn, net):
 
 def test_noise_free_block_with_an_uncontrolled_strip_attached_by_ties():
     syn = make_block(n_strips=3, n_photos=5, westward=(1,), no_control=(1,))
-    a = assemble_block_detailed(syn.block)
+    a = _assemble(syn.block)
     assert a.attached["1"] == "control" and a.attached["3"] == "control"
     assert a.attached["2"].startswith("ties to")
     net = a.network
@@ -43,7 +51,7 @@ def test_noise_free_block_with_an_uncontrolled_strip_attached_by_ties():
 
 def test_noisy_block_initial_values_are_close():
     syn = make_block(n_strips=2, n_photos=6, sigma_mm=0.005, no_control=(0,), seed=3)
-    net = assemble_block(syn.block)
+    net = _assemble(syn.block).network
     dx, dc, dr = _truth_errors(syn, net)
     # inside the convergence basin of a Gauss-Newton bundle: a few per cent of the flying
     # height in position, a few hundredths of a radian in rotation.  (Strip 1 hangs on one
@@ -70,7 +78,7 @@ def test_strip_without_control_or_ties_is_named():
                             blk.image.xy_mm[keep])
     blk2 = replace(blk, image=img, ground=GroundPoints(g.ids, g.roles, g.XYZ_m, g.sigma_m))
     with pytest.raises(DegenerateGeometryError) as e:
-        assemble_block(blk2)
+        _assemble(blk2)
     msg = str(e.value)
     assert "strip 2" in msg and "0 tie point" in msg and "model 1 (201-202)" in msg
 
@@ -79,8 +87,8 @@ def test_camera_precision_replaces_the_options_sigma():
     """orient_block solves every model with its camera's sigma_mm, so default options and
     ro_options_for (which sets the camera's sigma) give the same network."""
     syn = make_block(n_strips=2, n_photos=4, sigma_mm=0.004, seed=6)
-    a = assemble_block(syn.block, ROOptions(weights="equal", reject="none", sigma_mm=0.05))
-    b = assemble_block(syn.block, ro_options_for(syn.block, weights="equal", reject="none"))
+    a = _assemble(syn.block, ROOptions(weights="equal", reject="none", sigma_mm=0.05)).network
+    b = _assemble(syn.block, ro_options_for(syn.block, weights="equal", reject="none")).network
     np.testing.assert_allclose(a.XYZ_m, b.XYZ_m, atol=1e-9)
     assert a.photo_ids == tuple(dict.fromkeys(syn.block.photos))
 
@@ -103,9 +111,9 @@ def test_chaining_warnings_reach_aerotri_block(tmp_path):
     bad = replace(b, image=ImageObservations(img.photo_ids, img.point_ids, img.photo_idx,
                                              img.point_idx, xy))
     want = f"strip 1: connection of model 3 ({photos[1]}-{photos[2]})"
-    assert any(w.startswith(want) and point in w for w in assemble_block_detailed(bad).warnings)
-    assert not assemble_block_detailed(b).warnings
-    assert any(w.startswith(want) for w in run_block(bad, "bundle").initial_warnings)
+    assert any(w.startswith(want) and point in w for w in _assemble(bad).warnings)
+    assert not _assemble(b).warnings
+    assert any(w.startswith(want) for w in run_block(bad).initial_warnings)
     path = write_block(bad, tmp_path / "bad")
     res = CliRunner().invoke(cli, ["block", str(path)])
     assert res.exit_code == 0, res.output

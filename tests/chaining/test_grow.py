@@ -8,9 +8,10 @@ import pytest
 
 from aerotri.block import Block, Exterior, ImageObservations
 from aerotri.chaining.grow import MIN_EIGENVALUE, _strip_pieces, grow_block, resect
+from aerotri.diagnostics import codes
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import intersect_rays
-from aerotri.pipeline.block import initial_network, run_block
+from aerotri.pipeline.block import run_block, start_values
 from aerotri.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.simulation import SimulationConfig, simulate
 from tests.chaining.synth import make_block
@@ -48,13 +49,13 @@ def test_fault_block_adjusts_like_the_bundle_from_truth(fault):
 @pytest.mark.parametrize("fault", ["triple gaps", "corner control"])
 def test_fault_block_says_how_it_started(fault):
     sim = _sim(1, **FAULTS[fault])
-    warnings = initial_network(sim.block).warnings
-    assert any("start values by block growing" in w for w in warnings)
+    warnings = start_values(sim.block).warnings
+    assert "start.chaining_failed" in codes(warnings)
 
 
 def test_grown_start_values_near_truth():
     sim = _sim(1, control="corners")
-    net = initial_network(sim.block).network
+    net = start_values(sim.block).network
     t = sim.truth
     idx = [t.photo_ids.index(p) for p in net.photo_ids]
     dC = np.linalg.norm(net.C_m - t.C_m[idx], axis=1)
@@ -102,8 +103,8 @@ def test_corners_and_height_chains_under_heavy_blunders_start_near_the_solution(
 
     sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.05,
                           blunder_mm=0.5))
-    start = initial_network(sim.block)
-    assert start.chaining_failure is not None and start.chaining_failure.startswith("strip")
+    start = start_values(sim.block)
+    assert start.chaining_failure is not None and start.chaining_failure.strips
     t = sim.truth
     idx = [t.photo_ids.index(p) for p in start.network.photo_ids]
     dC = np.linalg.norm(start.network.C_m - t.C_m[idx], axis=1)
@@ -146,9 +147,9 @@ def test_exterior_gives_start_values_without_chaining():
     b = sim.block
     ext = Exterior(t.photo_ids, t.C_m + 1.0, t.opk_rad + 1e-4)
     b2 = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, b.ground, ext)
-    start = initial_network(b2)
+    start = start_values(b2)
     net, warnings = start.network, start.warnings
-    assert "exterior.csv" in warnings[0]
+    assert codes(warnings)[0] == "start.exterior"
     np.testing.assert_allclose(net.C_m, t.C_m + 1.0)
     assert len(net.point_ids) == len(set(b.image.point_ids))
 
@@ -174,7 +175,7 @@ def test_strip_tied_to_nothing_else_is_a_warning():
     img2 = ImageObservations(img.photo_ids, img.point_ids, img.photo_idx[keep],
                              img.point_idx[keep], img.xy_mm[keep])
     b2 = Block(blk.name, blk.cameras, blk.photo_camera, blk.strips, img2, blk.ground)
-    warnings = initial_network(b2).warnings
+    warnings = start_values(b2).warnings
     assert any("strip 2 shares" in w and "tied to nothing else" in w for w in warnings)
 
 
@@ -186,7 +187,7 @@ def test_nominal_exterior_start_reaches_the_chained_minimum():
     b = sim.block
     no_ext = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, b.ground)
     got, want = run_block(b), run_block(no_ext)
-    assert "exterior.csv" in got.initial_warnings[0]
+    assert codes(got.initial_warnings)[0] == "start.exterior"
     np.testing.assert_allclose(_rms(got.accuracy), _rms(want.accuracy), rtol=1e-6)
     assert abs(got.result.sigma0 - want.result.sigma0) < 1e-9
 
@@ -200,7 +201,7 @@ def test_long_strips_with_a_failing_connection_grow_from_the_chained_strips():
     sim = simulate(SimulationConfig(n_strips=12, photos_per_strip=24, sigma_mm=0.005,
                                     seed=3, tie_points=16, control="block", n_check=20,
                                     blunder_rate=0.05, blunder_mm=0.5))
-    net = initial_network(sim.block).network
+    net = start_values(sim.block).network
     t = sim.truth
     idx = [t.photo_ids.index(p) for p in net.photo_ids]
     dC = np.linalg.norm(net.C_m - t.C_m[idx], axis=1)

@@ -8,8 +8,9 @@ import pytest
 
 from aerotri.accuracy import summarize
 from aerotri.block import ImageObservations
-from aerotri.chaining import build_strip
+from aerotri.chaining import connect_models, strip_models
 from aerotri.pipeline import ro_options_for, run_strip, run_strips
+from aerotri.relative.block import orient_block
 from aerotri.simulation import SimulationConfig, simulate
 
 from .synth import make_block
@@ -56,7 +57,8 @@ def test_rejected_points_are_listed_and_not_used():
     assert sim.truth.blunders
     run = run_strip(sim.block, "1")
     assert run.rejected, "RO should reject the 0.2 mm blunders"
-    sn = build_strip(sim.block, "1", ro_options_for(sim.block, "1"))
+    block_ro = orient_block(sim.block, ro_options_for(sim.block, "1"), strip="1")
+    sn = connect_models("1", strip_models(block_ro, "1"))
     assert tuple((m + 1, p) for m, p in sn.rejected) == run.rejected
     for model_no, point in run.rejected:
         assert point not in sn.models[model_no - 1].point_ids    # not used downstream
@@ -88,20 +90,20 @@ def test_check_rms_is_consistent_with_the_image_noise():
     blk = syn.block
     opts = ro_options_for(blk, "1", reject="none", sigma_mm=sigma)
     x0 = blk.image.xy_mm.copy()
-    base = run_strip(blk, "1", ro_options=opts).check
+    base = run_strip(blk, "1", ro=opts).check
     ids = base.ids
     h = 1e-4                                            # mm: deep in the linear range
     cols = []
     for k in range(x0.size):
         x = x0.copy().reshape(-1)
         x[k] += h
-        d = run_strip(_with_xy(blk, x.reshape(-1, 2)), "1", ro_options=opts).check
+        d = run_strip(_with_xy(blk, x.reshape(-1, 2)), "1", ro=opts).check
         assert d.ids == ids
         cols.append((d.dXYZ_m - base.dXYZ_m).reshape(-1) / h)
     J = np.array(cols).T.reshape(len(ids), 3, -1)       # (check, axis, observation)
     rng = np.random.default_rng(2024)
     noise = rng.normal(0, sigma, x0.shape)
-    noisy = run_strip(_with_xy(blk, x0 + noise), "1", ro_options=opts).check
+    noisy = run_strip(_with_xy(blk, x0 + noise), "1", ro=opts).check
     assert noisy.ids == ids
     linear = np.einsum("kao,o->ka", J, noise.reshape(-1))
     for axes in ((0, 1), (2,)):
@@ -217,6 +219,6 @@ def test_classical_behaviour_with_image_noise():
                                 {"weights": "equal", "init": "zero"}])
 def test_noise_free_strip_with_other_ro_options(ro):
     syn = make_block(n_photos=6, westward=(0,), seed=4)
-    run = run_strip(syn.block, "1", ro_options=ro_options_for(syn.block, "1", **ro))
+    run = run_strip(syn.block, "1", ro=ro_options_for(syn.block, "1", **ro))
     s = summarize(run.check)
     assert s["n"] > 20 and max(s["max_xy"], s["max_z"]) < 1e-3

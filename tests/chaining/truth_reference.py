@@ -21,7 +21,8 @@ def truth_network(truth) -> Network:
 def bundle_from_truth(block, truth, reject_threshold: float | None = 4.0):
     """(AdjustmentResult, check-point Accuracy) of the bundle started at the truth, with
     the default rejection threshold of ``aerotri block``."""
-    res = adjust_bundle(block, truth_network(truth), reject_threshold=reject_threshold)
+    res = adjust_bundle(block, truth_network(truth), reject_threshold=reject_threshold,
+                        robust="none")
     net = res.network
     return res, accuracy(point_differences(net.point_ids, net.XYZ_m, block.ground,
                                            roles=CHECK_ROLES))

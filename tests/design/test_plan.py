@@ -64,7 +64,7 @@ def test_plan_sigmas_match_the_bundle_on_simulated_measurements(area5_plan):
     pb, res = area5_plan
     b = read_block(SAMPLES / "area5")
     # the plan predicts least-squares precision: compare with the least-squares bundle
-    run = run_block(b, "bundle", ro_options_for(b), robust="none", reject_threshold=None)
+    run = run_block(b, ro=ro_options_for(b), robust="none", reject_threshold=None)
     pos = {p: k for k, p in enumerate(res.point_ids)}
     ids = run.result.predicted_ids
     assert len(ids) == 55
@@ -184,7 +184,7 @@ def test_crs_design_matches_the_bundle_in_the_same_local_frame(tmp_path):
     pb = read_planned_block(_plan_dir_of(sim_dir, tmp_path / "plan"))
     b = read_block(sim_dir)
     assert b.crs == pb.crs == "EPSG:32634" and pb.block.crs is None
-    run = run_block(b, "bundle", ro_options_for(b), robust="none", reject_threshold=None)
+    run = run_block(b, ro=ro_options_for(b), robust="none", reject_threshold=None)
     np.testing.assert_allclose(pb.frame.origin_crs, run.frame.origin_crs, atol=1e-9)
     res = plan_block(pb)
     pos = {p: k for k, p in enumerate(res.point_ids)}

@@ -14,7 +14,7 @@ from aerotri.adjust.selfcal import SelfCalOptions, adjust_selfcal
 from aerotri.cli.main import cli
 from aerotri.errors import BlockFormatError
 from aerotri.io.exchange.photomodeler import import_photomodeler, photomodeler_camera
-from aerotri.pipeline.block import initial_network
+from aerotri.pipeline.block import start_values
 
 CAMCAL = REALDATA / "dbat_camcal"
 EXPORT = CAMCAL / "source" / "dbat" / "pmexports" / "camcal-pmexport.txt"
@@ -45,8 +45,8 @@ def test_brown_selfcalibration_reproduces_dbat(camcal):
     want = json.loads((CAMCAL / "expected.json").read_text())["dbat"][
         "model1_backward_K1K2K3P1P2"]
     b = camcal.block
-    init = initial_network(b).network
-    res = adjust_selfcal(b, init, SelfCalOptions(DBAT_MODEL1, select="flag"),
+    init = start_values(b).network
+    res = adjust_selfcal(b, init, calibrate=SelfCalOptions(DBAT_MODEL1, select="flag"),
                          reject_threshold=None, robust="none")
     got = photomodeler_camera(res.calibration[0], b.cameras["camera"])
     for name, (v, s) in got.items():
