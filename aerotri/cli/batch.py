@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import csv_opt, json_opt, output_path_callback, quiet
+from aerotri.cli.options import check_outputs, csv_opt, json_opt, output_path_callback, quiet
 from aerotri.design.batch import format_batch, run_batch, summary_csv, summary_rows
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.report import to_json_text, write_json
@@ -31,6 +31,8 @@ def batch(blocks, method, out_dir, workers, scheduler, json_path, csv_path):
     relative orientation and chaining, bundle, rejection at |w| > 4) and print a summary
     table (cm).  A block that fails is reported and the others carry on; the exit code is 1
     when any failed."""
+    check_outputs({"BLOCK": list(blocks)},
+                  {"--out": out_dir, "--json": json_path, "--csv": csv_path})
     from pathlib import Path
 
 

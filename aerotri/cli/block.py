@@ -10,6 +10,7 @@ import click
 from aerotri.cli.options import (
     block_arg,
     calibrate_options,
+    check_outputs,
     crs_opt,
     csv_opt,
     json_opt,
@@ -96,6 +97,9 @@ def block(block, method, ro_method, ro_system, ro_weights, ro_reject, ro_toleran
     orientation and model chaining, then a bundle (default) or independent-model
     adjustment; report the check-point errors m_x, m_y, m_z beside the predicted sigmas
     (centimetres on screen, metres in JSON and CSV; fields in docs/outputs.md)."""
+    check_outputs({"BLOCK": block},
+                  {"--json": json_path, "--csv": csv_path, "--report": report_dir},
+                  replaced=["--report"])
 
     to_stdout = stdout_outputs(json_path=json_path, csv_path=csv_path)
     quiet = click.get_current_context().find_root().params.get("quiet", 0) > 0

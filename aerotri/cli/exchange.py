@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from aerotri.cli.options import check_outputs
 from aerotri.errors import AerotriError
 from aerotri.io.exchange import load_oriented, write_imported
 from aerotri.io.exchange.bal import export_bal, import_bal
@@ -54,6 +55,8 @@ def import_(fmt, inputs, out_block, pixel_size_um, ori_matrix, strip_file, units
     write the block directory OUT_BLOCK (with exterior.csv and the foreign 3-D points as
     points.csv).  photomodeler: a PhotoModeler text export and, optionally, a control file
     id,label,X,Y,Z[,sigma] (fixed without sigma); docs/camera.md."""
+    check_outputs({"IN": list(inputs), "--strip-file": strip_file}, {"OUT_BLOCK": out_block},
+                  whole=["OUT_BLOCK"])
     if fmt == "photomodeler" and len(inputs) > 2:
         raise click.BadParameter("photomodeler takes the export and optionally a control "
                                  f"file, got {len(inputs)} inputs", param_hint="IN")
@@ -98,6 +101,7 @@ def export(fmt, source, out, block_dir, pixel_size_um, ori_matrix):
     """Write the oriented block SOURCE (exterior.csv; 3-D points from points.csv, else the
     control, else intersected rays) as a COLMAP text model (OUT a directory), a BAL file
     (OUT a file) or PAT-B files (OUT a directory)."""
+    check_outputs({"SOURCE": source, "--block": block_dir}, {"OUT": out})
     oriented = load_oriented(source, block_dir)
     if fmt == "colmap":
         path = export_colmap(oriented, out, pixel_size_um)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import block_arg, json_opt, load_block
+from aerotri.cli.options import block_arg, check_outputs, json_opt, load_block
 from aerotri.io.report import to_json_text, write_json
 from aerotri.io.tables import table
 from aerotri.summary import summarize
@@ -18,6 +18,7 @@ def info(block, json_path):
     point, common points per model and overlaps; for a FORMAT v2 block the camera model and
     the interior orientation of every photo (fiducial RMS, worst fiducial, flagged).
     Problems found on reading go to stderr (-q hides them)."""
+    check_outputs({"BLOCK": block}, {"--json": json_path})
     s = summarize(load_block(block))
     if json_path == "-":
         click.echo(to_json_text(s), nl=False)

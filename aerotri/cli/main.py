@@ -2,15 +2,18 @@
 
 Each command lives in its own module and is imported lazily, so that ``aerotri --help``
 and ``aerotri info`` never pay for gtsam.  User errors (:class:`AerotriError`) become a
-one-line message and exit code 1; bad options exit 2 (click); ``--debug`` shows the
-traceback.
+one-line message and exit code 1, and so does a failed write (an ``OSError``: the file and
+the likely cause); bad options exit 2 (click); SIGINT exits 130 and SIGTERM 143, both
+through the clean-up of the outputs being written; ``--debug`` shows the traceback.
 """
 
 from __future__ import annotations
 
 import importlib
 import logging
+import signal
 import sys
+import threading
 
 import click
 
@@ -33,6 +36,14 @@ COMMANDS = {
                    "Monte Carlo study of a design (serial or on Dask)."),
     "batch": ("aerotri.cli.batch", "batch", "Many blocks through the block adjustment."),
 }
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that temporary outputs are removed."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
 
 
 class LazyGroup(click.Group):
@@ -66,18 +77,32 @@ class LazyGroup(click.Group):
 
     def invoke(self, ctx):
         debug = ctx.params.get("debug", False) or "--debug" in sys.argv
+        main = threading.current_thread() is threading.main_thread()
+        old_term = signal.signal(signal.SIGTERM, _raise_terminated) if main else None
         try:
             return super().invoke(ctx)
-        except AerotriError as e:
+        except (AerotriError, OSError) as e:
             if debug:
                 raise
-            problems = getattr(e, "problems", None) or [e]
+            # an OSError no writer turned into a message (a read is an AerotriError);
+            # imported here: aerotri.io costs --help a quarter of a second
+            from aerotri.io.atomic import write_error
+
+            problems = getattr(e, "problems", None) or [
+                e if isinstance(e, AerotriError) else write_error(e.filename or "aerotri", e,
+                                                                  "failed")]
             for p in problems:
                 click.echo(f"aerotri: error: {p}", err=True)
             ctx.exit(1)
         except KeyboardInterrupt:
             click.echo("aerotri: interrupted", err=True)
             ctx.exit(130)
+        except Terminated:
+            click.echo("aerotri: terminated", err=True)
+            ctx.exit(143)
+        finally:
+            if main:
+                signal.signal(signal.SIGTERM, old_term)
 
 
 def configure_logging(verbose: int = 0, quiet: int = 0) -> None:

@@ -7,7 +7,7 @@ import sys
 
 import click
 
-from aerotri.cli.options import csv_opt, json_opt, output_path_callback, quiet
+from aerotri.cli.options import check_outputs, csv_opt, json_opt, output_path_callback, quiet
 from aerotri.design.montecarlo import (
     Study,
     format_summary,
@@ -54,6 +54,8 @@ def montecarlo(preset_name, design_path, runs, seed, workers, serial, scheduler,
     the check points as median and 5-95 % band per column, beside the predicted sigmas and
     the paper's Table 4 (cm).  Realisation i uses seed + i; results are byte-identical
     whatever the back end or the number of workers."""
+    check_outputs({"--design": design_path},
+                  {"--out": out_dir, "--json": json_path, "--csv": csv_path})
 
     if (preset_name is None) == (design_path is None):
         raise click.UsageError("give exactly one of --preset and --design")

@@ -7,7 +7,7 @@ import click
 from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
 from aerotri.adjust.selfcal import PRIOR_MM, SelfCalOptions
 from aerotri.errors import OutputPathError
-from aerotri.io.atomic import check_output_path
+from aerotri.io.atomic import check_not_input, check_output_path, replace_problem
 from aerotri.io.reader import read_block
 
 block_arg = click.argument("block", type=click.Path(exists=True, file_okay=False))
@@ -24,6 +24,36 @@ def output_path_callback(ctx, param, value):
     except OutputPathError as e:
         raise click.BadParameter(str(e)) from None
     return value
+
+
+def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
+    """Refuse, before any work, outputs that would write over what the command reads
+    (exit 2, naming both paths; :func:`aerotri.io.atomic.check_not_input`), and a
+    directory to be replaced that is not an old report (``replace_problem``).
+
+    Parameters
+    ----------
+    inputs : dict
+        Label (``"BLOCK"``, ``"--dem"``) -> the path read, or a list of paths, or None.
+    outputs : dict
+        Label (``"--json"``, ``"OUT"``) -> the path written, or None.
+    whole : iterable of str
+        The labels of ``outputs`` that are directories written as a whole (an imported
+        block): they must not contain an input either.
+    replaced : iterable of str
+        The labels of directories replaced as a whole (``--report``: ``atomic_dir``).
+    """
+    pairs = [(k, p) for k, v in inputs.items()
+             for p in (v if isinstance(v, (list, tuple)) else [v])]
+    for label, path in outputs.items():
+        try:
+            check_not_input(path, label, pairs, whole=label in whole or label in replaced)
+        except OutputPathError as e:
+            msg = str(e).removeprefix(f"{label} ")  # click names the option itself
+            raise click.BadParameter(msg, param_hint=label) from None
+        problem = replace_problem(path) if path is not None and label in replaced else None
+        if problem:
+            raise click.BadParameter(f"{path}: {problem}", param_hint=label)
 
 
 def stdout_outputs(**paths) -> bool:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import csv_opt, json_opt, output_path_callback
+from aerotri.cli.options import check_outputs, csv_opt, json_opt, output_path_callback
 from aerotri.design.plan import format_plan, plan_block
 from aerotri.design.planned import read_planned_block
 from aerotri.io.atomic import atomic_write_text
@@ -38,6 +38,8 @@ def plan(block, terrain_z_m, dem_path, geometry_only, weakest, json_path, csv_pa
     (gtsam marginals for the check points), the redundancy numbers, the minimal detectable
     blunders (Baarda, delta0 = 4.13: alpha0 0.1 %, beta0 80 %) and their effect on the
     ground (cm on screen, metres in JSON and CSV)."""
+    check_outputs({"BLOCK": block, "--dem": dem_path},
+                  {"--json": json_path, "--csv": csv_path, "--plot": plot_path})
     import numpy as np
 
     pb = read_planned_block(block, terrain_Z_m=terrain_z_m, geometry_only=geometry_only,

@@ -6,7 +6,13 @@ from dataclasses import asdict
 
 import click
 
-from aerotri.cli.options import calibrate_options, json_opt, load_block, selfcal_options
+from aerotri.cli.options import (
+    calibrate_options,
+    check_outputs,
+    json_opt,
+    load_block,
+    selfcal_options,
+)
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import input_checksum, provenance
 from aerotri.io.report import to_json_text, write_json
@@ -37,6 +43,7 @@ def table4(blocks, strip_method, block_method, reject_threshold, calibrate_spec,
     """Single strips and the block of every BLOCK, with (propagated) and without (equal)
     parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4; with
     --calibrate a column of the self-calibrating bundle too."""
+    check_outputs({"BLOCK": list(blocks)}, {"--json": json_path})
     calibrate = selfcal_options(calibrate_spec, ap_prior_mm, ap_select, ap_per)
     rows = []
     for path in blocks:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from aerotri.cli.options import block_arg, json_opt, load_block, quiet, ro_options
+from aerotri.cli.options import block_arg, check_outputs, json_opt, load_block, quiet, ro_options
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import provenance
 from aerotri.io.report import ro_report, write_json
@@ -33,6 +33,7 @@ def ro(block, strip_id, pair, ro_method, ro_system, ro_weights, ro_reject, ro_to
     an aligned table of the elements with their sigmas (arc seconds; b_y, b_z as fractions
     of b_x), iterations, sigma0 and rejected points; --json writes both sets of elements
     (the method's in radians, opk in degrees) and mm (fields in docs/outputs.md)."""
+    check_outputs({"BLOCK": block}, {"--json": json_path})
     if ro_tolerance_mm is not None and ro_tolerance_mm <= 0:
         raise click.BadParameter("must be > 0 mm", param_hint="--tolerance")
     blk = load_block(block)

@@ -6,6 +6,7 @@ import click
 
 from aerotri.cli.options import (
     block_arg,
+    check_outputs,
     crs_opt,
     csv_opt,
     json_opt,
@@ -40,6 +41,7 @@ def strip(block, strip_ids, method, ro_method, ro_system, ro_weights, ro_reject,
     connection of its models, orient it on its own control and report the control
     residuals and the check-point errors m_x, m_y, m_z (a table like the paper's Table 4;
     centimetres on screen, metres in JSON and CSV)."""
+    check_outputs({"BLOCK": block}, {"--json": json_path, "--csv": csv_path})
     to_stdout = stdout_outputs(json_path=json_path, csv_path=csv_path)
     result = run_strips(load_block(block), strip_ids, method, crs=crs, ro_method=ro_method,
                         ro_system=ro_system, ro_weights=ro_weights, ro_reject=ro_reject,

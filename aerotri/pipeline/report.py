@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.gc_pause import gc_paused
-from aerotri.io.atomic import atomic_write_bytes, atomic_write_text
+from aerotri.io.atomic import atomic_dir, atomic_write_bytes, atomic_write_text
 from aerotri.io.gnss import gnss_corrections_csv
 from aerotri.io.html import render_report_html
 from aerotri.io.plot import photo_rms_png, residuals_png, w_histogram_png
@@ -22,9 +22,16 @@ from aerotri.pipeline.block import BlockRun, footprints
 def write_report_dir(run: BlockRun, block_obj, report: dict, directory, title: str,
                      reject_threshold: float | None = None) -> Path:
     """``--report DIR``: report.html, exterior.csv, points.csv, observations.csv,
-    report.json, summary.txt, points.txt and the PNG figures (docs/outputs.md).
-    Returns the directory."""
-    d = Path(directory)
+    report.json, summary.txt, points.txt and the PNG figures (docs/outputs.md), built
+    beside ``directory`` and swapped in whole (:func:`aerotri.io.atomic.atomic_dir`): an
+    interrupted or failed run leaves the old report or none.  Returns the directory."""
+    with atomic_dir(directory) as d:
+        _write_report_files(run, block_obj, report, d, title, reject_threshold)
+    return Path(directory)
+
+
+def _write_report_files(run: BlockRun, block_obj, report: dict, d: Path, title: str,
+                        reject_threshold: float | None) -> None:
     write_report_files(report, d)
     atomic_write_text(d / "summary.txt", format_summary(run, report, title))
     atomic_write_text(d / "points.txt", format_point_table(report))
@@ -58,7 +65,6 @@ def write_report_dir(run: BlockRun, block_obj, report: dict, directory, title: s
     for name, data in images.items():
         atomic_write_bytes(d / f"{name}.png", data)
     atomic_write_text(d / "report.html", render_report_html(report, images, title=title))
-    return d
 
 
 def _control_xy(control):
