@@ -60,6 +60,8 @@ _CAUSES = {errno.ENOSPC: "the disk is full", errno.EDQUOT: "the disk quota is ex
            errno.EACCES: "no permission to write there", errno.EPERM: "no permission",
            errno.EROFS: "the file system is read-only",
            errno.ENOTDIR: "a part of the path is a file, not a directory",
+           # mkdir(exist_ok=True) of a path that is a file
+           errno.EEXIST: "a part of the path is a file, not a directory",
            errno.EISDIR: "the path is a directory"}
 
 
