@@ -321,3 +321,20 @@ def test_outputs_beside_the_block_are_accepted(blk, tmp_path):
     check_not_input(tmp_path / "d.json", "--json", [("BLOCK", blk)])
     check_not_input("-", "--json", [("BLOCK", blk)])
     check_not_input(tmp_path / "dd", "--report", [("BLOCK", blk)], whole=True)  # prefix only
+
+
+def test_a_signal_inside_an_extension_import_is_still_a_signal(monkeypatch):
+    """SIGTERM while gtsam's module initialises comes back as its ImportError: still exit
+    143 and one line, not a traceback (seen killing 'aerotri block' at random moments)."""
+    import aerotri.cli.info as info_cmd
+    from aerotri.cli.main import Terminated
+
+    def importing(*a, **k):
+        try:
+            raise Terminated()
+        except Terminated as e:
+            raise ImportError("initialization failed") from e
+
+    monkeypatch.setattr(info_cmd, "summarize", importing)
+    res = CliRunner().invoke(cli, ["info", str(DEMO)])
+    assert res.exit_code == 143 and res.output.strip() == "aerotri: terminated"

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import logging
+import os
 import signal
 import sys
 import threading
@@ -42,7 +43,15 @@ class Terminated(BaseException):
     """SIGTERM, raised in the main thread so that temporary outputs are removed."""
 
 
+_MAIN_PID = os.getpid()
+
+
 def _raise_terminated(signum, frame):
+    if os.getpid() != _MAIN_PID:
+        # a forked worker (a process pool) that inherited the handler: die as it would
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        os.kill(os.getpid(), signal.SIGTERM)
+        return
     raise Terminated()
 
 
@@ -100,9 +109,30 @@ class LazyGroup(click.Group):
         except Terminated:
             click.echo("aerotri: terminated", err=True)
             ctx.exit(143)
+        except Exception as e:
+            # a signal inside an extension's import comes back as its ImportError
+            cause = _signal_in(e)
+            if cause is None or debug:
+                raise
+            click.echo(f"aerotri: {cause[0]}", err=True)
+            ctx.exit(cause[1])
         finally:
             if main:
                 signal.signal(signal.SIGTERM, old_term)
+
+
+def _signal_in(e: BaseException):
+    """("interrupted", 130) or ("terminated", 143) when SIGINT or SIGTERM is in the chain
+    of ``e``, else None."""
+    seen = set()
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if isinstance(e, KeyboardInterrupt):
+            return "interrupted", 130
+        if isinstance(e, Terminated):
+            return "terminated", 143
+        e = e.__cause__ or e.__context__
+    return None
 
 
 def configure_logging(verbose: int = 0, quiet: int = 0) -> None:

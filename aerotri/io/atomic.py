@@ -265,6 +265,7 @@ def atomic_dir(path):
     problem = replace_problem(real)
     if problem:
         raise OutputPathError(f"{shown}: {problem}")
+    kept = f"{shown} is left as it was" if real.exists() else f"{shown} is not written"
     try:
         parent.mkdir(parents=True, exist_ok=True)
         remove_leftovers(parent, again=True)
@@ -294,7 +295,7 @@ def atomic_dir(path):
             # a file of the temporary directory is named as the file it was to become
             err = write_error(shown, e)
             raise BlockIOError(str(err).replace(str(tmp), str(shown))
-                               + f"; {shown} is left as it was", code=err.code) from e
+                               + f"; {kept}", code=err.code) from e
         raise
 
 
