@@ -338,3 +338,10 @@ def test_a_signal_inside_an_extension_import_is_still_a_signal(monkeypatch):
     monkeypatch.setattr(info_cmd, "summarize", importing)
     res = CliRunner().invoke(cli, ["info", str(DEMO)])
     assert res.exit_code == 143 and res.output.strip() == "aerotri: terminated"
+
+
+def test_an_output_inside_the_report_it_would_be_deleted_with_is_refused(tmp_path):
+    _old_report(tmp_path / "r")
+    res = CliRunner().invoke(cli, ["block", str(DEMO), "--report", str(tmp_path / "r"),
+                                   "--json", str(tmp_path / "r" / "mine.json")])
+    assert res.exit_code == 2 and "replaced as a whole" in res.output

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
@@ -54,6 +56,15 @@ def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
         problem = replace_problem(path) if path is not None and label in replaced else None
         if problem:
             raise click.BadParameter(f"{path}: {problem}", param_hint=label)
+    for rep in replaced:
+        if outputs.get(rep) is None:
+            continue
+        for label, path in outputs.items():
+            if label != rep and path not in (None, "-") and \
+                    Path(path).resolve().is_relative_to(Path(outputs[rep]).resolve()):
+                raise click.BadParameter(f"{path} is inside {rep} {outputs[rep]}, which is "
+                                         f"replaced as a whole; write it elsewhere",
+                                         param_hint=label)
 
 
 def stdout_outputs(**paths) -> bool:
