@@ -7,6 +7,7 @@ import click
 from aerotri.cli.options import (
     adjust_from,
     adjust_options,
+    check_outputs,
     csv_opt,
     json_opt,
     output_path_callback,
@@ -37,6 +38,8 @@ def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
     relative orientation and chaining, bundle, rejection at |w| > 4) and print a summary
     table (cm).  A block that fails is reported and the others carry on; the exit code is 1
     when any failed."""
+    check_outputs({"BLOCK": list(blocks)},
+                  {"--out": out_dir, "--json": json_path, "--csv": csv_path})
     from pathlib import Path
 
 

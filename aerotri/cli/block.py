@@ -12,6 +12,7 @@ from aerotri.cli.options import (
     adjust_from,
     adjust_options,
     block_arg,
+    check_outputs,
     csv_opt,
     json_opt,
     load_block,
@@ -45,6 +46,10 @@ def block(block, json_path, csv_path, report_dir, **params):
     orientation and model chaining, then a bundle (default) or independent-model
     adjustment; report the check-point errors m_x, m_y, m_z beside the predicted sigmas
     (centimetres on screen, metres in JSON and CSV; fields in docs/outputs.md)."""
+    check_outputs({"BLOCK": block},
+                  {"--json": json_path, "--csv": csv_path, "--report": report_dir},
+                  replaced=["--report"])
+
     to_stdout = stdout_outputs(json_path=json_path, csv_path=csv_path)
     b = load_block(block)
     ro = ro_from(b, params)

@@ -6,7 +6,7 @@ from dataclasses import asdict
 
 import click
 
-from aerotri.cli.options import adjust_from, adjust_options, json_opt, load_block
+from aerotri.cli.options import adjust_from, adjust_options, check_outputs, json_opt, load_block
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import input_checksum, provenance
 from aerotri.io.report import to_json_text, write_json
@@ -31,6 +31,7 @@ def table4(blocks, strip_method, json_path, **params):
     """Single strips and the block of every BLOCK, with (propagated) and without (equal)
     parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4; with
     --calibrate a column of the self-calibrating bundle too."""
+    check_outputs({"BLOCK": list(blocks)}, {"--json": json_path})
     options = adjust_from(params)
     calibrate = options.calibrate
     rows = []

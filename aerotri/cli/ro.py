@@ -6,7 +6,15 @@ from dataclasses import asdict
 
 import click
 
-from aerotri.cli.options import block_arg, json_opt, load_block, quiet, ro_from, ro_options
+from aerotri.cli.options import (
+    block_arg,
+    check_outputs,
+    json_opt,
+    load_block,
+    quiet,
+    ro_from,
+    ro_options,
+)
 from aerotri.errors import AerotriError
 from aerotri.io.provenance import provenance
 from aerotri.io.report import ro_report, write_json
@@ -34,6 +42,7 @@ def ro(block, strip_id, pair, angles, elements, json_path, **params):
     an aligned table of the elements with their sigmas (arc seconds; b_y, b_z as fractions
     of b_x), iterations, sigma0 and rejected points; --json writes both sets of elements
     (the method's in radians, opk in degrees) and mm (fields in docs/outputs.md)."""
+    check_outputs({"BLOCK": block}, {"--json": json_path})
     blk = load_block(block)
     opts = ro_from(blk, params, strip_id)
     models = orient_models(blk, opts, strip=strip_id, pair=pair)

@@ -41,7 +41,8 @@ def _ratio(seeds, method, model_covariance="intersection", **kw):
         sim = _sim(seed, 0.005, **kw)
         b = sim.block
         ties = [p for p in b.image.point_ids if b.point_role(p) in ("tie", "check")]
-        run = run_block(b, method=method, ro=ro_options_for(b), covariance=ties, reject_threshold=None,
+        run = run_block(b, method=method, ro=ro_options_for(b), covariance=ties,
+                        reject_threshold=None,
                         model_covariance=model_covariance)
         net, ids = run.result.network, run.result.predicted_ids
         d = net.XYZ_m[[net.point_index(p) for p in ids]] - sim.truth.point_xyz(ids)
