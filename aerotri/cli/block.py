@@ -49,7 +49,6 @@ def block(block, json_path, csv_path, report_dir, **params):
     check_outputs({"BLOCK": block},
                   {"--json": json_path, "--csv": csv_path, "--report": report_dir},
                   replaced=["--report"])
-
     to_stdout = stdout_outputs(json_path=json_path, csv_path=csv_path)
     b = load_block(block)
     ro = ro_from(b, params)

@@ -10,7 +10,7 @@ from aerotri.design.planned import read_planned_block
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.plan_plot import plot_plan
 from aerotri.io.report import to_json_text, write_json
-from aerotri.pipeline.block import footprints
+from aerotri.network import footprints
 
 
 @click.command("plan")
