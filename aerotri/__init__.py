@@ -11,6 +11,7 @@ The public API (a notebook walk-through is in ``docs/python-api.md``)::
     ro = aerotri.orient_models(block)                      # BlockRO: one ModelRO per model
     strips = aerotri.orient_strips(block)                  # StripsResult: single networks
     run = aerotri.adjust_block(block)                      # BlockRun
+    im = aerotri.adjust_block(block, aerotri.AdjustOptions(method="independent-models"))
     run.accuracy                                           # Accuracy(m_x=..., m_y=..., ...)
     sim = aerotri.simulate(aerotri.preset("demo"))         # Simulation: block and truth
     aerotri.write_block(sim.block, "demo_copy")
@@ -59,6 +60,8 @@ _API = {
     "Truth": ("aerotri.block", "Truth"),
     # result types
     "ROOptions": ("aerotri.relative.options", "ROOptions"),
+    "AdjustOptions": ("aerotri.adjust.options", "AdjustOptions"),
+    "Diagnostic": ("aerotri.diagnostics", "Diagnostic"),
     "ROResult": ("aerotri.relative.results", "ROResult"),
     "BlockRO": ("aerotri.relative.block", "BlockRO"),
     "ModelRO": ("aerotri.relative.block", "ModelRO"),

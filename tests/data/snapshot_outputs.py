@@ -27,8 +27,9 @@ from pathlib import Path
 ROOT = Path(os.environ.get("AEROTRI_SNAPSHOT_ROOT", Path(__file__).resolve().parents[2]))
 REAL = ROOT.parent / "shared" / "realdata"
 AREAS = ("area1", "area2", "area3", "area4", "area5", "area6", "demo")
-TIMING = re.compile(r"\[\s*\d+\.\d+ s\]")
-VOLATILE_KEYS = {"provenance", "elapsed_s", "timings", "elapsed", "wall_s", "created"}
+TIMING = re.compile(r"\[\s*\d+\.\d+ s\]|\b\d+\.\d+ s\b")
+VOLATILE_KEYS = {"provenance", "elapsed_s", "timings", "elapsed", "wall_s", "created",
+                 "seconds"}
 
 
 def cases(tmp: Path) -> list[tuple[str, list[str], bool]]:
@@ -93,7 +94,8 @@ def clean(obj):
 
 
 def mask(text: str, tmp: Path) -> str:
-    return TIMING.sub("[ t s]", text.replace(str(tmp), "TMP").replace(str(ROOT), "ROOT"))
+    text = re.sub(r"/tmp/tmp\w+", "TMP", text.replace(str(tmp), "TMP"))
+    return TIMING.sub("[ t s]", text.replace(str(ROOT), "ROOT"))
 
 
 def snapshot(outdir: Path) -> None:
@@ -105,9 +107,9 @@ def snapshot(outdir: Path) -> None:
             cmd = [exe, *args] + (["--json", str(tmp / "out.json")] if js else [])
             p = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT,
                                env={**os.environ, "COLUMNS": "120"})
-            (outdir / f"{name}.out").write_text(
+            (outdir / f"{name}.out").write_text(mask(
                 f"$ aerotri {' '.join(args)}\nexit {p.returncode}\n--- stdout\n"
-                + mask(p.stdout, tmp) + "\n--- stderr\n" + mask(p.stderr, tmp))
+                + p.stdout + "\n--- stderr\n" + p.stderr, tmp))
             if js and (tmp / "out.json").is_file():
                 data = clean(json.loads((tmp / "out.json").read_text()))
                 (outdir / f"{name}.json").write_text(
