@@ -18,7 +18,7 @@ from click.testing import CliRunner
 from conftest import REALDATA
 
 from aerotri.cli.main import cli
-from aerotri.io.exchange.common import load_oriented
+from aerotri.exchange.common import load_oriented
 from aerotri.io.tables import format_table4
 from aerotri.pipeline.table4 import COLUMNS, Table4Row
 

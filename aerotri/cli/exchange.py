@@ -1,6 +1,6 @@
 """``aerotri import FORMAT IN... OUT_BLOCK`` and ``aerotri export FORMAT SOURCE OUT``:
 COLMAP, BAL and PAT-B to and from a block directory (parsing only; the work is in
-:mod:`aerotri.io.exchange`)."""
+:mod:`aerotri.exchange`)."""
 
 from __future__ import annotations
 
@@ -9,12 +9,12 @@ from pathlib import Path
 import click
 
 from aerotri.errors import AerotriError
-from aerotri.io.exchange import load_oriented, write_imported
-from aerotri.io.exchange.bal import export_bal, import_bal
-from aerotri.io.exchange.colmap import DEFAULT_PIXEL_SIZE_UM, export_colmap, import_colmap
-from aerotri.io.exchange.common import read_strip_file
-from aerotri.io.exchange.patb import ORI_MATRICES, export_patb, import_patb
-from aerotri.io.exchange.photomodeler import import_photomodeler
+from aerotri.exchange import load_oriented, write_imported
+from aerotri.exchange.bal import export_bal, import_bal
+from aerotri.exchange.colmap import DEFAULT_PIXEL_SIZE_UM, export_colmap, import_colmap
+from aerotri.exchange.common import read_strip_file
+from aerotri.exchange.patb import ORI_MATRICES, export_patb, import_patb
+from aerotri.exchange.photomodeler import import_photomodeler
 
 FORMATS = ("colmap", "bal", "patb")
 IMPORT_FORMATS = FORMATS + ("photomodeler",)

@@ -28,8 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.errors import BlockFormatError
-from aerotri.io.atomic import atomic_write_text
-from aerotri.io.exchange.common import (
+from aerotri.exchange.common import (
     IDS_FILE,
     Imported,
     Oriented,
@@ -44,6 +43,7 @@ from aerotri.io.exchange.common import (
     undistort_radial,
     write_ids,
 )
+from aerotri.io.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
 

@@ -33,8 +33,7 @@ import numpy as np
 
 from aerotri.block import GroundPoints
 from aerotri.errors import BlockFormatError
-from aerotri.io.atomic import atomic_write_text
-from aerotri.io.exchange.common import (
+from aerotri.exchange.common import (
     IDS_FILE,
     Imported,
     Oriented,
@@ -46,6 +45,7 @@ from aerotri.io.exchange.common import (
     token,
     write_ids,
 )
+from aerotri.io.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
 

@@ -9,14 +9,14 @@ from click.testing import CliRunner
 from conftest import REALDATA
 
 from aerotri.cli.main import cli
-from aerotri.io import read_block
-from aerotri.io.exchange.bal import (
+from aerotri.exchange.bal import (
     import_bal,
     matrix_to_rodrigues,
     read_bal,
     residuals_px,
     rodrigues_to_matrix,
 )
+from aerotri.io import read_block
 from aerotri.rotations import opk_to_matrix
 
 BAL = REALDATA / "gtsam_bal_dubrovnik"

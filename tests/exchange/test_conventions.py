@@ -10,10 +10,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aerotri.cli.main import cli
+from aerotri.exchange.bal import matrix_to_rodrigues, rodrigues_to_matrix
+from aerotri.exchange.colmap import P_PHOTO_TO_CAM, read_colmap_text
+from aerotri.exchange.common import matrix_to_quat, nearest_rotation, quat_to_matrix
 from aerotri.io import read_block
-from aerotri.io.exchange.bal import matrix_to_rodrigues, rodrigues_to_matrix
-from aerotri.io.exchange.colmap import P_PHOTO_TO_CAM, read_colmap_text
-from aerotri.io.exchange.common import matrix_to_quat, nearest_rotation, quat_to_matrix
 from aerotri.rotations import matrix_to_opk, opk_to_matrix, wrap_angle
 
 angle = st.floats(-np.pi, np.pi, allow_nan=False)

@@ -13,7 +13,7 @@ from conftest import REALDATA, requires_realdata
 from aerotri.adjust.selfcal import SelfCalOptions, adjust_selfcal
 from aerotri.cli.main import cli
 from aerotri.errors import BlockFormatError
-from aerotri.io.exchange.photomodeler import import_photomodeler, photomodeler_camera
+from aerotri.exchange.photomodeler import import_photomodeler, photomodeler_camera
 from aerotri.pipeline.block import initial_network
 
 CAMCAL = REALDATA / "dbat_camcal"

@@ -6,6 +6,6 @@ Each format module has an ``import_<format>`` that returns an :class:`Imported` 
 direction loses: ``docs/exchange.md``.
 """
 
-from aerotri.io.exchange.common import Imported, Oriented, load_oriented, write_imported
+from aerotri.exchange.common import Imported, Oriented, load_oriented, write_imported
 
 __all__ = ["Imported", "Oriented", "load_oriented", "write_imported"]

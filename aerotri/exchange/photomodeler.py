@@ -32,7 +32,7 @@ import numpy as np
 
 from aerotri.block import GroundPoints
 from aerotri.errors import BlockFormatError
-from aerotri.io.exchange.common import Imported, assemble, camera
+from aerotri.exchange.common import Imported, assemble, camera
 from aerotri.rotations import opk_to_matrix
 
 FIXED_SIGMA = 1e-6

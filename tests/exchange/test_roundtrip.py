@@ -8,8 +8,8 @@ from click.testing import CliRunner
 from exchange_blocks import demo_with_truth, synthetic
 
 from aerotri.cli.main import cli
+from aerotri.exchange.common import _read_points_csv
 from aerotri.io import read_block
-from aerotri.io.exchange.common import _read_points_csv
 from aerotri.rotations import wrap_angle
 
 FORMATS = ("colmap", "bal", "patb")
