@@ -265,8 +265,8 @@ def measure(n_photos, a, colmap, rows, notes):
                   f"iterations, {len(run.result.rejected)} rejected)", flush=True)
             t1 = time.perf_counter()
             try:
-                from aerotri.io.tables import format_summary
                 from aerotri.pipeline.report import write_report_dir
+                from aerotri.report.tables import format_summary
 
                 # what `aerotri block DIR --report OUT` writes: the directory holds
                 # report.json (a separate --json would encode it a second time)

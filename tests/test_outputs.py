@@ -19,8 +19,8 @@ from conftest import REALDATA
 
 from aerotri.cli.main import cli
 from aerotri.exchange.common import load_oriented
-from aerotri.io.tables import format_table4
 from aerotri.pipeline.table4 import COLUMNS, Table4Row
+from aerotri.report.tables import format_table4
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT / "sample_blocks" / "demo"
@@ -182,7 +182,7 @@ def test_html_tables_images_and_escaping(report_dir, evil_block):
 
 
 def test_html_shows_rejected_observations(tmp_path):
-    from aerotri.io.html import render_report_html
+    from aerotri.report.html import render_report_html
 
     out = tmp_path / "r"
     res = _run(["-q", "block", str(ROOT / "sample_blocks" / "area1"), "--report", str(out)])

@@ -17,9 +17,9 @@ import numpy as np
 import pytest
 
 from aerotri.io.reader import read_block
-from aerotri.io.report import exterior_rows
 from aerotri.pipeline.block import initial_network, run_block
 from aerotri.relative.block import orient_block
+from aerotri.report.build import exterior_rows
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 LPS = REALDATA / "lps_addis_rmk_strip"

@@ -7,7 +7,7 @@ import click
 from aerotri.cli.options import csv_opt, json_opt, output_path_callback, quiet
 from aerotri.design.batch import format_batch, run_batch, summary_csv, summary_rows
 from aerotri.io.atomic import atomic_write_text
-from aerotri.io.report import to_json_text, write_json
+from aerotri.report.build import to_json_text, write_json
 
 
 @click.command("batch")

@@ -19,17 +19,17 @@ from aerotri.cli.options import (
     selfcal_options,
     stdout_outputs,
 )
-from aerotri.io.provenance import provenance
-from aerotri.io.report import (
+from aerotri.pipeline import ro_options_for
+from aerotri.pipeline.block import DEFAULT_ROBUST, run_block
+from aerotri.pipeline.report import write_report_dir
+from aerotri.report.build import (
     POINT_COLUMNS,
     rows_csv_text,
     write_json,
     write_output,
 )
-from aerotri.io.tables import format_summary
-from aerotri.pipeline import ro_options_for
-from aerotri.pipeline.block import DEFAULT_ROBUST, run_block
-from aerotri.pipeline.report import write_report_dir
+from aerotri.report.provenance import provenance
+from aerotri.report.tables import format_summary
 
 ALL_POINTS_MAX = 3000
 """Up to this many points ``--report`` computes the sigmas of every point by default: the

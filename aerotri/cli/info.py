@@ -5,8 +5,8 @@ from __future__ import annotations
 import click
 
 from aerotri.cli.options import block_arg, json_opt, load_block
-from aerotri.io.report import to_json_text, write_json
-from aerotri.io.tables import table
+from aerotri.report.build import to_json_text, write_json
+from aerotri.report.tables import table
 from aerotri.summary import summarize
 
 

@@ -8,9 +8,9 @@ from aerotri.cli.options import csv_opt, json_opt, output_path_callback
 from aerotri.design.plan import format_plan, plan_block
 from aerotri.design.planned import read_planned_block
 from aerotri.io.atomic import atomic_write_text
-from aerotri.io.plan_plot import plot_plan
-from aerotri.io.report import to_json_text, write_json
 from aerotri.pipeline.block import footprints
+from aerotri.report.build import to_json_text, write_json
+from aerotri.report.plan_plot import plot_plan
 
 
 @click.command("plan")

@@ -8,10 +8,10 @@ import click
 
 from aerotri.cli.options import calibrate_options, json_opt, load_block, selfcal_options
 from aerotri.errors import AerotriError
-from aerotri.io.provenance import input_checksum, provenance
-from aerotri.io.report import to_json_text, write_json
-from aerotri.io.tables import format_table4
 from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, table4_row
+from aerotri.report.build import to_json_text, write_json
+from aerotri.report.provenance import input_checksum, provenance
+from aerotri.report.tables import format_table4
 
 
 @click.group("report")

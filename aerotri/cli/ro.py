@@ -6,10 +6,10 @@ import click
 
 from aerotri.cli.options import block_arg, json_opt, load_block, quiet, ro_options
 from aerotri.errors import AerotriError
-from aerotri.io.provenance import provenance
-from aerotri.io.report import ro_report, write_json
-from aerotri.io.tables import format_ro_table, table
 from aerotri.pipeline import orient_models
+from aerotri.report.build import ro_report, write_json
+from aerotri.report.provenance import provenance
+from aerotri.report.tables import format_ro_table, table
 
 
 @click.command("ro")

@@ -14,10 +14,10 @@ from aerotri.cli.options import (
     stdout_outputs,
 )
 from aerotri.errors import AerotriError
-from aerotri.io.provenance import provenance
-from aerotri.io.report import STRIP_SCHEMA, write_json, write_points_csv
-from aerotri.io.tables import format_table
 from aerotri.pipeline import run_strips
+from aerotri.report.build import STRIP_SCHEMA, write_json, write_points_csv
+from aerotri.report.provenance import provenance
+from aerotri.report.tables import format_table
 
 ORIENT_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
 

@@ -10,10 +10,10 @@ from pathlib import Path
 import click
 
 from aerotri.cli.options import calibrate_options, json_opt, load_block, selfcal_options
-from aerotri.io.report import to_json_text, write_json
-from aerotri.io.tables import format_table4
 from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, table4_row
 from aerotri.relative import ROOptions
+from aerotri.report.build import to_json_text, write_json
+from aerotri.report.tables import format_table4
 from aerotri.simulation import preset, simulate
 from aerotri.study import experiments as E
 from aerotri.study import gnss as G

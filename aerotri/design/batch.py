@@ -19,10 +19,10 @@ import numpy as np
 
 from aerotri.design.runner import run_tasks
 from aerotri.errors import AerotriError
-from aerotri.io.provenance import provenance
 from aerotri.io.reader import read_block
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
+from aerotri.report.provenance import provenance
 
 REJECT_THRESHOLD = 4.0
 """The default of ``aerotri block --reject-threshold``."""

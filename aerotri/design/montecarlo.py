@@ -32,11 +32,11 @@ import numpy as np
 from aerotri.accuracy import Accuracy
 from aerotri.design.runner import run_tasks
 from aerotri.errors import AerotriError
-from aerotri.io.report import _clean
 from aerotri.io.study_store import StudyDir
 from aerotri.pipeline import ro_options_for, run_strips
 from aerotri.pipeline.block import run_block
 from aerotri.pipeline.table4 import COLUMNS, PAPER_TABLE4, WEIGHTS
+from aerotri.report.build import json_ready
 from aerotri.simulation import PRESETS, SimulationConfig, config_as_dict, preset, simulate
 from aerotri.simulation.config import SimulationError
 
@@ -210,13 +210,13 @@ def run_realisation(task: Task) -> dict:
                 out["check_points"] = _check_rows(run)
         except _COMPUTE_ERRORS as e:
             out["cells"][col] = {"error": str(e)}
-    return _clean(out)
+    return json_ready(out)
 
 
 def result_text(result: dict) -> str:
     """The bytes of a result file: JSON, floats by ``repr`` (exact), keys in insertion
     order, no NaN."""
-    return json.dumps(_clean(result), indent=1, allow_nan=False) + "\n"
+    return json.dumps(json_ready(result), indent=1, allow_nan=False) + "\n"
 
 
 # -- summary -----------------------------------------------------------------------------
@@ -279,7 +279,7 @@ def summarise(study: Study, results: list[dict]) -> dict:
     if paper is not None and base is not None and replace(study.design, seed=base.seed) == base:
         out["paper"] = {"columns": {c: dict(zip(AXES, v)) for c, v in zip(COLUMNS, paper[:4])},
                         "n_check": paper[4], "strips": paper[5], "unit": "cm"}
-    return _clean(out)
+    return json_ready(out)
 
 
 def summary_csv(summary: dict) -> str:

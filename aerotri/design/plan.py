@@ -31,7 +31,7 @@ import numpy as np
 from aerotri.adjust import adjust_bundle
 from aerotri.design.planned import PlannedBlock, project_mm
 from aerotri.errors import DegenerateGeometryError
-from aerotri.io.report import _clean
+from aerotri.report.build import json_ready
 
 DELTA0 = 4.13
 """Baarda's non-centrality for alpha0 = 0.1 % (two-sided, one dimension), beta0 = 80 %."""
@@ -155,7 +155,7 @@ class PlanResult:
                                                    self.obs_mdb_mm)],
             "warnings": list(self.warnings),
         }
-        return _clean(out)
+        return json_ready(out)
 
     def _reliability_summary(self) -> dict:
         if not self.dense:

@@ -31,12 +31,12 @@ from aerotri.chaining import assemble_block_detailed, grow_block
 from aerotri.chaining.gnss import navigation_start
 from aerotri.crs import LocalFrame
 from aerotri.errors import DegenerateGeometryError, NotConvergedError
-from aerotri.io.report import GroupDifferences, block_report
 from aerotri.model import form_models
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
 from aerotri.relative import ROOptions
 from aerotri.relative.block import orient_block
+from aerotri.report.build import GroupDifferences, block_report
 
 METHODS = ("bundle", "independent-models")
 
@@ -85,7 +85,7 @@ class BlockRun:
 
     def report(self, block, *, provenance: dict | None = None) -> dict:
         """The complete JSON-ready report (schema ``aerotri.block/2``, see
-        :func:`aerotri.io.report.block_report`); ``block`` is the block as read."""
+        :func:`aerotri.report.build.block_report`); ``block`` is the block as read."""
         return block_report(self, block, provenance=provenance)
 
 

@@ -11,11 +11,11 @@ import numpy as np
 from aerotri.gc_pause import gc_paused
 from aerotri.io.atomic import atomic_write_bytes, atomic_write_text
 from aerotri.io.gnss import gnss_corrections_csv
-from aerotri.io.html import render_report_html
-from aerotri.io.plot import photo_rms_png, residuals_png, w_histogram_png
-from aerotri.io.report import write_report_files
-from aerotri.io.tables import format_point_table, format_summary
 from aerotri.pipeline.block import BlockRun, footprints
+from aerotri.report.build import write_report_files
+from aerotri.report.html import render_report_html
+from aerotri.report.plot import photo_rms_png, residuals_png, w_histogram_png
+from aerotri.report.tables import format_point_table, format_summary
 
 
 @gc_paused()

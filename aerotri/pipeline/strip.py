@@ -24,10 +24,10 @@ from aerotri.adjust import strip_bundle
 from aerotri.chaining.orient import orient_strip
 from aerotri.chaining.strip import build_strip
 from aerotri.errors import AerotriError
-from aerotri.io.report import GroupDifferences, differences_report
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
 from aerotri.relative import ROOptions
+from aerotri.report.build import GroupDifferences, differences_report
 
 STRIP_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
 
@@ -161,7 +161,7 @@ class StripsResult:
         return [r.group() for r in self.runs]
 
     def report(self) -> dict:
-        """The JSON layout of issue 4 (see :mod:`aerotri.io.report`)."""
+        """The JSON layout of issue 4 (see :mod:`aerotri.report.build`)."""
         return differences_report(self.groups(), extra={
             "block": self.block, "method": self.method, "ro_options": asdict(self.ro_options)})
 

@@ -1,6 +1,6 @@
 """Relative orientation of the models of a :class:`aerotri.block.Block` (:func:`orient_block`,
 the one path from a block to its RO results).  No file access here; the report (JSON,
-table) is laid out in :mod:`aerotri.io.report` and :mod:`aerotri.io.tables`.
+table) is laid out in :mod:`aerotri.report.build` and :mod:`aerotri.report.tables`.
 
 Policy for every caller (``aerotri ro``, chaining, the independent-model adjustment):
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from aerotri.io.tables import table
+from aerotri.report.tables import table
 
 # Table 1 of the method: RMS errors of the elements, arc seconds, for 6, 9, 12, 16 points
 PAPER_TABLE1 = {

@@ -127,8 +127,8 @@ def test_block_with_untied_strip_fails_naming_it(tmp_path):
 @pytest.mark.skipif(not (SAMPLES / "area5").is_dir(), reason="sample blocks not present")
 def test_block_beats_single_strips_on_sample_area():
     from aerotri.io.reader import read_block
-    from aerotri.io.tables import format_table4
     from aerotri.pipeline.table4 import COLUMNS, PAPER_TABLE4, table4_row
+    from aerotri.report.tables import format_table4
 
     row = table4_row(read_block(SAMPLES / "area5"))
     text = format_table4([row], columns=COLUMNS, paper=PAPER_TABLE4)

@@ -12,9 +12,9 @@ from click.testing import CliRunner
 from aerotri.accuracy import point_differences
 from aerotri.block import GroundPoints
 from aerotri.cli.main import cli
-from aerotri.io.report import GroupDifferences, differences_report
-from aerotri.io.tables import format_table
 from aerotri.io.writer import write_block
+from aerotri.report.build import GroupDifferences, differences_report
+from aerotri.report.tables import format_table
 
 from .synth import make_block
 
@@ -125,7 +125,7 @@ def test_report_layout_and_table_are_general():
 
 
 def test_points_csv_leaves_unknown_differences_empty(tmp_path):
-    from aerotri.io.report import write_points_csv
+    from aerotri.report.build import write_points_csv
 
     g = GroundPoints(["h", "v"], ["horizontal", "vertical"],
                      [[5, 5, math.nan], [math.nan, math.nan, 2.0]], np.full((2, 3), 0.01))

@@ -74,10 +74,10 @@ def test_ro_errors():
 
 
 def test_table_and_json_of_a_failed_model():
-    from aerotri.io.report import ro_report
-    from aerotri.io.tables import format_angle, format_ro_table, table
     from aerotri.relative import ROOptions, solve_pair
     from aerotri.relative.block import ModelRO
+    from aerotri.report.build import ro_report
+    from aerotri.report.tables import format_angle, format_ro_table, table
     xy = np.array([[0.0, 0.0], [10, 0], [0, 10], [10, 10]])
     r = solve_pair(xy, xy - [5, 0], 100.0, ROOptions(), point_ids=list("abcd"))
     good = solve_pair(*_demo_pair(), 100.0, ROOptions())

@@ -42,8 +42,8 @@ from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
 from aerotri.gc_pause import gc_paused
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
-from aerotri.io.rows import flat_rows_csv, flat_rows_json
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
+from aerotri.report.rows import flat_rows_csv, flat_rows_json
 from aerotri.rotations import matrix_to_opk
 
 POINT_FIELDS = ("point", "role", "strip", "X_m", "Y_m", "Z_m", "dX_m", "dY_m", "dZ_m")
@@ -69,12 +69,14 @@ class GroupDifferences:
     extra: dict = field(default_factory=dict)
 
 
-def _clean(v):
-    """NaN/inf -> None, numpy scalars -> Python, recursively."""
+def json_ready(v):
+    """``v`` ready for ``json.dumps(allow_nan=False)``: NaN/inf -> None (null), numpy
+    scalars -> Python, tuples -> lists, recursively (every JSON file of aerotri, reports and
+    design studies alike)."""
     if isinstance(v, dict):
-        return {k: _clean(x) for k, x in v.items()}
+        return {k: json_ready(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
-        return [_clean(x) for x in v]
+        return [json_ready(x) for x in v]
     if hasattr(v, "item") and not isinstance(v, (str, bytes)):
         v = v.item()
     if isinstance(v, float) and not math.isfinite(v):
@@ -117,7 +119,7 @@ def differences_report(groups: Sequence[GroupDifferences], *, group_key: str = "
     out[group_key] = [{"id": g.id, **g.extra, "check_points": _stats(g.check),
                        "control_points": _stats(g.control)} for g in groups]
     out["points"] = point_rows(groups, group_field)
-    return _clean(out)
+    return json_ready(out)
 
 
 def _encode(v, level: int = 0) -> str:
@@ -144,7 +146,7 @@ def to_json_text(report: dict) -> str:
     try:
         return _encode(report) + "\n"
     except (TypeError, ValueError):    # numpy scalars, NaN: clean first
-        return _encode(_clean(report)) + "\n"
+        return _encode(json_ready(report)) + "\n"
 
 
 def write_output(path, text: str) -> None:
@@ -485,7 +487,7 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
     block : aerotri.block.Block
         The block as read (names, strips, cameras, roles).
     provenance : dict, optional
-        :func:`aerotri.io.provenance.provenance` of the run (the options in force are
+        :func:`aerotri.report.provenance.provenance` of the run (the options in force are
         its ``options``).
     """
     obs = observation_rows(run, block)
@@ -509,7 +511,7 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
     if cal is not None:
         out["calibration"] = cal          # only a self-calibrating bundle has the section
     big = {k: out.pop(k) for k in ("points", "observations")}
-    out = _clean(out)
+    out = json_ready(out)
     # the long lists are JSON-ready as built (str, bool, int, Python floats, None for NaN)
     out.update(big)
     return out
@@ -583,8 +585,8 @@ def _unit_keys(values: dict, system: str, angle_unit: str = "rad") -> dict:
 
 
 def _num(x):
-    """One number, JSON-ready (:func:`_clean` of its float)."""
-    return _clean(float(x))
+    """One number, JSON-ready (:func:`json_ready` of its float)."""
+    return json_ready(float(x))
 
 
 def ro_report(models, *, provenance: dict | None = None, photogrammetric: bool = True) -> dict:

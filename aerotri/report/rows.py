@@ -82,7 +82,7 @@ def flat_rows_json(rows) -> list[str] | None:
 
 
 def _csv_column(col, digits: int):
-    """CSV cells of one column as :func:`aerotri.io.report._csv_cell` writes them."""
+    """CSV cells of one column as :func:`aerotri.report.build._csv_cell` writes them."""
     types = set(map(type, col))
     spec = f".{digits}f"
     if types <= {float, type(None)}:

@@ -97,7 +97,7 @@ def _f(v, fmt: str, scale: float = 1.0) -> str:
 def format_summary(run, report: dict, title: str = "") -> str:
     """The Table-4 style summary of one block run and the adjustment figures.
 
-    ``report`` is the run's :func:`aerotri.io.report.block_report`.
+    ``report`` is the run's :func:`aerotri.report.build.block_report`.
     """
     adj = report["adjustment"]
     text = format_table([run.group()], title=title, group_label="block",

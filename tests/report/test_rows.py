@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from aerotri.io.report import _csv_cell, rows_csv_text
-from aerotri.io.rows import flat_rows_csv, flat_rows_json
+from aerotri.report.build import _csv_cell, rows_csv_text
+from aerotri.report.rows import flat_rows_csv, flat_rows_json
 
 
 def _rows():

@@ -147,7 +147,7 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
     Parameters
     ----------
     report : mapping
-        :func:`aerotri.io.report.block_report`.
+        :func:`aerotri.report.build.block_report`.
     images : mapping of str to bytes
         PNG figures by key: ``residuals`` (vectors over the footprints), ``w_histogram``,
         ``photo_rms``; a missing key leaves its figure out.

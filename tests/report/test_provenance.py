@@ -8,9 +8,9 @@ import shutil
 from pathlib import Path
 
 from aerotri import __version__
-from aerotri.io.provenance import input_checksum, provenance
+from aerotri.report.provenance import input_checksum, provenance
 
-DEMO = Path(__file__).resolve().parents[1] / "sample_blocks" / "demo"
+DEMO = Path(__file__).resolve().parents[2] / "sample_blocks" / "demo"
 
 
 def test_checksum_is_sha256_of_each_file_and_changes_with_one_byte(tmp_path):
