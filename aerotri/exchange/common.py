@@ -22,8 +22,10 @@ import numpy as np
 from aerotri.block import Block, Camera, Exterior, ImageObservations, Strip
 from aerotri.errors import BlockFormatError
 from aerotri.io.atomic import atomic_write_text
-from aerotri.io.reader import _floats, _ids, _Problems, _read_csv, read_block
-from aerotri.io.writer import _csv, write_block
+from aerotri.io.reader import read_block
+from aerotri.io.text import Problems, float_column, id_column, read_csv
+from aerotri.io.text import csv_field as _csv
+from aerotri.io.writer import write_block
 from aerotri.model import intersect_rays
 from aerotri.rotations import matrix_to_opk, opk_to_matrix
 
@@ -213,7 +215,7 @@ def _header(path: Path) -> list[str]:
         with open(path, encoding="utf-8-sig") as fh:
             return [h.strip() for h in fh.readline().split(",")]
     except (OSError, UnicodeDecodeError):
-        return []  # _read_csv reports it
+        return []  # read_csv reports it
 
 
 def _read_columns(path: Path, ids_col: str, columns):
@@ -235,12 +237,12 @@ def _read_columns(path: Path, ids_col: str, columns):
         name = next((h for h in (c, f"{c}_m", f"{c}_deg", f"{c}_rad") if h in header), c)
         chosen.append(name)
         to_deg.append(name.endswith("_rad"))
-    problems = _Problems()
-    cols, lines = _read_csv(path, (ids_col, *chosen), problems)
+    problems = Problems()
+    cols, lines = read_csv(path, (ids_col, *chosen), problems)
     if cols is None:
         problems.raise_if_any()
-    ids = _ids(cols[ids_col], lines, problems, str(path), ids_col)
-    vals = np.column_stack([_floats(cols[c], lines, problems, str(path), c)[0]
+    ids = id_column(cols[ids_col], lines, problems, str(path), ids_col)
+    vals = np.column_stack([float_column(cols[c], lines, problems, str(path), c)[0]
                             for c in chosen]).reshape(-1, len(columns))
     problems.raise_if_any()
     vals[:, to_deg] = np.degrees(vals[:, to_deg])
@@ -392,8 +394,8 @@ def read_ids(path) -> Ids | None:
     path = Path(path)
     if not path.is_file():
         return None
-    problems = _Problems()
-    cols, lines = _read_csv(path, IDS_COLUMNS[:3], problems, optional=IDS_COLUMNS[3:])
+    problems = Problems()
+    cols, lines = read_csv(path, IDS_COLUMNS[:3], problems, optional=IDS_COLUMNS[3:])
     problems.raise_if_any()
     n = len(lines)
     get = {c: cols.get(c, [""] * n) for c in IDS_COLUMNS}
@@ -415,8 +417,8 @@ def read_ids(path) -> Ids | None:
         elif kind == "camera":
             cameras[key] = name
             if get["sigma_mm"][i]:
-                v, _ = _floats([get["sigma_mm"][i]], lines[i:i + 1], problems, str(path),
-                               "sigma_mm")
+                v, _ = float_column([get["sigma_mm"][i]], lines[i:i + 1], problems,
+                                    str(path), "sigma_mm")
                 problems.raise_if_any()
                 if not v[0] > 0:
                     raise BlockFormatError("sigma must be > 0", str(path), int(lines[i]),
@@ -432,8 +434,8 @@ def read_ids(path) -> Ids | None:
 def read_strip_file(path):
     """Strips from a ``--strip-file``: CSV ``photo,strip``, rows in flight order."""
     path = Path(path)
-    problems = _Problems()
-    cols, lines = _read_csv(path, ("photo", "strip"), problems)
+    problems = Problems()
+    cols, lines = read_csv(path, ("photo", "strip"), problems)
     problems.raise_if_any()
     strips: dict[str, list[str]] = {}
     seen = {}

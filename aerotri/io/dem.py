@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.errors import BlockFormatError
-from aerotri.io.reader import _floats, _Problems, _read_csv
+from aerotri.io.text import Problems, float_column, read_csv
 from aerotri.terrain import DemGrid
 
 SPACING_TOLERANCE = 1e-6
@@ -136,10 +136,10 @@ def _axis(values, file, name):
 
 def _read_csv_grid(p: Path) -> DemGrid:
     file = str(p)
-    problems = _Problems()
-    cols, lines = _read_csv(p, ("X", "Y", "Z"), problems)
+    problems = Problems()
+    cols, lines = read_csv(p, ("X", "Y", "Z"), problems)
     problems.raise_if_any()
-    X, Y, Z = (_floats(cols[c], lines, problems, file, c)[0] for c in "XYZ")
+    X, Y, Z = (float_column(cols[c], lines, problems, file, c)[0] for c in "XYZ")
     problems.raise_if_any()
     ux, dx = _axis(X, file, "X")
     uy, dy = _axis(Y, file, "Y")

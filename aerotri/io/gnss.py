@@ -13,7 +13,7 @@ FORMAT (``docs/formats.md``):
   ``boresight_sigma_deg``, ``imu_convention``.
 
 Problems are collected with file, line and field like every other input
-(:mod:`aerotri.io.reader`, whose CSV helpers this module uses).
+(:mod:`aerotri.io.reader`; the CSV helpers of :mod:`aerotri.io.text`).
 """
 
 from __future__ import annotations
@@ -23,8 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
-from aerotri.io import reader as _reader
-from aerotri.io.text import csv_field, float_text
+from aerotri.io.text import (
+    csv_field,
+    csv_header,
+    duplicate_ids,
+    float_column,
+    float_text,
+    id_column,
+    read_csv,
+)
 from aerotri.io.toml_schema import num
 from aerotri.navigation import (
     IMU_CONVENTIONS,
@@ -101,31 +108,31 @@ def read_settings(table, problems, file: str, key_lines: dict) -> GnssSettings:
 
 def _read_gnss(path: Path, problems) -> GnssPositions | None:
     file = str(path)
-    cols, lines = _reader._read_csv(path, ("photo", "X", "Y", "Z"), problems,
-                                    optional=SIGMA_COLUMNS + ("time",))
+    cols, lines = read_csv(path, ("photo", "X", "Y", "Z"), problems,
+                           optional=SIGMA_COLUMNS + ("time",))
     if cols is None:
         return None
     n0 = len(problems.items)
-    ids = _reader._ids(cols["photo"], lines, problems, file, "photo")
-    xyz = np.column_stack([_reader._floats(cols[c], lines, problems, file, c)[0]
+    ids = id_column(cols["photo"], lines, problems, file, "photo")
+    xyz = np.column_stack([float_column(cols[c], lines, problems, file, c)[0]
                            for c in "XYZ"]).reshape(-1, 3)
     sig = np.full((len(ids), 3), np.nan)
     for k, c in enumerate(SIGMA_COLUMNS):
         if c in cols:
-            vals, empty = _reader._floats(cols[c], lines, problems, file, c, allow_empty=True)
+            vals, empty = float_column(cols[c], lines, problems, file, c, allow_empty=True)
             for i in np.flatnonzero(~empty & np.isfinite(vals) & (vals <= 0))[:20]:
                 problems.add(f"sigma must be > 0 m, got {cols[c][i]!r}", file, int(lines[i]), c)
             sig[:, k] = np.where(vals > 0, vals, np.nan)
     t = np.full(len(ids), np.nan)
     if "time" in cols:
-        t, empty = _reader._floats(cols["time"], lines, problems, file, "time",
-                                   allow_empty=True)
+        t, empty = float_column(cols["time"], lines, problems, file, "time",
+                                allow_empty=True)
         if np.any(empty) and not np.all(empty):
             i = int(np.flatnonzero(empty)[0])
             problems.add("time given on some rows only: give every exposure time or none "
                          "(the drift then runs with the photo sequence)", file,
                          int(lines[i]), "time")
-    _reader._duplicate_ids(ids, lines, problems, file, "photo")
+    duplicate_ids(ids, lines, problems, file, "photo")
     if len(problems.items) > n0:
         return None
     return GnssPositions(tuple(ids.tolist()), xyz, sig, t, lines)
@@ -138,20 +145,20 @@ def _read_imu(path: Path, problems, settings: GnssSettings, stated: bool):
     """imu.csv as (ImuAttitudes or None, its convention): the header's angle names decide;
     ``[gnss] imu_convention``, when ``stated``, must agree."""
     file = str(path)
-    header = _reader._header(path)
+    header = csv_header(path)
     conv = ("opk" if "omega" in header else "rph" if "roll" in header
             else settings.imu_convention)
     if stated and conv != settings.imu_convention:
         problems.add(f"the columns are {conv} ({', '.join(_ANGLES[conv])}) but [gnss] "
                      f"imu_convention is {settings.imu_convention!r}", file, 1,
                      _ANGLES[conv][0])
-    cols, lines = _reader._read_csv(path, ("photo",) + _ANGLES[conv], problems,
-                                    optional=("convention",))
+    cols, lines = read_csv(path, ("photo",) + _ANGLES[conv], problems,
+                           optional=("convention",))
     if cols is None:
         return None, conv
     n0 = len(problems.items)
-    ids = _reader._ids(cols["photo"], lines, problems, file, "photo")
-    ang = np.column_stack([_reader._floats(cols[c], lines, problems, file, c)[0]
+    ids = id_column(cols["photo"], lines, problems, file, "photo")
+    ang = np.column_stack([float_column(cols[c], lines, problems, file, c)[0]
                            for c in _ANGLES[conv]]).reshape(-1, 3)
     for i, c in enumerate(cols.get("convention", [])):
         if c and c != conv:
@@ -163,7 +170,7 @@ def _read_imu(path: Path, problems, settings: GnssSettings, stated: bool):
                           "roll-pitch-heading in degrees, docs/gnss.md)"), file,
                          int(lines[i]), "convention")
             break
-    _reader._duplicate_ids(ids, lines, problems, file, "photo")
+    duplicate_ids(ids, lines, problems, file, "photo")
     if len(problems.items) > n0:
         return None, conv
     rad = np.radians(ang)

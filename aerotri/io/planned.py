@@ -21,16 +21,8 @@ import numpy as np
 from aerotri.block import Exterior, GroundPoints
 from aerotri.errors import AerotriError, BlockFormatError
 from aerotri.io.dem import read_dem
-from aerotri.io.reader import (
-    _floats,
-    _ids,
-    _Problems,
-    _read_csv,
-    _read_exterior,
-    _read_ground,
-    _read_image,
-    _read_toml,
-)
+from aerotri.io.reader import _read_exterior, _read_ground, _read_image, _read_toml
+from aerotri.io.text import Problems, float_column, id_column, read_csv
 from aerotri.terrain import DemGrid
 
 DEM_FILES = ("dem.asc", "dem.csv")
@@ -78,13 +70,13 @@ class PlannedFiles:
         return {p: self.meta["cameras"][self.meta["photo_camera"][p]] for p in self.photos}
 
 
-def _read_ties(path: Path, problems: _Problems):
+def _read_ties(path: Path, problems: Problems):
     file = str(path)
-    cols, lines = _read_csv(path, ("point", "X", "Y", "Z"), problems)
+    cols, lines = read_csv(path, ("point", "X", "Y", "Z"), problems)
     if cols is None:
         return (), np.zeros((0, 3))
-    ids = _ids(cols["point"], lines, problems, file, "point")
-    xyz = np.column_stack([_floats(cols[c], lines, problems, file, c)[0] for c in "XYZ"])
+    ids = id_column(cols["point"], lines, problems, file, "point")
+    xyz = np.column_stack([float_column(cols[c], lines, problems, file, c)[0] for c in "XYZ"])
     return tuple(ids.tolist()), xyz
 
 
@@ -108,7 +100,7 @@ def read_planned_files(path, *, geometry_only: bool = False,
         Photos without a planned exterior orientation, a camera without a frame format.
     """
     root = Path(path)
-    problems = _Problems()
+    problems = Problems()
     if not root.is_dir():
         raise BlockFormatError("not a block directory (expected block.toml, exterior.csv "
                                "and ground_points.csv in it)", str(root))

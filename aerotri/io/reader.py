@@ -19,8 +19,6 @@ nearest valid key; missing required ones are errors.  A UTF-8 byte-order mark is
 
 from __future__ import annotations
 
-import csv
-import io
 import math
 import re
 import sys
@@ -39,9 +37,17 @@ from aerotri.block import (
 )
 from aerotri.camera import block_photo_coordinates
 from aerotri.crs import CRSError, resolve_crs
-from aerotri.errors import AerotriError, BlockFormatError
+from aerotri.errors import AerotriError
 from aerotri.gc_pause import gc_paused
 from aerotri.io.gnss import read_navigation
+from aerotri.io.text import (
+    Problems,
+    csv_header,
+    duplicate_ids,
+    float_column,
+    id_column,
+    read_csv,
+)
 from aerotri.io.toml_schema import camera_v2, flag_warnings, key_lines, num, unknown_keys
 from aerotri.plausibility import Severity, check_block
 
@@ -53,26 +59,6 @@ else:  # pragma: no cover
 
 FILE_ROLES = ("control", "horizontal", "vertical", "check")
 MIN_MODEL_POINTS = 6
-
-
-class _Problems:
-    """Collects format problems; raises them all together."""
-
-    def __init__(self):
-        self.items: list[BlockFormatError] = []
-
-    def add(self, message, file=None, line=None, field=None):
-        self.items.append(BlockFormatError(message, file=file, line=line, field=field))
-
-    def raise_if_any(self):
-        if self.items:
-            first = self.items[0]
-            err = BlockFormatError(first.detail, first.file, first.line, first.field)
-            err.problems = list(self.items)
-            if len(self.items) > 1:
-                err.args = (str(first) + f" (and {len(self.items) - 1} more problem"
-                            + ("s" if len(self.items) > 2 else "") + ")",)
-            raise err
 
 
 # --------------------------------------------------------------------------------------
@@ -117,7 +103,7 @@ def _line_of(text: str, key: str):
     return None
 
 
-def _read_toml(path: Path, problems: _Problems):
+def _read_toml(path: Path, problems: Problems):
     file = str(path)
     try:
         text = path.read_text(encoding="utf-8-sig")  # a UTF-8 BOM (Windows editors) is accepted
@@ -253,185 +239,24 @@ def _read_toml(path: Path, problems: _Problems):
 # CSV
 # --------------------------------------------------------------------------------------
 
-def _read_plain_csv(text: str, required, optional=()):
-    """:func:`_read_csv`'s result for a plain file, or None to take the csv module's path.
-
-    Plain: no quotes, no spaces or tabs, ``\n`` or ``\r\n`` line ends, every row as wide
-    as the header, the required columns present.  Then a row is a line split at the
-    commas, and the columns come out of one ``zip`` (about 10 times faster than the csv
-    module cell by cell at a million rows).
-    """
-    if any(c in text for c in '" \t\x0b\x0c\x1c\x1d\x1e\x85\u2028\u2029'):
-        return None
-    if "\r" in text:
-        if text.count("\r") != text.count("\r\n"):
-            return None
-        text = text.replace("\r\n", "\n")
-    raw = text.split("\n")
-    if raw and raw[-1] == "":
-        raw.pop()
-    if not raw:
-        return None
-    header = raw[0].split(",")
-    if any(c not in header for c in required):
-        return None
-    names = list(required) + [c for c in optional if c in header]
-    pos = [header.index(c) for c in names]
-    lines, rows = [], []
-    for ln, r in enumerate(raw[1:], 2):
-        if r.replace(",", ""):
-            lines.append(ln)
-            rows.append(r)
-    width = len(header)
-    split = [r.split(",") for r in rows]
-    if any(len(r) != width for r in split):
-        return None
-    cols_all = list(zip(*split)) if split else [()] * width
-    cols = {c: list(cols_all[k]) for c, k in zip(names, pos)}
-    return cols, np.array(lines, dtype=np.int64)
-
-
-def _read_csv(path: Path, required, problems: _Problems, optional=()):
-    """Rows of a CSV file as columns of stripped strings.
-
-    Returns
-    -------
-    cols : dict of str to list of str, or None if the file could not be parsed
-    lines : ndarray of int, the 1-based line of every row
-    """
-    file = str(path)
-    try:
-        fh = open(path, newline="", encoding="utf-8-sig")  # noqa: SIM115 (closed by with below)
-    except FileNotFoundError:
-        problems.add(f"missing file {path.name}", file)
-        return None, None
-    except OSError as e:
-        problems.add(f"cannot read: {e}", file)
-        return None, None
-    with fh:
-        try:
-            text = fh.read()
-        except UnicodeDecodeError as e:
-            problems.add(f"not a CSV file: {e}", file, 1)
-            return None, None
-        fast = _read_plain_csv(text, required, optional)
-        if fast is not None:
-            return fast
-        reader = csv.reader(io.StringIO(text, newline=""))
-        try:
-            header = next(reader)
-        except StopIteration:
-            problems.add(f"empty file; expected the header {','.join(required)}", file, 1)
-            return None, None
-        except (csv.Error, UnicodeDecodeError) as e:
-            problems.add(f"not a CSV file: {e}", file, 1)
-            return None, None
-        header = [h.strip() for h in header]
-        missing = [c for c in required if c not in header]
-        if missing:
-            for c in missing:
-                problems.add(f"missing column '{c}' (header must have {','.join(required)})",
-                             file, 1, c)
-            return None, None
-        names = list(required) + [c for c in optional if c in header]
-        pos = {c: header.index(c) for c in names}
-        width = max(pos.values()) + 1
-        cols = {c: [] for c in names}
-        lines = []
-        try:
-            for row in reader:
-                ln = reader.line_num
-                if not row or all(not v.strip() for v in row):
-                    continue
-                if len(row) < width:
-                    row = row + [""] * (width - len(row))
-                for c in names:
-                    cols[c].append(row[pos[c]].strip())
-                lines.append(ln)
-        except (csv.Error, UnicodeDecodeError) as e:
-            problems.add(f"cannot parse CSV: {e}", file, reader.line_num)
-            return None, None
-    return cols, np.array(lines, dtype=np.int64)
-
-
-def _floats(values, lines, problems, file, field, *, allow_empty=False, limit=20):
-    """Convert a column of strings to floats, vectorised; report bad cells by line.
-
-    Returns
-    -------
-    out : ndarray, shape (n,)
-        NaN where the cell is empty or bad.
-    empty : ndarray of bool, shape (n,)
-    """
-    arr = np.array(values, dtype=object)
-    empty = arr == ""
-    nonnum = np.zeros(len(arr), bool)
-    try:
-        out = np.where(empty, "nan", arr).astype(float)
-    except ValueError:  # slow path only when something is wrong
-        out = np.full(len(arr), np.nan)
-        for i, v in enumerate(values):
-            if v:
-                try:
-                    out[i] = float(v)
-                except ValueError:
-                    nonnum[i] = True
-    for i in np.flatnonzero(nonnum)[:limit]:
-        problems.add(f"expected a number, got {values[i]!r}", file, int(lines[i]), field)
-    for i in np.flatnonzero(~np.isfinite(out) & ~empty & ~nonnum)[:limit]:
-        problems.add(f"expected a finite number, got {values[i]!r}", file, int(lines[i]), field)
-    if not allow_empty:
-        for i in np.flatnonzero(empty)[:limit]:
-            problems.add("missing value", file, int(lines[i]), field)
-    out[nonnum] = np.nan
-    return out, empty
-
-
-def _ids(values, lines, problems, file, field, limit=20):
-    arr = np.array(values, dtype=object)
-    for i in np.flatnonzero(arr == "")[:limit]:
-        problems.add("missing id", file, int(lines[i]), field)
-    return arr
-
-
-def _duplicate_ids(ids, lines, problems, file, field):
-    """A problem for every id listed a second time, naming the line of the first."""
-    seen = {}
-    for i, p in enumerate(ids):
-        if p in seen:
-            problems.add(f"{field} {p} listed twice (first on line {seen[p]})", file,
-                         int(lines[i]), field)
-        else:
-            seen[p] = int(lines[i])
-
-
-def _header(path: Path) -> list[str]:
-    """Column names of a CSV file's first line (empty when unreadable)."""
-    try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            return [h.strip() for h in next(csv.reader([fh.readline()]), [])]
-    except (OSError, UnicodeDecodeError, csv.Error):
-        return []
-
-
-def _read_image(path: Path, problems: _Problems, version: int = 1):
+def _read_image(path: Path, problems: Problems, version: int = 1):
     """image_points.csv: ``photo,point,x,y`` in mm, or (FORMAT v2) ``photo,point,col,row``
     as measured (pixels or comparator units); ``units`` in the result says which."""
     file = str(path)
-    header = _header(path)
+    header = csv_header(path)
     pixels = version >= 2 and "col" in header and "row" in header
     if pixels and ("x" in header or "y" in header):
         problems.add("give either x,y (photo mm) or col,row (as measured), not both", file, 1,
                      "x" if "x" in header else "y")
         return None
     cx, cy = ("col", "row") if pixels else ("x", "y")
-    cols, lines = _read_csv(path, ("photo", "point", cx, cy), problems)
+    cols, lines = read_csv(path, ("photo", "point", cx, cy), problems)
     if cols is None:
         return None
-    photo = _ids(cols["photo"], lines, problems, file, "photo")
-    point = _ids(cols["point"], lines, problems, file, "point")
-    x, _ = _floats(cols[cx], lines, problems, file, cx)
-    y, _ = _floats(cols[cy], lines, problems, file, cy)
+    photo = id_column(cols["photo"], lines, problems, file, "photo")
+    point = id_column(cols["point"], lines, problems, file, "point")
+    x, _ = float_column(cols[cx], lines, problems, file, cx)
+    y, _ = float_column(cols[cy], lines, problems, file, cy)
     if len(photo) == 0:
         problems.add("no measurements (only a header)", file, 1)
         return None
@@ -449,18 +274,18 @@ def _read_image(path: Path, problems: _Problems, version: int = 1):
             "lines": lines, "pixels": pixels}
 
 
-def _read_fiducials(path: Path, problems: _Problems, cameras, photo_camera):
+def _read_fiducials(path: Path, problems: Problems, cameras, photo_camera):
     """fiducials.csv (``photo,fiducial,col,row``, as measured) -> MeasuredImage fields, with
     every mark checked against its camera's calibrated fiducials."""
     file = str(path)
-    cols, lines = _read_csv(path, ("photo", "fiducial", "col", "row"), problems)
+    cols, lines = read_csv(path, ("photo", "fiducial", "col", "row"), problems)
     if cols is None:
         return None
     n0 = len(problems.items)
-    photo = _ids(cols["photo"], lines, problems, file, "photo")
-    fid = _ids(cols["fiducial"], lines, problems, file, "fiducial")
-    c, _ = _floats(cols["col"], lines, problems, file, "col")
-    r, _ = _floats(cols["row"], lines, problems, file, "row")
+    photo = id_column(cols["photo"], lines, problems, file, "photo")
+    fid = id_column(cols["fiducial"], lines, problems, file, "fiducial")
+    c, _ = float_column(cols["col"], lines, problems, file, "col")
+    r, _ = float_column(cols["row"], lines, problems, file, "row")
     seen: dict[tuple[str, str], int] = {}
     for i, (p, f) in enumerate(zip(photo.tolist(), fid.tolist())):
         ln = int(lines[i])
@@ -493,14 +318,14 @@ def _first_seen_codes(values):
     return tuple(uniq[order].tolist()), rank[inv.ravel()]
 
 
-def _read_ground(path: Path, problems: _Problems, sxy, sz):
+def _read_ground(path: Path, problems: Problems, sxy, sz):
     file = str(path)
-    cols, lines = _read_csv(path, ("point", "role", "X", "Y", "Z"), problems,
+    cols, lines = read_csv(path, ("point", "role", "X", "Y", "Z"), problems,
                             optional=("sigma_x", "sigma_y", "sigma_z"))
     if cols is None:
         return None
     n0 = len(problems.items)
-    ids = _ids(cols["point"], lines, problems, file, "point")
+    ids = id_column(cols["point"], lines, problems, file, "point")
     roles = np.array(cols["role"], dtype=object)
     bad_role = ~np.isin(roles, FILE_ROLES)
     for i in np.flatnonzero(bad_role)[:20]:
@@ -508,7 +333,7 @@ def _read_ground(path: Path, problems: _Problems, sxy, sz):
                      int(lines[i]), "role")
     xyz = np.full((len(ids), 3), np.nan)
     for k, c in enumerate("XYZ"):
-        vals, empty = _floats(cols[c], lines, problems, file, c, allow_empty=True)
+        vals, empty = float_column(cols[c], lines, problems, file, c, allow_empty=True)
         xyz[:, k] = vals
         need = (np.isin(roles, ("control", "check"))
                 | ((roles == "horizontal") & (k < 2)) | ((roles == "vertical") & (k == 2)))
@@ -519,7 +344,7 @@ def _read_ground(path: Path, problems: _Problems, sxy, sz):
     sig[:, 2] = sz
     for k, c in enumerate(("sigma_x", "sigma_y", "sigma_z")):
         if c in cols:
-            vals, empty = _floats(cols[c], lines, problems, file, c, allow_empty=True)
+            vals, empty = float_column(cols[c], lines, problems, file, c, allow_empty=True)
             for i in np.flatnonzero(~empty & np.isfinite(vals) & (vals <= 0))[:20]:
                 problems.add(f"sigma must be > 0, got {cols[c][i]!r}", file, int(lines[i]), c)
             sig[~empty, k] = vals[~empty]
@@ -530,29 +355,23 @@ def _read_ground(path: Path, problems: _Problems, sxy, sz):
     approx[roles == "vertical", :2] = xyz[roles == "vertical", :2]
     xyz[roles == "horizontal", 2] = np.nan
     xyz[roles == "vertical", :2] = np.nan
-    _duplicate_ids(ids, lines, problems, file, "point")
+    duplicate_ids(ids, lines, problems, file, "point")
     if len(problems.items) > n0:
         return None
     return GroundPoints(ids=tuple(ids.tolist()), roles=tuple(roles.tolist()), XYZ_m=xyz,
                         sigma_m=sig, line=lines, approx_m=approx)
 
 
-def _read_exterior(path: Path, problems: _Problems):
+def _read_exterior(path: Path, problems: Problems):
     file = str(path)
-    cols, lines = _read_csv(path, ("photo", "X", "Y", "Z", "omega", "phi", "kappa"), problems)
+    cols, lines = read_csv(path, ("photo", "X", "Y", "Z", "omega", "phi", "kappa"), problems)
     if cols is None:
         return None
     n0 = len(problems.items)
-    ids = _ids(cols["photo"], lines, problems, file, "photo")
-    vals = [_floats(cols[c], lines, problems, file, c)[0]
+    ids = id_column(cols["photo"], lines, problems, file, "photo")
+    vals = [float_column(cols[c], lines, problems, file, c)[0]
             for c in ("X", "Y", "Z", "omega", "phi", "kappa")]
-    seen = {}
-    for i, p in enumerate(ids):
-        if p in seen:
-            problems.add(f"photo {p} listed twice (first on line {seen[p]})", file,
-                         int(lines[i]), "photo")
-        else:
-            seen[p] = int(lines[i])
+    duplicate_ids(ids, lines, problems, file, "photo")
     if len(problems.items) > n0:
         return None
     return Exterior(photo_ids=tuple(ids.tolist()), XYZ_m=np.column_stack(vals[:3]),
@@ -608,7 +427,7 @@ def read_block(path, *, plausibility: bool = True) -> Block:
         With file, line and field of the first problem; ``err.problems`` lists all.
     """
     root = Path(path)
-    problems = _Problems()
+    problems = Problems()
     if not root.is_dir():
         problems.add("not a block directory (expected block.toml and image_points.csv in it)",
                      str(root))

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from aerotri.io import reader
+from aerotri.io import text as csv_text
 from aerotri.io.writer import write_block
 from aerotri.simulation import SimulationConfig, simulate
 
@@ -27,9 +28,9 @@ def test_plain_csv_fast_path_equals_csv_module(sim, tmp_path, monkeypatch, crlf)
     text = "\n".join(lines)
     csv_path.write_bytes((text.replace("\n", "\r\n") if crlf else text).encode())
     raw = csv_path.read_bytes().decode()
-    assert reader._read_plain_csv(raw, ("photo", "point", "x", "y")) is not None
+    assert csv_text._read_plain_csv(raw, ("photo", "point", "x", "y")) is not None
     fast = reader.read_block(d)
-    monkeypatch.setattr(reader, "_read_plain_csv", lambda *a, **k: None)
+    monkeypatch.setattr(csv_text, "_read_plain_csv", lambda *a, **k: None)
     slow = reader.read_block(d)
     assert fast.equals(slow)
     np.testing.assert_array_equal(fast.image.line, slow.image.line)
@@ -38,8 +39,8 @@ def test_plain_csv_fast_path_equals_csv_module(sim, tmp_path, monkeypatch, crlf)
 
 def test_plain_csv_fast_path_declines_quotes_and_ragged_rows():
     req = ("photo", "point", "x", "y")
-    assert reader._read_plain_csv('photo,point,x,y\n"1",a,1,2\n', req) is None
-    assert reader._read_plain_csv("photo,point,x,y\n1,a,1\n", req) is None
-    assert reader._read_plain_csv("photo,point,x,y\n1, a,1,2\n", req) is None
-    cols, lines = reader._read_plain_csv("photo,point,x,y\n1,a,1,2\n\n2,b,3,4\n", req)
+    assert csv_text._read_plain_csv('photo,point,x,y\n"1",a,1,2\n', req) is None
+    assert csv_text._read_plain_csv("photo,point,x,y\n1,a,1\n", req) is None
+    assert csv_text._read_plain_csv("photo,point,x,y\n1, a,1,2\n", req) is None
+    cols, lines = csv_text._read_plain_csv("photo,point,x,y\n1,a,1,2\n\n2,b,3,4\n", req)
     assert cols["point"] == ["a", "b"] and lines.tolist() == [2, 4]
