@@ -77,17 +77,6 @@ def soviet_axes(alpha_rad):
     return np.stack([np.cos(a), np.zeros_like(a), np.sin(a)], -1)
 
 
-def y_of(U, f_mm):
-    """y_t = -f U_y / U_z and its gradient dy_t/dU, shapes (m, n) and (m, n, 3).
-
-    f_mm : shape (m, 1).
-    """
-    inv = 1.0 / U[..., 2]
-    yt = -f_mm * U[..., 1] * inv
-    g = stack_last([np.zeros_like(yt), -f_mm * inv, -yt * inv])
-    return yt, g
-
-
 def coefficients(A):
     """(m, ...) per-model values -> (..., m, 1), each (m, 1) slice contiguous (a strided
     coefficient doubles the cost of a pass over the (m, n) arrays)."""

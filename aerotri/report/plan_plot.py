@@ -1,7 +1,7 @@
 """PNG map of a pre-analysis: predicted sigmas and reliability over the block.
 
 matplotlib is imported lazily with the Agg backend; the figure is rendered to memory and
-written atomically (as :mod:`aerotri.report.plot`).
+written atomically.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ the control, the histogram of normalised residuals, the RMS image residuals per 
 
 matplotlib is imported lazily with the Agg backend (no display needed); each figure is
 rendered to memory (``*_png`` functions return the PNG bytes, for the inline images of
-report.html) and written atomically.
+report.html; :mod:`aerotri.pipeline.report` writes them atomically).
 """
 
 from __future__ import annotations
@@ -11,8 +11,6 @@ from __future__ import annotations
 import io
 
 import numpy as np
-
-from aerotri.io.atomic import atomic_write_bytes
 
 
 def _pyplot():
@@ -29,13 +27,6 @@ def _png(fig) -> bytes:
     fig.savefig(buf, format="png", bbox_inches="tight")
     _pyplot().close(fig)
     return buf.getvalue()
-
-
-def plot_residuals(path, **kw) -> bytes:
-    """Write :func:`residuals_png` to ``path`` (PNG); returns the bytes."""
-    data = residuals_png(**kw)
-    atomic_write_bytes(path, data)
-    return data
 
 
 def residuals_png(*, footprints_xy, check_XY, check_dXYZ, control_XY=(), control_roles=(),
