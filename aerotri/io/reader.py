@@ -103,7 +103,9 @@ def _line_of(text: str, key: str):
     return None
 
 
-def _read_toml(path: Path, problems: Problems):
+def _load_toml(path: Path, problems: Problems):
+    """The text of block.toml and its parsed document; a missing, unreadable or invalid
+    file is raised at once (nothing else can be checked without it)."""
     file = str(path)
     try:
         text = path.read_text(encoding="utf-8-sig")  # a UTF-8 BOM (Windows editors) is accepted
@@ -123,12 +125,11 @@ def _read_toml(path: Path, problems: Problems):
             line = int(m.group(1)) if m else None
         problems.add(f"not valid TOML: {msg}", file, line)
         problems.raise_if_any()
+    return text, doc
 
-    version = doc.get("format_version", 1)
-    if isinstance(version, bool) or version not in (1, 2):
-        problems.add(f"format_version must be 1 or 2, got {version!r}", file,
-                     _line_of(text, "format_version"), "format_version")
-        version = 1
+
+def _toml_cameras(doc, problems, file, version) -> dict[str, Camera]:
+    """``[cameras.<id>]`` tables and a single ``[camera]``, by camera id."""
     cameras: dict[str, Camera] = {}
     if "cameras" in doc:
         if not isinstance(doc["cameras"], dict) or not doc["cameras"]:
@@ -144,7 +145,11 @@ def _read_toml(path: Path, problems: Problems):
             cameras.setdefault(cam.id, cam)
     if "camera" not in doc and "cameras" not in doc:
         problems.add("missing [camera] table (f, x0, y0, format, sigma)", file, field="camera")
+    return cameras
 
+
+def _toml_strips(doc, problems, file) -> list[Strip]:
+    """The ``[[strips]]`` array: an id and a non-empty list of distinct photos each."""
     strips: list[Strip] = []
     raw_strips = doc.get("strips")
     if raw_strips is None:
@@ -180,8 +185,11 @@ def _read_toml(path: Path, problems: Problems):
                          field=f"{key}.photos")
             continue
         strips.append(Strip(sid, tuple(photos)))
+    return strips
 
-    # photo -> camera
+
+def _toml_photo_cameras(doc, cameras, strips, problems, file) -> dict[str, str]:
+    """photo -> camera id: ``[photos]``, else the only camera."""
     photo_camera: dict[str, str] = {}
     mapping = doc.get("photos", {})
     if not isinstance(mapping, dict):
@@ -206,7 +214,11 @@ def _read_toml(path: Path, problems: Problems):
             elif cameras:
                 problems.add(f"photo {p} has no camera; give it in [photos] "
                              f"(cameras: {', '.join(sorted(cameras))})", file, field="photos")
+    return photo_camera
 
+
+def _toml_ground(doc, text, problems, file):
+    """``[ground]``: the CRS (checked by pyproj) and the default sigmas, metres."""
     ground = doc.get("ground", {})
     if not isinstance(ground, dict):
         problems.add("[ground] must be a table", file, field="ground")
@@ -225,6 +237,23 @@ def _read_toml(path: Path, problems: Problems):
                positive=True, default=0.05)
     sz = num(ground.get("sigma_z", 0.05), problems, file, "ground.sigma_z",
               positive=True, default=0.05)
+    return crs, sxy, sz
+
+
+def _read_toml(path: Path, problems: Problems):
+    """block.toml -> the fields :func:`read_block` needs (a dict), every problem added to
+    ``problems``."""
+    file = str(path)
+    text, doc = _load_toml(path, problems)
+    version = doc.get("format_version", 1)
+    if isinstance(version, bool) or version not in (1, 2):
+        problems.add(f"format_version must be 1 or 2, got {version!r}", file,
+                     _line_of(text, "format_version"), "format_version")
+        version = 1
+    cameras = _toml_cameras(doc, problems, file, version)
+    strips = _toml_strips(doc, problems, file)
+    photo_camera = _toml_photo_cameras(doc, cameras, strips, problems, file)
+    crs, sxy, sz = _toml_ground(doc, text, problems, file)
     name = doc.get("name", path.parent.name)
     desc = doc.get("description", "")
     lines_of_keys = key_lines(text)
@@ -432,6 +461,37 @@ def read_block(path, *, plausibility: bool = True) -> Block:
         problems.add("not a block directory (expected block.toml and image_points.csv in it)",
                      str(root))
         problems.raise_if_any()
+    meta, image, ground, exterior = _read_files(root, problems)
+    strip_photos = _check_strip_photos(root, meta, image, exterior, problems)
+    navigation, nav_warnings = read_navigation(root, meta["gnss"], problems, meta["key_lines"],
+                                               strip_photos)
+    problems.raise_if_any()
+
+    fid_file = root / "fiducials.csv"
+    fiducials = _read_fiducials_file(root, meta, image, problems)
+    measured, interior, xy_mm = _interior_orientation(root, meta, image, fiducials, problems)
+
+    obs = ImageObservations(photo_ids=image["photo_ids"], point_ids=image["point_ids"],
+                            photo_idx=image["photo_idx"], point_idx=image["point_idx"],
+                            xy_mm=xy_mm, line=image["lines"])
+    warns = list(meta["warnings"]) + nav_warnings
+    warns += flag_warnings(interior, str(fid_file), measured)
+    blk = Block(name=meta["name"], description=meta["description"], cameras=meta["cameras"],
+                photo_camera=meta["photo_camera"], strips=meta["strips"], image=obs,
+                ground=ground, exterior=exterior, crs=meta["crs"],
+                sigma_xy_m=meta["sigma_xy_m"], sigma_z_m=meta["sigma_z_m"], path=str(root),
+                measured=measured, interior=interior, navigation=navigation)
+    warns += _connection_warnings(root, blk)
+    if plausibility:
+        warns += _plausibility(root, meta, blk, problems)
+    # returned, not logged: the caller shows them once (the CLI echoes them to stderr)
+    object.__setattr__(blk, "warnings", tuple(warns))
+    return blk
+
+
+def _read_files(root: Path, problems: Problems):
+    """block.toml, image_points.csv and, where present, ground_points.csv and exterior.csv;
+    the problems of all four raised together."""
     meta = _read_toml(root / "block.toml", problems)
     image = _read_image(root / "image_points.csv", problems, meta["version"])
     ground = None
@@ -442,7 +502,12 @@ def read_block(path, *, plausibility: bool = True) -> Block:
     if (root / "exterior.csv").exists():
         exterior = _read_exterior(root / "exterior.csv", problems)
     problems.raise_if_any()
+    return meta, image, ground, exterior
 
+
+def _check_strip_photos(root: Path, meta, image, exterior, problems: Problems) -> set:
+    """Every measured photo (and every photo of exterior.csv) in a strip, every photo of a
+    strip measured; returns the photos of the strips."""
     img_file = str(root / "image_points.csv")
     toml_file = str(root / "block.toml")
     strip_photos = {p for s in meta["strips"] for p in s.photos}
@@ -463,10 +528,13 @@ def read_block(path, *, plausibility: bool = True) -> Block:
             if p not in strip_photos:
                 problems.add(f"photo {p} is in no strip", ext_file, int(exterior.line[i]),
                              "photo")
-    navigation, nav_warnings = read_navigation(root, meta["gnss"], problems, meta["key_lines"],
-                                               strip_photos)
-    problems.raise_if_any()
+    return strip_photos
 
+
+def _read_fiducials_file(root: Path, meta, image, problems: Problems):
+    """fiducials.csv where present (FORMAT v2 only), and the cameras that measured
+    coordinates (col,row) need; the problems raised."""
+    toml_file = str(root / "block.toml")
     fid_file = root / "fiducials.csv"
     fiducials = None
     if fid_file.exists():
@@ -491,7 +559,14 @@ def read_block(path, *, plausibility: bool = True) -> Block:
             problems.add("missing file fiducials.csv (photo,fiducial,col,row): the cameras "
                          "have calibrated fiducials", str(fid_file))
     problems.raise_if_any()
+    return fiducials
 
+
+def _interior_orientation(root: Path, meta, image, fiducials, problems: Problems):
+    """Measured coordinates (col,row) -> photo coordinates, mm: the measurements kept as
+    given (MeasuredImage or None), the per-photo interior orientation and the mm."""
+    img_file = str(root / "image_points.csv")
+    fid_file = root / "fiducials.csv"
     measured, interior = None, {}
     xy_mm = image["xy"]
     if image["pixels"]:
@@ -511,12 +586,16 @@ def read_block(path, *, plausibility: bool = True) -> Block:
         problems.add("fiducials.csv is only used with measured coordinates (col,row) in "
                      "image_points.csv", str(fid_file), 1)
         problems.raise_if_any()
+    return measured, interior, xy_mm
 
-    obs = ImageObservations(photo_ids=image["photo_ids"], point_ids=image["point_ids"],
-                            photo_idx=image["photo_idx"], point_idx=image["point_idx"],
-                            xy_mm=xy_mm, line=image["lines"])
-    warns = list(meta["warnings"]) + nav_warnings
-    warns += flag_warnings(interior, str(fid_file), measured)
+
+def _connection_warnings(root: Path, blk: Block) -> list[str]:
+    """Points measured on one photo only, models with too few common points, ground points
+    measured on no photo."""
+    img_file = str(root / "image_points.csv")
+    toml_file = str(root / "block.toml")
+    obs, ground = blk.image, blk.ground
+    warns = []
     rays = obs.rays_per_point()
     once = np.flatnonzero(rays == 1)
     if len(once):
@@ -524,11 +603,6 @@ def read_block(path, *, plausibility: bool = True) -> Block:
         more = f" and {len(once) - 10} more" if len(once) > 10 else ""
         warns.append(f"{img_file}: {len(once)} point(s) measured on one photo only, unusable: "
                      f"{', '.join(names)}{more}")
-    blk = Block(name=meta["name"], description=meta["description"], cameras=meta["cameras"],
-                photo_camera=meta["photo_camera"], strips=meta["strips"], image=obs,
-                ground=ground, exterior=exterior, crs=meta["crs"],
-                sigma_xy_m=meta["sigma_xy_m"], sigma_z_m=meta["sigma_z_m"], path=str(root),
-                measured=measured, interior=interior, navigation=navigation)
     for m, k in zip(blk.models, _common_counts(obs, blk.models)):
         if k < MIN_MODEL_POINTS:
             warns.append(f"{toml_file}: model {m.left}-{m.right} of strip {m.strip} has only "
@@ -539,19 +613,23 @@ def read_block(path, *, plausibility: bool = True) -> Block:
         if unmeasured:
             warns.append(f"{gfile}: {len(unmeasured)} ground point(s) measured on no photo: "
                          f"{', '.join(unmeasured[:10])}" + (" ..." if len(unmeasured) > 10 else ""))
-    if plausibility:
-        for f in check_block(blk):
-            file = str(root / f.file)
-            line = f.line
-            if line is None and f.file == "block.toml" and f.field:
-                line = meta["key_lines"].get(tuple(f.field.split(".")))
-            if f.severity is Severity.ERROR:
-                problems.add(str(f), file, line, f.field)
-            else:
-                where = file if line is None else f"{file}:{line}"
-                where += f", field '{f.field}'" if f.field else ""
-                warns.append(f"{where}: {f}")
-        problems.raise_if_any()
-    # returned, not logged: the caller shows them once (the CLI echoes them to stderr)
-    object.__setattr__(blk, "warnings", tuple(warns))
-    return blk
+    return warns
+
+
+def _plausibility(root: Path, meta, blk: Block, problems: Problems) -> list[str]:
+    """The plausibility checks of a block as read: errors raised with the format problems,
+    warnings returned (file, line, field in front)."""
+    warns = []
+    for f in check_block(blk):
+        file = str(root / f.file)
+        line = f.line
+        if line is None and f.file == "block.toml" and f.field:
+            line = meta["key_lines"].get(tuple(f.field.split(".")))
+        if f.severity is Severity.ERROR:
+            problems.add(str(f), file, line, f.field)
+        else:
+            where = file if line is None else f"{file}:{line}"
+            where += f", field '{f.field}'" if f.field else ""
+            warns.append(f"{where}: {f}")
+    problems.raise_if_any()
+    return warns
