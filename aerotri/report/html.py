@@ -154,21 +154,44 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
     title : str
         One line describing the run (options).
     """
-    adj = report["adjustment"]
+    parts = _head(report, title)
+    parts += _summary(report)
+    parts += _predicted(report)
+    parts += _calibration_parts(report.get("calibration"))
+    parts += _points(report, images)
+    parts += _residuals(report, images)
+    parts += _photo_residuals(report, images)
+    if "gnss" in report:
+        parts.append(_gnss_html(report["gnss"]))
+    parts += _exterior(report)
+    parts += _warnings(report)
+    parts.append('<p class="meta">Every adjusted point, photo and observation: points.csv, '
+                 "exterior.csv, observations.csv and report.json beside this file "
+                 "(fields and units: docs/outputs.md).</p>")
+    parts.append("</body></html>")
+    return "\n".join(parts) + "\n"
+
+
+def _head(report, title) -> list[str]:
+    """The document head, the title and the line of provenance."""
     prov = report.get("provenance") or {}
     inp = prov.get("input") or {}
-    parts = ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-             f"<title>aerotri block report: {esc(report['block'])}</title>",
-             f"<style>{CSS}</style></head><body>",
-             f"<h1>Block adjustment of {esc(report['block'])}</h1>",
-             f'<p class="meta">{esc(title)}<br>aerotri {esc(prov.get("version"))}, '
-             f'{esc(prov.get("created_utc"))}; command <code>{esc(prov.get("command"))}</code>'
-             + (f"<br>input {esc(inp.get('path'))}, sha256 <code>{esc(inp.get('sha256'))}"
-                "</code>" if inp else "")
-             + (f"<br>CRS {esc(report.get('crs'))}" if report.get("crs") else "")
-             + "</p>"]
+    return ["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+            f"<title>aerotri block report: {esc(report['block'])}</title>",
+            f"<style>{CSS}</style></head><body>",
+            f"<h1>Block adjustment of {esc(report['block'])}</h1>",
+            f'<p class="meta">{esc(title)}<br>aerotri {esc(prov.get("version"))}, '
+            f'{esc(prov.get("created_utc"))}; command <code>{esc(prov.get("command"))}</code>'
+            + (f"<br>input {esc(inp.get('path'))}, sha256 <code>{esc(inp.get('sha256'))}"
+               "</code>" if inp else "")
+            + (f"<br>CRS {esc(report.get('crs'))}" if report.get("crs") else "")
+            + "</p>"]
 
-    parts.append("<h2>Summary</h2>")
+
+def _summary(report) -> list[str]:
+    """The adjustment's figures and the point statistics."""
+    adj = report["adjustment"]
+    parts = ["<h2>Summary</h2>"]
     summ = [("method", adj["method"]),
             ("sigma0 (a posteriori, ratio)", _num(adj["sigma0"], ".3f")),
             ("sigma0 (um in the image)", _num(adj["sigma0_um"], ".1f")),
@@ -185,9 +208,13 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
     parts.append(html_table(["quantity", "value"], summ, table_id="summary",
                             numeric=[False, True]))
     parts.append(_stats_table(report))
+    return parts
 
+
+def _predicted(report) -> list[str]:
+    """Predicted against empirical accuracy of the check points."""
     pred = report["predicted"]
-    parts.append("<h2>Predicted against empirical accuracy (check points)</h2>")
+    parts = ["<h2>Predicted against empirical accuracy (check points)</h2>"]
     parts.append(html_table(
         ["axis", "a-priori sigma (cm)", "a-posteriori sigma (cm)", "empirical RMS (cm)"],
         [[k, _num(pred[f"check_s{k}_apriori_m"], ".1f", 100),
@@ -197,8 +224,12 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
     parts.append('<p class="meta">sigmas: RMS over the check points of the marginal '
                  "standard deviations (a posteriori = a priori times sigma0); empirical: "
                  "RMS of adjusted minus known.</p>")
+    return parts
 
-    parts += _calibration_parts(report.get("calibration"))
+
+def _points(report, images) -> list[str]:
+    """The residual vectors' figure and the tables of the control and check points."""
+    parts = []
     if "residuals" in images:
         parts.append("<h2>Check-point residuals over the photo footprints</h2>")
         parts.append(png_img(images["residuals"], "check-point residual vectors"))
@@ -207,15 +238,19 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
                                "control"))
     parts.append("<h2>Check points</h2>")
     parts.append(_points_table(report["points"], ("check",), "check"))
+    return parts
 
-    parts.append("<h2>Normalised residuals</h2>")
+
+def _residuals(report, images) -> list[str]:
+    """The histogram of normalised residuals and the rejected observations."""
+    parts = ["<h2>Normalised residuals</h2>"]
     if "w_histogram" in images:
         parts.append(png_img(images["w_histogram"], "histogram of normalised residuals"))
     else:
         parts.append("<p>not computed by this adjustment (observations.csv leaves w "
                      "empty)</p>")
     parts.append("<h2>Rejected observations</h2>")
-    rej = adj["rejected"]
+    rej = report["adjustment"]["rejected"]
     if rej:
         parts.append(html_table(["photo / model", "point", "w", "round"],
                                 [[r["photo"], r["point"], _num(r["w"], ".1f"), r["round"]]
@@ -223,8 +258,12 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
                                 numeric=[False, False, True, True]))
     else:
         parts.append('<p id="rejected">none</p>')
+    return parts
 
-    parts.append("<h2>Image residuals per photo and strip</h2>")
+
+def _photo_residuals(report, images) -> list[str]:
+    """RMS image residuals per photo (figure) and per strip (table)."""
+    parts = ["<h2>Image residuals per photo and strip</h2>"]
     if "photo_rms" in images:
         parts.append(png_img(images["photo_rms"], "RMS image residuals per photo"))
     if report.get("strips"):
@@ -233,10 +272,12 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
             [[s["strip"], s["n_obs"], s["n_rejected"], _num(s["rms_vx_um"], ".1f"),
               _num(s["rms_vy_um"], ".1f")] for s in report["strips"]],
             table_id="strips", numeric=[False, True, True, True, True]))
+    return parts
 
-    if "gnss" in report:
-        parts.append(_gnss_html(report["gnss"]))
-    parts.append("<h2>Exterior orientation</h2>")
+
+def _exterior(report) -> list[str]:
+    """The exterior orientation of every photo with its sigmas and residuals."""
+    parts = ["<h2>Exterior orientation</h2>"]
     head = ["photo", "strip", "X (m)", "Y (m)", "Z (m)", "omega (deg)", "phi (deg)",
             "kappa (deg)", "sX (cm)", "sY (cm)", "sZ (cm)", "s omega (\")", "s phi (\")",
             "s kappa (\")", "obs", "RMS vx (um)", "RMS vy (um)"]
@@ -249,13 +290,14 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
             for p in report["photos"]]
     parts.append(html_table(head, body, table_id="photos",
                             numeric=[False, False] + [True] * 15, scroll=len(body) > 25))
+    return parts
 
+
+def _warnings(report) -> list[str]:
+    """The warnings of the start values and of the adjustment, escaped."""
+    adj = report["adjustment"]
     warns = list(adj.get("initial_warnings", ())) + list(adj.get("warnings", ()))
     if warns:
-        parts.append("<h2>Warnings</h2><ul>"
-                     + "".join(f'<li class="warn">{esc(w)}</li>' for w in warns) + "</ul>")
-    parts.append('<p class="meta">Every adjusted point, photo and observation: points.csv, '
-                 "exterior.csv, observations.csv and report.json beside this file "
-                 "(fields and units: docs/outputs.md).</p>")
-    parts.append("</body></html>")
-    return "\n".join(parts) + "\n"
+        return ["<h2>Warnings</h2><ul>"
+                + "".join(f'<li class="warn">{esc(w)}</li>' for w in warns) + "</ul>"]
+    return []
