@@ -151,8 +151,27 @@ def read_colmap_text(sparse_dir) -> ColmapModel:
         Naming file, line and field of the first problem.
     """
     root = Path(sparse_dir)
+    cams = _read_cameras_txt(root / "cameras.txt")
+    ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3 = _read_images_txt(root / "images.txt",
+                                                                        cams)
+    p_ids, xyz = _read_points3d_txt(root / "points3D.txt")
+    qt = np.array(qt, float).reshape(-1, 7)
+
+    def cat(a, shape, dt):
+        return np.concatenate(a).astype(dt) if a else np.zeros(shape, dt)
+
+    return ColmapModel(cameras=cams, image_ids=np.array(ids, np.int64), names=tuple(names),
+                       camera_ids=np.array(cam_ids, np.int64), q_wc=qt[:, :4], t_wc=qt[:, 4:],
+                       obs_image=cat(obs_img, (0,), np.int64),
+                       obs_uv_px=cat(obs_uv, (0, 2), float).reshape(-1, 2),
+                       obs_point3d=cat(obs_p3, (0,), np.int64),
+                       point3d_ids=np.array(p_ids, np.int64),
+                       XYZ=np.array(xyz, float).reshape(-1, 3), path=str(root))
+
+
+def _read_cameras_txt(f: Path) -> dict:
+    """cameras.txt: CAMERA_ID -> (MODEL, WIDTH, HEIGHT, params)."""
     cams = {}
-    f = root / "cameras.txt"
     for line, ln in _data_lines(f):
         if not ln.strip():
             continue
@@ -171,8 +190,12 @@ def read_colmap_text(sparse_dir) -> ColmapModel:
         if cid in cams:
             raise BlockFormatError(f"camera {cid} listed twice", str(f), line, "CAMERA_ID")
         cams[cid] = (model, w, h, params)
+    return cams
 
-    f = root / "images.txt"
+
+def _read_images_txt(f: Path, cams: dict):
+    """images.txt: two lines per image (its pose and camera, then its POINTS2D); the
+    columns of the images and, per image, its observations of 3-D points."""
     lines = _data_lines(f)
     hdr_names = ("IMAGE_ID", "QW", "QX", "QY", "QZ", "TX", "TY", "TZ", "CAMERA_ID", "NAME")
     ids, names, cam_ids, qt = [], [], [], []
@@ -195,21 +218,7 @@ def read_colmap_text(sparse_dir) -> ColmapModel:
         if k + 1 >= len(lines):
             raise BlockFormatError(f"truncated: image {iid} has no POINTS2D line", str(f),
                                    line + 1, "POINTS2D")
-        pline, pts = lines[k + 1]
-        ptok = pts.split()
-        if len(ptok) % 3:
-            raise BlockFormatError(f"POINTS2D needs triples (X, Y, POINT3D_ID), got "
-                                   f"{len(ptok)} values", str(f), pline, "POINTS2D")
-        try:
-            arr = np.array(ptok, float).reshape(-1, 3)
-        except ValueError:
-            bad = next(i for i, t in enumerate(ptok) if not is_float(t))
-            raise BlockFormatError(f"expected a number, got {ptok[bad]!r}", str(f), pline,
-                                   f"POINTS2D[{bad // 3}].{('X', 'Y', 'POINT3D_ID')[bad % 3]}"
-                                   ) from None
-        if not np.all(np.isfinite(arr)) or np.any(arr[:, 2] != np.round(arr[:, 2])):
-            raise BlockFormatError("POINTS2D must be finite with integer POINT3D_IDs", str(f),
-                                   pline, "POINTS2D")
+        arr = _points2d(*lines[k + 1], f)
         has3d = arr[:, 2] >= 0
         obs_img.append(np.full(int(has3d.sum()), len(ids), np.int64))
         obs_uv.append(arr[has3d, :2])
@@ -220,8 +229,30 @@ def read_colmap_text(sparse_dir) -> ColmapModel:
         k += 2
     if len(set(ids)) != len(ids):
         raise BlockFormatError("an IMAGE_ID is used twice", str(f), field="IMAGE_ID")
+    return ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3
 
-    f = root / "points3D.txt"
+
+def _points2d(pline: int, pts: str, f: Path) -> np.ndarray:
+    """One POINTS2D line as rows (X, Y, POINT3D_ID), shape (n, 3); -1: no 3-D point."""
+    ptok = pts.split()
+    if len(ptok) % 3:
+        raise BlockFormatError(f"POINTS2D needs triples (X, Y, POINT3D_ID), got "
+                               f"{len(ptok)} values", str(f), pline, "POINTS2D")
+    try:
+        arr = np.array(ptok, float).reshape(-1, 3)
+    except ValueError:
+        bad = next(i for i, t in enumerate(ptok) if not is_float(t))
+        raise BlockFormatError(f"expected a number, got {ptok[bad]!r}", str(f), pline,
+                               f"POINTS2D[{bad // 3}].{('X', 'Y', 'POINT3D_ID')[bad % 3]}"
+                               ) from None
+    if not np.all(np.isfinite(arr)) or np.any(arr[:, 2] != np.round(arr[:, 2])):
+        raise BlockFormatError("POINTS2D must be finite with integer POINT3D_IDs", str(f),
+                               pline, "POINTS2D")
+    return arr
+
+
+def _read_points3d_txt(f: Path):
+    """points3D.txt: POINT3D_IDs (each once) and their X, Y, Z."""
     p_ids, xyz, seen = [], [], {}
     for line, ln in _data_lines(f):
         if not ln.strip():
@@ -233,18 +264,7 @@ def read_colmap_text(sparse_dir) -> ColmapModel:
                                    f"{seen[p_ids[-1]]})", str(f), line, "POINT3D_ID")
         seen[p_ids[-1]] = line
         xyz.append(_numbers(tok[1:4], ("X", "Y", "Z"), f, line))
-    qt = np.array(qt, float).reshape(-1, 7)
-
-    def cat(a, shape, dt):
-        return np.concatenate(a).astype(dt) if a else np.zeros(shape, dt)
-
-    return ColmapModel(cameras=cams, image_ids=np.array(ids, np.int64), names=tuple(names),
-                       camera_ids=np.array(cam_ids, np.int64), q_wc=qt[:, :4], t_wc=qt[:, 4:],
-                       obs_image=cat(obs_img, (0,), np.int64),
-                       obs_uv_px=cat(obs_uv, (0, 2), float).reshape(-1, 2),
-                       obs_point3d=cat(obs_p3, (0,), np.int64),
-                       point3d_ids=np.array(p_ids, np.int64),
-                       XYZ=np.array(xyz, float).reshape(-1, 3), path=str(root))
+    return p_ids, xyz
 
 
 def read_colmap(sparse_dir) -> ColmapModel:
