@@ -1,4 +1,5 @@
-"""Exchange formats: COLMAP, BAL and PATB to and from a block directory.
+"""Exchange formats: COLMAP, BAL and PATB to and from a block directory; PhotoModeler's
+text export to one.
 
 Each format module has an ``import_<format>`` that returns an :class:`Imported` block
 (written with :func:`write_imported`) and an ``export_<format>`` that writes an
