@@ -18,9 +18,9 @@ import pytest
 
 from aerotri.diagnostics import codes
 from aerotri.io.reader import read_block
-from aerotri.io.report import exterior_rows
 from aerotri.pipeline.block import run_block, start_values
 from aerotri.relative.block import orient_block
+from aerotri.report.build import exterior_rows
 
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 LPS = REALDATA / "lps_addis_rmk_strip"

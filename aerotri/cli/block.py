@@ -22,11 +22,11 @@ from aerotri.cli.options import (
     ro_from,
     stdout_outputs,
 )
-from aerotri.io.provenance import provenance
-from aerotri.io.report import POINT_COLUMNS, rows_csv_text, write_json, write_output
-from aerotri.io.tables import format_summary
 from aerotri.pipeline.block import run_block
 from aerotri.pipeline.report import report_covariance, write_report_dir
+from aerotri.report.build import POINT_COLUMNS, rows_csv_text, write_json, write_output
+from aerotri.report.provenance import provenance
+from aerotri.report.tables import format_summary
 
 
 @click.command("block")

@@ -20,9 +20,9 @@ import numpy as np
 from aerotri.adjust.options import AdjustOptions
 from aerotri.design.runner import run_tasks
 from aerotri.errors import AerotriError
-from aerotri.io.provenance import provenance
 from aerotri.io.reader import read_block
 from aerotri.pipeline.block import run_block
+from aerotri.report.provenance import provenance
 
 _ERRORS = (AerotriError, RuntimeError, ValueError, np.linalg.LinAlgError, OSError)
 

@@ -38,13 +38,13 @@ from aerotri.block import GroundPoints
 from aerotri.chaining.start import StartValues, initial_network, needs_models
 from aerotri.crs import LocalFrame
 from aerotri.errors import DegenerateGeometryError
-from aerotri.io.report import GroupDifferences, block_report
 from aerotri.model import form_models
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
 from aerotri.pipeline.ro import ro_options_for
 from aerotri.relative import ROOptions
 from aerotri.relative.block import orient_block
+from aerotri.report.build import GroupDifferences, block_report
 
 log = logging.getLogger(__name__)
 
@@ -94,7 +94,7 @@ class BlockRun:
 
     def report(self, block, *, provenance: dict | None = None) -> dict:
         """The complete JSON-ready report (schema ``aerotri.block/2``, see
-        :func:`aerotri.io.report.block_report`); ``block`` is the block as read."""
+        :func:`aerotri.report.build.block_report`); ``block`` is the block as read."""
         return block_report(self, block, provenance=provenance)
 
 

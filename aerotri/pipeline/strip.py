@@ -26,12 +26,12 @@ from aerotri.chaining.orient import orient_strip
 from aerotri.chaining.strip import connect_models, strip_models
 from aerotri.diagnostics import Diagnostic, as_records
 from aerotri.errors import AerotriError, DegenerateGeometryError
-from aerotri.io.report import GroupDifferences, differences_report
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
 from aerotri.pipeline.ro import ro_options_for
 from aerotri.relative import ROOptions
 from aerotri.relative.block import orient_block
+from aerotri.report.build import GroupDifferences, differences_report
 
 STRIP_METHODS = ("similarity", "polynomial2", "polynomial3", "bundle")
 
@@ -152,7 +152,7 @@ class StripsResult:
         return [r.group() for r in self.runs]
 
     def report(self) -> dict:
-        """The JSON layout of issue 4 (see :mod:`aerotri.io.report`)."""
+        """The JSON layout of issue 4 (see :mod:`aerotri.report.build`)."""
         return differences_report(self.groups(), extra={
             "block": self.block, "method": self.method, "ro_options": asdict(self.ro_options)})
 
