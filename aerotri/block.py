@@ -498,7 +498,7 @@ class Block:
         Default ground-point precisions, metres.
     path : str or None
         Directory the block was read from.
-    warnings : tuple of str
+    warnings : tuple of aerotri.diagnostics.Diagnostic
         Problems found on reading that do not stop processing (a point measured once, a
         model with fewer than 6 common points, a flagged fiducial).
     measured : MeasuredImage or None
@@ -524,7 +524,7 @@ class Block:
     sigma_xy_m: float = 0.05
     sigma_z_m: float = 0.05
     path: str | None = field(default=None, compare=False)
-    warnings: tuple[str, ...] = field(default=(), compare=False)
+    warnings: tuple = field(default=(), compare=False)
     measured: MeasuredImage | None = None
     interior: Mapping[str, InteriorOrientation] = field(default_factory=dict)
     navigation: Navigation | None = None

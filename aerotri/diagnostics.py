@@ -71,6 +71,12 @@ class Diagnostic:
     def __str__(self) -> str:
         return self.message
 
+    def __contains__(self, text: str) -> bool:
+        """Transitional, for ``pipeline/block.py`` until it selects on codes (it tests
+        ``"weakly determined" in w``): whether the message contains ``text``.  Code decides
+        on :attr:`code` and the fields, never on this."""
+        return text in self.message
+
     def figure(self, name: str, default=None):
         """The figure ``name`` (None, or ``default``, when the record has none)."""
         for k, v in self.figures:
@@ -133,5 +139,11 @@ def with_code(ds: Iterable, *prefixes: str) -> tuple[Diagnostic, ...]:
 
 
 def as_records(ds: Iterable) -> list[dict]:
-    """The JSON list of ``ds`` (:meth:`Diagnostic.as_dict` of each)."""
-    return [as_diagnostic(d).as_dict() for d in ds]
+    """The JSON list of ``ds`` (:meth:`Diagnostic.as_dict` of each; a record already in its
+    JSON form is kept)."""
+    return [d if isinstance(d, dict) else as_diagnostic(d).as_dict() for d in ds]
+
+
+def message_of(d) -> str:
+    """The text a person reads of ``d``: a Diagnostic, its JSON record or a plain string."""
+    return str(d["message"]) if isinstance(d, Mapping) else str(d)

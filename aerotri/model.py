@@ -227,7 +227,7 @@ def intersect_models(xy_left_mm, xy_right_mm, f_mm, results, mask=None,
     for r in results:
         if not r.ok:
             raise DegenerateGeometryError(f"cannot form a model from a failed relative "
-                                          f"orientation: {r.reason}")
+                                          f"orientation: {r.reason}", code="model.ro_failed")
     XL = np.asarray(xy_left_mm, float)
     XR = np.asarray(xy_right_mm, float)
     f = np.asarray(f_mm, float).reshape(-1)

@@ -95,6 +95,11 @@ class Check(enum.Enum):
     MIRRORED_GROUND = "mirrored ground frame"
     FAR_GROUND_POINT = "far ground point"
 
+    @property
+    def code(self) -> str:
+        """The code of a warning of this check (``plausibility.mirrored_ground_frame``)."""
+        return "plausibility." + self.name.lower()
+
 
 @dataclass(frozen=True)
 class Finding:
@@ -115,6 +120,8 @@ class Finding:
         reader looks their line up) or for findings about many lines.
     field : str or None
         Column, or dotted block.toml key (``camera.f``, ``cameras.<id>.sigma``).
+    photos, points : tuple of str
+        The photos and points the finding names.
     """
 
     check: Check
@@ -124,6 +131,8 @@ class Finding:
     file: str
     line: int | None = None
     field: str | None = None
+    photos: tuple[str, ...] = ()
+    points: tuple[str, ...] = ()
 
     def __str__(self):
         return f"{self.message} (likely cause: {self.cause})"
@@ -609,7 +618,7 @@ def _mirror_findings(block, e_p, e_r, file, what):
                     f"on {n_m} of {n_m + n_p} photos that decide ({listed}), {what} match "
                     f"the image only through a reflection",
                     "those photos' image coordinates mirrored (a scan from the wrong side), "
-                    "or wrong ground coordinates", file, None, "X")]
+                    "or wrong ground coordinates", file, None, "X", photos=tuple(photos))]
 
 
 def _exterior_configurations(block: Block):
@@ -776,5 +785,5 @@ def check_far_ground_points(block: Block) -> list[Finding]:
         if not measured[i]:
             cause += "; it is measured on no photo"
         out.append(Finding(Check.FAR_GROUND_POINT, sev, msg, cause, "ground_points.csv",
-                           int(g.line[i]), field))
+                           int(g.line[i]), field, points=(g.ids[i],)))
     return out

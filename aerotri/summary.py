@@ -9,6 +9,7 @@ import numpy as np
 
 from aerotri.block import Block, Camera
 from aerotri.crs import describe_crs
+from aerotri.diagnostics import as_records
 
 
 def camera_summary(cam: Camera) -> dict:
@@ -122,7 +123,7 @@ def summarize(block: Block) -> dict:
         "observations": len(obs), "roles": dict(sorted(roles.items())),
         "rays_per_point": {str(k): int(v) for k, v in sorted(Counter(rays.tolist()).items())},
         "points_in_several_strips": int(sum(1 for v in in_strips.values() if v > 1)),
-        "ground_extent": extent, "strips": strips, "warnings": list(block.warnings),
+        "ground_extent": extent, "strips": strips, "warnings": as_records(block.warnings),
         "navigation": _navigation_summary(block)}
 
 

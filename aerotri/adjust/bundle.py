@@ -32,9 +32,11 @@ import numpy as np
 from aerotri.adjust import frames, noise
 from aerotri.adjust import gnss as gnss_obs
 from aerotri.adjust.control import (
+    control_kept_warning,
     control_sigma_warnings,
     control_tests,
     fixes_datum,
+    iteration_limit_warning,
     prior_redundancy,
     without_axes,
 )
@@ -55,6 +57,7 @@ from aerotri.adjust.loop import (
 from aerotri.adjust.result import AdjustmentResult, ControlTest, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
 from aerotri.adjust.selfcal import calibration_results
+from aerotri.diagnostics import Diagnostic, note, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import intersect_rays
 from aerotri.network import Network
@@ -94,10 +97,12 @@ class _Problem:
         have = set(initial.photo_ids)
         missing = [p for p in photo_set if p not in have]
         if missing:
-            warnings.append(f"photos without initial values left out: {', '.join(missing)}")
+            warnings.append(warning("adjust.photos_without_start", "photos without initial "
+                                    f"values left out: {', '.join(missing)}", photos=missing))
         self.photo_ids = tuple(p for p in photo_set if p in have)
         if not self.photo_ids:
-            raise DegenerateGeometryError("no photo of the adjustment has initial values")
+            raise DegenerateGeometryError("no photo of the adjustment has initial values",
+                                          code="adjust.no_start_values")
         pmap = {p: i for i, p in enumerate(self.photo_ids)}
         photo_of_img = np.array([pmap.get(p, -1) for p in img.photo_ids], int)
         op = photo_of_img[img.photo_idx] if len(img) else np.zeros(0, int)
@@ -107,8 +112,11 @@ class _Problem:
         # initial values by intersecting their rays from the initial photos
         self.extra_X = _intersect_missing(block, initial, self.photo_ids, op, in_init)
         if self.extra_X:
-            warnings.append(f"{len(self.extra_X)} point(s) without initial values from "
-                            "chaining started from a multi-ray intersection")
+            warnings.append(note("adjust.points_started_by_intersection",
+                                 f"{len(self.extra_X)} point(s) without initial values from "
+                                 "chaining started from a multi-ray intersection",
+                                 points=[img.point_ids[q] for q in self.extra_X],
+                                 figures={"n_points": len(self.extra_X)}))
             in_init = in_init.copy()
             in_init[list(self.extra_X)] = True
         rows = np.flatnonzero((op >= 0) & in_init[img.point_idx])
@@ -124,11 +132,15 @@ class _Problem:
         lacking = (op >= 0) & ~in_init[img.point_idx]
         not_init = sorted({img.point_ids[q] for q in img.point_idx[lacking]})
         if not_init:
-            warnings.append(f"{len(not_init)} point(s) without initial values left out: "
-                            f"{', '.join(not_init[:10])}{' ...' if len(not_init) > 10 else ''}")
+            warnings.append(warning(
+                "adjust.points_without_start", f"{len(not_init)} point(s) without initial "
+                f"values left out: {', '.join(not_init[:10])}"
+                f"{' ...' if len(not_init) > 10 else ''}", points=not_init))
         if dropped:
-            warnings.append(f"{len(dropped)} point(s) on a single photo left out: "
-                            f"{', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}")
+            warnings.append(warning(
+                "adjust.single_ray_points", f"{len(dropped)} point(s) on a single photo left "
+                f"out: {', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}",
+                points=dropped))
         new_index = np.cumsum(keep) - 1
         rows = rows[keep[inv]]
         inv = new_index[inv[keep[inv]]]
@@ -405,7 +417,7 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     t0 = time.perf_counter()
     if robust not in ROBUST_KERNELS:
         raise ValueError(f"unknown robust kernel {robust!r}; valid: {', '.join(ROBUST_KERNELS)}")
-    warnings: list[str] = []
+    warnings: list[Diagnostic] = []
     photos = tuple(dict.fromkeys(block.photos)) if photos is None else tuple(photos)
     prob = _Problem(block, initial, photos, warnings)
     strip_of = _photo_strip(block)
@@ -446,7 +458,7 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
     last = loop.last
     converged = last.iterations < max_iter
     if not converged:
-        warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
+        warnings.append(iteration_limit_warning(max_iter))
     cov_idx = [j for j in points_for_covariance(covariance, prob.point_ids, block)
                if alive[j]]
     n_ph = len(prob.photo_ids)
@@ -461,7 +473,8 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
                                                                prob.photo_sigma))
         warnings += list(corr.warnings)
     if np.isnan(sig).any():
-        warnings.append("marginal covariances are indeterminate (weak geometry)")
+        warnings.append(warning("adjust.covariance_indeterminate",
+                                "marginal covariances are indeterminate (weak geometry)"))
     psig = np.full((n_ph, 6), np.nan)
     if covariance == "all" or (covariance is not None and covariance != "none"
                                and n_ph <= PHOTO_SIGMA_MAX):
@@ -497,7 +510,7 @@ def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:
                          adj.alive, loop, threshold)
 
 
-def _sigma_warnings(prob: _Problem, loop, active) -> list[str]:
+def _sigma_warnings(prob: _Problem, loop, active) -> list[Diagnostic]:
     """Name the cameras (and the rays of control points) whose a-priori sigma the
     residuals show to be optimistic."""
     out = []
@@ -510,18 +523,25 @@ def _sigma_warnings(prob: _Problem, loop, active) -> list[str]:
         vw = loop.residuals.whitened[rows]
         s0 = robust_sigma0(vw, loop.redundancy[rows])
         if np.isfinite(s0) and s0 > OPTIMISTIC_SIGMA0:
-            out.append(f"camera {cid}: block.toml sigma {1000 * s_mm:.1f} um; the adjustment "
-                       f"shows {1000 * s_mm * s0:.1f} um (robust sigma0 {s0:.2f}): the "
-                       "tests use the estimate")
+            out.append(warning(
+                "adjust.camera_sigma_optimistic", f"camera {cid}: block.toml sigma "
+                f"{1000 * s_mm:.1f} um; the adjustment shows {1000 * s_mm * s0:.1f} um "
+                f"(robust sigma0 {s0:.2f}): the tests use the estimate",
+                figures={"sigma_um": 1000 * s_mm, "shown_um": 1000 * s_mm * s0,
+                         "sigma0": s0}))
     group = loop.residuals.group
     rows = np.flatnonzero(active & (group == 1)) if group is not None else []
     if len(rows) >= 10:
         s0 = robust_sigma0(loop.residuals.whitened[rows], loop.redundancy[rows])
         s_mm = float(np.median(prob.photo_sigma[prob.obs_photo[rows]]))
         if np.isfinite(s0) and s0 > OPTIMISTIC_SIGMA0 * max(1.0, loop.sigma0_test):
-            out.append(f"rays of control points: block.toml sigma {1000 * s_mm:.1f} um; they "
-                       f"show {1000 * s_mm * s0:.1f} um (robust sigma0 {s0:.2f}, tie points "
-                       f"{loop.sigma0_test:.2f}): they are tested against their own")
+            out.append(warning(
+                "adjust.control_ray_sigma_optimistic", "rays of control points: block.toml "
+                f"sigma {1000 * s_mm:.1f} um; they show {1000 * s_mm * s0:.1f} um (robust "
+                f"sigma0 {s0:.2f}, tie points {loop.sigma0_test:.2f}): they are tested "
+                "against their own", figures={"sigma_um": 1000 * s_mm,
+                                              "shown_um": 1000 * s_mm * s0, "sigma0": s0,
+                                              "sigma0_ties": loop.sigma0_test}))
     out += control_sigma_warnings(loop)
     return out
 
@@ -712,10 +732,9 @@ class _BundleProblem:
         gnss_datum = self.gnss is not None and self.gnss.mode == "none"
         if not fixes_datum(rest) and len(self.cpriors) < 3 and not gnss_datum:
             name = self.prob.point_ids[j]
-            note = (f"control point {name} fails the test but is kept: without it the "
-                    "control would not fix the datum")
-            if note not in self.warnings:
-                self.warnings.append(note)
+            kept = control_kept_warning(name)
+            if kept not in self.warnings:
+                self.warnings.append(kept)
             return False
         self.prob.control = rest
         self.rejected_axes[j] = tuple(sorted(set(self.rejected_axes.get(j, ())) | set(axes)))
@@ -748,14 +767,17 @@ class _BundleProblem:
         blind = [prob.point_ids[j] for j, *_ in self.control0 if rays[j] == 0
                  and np.any(oq[rows] == j)]
         if blind:
-            self.warnings.append("control point(s) left without any ray by the rejection "
-                                 "(their control no longer acts on the block): "
-                                 + ", ".join(blind))
+            self.warnings.append(warning(
+                "adjust.control_without_rays", "control point(s) left without any ray by the "
+                "rejection (their control no longer acts on the block): " + ", ".join(blind),
+                points=blind))
         extra = self._drop_undetermined()
         if extra.size:
-            self.warnings.append("points removed whole (a blunder on a point with two rays "
-                                 "cannot be assigned to one photo): "
-                                 + ", ".join(sorted({prob.point_ids[oq[r]] for r in extra})))
+            whole = sorted({prob.point_ids[oq[r]] for r in extra})
+            self.warnings.append(warning(
+                "adjust.points_removed_whole", "points removed whole (a blunder on a point "
+                "with two rays cannot be assigned to one photo): " + ", ".join(whole),
+                points=whole))
         return [Rejection(prob.photo_ids[prob.obs_photo[r]], prob.point_ids[oq[r]],
                           float(w[r]), round_)
                 for r in np.sort(np.concatenate([rows, extra]))]
@@ -785,11 +807,14 @@ def strip_bundle(block, strip_id: str, initial: Network, **kwargs) -> Adjustment
     if not noise.control_rows(block.ground, pts):
         raise DegenerateGeometryError(
             f"strip {strip_id} has no control point; a single strip needs its own control "
-            "(at least 2 points in plan and 3 in height)")
+            "(at least 2 points in plan and 3 in height)", code="strip.no_control",
+            strips=[strip_id])
     kwargs.setdefault("reject_threshold", 4.0)
     res = adjust_bundle(block, initial, photos=strip.photos, **kwargs)
     if res.rejected:
-        note = "rejected in the bundle: " + ", ".join(f"{r.point} on {r.photo} (w {r.w:.1f})"
-                                                      for r in res.rejected)
-        res = replace(res, warnings=res.warnings + (note,))
+        said = note("strip.bundle_rejections", "rejected in the bundle: " + ", ".join(
+            f"{r.point} on {r.photo} (w {r.w:.1f})" for r in res.rejected),
+            points=dict.fromkeys(r.point for r in res.rejected),
+            photos=dict.fromkeys(r.photo for r in res.rejected))
+        res = replace(res, warnings=res.warnings + (said,))
     return res

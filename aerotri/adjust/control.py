@@ -15,6 +15,7 @@ from aerotri.adjust import noise
 from aerotri.adjust.covariance import JOINT_MAX, marginal_sigmas
 from aerotri.adjust.loop import OPTIMISTIC_SIGMA0
 from aerotri.adjust.result import ControlTest
+from aerotri.diagnostics import Diagnostic, warning
 
 AXIS_NAMES = {(0, 1): "XY", (2,): "Z", (0, 1, 2): "XYZ"}
 """Names of the coordinate groups a control test rejects."""
@@ -131,7 +132,20 @@ def control_tests(point_ids, control0, XYZ_m, rejected_axes: dict, alive, loop,
     return tuple(out)
 
 
-def control_warnings(tests) -> list[str]:
+def control_kept_warning(point: str) -> Diagnostic:
+    """The warning of both adjustments when a failing control point stays (the rest would
+    not fix the datum)."""
+    return warning("adjust.control_kept", f"control point {point} fails the test but is "
+                   "kept: without it the control would not fix the datum", points=[point])
+
+
+def iteration_limit_warning(max_iter: int) -> Diagnostic:
+    """The warning of both adjustments when Levenberg-Marquardt ran out of iterations."""
+    return warning("adjust.iteration_limit", "Levenberg-Marquardt stopped at the iteration "
+                   f"limit ({max_iter})", figures={"max_iter": max_iter})
+
+
+def control_warnings(tests) -> list[Diagnostic]:
     """One warning per suspect control point: its residuals, w and r, and its fate."""
     out = []
     for t in tests:
@@ -142,15 +156,19 @@ def control_warnings(tests) -> list[str]:
         if t.rejected:
             fate = ("the point kept as a tie point" if t.kept else
                     "the point left the adjustment (fewer than two rays)")
-            out.append(f"control point {t.point} ({t.role}) fails the test: {what}; its "
-                       f"{t.rejected} rejected, {fate}")
+            out.append(warning(
+                "adjust.control_rejected", f"control point {t.point} ({t.role}) fails the "
+                f"test: {what}; its {t.rejected} rejected, {fate}", points=[t.point],
+                figures={"w_max": float(np.nanmax(np.r_[t.w, 0.0])), "kept_as_tie": t.kept}))
         else:
-            out.append(f"control point {t.point} ({t.role}) fails the test: {what}; "
-                       "suspected blunder in its coordinates")
+            out.append(warning(
+                "adjust.control_suspect", f"control point {t.point} ({t.role}) fails the "
+                f"test: {what}; suspected blunder in its coordinates", points=[t.point],
+                figures={"w_max": float(np.nanmax(np.r_[t.w, 0.0]))}))
     return out
 
 
-def control_sigma_warnings(loop, observations: str = "image") -> list[str]:
+def control_sigma_warnings(loop, observations: str = "image") -> list[Diagnostic]:
     """Name the control plan or height coordinates whose residuals show their a-priori
     sigmas to be optimistic: those tested against a variance component of their own
     (``loop.control.own_sigma0``) that is more than :data:`OPTIMISTIC_SIGMA0` times the
@@ -170,9 +188,12 @@ def control_sigma_warnings(loop, observations: str = "image") -> list[str]:
                 or not c.sigma0[axis] > OPTIMISTIC_SIGMA0 * max(1.0, loop.sigma0_test)):
             continue
         n = int(np.sum(np.isfinite(c.whitened[:, axis])))
-        out.append(f"control {name} coordinates: their residuals are {c.sigma0[axis]:.1f}x "
-                   f"their a-priori sigmas (robust sigma0 over {n} control points; that of "
-                   f"the {observations} observations {loop.sigma0_test:.2f}): systematic "
-                   "errors of the block (film deformation, distortion: see --calibrate) or "
-                   "optimistic control sigmas; they are tested against their own")
+        out.append(warning(
+            f"adjust.control_{name}_sigma_optimistic", f"control {name} coordinates: their "
+            f"residuals are {c.sigma0[axis]:.1f}x their a-priori sigmas (robust sigma0 over "
+            f"{n} control points; that of the {observations} observations "
+            f"{loop.sigma0_test:.2f}): systematic errors of the block (film deformation, "
+            "distortion: see --calibrate) or optimistic control sigmas; they are tested "
+            "against their own", figures={"sigma0": float(c.sigma0[axis]), "n_points": n,
+                                          "sigma0_observations": float(loop.sigma0_test)}))
     return out

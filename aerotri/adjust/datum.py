@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from aerotri.adjust.noise import AXES_OF_ROLE
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import DegenerateGeometryError
 
 DEGENERATE = 0.01
@@ -72,7 +73,7 @@ def line_spread(xy):
     return float(across.max()), float(along.max() - along.min())
 
 
-def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[str]:
+def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[Diagnostic]:
     """The datum carried by projection-centre priors and vertical control (no plan
     control): refused when the centres and the height control lie on one line in plan (a
     single strip: the block can roll about its flight line, to first order moving no
@@ -81,7 +82,9 @@ def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[str]
     xy = [np.asarray(XYZ_m, float)[control_rows[k][0], :2] for k in height_rows]
     carriers = np.vstack([C[:, :2]] + ([np.array(xy)] if xy else []))
     across, _ = line_spread(carriers)
-    names = _names(point_ids[control_rows[k][0]] for k in height_rows)
+    ids = [point_ids[control_rows[k][0]] for k in height_rows]
+    names = _names(ids)
+    figures = {"across_m": across, "extent_m": L, "centres": len(C)}
     what = (f"the height datum is {len(C)} projection-centre priors"
             + (f" and the height control {names}" if height_rows else ""))
     where = f"within {across:.2f} m of one line in plan, in a {L:.0f} m block"
@@ -89,9 +92,12 @@ def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[str]
         raise DegenerateGeometryError(
             f"{what}, all {where}: the block can roll about that line (a single strip's "
             "flight line) and the adjustment would not see it; add height control off the "
-            "line, a cross strip, or attitude observations (imu.csv)")
+            "line, a cross strip, or attitude observations (imu.csv)",
+            code="datum.centres_collinear", points=ids, figures=figures)
     if across < WEAK * L:
-        return [f"{what}, nearly on one line ({where}): the tilt across it is weak"]
+        return [warning("datum.centres_nearly_collinear",
+                        f"{what}, nearly on one line ({where}): the tilt across it is weak",
+                        points=ids, figures=figures)]
     return []
 
 
@@ -117,14 +123,14 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
 
     Returns
     -------
-    warnings : list of str
+    warnings : list of Diagnostic
 
     Raises
     ------
     DegenerateGeometryError
         Naming the points and what is missing.
     """
-    warnings: list[str] = []
+    warnings: list[Diagnostic] = []
     centre, L = block_extent(XYZ_m)
     C = np.asarray(centre_xyz_m, float).reshape(-1, 3)
     height_rows = [k for k, (_, r, _, _) in enumerate(control_rows) if r in HEIGHT_ROLES]
@@ -146,7 +152,8 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     bad = [n for n, k, u in zip(names, known, used) if not np.all(np.isfinite(k[u]))]
     if bad:
         raise DegenerateGeometryError(f"control point(s) {_names(bad)}: a known coordinate "
-                                      "is not a finite number")
+                                      "is not a finite number", code="datum.control_not_finite",
+                                      points=bad)
     plan_known = np.array([u[0] and u[1] for u in used])
     dist = np.full(len(names), 0.0)
     dist[plan_known] = np.hypot(*(known[plan_known, :2] - centre).T)
@@ -157,33 +164,47 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     if absurd:
         raise DegenerateGeometryError(
             f"control point(s) {_names(absurd)} lie {dist.max():.3g} m from the block, "
-            f"whose extent is {L:.0f} m: a wrong coordinate (units, a typo, swapped X/Y?)")
+            f"whose extent is {L:.0f} m: a wrong coordinate (units, a typo, swapped X/Y?)",
+            code="datum.control_absurd", points=absurd,
+            figures={"distance_m": float(dist.max()), "extent_m": L})
     far = [f"{n} ({d:.0f} m)" for n, d in zip(names, dist) if d > FAR_FACTOR * L]
     if far:
-        warnings.append(f"control far outside the block (extent {L:.0f} m, distance from "
-                        f"its centre): {_names(far)}")
+        warnings.append(warning(
+            "datum.control_far", f"control far outside the block (extent {L:.0f} m, "
+            f"distance from its centre): {_names(far)}",
+            points=[n for n, d in zip(names, dist) if d > FAR_FACTOR * L],
+            figures={"extent_m": L, "distance_m": float(dist.max())}))
     if len(plan_rows) >= 2:
         _, span = line_spread(xy[plan_rows])
         pts = _names(names[i] for i in plan_rows)
+        figures = {"span_m": span, "extent_m": L}
         if span < DEGENERATE * L:
             raise DegenerateGeometryError(
                 f"plan control {pts} spans only {span:.2f} m of a {L:.0f} m block: it "
-                "cannot fix the scale and rotation of the block; add plan control apart")
+                "cannot fix the scale and rotation of the block; add plan control apart",
+                code="datum.plan_control_too_close", points=[names[i] for i in plan_rows],
+                figures=figures)
         if span < WEAK * L:
-            warnings.append(f"plan control {pts} spans only {span:.0f} m of a {L:.0f} m "
-                            "block: scale and rotation weakly determined")
+            warnings.append(warning(
+                "datum.plan_control_close", f"plan control {pts} spans only {span:.0f} m "
+                f"of a {L:.0f} m block: scale and rotation weakly determined",
+                points=[names[i] for i in plan_rows], figures=figures))
     if len(height_rows) >= 3 and len(C) == 0:
         # no centre priors: a roll about a ground line moves no plan point (flat ground)
         # and no height on it; the height control alone must be off one line
         across, _ = line_spread(xy[height_rows])
         pts = _names(names[i] for i in height_rows)
+        ids = [names[i] for i in height_rows]
+        figures = {"across_m": across, "extent_m": L}
         if across < DEGENERATE * L:
             raise DegenerateGeometryError(
                 f"height control {pts} lies on one line (within {across:.2f} m across a "
                 f"{L:.0f} m block): the block can roll about that line; add height control "
-                "off the line")
+                "off the line", code="datum.control_collinear", points=ids, figures=figures)
         if across < WEAK * L:
-            warnings.append(f"height control {pts} is nearly on one line ({across:.0f} m "
-                            f"across a {L:.0f} m block): the tilt across it is weak")
+            warnings.append(warning(
+                "datum.control_nearly_collinear", f"height control {pts} is nearly on one "
+                f"line ({across:.0f} m across a {L:.0f} m block): the tilt across it is weak",
+                points=ids, figures=figures))
     return warnings
 

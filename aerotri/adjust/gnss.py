@@ -38,6 +38,7 @@ import numpy as np
 
 from aerotri.adjust import frames
 from aerotri.adjust.covariance import joint_covariance
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.navigation import GNSS_MODES
 from aerotri.rotations import matrix_to_opk, opk_to_matrix
@@ -206,7 +207,7 @@ def prepare_gnss(block, photo_ids, photo_strip, mode: str) -> GnssSetup | None:
                      float(s.boresight_sigma_rad))
 
 
-def check_gnss_datum(setup: GnssSetup, control_rows) -> list[str]:
+def check_gnss_datum(setup: GnssSetup, control_rows) -> list[Diagnostic]:
     """What the datum lacks for the chosen GNSS model, or warnings about it.
 
     Raises
@@ -222,23 +223,26 @@ def check_gnss_datum(setup: GnssSetup, control_rows) -> list[str]:
             raise DegenerateGeometryError(
                 f"--gnss shift-drift: strip(s) {', '.join(lone)} have fewer than two photos "
                 "with a GNSS position, which cannot determine a drift; use --gnss shift or "
-                "complete gnss.csv")
+                "complete gnss.csv", code="gnss.drift_strip_too_short", strips=lone)
     plan = sum(r in ("control", "horizontal") for _, r, _, _ in control_rows)
     height = sum(r in ("control", "vertical") for _, r, _, _ in control_rows)
     have = f"the block has {plan} point(s) known in plan and {height} in height"
     if setup.mode == "none":
         if not control_rows:
-            return ["no ground control: the datum is the GNSS antenna positions' alone; a "
-                    "common GNSS error (datum, antenna height) moves the whole block "
-                    "undetected, and --gnss shift or shift-drift would leave the block's "
-                    "translation (shift) or its whole datum (shift-drift) undetermined"]
+            return [warning("gnss.datum_without_control",
+                            "no ground control: the datum is the GNSS antenna positions' "
+                            "alone; a common GNSS error (datum, antenna height) moves the "
+                            "whole block undetected, and --gnss shift or shift-drift would "
+                            "leave the block's translation (shift) or its whole datum "
+                            "(shift-drift) undetermined")]
         return []
     if setup.mode == "shift" and (plan < 1 or height < 1):
         raise DegenerateGeometryError(
             "--gnss shift: a shift per strip leaves the block's translation undetermined "
             "(the GNSS fixes rotation and scale only); at least one control point known in "
             f"plan and one in height are needed, {have}. Add control, or run --gnss none "
-            "for the GNSS-only datum")
+            "for the GNSS-only datum", code="gnss.shift_needs_control",
+            figures={"plan_points": plan, "height_points": height})
     if setup.mode == "shift-drift" and (plan < 2 or height < 3):
         lacks = []
         if plan < 2:
@@ -254,7 +258,8 @@ def check_gnss_datum(setup: GnssSetup, control_rows) -> list[str]:
             f"control alone, and it lacks {', '.join(x for x in lacks if x)}; at least 2 "
             f"points known in plan and 3 in height, not on a line, are needed ({have}). "
             "Add control (the 4 block corners, and height control at both ends of the "
-            "strips), or use --gnss shift")
+            "strips), or use --gnss shift", code="gnss.drift_needs_control",
+            figures={"plan_points": plan, "height_points": height})
     return []
 
 
@@ -382,8 +387,9 @@ class GnssCorrections:
     sigma_factor : float
         The a-priori sigmas are multiplied by this (the adjustment's sigma0) in the
         ``*_sigma_*`` fields.
-    warnings : tuple of str
-        Weakly determined drifts and what would fix them.
+    warnings : tuple of aerotri.diagnostics.Diagnostic
+        Weakly determined drifts and what would fix them (``gnss.weak_correction``,
+        ``gnss.indeterminate_correction``), suspect antenna positions.
     """
 
     mode: str
@@ -402,7 +408,7 @@ class GnssCorrections:
     imu_photo_ids: tuple[str, ...]
     imu_residual_rad: np.ndarray
     sigma_factor: float = 1.0
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[Diagnostic, ...] = ()
 
     def __repr__(self):
         return (f"GnssCorrections({self.mode}, {len(self.strip_ids)} strips, "
@@ -557,7 +563,8 @@ suspect GNSS position (not rejected: data snooping covers the image observations
 control only)."""
 
 
-def _suspect_positions(setup: GnssSetup, residual_m, photo_ids, factor: float) -> list[str]:
+def _suspect_positions(setup: GnssSetup, residual_m, photo_ids,
+                       factor: float) -> list[Diagnostic]:
     """A warning naming the photos whose antenna residual exceeds
     :data:`SUSPECT_RESIDUAL` sigmas (cycle slips, a wrong time match)."""
     if not len(residual_m):
@@ -567,11 +574,15 @@ def _suspect_positions(setup: GnssSetup, residual_m, photo_ids, factor: float) -
     if not len(bad):
         return []
     worst = bad[np.argsort(-np.max(z[bad], axis=1))][:10]
-    return [f"GNSS position(s) of {len(bad)} photo(s) suspect (antenna residual above "
-            f"{SUSPECT_RESIDUAL:g} sigmas): " + ", ".join(
-                f"{photo_ids[setup.photo[i]]} ({float(np.max(np.abs(residual_m[i]))):.2f} m)"
-                for i in worst) + ("..." if len(bad) > 10 else "")
-            + "; check gnss.csv there (cycle slips, exposure time matching)"]
+    return [warning(
+        "gnss.suspect_position", f"GNSS position(s) of {len(bad)} photo(s) suspect (antenna "
+        f"residual above {SUSPECT_RESIDUAL:g} sigmas): " + ", ".join(
+            f"{photo_ids[setup.photo[i]]} ({float(np.max(np.abs(residual_m[i]))):.2f} m)"
+            for i in worst) + ("..." if len(bad) > 10 else "")
+        + "; check gnss.csv there (cycle slips, exposure time matching)",
+        photos=[photo_ids[setup.photo[i]] for i in bad],
+        figures={"n_photos": len(bad),
+                 "max_residual_m": float(np.max(np.abs(residual_m[bad])))})]
 
 
 def reference_sigma_m(C_m, X_m, f_mm, sigma_mm) -> float:
@@ -582,7 +593,7 @@ def reference_sigma_m(C_m, X_m, f_mm, sigma_mm) -> float:
     return abs(H) / float(np.median(f_mm)) * float(np.median(sigma_mm))
 
 
-def _weak_corrections(setup: GnssSetup, cov, reference_m: float) -> list[str]:
+def _weak_corrections(setup: GnssSetup, cov, reference_m: float) -> list[Diagnostic]:
     """A warning naming the strips whose correction at the strip ends is known worse than
     :data:`WEAK_FACTOR` times the GNSS sigma or ``reference_m`` (the larger), and what
     control would fix it."""
@@ -591,8 +602,10 @@ def _weak_corrections(setup: GnssSetup, cov, reference_m: float) -> list[str]:
     what = "drifts" if setup.n_corr == 6 else "shifts"
     end = end_sigmas(setup, cov)
     if not np.all(np.isfinite(end)):
-        return [f"the per-strip GNSS {what} are indeterminate (singular system): add height "
-                "control at both ends of every strip (height chains) or fly cross strips"]
+        return [warning("gnss.indeterminate_correction",
+                        f"the per-strip GNSS {what} are indeterminate (singular system): add "
+                        "height control at both ends of every strip (height chains) or fly "
+                        "cross strips", strips=setup.strip_ids)]
     weak = []
     for k, sid in enumerate(setup.strip_ids):
         on = setup.strip == k
@@ -607,9 +620,12 @@ def _weak_corrections(setup: GnssSetup, cov, reference_m: float) -> list[str]:
              "(height chains across the block) or fly cross strips at both ends of the block")
     if 0 in axes:
         fixes += "; X needs plan control at the strip ends (or cross strips)"
-    return [f"GNSS {what} weakly determined: on strip(s) {', '.join(s for s, _ in weak)} "
-            f"the {'/'.join('XYZ'[a] for a in axes)} correction at the strip ends has a sigma "
-            f"of up to {float(np.nanmax(end)):.3f} m a priori, more than {WEAK_FACTOR:g} times "
-            "the GNSS or photogrammetric precision of a projection centre: "
-            "the control does not hold the strips (their roll and bending trade against the "
-            f"corrections) and the GNSS adds little there. To fix it, {fixes}"]
+    return [warning(
+        "gnss.weak_correction", f"GNSS {what} weakly determined: on strip(s) "
+        f"{', '.join(s for s, _ in weak)} the {'/'.join('XYZ'[a] for a in axes)} correction "
+        f"at the strip ends has a sigma of up to {float(np.nanmax(end)):.3f} m a priori, more "
+        f"than {WEAK_FACTOR:g} times the GNSS or photogrammetric precision of a projection "
+        "centre: the control does not hold the strips (their roll and bending trade against "
+        f"the corrections) and the GNSS adds little there. To fix it, {fixes}",
+        strips=[s for s, _ in weak],
+        figures={"sigma_end_max_m": float(np.nanmax(end)), "weak_factor": WEAK_FACTOR})]

@@ -37,10 +37,12 @@ import numpy as np
 from aerotri.adjust import noise
 from aerotri.adjust.apfactor import RowCache
 from aerotri.adjust.control import (
+    control_kept_warning,
     control_sigma_warnings,
     control_tests,
     control_warnings,
     fixes_datum,
+    iteration_limit_warning,
     prior_redundancy,
     without_axes,
 )
@@ -50,6 +52,7 @@ from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import OPTIMISTIC_SIGMA0, Residuals, Solve, adjust_test_reject
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -304,17 +307,18 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     t0 = time.perf_counter()
     if robust not in ROBUST_KERNELS:
         raise ValueError(f"unknown robust kernel {robust!r}; valid: {', '.join(ROBUST_KERNELS)}")
-    warnings: list[str] = []
+    warnings: list[Diagnostic] = []
     models = list(models)
     if not models:
-        raise DegenerateGeometryError("no model to adjust")
+        raise DegenerateGeometryError("no model to adjust", code="adjust.no_model")
     obs = _Observations.of(block, models, initial, warnings)
     # joint model covariances (RO propagated) when every model has one; a robust kernel
     # needs one factor per point, so it keeps the per-point covariances
     joint = robust == "none" and all(mc.full_cov is not None for mc in models)
     if not joint and any(mc.full_cov is not None for mc in models):
-        warnings.append("joint model covariances not used (robust kernel or missing for a "
-                        "model): per-point intersection covariances instead")
+        warnings.append(warning("adjust.joint_covariance_unused", "joint model covariances "
+                                "not used (robust kernel or missing for a model): per-point "
+                                "intersection covariances instead"))
     # a local origin: ground coordinates of 1e6 m (UTM) make the rotation of the ground-to-
     # model similarity lever on its translation, and Levenberg-Marquardt crawls
     origin = _origin(initial)
@@ -342,7 +346,7 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     last = loop.last
     converged = last.iterations < max_iter
     if not converged:
-        warnings.append(f"Levenberg-Marquardt stopped at the iteration limit ({max_iter})")
+        warnings.append(iteration_limit_warning(max_iter))
     cov_idx = points_for_covariance(covariance, obs.point_ids, block)
     sig, _ = marginal_sigmas(adj.graph, adj.values, [_L + j for j in cov_idx])
     net = Network(obs.photo_ids, _photo_rotations(models, adj.Rs, obs),
@@ -362,7 +366,7 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
         elapsed_s=time.perf_counter() - t0)
 
 
-def _model_sigma_warnings(loop, joint: bool) -> list[str]:
+def _model_sigma_warnings(loop, joint: bool) -> list[Diagnostic]:
     """The model coordinates' residuals against the sigmas propagated to them from the
     image sigma (the independent-model analogue of the bundle's camera warning).  With
     per-point intersection covariances (``joint`` False) the likeliest cause is named
@@ -376,9 +380,10 @@ def _model_sigma_warnings(loop, joint: bool) -> list[str]:
            "optimistic image sigma" if not joint else
            "systematic errors of the models (film deformation, lens distortion: the "
            "bundle's --calibrate models some) or an optimistic image sigma")
-    return [f"model coordinates: their residuals are {s0:.2f}x the sigmas propagated from "
-            f"the image sigma of block.toml (robust sigma0): {why}; the tests use the "
-            "estimate"]
+    return [warning("adjust.model_sigma_optimistic", f"model coordinates: their residuals are "
+                    f"{s0:.2f}x the sigmas propagated from the image sigma of block.toml "
+                    f"(robust sigma0): {why}; the tests use the estimate",
+                    figures={"sigma0": s0, "joint_covariance": joint})]
 
 
 def _origin(net: Network) -> np.ndarray:
@@ -422,7 +427,7 @@ class _Observations:
         return self.point_ids[u] if u < n_pt else f"centre {self.photo_ids[u - n_pt]}"
 
     @classmethod
-    def of(cls, block, models, initial: Network, warnings: list[str]) -> _Observations:
+    def of(cls, block, models, initial: Network, warnings: list) -> _Observations:
         init_pts = set(initial.point_ids)
         # points: ids seen in a model and present in the initial values
         all_ids = list(dict.fromkeys(p for mc in models for p in mc.point_ids
@@ -441,8 +446,10 @@ class _Observations:
         keep_pt = (n_in_models >= 1) | has_prior
         dropped = [p for p, k in zip(all_ids, keep_pt) if not k]
         if dropped:
-            warnings.append(f"{len(dropped)} point(s) in no model left out: "
-                            f"{', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}")
+            warnings.append(warning(
+                "adjust.points_in_no_model", f"{len(dropped)} point(s) in no model left out: "
+                f"{', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}",
+                points=dropped))
         point_ids = [p for p, k in zip(all_ids, keep_pt) if k]
         pindex = {p: j for j, p in enumerate(point_ids)}
         cindex = {p: i for i, p in enumerate(photo_ids)}
@@ -493,7 +500,8 @@ def _initial_unknowns(models, obs: _Observations, initial: Network):
         ok = np.all(np.isfinite(U[obs.unknown[rows]]), axis=1)
         if ok.sum() < 3:
             raise DegenerateGeometryError(f"model {mc.name}: fewer than 3 points with initial "
-                                          "values; cannot start the adjustment")
+                                          "values; cannot start the adjustment",
+                                          code="adjust.model_without_start")
         R, t, s = fit_similarity(U[obs.unknown[rows[ok]]], obs.m[rows[ok]])
         sims.append((R, t / s, s))
     # centres without initial values: from their first model's similarity
@@ -540,7 +548,7 @@ class _ModelProblem:
         self.control0 = [p for p in priors if p[0] < n_pt]
         self.centre_priors = [p for p in priors if p[0] >= n_pt]
         self.rejected_axes: dict[int, tuple[int, ...]] = {}
-        self.warnings: list[str] = []
+        self.warnings: list[Diagnostic] = []
         self._order = None
         self._r_prior = None
 
@@ -692,10 +700,9 @@ class _ModelProblem:
         point_rows = self.priors[:len(self.priors) - len(self.centre_priors)]
         rest, _ = without_axes(point_rows, j, axes)
         if not fixes_datum(rest) and len(self.centre_priors) < 3:
-            note = (f"control point {self.obs.point_ids[j]} fails the test but is kept: "
-                    "without it the control would not fix the datum")
-            if note not in self.warnings:
-                self.warnings.append(note)
+            kept = control_kept_warning(self.obs.point_ids[j])
+            if kept not in self.warnings:
+                self.warnings.append(kept)
             return False
         # control rows first, then the centre priors (prior_whitened relies on it)
         self.priors = rest + self.centre_priors

@@ -8,6 +8,7 @@ import numpy as np
 
 from aerotri.adjust.datum import check_control_geometry
 from aerotri.adjust.gnss import GnssCorrections
+from aerotri.diagnostics import Diagnostic, as_records
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 
@@ -128,7 +129,7 @@ class AdjustmentResult:
         The robust estimate of sigma0 the last test used (NaN where not computed).
     iterations_total : int
         Levenberg-Marquardt iterations of every round (and of the least-squares start).
-    warnings : tuple of str
+    warnings : tuple of aerotri.diagnostics.Diagnostic
     elapsed_s : float
     gnss : aerotri.adjust.gnss.GnssCorrections or None
         The GNSS/IMU corrections (shift, drift, boresight with sigmas and correlations)
@@ -160,7 +161,7 @@ class AdjustmentResult:
     control_tests: tuple[ControlTest, ...] = ()
     sigma0_test: float = float("nan")
     iterations_total: int = 0
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[Diagnostic, ...] = ()
     elapsed_s: float = 0.0
     gnss: GnssCorrections | None = None
     calibration: tuple = ()
@@ -190,7 +191,7 @@ class AdjustmentResult:
             "rejected_by_point": _count(r.point for r in self.rejected),
             "sigma0_test": float(self.sigma0_test),
             "control_suspects": [t.as_dict() for t in self.control_tests if t.suspect],
-            "warnings": list(self.warnings),
+            "warnings": as_records(self.warnings),
             "elapsed_s": float(self.elapsed_s),
         }
 
@@ -262,7 +263,7 @@ def check_datum(photo_ids, photo_strip, obs_photo, obs_point, point_ids, control
 
     Returns
     -------
-    warnings : list of str
+    warnings : list of Diagnostic
         Where the control geometry is weak.
     """
     labels = components(len(photo_ids), obs_photo, obs_point, len(point_ids))
@@ -292,10 +293,13 @@ def check_datum(photo_ids, photo_strip, obs_photo, obs_point, point_ids, control
             raise DegenerateGeometryError(
                 f"strip {', '.join(strips)} has no tie point with the other strips "
                 f"({', '.join(others)}) and not enough control of its own ({what}); "
-                "measure tie points between the strips or add control")
+                "measure tie points between the strips or add control",
+                code="datum.strip_untied", strips=strips,
+                figures={"plan_points": int(plan[c]), "height_points": int(height[c])})
         raise DegenerateGeometryError(
             f"strip {', '.join(strips)}: not enough control to fix the datum ({what}); "
-            "add control points")
+            "add control points", code="datum.too_few_control", strips=strips,
+            figures={"plan_points": int(plan[c]), "height_points": int(height[c])})
     if point_xyz_m is None:
         return []
     return check_control_geometry(point_ids, control_rows, point_xyz_m, centre_xyz_m,

@@ -34,6 +34,7 @@ from aerotri.adjust.calibration import (
     jacobian,
     model_for_camera,
 )
+from aerotri.diagnostics import warning
 from aerotri.errors import DegenerateGeometryError
 
 T_MIN = 3.0
@@ -372,7 +373,8 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
             "singular normal equations, so no sigmas or tests can be computed: the control "
             "and the geometry do not determine the parameters together with the datum "
             "(e.g. 4 corner points only). Calibrate fewer parameters (--calibrate "
-            "brown:k1,b1), add control, or adjust without --calibrate") from e
+            "brown:k1,b1), add control, or adjust without --calibrate",
+            code="selfcal.singular") from e
     covs = {}
     shares = 0.0
     for c in cal.cameras:
@@ -592,8 +594,10 @@ def adjust_selfcal(block, initial, options: SelfCalOptions, **bundle_kwargs):
                                        z, f_mm[c], (), tuple(dropped[c])),)
     warnings = res.warnings
     if np.isfinite(res.sigma0) and res.sigma0 > SIGMA0_WARN:
-        warnings += (f"self-calibration leaves sigma0 at {res.sigma0:.2f}: the remaining image "
-                     "errors are not one camera's (or strip's) systematic errors -- e.g. a "
-                     "deformation of each film, which the fiducial interior orientation "
-                     "removes; parameters estimated from them may harm the block",)
+        warnings += (warning(
+            "selfcal.high_sigma0", f"self-calibration leaves sigma0 at {res.sigma0:.2f}: the "
+            "remaining image errors are not one camera's (or strip's) systematic errors -- "
+            "e.g. a deformation of each film, which the fiducial interior orientation "
+            "removes; parameters estimated from them may harm the block",
+            figures={"sigma0": res.sigma0}),)
     return replace(res, calibration=cals, warnings=warnings)

@@ -18,14 +18,16 @@ is cm-level, because a tie's ground coordinates carry the neighbour's strip erro
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from aerotri.chaining.orient import control_of, orient_strip
 from aerotri.chaining.similarity import fit_similarity
 from aerotri.chaining.strip import StripNetwork, connect_strips, strip_models
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel, form_models
 from aerotri.network import Network
@@ -33,6 +35,37 @@ from aerotri.relative import ROOptions
 from aerotri.relative.block import BlockRO, orient_block
 
 MIN_TIES = 3
+
+
+class Attachment(enum.Enum):
+    """How a strip reached the ground frame."""
+
+    CONTROL = "control"
+    TIES = "ties"
+    LEFT_OUT = "left out"
+
+
+@dataclass(frozen=True)
+class StripAttachment:
+    """How one strip reached the ground: on its own control, through ties to
+    ``neighbours``, or left out (``partial``) for ``reason``."""
+
+    kind: Attachment
+    neighbours: tuple[str, ...] = ()
+    reason: str = ""
+
+    @property
+    def left_out(self) -> bool:
+        return self.kind is Attachment.LEFT_OUT
+
+    def __str__(self) -> str:
+        if self.kind is Attachment.TIES:
+            return f"ties to {', '.join(self.neighbours)}"
+        return f"left out: {self.reason}" if self.left_out else "control"
+
+    def startswith(self, prefix: str) -> bool:
+        """Transitional: ``pipeline/block.py`` still tests the text (use ``left_out``)."""
+        return str(self).startswith(prefix)
 
 
 @dataclass(frozen=True, eq=False)
@@ -45,8 +78,8 @@ class BlockAssembly:
         The block in the ground frame.
     strips : dict of str to Network
         Each strip in the ground frame.
-    attached : dict of str to str
-        How each strip reached the ground: ``"control"`` or ``"ties to 1, 3"``.
+    attached : dict of str to StripAttachment
+        How each strip reached the ground: on its control, by ties to others, left out.
     rejected : tuple of (str, int, str)
         (strip, model number, point) rejected in relative orientation.
     warnings : tuple of str
@@ -56,9 +89,9 @@ class BlockAssembly:
 
     network: Network
     strips: dict[str, Network]
-    attached: dict[str, str]
+    attached: dict[str, StripAttachment]
     rejected: tuple[tuple[str, int, str], ...]
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[Diagnostic, ...] = ()
 
     def __repr__(self) -> str:
         return (f"BlockAssembly({len(self.network.photo_ids)} photos, "
@@ -81,7 +114,8 @@ def _build_strips(block, block_ro: BlockRO, models: Sequence[StereoModel],
     for s in block.strips:
         try:
             if len(s.photos) < 2:
-                raise DegenerateGeometryError(f"strip {s.id}: fewer than two photos, no model")
+                raise DegenerateGeometryError(f"strip {s.id}: fewer than two photos, no model",
+                                              code="chaining.too_few_photos", strips=[s.id])
             formed.append((s.id, strip_models(block_ro, s.id, models)))
         except DegenerateGeometryError as e:
             got[s.id] = e
@@ -113,7 +147,7 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
         The models already formed from ``block_ro``.
     partial : bool
         Leave out the strips that do not chain or cannot be put on the ground (their
-        reason in ``attached``: ``"left out: ..."``) instead of raising: the pieces that
+        reason in ``attached``, :attr:`Attachment.LEFT_OUT`) instead of raising: the pieces that
         do chain, as seeds of block growing (:func:`aerotri.chaining.grow.grow_block`).
 
     Raises
@@ -130,17 +164,18 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
     built = _build_strips(block, block_ro, models, failed)
     ground_nets, attached, reasons = {}, {}, {}
     for sid, e in (failed or {}).items():
-        attached[sid] = f"left out: {e}"
+        attached[sid] = StripAttachment(Attachment.LEFT_OUT, reason=str(e))
     for sid, sn in built.items():
         try:
             ground_nets[sid] = orient_strip(sn, block.ground, "similarity").network
-            attached[sid] = "control"
+            attached[sid] = StripAttachment(Attachment.CONTROL)
         except DegenerateGeometryError as e:
             reasons[sid] = str(e)
     if not ground_nets:
         raise DegenerateGeometryError(
             "no strip of the block can be oriented on its own control: "
-            + "; ".join(reasons.values()))
+            + "; ".join(reasons.values()), code="chaining.no_strip_on_control",
+            strips=list(reasons))
     pending = [sid for sid in built if sid not in ground_nets]
     while pending:
         best = None
@@ -157,7 +192,9 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
         sn = built[sid]
         if len(ties) < MIN_TIES and partial:
             for sid in pending:
-                attached[sid] = f"left out: {reasons[sid]}; too few ties to the oriented strips"
+                attached[sid] = StripAttachment(
+                    Attachment.LEFT_OUT, reason=f"{reasons[sid]}; too few ties to the oriented "
+                    "strips")
             break
         if len(ties) < MIN_TIES:
             labels = ", ".join(m.label for m in sn.models)
@@ -165,7 +202,8 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
                 f"strip {sid} ({labels}) cannot be put into the block: "
                 f"{reasons[sid]}; and it shares {len(ties)} tie point(s) with the oriented "
                 f"strips (need {MIN_TIES}). Add control to strip {sid} or measure tie "
-                "points in its side overlap")
+                "points in its side overlap", code="chaining.strip_unattached", strips=[sid],
+                figures={"ties": len(ties), "need": MIN_TIES})
         net = sn.network
         tie_ids = [net.point_ids[i] for i in ties]
         tgt = np.array([np.mean([x for _, x in pos[p]], axis=0) for p in tie_ids])
@@ -182,11 +220,12 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
         if not fit.ok:
             raise DegenerateGeometryError(
                 f"strip {sid}: cannot attach it to strip(s) {', '.join(neighbours)} through "
-                f"its {len(ties)} tie points: {fit.reason}")
+                f"its {len(ties)} tie points: {fit.reason}", code="chaining.attach_failed",
+                strips=[sid, *neighbours])
         t = fit.transform
         ground_nets[sid] = Network(net.photo_ids, t.rotate(net.R_photo_to_frame),
                                    t.apply(net.C_m), net.point_ids, t.apply(net.XYZ_m))
-        attached[sid] = f"ties to {', '.join(neighbours)}"
+        attached[sid] = StripAttachment(Attachment.TIES, tuple(neighbours))
         pending.remove(sid)
     # union in block order
     photos, R, C = [], [], []
@@ -215,11 +254,12 @@ def assemble_block_detailed(block, ro_options: ROOptions | None = None, *,
     net = Network(tuple(photos), np.array(R), np.array(C), pids,
                   np.array([sums[p] / counts[p] for p in pids]).reshape(-1, 3), frame="ground")
     rejected = tuple((sid, m + 1, p) for sid, sn in built.items() for m, p in sn.rejected)
-    warnings = tuple(f"strip {sid}: {w}" for sid, sn in built.items() for w in sn.warnings)
+    warnings = tuple(replace(w, message=f"strip {sid}: {w}") for sid, sn in built.items()
+                     for w in sn.warnings)
     return BlockAssembly(net, ground_nets, attached, rejected, warnings + _untied(built))
 
 
-def _untied(built: dict[str, StripNetwork]) -> tuple[str, ...]:
+def _untied(built: dict[str, StripNetwork]) -> tuple[Diagnostic, ...]:
     """A warning per strip that shares fewer than :data:`MIN_TIES` points with all the
     other strips: it stands on its own control only, the block does not check it."""
     if len(built) < 2:
@@ -232,8 +272,10 @@ def _untied(built: dict[str, StripNetwork]) -> tuple[str, ...]:
     for sid, sn in built.items():
         n = sum(n_strips[p] > 1 for p in set(sn.network.point_ids))
         if n < MIN_TIES:
-            out.append(f"strip {sid} shares {n} tie point(s) with the other strips: it is "
-                       "tied to nothing else and stands on its own control only")
+            out.append(warning("chaining.strip_untied", f"strip {sid} shares {n} tie point(s) "
+                               "with the other strips: it is tied to nothing else and stands "
+                               "on its own control only", strips=[sid],
+                               figures={"ties": n, "need": MIN_TIES}))
     return tuple(out)
 
 

@@ -22,6 +22,7 @@ import numpy as np
 from aerotri.chaining.grow import GrownBlock, _merge_pieces, _pieces, grow_block
 from aerotri.chaining.orient import control_of
 from aerotri.chaining.similarity import fit_similarity
+from aerotri.diagnostics import note
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel
 from aerotri.network import Network
@@ -108,10 +109,11 @@ def navigation_start(block, models: Sequence[StereoModel] = ()) -> GrownBlock:
         raise DegenerateGeometryError(
             "no start values from gnss.csv: no piece of chained models holds "
             f"{MIN_GNSS_PHOTOS} photos with GNSS positions not on a line (and no imu.csv); "
-            "check that gnss.csv names the block's photos")
+            "check that gnss.csv names the block's photos", code="gnss.no_start_values")
     g = grow_block(block, seeds=seeds)
     n_imu = len(seed.photo_ids) if seed is not None else 0
-    note = (f"start values from GNSS/IMU: {n_imu} photo(s) from their antenna positions and "
-            "attitudes" if n_imu else
-            "start values from GNSS: model pieces fitted to the antenna positions")
-    return GrownBlock(g.network, g.how, (note,) + g.warnings)
+    said = (note("start.gnss_imu", f"start values from GNSS/IMU: {n_imu} photo(s) from their "
+                 "antenna positions and attitudes", figures={"imu_photos": n_imu}) if n_imu
+            else note("start.gnss", "start values from GNSS: model pieces fitted to the "
+                      "antenna positions"))
+    return GrownBlock(g.network, g.how, (said,) + g.warnings)

@@ -27,6 +27,7 @@ photos are left out of the network (the bundle leaves them out too) with a warni
 
 from __future__ import annotations
 
+import enum
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -35,6 +36,7 @@ import numpy as np
 from aerotri.chaining.orient import control_of
 from aerotri.chaining.similarity import Similarity, fit_similarity
 from aerotri.chaining.strip import connect_strips
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel, intersect_rays
 from aerotri.network import Network
@@ -64,6 +66,36 @@ MIN_EIGENVALUE = float(np.sin(MIN_RAY_ANGLE_RAD) ** 2 / 2)
 (:func:`aerotri.model.intersect_rays`)."""
 
 
+class StartFrom(enum.Enum):
+    """Where a photo's start value came from."""
+
+    PIECE = "piece"
+    EXTERIOR = "exterior"
+    RESECTION = "resection"
+    NEIGHBOURS = "between its strip neighbours"
+
+
+@dataclass(frozen=True)
+class Placement:
+    """How one photo got its start value (``n_points``: the points of its resection)."""
+
+    kind: StartFrom
+    n_points: int = 0
+
+    def __str__(self) -> str:
+        if self.kind is StartFrom.RESECTION:
+            return f"resection ({self.n_points} points)"
+        return self.kind.value
+
+    def startswith(self, prefix: str) -> bool:
+        """Transitional: ``pipeline/block.py`` still tests the text (use ``kind``)."""
+        return str(self).startswith(prefix)
+
+
+PIECE, EXTERIOR, NEIGHBOURS = (Placement(k) for k in (StartFrom.PIECE, StartFrom.EXTERIOR,
+                                                      StartFrom.NEIGHBOURS))
+
+
 @dataclass(frozen=True, eq=False)
 class GrownBlock:
     """What :func:`grow_block` returns.
@@ -72,15 +104,15 @@ class GrownBlock:
     ----------
     network : Network
         Photos and points in the ground frame.
-    how : dict of str to str
-        How each photo got its start value: ``"piece"``, ``"exterior"`` or
-        ``"resection (n points)"``.
-    warnings : tuple of str
+    how : dict of str to Placement
+        How each photo got its start value (:class:`StartFrom`: a piece, exterior.csv, a
+        resection on n points, between its strip neighbours).
+    warnings : tuple of aerotri.diagnostics.Diagnostic
     """
 
     network: Network
-    how: dict[str, str]
-    warnings: tuple[str, ...] = ()
+    how: dict[str, Placement]
+    warnings: tuple[Diagnostic, ...] = ()
 
     def __repr__(self) -> str:
         return (f"GrownBlock({len(self.network.photo_ids)} photos, "
@@ -311,19 +343,19 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
     xy = block.image_xy_reduced()
     f_obs = np.array([block.camera_of(p).f_mm if p in block.photo_camera else np.nan
                       for p in img.photo_ids])[photo_of]
-    warnings: list[str] = []
+    warnings: list[Diagnostic] = []
     poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
-    how: dict[str, str] = {}
+    how: dict[str, Placement] = {}
     for net in seeds:
         for p, R, C in zip(net.photo_ids, net.R_photo_to_frame, net.C_m):
             poses.setdefault(p, (R, C))
-            how.setdefault(p, "piece")
+            how.setdefault(p, PIECE)
     ext = block.exterior
     if ext is not None:
         Rx = opk_to_matrix(ext.opk_rad[:, 0], ext.opk_rad[:, 1], ext.opk_rad[:, 2])
         for p, R, C in zip(ext.photo_ids, Rx.reshape(-1, 3, 3), ext.XYZ_m):
             if p in block.photo_camera and p not in poses:
-                poses[p], how[p] = (R, C), "exterior"
+                poses[p], how[p] = (R, C), EXTERIOR
     known: dict[str, np.ndarray] = {}
     if block.ground is not None:
         g = block.ground
@@ -338,7 +370,7 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
         for pc in grounded:
             for p, pose in pc.photos.items():
                 if p not in poses:
-                    poses[p], how[p] = pose, "piece"
+                    poses[p], how[p] = pose, PIECE
         loose = [pc for pc in merged if all(pc is not g for g in grounded)]
     point_ids = img.point_ids
     n_pts = len(point_ids)
@@ -368,7 +400,7 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
             # either would seed wrong points
             if np.isfinite(rms) and (rms <= RESECTION_MAX_RMS_MM if strict
                                      else _plausible(C, X, H)):
-                poses[p], how[p] = (R, C), f"resection ({n} points)"
+                poses[p], how[p] = (R, C), Placement(StartFrom.RESECTION, n)
                 added = True
         if not added:
             if not strict:
@@ -396,13 +428,17 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
             f"that have ground coordinates: {'; '.join(parts)}. A photo needs "
             f"{MIN_RESECTION} measured points that are control or seen from two oriented "
             "photos, or a model tied to the oriented block: add control there or measure "
-            "tie points to the neighbouring photos and strips")
+            "tie points to the neighbouring photos and strips", code="grow.no_start_value",
+            photos=missing)
     X_all = _intersect_known(poses, img, xy, f_obs, photo_of, point_of, n_pts)
     pids = [point_ids[i] for i in range(n_pts) if np.all(np.isfinite(X_all[i]))]
     lost = n_pts - len(pids)
     if lost:
-        warnings.append(f"{lost} measured point(s) are seen from fewer than two photos with "
-                        "start values (or rays too close) and are left out")
+        warnings.append(warning(
+            "grow.points_left_out", f"{lost} measured point(s) are seen from fewer than two "
+            "photos with start values (or rays too close) and are left out",
+            points=[point_ids[i] for i in range(n_pts) if not np.all(np.isfinite(X_all[i]))],
+            figures={"n_points": lost}))
     keep = [i for i in range(n_pts) if np.all(np.isfinite(X_all[i]))]
     photos = tuple(block.photos)
     net = Network(photos, np.array([poses[p][0] for p in photos]),
@@ -431,7 +467,7 @@ def _attach_pieces(loose: list, poses, how, pts) -> bool:
         loose.remove(pc)
         for p, pose in pc.photos.items():
             if p not in poses:
-                poses[p], how[p] = pose, "piece"
+                poses[p], how[p] = pose, PIECE
                 added = True
     return added
 
@@ -450,7 +486,7 @@ def _interpolate_in_strips(block, poses, how, candidates) -> bool:
             if len(nb) < 2:
                 continue
             C = np.mean([poses[q][1] for q in nb], axis=0)
-            poses[p], how[p] = (poses[nb[0]][0], C), "between its strip neighbours"
+            poses[p], how[p] = (poses[nb[0]][0], C), NEIGHBOURS
             added = True
     return added
 

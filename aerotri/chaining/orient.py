@@ -112,7 +112,8 @@ def orient_strip(strip_net, ground, method: str = "similarity") -> OrientedStrip
             f"strip {sid} ({nm} model{'' if nm == 1 else 's'}, photos "
             f"{net.photo_ids[0]}-{net.photo_ids[-1]}): "
             f"cannot orient to the ground: {fit.reason}. Control found: "
-            f"{_where_control(strip_net, ctrl_ids)}")
+            f"{_where_control(strip_net, ctrl_ids)}", code="chaining.strip_not_on_control",
+            strips=[sid], points=ctrl_ids)
     sim = fit.transform
     XYZ = sim.apply(net.XYZ_m)
     C = sim.apply(net.C_m)
@@ -125,7 +126,8 @@ def orient_strip(strip_net, ground, method: str = "similarity") -> OrientedStrip
                                   what=f"strip {sid} ({nm} model{'' if nm == 1 else 's'})")
         except DegenerateGeometryError as e:
             raise DegenerateGeometryError(
-                f"{e}. Control found: {_where_control(strip_net, ctrl_ids)}") from None
+                f"{e}. Control found: {_where_control(strip_net, ctrl_ids)}", code=e.code,
+                strips=[sid], points=ctrl_ids, figures=e.figures) from None
         XYZ = poly.apply(XYZ)
         C = poly.apply(C)
     # rotations follow the similarity only (the polynomial's local rotation is small)

@@ -164,7 +164,8 @@ def _solve(A, y, w, n_unknown, what, n_points, how):
     if len(y) < n_unknown:
         raise DegenerateGeometryError(
             f"{what}: {n_points} {how} known control point(s), need at least {need} "
-            "spread along the strip (and across it); use a lower degree or add control")
+            "spread along the strip (and across it); use a lower degree or add control",
+            code="polynomial.too_few_control", figures={"points": n_points, "need": need})
     sw = np.sqrt(w)
     As = A * sw[:, None]
     sv = np.linalg.svd(As, compute_uv=False)
@@ -172,5 +173,6 @@ def _solve(A, y, w, n_unknown, what, n_points, how):
         raise DegenerateGeometryError(
             f"{what}: the {n_points} {how} known control points do not determine the "
             f"{n_unknown} coefficients (not spread along and across the strip); use a "
-            "lower degree or add control")
+            "lower degree or add control", code="polynomial.undetermined",
+            figures={"points": n_points, "coefficients": n_unknown})
     return np.linalg.lstsq(As, y * sw, rcond=None)[0]

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerotri.chaining.similarity import Similarity, fit_similarity_batch
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel, form_models
 from aerotri.network import Network
@@ -83,7 +84,7 @@ class StripNetwork:
         One per model after the first.
     transforms : tuple of Similarity
         Model frame -> strip frame, one per model.
-    warnings : tuple of str
+    warnings : tuple of aerotri.diagnostics.Diagnostic
         Connections whose residuals stand out (:func:`_connection_warnings`).
     """
 
@@ -92,7 +93,7 @@ class StripNetwork:
     models: tuple[StereoModel, ...]
     connections: tuple[Connection, ...]
     transforms: tuple[Similarity, ...]
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[Diagnostic, ...] = ()
 
     def __repr__(self) -> str:
         return (f"StripNetwork(strip={self.strip!r}, {len(self.models)} models, "
@@ -151,13 +152,16 @@ def connect_strips(strips, *, min_common: int = 2, pc_weight: float = PC_WEIGHT)
         models = list(models)
         first_error = None
         if not models:
-            first_error = (0, DegenerateGeometryError(f"strip {strip_id}: no models"))
+            first_error = (0, DegenerateGeometryError(f"strip {strip_id}: no models",
+                                                      code="chaining.no_models",
+                                                      strips=[strip_id]))
         mine = []
         for k in range(1, len(models)):
             a, b = models[k - 1], models[k]
             if a.right != b.left:
                 first_error = first_error or (k, DegenerateGeometryError(
-                    f"strip {strip_id}: {a.label} and {b.label} do not share a photo"))
+                    f"strip {strip_id}: {a.label} and {b.label} do not share a photo",
+                    code="chaining.models_disjoint", strips=[strip_id]))
                 continue
             pos_a = {p: i for i, p in enumerate(a.point_ids)}
             pos_b = {p: i for i, p in enumerate(b.point_ids)}
@@ -167,7 +171,9 @@ def connect_strips(strips, *, min_common: int = 2, pc_weight: float = PC_WEIGHT)
                     f"strip {strip_id}: {a.label} and {b.label} share {len(common)} usable "
                     f"point(s) in the triple overlap (need {min_common} besides the "
                     f"projection centre of photo {b.left}); measure more points on photos "
-                    f"{a.left}, {a.right} and {b.right}"))
+                    f"{a.left}, {a.right} and {b.right}", code="chaining.too_few_common_points",
+                    strips=[strip_id], photos=[a.left, a.right, b.right],
+                    figures={"common_points": len(common), "need": min_common}))
                 continue
             src = np.vstack([b.XYZ[[pos_b[p] for p in common]], b.C_left])
             dst = np.vstack([a.XYZ[[pos_a[p] for p in common]], a.C_right])
@@ -207,7 +213,8 @@ def _chain(strip_id, models, first_error, fits) -> StripNetwork:
         fit = fits[k][1]
         if not fit.ok:
             raise DegenerateGeometryError(f"strip {strip_id}: cannot connect {models[k].label} "
-                                          f"to {models[k - 1].label}: {fit.reason}")
+                                          f"to {models[k - 1].label}: {fit.reason}",
+                                          code="chaining.connection_failed", strips=[strip_id])
     transforms = [Similarity.identity()]
     connections = []
     for k in range(1, len(models)):
@@ -262,20 +269,25 @@ def _mean_rotations(groups):
     return U @ D @ Vt
 
 
-def _connection_warnings(models, connections, factor: float = 10.0) -> tuple[str, ...]:
+def _connection_warnings(models, connections,
+                         factor: float = 10.0) -> tuple[Diagnostic, ...]:
     """Connections whose residuals stand out: a point the robust estimate downweighted, or
     an RMS ``factor`` times the strip's median (a blunder left in the triple overlap)."""
     out = []
     med = float(np.median([c.rms for c in connections])) if connections else 0.0
     for m, c in zip(models[1:], connections):    # connection k joins models[k] (k >= 1)
-        label = m.label
+        label, named = m.label, {"strips": [m.strip], "models": [m.name]}
         if c.downweighted:
-            out.append(f"connection of {label}: point(s) {', '.join(c.downweighted)} "
-                       "downweighted by the robust estimate")
+            out.append(warning("chaining.connection_downweighted", f"connection of {label}: "
+                               f"point(s) {', '.join(c.downweighted)} downweighted by the "
+                               "robust estimate", points=c.downweighted, **named))
         if med > 0 and c.rms > factor * med and len(connections) >= 3:
             worst = c.points[int(np.argmax(np.sum(c.residuals ** 2, axis=1)))]
-            out.append(f"connection of {label}: residual RMS {c.rms:.2e} is "
-                       f"{c.rms / med:.0f} times the strip's median; check point {worst}")
+            out.append(warning("chaining.connection_outlier", f"connection of {label}: "
+                               f"residual RMS {c.rms:.2e} is {c.rms / med:.0f} times the "
+                               f"strip's median; check point {worst}", points=[worst],
+                               figures={"rms": c.rms, "ratio_to_median": c.rms / med},
+                               **named))
     return tuple(out)
 
 
@@ -301,7 +313,9 @@ def strip_models(block_ro: BlockRO, strip_id: str,
     for m in mine:
         if not m.ok:
             raise DegenerateGeometryError(f"strip {strip_id}: relative orientation of "
-                                          f"{m.label} failed: {m.result.reason}")
+                                          f"{m.label} failed: {m.result.reason}",
+                                          code="chaining.ro_failed", strips=[strip_id],
+                                          photos=[m.left, m.right])
     if models is None:
         models = form_models(BlockRO(block_ro.block_name, mine, block_ro.options))
     return tuple(m for m in models if m.strip == strip_id)
@@ -313,6 +327,7 @@ def build_strip(block, strip_id: str, ro_options: ROOptions | None = None,
     strip frame (``kw``: as :func:`connect_models`)."""
     strip = block.strip(strip_id)
     if len(strip.photos) < 2:
-        raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model")
+        raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model",
+                                      code="chaining.too_few_photos", strips=[strip_id])
     block_ro = orient_block(block, ro_options, strip=strip_id)
     return connect_models(strip_id, strip_models(block_ro, strip_id), **kw)

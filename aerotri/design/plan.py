@@ -30,6 +30,7 @@ import numpy as np
 
 from aerotri.adjust import adjust_bundle
 from aerotri.design.planned import PlannedBlock, project_mm
+from aerotri.diagnostics import as_records, note, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.io.report import _clean
 
@@ -78,7 +79,7 @@ class PlanResult:
     n_unknowns : int
     dense : bool
         Whether the reliability figures were computed (the system was small enough).
-    warnings : tuple of str
+    warnings : tuple of aerotri.diagnostics.Diagnostic
     """
 
     planned: PlannedBlock
@@ -153,7 +154,7 @@ class PlanResult:
                               "mdb_x_mm": m[0], "mdb_y_mm": m[1]}
                              for a, q, r, m in zip(self.obs_photo, self.obs_point, self.obs_r,
                                                    self.obs_mdb_mm)],
-            "warnings": list(self.warnings),
+            "warnings": as_records(self.warnings),
         }
         return _clean(out)
 
@@ -256,7 +257,8 @@ def _dense_reliability(pb: PlannedBlock, point_pos, photo_pos):
     except LinAlgError:
         raise DegenerateGeometryError(
             f"block {b.name}: the planned normal equations are singular: the control does "
-            "not fix the datum, or a point or photo is not determined") from None
+            "not fix the datum, or a point or photo is not determined",
+            code="plan.singular") from None
     Qs = Q[cols[:, :, None], cols[:, None, :]]              # (n, 9, 9)
     h = np.einsum("nki,nij,nkj->nk", a, Qs, a)
     r = 1.0 - h
@@ -338,11 +340,16 @@ def plan_block(pb: PlannedBlock, *, dense: bool | None = None) -> PlanResult:
                        control_mdb_m=c_mdb, obs_r=d["r"], obs_mdb_mm=d["mdb"])
         redundancy = d["redundancy"]
         if redundancy != res.redundancy:
-            warnings.append(f"redundancy {redundancy} of the dense system differs from the "
-                            f"bundle's {res.redundancy}")
+            warnings.append(warning("plan.redundancy_mismatch", f"redundancy {redundancy} of "
+                                    f"the dense system differs from the bundle's "
+                                    f"{res.redundancy}",
+                                    figures={"dense": int(redundancy),
+                                             "bundle": int(res.redundancy)}))
     else:
-        warnings.append(f"{u} unknowns: redundancy numbers and blunders not computed "
-                        f"(more than {DENSE_MAX_UNKNOWNS}); sigmas of the check points only")
+        warnings.append(note("plan.reliability_skipped", f"{u} unknowns: redundancy numbers "
+                             f"and blunders not computed (more than {DENSE_MAX_UNKNOWNS}); "
+                             "sigmas of the check points only",
+                             figures={"unknowns": u, "dense_max_unknowns": DENSE_MAX_UNKNOWNS}))
     # the check points' sigmas as the bundle reports them (gtsam marginals)
     for p, s in zip(res.predicted_ids, res.predicted_sigma_m):
         sigma[point_pos[p]] = s

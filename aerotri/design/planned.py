@@ -35,6 +35,7 @@ from scipy.spatial import cKDTree
 
 from aerotri.block import Block, Exterior, GroundPoints, ImageObservations
 from aerotri.crs import LocalFrame
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import AerotriError
 from aerotri.io.planned import PlannedFiles, read_planned_files
 from aerotri.network import Network
@@ -62,7 +63,7 @@ class PlannedBlock:
         Height of points without one that are off the DEM (or of all, without a DEM).
     generated_ties : int
         Tie points put in standard positions (0 with ``tie_points.csv``).
-    warnings : tuple of str
+    warnings : tuple of aerotri.diagnostics.Diagnostic
     frame : LocalFrame
         From the block's frame to the design's CRS (identity without a CRS).
     crs : str or None
@@ -75,7 +76,7 @@ class PlannedBlock:
     planned: Network
     terrain_Z_m: float
     generated_ties: int = 0
-    warnings: tuple[str, ...] = field(default=())
+    warnings: tuple[Diagnostic, ...] = field(default=())
     frame: LocalFrame = field(default_factory=LocalFrame.identity)
     crs: str | None = None
     dem: DemGrid | None = None
@@ -160,8 +161,11 @@ def _heights(files: PlannedFiles, XY, terrain_Z_m, warnings, what):
     z = files.dem.heights_m(XY)
     off = ~np.isfinite(z)
     if off.any():
-        warnings.append(f"{int(off.sum())} {what} off the DEM {files.dem.source} (or next to "
-                        f"a node without data): terrain height {terrain_Z_m:g} m")
+        warnings.append(warning("plan.off_dem", f"{int(off.sum())} {what} off the DEM "
+                                f"{files.dem.source} (or next to a node without data): "
+                                f"terrain height {terrain_Z_m:g} m",
+                                figures={"n_points": int(off.sum()),
+                                         "terrain_Z_m": terrain_Z_m}))
     return np.where(off, Z, z)
 
 
@@ -254,7 +258,7 @@ def predict_planned_block(files: PlannedFiles, *,
         No height for generated points (no DEM, no ground point with a height and no
         ``terrain_Z_m``), a vertical point without approximate X, Y.
     """
-    warnings: list[str] = []
+    warnings: list[Diagnostic] = []
     meta, photos, cams = files.meta, files.photos, files.cameras
     ids, X_crs, generated, terrain_Z_m, g_xyz = _points_crs(files, terrain_Z_m, warnings)
     gp, ext, frame = _in_frame(files, g_xyz)
@@ -275,16 +279,20 @@ def predict_planned_block(files: PlannedFiles, *,
         keep = [k for k, (a, b) in enumerate(zip(m_ph, m_pt)) if a in ppos and b in qpos]
         lost = sorted({m_pt[k] for k in range(len(m_pt)) if m_pt[k] not in qpos})
         if lost:
-            warnings.append(f"{len(lost)} measured point(s) without planned coordinates left "
-                            f"out (give them in tie_points.csv): {', '.join(lost[:10])}")
+            warnings.append(warning("plan.points_without_coordinates", f"{len(lost)} measured "
+                                    "point(s) without planned coordinates left out (give them "
+                                    f"in tie_points.csv): {', '.join(lost[:10])}",
+                                    points=lost))
         ph = np.array([ppos[m_ph[k]] for k in keep], int)
         pt = np.array([qpos[m_pt[k]] for k in keep], int)
     xy, v = project_mm(R[ph], C[ph], X_all[pt], f[ph])
     fmt = np.array([cams[photos[i]].format_mm for i in ph]).reshape(-1, 2)
     inside = (v[:, 2] < 0) & np.all(np.abs(xy) <= fmt / 2, axis=1)
     if measured is not None and not inside.all():
-        warnings.append(f"{int((~inside).sum())} measured observation(s) fall outside the "
-                        "frame of the planned photo: left out")
+        warnings.append(warning("plan.observations_outside_frame",
+                                f"{int((~inside).sum())} measured observation(s) fall outside "
+                                "the frame of the planned photo: left out",
+                                figures={"n_observations": int((~inside).sum())}))
     ph, pt, xy = ph[inside], pt[inside], xy[inside]
     # a tie point needs two rays; control one (its prior fixes the rest)
     n_ground = len(files.ground.ids)
@@ -294,8 +302,9 @@ def predict_planned_block(files: PlannedFiles, *,
     # generated tie points outside the block simply go; points of the files are reported
     dropped = [ids[j] for j in np.flatnonzero(~useful) if j < len(ids) - generated]
     if dropped:
-        warnings.append(f"{len(dropped)} point(s) on fewer than two photos left out: "
-                        f"{', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}")
+        warnings.append(warning("plan.single_ray_points", f"{len(dropped)} point(s) on fewer "
+                                f"than two photos left out: {', '.join(dropped[:10])}"
+                                f"{' ...' if len(dropped) > 10 else ''}", points=dropped))
     sel = useful[pt]
     ph, pt, xy = ph[sel], pt[sel], xy[sel]
     order = np.lexsort((pt, ph))

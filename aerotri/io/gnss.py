@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aerotri.diagnostics import Diagnostic, as_records, warning
 from aerotri.io import reader as _reader
 from aerotri.io.text import csv_field, float_text
 from aerotri.io.toml_schema import num
@@ -172,7 +173,7 @@ def _read_imu(path: Path, problems, settings: GnssSettings, stated: bool):
 
 
 def read_navigation(root: Path, table, problems, key_lines: dict,
-                    strip_photos) -> tuple[Navigation | None, list[str]]:
+                    strip_photos) -> tuple[Navigation | None, list[Diagnostic]]:
     """gnss.csv, imu.csv and ``[gnss]`` of a block directory.
 
     Returns (Navigation or None without gnss.csv, warnings).  Problems (file, line, field)
@@ -187,7 +188,8 @@ def read_navigation(root: Path, table, problems, key_lines: dict,
             problems.add("imu.csv needs gnss.csv (the antenna positions): the attitudes are "
                          "only used with them", str(ifile), 1)
         elif table is not None:
-            warnings.append(f"{toml_file}: [gnss] given but no gnss.csv; ignored")
+            warnings.append(warning("read.gnss_table_without_file",
+                                    f"{toml_file}: [gnss] given but no gnss.csv; ignored"))
         return None, warnings
     gnss = _read_gnss(gfile, problems)
     imu = None
@@ -207,9 +209,11 @@ def read_navigation(root: Path, table, problems, key_lines: dict,
         return None, warnings
     missing = [p for p in strip_photos if gnss.get(p) is None]
     if missing:
-        warnings.append(f"{gfile}: {len(missing)} photo(s) without a GNSS position: "
-                        f"{', '.join(sorted(missing)[:10])}"
-                        + (" ..." if len(missing) > 10 else ""))
+        warnings.append(warning("read.photos_without_gnss",
+                                f"{gfile}: {len(missing)} photo(s) without a GNSS position: "
+                                f"{', '.join(sorted(missing)[:10])}"
+                                + (" ..." if len(missing) > 10 else ""),
+                                photos=sorted(missing)))
     return Navigation(gnss, imu, settings), warnings
 
 
@@ -290,7 +294,7 @@ def gnss_section(corr) -> dict:
            "photos": [{"photo": p, **{f"v{ax}_m": _num(corr.gnss_residual_m[i, a])
                                       for a, ax in enumerate("XYZ")}}
                       for i, p in enumerate(corr.photo_ids)],
-           "warnings": list(corr.warnings)}
+           "warnings": as_records(corr.warnings)}
     if len(corr.imu_photo_ids):
         irms = np.degrees(corr.imu_rms_rad)
         out.update({f"boresight_{n}_deg": _num(np.degrees(corr.boresight_rad[a]))

@@ -13,6 +13,8 @@ import html
 import math
 from collections.abc import Mapping, Sequence
 
+from aerotri.diagnostics import message_of
+
 CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 1.5em auto;
        max-width: 1150px; color: #222; padding: 0 1em; }
@@ -253,7 +255,8 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
     warns = list(adj.get("initial_warnings", ())) + list(adj.get("warnings", ()))
     if warns:
         parts.append("<h2>Warnings</h2><ul>"
-                     + "".join(f'<li class="warn">{esc(w)}</li>' for w in warns) + "</ul>")
+                     + "".join(f'<li class="warn">{esc(message_of(w))}</li>' for w in warns)
+                     + "</ul>")
     parts.append('<p class="meta">Every adjusted point, photo and observation: points.csv, '
                  "exterior.csv, observations.csv and report.json beside this file "
                  "(fields and units: docs/outputs.md).</p>")

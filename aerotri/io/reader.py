@@ -39,6 +39,7 @@ from aerotri.block import (
 )
 from aerotri.camera import block_photo_coordinates
 from aerotri.crs import CRSError, resolve_crs
+from aerotri.diagnostics import warning
 from aerotri.errors import AerotriError, BlockFormatError
 from aerotri.gc_pause import gc_paused
 from aerotri.io.gnss import read_navigation
@@ -703,8 +704,9 @@ def read_block(path, *, plausibility: bool = True) -> Block:
     if len(once):
         names = [obs.point_ids[i] for i in once[:10]]
         more = f" and {len(once) - 10} more" if len(once) > 10 else ""
-        warns.append(f"{img_file}: {len(once)} point(s) measured on one photo only, unusable: "
-                     f"{', '.join(names)}{more}")
+        warns.append(warning("read.single_ray_points", f"{img_file}: {len(once)} point(s) "
+                             f"measured on one photo only, unusable: {', '.join(names)}{more}",
+                             points=[obs.point_ids[i] for i in once]))
     blk = Block(name=meta["name"], description=meta["description"], cameras=meta["cameras"],
                 photo_camera=meta["photo_camera"], strips=meta["strips"], image=obs,
                 ground=ground, exterior=exterior, crs=meta["crs"],
@@ -712,14 +714,19 @@ def read_block(path, *, plausibility: bool = True) -> Block:
                 measured=measured, interior=interior, navigation=navigation)
     for m, k in zip(blk.models, _common_counts(obs, blk.models)):
         if k < MIN_MODEL_POINTS:
-            warns.append(f"{toml_file}: model {m.left}-{m.right} of strip {m.strip} has only "
-                         f"{k} common point(s); relative orientation needs at least 6")
+            warns.append(warning("read.model_few_points", f"{toml_file}: model {m.left}-"
+                                 f"{m.right} of strip {m.strip} has only {k} common point(s); "
+                                 "relative orientation needs at least 6", strips=[m.strip],
+                                 photos=[m.left, m.right], models=[f"{m.strip}:{m.index}"],
+                                 figures={"common_points": int(k)}))
     if ground is not None:
         gfile = str(root / "ground_points.csv")
         unmeasured = [p for p in ground.ids if p not in obs._point_pos]
         if unmeasured:
-            warns.append(f"{gfile}: {len(unmeasured)} ground point(s) measured on no photo: "
-                         f"{', '.join(unmeasured[:10])}" + (" ..." if len(unmeasured) > 10 else ""))
+            warns.append(warning("read.unmeasured_ground_points", f"{gfile}: {len(unmeasured)} "
+                                 f"ground point(s) measured on no photo: "
+                                 f"{', '.join(unmeasured[:10])}"
+                                 + (" ..." if len(unmeasured) > 10 else ""), points=unmeasured))
     if plausibility:
         for f in check_block(blk):
             file = str(root / f.file)
@@ -731,7 +738,8 @@ def read_block(path, *, plausibility: bool = True) -> Block:
             else:
                 where = file if line is None else f"{file}:{line}"
                 where += f", field '{f.field}'" if f.field else ""
-                warns.append(f"{where}: {f}")
+                warns.append(warning(f.check.code, f"{where}: {f}", photos=f.photos,
+                                     points=f.points))
         problems.raise_if_any()
     # returned, not logged: the caller shows them once (the CLI echoes them to stderr)
     object.__setattr__(blk, "warnings", tuple(warns))

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
+from aerotri.diagnostics import Diagnostic, as_records
 from aerotri.gc_pause import gc_paused
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
@@ -70,11 +71,14 @@ class GroupDifferences:
 
 
 def _clean(v):
-    """NaN/inf -> None, numpy scalars -> Python, recursively."""
+    """NaN/inf -> None, numpy scalars -> Python, Diagnostics -> their records,
+    recursively."""
     if isinstance(v, dict):
         return {k: _clean(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
         return [_clean(x) for x in v]
+    if isinstance(v, Diagnostic):
+        return _clean(v.as_dict())
     if hasattr(v, "item") and not isinstance(v, (str, bytes)):
         v = v.item()
     if isinstance(v, float) and not math.isfinite(v):
@@ -441,7 +445,7 @@ def adjustment_section(run, block, obs=None) -> dict:
                rejected_by_point=s["rejected_by_point"],
                control_suspects=s["control_suspects"],
                gtsam_cost_initial=s["initial_error"], gtsam_cost_final=s["final_error"],
-               warnings=s["warnings"], initial_warnings=list(run.initial_warnings),
+               warnings=s["warnings"], initial_warnings=as_records(run.initial_warnings),
                elapsed_s=s["elapsed_s"])
     return out
 
@@ -610,7 +614,7 @@ def ro_report(models, *, provenance: dict | None = None, photogrammetric: bool =
              "rejected": list(r.rejected),
              "rejected_residuals_mm": {p: _num(v)
                                        for p, v in r.rejected_residuals_mm.items()},
-             "warnings": list(r.warnings)}
+             "warnings": as_records(r.warnings)}
         if photogrammetric:
             el, sg = photogrammetric_elements(r)
             m["opk"] = {"convention": "right photo relative to the left, R = Rx(omega) "

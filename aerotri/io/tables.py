@@ -16,6 +16,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from aerotri.accuracy import concat, summarize
+from aerotri.diagnostics import message_of
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
 
 RHO_ARCSEC = 180.0 * 3600.0 / math.pi
@@ -133,7 +134,7 @@ def format_summary(run, report: dict, title: str = "") -> str:
     if "gnss" in report:
         lines.append(format_gnss(report["gnss"]).rstrip("\n"))
     for w in tuple(adj["initial_warnings"]) + tuple(adj["warnings"]):
-        lines.append(f"warning: {w}")
+        lines.append(f"warning: {message_of(w)}")
     cal = format_calibration(report.get("calibration"))
     return "\n".join(lines) + "\n" + cal
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from aerotri.block import Camera
 from aerotri.camera import CameraModel, FitDirection, LensDistortion, PixelAxes, Transformation
+from aerotri.diagnostics import Diagnostic, warning
 
 
 def num(value, problems, file, field, *, positive=False, default=None):
@@ -196,7 +197,7 @@ def key_lines(text: str) -> dict:
     return lines
 
 
-def unknown_keys(doc: dict, lines: dict, file: str, version: int = 1) -> list[str]:
+def unknown_keys(doc: dict, lines: dict, file: str, version: int = 1) -> list[Diagnostic]:
     """A warning for every key of block.toml that the format does not know (ignored), with
     its line (from :func:`key_lines`) and the nearest valid key: a typo such as ``sigmma``
     is otherwise silent.  Version 1 does not know the camera keys of version 2."""
@@ -223,7 +224,8 @@ def unknown_keys(doc: dict, lines: dict, file: str, version: int = 1) -> list[st
             else:
                 msg += f"; valid: {', '.join(valid)}"
             where = f"{file}:{line}" if line is not None else file
-            out.append((line or 0, f"{where}: {msg}"))
+            out.append((line or 0, warning("read.unknown_key", f"{where}: {msg}",
+                                           figures={"line": line} if line else {})))
 
     visit(doc, (), (), "")
     cams = []
@@ -251,7 +253,7 @@ def unknown_keys(doc: dict, lines: dict, file: str, version: int = 1) -> list[st
     return [msg for _, msg in sorted(out, key=lambda t: t[0])]
 
 
-def flag_warnings(interior, file: str, measured) -> list[str]:
+def flag_warnings(interior, file: str, measured) -> list[Diagnostic]:
     """One warning per fiducial beyond its tolerance, naming photo, mark and line; one per
     photo whose marks only just determine the transformation (nothing checks them)."""
     out = []
@@ -263,16 +265,21 @@ def flag_warnings(interior, file: str, measured) -> list[str]:
     unchecked = [p for p, ori in interior.items() if ori.redundancy <= 0]
     if unchecked:
         ori = interior[unchecked[0]]
-        out.append(f"{file}: photo(s) {', '.join(unchecked[:10])}"
-                   + (f" and {len(unchecked) - 10} more" if len(unchecked) > 10 else "")
-                   + f": {len(ori.fiducial_ids)} fiducials determine the {ori.kind.value} "
-                   "transformation exactly; no redundancy, a wrong mark goes unnoticed")
+        out.append(warning(
+            "read.fiducials_unchecked", f"{file}: photo(s) {', '.join(unchecked[:10])}"
+            + (f" and {len(unchecked) - 10} more" if len(unchecked) > 10 else "")
+            + f": {len(ori.fiducial_ids)} fiducials determine the {ori.kind.value} "
+            "transformation exactly; no redundancy, a wrong mark goes unnoticed",
+            photos=unchecked))
     for photo, ori in interior.items():
         res = dict(zip(ori.fiducial_ids, np.hypot(*ori.residuals_um.T).tolist()))
         for f in ori.flagged:
             ln = line_of.get((photo, f))
             where = f"{file}:{ln}" if ln else file
-            out.append(f"{where}: photo {photo}, fiducial {f}: residual {res[f]:.1f} um "
-                       f"exceeds the tolerance {ori.tolerance_um:.1f} um ({ori.kind.value} "
-                       f"interior orientation, RMS {ori.rms_um:.1f} um)")
+            out.append(warning(
+                "read.fiducial_flagged", f"{where}: photo {photo}, fiducial {f}: residual "
+                f"{res[f]:.1f} um exceeds the tolerance {ori.tolerance_um:.1f} um "
+                f"({ori.kind.value} interior orientation, RMS {ori.rms_um:.1f} um)",
+                photos=[photo], figures={"residual_um": res[f],
+                                         "tolerance_um": ori.tolerance_um}))
     return out

@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from aerotri.accuracy import CONTROL_ROLES
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import AerotriError
 from aerotri.relative import ROOptions, ROResult, solve_batch
 
@@ -108,7 +109,7 @@ class BlockRO:
     models : tuple of ModelRO
     options : ROOptions
         The options asked for (``sigma_mm`` is replaced per model, see ``ModelRO``).
-    warnings : tuple of str
+    warnings : tuple of aerotri.diagnostics.Diagnostic
         The policy's decisions: a tolerance taken from the observed y-parallaxes, control
         points kept against the rejection (see the module docstring).
     """
@@ -116,7 +117,7 @@ class BlockRO:
     block_name: str
     models: tuple[ModelRO, ...]
     options: ROOptions
-    warnings: tuple[str, ...] = ()
+    warnings: tuple[Diagnostic, ...] = ()
 
     def __iter__(self):
         return iter(self.models)
@@ -154,17 +155,20 @@ def select_models(block, strip=None, pair=None) -> list[tuple[str, int, str, str
         for p in (left, right):
             if p not in block.photo_camera:
                 raise AerotriError(f"photo {p!r} is not in the block; photos: "
-                                   f"{', '.join(block.photos)}")
+                                   f"{', '.join(block.photos)}", code="ro.unknown_photo",
+                                   photos=[p])
         owner = next((m for m in block.models if (m.left, m.right) == (left, right)), None)
         sid = owner.strip if owner is not None else "-"
         if strip is not None and sid != strip:
-            raise AerotriError(f"pair {left} {right} is not a model of strip {strip!r}")
+            raise AerotriError(f"pair {left} {right} is not a model of strip {strip!r}",
+                               code="ro.not_a_model", photos=[left, right], strips=[strip])
         return [(sid, owner.index if owner is not None else -1, left, right)]
     if strip is not None:
         try:
             s = block.strip(str(strip))
         except KeyError as e:
-            raise AerotriError(str(e.args[0])) from None
+            raise AerotriError(str(e.args[0]), code="ro.unknown_strip",
+                               strips=[str(strip)]) from None
         return [(m.strip, m.index, m.left, m.right) for m in s.models]
     return [(m.strip, m.index, m.left, m.right) for m in block.models]
 
@@ -215,11 +219,13 @@ def orient_block(block, opts: ROOptions | None = None, strip=None, pair=None) ->
             if scale > OPTIMISTIC * math.sqrt(2.0) * sigma:
                 o = replace(o, tolerance_mm=TOLERANCE_K * scale)
                 results = solve_batch(L, R, f, o, mask=mask, point_ids=ids)
-                warnings.append(
-                    f"image sigma {1000 * sigma:.2f} um (a-priori y-parallax sigma "
-                    f"{1000 * math.sqrt(2.0) * sigma:.1f} um); the models show "
-                    f"{1000 * scale:.1f} um: relative orientation rejects y-parallaxes over "
-                    f"{1000 * TOLERANCE_K * scale:.0f} um ({TOLERANCE_K:g} x observed)")
+                warnings.append(warning(
+                    "ro.sigma_optimistic", f"image sigma {1000 * sigma:.2f} um (a-priori "
+                    f"y-parallax sigma {1000 * math.sqrt(2.0) * sigma:.1f} um); the models "
+                    f"show {1000 * scale:.1f} um: relative orientation rejects y-parallaxes "
+                    f"over {1000 * TOLERANCE_K * scale:.0f} um ({TOLERANCE_K:g} x observed)",
+                    figures={"sigma_um": 1000 * sigma, "observed_um": 1000 * scale,
+                             "tolerance_um": 1000 * TOLERANCE_K * scale}))
         for i, res in zip(idx, results):
             s, index, left, right, pids, xl, xr, fm, sg = data[i]
             out[i] = ModelRO(s, left, right, pids, xl, xr, float(fm),
@@ -267,7 +273,7 @@ def observed_scale_mm(results) -> float:
     return float(1.4826 * np.median(z))
 
 
-def _keep_control(models, ground) -> list[str]:
+def _keep_control(models, ground) -> list[Diagnostic]:
     """Put back the control points of every model whose rejection removed all of them (the
     model's entry in ``models`` gets a result with them used: the elements stay those
     solved without them, the points are the datum of the model); one warning per such
@@ -293,8 +299,9 @@ def _keep_control(models, ground) -> list[str]:
                        rejected_residuals_mm={p: v for p, v in r.rejected_residuals_mm.items()
                                               if p not in set(back)})
         models[k] = replace(mr, result=kept)
-        out.append(f"strip {mr.strip} {mr.label}: the rejection removed all its control "
-                   f"points; kept: {desc}")
+        out.append(warning("ro.control_kept", f"strip {mr.strip} {mr.label}: the rejection "
+                           f"removed all its control points; kept: {desc}", points=back,
+                           strips=[mr.strip], models=[f"{mr.strip}:{mr.index}"]))
     return out
 
 

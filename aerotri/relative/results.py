@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.relative.elements import NAMES
 from aerotri.relative.options import ROOptions
 from aerotri.relative.rejection import MIN_POINTS
@@ -88,7 +89,7 @@ class ROResult:
     converged : bool
     redundancy : int
         Used points minus 5.
-    warnings : list of str
+    warnings : list of aerotri.diagnostics.Diagnostic
     point_ids : tuple of str
     theta : ndarray, shape (5,)
         Element vector in the order of ``NAMES[system]``.
@@ -413,26 +414,32 @@ def reason_text(code: int, ids: tuple, nan_points: np.ndarray, n_mask: int,
 
 
 def warning_list(n_used: int, near_line: float, cond: float, max_corr: float,
-                 restarted: bool, iterations: int) -> list[str]:
+                 restarted: bool, iterations: int) -> list[Diagnostic]:
     """Warnings of a solved model, from its Python scalars."""
     warnings = []
     if n_used == 5:
-        warnings.append("only 5 points: no redundancy, no sigma0 and no blunder check")
+        warnings.append(warning("ro.no_redundancy", "only 5 points: no redundancy, no sigma0 "
+                                "and no blunder check", figures={"n_points": 5}))
     elif n_used < MIN_POINTS + 1:
-        warnings.append(f"only {n_used} points: weak redundancy")
+        warnings.append(warning("ro.weak_redundancy", f"only {n_used} points: weak redundancy",
+                                figures={"n_points": n_used}))
     if near_line < 0.1:
-        warnings.append(f"points near a line (spread ratio {near_line:.3f})")
+        warnings.append(warning("ro.points_near_line", "points near a line (spread ratio "
+                                f"{near_line:.3f})", figures={"spread_ratio": near_line}))
     if cond > 1e6:
-        warnings.append(f"weak geometry: condition number of the normal equations "
-                        f"{cond:.1e} (near-critical configuration)")
+        warnings.append(warning("ro.ill_conditioned", "weak geometry: condition number of the "
+                                f"normal equations {cond:.1e} (near-critical configuration)",
+                                figures={"condition": cond}))
     if max_corr > 0.99:
-        warnings.append("elements nearly dependent (a correlation above 0.99)")
+        warnings.append(warning("ro.dependent_elements", "elements nearly dependent (a "
+                                "correlation above 0.99)", figures={"max_correlation": max_corr}))
     if restarted:
-        warnings.append("the chosen start failed or gave an implausible solution "
-                        "(points behind the photos or large residuals); solved "
-                        "again from another start")
+        warnings.append(warning("ro.restarted", "the chosen start failed or gave an "
+                                "implausible solution (points behind the photos or large "
+                                "residuals); solved again from another start"))
     if iterations > 15:
-        warnings.append(f"slow convergence ({iterations} iterations)")
+        warnings.append(warning("ro.slow_convergence", f"slow convergence ({iterations} "
+                                "iterations)", figures={"iterations": iterations}))
     return warnings
 
 

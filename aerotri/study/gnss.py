@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from aerotri.adjust.selfcal import SelfCalOptions
+from aerotri.diagnostics import with_code
 from aerotri.errors import AerotriError
 from aerotri.pipeline.block import run_block
 from aerotri.pipeline.table4 import PAPER_TABLE4
@@ -95,7 +96,7 @@ def gnss_study(areas=("area1", "area5"), seed_offset: int = 0, progress=None) ->
                                         refused=str(e).strip().splitlines()[0]))
                     continue
                 a = run.accuracy
-                warned = any("weakly determined" in w for w in run.result.warnings)
+                warned = bool(with_code(run.result.warnings, "gnss.weak_correction"))
                 out.append(GnssCell(area, layout, variant, a.m_x, a.m_y, a.m_z, a.n, warned))
     return out
 
