@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from aerotri.diagnostics import with_code
 from aerotri.io.reader import read_block
 from aerotri.io.report import exterior_rows
 from aerotri.pipeline.block import initial_network, run_block
@@ -49,9 +50,10 @@ def test_lps_ro_keeps_the_control_of_each_model():
     for m in ro:
         used = {p for p, u in zip(m.point_ids, m.result.used) if u}
         assert len(used & ctrl) >= 3, m
-    assert sum("removed all its control points; kept" in w for w in ro.warnings) == 2
+    kept = with_code(ro.warnings, "ro.control_kept")
+    assert len(kept) == 2 and all(set(d.points) <= ctrl and d.models for d in kept)
     # the tie points' y-parallaxes fit the a-priori sigma: no data-driven tolerance here
-    assert not [w for w in ro.warnings if "the models show" in w]
+    assert not with_code(ro.warnings, "ro.sigma_optimistic")
 
 
 @pytest.mark.skipif(not LPS.is_dir(), reason="real data not present")

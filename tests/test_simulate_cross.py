@@ -9,6 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from aerotri.cli.main import cli
+from aerotri.diagnostics import with_code
 from aerotri.io.reader import read_block
 from aerotri.pipeline.block import run_block
 from aerotri.simulation import SimulationConfig, SimulationError, simulate
@@ -85,10 +86,10 @@ def test_corners_and_cross_strips_determine_the_drifts():
     base = dict(seed=0, control="corners", cross_strips=2, **SMALL, **GNSS_ERRORS)
     run = run_block(simulate(SimulationConfig(**base)).block, gnss="shift-drift")
     assert run.result.gnss.mode == "shift-drift"
-    assert not [w for w in run.result.warnings if "weakly determined" in w]
+    assert not with_code(run.result.warnings, "gnss.weak_correction")
     without = run_block(simulate(SimulationConfig(**{**base, "cross_strips": 0})).block,
                         gnss="shift-drift")
-    assert [w for w in without.result.warnings if "weakly determined" in w]
+    assert with_code(without.result.warnings, "gnss.weak_correction")
 
 
 @pytest.mark.slow
@@ -104,7 +105,7 @@ def test_corners_and_cross_strips_near_dense_control():
         ref = run_block(dataclasses.replace(dense, navigation=None), gnss=None).accuracy
         run = run_block(simulate(SimulationConfig(control="corners", cross_strips=2,
                                                   **base)).block, gnss="shift-drift")
-        assert not [w for w in run.result.warnings if "weakly determined" in w]
+        assert not with_code(run.result.warnings, "gnss.weak_correction")
         a = run.accuracy
         sq += np.square([[ref.m_x, ref.m_y, ref.m_z], [a.m_x, a.m_y, a.m_z]])
     ratio = np.sqrt(sq[1] / sq[0])

@@ -8,6 +8,7 @@ import pytest
 from aerotri.adjust.bundle import adjust_bundle
 from aerotri.adjust.datum import check_control_geometry
 from aerotri.block import GroundPoints
+from aerotri.diagnostics import with_code
 from aerotri.errors import DegenerateGeometryError
 from aerotri.network import Network
 from aerotri.simulation import SimulationConfig, simulate
@@ -40,8 +41,10 @@ def test_collinear_height_control_refused_naming_points():
     pts = _grid()
     ctrl = np.array([[0, 500, 0], [300, 500, 0], [700, 500.0, 0], [1000, 500.2, 0]])
     X = np.vstack([ctrl, pts])
-    with pytest.raises(DegenerateGeometryError, match=r"p0, p1, p2, p3 lies on one line"):
+    with pytest.raises(DegenerateGeometryError, match=r"p0, p1, p2, p3 lies on one line") as e:
         check_control_geometry(_ids(len(X)), _rows(ctrl), X)
+    assert e.value.code == "datum.control_collinear"
+    assert e.value.points == ("p0", "p1", "p2", "p3") and e.value.figures["across_m"] < 1
 
 
 def test_collinear_height_control_carried_by_centre_priors():
@@ -57,33 +60,39 @@ def test_nearly_collinear_height_control_warns():
     ctrl = np.array([[0, 500, 0], [500, 550, 0], [1000, 500.0, 0]])
     X = np.vstack([ctrl, pts])
     w = check_control_geometry(_ids(len(X)), _rows(ctrl), X)
-    assert len(w) == 1 and "nearly on one line" in w[0]
+    assert [d.code for d in w] == ["datum.control_nearly_collinear"]
+    assert w[0].points == ("p0", "p1", "p2") and 0 < w[0].figure("across_m") < 100
 
 
 def test_plan_control_too_close_refused_and_weak_warned():
     pts = _grid()
     ctrl = np.array([[500, 500, 0], [503, 501, 0]])
     X = np.vstack([ctrl, pts])
-    with pytest.raises(DegenerateGeometryError, match="spans only 3.16 m"):
+    with pytest.raises(DegenerateGeometryError, match="spans only 3.16 m") as e:
         check_control_geometry(_ids(len(X)), _rows(ctrl, "horizontal"), X)
+    assert e.value.code == "datum.plan_control_too_close"
+    assert e.value.figures["span_m"] == pytest.approx(np.hypot(3, 1))
     ctrl = np.array([[500, 500, 0], [550, 500, 0]])
     X = np.vstack([ctrl, pts])
     w = check_control_geometry(_ids(len(X)), _rows(ctrl, "horizontal"), X)
-    assert len(w) == 1 and "weakly determined" in w[0]
+    assert [d.code for d in w] == ["datum.plan_control_close"]
+    assert w[0].points == ("p0", "p1") and w[0].figure("span_m") == pytest.approx(50)
 
 
 def test_absurd_and_far_control():
     pts = _grid()
     ctrl = np.array([[0, 0, 0], [1000, 0, 0], [0, 1000, 0], [1e30, 1000, 0.0]])
     X = np.vstack([ctrl, pts])
-    with pytest.raises(DegenerateGeometryError, match="p3 lie .* m from the block"):
+    with pytest.raises(DegenerateGeometryError, match="p3 lie .* m from the block") as e:
         check_control_geometry(_ids(len(X)), _rows(ctrl), X)
+    assert e.value.code == "datum.control_absurd" and e.value.points == ("p3",)
     ctrl[3, 0] = np.nan
-    with pytest.raises(DegenerateGeometryError, match="not a finite number"):
+    with pytest.raises(DegenerateGeometryError, match="not a finite number") as e:
         check_control_geometry(_ids(len(X)), _rows(ctrl), X)
+    assert e.value.code == "datum.control_not_finite" and e.value.points == ("p3",)
     ctrl[3] = [5000, 5000, 0]
     w = check_control_geometry(_ids(len(X)), _rows(ctrl), X)
-    assert len(w) == 1 and "far outside" in w[0] and "p3" in w[0]
+    assert [d.code for d in w] == ["datum.control_far"] and w[0].points == ("p3",)
 
 
 def _truth_network(sim):
@@ -107,7 +116,7 @@ def test_bundle_refuses_control_on_one_line():
         adjust_bundle(b2, _truth_network(sim), covariance="none")
     # the good control adjusts without a datum warning
     res = adjust_bundle(b, _truth_network(sim), covariance="none")
-    assert not any("line" in w or "outside" in w for w in res.warnings)
+    assert not with_code(res.warnings, "datum")
 
 
 def test_bundle_refuses_a_control_coordinate_of_1e30():
@@ -133,8 +142,9 @@ def test_centre_priors_on_one_line_refused_unless_attitudes_or_height_control_fi
     pts = _grid(extent=4200.0)
     C = _strip_centres()
     with pytest.raises(DegenerateGeometryError, match=r"8 projection-centre priors, all "
-                                                      r"within .* can roll about that line"):
+                                                      r"within .* can roll about that line") as e:
         check_control_geometry(_ids(len(pts)), [], pts, centre_xyz_m=C)
+    assert e.value.code == "datum.centres_collinear" and e.value.figures["centres"] == 8
     # observed attitudes (IMU) fix the tilts
     assert check_control_geometry(_ids(len(pts)), [], pts, centre_xyz_m=C,
                                   attitude_priors=True) == []
@@ -188,8 +198,10 @@ def test_height_control_on_the_flight_line_with_centre_priors():
     # vertical control under the centres: the roll about the flight line is free
     vert = [(j, "vertical", np.array([np.nan, np.nan, x[2]]), S) for j, x in enumerate(line)]
     with pytest.raises(DegenerateGeometryError, match="centre priors and the height control "
-                                                      "p0, p1, p2, p3, all within"):
+                                                      "p0, p1, p2, p3, all within") as e:
         check_control_geometry(_ids(len(X)), vert, X, centre_xyz_m=C)
+    assert e.value.code == "datum.centres_collinear"
+    assert e.value.points == ("p0", "p1", "p2", "p3")
     # vertical control on a line 1.5 km beside the flight line: fixed
     X2 = X.copy()
     X2[:4, 1] += 1500.0

@@ -16,6 +16,7 @@ from adjust_synth import (
 
 from aerotri.adjust import adjust_bundle, adjust_independent_models
 from aerotri.adjust.independent import fit_similarity, similarity_factor, similarity_point_error
+from aerotri.diagnostics import with_code
 from aerotri.errors import DegenerateGeometryError
 from aerotri.io.reader import read_block
 from aerotri.model import intersection_covariance
@@ -197,15 +198,16 @@ def test_optimistic_model_sigmas_are_named_and_right_ones_are_not():
     init = perturb(syn.truth)
     right = adjust_independent_models(syn.block, models, init, covariance="none")
     assert 0.7 < right.sigma0_test < 1.3
-    assert not any(w.startswith("model coordinates") for w in right.warnings)
+    assert not with_code(right.warnings, "adjust.model_sigma_optimistic")
     off = adjust_independent_models(syn.block, _optimistic(models, 3.0), init,
                                     covariance="none")
     # robust sigma0 of the model residuals about 3 (the same residuals, sigmas a third)
     assert 2.4 < off.sigma0_test < 3.6
-    named = [w for w in off.warnings if w.startswith("model coordinates")]
-    assert len(named) == 1 and f"{off.sigma0_test:.2f}x" in named[0]
+    named = with_code(off.warnings, "adjust.model_sigma_optimistic")
+    assert len(named) == 1 and named[0].figure("sigma0") == pytest.approx(off.sigma0_test)
     # per-point intersection covariances: the relative orientation's errors named first
-    assert "--model-covariance propagated" in named[0]
+    assert named[0].figure("joint_covariance") is False
+    assert "--model-covariance propagated" in named[0].message
 
 
 def test_control_on_one_line_refused_like_the_bundle():
@@ -224,15 +226,18 @@ def test_control_on_one_line_refused_like_the_bundle():
     roles = tuple("check" if r == "control" and k not in line else r
                   for k, r in enumerate(g.roles))
     b2 = replace(syn.block, ground=GroundPoints(g.ids, roles, g.XYZ_m, g.sigma_m))
-    with pytest.raises(DegenerateGeometryError, match="lies on one line"):
+    with pytest.raises(DegenerateGeometryError, match="lies on one line") as e:
         adjust_independent_models(b2, truth_models(syn), syn.truth, covariance="none")
+    assert e.value.code == "datum.control_collinear"
+    assert set(e.value.points) == {g.ids[k] for k in line}
     # a control coordinate of 1e30 (a block built in code: the reader refuses it)
     xyz2 = xyz.copy()
     xyz2[ctrl[0], 0] = 1e30
     b3 = replace(syn.block, ground=GroundPoints(g.ids, g.roles, xyz2, g.sigma_m))
-    with pytest.raises(DegenerateGeometryError, match=f"{g.ids[ctrl[0]]} lie .* from the"):
+    with pytest.raises(DegenerateGeometryError, match=f"{g.ids[ctrl[0]]} lie .* from the") as e:
         adjust_independent_models(b3, truth_models(syn), syn.truth, covariance="none")
+    assert e.value.code == "datum.control_absurd" and e.value.points == (g.ids[ctrl[0]],)
     # the block's own control: no datum warning
     res = adjust_independent_models(syn.block, truth_models(syn), syn.truth,
                                     covariance="none")
-    assert not any("line" in w or "outside" in w or "spans" in w for w in res.warnings)
+    assert not with_code(res.warnings, "datum")

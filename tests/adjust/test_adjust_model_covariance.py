@@ -7,6 +7,7 @@ import gtsam
 import numpy as np
 
 from aerotri.adjust.independent import model_factor, similarity_point_error
+from aerotri.diagnostics import with_code
 from aerotri.model import intersect, propagated_model_covariance
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
@@ -75,5 +76,5 @@ def test_noise_free_block_recovered_with_joint_model_covariances():
     run = run_block(sim.block, "independent-models", ro_options_for(sim.block),
                     covariance="none", reject_threshold=None, model_covariance="propagated")
     net = run.result.network
-    assert not any("not used" in w for w in run.result.warnings)
+    assert not with_code(run.result.warnings, "adjust.joint_covariance_unused")
     assert np.abs(net.XYZ_m - sim.truth.point_xyz(net.point_ids)).max() < 1e-3

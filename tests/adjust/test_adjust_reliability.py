@@ -8,6 +8,7 @@ import pytest
 
 from aerotri.adjust import frames, noise
 from aerotri.adjust.bundle import adjust_bundle
+from aerotri.diagnostics import with_code
 from aerotri.network import Network
 from aerotri.rotations import opk_to_matrix
 from aerotri.simulation import SimulationConfig, preset, simulate
@@ -112,7 +113,8 @@ def test_control_blunder_found_named_and_its_coordinates_rejected():
     res = adjust_bundle(sim.block, _truth_network(sim), **kw)
     tests = {t.point: t for t in res.control_tests}
     assert tests[bad.point].suspect and tests[bad.point].rejected
-    assert any(w.startswith(f"control point {bad.point} ") for w in res.warnings)
+    assert any(w.points == (bad.point,) for w in with_code(res.warnings, "adjust.control_rejected",
+                                                              "adjust.control_suspect"))
     # none of its rays rejected (it stays as a tie point where it has two or more)
     assert not any(r.point == bad.point and r.round == 1 for r in res.rejected)
     img = sim.block.image
@@ -159,11 +161,13 @@ def test_good_control_not_rejected_where_the_film_deforms():
     res = adjust_bundle(sim.block, _truth_network(sim), covariance="none", robust="huber",
                         reject_threshold=4.0)
     assert not any(t.rejected for t in res.control_tests)
-    assert not any(w.startswith("control point") for w in res.warnings)
+    assert not with_code(res.warnings, "adjust.control_rejected", "adjust.control_suspect",
+                         "adjust.control_kept")
     # the component is named (the plan residuals scatter 2.4x their 5 cm), the heights not
-    (msg,) = [w for w in res.warnings if w.startswith("control ")]
-    assert msg.startswith("control plan coordinates: their residuals are ")
-    assert 1.8 < float(msg.split("are ")[1].split("x")[0]) < 3.5
+    (msg,) = with_code(res.warnings, "adjust.control_plan_sigma_optimistic",
+                       "adjust.control_height_sigma_optimistic")
+    assert msg.code == "adjust.control_plan_sigma_optimistic"
+    assert 1.8 < msg.figure("sigma0") < 3.5
 
 
 def test_control_plan_blunder_taken_from_its_coordinates_not_its_rays():
@@ -209,10 +213,9 @@ def test_optimistic_image_sigma_warned_with_both_numbers():
     cams = {k: replace(c, sigma_mm=0.002) for k, c in b.cameras.items()}
     b2 = replace(b, cameras=cams)
     res = adjust_bundle(b2, _truth_network(sim), covariance="none", reject_threshold=4.0)
-    msg = [w for w in res.warnings if "block.toml sigma 2.0 um" in w]
-    assert len(msg) == 1 and "the adjustment shows" in msg[0]
-    shown = float(msg[0].split("shows ")[1].split(" um")[0])
-    assert 8.0 < shown < 12.0
+    msg = with_code(res.warnings, "adjust.camera_sigma_optimistic")
+    assert len(msg) == 1 and msg[0].figure("sigma_um") == pytest.approx(2.0)
+    assert 8.0 < msg[0].figure("shown_um") < 12.0
     # the tests use the estimate: nothing like the 5x of the optimistic sigma is rejected
     assert len(res.rejected) <= 3
 
@@ -245,8 +248,8 @@ def test_lps_strip_defaults_keep_the_control_rays(realdata):
     assert np.abs(res.network.C_m - C).max() < 0.3
     acc = accuracy(point_differences(res.network.point_ids, res.network.XYZ_m, g))
     assert max(acc.m_x, acc.m_y) < 0.03 and acc.m_z < 0.06
-    assert any(w.startswith("rays of control points: block.toml sigma 8.2 um") for w in
-               res.warnings)
+    (rays,) = with_code(res.warnings, "adjust.control_ray_sigma_optimistic")
+    assert round(rays.figure("sigma_um"), 1) == 8.2
 
 
 def test_only_the_worse_of_plan_and_height_goes_in_one_round():

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from aerotri.adjust import gnss as G
+from aerotri.diagnostics import with_code
 from aerotri.errors import DegenerateGeometryError
 from aerotri.pipeline.block import initial_network, run_block
 from aerotri.simulation import SimulationConfig, simulate
@@ -63,27 +64,30 @@ def test_shift_only_on_drifting_data_is_worse(chains):
 def test_corners_alone_warn_weak_corrections_and_name_the_fix():
     sim = simulate(SimulationConfig(control="corners", **DRIFTING))
     run = run_block(sim.block, gnss="shift-drift")   # chaining alone refuses this block
-    w = [x for x in run.result.warnings if "weakly determined" in x]
-    assert w and "both ends of every strip" in w[0] and "cross strips" in w[0]
-    assert "start values from GNSS" in " ".join(run.initial_warnings)
+    w = with_code(run.result.warnings, "gnss.weak_correction")
+    assert w and w[0].strips and w[0].figure("sigma_end_max_m") > 0
+    assert "both ends of every strip" in w[0].message and "cross strips" in w[0].message
+    assert with_code(run.initial_warnings, "start.gnss", "start.gnss_imu")
 
 
 def test_corners_with_chains_do_not_warn(chains_imu):
-    assert not any("weakly determined" in w for w in chains_imu[1].result.warnings)
+    assert not with_code(chains_imu[1].result.warnings, "gnss.weak_correction")
 
 
 def test_no_control_reports_what_the_datum_lacks():
     sim = simulate(SimulationConfig(control="none", **DRIFTING))
     start = initial_network(sim.block)       # no control: pieces on the GNSS
     init, notes = start.network, start.warnings
-    assert "start values from GNSS" in " ".join(notes)
-    with pytest.raises(DegenerateGeometryError, match="translation undetermined"):
+    assert with_code(notes, "start.gnss")
+    with pytest.raises(DegenerateGeometryError, match="translation undetermined") as e:
         run_block(sim.block, gnss="shift", initial=init)
-    with pytest.raises(DegenerateGeometryError, match="control alone"):
+    assert e.value.code == "gnss.shift_needs_control"
+    with pytest.raises(DegenerateGeometryError, match="control alone") as e:
         run_block(sim.block, gnss="shift-drift", initial=init)
+    assert e.value.code == "gnss.drift_needs_control"
     run = run_block(sim.block, initial=init)       # auto without control: none
     assert run.result.gnss.mode == "none"
-    assert any("datum is the GNSS antenna positions' alone" in w for w in run.result.warnings)
+    assert with_code(run.result.warnings, "gnss.datum_without_control")
     # the shifts of 0.3 m per strip go into the block undetected: decimetres
     assert 0.05 < run.accuracy.m_z < 2.0
 
@@ -230,10 +234,10 @@ def test_a_gnss_blunder_is_named():
     A[nav.gnss.get("2004"), 2] += 2.0          # a 2 m height blunder (a cycle slip)
     block = dataclasses.replace(sim.block, navigation=dataclasses.replace(
         nav, gnss=dataclasses.replace(nav.gnss, XYZ_m=A)))
-    w = [x for x in run_block(block, gnss="shift-drift").result.warnings if "suspect" in x]
-    assert w and "2004" in w[0]
-    assert not any("GNSS position" in x for x in run_block(sim.block, gnss="shift-drift")
-                   .result.warnings)
+    w = with_code(run_block(block, gnss="shift-drift").result.warnings, "gnss.suspect_position")
+    assert w and "2004" in w[0].photos and w[0].figure("max_residual_m") > 1
+    assert not with_code(run_block(sim.block, gnss="shift-drift").result.warnings,
+                         "gnss.suspect_position")
 
 
 def test_a_strip_with_one_gnss_photo_cannot_drift(chains):
@@ -245,8 +249,9 @@ def test_a_strip_with_one_gnss_photo_cannot_drift(chains):
     gnss = type(g)(tuple(g.photo_ids[i] for i in keep), g.XYZ_m[keep], g.sigma_m[keep],
                    g.time_s[keep])
     block = dataclasses.replace(sim.block, navigation=dataclasses.replace(nav, gnss=gnss))
-    with pytest.raises(DegenerateGeometryError, match=r"strip\(s\) 3 have fewer than two"):
+    with pytest.raises(DegenerateGeometryError, match=r"strip\(s\) 3 have fewer than two") as e:
         run_block(block, gnss="shift-drift")
+    assert e.value.code == "gnss.drift_strip_too_short" and e.value.strips == ("3",)
 
 
 def test_gnss_imu_with_self_calibration():

@@ -16,6 +16,7 @@ from aerotri.adjust import adjust_independent_models
 from aerotri.adjust import independent as ind
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.cli.main import cli
+from aerotri.diagnostics import with_code
 from aerotri.rotations import opk_to_matrix
 
 
@@ -187,8 +188,9 @@ def test_a_control_blunder_is_named_and_its_height_rejected():
     assert not any(r.point == name for r in res.rejected)
     truth = syn.truth.XYZ_m[syn.truth.point_index(name)]
     assert abs(res.network.XYZ_m[res.network.point_index(name), 2] - truth[2]) < 0.2
-    msg = [w for w in res.warnings if w.startswith(f"control point {name} (control) fails")]
-    assert msg and msg[0].endswith(f"its {t.rejected} rejected, the point kept as a tie point")
+    msg = [w for w in with_code(res.warnings, "adjust.control_rejected") if w.points == (name,)]
+    assert msg and msg[0].figure("kept_as_tie") is True
+    assert msg[0].message.endswith(f"its {t.rejected} rejected, the point kept as a tie point")
     assert [s["point"] for s in res.summary()["control_suspects"]] == [name]
     # every control point is tested, and w has a row per observation
     g = block.ground
@@ -222,5 +224,5 @@ def test_the_json_report_lists_the_control_suspects(tmp_path):
     assert sus and all(s["suspect"] and s["kept"] for s in sus)
     bad = (area / "truth" / "control_blunders.csv").read_text().splitlines()[1].split(",")[0]
     assert bad in {s["point"] for s in sus}
-    assert all(any(w.startswith(f"control point {s['point']} ") for w in adj["warnings"])
-               for s in sus)
+    assert all(any(w["code"].startswith("adjust.control_") and w.get("points") == [s["point"]]
+                   for w in adj["warnings"]) for s in sus)

@@ -21,6 +21,7 @@ from test_reader import make_block, run_info  # the v1 block of the reader tests
 from aerotri.block import Block, Camera, ImageObservations, MeasuredImage, Strip
 from aerotri.camera import CameraModel, LensDistortion, PixelAxes, undistort
 from aerotri.cli.main import cli
+from aerotri.diagnostics import with_code
 from aerotri.errors import BlockFormatError
 from aerotri.io.reader import read_block
 from aerotri.io.writer import write_block
@@ -163,8 +164,9 @@ def test_flagged_fiducial_warns_naming_photo_and_mark(tmp_path):
     blk = read_block(make_v2(tmp_path, _v2_toml('tolerance_um = 10.0'), fiducials=text))
     assert blk.flagged_photos == ("b",)
     assert blk.interior["b"].flagged
-    warn = [w for w in blk.warnings if "fiducial" in w and "photo b" in w]
-    assert warn and "fiducials.csv:" in warn[0] and "tolerance 10.0 um" in warn[0]
+    warn = with_code(blk.warnings, "read.fiducial_flagged")
+    assert warn and {w.photos for w in warn} == {("b",)} and warn[0].figure("tolerance_um") == 10.0
+    assert "fiducials.csv:" in warn[0].message
 
 
 def test_digital_camera_from_pixel_size(tmp_path):
@@ -261,14 +263,14 @@ def test_v2_keys_in_a_v1_block_warn(tmp_path):
                                                   "0.02\n")
     (d / "block.toml").write_text(toml)
     blk = read_block(d)
-    assert any("pixel_size_mm" in w for w in blk.warnings)
+    assert any("pixel_size_mm" in w.message for w in with_code(blk.warnings, "read.unknown_key"))
 
 
 def test_unknown_distortion_key_warns(tmp_path):
     dist = "\n[camera.distortion]\nr0 = 100.0\nk11 = 1e-5\n"
     blk = read_block(make_v2(tmp_path, _v2_toml(distortion=dist)))
-    assert any("camera.distortion.k11" in w and "did you mean 'k1'" in w
-               for w in blk.warnings)
+    assert any("camera.distortion.k11" in w.message and "did you mean 'k1'" in w.message
+               for w in with_code(blk.warnings, "read.unknown_key"))
 
 
 def test_block_model_is_validated():
@@ -377,7 +379,7 @@ def test_the_example_of_docs_camera_md_reads(tmp_path):
     d = write_rc30_v2(tmp_path / "rc30")
     (d / "block.toml").write_text(toml)
     blk = read_block(d)
-    assert blk.warnings == () or all("fiducial" not in w for w in blk.warnings)
+    assert not with_code(blk.warnings, "read.fiducial_flagged", "read.fiducials_unchecked")
     cam = blk.cameras["rc30"]
     assert cam.model.symmetry_point_mm == (0.0, 0.0) and len(cam.model.fiducials_mm) == 8
     assert cam.model.distortion.table_residuals_um.size == 16
@@ -436,5 +438,5 @@ def test_fiducials_without_redundancy_warn(tmp_path):
         f"{p},{k},{c!r},{r!r}\n" for p in "ab" for k, (c, r) in list(zip(FIDS, fpx))[:3])
     blk = read_block(make_v2(tmp_path, fiducials=text))
     assert blk.interior["a"].redundancy == 0
-    assert any("photo(s) a, b: 3 fiducials determine the affine transformation exactly" in w
-               for w in blk.warnings)
+    (w,) = with_code(blk.warnings, "read.fiducials_unchecked")
+    assert w.photos == ("a", "b") and "3 fiducials determine the affine" in w.message

@@ -11,6 +11,7 @@ from click.testing import CliRunner
 from test_reader import TOML, make_block
 
 from aerotri.cli.main import cli
+from aerotri.diagnostics import with_code
 from aerotri.errors import BlockFormatError
 from aerotri.io import read_block, write_block
 from aerotri.io.truth import write_simulation
@@ -49,7 +50,7 @@ def test_read_and_round_trip(tmp_path):
     assert nav.imu.opk_rad[2, 2] == pytest.approx(np.radians(1.0))
     out = write_block(b, tmp_path / "copy")
     assert read_block(out) == b
-    assert not any("[gnss]" in w for w in b.warnings)
+    assert not with_code(b.warnings, "read.gnss_table_without_file", "read.unknown_key")
     res = CliRunner().invoke(cli, ["info", str(tmp_path / "copy")])
     assert res.exit_code == 0 and "3 antenna positions with exposure times" in res.output
     assert "IMU attitudes of 3 photos" in res.output
@@ -89,7 +90,7 @@ def test_imu_without_gnss_and_unknown_key(tmp_path):
         read_block(_block(tmp_path, gnss=None))
     (tmp_path / "x").mkdir()
     b = read_block(_block(tmp_path / "x", toml=GNSS_TOML + "lever = 1\n", imu=None))
-    assert any("unknown key 'gnss.lever'" in w for w in b.warnings)
+    assert any("'gnss.lever'" in w.message for w in with_code(b.warnings, "read.unknown_key"))
 
 
 def test_localize_moves_gnss_like_control(tmp_path):

@@ -14,6 +14,7 @@ from test_reader import TOML, expect_error, make_block
 
 from aerotri import plausibility as pl
 from aerotri.block import Camera, Exterior, GroundPoints, ImageObservations
+from aerotri.diagnostics import with_code
 from aerotri.io import read_block, write_block
 from aerotri.simulation import SimulationConfig, simulate
 
@@ -283,7 +284,8 @@ def test_unmeasured_far_point_only_warns(tmp_path, clean):
         g.ids + ("lost",), g.roles + ("check",), np.vstack([g.XYZ_m, g.XYZ_m[:1] + 1e6]),
         np.vstack([g.sigma_m, g.sigma_m[:1]])))
     b = read_block(_write(tmp_path, blk))
-    assert any("point lost lies" in w and "measured on no photo" in w for w in b.warnings)
+    (w,) = with_code(b.warnings, "plausibility.far_ground_point")
+    assert w.points == ("lost",) and "measured on no photo" in w.message
 
 
 def test_checks_can_be_skipped(tmp_path, clean):

@@ -10,6 +10,7 @@ from click.testing import CliRunner
 from conftest import REALDATA
 
 from aerotri.cli.main import cli
+from aerotri.diagnostics import with_code
 from aerotri.errors import BlockFormatError
 from aerotri.io import read_block, write_block
 
@@ -232,7 +233,7 @@ def test_all_problems_reported(tmp_path):
 def test_point_measured_once_warns(tmp_path):
     rows = _image_rows() + ["a,lonely,1.0,2.0"]
     b = read_block(make_block(tmp_path, image=rows))
-    assert any("one photo only" in w and "lonely" in w for w in b.warnings)
+    assert any(w.points == ("lonely",) for w in with_code(b.warnings, "read.single_ray_points"))
     res = run_info(tmp_path / "blk")
     assert res.exit_code == 0 and "lonely" in res.output
 
@@ -241,7 +242,8 @@ def test_weak_model_warns(tmp_path):
     rows = [r for r in _image_rows() if not (r.startswith("c,") and r.split(",")[1] in
                                              ("p0", "p1", "p2", "p3"))]
     b = read_block(make_block(tmp_path, image=rows))
-    assert any("model b-c of strip 1 has only 4 common point" in w for w in b.warnings)
+    (w,) = with_code(b.warnings, "read.model_few_points")
+    assert w.models == ("1:1",) and w.photos == ("b", "c") and w.figure("common_points") == 4
 
 
 def test_not_a_directory(tmp_path):
@@ -310,8 +312,9 @@ def test_unknown_key_warns_with_line_and_nearest(tmp_path, typo, where, near):
     toml = TOML.replace(typo, where)
     line = toml.splitlines().index(where.splitlines()[-1]) + 1
     b = read_block(make_block(tmp_path, toml=toml))
-    hits = [w for w in b.warnings if near in w]
+    hits = [w for w in with_code(b.warnings, "read.unknown_key") if near in w.message]
     assert len(hits) == 1, b.warnings
-    assert f"block.toml:{line}: unknown " in hits[0]
+    assert hits[0].figure("line") == line
+    assert f"block.toml:{line}: unknown " in hits[0].message
     res = run_info(tmp_path / "blk")
     assert res.exit_code == 0 and near in res.output

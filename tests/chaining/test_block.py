@@ -8,7 +8,9 @@ from click.testing import CliRunner
 
 from aerotri.block import GroundPoints, ImageObservations
 from aerotri.chaining import assemble_block, assemble_block_detailed
+from aerotri.chaining.block import Attachment
 from aerotri.cli.main import cli
+from aerotri.diagnostics import with_code
 from aerotri.errors import DegenerateGeometryError
 from aerotri.io.writer import write_block
 from aerotri.pipeline import ro_options_for
@@ -31,8 +33,9 @@ def _truth_errors(syn, net):
 def test_noise_free_block_with_an_uncontrolled_strip_attached_by_ties():
     syn = make_block(n_strips=3, n_photos=5, westward=(1,), no_control=(1,))
     a = assemble_block_detailed(syn.block)
-    assert a.attached["1"] == "control" and a.attached["3"] == "control"
-    assert a.attached["2"].startswith("ties to")
+    assert a.attached["1"].kind is a.attached["3"].kind is Attachment.CONTROL
+    assert a.attached["2"].kind is Attachment.TIES and a.attached["2"].neighbours
+    assert str(a.attached["2"]).startswith("ties to") and not a.attached["2"].left_out
     net = a.network
     assert set(net.photo_ids) == set(syn.block.photos)
     in_models = {p for m in syn.block.models for p in syn.block.pair(m.left, m.right)[0]}
@@ -103,9 +106,13 @@ def test_chaining_warnings_reach_aerotri_block(tmp_path):
     bad = replace(b, image=ImageObservations(img.photo_ids, img.point_ids, img.photo_idx,
                                              img.point_idx, xy))
     want = f"strip 1: connection of model 3 ({photos[1]}-{photos[2]})"
-    assert any(w.startswith(want) and point in w for w in assemble_block_detailed(bad).warnings)
+    codes = ("chaining.connection_downweighted", "chaining.connection_outlier")
+    got = with_code(assemble_block_detailed(bad).warnings, *codes)
+    assert any(w.models == ("1:2",) and point in w.points for w in got)
+    assert all(w.message.startswith(want) for w in got if w.models == ("1:2",))
     assert not assemble_block_detailed(b).warnings
-    assert any(w.startswith(want) for w in run_block(bad, "bundle").initial_warnings)
+    assert any(w.models == ("1:2",) for w in with_code(run_block(bad, "bundle").initial_warnings,
+                                                       *codes))
     path = write_block(bad, tmp_path / "bad")
     res = CliRunner().invoke(cli, ["block", str(path)])
     assert res.exit_code == 0, res.output

@@ -8,6 +8,7 @@ import pytest
 
 from aerotri.block import Block, Exterior, ImageObservations
 from aerotri.chaining.grow import MIN_EIGENVALUE, _strip_pieces, grow_block, resect
+from aerotri.diagnostics import with_code
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import intersect_rays
 from aerotri.pipeline.block import initial_network, run_block
@@ -156,8 +157,9 @@ def test_exterior_gives_start_values_without_chaining():
 def test_grow_block_refuses_naming_strip_and_photos():
     sim = _sim(1, control="corners")
     b = sim.block
-    with pytest.raises(DegenerateGeometryError, match=r"strip 1: 1001 \(\d+\)"):
+    with pytest.raises(DegenerateGeometryError, match=r"strip 1: 1001 \(\d+\)") as e:
         grow_block(b, ())          # no model, no exterior: only control to resect from
+    assert e.value.code == "grow.no_start_value" and "1001" in e.value.photos
 
 
 def test_strip_tied_to_nothing_else_is_a_warning():
@@ -175,7 +177,8 @@ def test_strip_tied_to_nothing_else_is_a_warning():
                              img.point_idx[keep], img.xy_mm[keep])
     b2 = Block(blk.name, blk.cameras, blk.photo_camera, blk.strips, img2, blk.ground)
     warnings = initial_network(b2).warnings
-    assert any("strip 2 shares" in w and "tied to nothing else" in w for w in warnings)
+    assert any(w.strips == ("2",) and w.figure("ties") < w.figure("need")
+               for w in with_code(warnings, "chaining.strip_untied"))
 
 
 def test_nominal_exterior_start_reaches_the_chained_minimum():

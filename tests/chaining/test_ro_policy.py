@@ -8,8 +8,9 @@ from dataclasses import replace
 import pytest
 
 from aerotri.block import Block
+from aerotri.diagnostics import with_code
 from aerotri.relative import ROOptions
-from aerotri.relative.block import OPTIMISTIC, observed_scale_mm, orient_block
+from aerotri.relative.block import OPTIMISTIC, TOLERANCE_K, observed_scale_mm, orient_block
 from aerotri.simulation import SimulationConfig, simulate
 
 
@@ -42,10 +43,10 @@ def test_clean_or_blundered_block_keeps_the_a_priori_tolerance(rate):
 def test_optimistic_sigma_is_named_and_the_tolerance_follows_the_data():
     b = _block(0.01, apriori_mm=0.0025)
     ro = orient_block(b)
-    (w,) = [w for w in ro.warnings if "the models show" in w]
-    assert "image sigma 2.50 um" in w and "3.5 um" in w
-    shown = float(w.split("the models show ")[1].split(" um")[0])
-    assert 0.85 * 14.1 < shown < 1.2 * 14.1
+    (w,) = with_code(ro.warnings, "ro.sigma_optimistic")
+    assert w.figure("sigma_um") == pytest.approx(2.5) and "3.5 um" in w.message
+    assert 0.85 * 14.1 < w.figure("observed_um") < 1.2 * 14.1
+    assert w.figure("tolerance_um") == pytest.approx(TOLERANCE_K * w.figure("observed_um"))
     # with the a-priori tolerance (3 x 3.5 um) the rejection runs to the floor of points
     literal = orient_block(b, ROOptions(tolerance_k=None, tolerance_mm=3 * 0.0035))
     assert (sum(len(m.result.rejected) for m in ro)
@@ -55,7 +56,7 @@ def test_optimistic_sigma_is_named_and_the_tolerance_follows_the_data():
 def test_an_explicit_tolerance_is_left_alone():
     b = _block(0.01, apriori_mm=0.0025)
     ro = orient_block(b, ROOptions(tolerance_mm=0.05))
-    assert not [w for w in ro.warnings if "the models show" in w]
+    assert not with_code(ro.warnings, "ro.sigma_optimistic")
 
 
 def test_optimistic_factor_is_clearly_above_the_scatter():
@@ -81,4 +82,5 @@ def test_rejection_never_removes_all_control_of_a_model(reject):
         here = [i for i, p in enumerate(m.point_ids) if p in ctrl]
         if here and m.ok:
             assert m.result.used[here].any(), m
-    assert any("removed all its control points; kept" in w for w in ro.warnings)
+    kept = with_code(ro.warnings, "ro.control_kept")
+    assert kept and all(set(w.points) <= ctrl and len(w.models) == 1 for w in kept)

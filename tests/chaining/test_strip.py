@@ -8,6 +8,7 @@ from aerotri.block import GroundPoints
 from aerotri.chaining.orient import orient_strip
 from aerotri.chaining.polynomial import fit_polynomial, strip_axis
 from aerotri.chaining.strip import connect_models
+from aerotri.diagnostics import with_code
 from aerotri.errors import AerotriError, DegenerateGeometryError
 from aerotri.model import StereoModel
 
@@ -174,6 +175,8 @@ def test_a_bad_triple_overlap_point_is_warned_about():
     ms[3] = StereoModel(m.strip, m.index, m.left, m.right, m.point_ids, XYZ, m.C_left,
                         m.C_right, m.R_left, m.R_right)
     sn = connect_models("1", ms)
-    assert any("model 4 (104-105)" in w for w in sn.warnings), sn.warnings
+    named = with_code(sn.warnings, "chaining.connection_downweighted",
+                      "chaining.connection_outlier")
+    assert any(w.models == ("1:3",) and w.strips == ("1",) for w in named), sn.warnings
     clean = connect_models("1", truth_models(syn, "1", noise_model=5e-5, seed=3))
     assert clean.warnings == ()

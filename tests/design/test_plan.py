@@ -14,6 +14,7 @@ from click.testing import CliRunner
 from aerotri.cli.main import cli
 from aerotri.design.plan import DELTA0, _dense_reliability, collinearity_jacobian, plan_block
 from aerotri.design.planned import project_mm, read_planned_block
+from aerotri.diagnostics import with_code
 from aerotri.errors import BlockFormatError
 from aerotri.io.reader import read_block
 from aerotri.io.truth import load_truth, write_simulation
@@ -241,7 +242,8 @@ def test_sloped_dem_gives_the_generated_points_their_bilinear_heights(tmp_path):
     # --dem overrides the directory's file; a DEM the block is off keeps the terrain height
     far = _sloped_dem(tmp_path / "far.asc", 1e6, 1e6, 3, 10.0, 500.0, 0.0, 0.0)
     off = read_planned_block(d, dem=far, terrain_Z_m=100.0)
-    assert any("off the DEM far.asc" in w for w in off.warnings)
+    (d,) = with_code(off.warnings, "plan.off_dem")
+    assert "far.asc" in d.message and d.figure("terrain_Z_m") == 100.0
     ids_off = [k for k, p in enumerate(off.planned.point_ids) if p.startswith("T")]
     np.testing.assert_allclose(off.planned.XYZ_m[ids_off, 2], 100.0)
 

@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from aerotri.diagnostics import codes
 from aerotri.relative import ROOptions, solve_batch, solve_pair
 from aerotri.relative.weights import antipov_central
 
@@ -27,7 +28,7 @@ def test_five_points_warn():
     xl, xr = _pair()
     r = solve_pair(xl[[0, 3, 4, 8, 11]], xr[[0, 3, 4, 8, 11]], F, ROOptions(reject="none"))
     assert r.ok and r.redundancy == 0
-    assert any("no redundancy" in w for w in r.warnings)
+    assert codes(r.warnings) == ("ro.no_redundancy",) and r.warnings[0].figure("n_points") == 5
 
 
 def test_collinear_points_fail():
@@ -43,7 +44,8 @@ def test_near_collinear_points_warn():
     xl2 = np.vstack([xl[sel], xl[~sel][:1] * [1, 0.05]])
     xr2 = np.vstack([xr[sel], xr[~sel][:1] * [1, 0.05]])
     r = solve_pair(xl2, xr2, F, ROOptions(reject="none"))
-    assert (not r.ok) or any("line" in w or "weak" in w for w in r.warnings)
+    assert (not r.ok) or {"ro.points_near_line", "ro.ill_conditioned",
+                          "ro.weak_redundancy"} & set(codes(r.warnings))
 
 
 def test_nan_input_fails_with_point_name():

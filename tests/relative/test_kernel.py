@@ -34,6 +34,7 @@ import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
+from aerotri.diagnostics import codes
 from aerotri.relative import ROOptions, kernel, solve_batch_arrays, solve_pair
 from aerotri.relative.rejection import DELTA0
 
@@ -236,9 +237,13 @@ def _same_statistics(a, b, k_of):
 def _assert_same_result(a, b, k=1.0):
     """Two ROResults of the same pair agree field by field (see :func:`_assert_same`;
     ``k``: the factor of :func:`_conditioning`)."""
-    for name in ("ok", "reason", "method", "system", "converged", "redundancy", "warnings",
+    for name in ("ok", "reason", "method", "system", "converged", "redundancy",
                  "point_ids", "reset", "rounds", "rejected"):
         assert getattr(a, name) == getattr(b, name), name
+    # the same warnings, as the user reads them (their figures unrounded may differ by the
+    # engines' rounding)
+    assert [(w.code, w.message) for w in a.warnings] == [(w.code, w.message)
+                                                         for w in b.warnings]
     assert abs(a.iterations - b.iterations) <= 1
     np.testing.assert_array_equal(a.used, b.used)
     five = b.ok and int(b.used.sum()) == 5
@@ -623,14 +628,13 @@ def test_solve_pair_outcomes(calls):
     res = {k: solve_pair(xl, xr, F) for k, (xl, xr, mask) in SINGLE.items() if mask is None}
     assert res["nan"].reason.startswith("NaN in the image coordinates of point(s) 4")
     assert res["four"].reason.startswith("only 4 common points")
-    assert res["five"].ok and any("only 5 points" in w for w in res["five"].warnings)
-    assert res["six"].ok and any("weak redundancy" in w for w in res["six"].warnings)
+    assert res["five"].ok and "ro.no_redundancy" in codes(res["five"].warnings)
+    assert res["six"].ok and "ro.weak_redundancy" in codes(res["six"].warnings)
     assert res["large_kappa"].ok and res["large_kappa"].reset
-    assert res["suspect"].ok and any("solved again" in w for w in res["suspect"].warnings)
+    assert res["suspect"].ok and "ro.restarted" in codes(res["suspect"].warnings)
     assert len(res["blunders"].rejected) == 2
     assert res["two_blunders"].rejected == ["10", "5"]
-    assert [w.split(" (")[0] for w in res["line"].warnings] == [
-        "points near a line", "elements nearly dependent"]
+    assert codes(res["line"].warnings) == ("ro.points_near_line", "ro.dependent_elements")
     slow = solve_pair(*SINGLE["noisy"][:2], F, ROOptions(max_iter=2, init="zero"))
     assert not slow.ok and slow.reason == "did not converge in 2 iterations"
 

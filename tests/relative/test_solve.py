@@ -3,6 +3,7 @@
 import numpy as np
 import pytest
 
+from aerotri.diagnostics import codes
 from aerotri.relative import ROOptions, convert, solve_batch, solve_pair
 
 from .synth import make_pair, random_theta1, stack_pairs
@@ -174,7 +175,7 @@ def test_dorozhinsky_reset_that_diverges_is_restarted():
     assert sol.ok.all() and sol.restarted.any()
     assert np.abs(sol.theta - TH).max() < 1e-8
     i = int(np.flatnonzero(sol.restarted)[0])
-    assert any("again from another start" in w for w in sol.result(i).warnings)
+    assert "ro.restarted" in codes(sol.result(i).warnings)
 
 
 def test_invariant_to_image_scale():
@@ -297,7 +298,7 @@ def test_wrong_local_minimum_is_replaced():
     truth = convert(TH[idx], "independent", "dependent")
     for r, t in zip(res, truth):
         assert r.ok and np.abs(r.theta - t).max() < 1e-8
-        assert any("another start" in w for w in r.warnings)
+        assert "ro.restarted" in codes(r.warnings)
 
 
 def test_result_is_frozen_complete_and_trims():
