@@ -85,6 +85,8 @@ __all__ = ["CRSError", "LocalFrame", "curvature_drop_m", "describe_crs", "georef
 class CRSError(AerotriError, ValueError):
     """A ground CRS cannot be used: unknown, malformed, unsupported, or a grid is missing."""
 
+    code = "crs.invalid"
+
 
 _HINT = ("give an EPSG code (e.g. 'EPSG:28404', 'EPSG:32637', 'EPSG:4326'), a WKT string, a "
          "PROJ string or a PROJJSON text; omit the CRS for local Cartesian metres")

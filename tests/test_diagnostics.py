@@ -55,3 +55,58 @@ def test_errors_carry_codes_and_become_refusal_records():
     assert (d.code, d.severity, d.points) == ("datum.collinear_control", "refusal", ("1", "2"))
     assert d.message == "collinear control" and d.figure("spread_m") == 0.01
     assert isinstance(e, ValueError)
+
+
+def _used_codes():
+    """Every code aerotri/ gives a warning, note or refusal: the first argument of
+    ``warning(``/``note(``, ``code="..."``, the ``code`` class attributes of the errors, the
+    plausibility checks' codes, and dotted literals of a stage of those outside ``io/``
+    (a code held in a variable: ``adjust.control_plan_sigma_optimistic``; io/ names
+    block.toml keys such as ``gnss.imu_convention``)."""
+    import re
+    from pathlib import Path
+
+    from aerotri.plausibility import Check
+
+    code = r"[a-z][a-z0-9_]*(?:\.[a-z0-9_]+)+"
+    pats = [re.compile(rf'\b(?:warning|note)\(\s*"({code})"'), re.compile(rf'\bcode="({code})"'),
+            re.compile(r'^\s+code = "([a-z0-9_.]+)"', re.M)]
+    files = {"csv", "toml", "json", "png", "html", "md", "txt", "py", "asc", "tif"}
+    out, literals = {c.code for c in Check} | {"unclassified"}, set()
+    for p in sorted((Path(__file__).parents[1] / "aerotri").rglob("*.py")):
+        text = p.read_text()
+        for pat in pats:
+            out |= set(pat.findall(text))
+        if "io" not in p.parts:
+            literals |= {m for m in re.findall(rf'"({code})"', text)
+                         if m.rsplit(".", 1)[1] not in files}
+    stages = {c.split(".")[0] for c in out}
+    return out | {m for m in literals if m.split(".")[0] in stages}
+
+
+def test_every_code_is_documented_in_outputs_md():
+    import re
+    from pathlib import Path
+
+    text = (Path(__file__).parents[1] / "docs" / "outputs.md").read_text()
+    table = text[text.index("## Warnings, notes and refusals"):]
+    documented = set()
+    for row in table.splitlines():
+        if row.startswith("| `"):
+            documented |= set(re.findall(r"`([a-z0-9_.]+)`", row.split(" | ")[0]))
+    used = _used_codes()
+    assert len(used) > 90
+    assert not sorted(used - documented), "codes missing in docs/outputs.md"
+    assert not sorted(documented - used), "docs/outputs.md lists codes aerotri does not use"
+
+
+def test_typed_start_and_attachment_keep_their_text():
+    from aerotri.chaining.block import Attachment, StripAttachment
+    from aerotri.chaining.grow import Placement, StartFrom
+
+    assert str(Placement(StartFrom.RESECTION, 7)) == "resection (7 points)"
+    assert str(Placement(StartFrom.PIECE)) == "piece"
+    assert str(StripAttachment(Attachment.TIES, ("1", "3"))) == "ties to 1, 3"
+    gone = StripAttachment(Attachment.LEFT_OUT, reason="strip 2: no models")
+    assert gone.left_out and str(gone) == "left out: strip 2: no models"
+    assert not StripAttachment(Attachment.CONTROL).left_out

@@ -50,6 +50,8 @@ from aerotri.errors import AerotriError
 class CalibrationSpecError(AerotriError, ValueError):
     """A ``--calibrate`` text that names an unknown model or parameter (lists the valid)."""
 
+    code = "selfcal.spec_invalid"
+
 
 class APFamily(enum.Enum):
     """The additional-parameter models."""

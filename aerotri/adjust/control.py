@@ -183,13 +183,14 @@ def control_sigma_warnings(loop, observations: str = "image") -> list[Diagnostic
     """
     out = []
     c = loop.control
-    for axis, name in ((0, "plan"), (2, "height")):
+    for axis, name, code in ((0, "plan", "adjust.control_plan_sigma_optimistic"),
+                             (2, "height", "adjust.control_height_sigma_optimistic")):
         if (c is None or c.own_sigma0 is None or not c.own_sigma0[axis]
                 or not c.sigma0[axis] > OPTIMISTIC_SIGMA0 * max(1.0, loop.sigma0_test)):
             continue
         n = int(np.sum(np.isfinite(c.whitened[:, axis])))
         out.append(warning(
-            f"adjust.control_{name}_sigma_optimistic", f"control {name} coordinates: their "
+            code, f"control {name} coordinates: their "
             f"residuals are {c.sigma0[axis]:.1f}x their a-priori sigmas (robust sigma0 over "
             f"{n} control points; that of the {observations} observations "
             f"{loop.sigma0_test:.2f}): systematic errors of the block (film deformation, "

@@ -124,4 +124,4 @@ def undistort(lens: LensDistortion | None, xy_measured_mm, centre_mm=(0.0, 0.0))
             return xy
     raise NotConvergedError("distortion correction did not converge: the distortion is not "
                             "invertible over these image points (check the coefficients, their "
-                            f"signs and r0 = {lens.r0_mm:g} mm)")
+                            f"signs and r0 = {lens.r0_mm:g} mm)", code="distortion.not_invertible")

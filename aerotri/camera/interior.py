@@ -175,7 +175,8 @@ def _lstsq(A: np.ndarray, b: np.ndarray, labels, what: str) -> np.ndarray:
         raise DegenerateGeometryError(f"photo {names}: the fiducials do not determine a {what} "
                                       "transformation (collinear or coincident marks); measure "
                                       "marks spread over the frame or choose a transformation "
-                                      "with fewer parameters")
+                                      "with fewer parameters", code="interior.fiducials_degenerate",
+                                      photos=[str(labels[i]) for i in np.flatnonzero(bad)])
     y = np.einsum("mrk,mr->mk", U, b) / S
     return np.einsum("mkj,mk->mj", Vt, y)
 
@@ -212,12 +213,15 @@ def fit_transformation(kind: Transformation, src, dst, labels=None) -> np.ndarra
     if n < kind.min_points:
         raise DegenerateGeometryError(
             f"photo {', '.join(labels)}: {n} fiducial(s) measured, a {kind.value} "
-            f"transformation needs at least {kind.min_points}")
+            f"transformation needs at least {kind.min_points}",
+            code="interior.too_few_fiducials", photos=labels,
+            figures={"fiducials": n, "need": kind.min_points})
     Ts, _ = _normaliser(src)
     Td, sd = _normaliser(dst)
     if np.any(sd == 0):
         names = ", ".join(labels[i] for i in np.flatnonzero(sd == 0))
-        raise DegenerateGeometryError(f"photo {names}: the calibrated fiducials coincide")
+        raise DegenerateGeometryError(f"photo {names}: the calibrated fiducials coincide",
+                                      code="interior.fiducials_coincide")
     s_n = apply_matrix(Ts, src)
     d_n = apply_matrix(Td, dst)
     if kind is Transformation.PROJECTIVE:
@@ -251,7 +255,8 @@ def _fit_projective(src: np.ndarray, dst: np.ndarray, labels) -> np.ndarray:
             return p
     raise NotConvergedError(f"photo {', '.join(map(str, labels))}: the projective fiducial "
                             f"transformation did not converge in {_PROJECTIVE_MAX_ITER} "
-                            "iterations; check the fiducial measurements or use an affine")
+                            "iterations; check the fiducial measurements or use an affine",
+                            code="interior.not_converged", photos=map(str, labels))
 
 
 # -- per-photo interior orientation --------------------------------------------------------

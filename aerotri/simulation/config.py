@@ -37,6 +37,8 @@ CAMERA_SIGMA_FLOOR_MM = 0.001
 class SimulationError(AerotriError, ValueError):
     """Impossible simulation parameters (says which and what is allowed)."""
 
+    code = "simulation.invalid_config"
+
 
 @dataclass(frozen=True)
 class SimulationConfig:
