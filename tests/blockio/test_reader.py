@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import glob
+import json
 
 import numpy as np
 import pytest
@@ -236,6 +237,12 @@ def test_point_measured_once_warns(tmp_path):
     assert any(w.points == ("lonely",) for w in with_code(b.warnings, "read.single_ray_points"))
     res = run_info(tmp_path / "blk")
     assert res.exit_code == 0 and "lonely" in res.output
+    # the JSON carries the record whole, the terminal its message
+    res = CliRunner().invoke(cli, ["-q", "info", str(tmp_path / "blk"), "--json", "-"])
+    (rec,) = [w for w in json.loads(res.stdout)["warnings"]
+              if w["code"] == "read.single_ray_points"]
+    assert rec["points"] == ["lonely"] and rec["severity"] == "warning"
+    assert rec["message"] == str(with_code(b.warnings, "read.single_ray_points")[0])
 
 
 def test_weak_model_warns(tmp_path):
