@@ -133,5 +133,11 @@ def with_code(ds: Iterable, *prefixes: str) -> tuple[Diagnostic, ...]:
 
 
 def as_records(ds: Iterable) -> list[dict]:
-    """The JSON list of ``ds`` (:meth:`Diagnostic.as_dict` of each)."""
-    return [as_diagnostic(d).as_dict() for d in ds]
+    """The JSON list of ``ds`` (:meth:`Diagnostic.as_dict` of each; a record already in its
+    JSON form is kept)."""
+    return [d if isinstance(d, dict) else as_diagnostic(d).as_dict() for d in ds]
+
+
+def message_of(d) -> str:
+    """The text a person reads of ``d``: a Diagnostic, its JSON record or a plain string."""
+    return str(d["message"]) if isinstance(d, Mapping) else str(d)

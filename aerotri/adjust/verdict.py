@@ -91,7 +91,7 @@ def far_check_warnings(check, res, method: str) -> tuple:
     rest = accuracy(check.take(np.setdiff1d(np.arange(len(check)), far.index)))
     spread = " / ".join("-" if not np.isfinite(v) else f"{100 * v:.1f}" for v in far.spread_m)
     return (warning(
-            "check.far_points",
+            "accuracy.far_check_points",
             f"{far.index.size} check point(s) far off the others (over {FAR_CHECK_FACTOR:g}x "
             f"the check points' robust spread X / Y / Z {spread} cm): " + "; ".join(parts)
             + (f"; and {more} more" if more > 0 else "")

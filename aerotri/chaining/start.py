@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 from aerotri.chaining.block import assemble_block_detailed
 from aerotri.chaining.gnss import navigation_start
-from aerotri.chaining.grow import grow_block
+from aerotri.chaining.grow import StartFrom, grow_block
 from aerotri.diagnostics import Diagnostic, as_diagnostic, note, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel
@@ -96,7 +96,7 @@ def _after_chaining_failed(block, block_ro, models, e: DegenerateGeometryError) 
         g = navigation_start(block, models)
         return StartValues(g.network, tuple(block_ro.warnings) + tuple(g.warnings))
     g = _grow_from_chained(block, block_ro, models)
-    resected = sorted(p for p, h in g.how.items() if str(h).startswith("resection"))
+    resected = sorted(p for p, h in g.how.items() if h.kind is StartFrom.RESECTION)
     failure = as_diagnostic(e.diagnostic())
     msg = (f"strip chaining failed ({failure.message}); start values by block growing from "
            "the models that solved" + (f", photo(s) {', '.join(resected)} by resection"
@@ -115,6 +115,6 @@ def _grow_from_chained(block, block_ro, models):
         part = assemble_block_detailed(block, block_ro=block_ro, models=models, partial=True)
     except DegenerateGeometryError:
         return grow_block(block, models)
-    left_out = {sid for sid, how in part.attached.items() if str(how).startswith("left out")}
+    left_out = {sid for sid, how in part.attached.items() if how.left_out}
     return grow_block(block, [m for m in models if m.strip in left_out],
                       seeds=(part.network,))

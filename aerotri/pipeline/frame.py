@@ -13,6 +13,7 @@ import numpy as np
 
 from aerotri.block import Exterior, GroundPoints
 from aerotri.crs import LocalFrame, resolve_crs
+from aerotri.diagnostics import warning
 
 __all__ = ["block_origin", "localize"]
 
@@ -109,15 +110,21 @@ def _localize_ground(gp, frame, approx):
     v_only = ~used[:, 0] & used[:, 2] & ~have_approx & ~np.all(np.isfinite(raw[:, :2]), 1)
     h_only = used[:, 0] & ~used[:, 2] & ~have_approx & ~np.isfinite(raw[:, 2])
     if np.any(v_only):
-        notes.append(f"{int(v_only.sum())} vertical-only control point(s) converted to the "
+        notes.append(warning(
+            "frame.vertical_only_control",
+            f"{int(v_only.sum())} vertical-only control point(s) converted to the "
                      "local frame at the block centre's X, Y: their heights are off by "
                      "the curvature drop d^2/2R (7.8 m at 10 km from the centre); "
-                     "re-run localize with approx= from a first adjustment")
+                     "re-run localize with approx= from a first adjustment",
+            points=[gp.ids[i] for i in np.flatnonzero(v_only)]))
     if np.any(h_only):
-        notes.append(f"{int(h_only.sum())} horizontal-only control point(s) converted at "
+        notes.append(warning(
+            "frame.horizontal_only_control",
+            f"{int(h_only.sum())} horizontal-only control point(s) converted at "
                      f"the mean control height {frame.origin_crs[2]:.1f} m: their E, N "
                      "are off by |h - mean| d/R (0.16 m per 100 m at 10 km); re-run "
-                     "localize with approx= from a first adjustment")
+                     "localize with approx= from a first adjustment",
+            points=[gp.ids[i] for i in np.flatnonzero(h_only)]))
     return GroundPoints(gp.ids, gp.roles, local, gp.sigma_m, gp.line), notes
 
 

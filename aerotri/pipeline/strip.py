@@ -177,7 +177,7 @@ def run_strip(block, strip_id: str, method: str = "similarity",
         raise ValueError(f"unknown method {method!r}; valid: {', '.join(STRIP_METHODS)}")
     if len(block.strip(strip_id).photos) < 2:
         raise DegenerateGeometryError(f"strip {strip_id}: fewer than two photos, no model",
-                                      code="chaining.strip_too_short", strips=[strip_id])
+                                      code="chaining.too_few_photos", strips=[strip_id])
     block_ro = orient_block(block, ro if ro is not None else ro_options_for(block, strip_id),
                             strip=strip_id)
     sn = connect_models(strip_id, strip_models(block_ro, strip_id))

@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
-from aerotri.diagnostics import as_records
+from aerotri.diagnostics import Diagnostic, as_records
 from aerotri.gc_pause import gc_paused
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
@@ -72,12 +72,14 @@ class GroupDifferences:
 
 def json_ready(v):
     """``v`` ready for ``json.dumps(allow_nan=False)``: NaN/inf -> None (null), numpy
-    scalars -> Python, tuples -> lists, recursively (every JSON file of aerotri, reports and
-    design studies alike)."""
+    scalars -> Python, tuples -> lists, Diagnostics -> their records, recursively (every JSON
+    file of aerotri, reports and design studies alike)."""
     if isinstance(v, dict):
         return {k: json_ready(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
         return [json_ready(x) for x in v]
+    if isinstance(v, Diagnostic):
+        return json_ready(v.as_dict())
     if hasattr(v, "item") and not isinstance(v, (str, bytes)):
         v = v.item()
     if isinstance(v, float) and not math.isfinite(v):
@@ -613,7 +615,7 @@ def ro_report(models, *, provenance: dict | None = None, photogrammetric: bool =
              "rejected": list(r.rejected),
              "rejected_residuals_mm": {p: _num(v)
                                        for p, v in r.rejected_residuals_mm.items()},
-             "warnings": list(r.warnings)}
+             "warnings": as_records(r.warnings)}
         if photogrammetric:
             el, sg = photogrammetric_elements(r)
             m["opk"] = {"convention": "right photo relative to the left, R = Rx(omega) "

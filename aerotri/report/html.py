@@ -13,6 +13,8 @@ import html
 import math
 from collections.abc import Mapping, Sequence
 
+from aerotri.diagnostics import message_of
+
 CSS = """
 body { font-family: system-ui, -apple-system, "Segoe UI", sans-serif; margin: 1.5em auto;
        max-width: 1150px; color: #222; padding: 0 1em; }
@@ -299,5 +301,5 @@ def _warnings(report) -> list[str]:
     warns = list(adj.get("initial_warnings", ())) + list(adj.get("warnings", ()))
     if warns:
         return ["<h2>Warnings</h2><ul>"
-                + "".join(f'<li class="warn">{esc(w)}</li>' for w in warns) + "</ul>"]
+                + "".join(f'<li class="warn">{esc(message_of(w))}</li>' for w in warns) + "</ul>"]
     return []
