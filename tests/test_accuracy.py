@@ -115,6 +115,7 @@ def test_block_names_a_two_ray_check_point_with_a_blunder():
     # 5 % of the image coordinates 0.2 mm off: check point 01012 has two rays, one with a
     # blunder along the base: its height moves 2.3 m with nothing for a test to see, and
     # it alone makes the check RMS ten times the rest's
+    from aerotri.diagnostics import with_code
     from aerotri.pipeline.block import run_block
     from aerotri.simulation import SimulationConfig, simulate
 
@@ -122,10 +123,9 @@ def test_block_names_a_two_ray_check_point_with_a_blunder():
                                     blunder_rate=0.05, blunder_mm=0.2))
     assert "01012" in {b.point for b in sim.truth.blunders}
     run = run_block(sim.block)
-    (msg,) = [w for w in run.initial_warnings if "far off the others" in w]
-    assert "01012 (2 rays:" in msg
-    rest = float(msg.split("m_z ")[1].split(" cm")[0])
-    assert rest < 0.2 * 100 * run.accuracy.m_z
+    (far,) = with_code(run.initial_warnings, "accuracy.far_check_points")
+    assert "01012" in far.points and "01012 (2 rays:" in far.message
+    assert far.figure("m_z_m_without") < 0.2 * run.accuracy.m_z
 
 
 def test_a_bundle_far_from_any_solution_is_refused_not_reported():
@@ -140,6 +140,7 @@ def test_a_bundle_far_from_any_solution_is_refused_not_reported():
     sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.1,
                           blunder_mm=1.0, seed=1))
     with pytest.raises(NotConvergedError, match=r"far from any solution.*start values "
-                       r"\(strip chaining failed, strip 1: model \d+ .*share 1 usable "
-                       r"point\(s\) in the triple overlap, and block growing"):
+                       r"\(strip chaining failed at strip\(s\) 1, and block growing") as e:
         run_block(sim.block)
+    assert e.value.code == "solution.implausible" and e.value.strips == ("1",)
+    assert e.value.figures["residual_rms_mm"] > 1.0

@@ -28,6 +28,7 @@ from aerotri.crs import (
     georeference_truth,
     resolve_crs,
 )
+from aerotri.diagnostics import codes
 from aerotri.errors import AerotriError
 from aerotri.pipeline.frame import block_origin, localize
 from aerotri.rotations import opk_to_matrix
@@ -438,15 +439,15 @@ def test_localize_partial_control_and_approx():
     np.testing.assert_allclose(gl[:2], truth_local[:2], atol=1e-6)
     assert np.all(np.isnan(gl[2, :2])) and np.isnan(gl[3, 2])
     assert abs(gl[2, 2] - truth_local[2, 2]) > 5.0            # drop at 10.8 km, documented
-    assert any("vertical-only" in w for w in loc.warnings)
-    assert any("horizontal-only" in w for w in loc.warnings)
+    assert {"frame.vertical_only_control", "frame.horizontal_only_control"} <= set(
+        codes(loc.warnings))
     # second pass with a first adjustment's positions: exact
     approx = {"g2": truth_local[2] + [0.5, -0.5, 0.0], "g3": truth_local[3] + [0, 0, 0.3]}
     loc2, _ = localize(blk, approx=approx)
     g2 = loc2.ground.XYZ_m
     assert abs(g2[2, 2] - truth_local[2, 2]) < 2e-3            # 0.7 m off: d e / R
     np.testing.assert_allclose(g2[3, :2], truth_local[3, :2], atol=1e-3)
-    assert not any("vertical-only" in w for w in loc2.warnings)
+    assert "frame.vertical_only_control" not in codes(loc2.warnings)
     # an ignored value present in the file is used as the approximation
     file2 = xyz.copy()
     blk2 = small_block(crs, file2, np.array([[0, 0, 1000.0], [1, 0, 1000.0]]), roles=roles)
