@@ -21,8 +21,8 @@ from aerotri.arrays import arrays_equal as _arrays_equal
 from aerotri.arrays import frozen_array as _frozen_array
 from aerotri.camera.interior import FitDirection, InteriorOrientation, Transformation
 from aerotri.camera.model import CameraModel
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.navigation import Navigation
-from aerotri.rotations import opk_to_matrix
 
 ROLES = ("control", "horizontal", "vertical", "check", "tie")
 """Ground-point roles.  ``tie`` is never in a file: it is the role of a measured point
@@ -433,7 +433,7 @@ class Exterior:
         Projection centres, metres, ground CRS.
     opk_rad : ndarray, shape (n, 3)
         (omega, phi, kappa), radians; ``R = Rx(omega) Ry(phi) Rz(kappa)`` maps photo to
-        ground (see :mod:`aerotri.rotations`).  The file stores degrees.
+        ground (see :mod:`aerotri.geometry.rotations`).  The file stores degrees.
     """
 
     photo_ids: tuple[str, ...]

@@ -76,7 +76,7 @@ import warnings
 import numpy as np
 
 from aerotri.errors import AerotriError
-from aerotri.rotations import matrix_to_opk, opk_to_matrix, rot_z
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix, rot_z
 
 __all__ = ["CRSError", "LocalFrame", "curvature_drop_m", "describe_crs", "georeference_truth",
            "resolve_crs"]

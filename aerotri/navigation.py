@@ -6,7 +6,7 @@ Frames and signs (pinned in ``docs/gnss.md``):
 * ``gnss.csv`` positions are of the GNSS antenna phase centre, in the block's ground frame
   (its CRS; the pipeline localizes them with the control);
 * the lever arm is the vector from the projection centre to the antenna, in the photo
-  frame of :mod:`aerotri.rotations` (x along the flight, y left, z up), metres:
+  frame of :mod:`aerotri.geometry.rotations` (x along the flight, y left, z up), metres:
   ``antenna = C + R_photo_to_ground @ lever_arm_m`` (+ the per-strip corrections);
 * ``imu.csv`` attitudes are (omega, phi, kappa) of the IMU body frame in the block's
   convention, ``R_imu_to_ground = Rx(omega) Ry(phi) Rz(kappa)``; the boresight
@@ -26,9 +26,10 @@ GNSS_MODES = ("none", "shift", "shift-drift")
 """Per-strip corrections of the GNSS positions: none, a constant shift, shift and linear
 drift."""
 IMU_CONVENTIONS = ("opk", "rph")
-"""Attitude conventions of ``imu.csv``: omega-phi-kappa (:func:`aerotri.rotations.opk_to_matrix`)
-or roll-pitch-heading (:func:`aerotri.rotations.rph_to_matrix`); both are held as
-omega-phi-kappa once read."""
+"""Attitude conventions of ``imu.csv``: omega-phi-kappa
+(:func:`aerotri.geometry.rotations.opk_to_matrix`) or roll-pitch-heading
+(:func:`aerotri.geometry.rotations.rph_to_matrix`); both are held as omega-phi-kappa once
+read."""
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ class Network:
     photo_ids : tuple of str, shape (n,)
     R_photo_to_frame : ndarray, shape (n, 3, 3)
         Rotation of each photo: frame vector = R @ photo vector, the photo frame being
-        (x along flight, y left, z up; ray (x, y, -f)); see :mod:`aerotri.rotations`.
+        (x along flight, y left, z up; ray (x, y, -f)); see :mod:`aerotri.geometry.rotations`.
     C_m : ndarray, shape (n, 3)
         Projection centres in the frame, metres (or model units before scaling).
     point_ids : tuple of str, shape (k,)

@@ -181,8 +181,8 @@ def colmap_adjust(prob, rec):
 def perturbed_network(sim, seed, sigma_C_m=0.5, sigma_angle_arcsec=20.0, sigma_X_m=0.3):
     """Initial values without chaining (for sizes where chaining is too slow to wait for):
     the true photos and points with normal errors of about the size chaining leaves."""
+    from aerotri.geometry.rotations import opk_to_matrix
     from aerotri.network import Network
-    from aerotri.rotations import opk_to_matrix
 
     rng = np.random.default_rng(seed + 1000)
     t = sim.truth

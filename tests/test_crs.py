@@ -29,8 +29,8 @@ from aerotri.crs import (
     resolve_crs,
 )
 from aerotri.errors import AerotriError
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.pipeline.frame import block_origin, localize
-from aerotri.rotations import opk_to_matrix
 
 # origins (lon, lat, ellipsoidal height) inside each CRS's area
 ORIGINS = {

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aerotri.rotations import matrix_to_opk, opk_to_matrix, rot_x, rot_y, rot_z, wrap_angle
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix, rot_x, rot_y, rot_z, wrap_angle
 
 angle = st.floats(-3.1, 3.1)
 phi_angle = st.floats(-1.5, 1.5)

@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 from reference import EXACT, same_bytes
 
 from aerotri.cli.main import cli
+from aerotri.geometry.rotations import opk_to_matrix, wrap_angle
 from aerotri.io.reader import read_block
 from aerotri.io.truth import load_truth, write_simulation
-from aerotri.rotations import opk_to_matrix, wrap_angle
 from aerotri.simulation import (
     PRESETS,
     TIE_PATTERNS,
@@ -29,7 +29,7 @@ from aerotri.simulation import (
 
 def wolf_project(opk_deg, C, XYZ, f_mm):
     """Wolf's collinearity equations with M written out element by element (ground to
-    image); independent of aerotri.rotations."""
+    image); independent of aerotri.geometry.rotations."""
     om, ph, ka = np.radians(opk_deg)
     so, co, sp, cp, sk, ck = (np.sin(om), np.cos(om), np.sin(ph), np.cos(ph), np.sin(ka),
                               np.cos(ka))

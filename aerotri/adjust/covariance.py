@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aerotri.rotations import matrix_to_opk, wrap_angle
+from aerotri.geometry.rotations import matrix_to_opk, wrap_angle
 
 try:                      # optional: one BLAS thread for the many small products
     from threadpoolctl import threadpool_limits

@@ -1,6 +1,6 @@
 """The one place where aerotri's photo frame meets gtsam's camera frame.
 
-aerotri (see :mod:`aerotri.rotations`) uses the photogrammetric photo frame: origin at the
+aerotri (see :mod:`aerotri.geometry.rotations`) uses the photogrammetric photo frame: origin at the
 projection centre, x along the flight line, y to the left, z up (toward the projection
 centre from the image); the ray of an image point (x, y) in mm is (x, y, -f), and
 ``R_photo_to_ground`` maps photo vectors to ground vectors.

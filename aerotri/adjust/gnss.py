@@ -39,8 +39,8 @@ import numpy as np
 from aerotri.adjust import frames
 from aerotri.adjust.covariance import joint_covariance
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.navigation import GNSS_MODES
-from aerotri.rotations import matrix_to_opk, opk_to_matrix
 
 _G = ord("g") << 56
 _B = ord("b") << 56

@@ -23,9 +23,9 @@ from aerotri.chaining.grow import GrownBlock, _merge_pieces, _pieces, grow_block
 from aerotri.chaining.orient import control_of
 from aerotri.chaining.similarity import fit_similarity
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.model import StereoModel
 from aerotri.network import Network
-from aerotri.rotations import opk_to_matrix
 
 MIN_GNSS_PHOTOS = 3
 """Fewest GNSS photos (not on a line) that put a piece on the ground."""

@@ -36,9 +36,9 @@ from aerotri.chaining.orient import control_of
 from aerotri.chaining.similarity import Similarity, fit_similarity
 from aerotri.chaining.strip import connect_strips
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.model import StereoModel, intersect_rays
 from aerotri.network import Network
-from aerotri.rotations import opk_to_matrix
 
 MIN_COMMON = 3
 """Fewest common points and centres to merge two pieces."""

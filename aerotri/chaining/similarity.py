@@ -4,7 +4,7 @@ The model is ::
 
     X_target = T + s * R @ x_source,      R = Rx(omega) Ry(phi) Rz(kappa)
 
-with the rotation convention of :mod:`aerotri.rotations` (R maps source-frame vectors to
+with the rotation convention of :mod:`aerotri.geometry.rotations` (R maps source-frame vectors to
 target-frame vectors; DeWitt's 3DCONF writes the same thing as ``X = s M^T x + T``).
 
 Estimation, :func:`fit_similarity`:
@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerotri.rotations import matrix_to_opk, opk_to_matrix, rot_x, rot_y, rot_z
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix, rot_x, rot_y, rot_z
 
 PARAMETERS = ("T_x", "T_y", "T_z", "omega", "phi", "kappa", "scale")
 """Order of the parameters in :attr:`SimilarityFit.covariance`."""

@@ -21,7 +21,7 @@ predicted there.  Predicted sigmas are then in the local east, north, up axes, a
 block``'s; point coordinates are reported back in the CRS.
 
 Every point is projected into every photo (``v = R^T (X - C)``, ``x = -f v_x / v_z``,
-``y = -f v_y / v_z``, :mod:`aerotri.rotations`); it is measured where it falls inside the
+``y = -f v_y / v_z``, :mod:`aerotri.geometry.rotations`); it is measured where it falls inside the
 frame format.  With an ``image_points.csv`` (and not ``geometry_only``) the measured pairs
 (photo, point) are kept instead, their coordinates predicted all the same.
 """
@@ -36,10 +36,10 @@ from scipy.spatial import cKDTree
 from aerotri.block import Block, Exterior, GroundPoints, ImageObservations
 from aerotri.crs import LocalFrame
 from aerotri.errors import AerotriError
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.planned import PlannedFiles, read_planned_files
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
-from aerotri.rotations import opk_to_matrix
 from aerotri.terrain import DemGrid
 
 MERGE_FRACTION = 0.25

@@ -5,7 +5,7 @@ FORMAT (``docs/formats.md``):
 * ``gnss.csv``: header ``photo,X,Y,Z`` (antenna phase centre, ground CRS, metres) with
   optional ``sigma_X,sigma_Y,sigma_Z`` (metres) and ``time`` (seconds, any origin);
 * ``imu.csv``: header ``photo,omega,phi,kappa`` (degrees, the block's omega-phi-kappa) or
-  ``photo,roll,pitch,heading`` (degrees, :func:`aerotri.rotations.rph_to_matrix`: heading
+  ``photo,roll,pitch,heading`` (degrees, :func:`aerotri.geometry.rotations.rph_to_matrix`: heading
   clockwise from grid north), converted to omega-phi-kappa on reading; an optional
   ``convention`` column (``opk`` or ``rph``) must agree with the header;
 * ``[gnss]``: ``sigma_xy``, ``sigma_z`` (m), ``lever_arm = [x, y, z]`` (m, photo frame),
@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aerotri.geometry.rotations import matrix_to_opk, matrix_to_rph, opk_to_matrix, rph_to_matrix
 from aerotri.io import reader as _reader
 from aerotri.io.text import csv_field, float_text
 from aerotri.io.toml_schema import num
@@ -33,7 +34,6 @@ from aerotri.navigation import (
     ImuAttitudes,
     Navigation,
 )
-from aerotri.rotations import matrix_to_opk, matrix_to_rph, opk_to_matrix, rph_to_matrix
 
 GNSS_FILE = "gnss.csv"
 IMU_FILE = "imu.csv"

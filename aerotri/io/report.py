@@ -40,11 +40,11 @@ import numpy as np
 
 from aerotri.accuracy import PointDifferences, accuracy, concat, summarize
 from aerotri.gc_pause import gc_paused
+from aerotri.geometry.rotations import matrix_to_opk
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
 from aerotri.io.rows import flat_rows_csv, flat_rows_json
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
-from aerotri.rotations import matrix_to_opk
 
 POINT_FIELDS = ("point", "role", "strip", "X_m", "Y_m", "Z_m", "dX_m", "dY_m", "dZ_m")
 

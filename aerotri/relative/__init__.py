@@ -11,6 +11,7 @@ compiled LPI kernel); the formulas in :mod:`.rectify`, :mod:`.lpi`, :mod:`.loban
 :mod:`.small_angle`, with :mod:`.weights`, :mod:`.rejection`, :mod:`.initial`.
 """
 
+from aerotri.geometry.rotations import matrix_to_soviet, soviet_matrix
 from aerotri.relative.elements import (
     NAMES,
     convert,
@@ -18,7 +19,7 @@ from aerotri.relative.elements import (
     independent_to_dependent,
 )
 from aerotri.relative.options import ENGINES, METHODS, ROOptions
-from aerotri.relative.rectify import matrix_to_soviet, rectify, soviet_matrix
+from aerotri.relative.rectify import rectify
 from aerotri.relative.results import BatchSolution, Reason, ROResult
 from aerotri.relative.solve import solve_batch, solve_batch_arrays, solve_pair
 

@@ -21,8 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from aerotri.relative.rectify import matrix_to_soviet, soviet_matrix
-from aerotri.rotations import matrix_to_opk, rot_y, rot_z
+from aerotri.geometry.rotations import matrix_to_opk, matrix_to_soviet, rot_y, rot_z, soviet_matrix
 
 SYSTEMS = ("independent", "dependent")
 NAMES = {
@@ -145,7 +144,7 @@ def convert(theta, from_system: str, to_system: str):
 
 def _opk_of(theta, system: str):
     """(omega, phi, kappa) in radians of the right photo relative to the left
-    (``Rx Ry Rz``, :func:`aerotri.rotations.matrix_to_opk`) and b_y, b_z of the base in the
+    (``Rx Ry Rz``, :func:`aerotri.geometry.rotations.matrix_to_opk`) and b_y, b_z of the base in the
     left photo's frame (fractions of b_x), shape (5,)."""
     R_l, R_r, b = geometry(theta, system)
     opk = matrix_to_opk(R_l.T @ R_r)

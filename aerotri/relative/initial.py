@@ -31,10 +31,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from aerotri.geometry.rotations import matrix_to_soviet
 from aerotri.relative import lpi, small_angle
 from aerotri.relative.common import normal_columns, solve_columns
 from aerotri.relative.elements import convert
-from aerotri.relative.rectify import matrix_to_soviet
 
 INITS = ("zero", "dorozhinsky", "closed-form")
 THRESHOLD_DEG = 5.0

@@ -29,16 +29,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from aerotri.geometry.rotations import rot_y, rot_z, soviet_axis, soviet_matrix
 from aerotri.relative.common import coefficients, dot, stack_last, vectors
 from aerotri.relative.elements import base_angles
-from aerotri.relative.rectify import (
-    Rectified,
-    rectify_parts,
-    soviet_axis,
-    soviet_matrix,
-    trig,
-)
-from aerotri.rotations import rot_y, rot_z
+from aerotri.relative.rectify import Rectified, rectify_parts, trig
 
 
 def partials_7_9(rec: Rectified, f_mm, alpha_rad, omega_rad):

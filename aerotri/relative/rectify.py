@@ -1,10 +1,11 @@
 """Rectification to the ideal (normal) case, formulas (4) of the method.
 
 The Soviet elements (alpha, omega, kappa) of one image are applied in the order kappa,
-omega, alpha.  In the project's right-handed convention (:mod:`aerotri.rotations`) this is
+omega, alpha.  In the project's right-handed convention (:mod:`aerotri.geometry.rotations`) this is
 
     R = Ry(-alpha) @ Rx(omega) @ Rz(kappa),     model vector = R @ (x, y, -f),
 
+(:func:`aerotri.geometry.rotations.soviet_matrix`)
 and the rectified coordinates (x_t, y_t) are the central projection of that vector onto
 the plane z = -f.  Note the sign of alpha: (4') is an active rotation about y by
 *minus* alpha, so the Soviet longitudinal tilt alpha equals -phi of an ``Ry(phi)``
@@ -20,70 +21,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-
-def soviet_matrix(alpha_rad, omega_rad, kappa_rad):
-    """Rotation matrix of Soviet elements, ``Ry(-alpha) Rx(omega) Rz(kappa)``.
-
-    Parameters
-    ----------
-    alpha_rad, omega_rad, kappa_rad : array_like, shape (...,)
-
-    Returns
-    -------
-    R : ndarray, shape (..., 3, 3)
-        Maps the photo-frame ray (x, y, -f) to the rectified (model) frame.
-    """
-    a, w, k = np.broadcast_arrays(*(np.asarray(v, float) for v in (alpha_rad, omega_rad,
-                                                                   kappa_rad)))
-    return soviet_matrix_cs((np.cos(a), np.sin(a)), (np.cos(w), np.sin(w)),
-                            (np.cos(k), np.sin(k)))
-
-
-def soviet_axis(alpha_cs, omega_cs):
-    """Third column of :func:`soviet_matrix` (the camera axis R e_z in the rectified
-    frame; kappa does not enter), from the (cos, sin) of alpha and omega (omega_cs None
-    for omega = 0): ``(-sin a cos w, -sin w, cos a cos w)``."""
-    ca, sa = alpha_cs
-    if omega_cs is None:
-        return -sa, np.zeros_like(sa), ca
-    cw, sw = omega_cs
-    return -sa * cw, -sw, ca * cw
-
-
-def soviet_matrix_cs(alpha_cs, omega_cs, kappa_cs):
-    """:func:`soviet_matrix` from the (cos, sin) pairs of the three angles (arrays that
-    broadcast together), shape (..., 3, 3)."""
-    ca, sa, cw, sw, ck, sk = np.broadcast_arrays(*alpha_cs, *omega_cs, *kappa_cs)
-    R = np.empty(ca.shape + (3, 3))
-    sa_sw, ca_sw = sa * sw, ca * sw
-    # the product Ry(-a) Rx(w) Rz(k) written out (checked against it in the tests)
-    R[..., 0, 0] = ca * ck - sa_sw * sk
-    R[..., 0, 1] = -ca * sk - sa_sw * ck
-    R[..., 1, 0] = cw * sk
-    R[..., 1, 1] = cw * ck
-    R[..., 2, 0] = sa * ck + ca_sw * sk
-    R[..., 2, 1] = -sa * sk + ca_sw * ck
-    R[..., 0, 2], R[..., 1, 2], R[..., 2, 2] = soviet_axis((ca, sa), (cw, sw))
-    return R
-
-
-def matrix_to_soviet(R):
-    """Inverse of :func:`soviet_matrix`.
-
-    ``R = Ry(-a) Rx(w) Rz(k)``: R[1,2] = -sin w; R[0,2] = -sin a cos w;
-    R[2,2] = cos a cos w; R[1,0] = cos w sin k; R[1,1] = cos w cos k.
-
-    Returns
-    -------
-    awk_rad : ndarray, shape (..., 3)
-        (alpha, omega, kappa), omega in [-pi/2, pi/2].
-    """
-    R = np.asarray(R, dtype=float)
-    omega = np.arcsin(np.clip(-R[..., 1, 2], -1.0, 1.0))
-    alpha = np.arctan2(-R[..., 0, 2], R[..., 2, 2])
-    kappa = np.arctan2(R[..., 1, 0], R[..., 1, 1])
-    return np.stack([alpha, omega, kappa], -1)
 
 
 def trig(angle_rad):

@@ -21,11 +21,17 @@ from __future__ import annotations
 
 import numpy as np
 
+from aerotri.geometry.rotations import (
+    matrix_to_opk,
+    matrix_to_soviet,
+    rot_x,
+    rot_y,
+    rot_z,
+    soviet_matrix,
+)
 from aerotri.relative import lpi
 from aerotri.relative.common import E_X, stack_last
 from aerotri.relative.elements import base_frame
-from aerotri.relative.rectify import matrix_to_soviet, soviet_matrix
-from aerotri.rotations import matrix_to_opk, rot_x, rot_y, rot_z
 
 
 def residual_jacobian(theta, X, f, system):

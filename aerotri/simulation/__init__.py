@@ -19,7 +19,7 @@ moved off its standard position by a uniform random offset of at most ``jitter_m
 (image scale) and gets the terrain height there.
 
 Image coordinates are the collinearity projection in the convention of
-:mod:`aerotri.rotations`: the ray of (x, y) is (x, y, -f) in the photo frame and
+:mod:`aerotri.geometry.rotations`: the ray of (x, y) is (x, y, -f) in the photo frame and
 ``R = Rx(omega) Ry(phi) Rz(kappa)`` maps it to the ground, so with ``v = R^T (X - C)``,
 ``x = -f v_x / v_z`` and ``y = -f v_y / v_z``.  Then, in this order:
 

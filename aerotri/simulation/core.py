@@ -20,8 +20,8 @@ from aerotri.block import (
 )
 from aerotri.camera import CameraModel, block_photo_coordinates
 from aerotri.crs import LocalFrame
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix, wrap_angle
 from aerotri.navigation import NavigationTruth
-from aerotri.rotations import matrix_to_opk, opk_to_matrix, wrap_angle
 from aerotri.simulation.config import (
     CAMERA_FIELDS,
     CAMERA_SIGMA_FLOOR_MM,

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.navigation import (
     GnssPositions,
     GnssSettings,
@@ -30,7 +31,6 @@ from aerotri.navigation import (
     Navigation,
     NavigationTruth,
 )
-from aerotri.rotations import matrix_to_opk, opk_to_matrix
 
 TURN_S = 120.0
 """Time between the last exposure of a strip and the first of the next one, seconds."""

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aerotri.rotations import opk_to_matrix
+from aerotri.geometry.rotations import opk_to_matrix
 
 
 def _layout(cols, rows):

@@ -8,9 +8,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerotri.block import Block, Camera, GroundPoints, ImageObservations, Strip
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.model import StereoModel, intersection_covariance
 from aerotri.network import Network
-from aerotri.rotations import opk_to_matrix
 
 
 @dataclass
@@ -95,7 +95,7 @@ def make_block(n_strips=3, n_photos=5, f_mm=100.0, H_m=800.0, spacing_m=160.0,
 
 def perturb(net: Network, seed=1, angle_rad=0.01, centre_m=5.0, point_m=3.0) -> Network:
     """Initial values: the truth with seeded errors."""
-    from aerotri.rotations import rot_x, rot_y, rot_z
+    from aerotri.geometry.rotations import rot_x, rot_y, rot_z
 
     rng = np.random.default_rng(seed)
     n = len(net.photo_ids)
@@ -164,7 +164,7 @@ def without_control(syn):
     """The synthetic block with its control removed (check points only) and the true
     projection centres as exterior.csv: the datum must come from centre priors."""
     from aerotri.block import Block, Exterior, GroundPoints
-    from aerotri.rotations import matrix_to_opk
+    from aerotri.geometry.rotations import matrix_to_opk
 
     b, t = syn.block, syn.truth
     ext = Exterior(t.photo_ids, t.C_m, matrix_to_opk(t.R_photo_to_frame))

@@ -152,7 +152,7 @@ def test_bundle_refuses_a_single_strip_on_projection_centres_alone():
     # one strip, no ground control, exterior.csv centres as priors: the adjustment had
     # check errors of 5.9 m in Y and 3.3 m in Z and no word about the roll
     from aerotri.block import Exterior
-    from aerotri.rotations import matrix_to_opk
+    from aerotri.geometry.rotations import matrix_to_opk
 
     sim = simulate(SimulationConfig(n_strips=1, photos_per_strip=8, sigma_mm=0.005, seed=1,
                                     n_check=10))

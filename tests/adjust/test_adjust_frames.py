@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from aerotri.adjust import frames
-from aerotri.rotations import opk_to_matrix
+from aerotri.geometry.rotations import opk_to_matrix
 
 
 @pytest.mark.parametrize("seed", range(5))

@@ -17,10 +17,10 @@ from adjust_synth import (
 from aerotri.adjust import adjust_bundle, adjust_independent_models
 from aerotri.adjust.independent import fit_similarity, similarity_factor, similarity_point_error
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.reader import read_block
 from aerotri.model import intersection_covariance
 from aerotri.pipeline.block import run_block
-from aerotri.rotations import opk_to_matrix
 
 
 def _central_differences(S, X, m, h=1e-6):

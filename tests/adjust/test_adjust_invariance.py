@@ -8,8 +8,8 @@ from hypothesis import strategies as st
 
 from aerotri.adjust import adjust_bundle
 from aerotri.block import Block, GroundPoints, ImageObservations
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.network import Network
-from aerotri.rotations import opk_to_matrix
 
 SYN = make_block(n_strips=2, n_photos=4, sigma_mm=0.005, seed=11, sigma_ctrl_m=0.02)
 BASE = adjust_bundle(SYN.block, perturb(SYN.truth), covariance="all")

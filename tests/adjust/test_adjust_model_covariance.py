@@ -7,11 +7,11 @@ import gtsam
 import numpy as np
 
 from aerotri.adjust.independent import model_factor, similarity_point_error
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.model import intersect, propagated_model_covariance
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
 from aerotri.relative import solve_batch
-from aerotri.rotations import opk_to_matrix
 from aerotri.simulation import SimulationConfig, simulate
 
 

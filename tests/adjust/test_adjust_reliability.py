@@ -8,8 +8,8 @@ import pytest
 
 from aerotri.adjust import frames, noise
 from aerotri.adjust.bundle import adjust_bundle
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.network import Network
-from aerotri.rotations import opk_to_matrix
 from aerotri.simulation import SimulationConfig, preset, simulate
 
 

@@ -20,10 +20,10 @@ from aerotri.adjust.covariance import _inv_upper, marginal_sigmas
 from aerotri.chaining import assemble_block
 from aerotri.chaining.similarity import Similarity, fit_similarity, fit_similarity_batch
 from aerotri.chaining.strip import PC_WEIGHT, connect_models, strip_models
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.model import form_models, intersect_models
 from aerotri.pipeline import ro_options_for
 from aerotri.relative.block import orient_block
-from aerotri.rotations import opk_to_matrix
 from aerotri.simulation import SimulationConfig, simulate
 
 

@@ -16,7 +16,7 @@ from aerotri.adjust import adjust_independent_models
 from aerotri.adjust import independent as ind
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.cli.main import cli
-from aerotri.rotations import opk_to_matrix
+from aerotri.geometry.rotations import opk_to_matrix
 
 
 def _random_similarities(rng, n):

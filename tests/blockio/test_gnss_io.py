@@ -131,7 +131,12 @@ def test_cli_block_gnss_json_and_table(tmp_path):
 
 def test_roll_pitch_heading(tmp_path):
     (tmp_path / "y").mkdir()
-    from aerotri.rotations import matrix_to_opk, matrix_to_rph, opk_to_matrix, rph_to_matrix
+    from aerotri.geometry.rotations import (
+        matrix_to_opk,
+        matrix_to_rph,
+        opk_to_matrix,
+        rph_to_matrix,
+    )
 
     # level flight due east: the photo frame is the ground frame (omega = phi = kappa = 0);
     # nose up tilts the optical axis forward, right wing down tilts it to the left

@@ -14,9 +14,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerotri.block import Block, Camera, GroundPoints, ImageObservations, Strip
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.model import StereoModel
 from aerotri.network import Network
-from aerotri.rotations import opk_to_matrix
 
 
 @dataclass

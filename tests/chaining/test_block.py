@@ -10,11 +10,11 @@ from aerotri.block import GroundPoints, ImageObservations
 from aerotri.chaining import assemble_block, assemble_block_detailed
 from aerotri.cli.main import cli
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.rotations import matrix_to_opk
 from aerotri.io.writer import write_block
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
 from aerotri.relative import ROOptions
-from aerotri.rotations import matrix_to_opk
 
 from .synth import make_block
 

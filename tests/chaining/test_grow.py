@@ -9,9 +9,9 @@ import pytest
 from aerotri.block import Block, Exterior, ImageObservations
 from aerotri.chaining.grow import MIN_EIGENVALUE, _strip_pieces, grow_block, resect
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.model import intersect_rays
 from aerotri.pipeline.block import initial_network, run_block
-from aerotri.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.simulation import SimulationConfig, simulate
 from tests.chaining.synth import make_block
 from tests.chaining.truth_reference import bundle_from_truth

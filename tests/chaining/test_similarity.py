@@ -6,7 +6,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aerotri.chaining.similarity import Similarity, fit_similarity
-from aerotri.rotations import matrix_to_opk, opk_to_matrix
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
 
 REAL = REALDATA
 ARCSEC = np.pi / 180 / 3600

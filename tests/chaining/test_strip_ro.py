@@ -171,7 +171,7 @@ def test_bundle_method_uses_the_strip_adjustment(noise_free_sim):
 def test_check_differences_follow_a_similarity_of_the_ground_frame():
     """Rotating (about Z) and shifting the whole ground frame rotates the check-point
     differences with it: m_xy and m_z are invariant."""
-    from aerotri.rotations import rot_z
+    from aerotri.geometry.rotations import rot_z
 
     syn = make_block(n_photos=5, sigma_mm=0.005, seed=8)
     blk = syn.block

@@ -15,11 +15,11 @@ from aerotri.cli.main import cli
 from aerotri.design.plan import DELTA0, _dense_reliability, collinearity_jacobian, plan_block
 from aerotri.design.planned import project_mm, read_planned_block
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.reader import read_block
 from aerotri.io.truth import load_truth, write_simulation
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
-from aerotri.rotations import opk_to_matrix
 from aerotri.simulation import SimulationConfig, simulate
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_blocks"

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.block import Block, Camera, Exterior, GroundPoints, ImageObservations, Strip
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.io import read_block, write_block
-from aerotri.rotations import matrix_to_opk, opk_to_matrix
 
 REPO = Path(__file__).resolve().parents[2]
 

@@ -9,15 +9,9 @@ from click.testing import CliRunner
 from conftest import REALDATA
 
 from aerotri.cli.main import cli
+from aerotri.geometry.rotations import matrix_to_rotvec, opk_to_matrix, rotvec_to_matrix
 from aerotri.io import read_block
-from aerotri.io.exchange.bal import (
-    import_bal,
-    matrix_to_rodrigues,
-    read_bal,
-    residuals_px,
-    rodrigues_to_matrix,
-)
-from aerotri.rotations import opk_to_matrix
+from aerotri.io.exchange.bal import import_bal, read_bal, residuals_px
 
 BAL = REALDATA / "gtsam_bal_dubrovnik"
 needs_bal = pytest.mark.skipif(not BAL.is_dir(), reason=f"BAL data not found at {BAL}")
@@ -31,11 +25,11 @@ CASES = [("dubrovnik-1-1-pre.txt", 1, 1, 1, 63.3164),
 def test_rodrigues_roundtrip():
     rng = np.random.default_rng(2)
     R = opk_to_matrix(*rng.uniform(-np.pi, np.pi, (3, 100)))
-    np.testing.assert_allclose(rodrigues_to_matrix(matrix_to_rodrigues(R)), R, atol=1e-14)
+    np.testing.assert_allclose(rotvec_to_matrix(matrix_to_rotvec(R)), R, atol=1e-14)
     r = np.array([[np.pi, 0, 0], [0, 0, 0], [1e-9, -2e-9, 0], [0.3, -2.0, 1.0]])
-    np.testing.assert_allclose(matrix_to_rodrigues(rodrigues_to_matrix(r)), r, atol=1e-14)
+    np.testing.assert_allclose(matrix_to_rotvec(rotvec_to_matrix(r)), r, atol=1e-14)
     # Rodrigues r = angle * axis: a quarter turn about z maps x to y
-    np.testing.assert_allclose(rodrigues_to_matrix([0, 0, np.pi / 2]) @ [1, 0, 0], [0, 1, 0],
+    np.testing.assert_allclose(rotvec_to_matrix([0, 0, np.pi / 2]) @ [1, 0, 0], [0, 1, 0],
                                atol=1e-15)
 
 
@@ -81,7 +75,7 @@ def test_dubrovnik_import_in_aerotri_frames(tmp_path):
         f_mm = blk.camera_of(str(i)).f_mm
         xy = -f_mm * v[:, :2] / v[:, 2:]
         cam = prob.cameras[i]
-        P = prob.points[pts] @ rodrigues_to_matrix(cam[:3]).T + cam[3:6]
+        P = prob.points[pts] @ rotvec_to_matrix(cam[:3]).T + cam[3:6]
         np.testing.assert_allclose(xy, -cam[6] * pix * P[:, :2] / P[:, 2:], atol=1e-9)
         # distorting the imported coordinates gives the observations back
         p = blk.image.xy_mm[rows] / f_mm

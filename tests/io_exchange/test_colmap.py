@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 from exchange_blocks import demo_with_truth, synthetic
 
+from aerotri.geometry.rotations import matrix_to_quat, opk_to_matrix, quat_to_matrix, wrap_angle
 from aerotri.io import read_block
 from aerotri.io.exchange import load_oriented, write_imported
 from aerotri.io.exchange.colmap import export_colmap, import_colmap, read_colmap_text
-from aerotri.io.exchange.common import matrix_to_quat, quat_to_matrix
-from aerotri.rotations import opk_to_matrix, wrap_angle
 
 
 def test_quaternion_roundtrip():

@@ -10,11 +10,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from aerotri.cli.main import cli
+from aerotri.geometry.rotations import (
+    matrix_to_opk,
+    matrix_to_quat,
+    matrix_to_rotvec,
+    nearest_rotation,
+    opk_to_matrix,
+    quat_to_matrix,
+    rotvec_to_matrix,
+    wrap_angle,
+)
 from aerotri.io import read_block
-from aerotri.io.exchange.bal import matrix_to_rodrigues, rodrigues_to_matrix
 from aerotri.io.exchange.colmap import P_PHOTO_TO_CAM, read_colmap_text
-from aerotri.io.exchange.common import matrix_to_quat, nearest_rotation, quat_to_matrix
-from aerotri.rotations import matrix_to_opk, opk_to_matrix, wrap_angle
 
 angle = st.floats(-np.pi, np.pi, allow_nan=False)
 tilt = st.floats(-1.5, 1.5, allow_nan=False)
@@ -35,9 +42,9 @@ def test_opk_through_colmap_quaternion(omega, phi, kappa):
 @given(angle, tilt, angle)
 def test_opk_through_bal_rodrigues(omega, phi, kappa):
     R = opk_to_matrix(omega, phi, kappa)
-    r = matrix_to_rodrigues(R.T)
+    r = matrix_to_rotvec(R.T)
     assert np.linalg.norm(r) <= np.pi + 1e-12
-    np.testing.assert_allclose(rodrigues_to_matrix(r).T, R, atol=1e-14)
+    np.testing.assert_allclose(rotvec_to_matrix(r).T, R, atol=1e-14)
 
 
 @settings(max_examples=100, deadline=None)

@@ -8,9 +8,9 @@ from click.testing import CliRunner
 from exchange_blocks import demo_with_truth, synthetic
 
 from aerotri.cli.main import cli
+from aerotri.geometry.rotations import wrap_angle
 from aerotri.io import read_block
 from aerotri.io.exchange.common import _read_points_csv
-from aerotri.rotations import wrap_angle
 
 FORMATS = ("colmap", "bal", "patb")
 # PAT-B's fixed fields keep 9 decimals below 1e5 (m and mm): half a unit of the last one

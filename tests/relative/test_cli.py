@@ -9,8 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 from aerotri.cli.main import cli
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.relative import convert, matrix_to_soviet
-from aerotri.rotations import opk_to_matrix
 
 DEMO = Path(__file__).resolve().parents[2] / "sample_blocks" / "demo"
 pytestmark = pytest.mark.skipif(not DEMO.exists(), reason="sample block missing")

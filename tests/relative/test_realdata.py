@@ -3,7 +3,7 @@
 All are dependent (2nd-system) relative orientations solved by unweighted coplanarity:
 ``lobanov`` + ``equal`` weights in the dependent system must give the published digits.
 The right image's rotation is compared through the matrix: the ENGO and DeWitt answers
-are omega-phi-kappa of ``Rx Ry Rz`` (:func:`aerotri.rotations.matrix_to_opk`); the WHU
+are omega-phi-kappa of ``Rx Ry Rz`` (:func:`aerotri.geometry.rotations.matrix_to_opk`); the WHU
 answer's (phi, omega, kappa) are ``Ry(-phi) Rx(omega) Rz(kappa)``, i.e. exactly the
 Soviet (alpha_r, omega_r, kappa_r), with u, v = b_y, b_z.
 """
@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 from conftest import REALDATA
 
+from aerotri.geometry.rotations import matrix_to_opk
 from aerotri.relative import ROOptions, solve_pair
-from aerotri.rotations import matrix_to_opk
 
 REAL = REALDATA
 DEP = ROOptions(method="lobanov", system="dependent", weights="equal", reject="none",

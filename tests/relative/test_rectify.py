@@ -5,6 +5,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from aerotri.geometry.rotations import rot_x, rot_y, rot_z
 from aerotri.relative import (
     convert,
     dependent_to_independent,
@@ -14,7 +15,6 @@ from aerotri.relative import (
     soviet_matrix,
 )
 from aerotri.relative.elements import base_frame
-from aerotri.rotations import rot_x, rot_y, rot_z
 
 angles = st.floats(-0.5, 0.5)
 

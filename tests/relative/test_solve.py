@@ -266,9 +266,9 @@ def test_weights_change_little_at_noise():
 def test_mirror_solution_is_flagged():
     """The twisted pair (right photo turned by 180 deg about the base) has the same
     y-parallaxes and coplanarity misclosures, but its rays meet behind the photos."""
+    from aerotri.geometry.rotations import rot_x
     from aerotri.relative import matrix_to_soviet, soviet_matrix
     from aerotri.relative.engine import _plausibility
-    from aerotri.rotations import rot_x
     rng = np.random.default_rng(36)
     th = random_theta1(rng, 5, 20)
     L, R = _stack([th], seed=36)

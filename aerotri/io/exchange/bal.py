@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.rotations import matrix_to_rotvec, rotvec_to_matrix
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.exchange.common import (
     IDS_FILE,
@@ -30,8 +31,6 @@ from aerotri.io.exchange.common import (
     Oriented,
     assemble,
     camera,
-    matrix_to_quat,
-    quat_to_matrix,
     read_ids,
     undistort_radial,
     write_ids,
@@ -42,24 +41,6 @@ log = logging.getLogger(__name__)
 DEFAULT_PIXEL_SIZE_UM = 10.0
 CAMERA_FIELDS = ("r1", "r2", "r3", "t1", "t2", "t3", "f", "k1", "k2")
 OBS_FIELDS = ("camera_index", "point_index", "x", "y")
-
-
-def rodrigues_to_matrix(r):
-    """Rotation matrices of Rodrigues vectors (axis times angle, rad): (..., 3) -> (..., 3, 3)."""
-    r = np.asarray(r, float)
-    theta = np.linalg.norm(r, axis=-1, keepdims=True)
-    # quaternion (cos(theta/2), sin(theta/2) r / theta); np.sinc keeps theta -> 0 exact
-    half = 0.5 * np.sinc(theta / (2 * np.pi))
-    return quat_to_matrix(np.concatenate([np.cos(theta / 2), r * half], -1))
-
-
-def matrix_to_rodrigues(R):
-    """Rodrigues vectors of rotation matrices, (..., 3, 3) -> (..., 3), angle in [0, pi]."""
-    q = matrix_to_quat(R)
-    s = np.linalg.norm(q[..., 1:], axis=-1, keepdims=True)
-    angle = 2 * np.arctan2(s, q[..., :1])
-    factor = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0 / q[..., :1])
-    return q[..., 1:] * factor
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -92,7 +73,7 @@ class BALProblem:
 def residuals_px(problem: BALProblem) -> np.ndarray:
     """Projected minus observed, pixels, shape (n, 2), from the file's own parameters."""
     cam = problem.cameras[problem.camera_idx]
-    P = np.einsum("nij,nj->ni", rodrigues_to_matrix(cam[:, :3]),
+    P = np.einsum("nij,nj->ni", rotvec_to_matrix(cam[:, :3]),
                   problem.points[problem.point_idx]) + cam[:, 3:6]
     p = -P[:, :2] / P[:, 2:3]
     r2 = np.einsum("ij,ij->i", p, p)
@@ -240,7 +221,7 @@ def import_bal(path, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
     cam = prob.cameras[prob.camera_idx]
     p_u = undistort_radial(prob.xy_px / cam[:, 6:7], cam[:, 7], cam[:, 8], prob.path)
     xy = p_u * (cam[:, 6:7] * pix)
-    R_bal = rodrigues_to_matrix(prob.cameras[:, :3])
+    R_bal = rotvec_to_matrix(prob.cameras[:, :3])
     R = np.swapaxes(R_bal, 1, 2)
     C = -np.einsum("nji,nj->ni", R_bal, prob.cameras[:, 3:6])
     blk = assemble(name=name, description=f"imported from the BAL file {prob.path}",
@@ -273,7 +254,7 @@ def export_bal(oriented: Oriented, out, pixel_size_um: float = DEFAULT_PIXEL_SIZ
     xy = blk.image_xy_reduced(rows) / pix
     R_bal = np.swapaxes(oriented.R_photo_to_ground, 1, 2)
     t = -np.einsum("nij,nj->ni", R_bal, oriented.C_m)
-    r = matrix_to_rodrigues(R_bal)
+    r = matrix_to_rotvec(R_bal)
     f = np.array([blk.camera_of(p).f_mm for p in oriented.photo_ids]) / pix
     buf = io.StringIO()
     buf.write(f"{len(oriented.photo_ids)} {len(used_pt)} {len(rows)}\n")

@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.rotations import matrix_to_quat, quat_to_matrix
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.exchange.common import (
     IDS_FILE,
@@ -36,8 +37,6 @@ from aerotri.io.exchange.common import (
     assemble,
     camera,
     is_float,
-    matrix_to_quat,
-    quat_to_matrix,
     read_ids,
     single_camera_ids,
     token,

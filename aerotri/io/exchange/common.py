@@ -1,5 +1,6 @@
 """What the exchange formats share: the oriented block to export, the imported block to
-write, names and strips kept beside a foreign file, rotations as quaternions.
+write, names and strips kept beside a foreign file (rotations as quaternions and rotation
+vectors: :mod:`aerotri.geometry.rotations`).
 
 Foreign names (photo, camera, point) are data only: they are stored in the block's CSV
 and TOML files (quoted and escaped by :mod:`aerotri.io.writer`) and never take part in
@@ -21,11 +22,11 @@ import numpy as np
 
 from aerotri.block import Block, Camera, Exterior, ImageObservations, Strip
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.reader import _floats, _ids, _Problems, _read_csv, read_block
 from aerotri.io.writer import _csv, write_block
 from aerotri.model import intersect_rays
-from aerotri.rotations import matrix_to_opk, opk_to_matrix
 
 log = logging.getLogger(__name__)
 
@@ -62,58 +63,6 @@ def token(name: str, what: str, source) -> str:
                                f"(empty or holds whitespace); rename it", str(source),
                                field=what)
     return name
-
-
-# --------------------------------------------------------------------------------------
-# rotations
-# --------------------------------------------------------------------------------------
-
-def matrix_to_quat(R):
-    """Unit quaternion (w, x, y, z), w >= 0, of rotation matrices (Shepperd's method).
-
-    R : array_like, shape (..., 3, 3).  Returns ndarray, shape (..., 4).
-    """
-    R = np.asarray(R, float)
-    m00, m11, m22 = R[..., 0, 0], R[..., 1, 1], R[..., 2, 2]
-    t = np.stack([1 + m00 + m11 + m22, 1 + m00 - m11 - m22,
-                  1 - m00 + m11 - m22, 1 - m00 - m11 + m22], -1)
-    k = np.argmax(t, -1)
-    s = 2.0 * np.sqrt(np.maximum(np.take_along_axis(t, k[..., None], -1)[..., 0], 1e-300))
-    d21, d02, d10 = R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], \
-        R[..., 1, 0] - R[..., 0, 1]
-    s01, s02, s12 = R[..., 0, 1] + R[..., 1, 0], R[..., 0, 2] + R[..., 2, 0], \
-        R[..., 1, 2] + R[..., 2, 1]
-    # the largest of w, x, y, z is s / 4; the others follow from it without cancellation
-    cand = np.stack([np.stack([s / 4, d21 / s, d02 / s, d10 / s], -1),
-                     np.stack([d21 / s, s / 4, s01 / s, s02 / s], -1),
-                     np.stack([d02 / s, s01 / s, s / 4, s12 / s], -1),
-                     np.stack([d10 / s, s02 / s, s12 / s, s / 4], -1)], -2)
-    q = np.take_along_axis(cand, k[..., None, None], -2)[..., 0, :]
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    return np.where(q[..., :1] < 0, -q, q)
-
-
-def quat_to_matrix(q):
-    """Rotation matrices of quaternions (w, x, y, z) (normalised first).
-
-    q : array_like, shape (..., 4).  Returns ndarray, shape (..., 3, 3).
-    """
-    q = np.asarray(q, float)
-    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
-def nearest_rotation(A):
-    """The rotation nearest to each matrix (polar decomposition), shape (..., 3, 3)."""
-    U, _, Vt = np.linalg.svd(np.asarray(A, float))
-    D = np.ones(U.shape[:-1])
-    D[..., -1] = np.sign(np.linalg.det(U @ Vt))
-    return (U * D[..., None, :]) @ Vt
 
 
 def undistort_radial(p_d, k1, k2, file, what="camera"):
@@ -593,8 +542,8 @@ def camera(cid, f_mm, x0_mm=0.0, y0_mm=0.0, format_mm=None, sigma_mm=0.005, file
 
 
 __all__ = ["IDS_FILE", "Ids", "Imported", "Oriented", "POINTS_FILE",
-           "assemble", "camera", "intersect_rays", "load_oriented", "matrix_to_quat",
-           "natural_key", "nearest_rotation", "quat_to_matrix", "read_ids",
+           "assemble", "camera", "intersect_rays", "load_oriented",
+           "natural_key", "read_ids",
            "read_strip_file", "single_camera_ids", "token", "undistort_radial",
            "write_ids", "write_imported"]
 

@@ -33,6 +33,7 @@ import numpy as np
 
 from aerotri.block import GroundPoints
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.rotations import nearest_rotation
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.exchange.common import (
     IDS_FILE,
@@ -41,7 +42,6 @@ from aerotri.io.exchange.common import (
     assemble,
     camera,
     is_float,
-    nearest_rotation,
     read_ids,
     token,
     write_ids,

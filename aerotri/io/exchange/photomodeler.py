@@ -32,8 +32,8 @@ import numpy as np
 
 from aerotri.block import GroundPoints
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.exchange.common import Imported, assemble, camera
-from aerotri.rotations import opk_to_matrix
 
 FIXED_SIGMA = 1e-6
 """Sigma of a control coordinate the control file gives without one (object units): fixed
