@@ -17,6 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.collinearity import jacobian_point
 from aerotri.relative import lpi, solve_batch
 from aerotri.relative.block import BlockRO
 
@@ -341,19 +342,9 @@ def intersection_covariance(R_left, R_right, C_left, C_right, XYZ, f_mm, sigma_m
     cov : ndarray, shape (n, 3, 3), model units squared
     """
     XYZ = np.asarray(XYZ, float).reshape(-1, 3)
-    blocks = []
-    for R, C in ((R_left, C_left), (R_right, C_right)):
-        R = np.asarray(R, float)
-        v = (XYZ - np.asarray(C, float)) @ R            # v = R^T (X - C), rows
-        z = v[:, 2]
-        # d(x, y)/dv of x = -f v0/v2, y = -f v1/v2; then dv/dX = R^T
-        dxdv = np.zeros((len(v), 2, 3))
-        dxdv[:, 0, 0] = -f_mm / z
-        dxdv[:, 1, 1] = -f_mm / z
-        dxdv[:, 0, 2] = f_mm * v[:, 0] / z ** 2
-        dxdv[:, 1, 2] = f_mm * v[:, 1] / z ** 2
-        blocks.append(dxdv @ R.T)
-    A = np.concatenate(blocks, axis=1)                  # (n, 4, 3)
+    A = np.concatenate([jacobian_point(np.asarray(R, float)[None], np.asarray(C, float)[None],
+                                       XYZ, f_mm)
+                        for R, C in ((R_left, C_left), (R_right, C_right))], axis=1)  # (n, 4, 3)
     N = np.einsum("nki,nkj->nij", A, A) / sigma_mm ** 2
     return np.linalg.inv(N)
 

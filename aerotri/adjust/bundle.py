@@ -56,6 +56,7 @@ from aerotri.adjust.result import AdjustmentResult, ControlTest, Rejection, chec
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
 from aerotri.adjust.selfcal import calibration_results
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.collinearity import jacobian_point, project_mm
 from aerotri.model import intersect_rays
 from aerotri.network import Network
 
@@ -617,8 +618,7 @@ class _BundleProblem:
 
     def residuals(self) -> Residuals:
         prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
-        self.v = prob.xy_mm - frames.project_mm(self.R[op], self.C[op], self.X[oq],
-                                                prob.photo_f[op])
+        self.v = prob.xy_mm - project_mm(self.R[op], self.C[op], self.X[oq], prob.photo_f[op])
         if self.cal:
             self.v = self.cal.image_residuals(self.v, prob.xy_mm, self.R[op], self.C[op],
                                               self.X[oq])
@@ -643,7 +643,7 @@ class _BundleProblem:
         # a round both ask (the values change only in optimise)
         if self._jacobians is None:
             prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
-            self._jacobians = frames.project_jacobian_point(
+            self._jacobians = jacobian_point(
                 self.R[op], self.C[op], self.X[oq], prob.photo_f[op]) \
                 / prob.photo_sigma[op][:, None, None]
         return self._jacobians

@@ -36,7 +36,9 @@ from aerotri.chaining.orient import control_of
 from aerotri.chaining.similarity import Similarity, fit_similarity
 from aerotri.chaining.strip import connect_strips
 from aerotri.errors import DegenerateGeometryError
-from aerotri.geometry.rotations import opk_to_matrix
+from aerotri.geometry.collinearity import jacobian_pose, project_mm
+from aerotri.geometry.robust import HUBER_K_START, huber_weight, robust_scale
+from aerotri.geometry.rotations import opk_to_matrix, rotvec_to_matrix
 from aerotri.model import StereoModel, intersect_rays
 from aerotri.network import Network
 
@@ -45,7 +47,8 @@ MIN_COMMON = 3
 MIN_RESECTION = 6
 """Fewest known ground points a photo must see to be resected (6: a blunder can be
 told)."""
-HUBER_K = 2.0
+HUBER_K = HUBER_K_START
+"""Huber's k of the resection (in robust scales of the image residuals)."""
 RESECTION_MAX_RMS_MM = 1.0
 """Largest robust RMS image residual (mm) of a resection taken in a first pass.  The
 ground points a photo is resected from carry the start values' errors (metres: ~0.1 mm
@@ -209,21 +212,6 @@ def _ground_pieces(pieces, ground):
     return [pc for _, pc in sorted(out, key=lambda t: -t[0])]
 
 
-def _collinearity(R, C, X, f_mm):
-    """Image coordinates (n, 2) mm of ground points X (n, 3) on photo (R, C)."""
-    ray = (X - C) @ R            # R^T (X - C) row-wise
-    return -f_mm * ray[:, :2] / ray[:, 2:3]
-
-
-def _rotvec(w):
-    """Rotation matrix of a small rotation vector (Rodrigues)."""
-    th = float(np.linalg.norm(w))
-    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + np.sin(th) / th * K + (1 - np.cos(th)) / th ** 2 * K @ K
-
-
 def resect(xy_mm, X_m, f_mm, *, max_iter: int = 30):
     """Space resection of one photo from ground points.
 
@@ -246,44 +234,77 @@ def resect(xy_mm, X_m, f_mm, *, max_iter: int = 30):
     """
     xy = np.asarray(xy_mm, float)
     X = np.asarray(X_m, float)
-    # start: a near-vertical photo maps its image to the ground plane by a 2-D similarity
+    start = _resection_start(xy, X, f_mm)
+    if start is None:
+        return np.eye(3), np.zeros(3), float("nan")
+    R, C = start
+    scale = np.nan
+    for _ in range(max_iter):
+        v = (xy - project_mm(R, C, X, f_mm)).ravel()
+        # the update R @ rotvec(dx[:3]) turns the photo about its own axes
+        J = jacobian_pose(R, C, X, f_mm, rotation="photo").reshape(-1, 6)
+        e = np.hypot(v[0::2], v[1::2])
+        scale = robust_scale(e, center=False) + 1e-9
+        ww = np.repeat(huber_weight(e / scale, HUBER_K), 2)
+        N = J.T @ (J * ww[:, None])
+        try:
+            dx = np.linalg.solve(N, J.T @ (ww * v))
+        except np.linalg.LinAlgError:
+            return R, C, float("nan")
+        R, C = R @ rotvec_to_matrix(dx[:3]), C + dx[3:]
+        if np.all(np.abs(dx[:3]) < 1e-9) and np.all(np.abs(dx[3:]) < 1e-6):
+            break
+    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(C))):
+        return np.eye(3), np.zeros(3), float("nan")
+    return R, C, float(scale)
+
+
+def _resection_start(xy, X, f_mm):
+    """(R, C) of a near-vertical photo mapping its image to the ground plane by a 2-D
+    similarity, or None when the image points coincide."""
     z = xy[:, 0] + 1j * xy[:, 1]
     Z = X[:, 0] + 1j * X[:, 1]
     zc, Zc = z - z.mean(), Z - Z.mean()
     a = np.vdot(zc, Zc) / max(np.vdot(zc, zc).real, 1e-30)
     m, kappa = abs(a), float(np.angle(a))
     if not np.isfinite(m) or m <= 0:
-        return np.eye(3), np.zeros(3), float("nan")
+        return None
     nadir = Z.mean() - a * z.mean()
-    R = opk_to_matrix(0.0, 0.0, kappa)
-    C = np.array([nadir.real, nadir.imag, X[:, 2].mean() + m * f_mm])
-    w = np.ones(len(xy))
-    scale = np.nan
-    for _ in range(max_iter):
-        v = (xy - _collinearity(R, C, X, f_mm)).ravel()
-        J = np.empty((v.size, 6))
-        eps = (1e-6, 1e-6, 1e-6, 1e-3, 1e-3, 1e-3)
-        for k in range(6):
-            d = np.zeros(6)
-            d[k] = eps[k]
-            Rk, Ck = R @ _rotvec(d[:3]), C + d[3:]
-            J[:, k] = (_collinearity(Rk, Ck, X, f_mm).ravel()
-                       - _collinearity(R, C, X, f_mm).ravel()) / eps[k]
-        e = np.hypot(v[0::2], v[1::2])
-        scale = 1.4826 * np.median(e) + 1e-9
-        w = np.where(e <= HUBER_K * scale, 1.0, HUBER_K * scale / np.maximum(e, 1e-30))
-        ww = np.repeat(w, 2)
-        N = J.T @ (J * ww[:, None])
-        try:
-            dx = np.linalg.solve(N, J.T @ (ww * v))
-        except np.linalg.LinAlgError:
-            return R, C, float("nan")
-        R, C = R @ _rotvec(dx[:3]), C + dx[3:]
-        if np.all(np.abs(dx[:3]) < 1e-9) and np.all(np.abs(dx[3:]) < 1e-6):
-            break
-    if not (np.all(np.isfinite(R)) and np.all(np.isfinite(C))):
-        return np.eye(3), np.zeros(3), float("nan")
-    return R, C, float(scale)
+    return (opk_to_matrix(0.0, 0.0, kappa),
+            np.array([nadir.real, nadir.imag, X[:, 2].mean() + m * f_mm]))
+
+
+@dataclass(frozen=True, eq=False)
+class _Observations:
+    """The image observations of a block as :func:`grow_block` reads them: photo and
+    point index per row (n,), reduced coordinates (n, 2) mm, camera constant (n,) mm."""
+
+    img: object
+    photo_of: np.ndarray
+    point_of: np.ndarray
+    xy: np.ndarray
+    f_obs: np.ndarray
+
+    @classmethod
+    def of(cls, block) -> _Observations:
+        img = block.image
+        photo_of = np.asarray(img.photo_idx)
+        f = np.array([block.camera_of(p).f_mm if p in block.photo_camera else np.nan
+                      for p in img.photo_ids])
+        return cls(img, photo_of, np.asarray(img.point_idx), block.image_xy_reduced(),
+                   f[photo_of])
+
+    @property
+    def n_pts(self) -> int:
+        return len(self.img.point_ids)
+
+    def rows_of(self, photo: str) -> np.ndarray:
+        return np.flatnonzero(self.photo_of == self.img.photo_ids.index(photo))
+
+    def intersect(self, poses) -> np.ndarray:
+        """:func:`_intersect_known` of these observations, shape (n_pts, 3)."""
+        return _intersect_known(poses, self.img, self.xy, self.f_obs, self.photo_of,
+                                self.point_of, self.n_pts)
 
 
 def grow_block(block, models: Sequence[StereoModel] = (), *,
@@ -305,13 +326,31 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
     DegenerateGeometryError
         Naming the photos that get no start value and the known points each sees.
     """
-    img = block.image
-    photo_of = np.asarray(img.photo_idx)
-    point_of = np.asarray(img.point_idx)
-    xy = block.image_xy_reduced()
-    f_obs = np.array([block.camera_of(p).f_mm if p in block.photo_camera else np.nan
-                      for p in img.photo_ids])[photo_of]
+    obs = _Observations.of(block)
+    poses, how = _given_poses(block, seeds)
+    loose: list[_Piece] = []
+    if len(poses) < len(block.photos):
+        loose = _place_pieces(block, models, poses, how)
+    pts = _grow(block, obs, poses, how, _full_control(block), loose)
+    missing = [p for p in block.photos if p not in poses]
+    if missing:
+        raise _no_start_value(block, obs, missing, pts)
+    X_all = obs.intersect(poses)
+    keep = [i for i in range(obs.n_pts) if np.all(np.isfinite(X_all[i]))]
     warnings: list[str] = []
+    lost = obs.n_pts - len(keep)
+    if lost:
+        warnings.append(f"{lost} measured point(s) are seen from fewer than two photos with "
+                        "start values (or rays too close) and are left out")
+    photos = tuple(block.photos)
+    net = Network(photos, np.array([poses[p][0] for p in photos]),
+                  np.array([poses[p][1] for p in photos]),
+                  tuple(obs.img.point_ids[i] for i in keep), X_all[keep], frame="ground")
+    return GrownBlock(net, how, tuple(warnings))
+
+
+def _given_poses(block, seeds):
+    """Poses (id -> (R, C)) and their origin from the seeds, then from ``exterior.csv``."""
     poses: dict[str, tuple[np.ndarray, np.ndarray]] = {}
     how: dict[str, str] = {}
     for net in seeds:
@@ -324,6 +363,11 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
         for p, R, C in zip(ext.photo_ids, Rx.reshape(-1, 3, 3), ext.XYZ_m):
             if p in block.photo_camera and p not in poses:
                 poses[p], how[p] = (R, C), "exterior"
+    return poses, how
+
+
+def _full_control(block) -> dict[str, np.ndarray]:
+    """Ground coordinates (3,) of the control points known in all three axes."""
     known: dict[str, np.ndarray] = {}
     if block.ground is not None:
         g = block.ground
@@ -331,84 +375,99 @@ def grow_block(block, models: Sequence[StereoModel] = (), *,
         for i, p in enumerate(g.ids):
             if full[i] and g.roles[i] in ("control",):
                 known[p] = g.XYZ_m[i]
-    loose: list[_Piece] = []
-    if len(poses) < len(block.photos):
-        merged = _merge_pieces(_strip_pieces(models))
-        grounded = _ground_pieces(merged, block.ground)
-        for pc in grounded:
-            for p, pose in pc.photos.items():
-                if p not in poses:
-                    poses[p], how[p] = pose, "piece"
-        loose = [pc for pc in merged if all(pc is not g for g in grounded)]
-    point_ids = img.point_ids
-    n_pts = len(point_ids)
+    return known
+
+
+def _place_pieces(block, models, poses, how) -> list[_Piece]:
+    """Merge the chained pieces, put those with control on the ground (their photos get
+    poses) and return the others (``loose``)."""
+    merged = _merge_pieces(_strip_pieces(models))
+    grounded = _ground_pieces(merged, block.ground)
+    for pc in grounded:
+        for p, pose in pc.photos.items():
+            if p not in poses:
+                poses[p], how[p] = pose, "piece"
+    return [pc for pc in merged if all(pc is not g for g in grounded)]
+
+
+def _grow(block, obs: _Observations, poses, how, known, loose) -> dict[str, np.ndarray]:
+    """Step 3 of the module docstring: intersect, attach loose pieces, resect, until no
+    photo is added.  Fills ``poses`` and ``how``; returns the points with ground
+    coordinates (id -> X (3,))."""
+    point_ids = obs.img.point_ids
     strict = True
     while True:
-        X_all = _intersect_known(poses, img, xy, f_obs, photo_of, point_of, n_pts)
-        pts = {point_ids[i]: X_all[i] for i in range(n_pts) if np.all(np.isfinite(X_all[i]))}
+        X_all = obs.intersect(poses)
+        pts = {point_ids[i]: X_all[i] for i in range(obs.n_pts)
+               if np.all(np.isfinite(X_all[i]))}
         pts.update({p: x for p, x in known.items() if p not in pts})
         if loose and _attach_pieces(loose, poses, how, pts):
             continue                     # new photos: intersect again first
-        todo = []
-        for p in block.photos:
-            if p in poses or p not in img.photo_ids:
-                continue
-            rows = np.flatnonzero(photo_of == img.photo_ids.index(p))
-            have = [r for r in rows if point_ids[point_of[r]] in pts]
-            if len(have) >= MIN_RESECTION:
-                todo.append((len(have), p, have))
+        todo = _resection_candidates(block, obs, poses, pts)
         if not todo:
-            break
-        added = False
-        H = _median_height(poses, pts, img, photo_of, point_of)
-        for n, p, rows in sorted(todo, key=lambda t: -t[0]):
-            X = np.array([pts[point_ids[point_of[r]]] for r in rows])
-            R, C, rms = resect(xy[rows], X, float(f_obs[rows[0]]))
-            # a resection on blundered points fits badly; a diverged one lands far away:
-            # either would seed wrong points
-            if np.isfinite(rms) and (rms <= RESECTION_MAX_RMS_MM if strict
-                                     else _plausible(C, X, H)):
-                poses[p], how[p] = (R, C), f"resection ({n} points)"
-                added = True
-        if not added:
+            return pts
+        if not _resect_photos(obs, todo, poses, how, pts, strict):
             if not strict:
                 if _interpolate_in_strips(block, poses, how, {p for _, p, _ in todo}):
                     continue
-                break
+                return pts
             strict = False
-    missing = [p for p in block.photos if p not in poses]
-    if missing:
-        parts = []
-        for st in block.strips:
-            here = []
-            for p in st.photos:
-                if p not in missing:
-                    continue
-                n = 0
-                if p in img.photo_ids:
-                    rows = np.flatnonzero(photo_of == img.photo_ids.index(p))
-                    n = sum(point_ids[point_of[r]] in pts for r in rows)
-                here.append(f"{p} ({n})")
-            if here:
-                parts.append(f"strip {st.id}: {', '.join(here)}")
-        raise DegenerateGeometryError(
-            f"no start value for {len(missing)} photo(s), with the number of their points "
-            f"that have ground coordinates: {'; '.join(parts)}. A photo needs "
-            f"{MIN_RESECTION} measured points that are control or seen from two oriented "
-            "photos, or a model tied to the oriented block: add control there or measure "
-            "tie points to the neighbouring photos and strips")
-    X_all = _intersect_known(poses, img, xy, f_obs, photo_of, point_of, n_pts)
-    pids = [point_ids[i] for i in range(n_pts) if np.all(np.isfinite(X_all[i]))]
-    lost = n_pts - len(pids)
-    if lost:
-        warnings.append(f"{lost} measured point(s) are seen from fewer than two photos with "
-                        "start values (or rays too close) and are left out")
-    keep = [i for i in range(n_pts) if np.all(np.isfinite(X_all[i]))]
-    photos = tuple(block.photos)
-    net = Network(photos, np.array([poses[p][0] for p in photos]),
-                  np.array([poses[p][1] for p in photos]), tuple(pids), X_all[keep],
-                  frame="ground")
-    return GrownBlock(net, how, tuple(warnings))
+
+
+def _resection_candidates(block, obs: _Observations, poses, pts):
+    """(number, photo, rows) of every photo without a pose that sees at least
+    :data:`MIN_RESECTION` points with ground coordinates."""
+    point_ids = obs.img.point_ids
+    todo = []
+    for p in block.photos:
+        if p in poses or p not in obs.img.photo_ids:
+            continue
+        have = [r for r in obs.rows_of(p) if point_ids[obs.point_of[r]] in pts]
+        if len(have) >= MIN_RESECTION:
+            todo.append((len(have), p, have))
+    return todo
+
+
+def _resect_photos(obs: _Observations, todo, poses, how, pts, strict: bool) -> bool:
+    """Resect the candidates, most points first; take those that fit (``strict``) or are
+    plausible.  Returns whether any photo got a pose."""
+    point_ids = obs.img.point_ids
+    added = False
+    H = _median_height(poses, pts, obs.img, obs.photo_of, obs.point_of)
+    for n, p, rows in sorted(todo, key=lambda t: -t[0]):
+        X = np.array([pts[point_ids[obs.point_of[r]]] for r in rows])
+        R, C, rms = resect(obs.xy[rows], X, float(obs.f_obs[rows[0]]))
+        # a resection on blundered points fits badly; a diverged one lands far away:
+        # either would seed wrong points
+        if np.isfinite(rms) and (rms <= RESECTION_MAX_RMS_MM if strict
+                                 else _plausible(C, X, H)):
+            poses[p], how[p] = (R, C), f"resection ({n} points)"
+            added = True
+    return added
+
+
+def _no_start_value(block, obs: _Observations, missing, pts) -> DegenerateGeometryError:
+    """The error naming the photos without a start value, strip by strip, with the number
+    of their points that have ground coordinates."""
+    point_ids = obs.img.point_ids
+    parts = []
+    for st in block.strips:
+        here = []
+        for p in st.photos:
+            if p not in missing:
+                continue
+            n = 0
+            if p in obs.img.photo_ids:
+                n = sum(point_ids[obs.point_of[r]] in pts for r in obs.rows_of(p))
+            here.append(f"{p} ({n})")
+        if here:
+            parts.append(f"strip {st.id}: {', '.join(here)}")
+    return DegenerateGeometryError(
+        f"no start value for {len(missing)} photo(s), with the number of their points "
+        f"that have ground coordinates: {'; '.join(parts)}. A photo needs "
+        f"{MIN_RESECTION} measured points that are control or seen from two oriented "
+        "photos, or a model tied to the oriented block: add control there or measure "
+        "tie points to the neighbouring photos and strips")
 
 
 def _attach_pieces(loose: list, poses, how, pts) -> bool:

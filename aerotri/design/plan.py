@@ -29,8 +29,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aerotri.adjust import adjust_bundle
-from aerotri.design.planned import PlannedBlock, project_mm
+from aerotri.design.planned import PlannedBlock
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.collinearity import jacobian_pose
 from aerotri.io.report import _clean
 
 DELTA0 = 4.13
@@ -173,45 +174,6 @@ class PlanResult:
                 if np.isfinite(self.effect_z_m).any() else None}
 
 
-def _skew(d):
-    z = np.zeros(len(d))
-    return np.stack([np.stack([z, -d[:, 2], d[:, 1]], -1),
-                     np.stack([d[:, 2], z, -d[:, 0]], -1),
-                     np.stack([-d[:, 1], d[:, 0], z], -1)], 1)
-
-
-def collinearity_jacobian(R, C, X, f_mm):
-    """Partial derivatives of (x, y) (mm) of each observation.
-
-    Parameters
-    ----------
-    R : ndarray, shape (n, 3, 3)
-        Photo-to-ground rotations.
-    C, X : ndarray, shape (n, 3)
-        Projection centres and points, metres.
-    f_mm : ndarray, shape (n,)
-
-    Returns
-    -------
-    J : ndarray, shape (n, 2, 9)
-        Columns: small rotation about the ground X, Y, Z axes (rad), projection centre
-        X, Y, Z (m), point X, Y, Z (m).
-    """
-    _, v = project_mm(R, C, X, f_mm)
-    f = np.asarray(f_mm, float)
-    vz = v[:, 2]
-    Jv = np.zeros((len(v), 2, 3))
-    Jv[:, 0, 0] = -f / vz
-    Jv[:, 1, 1] = -f / vz
-    Jv[:, 0, 2] = f * v[:, 0] / vz ** 2
-    Jv[:, 1, 2] = f * v[:, 1] / vz ** 2
-    Rt = np.transpose(R, (0, 2, 1))
-    JX = Jv @ Rt
-    # R' = (I + [dtheta]x) R: v' = R^T (I - [dtheta]x) d = v + R^T [d]x dtheta
-    Jt = JX @ _skew(X - C)
-    return np.concatenate([Jt, -JX, JX], axis=2)
-
-
 def _control_components(ground, point_ids):
     """(point index, axis, sigma) of every control prior component."""
     out = []
@@ -237,7 +199,10 @@ def _dense_reliability(pb: PlannedBlock, point_pos, photo_pos):
     u = 6 * n_ph + 3 * n_pt
     f = np.array([b.camera_of(p).f_mm for p in net.photo_ids])[ph]
     sig = np.array([b.camera_of(p).sigma_mm for p in net.photo_ids])[ph]
-    J = collinearity_jacobian(net.R_photo_to_frame[ph], net.C_m[ph], net.XYZ_m[pt], f)
+    # columns: small rotation about the ground axes (rad), centre (m), point (m)
+    J_pose = jacobian_pose(net.R_photo_to_frame[ph], net.C_m[ph], net.XYZ_m[pt], f,
+                           rotation="ground")
+    J = np.concatenate([J_pose, -J_pose[..., 3:]], axis=-1)      # (n, 2, 9)
     a = J / sig[:, None, None]                       # whitened: unit-variance coordinates
     cols = np.concatenate([6 * ph[:, None] + np.arange(6),
                            6 * n_ph + 3 * pt[:, None] + np.arange(3)], axis=1)   # (n, 9)

@@ -36,6 +36,7 @@ from scipy.spatial import cKDTree
 from aerotri.block import Block, Exterior, GroundPoints, ImageObservations
 from aerotri.crs import LocalFrame
 from aerotri.errors import AerotriError
+from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.planned import PlannedFiles, read_planned_files
 from aerotri.network import Network
@@ -92,26 +93,6 @@ class PlannedBlock:
         """Coordinates of the block's frame, shape (n, 3), in the design's CRS."""
         XYZ_m = np.asarray(XYZ_m, float).reshape(-1, 3)
         return XYZ_m if self.frame.is_identity else self.frame.to_crs(XYZ_m)
-
-
-def project_mm(R_photo_to_ground, C_m, X_m, f_mm):
-    """Collinearity projection.
-
-    Parameters
-    ----------
-    R_photo_to_ground : ndarray, shape (n, 3, 3)
-    C_m, X_m : ndarray, shape (n, 3)
-    f_mm : ndarray, shape (n,)
-
-    Returns
-    -------
-    xy_mm : ndarray, shape (n, 2)
-    v : ndarray, shape (n, 3)
-        The ray in the photo frame, ``R^T (X - C)`` (metres); ``v_z < 0`` in front.
-    """
-    v = np.einsum("nji,nj->ni", R_photo_to_ground, X_m - C_m)
-    xy = -np.asarray(f_mm, float)[:, None] * v[:, :2] / v[:, 2:3]
-    return xy, v
 
 
 def _standard_ties(strips, C_by_photo, half_spacing_m):
@@ -279,7 +260,7 @@ def predict_planned_block(files: PlannedFiles, *,
                             f"out (give them in tie_points.csv): {', '.join(lost[:10])}")
         ph = np.array([ppos[m_ph[k]] for k in keep], int)
         pt = np.array([qpos[m_pt[k]] for k in keep], int)
-    xy, v = project_mm(R[ph], C[ph], X_all[pt], f[ph])
+    xy, v = project_mm(R[ph], C[ph], X_all[pt], f[ph], return_ray=True)
     fmt = np.array([cams[photos[i]].format_mm for i in ph]).reshape(-1, 2)
     inside = (v[:, 2] < 0) & np.all(np.abs(xy) <= fmt / 2, axis=1)
     if measured is not None and not inside.all():

@@ -20,6 +20,7 @@ from aerotri.block import (
 )
 from aerotri.camera import CameraModel, block_photo_coordinates
 from aerotri.crs import LocalFrame
+from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix, wrap_angle
 from aerotri.navigation import NavigationTruth
 from aerotri.simulation.config import (
@@ -188,10 +189,9 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
                                        streams["cross"].standard_normal((len(C_cross), 3))])
     half = np.array(cfg.format_mm) / 2
     pi, pj = _candidate_pairs(cfg, R, C, XYZ, film, window)
-    v = np.einsum("nji,nj->ni", R[pi], XYZ[pj] - C[pi])
-    ok = v[:, 2] < 0                      # the point is below the camera
     with np.errstate(divide="ignore", invalid="ignore"):
-        xy = -cfg.f_mm * v[:, :2] / v[:, 2:3]
+        xy, v = project_mm(R[pi], C[pi], XYZ[pj], cfg.f_mm, return_ray=True)
+    ok = v[:, 2] < 0                      # the point is below the camera
     sysx = np.full_like(xy, np.nan)
     sysx[ok] = _systematic(xy[ok], cfg.k1_per_mm2, cfg.film_affinity, cfg.film_shear,
                            film[pi[ok]], lens_displacement(cfg, xy[ok]))

@@ -29,6 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import opk_to_matrix
 
 
@@ -147,8 +148,7 @@ def make_pairs(n_pairs: int = 120, *, seed: int = 0, f_mm: float = 100.0,
     X = np.concatenate([XY, Z[..., None]], -1)
 
     def project(R, C):
-        v = np.einsum("mji,mkj->mki", R, X - C[:, None, :])  # R^T (X - C): photo frame
-        return -f_mm * v[..., :2] / v[..., 2:3]
+        return project_mm(R[:, None], C[:, None, :], X, f_mm)
 
     xl, xr = project(R_l, C_l), project(R_r, C_r)
     nl = rng.normal(0, sigma_mm, xl.shape)

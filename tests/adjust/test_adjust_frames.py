@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from aerotri.adjust import frames
+from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import opk_to_matrix
 
 
@@ -24,7 +25,7 @@ def test_gtsam_projection_equals_collinearity(seed):
     cam = gtsam.PinholeCameraCal3_S2(frames.pose3(R, C), gtsam.Cal3_S2(f, f, 0, 0, 0))
     uv = np.array([cam.project(x) for x in X])
     np.testing.assert_allclose(frames.gtsam_uv_to_mm(uv), xy_wolf, atol=1e-10)
-    np.testing.assert_allclose(frames.project_mm(np.repeat(R[None], 10, 0),
+    np.testing.assert_allclose(project_mm(np.repeat(R[None], 10, 0),
                                                  np.repeat(C[None], 10, 0), X, f),
                                xy_wolf, atol=1e-10)
     np.testing.assert_allclose(frames.mm_to_calibrated(xy_wolf, f), uv / f, atol=1e-12)

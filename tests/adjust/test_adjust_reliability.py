@@ -6,8 +6,9 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from aerotri.adjust import frames, noise
+from aerotri.adjust import noise
 from aerotri.adjust.bundle import adjust_bundle
+from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.network import Network
 from aerotri.simulation import SimulationConfig, preset, simulate
@@ -47,7 +48,7 @@ def _dense_redundancy(sim, res):
         R = net.R_photo_to_frame @ opk_to_matrix(d[:, 0], d[:, 1], d[:, 2])
         C = net.C_m + d[:, 3:]
         X = x[6 * n_ph:].reshape(n_pt, 3)
-        img = frames.project_mm(R[oi], C[oi], X[oj], f[oi]) / s[oi][:, None]
+        img = project_mm(R[oi], C[oi], X[oj], f[oi]) / s[oi][:, None]
         pri = noise.prior_residuals(X, ctrl)
         return np.concatenate([img.ravel(), pri])
 

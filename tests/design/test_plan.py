@@ -12,10 +12,9 @@ import pytest
 from click.testing import CliRunner
 
 from aerotri.cli.main import cli
-from aerotri.design.plan import DELTA0, _dense_reliability, collinearity_jacobian, plan_block
-from aerotri.design.planned import project_mm, read_planned_block
+from aerotri.design.plan import DELTA0, _dense_reliability, plan_block
+from aerotri.design.planned import read_planned_block
 from aerotri.errors import BlockFormatError
-from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.reader import read_block
 from aerotri.io.truth import load_truth, write_simulation
 from aerotri.pipeline import ro_options_for
@@ -105,32 +104,6 @@ def test_redundancy_numbers_sum_to_the_redundancy(area5_plan):
     assert np.all(res.r_min[two] < 0.01)
     assert np.median(res.r_min[res.rays >= 4]) > 0.2
     assert np.all(res.effect_xy_m[res.rays >= 4] < 0.5)
-
-
-def test_collinearity_jacobian_against_finite_differences():
-    rng = np.random.default_rng(4)
-    n = 5
-    R = opk_to_matrix(*rng.normal(0, 0.05, (3, n)))
-    C = np.column_stack([rng.uniform(0, 100, (n, 2)), np.full(n, 900.0)])
-    X = np.column_stack([rng.uniform(-300, 300, (n, 2)), rng.uniform(0, 50, n)])
-    f = np.full(n, 100.0)
-    J = collinearity_jacobian(R, C, X, f)
-    h = 1e-6
-    for k in range(9):
-        e = np.zeros(3)
-        e[k % 3] = h
-
-        def at(sign, k=k, e=e):
-            if k < 3:  # small rotation about the ground axes
-                w = sign * e
-                K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-                return project_mm(np.einsum("ij,njk->nik", np.eye(3) + K, R), C, X, f)[0]
-            if k < 6:
-                return project_mm(R, C + sign * e, X, f)[0]
-            return project_mm(R, C, X + sign * e, f)[0]
-
-        num = (at(1) - at(-1)) / (2 * h)
-        np.testing.assert_allclose(J[:, :, k], num, rtol=1e-5, atol=1e-7)
 
 
 def test_generated_tie_points(tmp_path):

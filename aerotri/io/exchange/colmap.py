@@ -28,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import matrix_to_quat, quat_to_matrix
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.exchange.common import (
@@ -431,11 +432,10 @@ def export_colmap(oriented: Oriented, out, pixel_size_um: float = DEFAULT_PIXEL_
     atomic_write_text(root / "images.txt", buf.getvalue())
 
     # mean reprojection error of every point, pixels (COLMAP's ERROR column)
-    R_obs = oriented.R_photo_to_ground[ph]
-    vec = np.einsum("nji,nj->ni", R_obs, oriented.XYZ_m[pt] - oriented.C_m[ph])
     f = np.array([blk.cameras[c].f_mm for c in cam_ids])[photo_cam[ph]]
     red = blk.image_xy_reduced(rows)
-    err = np.hypot(*(-f[:, None] * vec[:, :2] / vec[:, 2:3] - red).T) / pix
+    xy = project_mm(oriented.R_photo_to_ground[ph], oriented.C_m[ph], oriented.XYZ_m[pt], f)
+    err = np.hypot(*(xy - red).T) / pix
     n_obs = np.bincount(pt, minlength=len(pids))
     mean_err = np.bincount(pt, err, minlength=len(pids)) / np.maximum(n_obs, 1)
     by_pt = np.lexsort((ph, pt))
