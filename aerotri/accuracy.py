@@ -20,6 +20,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from aerotri.geometry.robust import robust_scale
+
 CHECK_ROLES = ("check",)
 CONTROL_ROLES = ("control", "horizontal", "vertical")
 
@@ -246,7 +248,7 @@ def far_check_points(d: PointDifferences, factor: float = FAR_CHECK_FACTOR) -> F
         if ok.sum() < FAR_CHECK_MIN_POINTS:
             continue
         med = np.median(v[ok])
-        s = 1.4826 * np.median(np.abs(v[ok] - med))
+        s = robust_scale(v[ok])
         if not s > 0:
             continue
         spread[j] = s

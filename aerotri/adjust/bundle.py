@@ -57,6 +57,7 @@ from aerotri.adjust.robust import ROBUST_KERNELS, robustify
 from aerotri.adjust.selfcal import calibration_results
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.collinearity import jacobian_point, project_mm
+from aerotri.geometry.robust import sigma0 as sigma0_of
 from aerotri.model import intersect_rays
 from aerotri.network import Network
 
@@ -443,7 +444,7 @@ def adjust_bundle(block, initial: Network, *, photos=None, robust: str = "none",
         chi2 += gnss_obs.chi2(adj.gnss_factors, adj.values)
     if cal:
         chi2 += cal.prior_chi2()
-    sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
+    sigma0 = sigma0_of(chi2, res.redundancy)
     last = loop.last
     converged = last.iterations < max_iter
     if not converged:

@@ -39,7 +39,7 @@ import numpy as np
 from aerotri.adjust import frames
 from aerotri.adjust.covariance import joint_covariance
 from aerotri.errors import DegenerateGeometryError
-from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
+from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix, skew
 from aerotri.navigation import GNSS_MODES
 
 _G = ord("g") << 56
@@ -269,10 +269,6 @@ def insert_initial(values, setup: GnssSetup) -> None:
         values.insert(BORESIGHT_KEY, gtsam.Rot3(setup.boresight0_cam))
 
 
-def _skew(v):
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def _gnss_error(l_cam, A, t, n_corr):
     """The error function of one photo's GNSS factor (pose, [corrections])."""
     drift = n_corr == 6
@@ -287,7 +283,7 @@ def _gnss_error(l_cam, A, t, n_corr):
             e = e + c[:3] + (t * c[3:6] if drift else 0.0)
         if jacobians is not None:
             # Pose3 retract: R' = R Exp(w), C' = C + R v (tangent order: w, v)
-            jacobians[0] = np.hstack([-R @ _skew(l_cam), R])
+            jacobians[0] = np.hstack([-R @ skew(l_cam), R])
             if n_corr:
                 jacobians[1] = np.hstack([np.eye(3), t * np.eye(3)]) if drift else np.eye(3)
         return e

@@ -51,22 +51,14 @@ from aerotri.adjust.loop import OPTIMISTIC_SIGMA0, Residuals, Solve, adjust_test
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import ROBUST_KERNELS, robustify
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.robust import sigma0 as sigma0_of
+from aerotri.geometry.rotations import skew
+from aerotri.geometry.similarity import umeyama
 from aerotri.network import Network
 
 _S = ord("s") << 56
 _L = ord("l") << 56
 _C = ord("c") << 56
-
-
-def _skew(X):
-    """Cross-product matrices [X]x of points X (n, 3) -> (n, 3, 3) (any (..., 3) is
-    flattened to (n, 3))."""
-    X = np.asarray(X, float).reshape(-1, 3)
-    Z = np.zeros((len(X), 3, 3))
-    Z[:, 0, 1], Z[:, 0, 2] = -X[:, 2], X[:, 1]
-    Z[:, 1, 0], Z[:, 1, 2] = X[:, 2], -X[:, 0]
-    Z[:, 2, 0], Z[:, 2, 1] = -X[:, 1], X[:, 0]
-    return Z
 
 
 def similarity_point_error(R, t, s, X, m):
@@ -98,7 +90,7 @@ def similarity_point_error(R, t, s, X, m):
     sR = s[..., None, None] * R
     sRX = np.einsum("...ij,...j->...i", sR, X)
     e = sRX + s[..., None] * t - m
-    J_S = np.concatenate([-sR @ _skew(X).reshape(X.shape + (3,)), sR, sRX[..., None]],
+    J_S = np.concatenate([-sR @ skew(X), sR, sRX[..., None]],
                          axis=-1)
     return e, J_S, sR
 
@@ -171,24 +163,6 @@ def similarity_factor(sim_key: int, point_key: int, m, noise_model):
                               functools.partial(_factor_error, np.asarray(m, float).copy()))
 
 
-def fit_similarity(src, dst):
-    """Least-squares similarity ``dst = s R src + t`` (Umeyama), src, dst (n, 3), n >= 3.
-
-    Returns (R (3, 3), t (3,), s).
-    """
-    src, dst = np.asarray(src, float), np.asarray(dst, float)
-    ms, md = src.mean(0), dst.mean(0)
-    a, b = src - ms, dst - md
-    U, D, Vt = np.linalg.svd(b.T @ a / len(src))
-    E = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        E[2, 2] = -1
-    R = U @ E @ Vt
-    var = np.sum(a ** 2) / len(src)
-    s = float(np.trace(np.diag(D) @ E) / var)
-    return R, md - s * R @ ms, s
-
-
 def _model_error(m_stack, this, values, jacobians):
     k = this.keys()
     S = values.atSimilarity3(k[0])
@@ -201,7 +175,7 @@ def _model_error(m_stack, this, values, jacobians):
         n = len(X)
         JS = np.zeros((n, 3, 7))
         # d(sRX)/d(omega) = -sR [X]x = [sRX]x sR... written per point as -sR skew(X)
-        JS[:, :, :3] = -np.einsum("ij,njk->nik", sR, _skew(X))
+        JS[:, :, :3] = -np.einsum("ij,njk->nik", sR, skew(X))
         JS[:, :, 3:6] = sR
         JS[:, :, 6] = sRX
         jacobians[0] = JS.reshape(3 * n, 7)
@@ -338,7 +312,7 @@ def adjust_independent_models(block, models, initial: Network, *, robust: str = 
     warnings += (adj.warnings + control_warnings(tests) + _model_sigma_warnings(loop, joint)
                  + control_sigma_warnings(loop, "model"))
     chi2 = res.chi2 + float(np.sum(noise.prior_residuals(adj.U, adj.priors) ** 2))
-    sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
+    sigma0 = sigma0_of(chi2, res.redundancy)
     last = loop.last
     converged = last.iterations < max_iter
     if not converged:
@@ -494,8 +468,8 @@ def _initial_unknowns(models, obs: _Observations, initial: Network):
         if ok.sum() < 3:
             raise DegenerateGeometryError(f"model {mc.name}: fewer than 3 points with initial "
                                           "values; cannot start the adjustment")
-        R, t, s = fit_similarity(U[obs.unknown[rows[ok]]], obs.m[rows[ok]])
-        sims.append((R, t / s, s))
+        s, R, t = umeyama(U[obs.unknown[rows[ok]]], obs.m[rows[ok]])
+        sims.append((R, t / s, float(s)))
     # centres without initial values: from their first model's similarity
     n_pt = len(obs.point_ids)
     for i in np.flatnonzero(~np.all(np.isfinite(Cg), axis=1)):

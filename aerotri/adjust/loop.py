@@ -38,6 +38,7 @@ import numpy as np
 
 from aerotri.adjust.result import Rejection
 from aerotri.adjust.robust import local_redundancy, normalised_residuals, worst_per_point
+from aerotri.geometry.robust import robust_scale
 
 ROBUST_ROUND_FACTOR = 2.0
 """Threshold factor of the rounds under a robust kernel (2: w above 8 for threshold 4)."""
@@ -208,7 +209,7 @@ def robust_sigma0(v_whitened, r) -> float:
     ok = r > 1e-3
     if not np.any(ok):
         return float("nan")
-    return float(1.4826 * np.median(np.abs(np.asarray(v_whitened, float)[ok]) / np.sqrt(r[ok])))
+    return robust_scale(np.asarray(v_whitened, float)[ok] / np.sqrt(r[ok]), center=False)
 
 
 def _redundancy(problem, res: Residuals, act) -> np.ndarray:

@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from aerotri.geometry.robust import HUBER_K_EFFICIENT
+
 ROBUST_KERNELS = ("none", "huber", "cauchy")
-KERNEL_K = {"huber": 1.345, "cauchy": 2.3849}
+KERNEL_K = {"huber": HUBER_K_EFFICIENT, "cauchy": 2.3849}
 
 
 def robustify(noise, kind: str):

@@ -35,6 +35,7 @@ from aerotri.adjust.calibration import (
     model_for_camera,
 )
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.robust import sigma0 as sigma0_of
 
 T_MIN = 3.0
 """|estimate / sigma| below which a parameter is insignificant (99.7 %, two-sided).  At 2
@@ -385,7 +386,7 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
     # with the priors as observations the count is unchanged (k more of each); less the
     # priors' shares sum(1 - Q / sigma_prior^2) = k - shares
     red = int(round(redundancy - cal.n_prior_rows + shares))
-    sigma0 = float(np.sqrt(chi2 / red)) if red > 0 else float("nan")
+    sigma0 = sigma0_of(chi2, red)
     s0 = sigma0 if np.isfinite(sigma0) else 1.0
     out = []
     for c in cal.cameras:

@@ -10,7 +10,6 @@ from aerotri.chaining.block import BlockAssembly, assemble_block, assemble_block
 from aerotri.chaining.grow import GrownBlock, grow_block, resect
 from aerotri.chaining.orient import METHODS, OrientedStrip, orient_strip
 from aerotri.chaining.polynomial import StripPolynomial, fit_polynomial
-from aerotri.chaining.similarity import Similarity, SimilarityFit, fit_similarity
 from aerotri.chaining.strip import (
     Connection,
     StripNetwork,
@@ -18,6 +17,7 @@ from aerotri.chaining.strip import (
     connect_models,
     strip_models,
 )
+from aerotri.geometry.similarity import Similarity, SimilarityFit, fit_similarity
 
 __all__ = [
     "METHODS",

@@ -24,9 +24,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerotri.chaining.orient import control_of, orient_strip
-from aerotri.chaining.similarity import fit_similarity
 from aerotri.chaining.strip import StripNetwork, connect_strips, strip_models
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.similarity import fit_similarity
 from aerotri.model import StereoModel, form_models
 from aerotri.network import Network
 from aerotri.relative import ROOptions

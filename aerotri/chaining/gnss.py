@@ -21,9 +21,9 @@ import numpy as np
 
 from aerotri.chaining.grow import GrownBlock, _merge_pieces, _pieces, grow_block
 from aerotri.chaining.orient import control_of
-from aerotri.chaining.similarity import fit_similarity
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.rotations import opk_to_matrix
+from aerotri.geometry.similarity import fit_similarity
 from aerotri.model import StereoModel
 from aerotri.network import Network
 

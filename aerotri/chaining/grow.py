@@ -33,12 +33,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from aerotri.chaining.orient import control_of
-from aerotri.chaining.similarity import Similarity, fit_similarity
 from aerotri.chaining.strip import connect_strips
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.collinearity import jacobian_pose, project_mm
 from aerotri.geometry.robust import HUBER_K_START, huber_weight, robust_scale
 from aerotri.geometry.rotations import opk_to_matrix, rotvec_to_matrix
+from aerotri.geometry.similarity import Similarity, fit_similarity
 from aerotri.model import StereoModel, intersect_rays
 from aerotri.network import Network
 

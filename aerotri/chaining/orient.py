@@ -13,8 +13,8 @@ import numpy as np
 
 from aerotri.accuracy import CHECK_ROLES, CONTROL_ROLES, PointDifferences, point_differences
 from aerotri.chaining.polynomial import StripPolynomial, fit_polynomial, strip_axis
-from aerotri.chaining.similarity import Similarity, fit_similarity
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.similarity import Similarity, fit_similarity
 from aerotri.network import Network
 
 METHODS = ("similarity", "polynomial2", "polynomial3")

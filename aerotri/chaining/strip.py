@@ -26,8 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from aerotri.chaining.similarity import Similarity, fit_similarity_batch
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.similarity import Similarity, fit_similarity_batch
 from aerotri.model import StereoModel, form_models
 from aerotri.network import Network
 from aerotri.relative import ROOptions
@@ -137,7 +137,7 @@ def connect_models(strip_id: str, models, *, min_common: int = 2,
 
 def connect_strips(strips, *, min_common: int = 2, pc_weight: float = PC_WEIGHT) -> list:
     """:func:`connect_models` of several strips, every connection of every strip fitted
-    in one :func:`aerotri.chaining.similarity.fit_similarity_batch` call.
+    in one :func:`aerotri.geometry.similarity.fit_similarity_batch` call.
 
     strips : sequence of (strip_id, models).  Returns, per strip, its StripNetwork or the
     DegenerateGeometryError that :func:`connect_models` would raise for it.

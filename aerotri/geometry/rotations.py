@@ -214,10 +214,11 @@ def matrix_to_soviet(R):
 def skew(v):
     """Cross-product matrices ``[v]x`` (``[v]x @ u = v x u``): (..., 3) -> (..., 3, 3)."""
     v = np.asarray(v, float)
-    z = np.zeros_like(v[..., 0])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+    K = np.zeros(v.shape + (3,))
+    K[..., 0, 1], K[..., 0, 2] = -v[..., 2], v[..., 1]
+    K[..., 1, 0], K[..., 1, 2] = v[..., 2], -v[..., 0]
+    K[..., 2, 0], K[..., 2, 1] = -v[..., 1], v[..., 0]
+    return K
 
 
 def matrix_to_quat(R):

@@ -36,6 +36,7 @@ import numpy as np
 
 from aerotri.accuracy import CONTROL_ROLES
 from aerotri.errors import AerotriError
+from aerotri.geometry.robust import robust_scale
 from aerotri.relative import ROOptions, ROResult, solve_batch
 
 OPTIMISTIC = 1.5
@@ -264,7 +265,7 @@ def observed_scale_mm(results) -> float:
     z = np.concatenate(z) if z else np.zeros(0)
     if len(z) < MIN_SCALE_POINTS:
         return math.nan
-    return float(1.4826 * np.median(z))
+    return robust_scale(z, center=False)
 
 
 def _keep_control(models, ground) -> list[str]:

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from aerotri.geometry.robust import sigma0
 from aerotri.relative import initial as _initial
 from aerotri.relative import lobanov, lpi, small_angle
 from aerotri.relative.common import (
@@ -217,8 +218,7 @@ def _statistics(theta, X, f, used, opts):
         wq = np.where(used, wq, 0.0)
         wq = wq / (wq.sum(1, keepdims=True) / np.maximum(n_used, 1)[:, None])
         vu = np.where(used, v_mm, 0.0)
-        sigma0_mm = np.sqrt(np.einsum("mn,mn,mn->m", wq, vu, vu) / dof)
-        sigma0_mm = np.where(dof > 0, sigma0_mm, np.nan)
+        sigma0_mm = sigma0(np.einsum("mn,mn,mn->m", wq, vu, vu), dof)
     with np.errstate(invalid="ignore", divide="ignore"):
         gain = p * v * v / r_num
     untestable(r_num, w, mdb_mm, gain)

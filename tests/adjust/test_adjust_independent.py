@@ -15,7 +15,7 @@ from adjust_synth import (
 )
 
 from aerotri.adjust import adjust_bundle, adjust_independent_models
-from aerotri.adjust.independent import fit_similarity, similarity_factor, similarity_point_error
+from aerotri.adjust.independent import similarity_factor, similarity_point_error
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.reader import read_block
@@ -66,17 +66,6 @@ def test_custom_factor_linearises_to_the_analytic_jacobians():
     e, JS, JX = similarity_point_error(R, t, s, X, m)
     np.testing.assert_allclose(A, np.hstack([JS, JX]), atol=1e-12)
     np.testing.assert_allclose(b, -e, atol=1e-12)
-
-
-def test_fit_similarity_exact():
-    rng = np.random.default_rng(0)
-    R = opk_to_matrix(0.3, -0.1, 2.0)
-    src = rng.normal(0, 10, (6, 3))
-    dst = 0.3 * src @ R.T + [1, 2, 3]
-    R2, t2, s2 = fit_similarity(src, dst)
-    np.testing.assert_allclose(R2, R, atol=1e-12)
-    assert s2 == pytest.approx(0.3)
-    np.testing.assert_allclose(t2, [1, 2, 3], atol=1e-10)
 
 
 def test_intersection_covariance_normal_case():

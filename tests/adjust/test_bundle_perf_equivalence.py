@@ -18,9 +18,9 @@ from aerotri.adjust import bundle as bundle_mod
 from aerotri.adjust import noise as adj_noise
 from aerotri.adjust.covariance import _inv_upper, marginal_sigmas
 from aerotri.chaining import assemble_block
-from aerotri.chaining.similarity import Similarity, fit_similarity, fit_similarity_batch
 from aerotri.chaining.strip import PC_WEIGHT, connect_models, strip_models
 from aerotri.geometry.rotations import opk_to_matrix
+from aerotri.geometry.similarity import Similarity, fit_similarity, fit_similarity_batch
 from aerotri.model import form_models, intersect_models
 from aerotri.pipeline import ro_options_for
 from aerotri.relative.block import orient_block

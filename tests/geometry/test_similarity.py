@@ -5,8 +5,8 @@ from conftest import REALDATA
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aerotri.chaining.similarity import Similarity, fit_similarity
 from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
+from aerotri.geometry.similarity import Similarity, fit_similarity
 
 REAL = REALDATA
 ARCSEC = np.pi / 180 / 3600
@@ -158,7 +158,7 @@ def test_inverse_and_compose():
 
 
 def test_jacobian_against_finite_differences():
-    from aerotri.chaining.similarity import _jacobian
+    from aerotri.geometry.similarity import _jacobian
 
     rng = np.random.default_rng(5)
     x = rng.normal(size=(4, 3))
@@ -167,8 +167,81 @@ def test_jacobian_against_finite_differences():
     def f(q):
         return Similarity.from_opk(q[6], q[3], q[4], q[5], q[:3]).apply(x)
 
-    J, R = _jacobian(x, p[6], p[3:6])
+    J, R = _jacobian(x[None], p[6:7], p[None, 3:6])
+    J, R = J[0], R[0]
     np.testing.assert_allclose(R, opk_to_matrix(*p[3:6]), atol=1e-15)
     h = 1e-6
     num = np.stack([(f(p + h * e) - f(p - h * e)) / (2 * h) for e in np.eye(7)], axis=-1)
     np.testing.assert_allclose(J, num, atol=1e-8)
+
+
+def test_umeyama_recovers_a_known_similarity():
+    """Noise-free: the closed form is exact (Umeyama 1991), batched and one by one."""
+    from aerotri.geometry.similarity import umeyama
+
+    rng = np.random.default_rng(0)
+    k = 6
+    truth = [Similarity.from_opk(rng.uniform(0.1, 10), *rng.uniform(-3, 3, 3),
+                                 rng.normal(0, 100, 3)) for _ in range(k)]
+    src = rng.normal(0, 10, (k, 9, 3))
+    dst = np.stack([t.apply(x) for t, x in zip(truth, src)])
+    w = rng.uniform(0.5, 2.0, (k, 9))
+    s, R, T = umeyama(src, dst, w)
+    for i, t in enumerate(truth):
+        assert s[i] == pytest.approx(t.scale, rel=1e-10)
+        np.testing.assert_allclose(R[i], t.R, atol=1e-10)
+        np.testing.assert_allclose(T[i], t.T, atol=1e-10 * 100)
+        s1, R1, T1 = umeyama(src[i], dst[i], w[i])
+        assert s1 == pytest.approx(s[i], rel=1e-14)
+        np.testing.assert_allclose(R1, R[i], atol=1e-14)
+    # a mirror image is not a rotation: det +1 kept
+    s, R, _ = umeyama(src[0], dst[0] * [1, 1, -1])
+    assert np.linalg.det(R) == pytest.approx(1.0)
+
+
+def test_batch_equals_one_by_one_including_failures_and_plane_starts():
+    """Every problem of a padded batch is the single fit of its own rows, bit for bit in
+    the parameters: full control, robust with a blunder, horizontal-and-vertical control
+    only (the plane start), too little control, points on a line."""
+    from aerotri.geometry.similarity import fit_similarity_batch
+
+    rng = np.random.default_rng(8)
+    probs = []
+    for i in range(8):
+        n = 5 + i
+        x, t = _truth(seed=i, n=n, kappa=0.4 * i)
+        X = t.apply(x) + rng.normal(0, 0.01, (n, 3))
+        W = np.ones((n, 3))
+        if i == 1:
+            X[2] += 3.0
+        if i == 2:
+            W[:] = 0.0
+            W[:3, :2] = 1.0
+            W[3:, 2] = 1.0
+        if i == 3:
+            W[:] = 0.0
+            W[0, :2] = 1.0
+            W[1:, 2] = 1.0
+        if i == 4:
+            x = np.outer(np.linspace(0, 1, n), [1.0, 2.0, 0.5])
+            X = t.apply(x)
+        probs.append((x, X, W, "huber" if i % 2 else "none"))
+    n = max(len(p[0]) for p in probs)
+    src, dst = np.zeros((8, n, 3)), np.full((8, n, 3), np.nan)
+    W, mask = np.zeros((8, n, 3)), np.zeros((8, n), bool)
+    for i, (x, X, w, _) in enumerate(probs):
+        src[i, :len(x)], dst[i, :len(x)], W[i, :len(x)], mask[i, :len(x)] = x, X, w, True
+    fits = fit_similarity_batch(src, dst, W, [p[3] for p in probs], mask)
+    assert [f.ok for f in fits] == [True, True, True, False, False, True, True, True]
+    for f, (x, X, w, rob) in zip(fits, probs):
+        one = fit_similarity(x, X, w, robust=rob)
+        assert f.ok == one.ok and f.reason == one.reason
+        assert f.residuals.shape == (len(x), 3) and f.robust_weights.shape == (len(x),)
+        if f.ok:
+            np.testing.assert_array_equal(f.transform.R, one.transform.R)
+            assert f.transform.scale == one.transform.scale
+            np.testing.assert_array_equal(f.transform.T, one.transform.T)
+            np.testing.assert_array_equal(f.robust_weights, one.robust_weights)
+            assert f.iterations == one.iterations
+    assert fits[1].robust_weights[2] < 0.1
+    assert "too little control" in fits[3].reason and "determine" in fits[4].reason
