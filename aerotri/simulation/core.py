@@ -121,12 +121,78 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     streams = dict(zip(_STREAMS, (np.random.default_rng(s) for s in
                                   np.random.SeedSequence(cfg.seed).spawn(len(_STREAMS)))))
     ns, n = cfg.n_strips, cfg.photos_per_strip
-    B, A = cfg.base_m, cfg.strip_spacing_m
-    X0, Y0 = cfg.origin_m
-    extent = ((n - 1) * B, max((ns - 1) * A, A))
+    extent = ((n - 1) * cfg.base_m, max((ns - 1) * cfg.strip_spacing_m, cfg.strip_spacing_m))
     surface = _terrain(streams["terrain"], cfg, extent)
+    fl = _flight(cfg, streams)
+    gp = _grid_points(cfg, streams, surface, fl.XY_cross, fl.ids_cross)
+    # -- on the earth: the same plan in the local frame of the CRS (module docstring) ----
+    frame, plan_to_local = None, None
+    C, R, XYZ, C_crs, XYZ_crs = fl.C, fl.R, gp.XYZ, None, None
+    if cfg.in_crs:
+        frame, plan_to_local = _earth(cfg)
+        XYZ, XYZ_crs = plan_to_local(XYZ[:, :2], XYZ[:, 2])   # ground points
+        C, C_crs = plan_to_local(C[:, :2], C[:, 2])           # projection centres
+        R = frame.rotation_crs_to_local(C_crs) @ R            # attitude in the CRS's axes
+    film, (pi, pj, xy, sysx) = _images(cfg, streams, R, C, XYZ, gp, fl.n_cross, window)
+    image, blunders, xy_exact, xy_sys, used_pts = _observations(cfg, streams, fl.photo_ids,
+                                                                gp.pids, pi, pj, xy, sysx)
+    measured = np.zeros(len(gp.pids), bool)
+    measured[used_pts] = True
+    ground, control_blunders = _ground_points(cfg, streams, gp, measured, XYZ, XYZ_crs, frame)
+    C_out = C if frame is None else C_crs
+    camera = Camera(id="camera", f_mm=float(cfg.f_mm), format_mm=cfg.format_mm,
+                    sigma_mm=float(cfg.sigma_mm) if cfg.sigma_mm > 0 else CAMERA_SIGMA_FLOOR_MM)
+    as_measured, interior = None, {}
+    if cfg.pixel_size_mm is not None:
+        camera, as_measured, interior, image = _measured_in_pixels(cfg, streams["scan"], camera,
+                                                                image, film)
+    navigation, nav_truth = simulate_navigation(cfg, streams["gnss"], streams["imu"],
+                                                fl.strips, fl.photo_ids, C, R, frame)
+    block = Block(name=cfg.name, description=_description(cfg, frame),
+                  cameras={"camera": camera},
+                  photo_camera={pid: "camera" for pid in fl.photo_ids}, strips=tuple(fl.strips),
+                  image=image, ground=ground,
+                  exterior=_exterior(cfg, fl, C_out, frame, plan_to_local),
+                  sigma_xy_m=float(cfg.control_sigma_xy_m),
+                  sigma_z_m=float(cfg.control_sigma_z_m), crs=cfg.crs,
+                  measured=as_measured, interior=interior, navigation=navigation)
+    truth_pts = np.sort(np.flatnonzero(measured))
+    truth_pts = truth_pts[np.argsort(gp.pids[truth_pts], kind="stable")]
+    kept = dict(photo_ids=tuple(fl.photo_ids), point_ids=tuple(gp.pids[truth_pts]),
+                blunders=blunders, control_blunders=control_blunders, gaps=gp.gap_photos)
+    truth = Truth(C_m=C_out, opk_rad=fl.opk,
+                  XYZ_m=XYZ[truth_pts] if frame is None else XYZ_crs[truth_pts], **kept)
+    truth_local = None
+    if frame is not None:
+        truth_local = Truth(C_m=C, opk_rad=matrix_to_opk(R), XYZ_m=XYZ[truth_pts], **kept)
+    return Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
+                      xy_systematic_mm=xy_sys, frame=frame, truth_local=truth_local,
+                      navigation_truth=nav_truth)
 
-    # -- exterior orientation, strip and flight order --------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Flight:
+    """The flown photos: strips, ids, nominal centres (p, 3) and headings (p,), the true
+    omega-phi-kappa (p, 3), centres (p, 3) and rotations (p, 3, 3); the cross strips'
+    count and their own tie points (plan XY, ids)."""
+
+    strips: list
+    photo_ids: list
+    C_nom: np.ndarray
+    heading: np.ndarray
+    opk: np.ndarray
+    C: np.ndarray
+    R: np.ndarray
+    n_cross: int
+    XY_cross: np.ndarray
+    ids_cross: np.ndarray
+
+
+def _flight(cfg: SimulationConfig, streams) -> _Flight:
+    """Exterior orientation, strip and flight order (westward strips flown back when
+    ``alternate``), the cross strips after the normal ones."""
+    ns, n = cfg.n_strips, cfg.photos_per_strip
+    X0, Y0 = cfg.origin_m
     strips, photo_ids, C_nom, heading = [], [], [], []
     for s in range(ns):
         west = cfg.alternate and s % 2 == 1
@@ -134,7 +200,8 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
         ids = [photo_id(s + 1, k + 1) for k in range(n)]
         strips.append(Strip(id=str(s + 1), photos=tuple(ids)))
         photo_ids += ids
-        C_nom += [(X0 + j * B, Y0 + s * A, cfg.terrain_Z_m + cfg.H_m) for j in order]
+        C_nom += [(X0 + j * cfg.base_m, Y0 + s * cfg.strip_spacing_m,
+                   cfg.terrain_Z_m + cfg.H_m) for j in order]
         heading += [np.pi if west else 0.0] * n
     cross, C_cross, heading_cross, XY_cross, ids_cross = cross_strip_plan(cfg)
     strips += [Strip(id=sid, photos=ids) for sid, ids in cross]
@@ -147,17 +214,35 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     extra = _exterior_errors(cfg, streams["cross"], len(C_cross))
     tilt, swing, dC = (np.concatenate([a, b]) for a, b in zip(normal, extra))
     opk = np.column_stack([tilt, wrap_angle(heading + swing)])
-    C = C_nom + dC
-    R = opk_to_matrix(opk[:, 0], opk[:, 1], opk[:, 2])
+    return _Flight(strips, photo_ids, C_nom, heading, opk, C_nom + dC,
+                   opk_to_matrix(opk[:, 0], opk[:, 1], opk[:, 2]), len(C_cross), XY_cross,
+                   ids_cross)
 
-    # -- ground points ------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _GridPoints:
+    """Ground points before the CRS: the grid (row-major) then the cross strips' own
+    points; ids, roles of the layout, gap flags, the photos at the gaps."""
+
+    XYZ: np.ndarray
+    pids: np.ndarray
+    role: np.ndarray
+    gap: np.ndarray
+    gap_photos: tuple
+    n_grid: int
+    n_cols: int
+
+
+def _grid_points(cfg: SimulationConfig, streams, surface, XY_cross, ids_cross) -> _GridPoints:
+    """The grid of ground points on the terrain, jittered, with roles and gaps."""
+    X0, Y0 = cfg.origin_m
     row_keys, col_keys = _grid(cfg)
     roles_grid = _roles(cfg, row_keys, col_keys)
-    d = A / 2
+    d = cfg.strip_spacing_m / 2
     rr, cc = np.meshgrid(np.arange(len(row_keys)), np.arange(len(col_keys)), indexing="ij")
     rr, cc = rr.ravel(), cc.ravel()
     jitter = cfg.jitter_mm * 1e-3 * cfg.scale
-    XY = np.column_stack([X0 + col_keys[cc] * B / 6, Y0 + row_keys[rr] * d / 3])
+    XY = np.column_stack([X0 + col_keys[cc] * cfg.base_m / 6, Y0 + row_keys[rr] * d / 3])
     XY = XY + streams["points"].uniform(-jitter, jitter, XY.shape)
     XYZ = np.column_stack([XY, surface(XY[:, 0], XY[:, 1])])
     pids = np.array([point_id(r + 1, c + 1) for r, c in zip(rr, cc)], dtype=object)
@@ -172,21 +257,20 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
         role = np.concatenate([role, np.full(len(ids_cross), "", dtype=object)])
         gap = np.concatenate([gap, np.zeros(len(ids_cross), bool)])
     # photo number of the physical column j of strip s (westward strips are flown back)
+    n = cfg.photos_per_strip
     gap_photos = tuple(photo_id(s, n + 1 - j if cfg.alternate and s % 2 == 0 else j)
                        for s, j in gap_cols)
+    return _GridPoints(XYZ, pids, role, gap, gap_photos, n_grid, len(col_keys))
 
-    # -- on the earth: the same plan in the local frame of the CRS (module docstring) ----
-    frame = None
-    if cfg.in_crs:
-        frame, plan_to_local = _earth(cfg)
-        XYZ, XYZ_crs = plan_to_local(XYZ[:, :2], XYZ[:, 2])   # ground points
-        C, C_crs = plan_to_local(C[:, :2], C[:, 2])           # projection centres
-        R = frame.rotation_crs_to_local(C_crs) @ R            # attitude in the CRS's axes
 
-    # -- image coordinates (vectorised over the candidate (photo, point) pairs) ----------
-    frng = streams["film"]
-    film = cfg.film_sigma * np.vstack([frng.standard_normal((p - len(C_cross), 3)),
-                                       streams["cross"].standard_normal((len(C_cross), 3))])
+def _images(cfg: SimulationConfig, streams, R, C, XYZ, gp: _GridPoints, n_cross: int,
+            window: bool):
+    """Film deformations (p, 3) and the image coordinates of the candidate (photo, point)
+    pairs that fall inside the frame: (pi, pj, xy exact, xy with systematic errors),
+    vectorised over the pairs."""
+    p = len(R)
+    film = cfg.film_sigma * np.vstack([streams["film"].standard_normal((p - n_cross, 3)),
+                                       streams["cross"].standard_normal((n_cross, 3))])
     half = np.array(cfg.format_mm) / 2
     pi, pj = _candidate_pairs(cfg, R, C, XYZ, film, window)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -197,12 +281,16 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
                            film[pi[ok]], lens_displacement(cfg, xy[ok]))
     with np.errstate(invalid="ignore"):
         inside = ok & np.all(np.abs(sysx) <= half, axis=1)
-    inside &= ~gap[pj]                    # tie points left out at the gaps
-    rays = np.bincount(pj[inside], minlength=len(pids))
+    inside &= ~gp.gap[pj]                 # tie points left out at the gaps
+    rays = np.bincount(pj[inside], minlength=len(gp.pids))
     inside &= (rays >= 2)[pj]             # a point on one photo only carries no geometry
-    pi, pj, xy, sysx = pi[inside], pj[inside], xy[inside], sysx[inside]
+    return film, (pi[inside], pj[inside], xy[inside], sysx[inside])
 
-    # observation rows: photo order (strip, flight), then point id
+
+def _observations(cfg: SimulationConfig, streams, photo_ids, pids, pi, pj, xy, sysx):
+    """Observation rows in photo order (strip, flight), then point id: the measured
+    ImageObservations (noise and blunders added), the blunders, the exact and systematic
+    coordinates in row order, and the measured points (grid indices)."""
     pts_order = np.argsort(pids, kind="stable")
     rank = np.empty(len(pids), np.int64)
     rank[pts_order] = np.arange(len(pids))
@@ -219,7 +307,6 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     xy_obs[bl_rows] += bl_d
     blunders = tuple(Blunder(photo_ids[op[r]], str(pids[oq[r]]), float(dx), float(dy))
                      for r, (dx, dy) in zip(bl_rows, bl_d))
-
     # index maps in first-seen order (what the reader rebuilds from the file)
     used_pts, first = np.unique(oq, return_index=True)
     seen = used_pts[np.argsort(first)]
@@ -227,16 +314,20 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
     pos[seen] = np.arange(len(seen))
     image = ImageObservations(photo_ids=tuple(photo_ids), point_ids=tuple(pids[seen]),
                               photo_idx=op, point_idx=pos[oq], xy_mm=xy_obs)
+    return image, blunders, xy_exact, xy_sys, used_pts
 
-    # -- ground points: control (roles of the layout) and check points --------------------
-    measured = np.zeros(len(pids), bool)
-    measured[used_pts] = True
-    role = _move_lost_control(role.copy(), measured, len(col_keys))
+
+def _ground_points(cfg: SimulationConfig, streams, gp: _GridPoints, measured, XYZ, XYZ_crs,
+                   frame):
+    """Control (roles of the layout, noise and blunders) and check points of the measured
+    points: (GroundPoints, control blunders); with a CRS in its coordinates."""
+    pids = gp.pids
+    role = _move_lost_control(gp.role.copy(), measured, gp.n_cols)
     ctl = measured & (role != "")
     # check points from the grid only: a block with cross strips keeps the check points
     # of the same block without them
     free = np.flatnonzero(measured & (role == ""))
-    free = free[free < n_grid]
+    free = free[free < gp.n_grid]
     free = free[np.argsort(pids[free], kind="stable")]
     if cfg.n_check > len(free):
         raise SimulationError(f"{cfg.n_check} check points requested but only {len(free)} "
@@ -270,53 +361,31 @@ def simulate(cfg: SimulationConfig, *, window: bool = True) -> Simulation:
         g_xyz = XYZ_crs[g_idx].copy()
         if np.any(noisy):
             g_xyz[noisy] = frame.to_crs(g_local[noisy])
-    ground = GroundPoints(ids=tuple(pids[g_idx]), roles=tuple(g_roles), XYZ_m=g_xyz,
-                          sigma_m=sig)
+    return (GroundPoints(ids=tuple(pids[g_idx]), roles=tuple(g_roles), XYZ_m=g_xyz,
+                         sigma_m=sig), control_blunders)
 
-    exterior = None
-    C_out = C if frame is None else C_crs
+
+def _exterior(cfg: SimulationConfig, fl: _Flight, C_out, frame, plan_to_local):
+    """``exterior.csv`` as configured: the true one, the flight plan's, or none."""
     if cfg.exterior == "true":
-        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_out, opk_rad=opk)
-    elif cfg.exterior == "nominal":
-        C_plan = C_nom if frame is None else plan_to_local(C_nom[:, :2], C_nom[:, 2])[1]
-        exterior = Exterior(photo_ids=tuple(photo_ids), XYZ_m=C_plan,
-                            opk_rad=np.column_stack([np.zeros((p, 2)), wrap_angle(heading)]))
+        return Exterior(photo_ids=tuple(fl.photo_ids), XYZ_m=C_out, opk_rad=fl.opk)
+    if cfg.exterior == "nominal":
+        C_plan = fl.C_nom if frame is None else plan_to_local(fl.C_nom[:, :2],
+                                                              fl.C_nom[:, 2])[1]
+        return Exterior(photo_ids=tuple(fl.photo_ids), XYZ_m=C_plan,
+                        opk_rad=np.column_stack([np.zeros((len(fl.photo_ids), 2)),
+                                                 wrap_angle(fl.heading)]))
+    return None
 
-    camera = Camera(id="camera", f_mm=float(cfg.f_mm), format_mm=cfg.format_mm,
-                    sigma_mm=float(cfg.sigma_mm) if cfg.sigma_mm > 0 else CAMERA_SIGMA_FLOOR_MM)
-    as_measured, interior = None, {}
-    if cfg.pixel_size_mm is not None:
-        camera, as_measured, interior, image = _measured_in_pixels(cfg, streams["scan"], camera,
-                                                                image, film)
+
+def _description(cfg: SimulationConfig, frame) -> str:
     description = cfg.description or (
-        f"simulated: {ns} strips x {n} photos, f = {cfg.f_mm:g} mm, H = {cfg.H_m:g} m, "
-        f"seed {cfg.seed}")
+        f"simulated: {cfg.n_strips} strips x {cfg.photos_per_strip} photos, "
+        f"f = {cfg.f_mm:g} mm, H = {cfg.H_m:g} m, seed {cfg.seed}")
     if frame is not None and not cfg.description:
         lon, lat, h = cfg.origin_lonlat_h
         description += f", in {cfg.crs} (centre lon {lon:g}, lat {lat:g}, h {h:g} m)"
-    navigation, nav_truth = simulate_navigation(cfg, streams["gnss"], streams["imu"], strips,
-                                                photo_ids, C, R, frame)
-    block = Block(name=cfg.name, description=description, cameras={"camera": camera},
-                  photo_camera={pid: "camera" for pid in photo_ids}, strips=tuple(strips),
-                  image=image, ground=ground, exterior=exterior,
-                  sigma_xy_m=float(cfg.control_sigma_xy_m),
-                  sigma_z_m=float(cfg.control_sigma_z_m), crs=cfg.crs,
-                  measured=as_measured, interior=interior, navigation=navigation)
-    truth_pts = np.sort(np.flatnonzero(measured))
-    truth_pts = truth_pts[np.argsort(pids[truth_pts], kind="stable")]
-    truth = Truth(photo_ids=tuple(photo_ids), C_m=C_out, opk_rad=opk,
-                  point_ids=tuple(pids[truth_pts]),
-                  XYZ_m=XYZ[truth_pts] if frame is None else XYZ_crs[truth_pts],
-                  blunders=blunders, control_blunders=control_blunders, gaps=gap_photos)
-    truth_local = None
-    if frame is not None:
-        truth_local = Truth(photo_ids=tuple(photo_ids), C_m=C, opk_rad=matrix_to_opk(R),
-                            point_ids=tuple(pids[truth_pts]), XYZ_m=XYZ[truth_pts],
-                            blunders=blunders, control_blunders=control_blunders,
-                            gaps=gap_photos)
-    return Simulation(config=cfg, block=block, truth=truth, xy_exact_mm=xy_exact,
-                      xy_systematic_mm=xy_sys, frame=frame, truth_local=truth_local,
-                      navigation_truth=nav_truth)
+    return description
 
 
 def _exterior_errors(cfg: SimulationConfig, rng, p: int):
