@@ -19,6 +19,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from aerotri.adjust.calibration import APFamily, APModel, jacobian
+from aerotri.geometry.rotations import skew
 
 AP_KEY_BASE = ord("c") << 56
 """gtsam keys of the additional parameters start here (``symbol('c', 0)``); the bundle's
@@ -186,9 +187,7 @@ def pose_jacobians(R_cam_to_ground, q_cam):
     q = np.asarray(q_cam, float).reshape(-1, 3)
     n = len(q)
     dpose = np.zeros((n, 3, 6))
-    dpose[:, 0, 1], dpose[:, 0, 2] = -q[:, 2], q[:, 1]
-    dpose[:, 1, 0], dpose[:, 1, 2] = q[:, 2], -q[:, 0]
-    dpose[:, 2, 0], dpose[:, 2, 1] = -q[:, 1], q[:, 0]
+    dpose[:, :, :3] = skew(q)
     dpose[:, :, 3:] = -np.eye(3)
     return dpose, np.swapaxes(np.asarray(R_cam_to_ground, float).reshape(n, 3, 3), 1, 2)
 

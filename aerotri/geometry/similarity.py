@@ -175,20 +175,29 @@ def umeyama(source, target, weights=None):
         Translation, target units.
     """
     x, X = np.asarray(source, float), np.asarray(target, float)
-    w = np.ones(x.shape[:-1]) if weights is None else np.asarray(weights, float)
-    wn = w / w.sum(axis=-1, keepdims=True)
-    mx = np.einsum("...n,...nj->...j", wn, x)
-    mX = np.einsum("...n,...nj->...j", wn, X)
-    dx, dX = x - mx[..., None, :], X - mX[..., None, :]
-    S = np.einsum("...ni,...nj->...ij", dX * wn[..., None], dx)
+    if weights is None:
+        # plain means and sums (the weighted form with w = 1/n rounds differently)
+        n = x.shape[-2]
+        mx, mX = x.mean(axis=-2), X.mean(axis=-2)
+        dx, dX = x - mx[..., None, :], X - mX[..., None, :]
+        S = np.swapaxes(dX, -1, -2) @ dx / n
+        var_x = np.sum(dx ** 2, axis=(-2, -1)) / n
+    else:
+        wn = np.asarray(weights, float)
+        wn = wn / wn.sum(axis=-1, keepdims=True)
+        mx = np.einsum("...n,...nj->...j", wn, x)
+        mX = np.einsum("...n,...nj->...j", wn, X)
+        dx, dX = x - mx[..., None, :], X - mX[..., None, :]
+        S = np.einsum("...ni,...nj->...ij", dX * wn[..., None], dx)
+        var_x = np.einsum("...n,...n->...", wn, np.sum(dx * dx, axis=-1))
     U, D, Vt = np.linalg.svd(S)
     sgn = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
-    sgn = np.where(sgn == 0, 1.0, sgn)
-    e = np.stack([np.ones_like(sgn), np.ones_like(sgn), sgn], -1)
-    R = (U * e[..., None, :]) @ Vt
-    var_x = np.einsum("...n,...n->...", wn, np.sum(dx * dx, axis=-1))
-    s = (D[..., 0] + D[..., 1] + sgn * D[..., 2]) / var_x
-    return s, R, mX - s[..., None] * np.einsum("...ij,...j->...i", R, mx)
+    E = np.zeros(sgn.shape + (3, 3))
+    E[..., 0, 0] = E[..., 1, 1] = 1.0
+    E[..., 2, 2] = np.where(sgn == 0, 1.0, sgn)
+    R = U @ E @ Vt
+    s = np.einsum("...ii->...", D[..., :, None] * np.eye(3) @ E) / var_x
+    return s, R, mX - ((s[..., None, None] * R) @ mx[..., :, None])[..., 0]
 
 
 def _cond_spd(Ns):

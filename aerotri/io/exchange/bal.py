@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from aerotri.errors import BlockFormatError
+from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import matrix_to_rotvec, rotvec_to_matrix
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.exchange.common import (
@@ -73,9 +74,11 @@ class BALProblem:
 def residuals_px(problem: BALProblem) -> np.ndarray:
     """Projected minus observed, pixels, shape (n, 2), from the file's own parameters."""
     cam = problem.cameras[problem.camera_idx]
-    P = np.einsum("nij,nj->ni", rotvec_to_matrix(cam[:, :3]),
-                  problem.points[problem.point_idx]) + cam[:, 3:6]
-    p = -P[:, :2] / P[:, 2:3]
+    # BAL's camera P = R X + t looks along -z: the collinearity of the photo-to-world
+    # rotation R^T and the centre -R^T t, with f = 1 (normalised coordinates)
+    R = rotvec_to_matrix(cam[:, :3])
+    C = -np.einsum("nji,nj->ni", R, cam[:, 3:6])
+    p = project_mm(np.swapaxes(R, 1, 2), C, problem.points[problem.point_idx], 1.0)
     r2 = np.einsum("ij,ij->i", p, p)
     scale = cam[:, 6] * (1 + cam[:, 7] * r2 + cam[:, 8] * r2 * r2)
     return scale[:, None] * p - problem.xy_px
