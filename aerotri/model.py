@@ -342,8 +342,7 @@ def intersection_covariance(R_left, R_right, C_left, C_right, XYZ, f_mm, sigma_m
     cov : ndarray, shape (n, 3, 3), model units squared
     """
     XYZ = np.asarray(XYZ, float).reshape(-1, 3)
-    A = np.concatenate([jacobian_point(np.asarray(R, float)[None], np.asarray(C, float)[None],
-                                       XYZ, f_mm)
+    A = np.concatenate([jacobian_point(R, C, XYZ, f_mm)
                         for R, C in ((R_left, C_left), (R_right, C_right))], axis=1)  # (n, 4, 3)
     N = np.einsum("nki,nkj->nij", A, A) / sigma_mm ** 2
     return np.linalg.inv(N)

@@ -33,11 +33,15 @@ def photo_ray(R_photo_to_ground, C_m, X_m):
 
     Parameters
     ----------
-    R_photo_to_ground : array_like, shape (..., 3, 3)
+    R_photo_to_ground : array_like, shape (3, 3) or (..., 3, 3)
+        One photo (a matrix product over the points) or one rotation per observation.
     C_m, X_m : array_like, shape (..., 3)
     """
-    return np.einsum("...ji,...j->...i", np.asarray(R_photo_to_ground, float),
-                     np.asarray(X_m, float) - np.asarray(C_m, float))
+    R = np.asarray(R_photo_to_ground, float)
+    d = np.asarray(X_m, float) - np.asarray(C_m, float)
+    if R.ndim == 2:
+        return d @ R                 # rows (X - C)^T R = (R^T (X - C))^T
+    return np.einsum("...ji,...j->...i", R, d)
 
 
 def project_mm(R_photo_to_ground, C_m, X_m, f_mm, *, return_ray: bool = False):
@@ -121,7 +125,7 @@ def jacobian_pose(R_photo_to_ground, C_m, X_m, f_mm, *, rotation: str = "ground"
     """
     R = np.asarray(R_photo_to_ground, float)
     d = np.asarray(X_m, float) - np.asarray(C_m, float)
-    v = np.einsum("...ji,...j->...i", R, d)
+    v = photo_ray(R, C_m, X_m)
     Jv = _d_xy_d_ray(v, f_mm)
     JX = Jv @ np.swapaxes(R, -1, -2)
     if rotation == "ground":

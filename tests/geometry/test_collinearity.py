@@ -53,9 +53,9 @@ def test_single_case_is_a_batch_of_one_and_broadcasts():
     _, R, C, X, f = _photos()
     xy = project_mm(R, C, X, f)
     for i in range(len(R)):
-        np.testing.assert_array_equal(project_mm(R[i], C[i], X[i], f[i]), xy[i])
-        np.testing.assert_array_equal(jacobian_point(R[i], C[i], X[i], f[i]),
-                                      jacobian_point(R, C, X, f)[i])
+        np.testing.assert_allclose(project_mm(R[i], C[i], X[i], f[i]), xy[i], rtol=1e-15)
+        np.testing.assert_allclose(jacobian_point(R[i], C[i], X[i], f[i]),
+                                   jacobian_point(R, C, X, f)[i], rtol=1e-14)
     # one photo, many points: (3, 3) and (3,) against (n, 3)
     np.testing.assert_allclose(project_mm(R[0], C[0], X, f[0]),
                                project_mm(np.repeat(R[:1], len(X), 0),
