@@ -61,6 +61,8 @@ from aerotri.adjust.robust import robustify
 from aerotri.adjust.selfcal import calibration_results
 from aerotri.diagnostics import Diagnostic, note, warning
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.collinearity import jacobian_point, project_mm
+from aerotri.geometry.robust import sigma0 as sigma0_of
 from aerotri.model import intersect_rays
 from aerotri.network import Network
 
@@ -445,7 +447,7 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
         chi2 += gnss_obs.chi2(adj.gnss_factors, adj.values)
     if cal:
         chi2 += cal.prior_chi2()
-    sigma0 = float(np.sqrt(chi2 / res.redundancy)) if res.redundancy > 0 else float("nan")
+    sigma0 = sigma0_of(chi2, res.redundancy)
     last = loop.last
     converged = last.iterations < max_iter
     if not converged:
@@ -628,8 +630,7 @@ class _BundleProblem:
 
     def residuals(self) -> Residuals:
         prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
-        self.v = prob.xy_mm - frames.project_mm(self.R[op], self.C[op], self.X[oq],
-                                                prob.photo_f[op])
+        self.v = prob.xy_mm - project_mm(self.R[op], self.C[op], self.X[oq], prob.photo_f[op])
         if self.cal:
             self.v = self.cal.image_residuals(self.v, prob.xy_mm, self.R[op], self.C[op],
                                               self.X[oq])
@@ -654,7 +655,7 @@ class _BundleProblem:
         # a round both ask (the values change only in optimise)
         if self._jacobians is None:
             prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
-            self._jacobians = frames.project_jacobian_point(
+            self._jacobians = jacobian_point(
                 self.R[op], self.C[op], self.X[oq], prob.photo_f[op]) \
                 / prob.photo_sigma[op][:, None, None]
         return self._jacobians

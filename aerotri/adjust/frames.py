@@ -1,6 +1,6 @@
 """The one place where aerotri's photo frame meets gtsam's camera frame.
 
-aerotri (see :mod:`aerotri.rotations`) uses the photogrammetric photo frame: origin at the
+aerotri (see :mod:`aerotri.geometry.rotations`) uses the photogrammetric photo frame: origin at the
 projection centre, x along the flight line, y to the left, z up (toward the projection
 centre from the image); the ray of an image point (x, y) in mm is (x, y, -f), and
 ``R_photo_to_ground`` maps photo vectors to ground vectors.
@@ -81,42 +81,3 @@ def pose3(R_photo_to_ground, C_m):
 def from_pose3(pose):
     """aerotri (R_photo_to_ground (3, 3), C_m (3,)) from a gtsam ``Pose3``."""
     return cam_to_photo_rotation(pose.rotation().matrix()), np.asarray(pose.translation(), float)
-
-
-def project_mm(R_photo_to_ground, C_m, XYZ_m, f_mm):
-    """Collinearity in aerotri's frames, vectorised over observations (numpy, no gtsam).
-
-    Parameters
-    ----------
-    R_photo_to_ground : ndarray, shape (n, 3, 3)
-    C_m : ndarray, shape (n, 3)
-    XYZ_m : ndarray, shape (n, 3)
-        Ground point of each observation.
-    f_mm : float or ndarray, shape (n,)
-
-    Returns
-    -------
-    xy_mm : ndarray, shape (n, 2)
-        ``x = -f v_x / v_z``, ``y = -f v_y / v_z`` with ``v = R^T (X - C)`` (photo frame).
-    """
-    v = np.einsum("nji,nj->ni", np.asarray(R_photo_to_ground, float),
-                  np.asarray(XYZ_m, float) - np.asarray(C_m, float))
-    f = np.asarray(f_mm, float).reshape(-1, 1) if np.ndim(f_mm) else float(f_mm)
-    return -f * v[:, :2] / v[:, 2:3]
-
-
-def project_jacobian_point(R_photo_to_ground, C_m, XYZ_m, f_mm):
-    """Jacobian of :func:`project_mm` with respect to the ground point, shape (n, 2, 3).
-
-    ``d(x, y)/dX = d(x, y)/dv R^T`` with ``x = -f v0 / v2``, ``y = -f v1 / v2``.
-    """
-    R = np.asarray(R_photo_to_ground, float)
-    v = np.einsum("nji,nj->ni", R, np.asarray(XYZ_m, float) - np.asarray(C_m, float))
-    f = np.broadcast_to(np.asarray(f_mm, float), (len(v),))
-    z = v[:, 2]
-    d = np.zeros((len(v), 2, 3))
-    d[:, 0, 0] = -f / z
-    d[:, 1, 1] = -f / z
-    d[:, 0, 2] = f * v[:, 0] / z ** 2
-    d[:, 1, 2] = f * v[:, 1] / z ** 2
-    return d @ np.swapaxes(R, 1, 2)

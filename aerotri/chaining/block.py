@@ -25,10 +25,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from aerotri.chaining.orient import control_of, orient_strip
-from aerotri.chaining.similarity import fit_similarity
 from aerotri.chaining.strip import StripNetwork, connect_strips, strip_models
 from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.similarity import fit_similarity
 from aerotri.model import StereoModel
 from aerotri.network import Network
 from aerotri.relative.block import BlockRO

@@ -40,11 +40,11 @@ from aerotri.exchange.common import (
     assemble,
     camera,
     is_float,
-    nearest_rotation,
     read_ids,
     token,
     write_ids,
 )
+from aerotri.geometry.rotations import nearest_rotation
 from aerotri.io.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)

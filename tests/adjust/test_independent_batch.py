@@ -17,7 +17,7 @@ from aerotri.adjust import independent as ind
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.cli.main import cli
 from aerotri.diagnostics import with_code
-from aerotri.rotations import opk_to_matrix
+from aerotri.geometry.rotations import opk_to_matrix
 
 
 def _random_similarities(rng, n):

@@ -12,13 +12,13 @@ from aerotri.chaining.block import Attachment
 from aerotri.cli.main import cli
 from aerotri.diagnostics import with_code
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.rotations import matrix_to_opk
 from aerotri.io.writer import write_block
 from aerotri.model import form_models
 from aerotri.pipeline import ro_options_for
 from aerotri.pipeline.block import run_block
 from aerotri.relative import ROOptions
 from aerotri.relative.block import orient_block
-from aerotri.rotations import matrix_to_opk
 
 from .synth import make_block
 

@@ -9,9 +9,8 @@ from exchange_blocks import demo_with_truth, synthetic
 
 from aerotri.exchange import load_oriented, write_imported
 from aerotri.exchange.colmap import export_colmap, import_colmap, read_colmap_text
-from aerotri.exchange.common import matrix_to_quat, quat_to_matrix
+from aerotri.geometry.rotations import matrix_to_quat, opk_to_matrix, quat_to_matrix, wrap_angle
 from aerotri.io import read_block
-from aerotri.rotations import opk_to_matrix, wrap_angle
 
 
 def test_quaternion_roundtrip():
