@@ -415,19 +415,7 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     prob = _Problem(block, initial, photos, warnings)
     strip_of = _photo_strip(block)
     cpriors = _centre_priors(block, prob.photo_ids, centre_sigma_m)
-    setup = None if gnss is None else gnss_obs.prepare_gnss(block, prob.photo_ids, strip_of,
-                                                            gnss)
-    gnss_centres = []
-    if setup is not None:
-        warnings += gnss_obs.check_gnss_datum(setup, prob.control)
-        if setup.mode == "none":
-            # uncorrected antenna positions fix the datum like projection-centre priors
-            gnss_centres = [(int(i), A) for i, A in zip(setup.photo, setup.antenna_m)]
-    warnings += check_datum(prob.photo_ids, [strip_of.get(p, "?") for p in prob.photo_ids],
-                            prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
-                            [i for i, _ in cpriors + gnss_centres], point_xyz_m=prob.X0,
-                            centre_xyz_m=[c for _, c in cpriors + gnss_centres],
-                            attitude_priors=setup is not None and len(setup.imu_photo) > 0)
+    setup = _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings)
     cal, cal_options = selfcal if selfcal is not None else (None, None)
     # without rejection the one round is the last: run to convergence, not capped
     adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings,
@@ -440,13 +428,7 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     warnings += _control_warnings(tests)
     warnings += _sigma_warnings(prob, loop, active)
     res = loop.residuals
-    chi2 = res.chi2 + float(np.sum(noise.prior_residuals(X, prob.control) ** 2))
-    if cpriors:
-        chi2 += float(sum(np.sum((C[i] - c) ** 2) for i, c in cpriors) / centre_sigma_m ** 2)
-    if setup is not None:
-        chi2 += gnss_obs.chi2(adj.gnss_factors, adj.values)
-    if cal:
-        chi2 += cal.prior_chi2()
+    chi2 = _chi2(res, adj, prob, cpriors, centre_sigma_m)
     sigma0 = sigma0_of(chi2, res.redundancy)
     last = loop.last
     converged = last.iterations < max_iter
@@ -458,21 +440,12 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     # the check points' joint marginal, eliminating the rest points first (Schur complement)
     sig, _ = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
                              ordering=adj.ordering() if cov_idx else None)
-    corr = None
-    if setup is not None:
-        corr = gnss_obs.corrections(setup, adj.graph, adj.values, adj.gnss_factors,
-                                    prob.photo_ids, adj.ordering(), sigma0,
-                                    gnss_obs.reference_sigma_m(C, X[alive], prob.photo_f,
-                                                               prob.photo_sigma))
-        warnings += list(corr.warnings)
+    corr = _gnss_corrections(adj, prob, sigma0)
+    warnings += list(corr.warnings) if corr is not None else []
     if np.isnan(sig).any():
         warnings.append(warning("adjust.covariance_indeterminate",
                                 "marginal covariances are indeterminate (weak geometry)"))
-    psig = np.full((n_ph, 6), np.nan)
-    if covariance == "all" or (covariance is not None and covariance != "none"
-                               and n_ph <= PHOTO_SIGMA_MAX):
-        psig = photo_sigmas(adj.graph, adj.values, [pose_key(i) for i in range(n_ph)],
-                            frames.cam_to_photo_rotation)
+    psig = _photo_sigma(adj, covariance, n_ph)
     v_out = np.where(active[:, None], adj.v, np.nan)
     calibration, redundancy = (), res.redundancy
     if cal:
@@ -494,6 +467,59 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
         control_tests=tests, sigma0_test=loop.sigma0_test,
         iterations_total=loop.iterations_total, warnings=tuple(warnings),
         elapsed_s=time.perf_counter() - t0, gnss=corr, calibration=calibration)
+
+
+def _gnss_corrections(adj, prob, sigma0):
+    """The per-strip GNSS corrections with their sigmas and tests (None without GNSS)."""
+    if adj.gnss is None:
+        return None
+    return gnss_obs.corrections(adj.gnss, adj.graph, adj.values, adj.gnss_factors,
+                                prob.photo_ids, adj.ordering(), sigma0,
+                                gnss_obs.reference_sigma_m(adj.C, adj.X[adj.alive], prob.photo_f,
+                                                           prob.photo_sigma))
+
+
+def _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings):
+    """The GNSS observations of ``gnss`` mode (None: not used) and the datum check of the
+    control, the centre priors and the uncorrected GNSS centres (``warnings`` gains theirs)."""
+    setup = None if gnss is None else gnss_obs.prepare_gnss(block, prob.photo_ids, strip_of,
+                                                            gnss)
+    gnss_centres = []
+    if setup is not None:
+        warnings += gnss_obs.check_gnss_datum(setup, prob.control)
+        if setup.mode == "none":
+            # uncorrected antenna positions fix the datum like projection-centre priors
+            gnss_centres = [(int(i), A) for i, A in zip(setup.photo, setup.antenna_m)]
+    warnings += check_datum(prob.photo_ids, [strip_of.get(p, "?") for p in prob.photo_ids],
+                            prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
+                            [i for i, _ in cpriors + gnss_centres], point_xyz_m=prob.X0,
+                            centre_xyz_m=[c for _, c in cpriors + gnss_centres],
+                            attitude_priors=setup is not None and len(setup.imu_photo) > 0)
+    return setup
+
+
+def _chi2(res, adj, prob, cpriors, centre_sigma_m) -> float:
+    """The whitened sum of squares of every observation group: images, control, centre
+    priors, GNSS/IMU and the additional parameters' priors."""
+    chi2 = res.chi2 + float(np.sum(noise.prior_residuals(adj.X, prob.control) ** 2))
+    if cpriors:
+        chi2 += float(sum(np.sum((adj.C[i] - c) ** 2) for i, c in cpriors)
+                      / centre_sigma_m ** 2)
+    if adj.gnss is not None:
+        chi2 += gnss_obs.chi2(adj.gnss_factors, adj.values)
+    if adj.cal:
+        chi2 += adj.cal.prior_chi2()
+    return chi2
+
+
+def _photo_sigma(adj, covariance, n_ph):
+    """Sigmas of the exterior orientation (n, 6): with ``covariance`` ``all``, or any but
+    ``none`` on blocks of up to :data:`PHOTO_SIGMA_MAX` photos; NaN otherwise."""
+    if covariance == "all" or (covariance is not None and covariance != "none"
+                               and n_ph <= PHOTO_SIGMA_MAX):
+        return photo_sigmas(adj.graph, adj.values, [pose_key(i) for i in range(n_ph)],
+                            frames.cam_to_photo_rotation)
+    return np.full((n_ph, 6), np.nan)
 
 
 def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:

@@ -175,36 +175,45 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
             points=[n for n, d in zip(names, dist) if d > FAR_FACTOR * L],
             figures={"extent_m": L, "distance_m": float(dist.max())}))
     if len(plan_rows) >= 2:
-        _, span = line_spread(xy[plan_rows])
-        pts = _names(names[i] for i in plan_rows)
-        figures = {"span_m": span, "extent_m": L}
-        if span < DEGENERATE * L:
-            raise DegenerateGeometryError(
-                f"plan control {pts} spans only {span:.2f} m of a {L:.0f} m block: it "
-                "cannot fix the scale and rotation of the block; add plan control apart",
-                code="datum.plan_control_too_close", points=[names[i] for i in plan_rows],
-                figures=figures)
-        if span < WEAK * L:
-            warnings.append(warning(
-                "datum.plan_control_close", f"plan control {pts} spans only {span:.0f} m "
-                f"of a {L:.0f} m block: scale and rotation weakly determined",
-                points=[names[i] for i in plan_rows], figures=figures))
+        warnings += _plan_spread([names[i] for i in plan_rows], xy[plan_rows], L)
     if len(height_rows) >= 3 and len(C) == 0:
         # no centre priors: a roll about a ground line moves no plan point (flat ground)
         # and no height on it; the height control alone must be off one line
-        across, _ = line_spread(xy[height_rows])
-        pts = _names(names[i] for i in height_rows)
-        ids = [names[i] for i in height_rows]
-        figures = {"across_m": across, "extent_m": L}
-        if across < DEGENERATE * L:
-            raise DegenerateGeometryError(
-                f"height control {pts} lies on one line (within {across:.2f} m across a "
-                f"{L:.0f} m block): the block can roll about that line; add height control "
-                "off the line", code="datum.control_collinear", points=ids, figures=figures)
-        if across < WEAK * L:
-            warnings.append(warning(
-                "datum.control_nearly_collinear", f"height control {pts} is nearly on one "
-                f"line ({across:.0f} m across a {L:.0f} m block): the tilt across it is weak",
-                points=ids, figures=figures))
+        warnings += _height_line([names[i] for i in height_rows], xy[height_rows], L)
     return warnings
 
+
+def _plan_spread(ids, xy, L) -> list[Diagnostic]:
+    """Plan control must span the block to fix its scale and rotation: refused when it
+    spans under :data:`DEGENERATE` of the extent ``L``, warned under :data:`WEAK`."""
+    _, span = line_spread(xy)
+    pts = _names(ids)
+    figures = {"span_m": span, "extent_m": L}
+    if span < DEGENERATE * L:
+        raise DegenerateGeometryError(
+            f"plan control {pts} spans only {span:.2f} m of a {L:.0f} m block: it "
+            "cannot fix the scale and rotation of the block; add plan control apart",
+            code="datum.plan_control_too_close", points=ids, figures=figures)
+    if span < WEAK * L:
+        return [warning("datum.plan_control_close", f"plan control {pts} spans only "
+                        f"{span:.0f} m of a {L:.0f} m block: scale and rotation weakly "
+                        "determined", points=ids, figures=figures)]
+    return []
+
+
+def _height_line(ids, xy, L) -> list[Diagnostic]:
+    """Height control alone must be off one line: refused within :data:`DEGENERATE` of the
+    extent ``L`` across it, warned within :data:`WEAK`."""
+    across, _ = line_spread(xy)
+    pts = _names(ids)
+    figures = {"across_m": across, "extent_m": L}
+    if across < DEGENERATE * L:
+        raise DegenerateGeometryError(
+            f"height control {pts} lies on one line (within {across:.2f} m across a "
+            f"{L:.0f} m block): the block can roll about that line; add height control "
+            "off the line", code="datum.control_collinear", points=ids, figures=figures)
+    if across < WEAK * L:
+        return [warning("datum.control_nearly_collinear", f"height control {pts} is nearly "
+                        f"on one line ({across:.0f} m across a {L:.0f} m block): the tilt "
+                        "across it is weak", points=ids, figures=figures)]
+    return []

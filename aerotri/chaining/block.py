@@ -138,8 +138,8 @@ def assemble_block_detailed(block, *, block_ro: BlockRO, models: Sequence[Stereo
         The models formed from ``block_ro`` (:func:`aerotri.model.form_models`).
     partial : bool
         Leave out the strips that do not chain or cannot be put on the ground (their
-        reason in ``attached``, :attr:`Attachment.LEFT_OUT`) instead of raising: the pieces that
-        do chain, as seeds of block growing (:func:`aerotri.chaining.grow.grow_block`).
+        reason in ``attached``, :attr:`Attachment.LEFT_OUT`) instead of raising: the pieces
+        that do chain, as seeds of block growing (:func:`aerotri.chaining.grow.grow_block`).
 
     Raises
     ------
@@ -149,33 +149,12 @@ def assemble_block_detailed(block, *, block_ro: BlockRO, models: Sequence[Stereo
     """
     failed: dict | None = {} if partial else None
     built = _build_strips(block, block_ro, models, failed)
-    ground_nets, attached, reasons = {}, {}, {}
-    for sid, e in (failed or {}).items():
-        attached[sid] = StripAttachment(Attachment.LEFT_OUT, reason=str(e))
-    for sid, sn in built.items():
-        try:
-            ground_nets[sid] = orient_strip(sn, block.ground, "similarity").network
-            attached[sid] = StripAttachment(Attachment.CONTROL)
-        except DegenerateGeometryError as e:
-            reasons[sid] = str(e)
-    if not ground_nets:
-        raise DegenerateGeometryError(
-            "no strip of the block can be oriented on its own control: "
-            + "; ".join(reasons.values()), code="chaining.no_strip_on_control",
-            strips=list(reasons))
+    attached = {sid: StripAttachment(Attachment.LEFT_OUT, reason=str(e))
+                for sid, e in (failed or {}).items()}
+    ground_nets, reasons = _orient_on_control(block, built, attached)
     pending = [sid for sid in built if sid not in ground_nets]
     while pending:
-        best = None
-        for sid in pending:
-            sn = built[sid].network
-            pos = {}
-            for oid, onet in ground_nets.items():
-                for i, p in enumerate(onet.point_ids):
-                    pos.setdefault(p, []).append((oid, onet.XYZ_m[i]))
-            ties = [i for i, p in enumerate(sn.point_ids) if p in pos]
-            if best is None or len(ties) > len(best[1]):
-                best = (sid, ties, pos)
-        sid, ties, pos = best
+        sid, ties, pos = _best_tied(built, pending, ground_nets)
         sn = built[sid]
         if len(ties) < MIN_TIES and partial:
             for sid in pending:
@@ -191,30 +170,79 @@ def assemble_block_detailed(block, *, block_ro: BlockRO, models: Sequence[Stereo
                 f"strips (need {MIN_TIES}). Add control to strip {sid} or measure tie "
                 "points in its side overlap", code="chaining.strip_unattached", strips=[sid],
                 figures={"ties": len(ties), "need": MIN_TIES})
-        net = sn.network
-        tie_ids = [net.point_ids[i] for i in ties]
-        tgt = np.array([np.mean([x for _, x in pos[p]], axis=0) for p in tie_ids])
-        neighbours = sorted({o for p in tie_ids for o, _ in pos[p]})
-        m_b = _scale_number(ground_nets[neighbours[0]], block)
-        sig = 2.0 * m_b * block.camera_of(net.photo_ids[0]).sigma_mm / 1000.0
-        rows_c, known_c, W_c = control_of(net.point_ids, block.ground)
-        tie_set = set(ties)
-        keep = [k for k, r in enumerate(rows_c) if r not in tie_set]
-        src = np.vstack([net.XYZ_m[ties], net.XYZ_m[rows_c[keep]]])
-        dst = np.vstack([tgt, known_c[keep]])
-        W = np.vstack([np.full((len(ties), 3), 1.0 / sig ** 2), W_c[keep]])
-        fit = fit_similarity(src, dst, W, robust="huber" if len(ties) >= 5 else "none")
-        if not fit.ok:
-            raise DegenerateGeometryError(
-                f"strip {sid}: cannot attach it to strip(s) {', '.join(neighbours)} through "
-                f"its {len(ties)} tie points: {fit.reason}", code="chaining.attach_failed",
-                strips=[sid, *neighbours])
-        t = fit.transform
-        ground_nets[sid] = Network(net.photo_ids, t.rotate(net.R_photo_to_frame),
-                                   t.apply(net.C_m), net.point_ids, t.apply(net.XYZ_m))
+        ground_nets[sid], neighbours = _attach_by_ties(block, sid, sn, ties, pos, ground_nets)
         attached[sid] = StripAttachment(Attachment.TIES, tuple(neighbours))
         pending.remove(sid)
-    # union in block order
+    rejected = tuple((sid, m + 1, p) for sid, sn in built.items() for m, p in sn.rejected)
+    warnings = tuple(replace(w, message=f"strip {sid}: {w}") for sid, sn in built.items()
+                     for w in sn.warnings)
+    return BlockAssembly(_union(block, ground_nets), ground_nets, attached, rejected,
+                         warnings + _untied(built))
+
+
+def _orient_on_control(block, built, attached):
+    """Every built strip that its own control orients: the ground networks, and why each
+    other strip could not be (``attached`` gains the controlled ones)."""
+    ground_nets, reasons = {}, {}
+    for sid, sn in built.items():
+        try:
+            ground_nets[sid] = orient_strip(sn, block.ground, "similarity").network
+            attached[sid] = StripAttachment(Attachment.CONTROL)
+        except DegenerateGeometryError as e:
+            reasons[sid] = str(e)
+    if not ground_nets:
+        raise DegenerateGeometryError(
+            "no strip of the block can be oriented on its own control: "
+            + "; ".join(reasons.values()), code="chaining.no_strip_on_control",
+            strips=list(reasons))
+    return ground_nets, reasons
+
+
+def _best_tied(built, pending, ground_nets):
+    """The pending strip with the most tie points to the oriented ones: its id, the rows of
+    its ties and every oriented position of each point (id -> [(strip, X)])."""
+    best = None
+    for sid in pending:
+        sn = built[sid].network
+        pos = {}
+        for oid, onet in ground_nets.items():
+            for i, p in enumerate(onet.point_ids):
+                pos.setdefault(p, []).append((oid, onet.XYZ_m[i]))
+        ties = [i for i, p in enumerate(sn.point_ids) if p in pos]
+        if best is None or len(ties) > len(best[1]):
+            best = (sid, ties, pos)
+    return best
+
+
+def _attach_by_ties(block, sid, sn, ties, pos, ground_nets):
+    """Strip ``sid`` on the ground through its ties (at their mean oriented positions) and
+    its own control: its ground network and the strips it was tied to."""
+    net = sn.network
+    tie_ids = [net.point_ids[i] for i in ties]
+    tgt = np.array([np.mean([x for _, x in pos[p]], axis=0) for p in tie_ids])
+    neighbours = sorted({o for p in tie_ids for o, _ in pos[p]})
+    m_b = _scale_number(ground_nets[neighbours[0]], block)
+    sig = 2.0 * m_b * block.camera_of(net.photo_ids[0]).sigma_mm / 1000.0
+    rows_c, known_c, W_c = control_of(net.point_ids, block.ground)
+    tie_set = set(ties)
+    keep = [k for k, r in enumerate(rows_c) if r not in tie_set]
+    src = np.vstack([net.XYZ_m[ties], net.XYZ_m[rows_c[keep]]])
+    dst = np.vstack([tgt, known_c[keep]])
+    W = np.vstack([np.full((len(ties), 3), 1.0 / sig ** 2), W_c[keep]])
+    fit = fit_similarity(src, dst, W, robust="huber" if len(ties) >= 5 else "none")
+    if not fit.ok:
+        raise DegenerateGeometryError(
+            f"strip {sid}: cannot attach it to strip(s) {', '.join(neighbours)} through "
+            f"its {len(ties)} tie points: {fit.reason}", code="chaining.attach_failed",
+            strips=[sid, *neighbours])
+    t = fit.transform
+    return Network(net.photo_ids, t.rotate(net.R_photo_to_frame), t.apply(net.C_m),
+                   net.point_ids, t.apply(net.XYZ_m)), neighbours
+
+
+def _union(block, ground_nets) -> Network:
+    """The oriented strips as one network in block order: each photo once, each point at
+    the mean of its strips' positions."""
     photos, R, C = [], [], []
     seen = set()
     for s in block.strips:
@@ -238,12 +266,8 @@ def assemble_block_detailed(block, *, block_ro: BlockRO, models: Sequence[Stereo
             sums[p] = sums.get(p, 0.0) + X
             counts[p] = counts.get(p, 0) + 1
     pids = tuple(sums)
-    net = Network(tuple(photos), np.array(R), np.array(C), pids,
-                  np.array([sums[p] / counts[p] for p in pids]).reshape(-1, 3), frame="ground")
-    rejected = tuple((sid, m + 1, p) for sid, sn in built.items() for m, p in sn.rejected)
-    warnings = tuple(replace(w, message=f"strip {sid}: {w}") for sid, sn in built.items()
-                     for w in sn.warnings)
-    return BlockAssembly(net, ground_nets, attached, rejected, warnings + _untied(built))
+    return Network(tuple(photos), np.array(R), np.array(C), pids,
+                   np.array([sums[p] / counts[p] for p in pids]).reshape(-1, 3), frame="ground")
 
 
 def _untied(built: dict[str, StripNetwork]) -> tuple[Diagnostic, ...]:
