@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from aerotri.chaining.block import assemble_block_detailed
 from aerotri.chaining.gnss import navigation_start
 from aerotri.chaining.grow import StartFrom, grow_block
-from aerotri.diagnostics import Diagnostic, as_diagnostic, note, warning
+from aerotri.diagnostics import Diagnostic, note, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.model import StereoModel
 from aerotri.network import Network
@@ -97,7 +97,7 @@ def _after_chaining_failed(block, block_ro, models, e: DegenerateGeometryError) 
         return StartValues(g.network, tuple(block_ro.warnings) + tuple(g.warnings))
     g = _grow_from_chained(block, block_ro, models)
     resected = sorted(p for p, h in g.how.items() if h.kind is StartFrom.RESECTION)
-    failure = as_diagnostic(e.diagnostic())
+    failure = e.diagnostic()
     msg = (f"strip chaining failed ({failure.message}); start values by block growing from "
            "the models that solved" + (f", photo(s) {', '.join(resected)} by resection"
                                        if resected else ""))
