@@ -341,7 +341,7 @@ def measure(n_photos, a, colmap, rows, notes):
         if a.profile:
             profile_stages(block, opts, net)
         if warn:
-            notes.append(f"{n_ph} photos, chaining warnings: {'; '.join(warn)[:300]}")
+            notes.append(f"{n_ph} photos, chaining warnings: {'; '.join(map(str, warn))[:300]}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
