@@ -64,6 +64,7 @@ class GnssCell:
     n_check: int = 0
     warned: bool = False
     refused: str = ""
+    refused_code: str = ""
 
 
 def gnss_study(areas=("area1", "area5"), seed_offset: int = 0, progress=None) -> list[GnssCell]:
@@ -87,7 +88,8 @@ def gnss_study(areas=("area1", "area5"), seed_offset: int = 0, progress=None) ->
                                     else variant.removesuffix("+cal"),
                                     calibrate=SelfCalOptions(spec=CALIBRATE) if cal else None)
                 except AerotriError as e:
-                    out.append(GnssCell(area, layout, variant, refused=str(e).split(";")[0]))
+                    out.append(GnssCell(area, layout, variant, refused=str(e),
+                                        refused_code=e.code))
                     continue
                 except RuntimeError as e:
                     # gtsam's IndeterminateSystemException: the self-calibration's
@@ -139,5 +141,6 @@ def cells_as_dicts(cells) -> list[dict]:
 
     return [{"area": c.area, "control": c.layout, "gnss": c.variant, "m_x_m": f(c.m_x),
              "m_y_m": f(c.m_y), "m_z_m": f(c.m_z), "n_check": c.n_check,
-             "weak_corrections_warned": c.warned, "refused": c.refused or None}
+             "weak_corrections_warned": c.warned, "refused": c.refused or None,
+             "refused_code": c.refused_code or None}
             for c in cells]

@@ -15,12 +15,16 @@ from aerotri.study.gnss import GNSS_ERRORS, GnssCell, cells_as_dicts, format_gns
 def test_table_and_json_rows():
     cells = [GnssCell("area1", "strip", "no GNSS", 0.1, 0.2, 0.3, 10),
              GnssCell("area1", "strip", "shift-drift", 0.1, 0.2, 0.3, 10, warned=True),
-             GnssCell("area1", "corners", "none", refused="no start values")]
+             GnssCell("area1", "corners", "none", refused="no start values; add control",
+                      refused_code="grow.no_start_value")]
     text = format_gnss_study(cells)
     assert "10.0  20.0  30.0 w" in text and "--" in text and "29.0  22.0  12.0" in text
     rows = cells_as_dicts(cells)
     assert rows[0]["m_x_m"] == 0.1 and rows[2]["m_x_m"] is None
-    assert rows[2]["refused"] == "no start values" and rows[1]["weak_corrections_warned"]
+    # the refusal is kept whole, with its code (not cut at its first clause)
+    assert rows[2]["refused"] == "no start values; add control"
+    assert rows[2]["refused_code"] == "grow.no_start_value" and rows[1]["weak_corrections_warned"]
+    assert rows[0]["refused_code"] is None
 
 
 @pytest.mark.slow
