@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aerotri.adjust import adjust_bundle
+from aerotri.adjust.noise import AXES_OF_ROLE
 from aerotri.design.planned import PlannedBlock
 from aerotri.diagnostics import as_records, note, warning
 from aerotri.errors import DegenerateGeometryError
@@ -44,7 +45,6 @@ right-hand side take 2 x 8 u^2 bytes, 0.6 GB at this size; beyond it only the gt
 of the check points are computed)."""
 R_FLOOR = 1e-9
 """Redundancy numbers below this are uncontrolled observations (MDB infinite)."""
-_ROLE_AXES = {"control": (0, 1, 2), "horizontal": (0, 1), "vertical": (2,)}
 
 
 @dataclass(frozen=True, eq=False)
@@ -182,7 +182,7 @@ def _control_components(ground, point_ids):
         g = ground.get(p)
         if g is None:
             continue
-        for ax in _ROLE_AXES.get(ground.roles[g], ()):
+        for ax in AXES_OF_ROLE.get(ground.roles[g], ()):
             out.append((j, ax, float(ground.sigma_m[g, ax])))
     return out
 
