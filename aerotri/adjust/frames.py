@@ -27,8 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-P_PHOTO_TO_CAM = np.diag([1.0, -1.0, -1.0])
-"""Rotation from aerotri's photo frame to gtsam's camera frame (and back: P = P.T = P^-1)."""
+from aerotri.geometry.rotations import P_PHOTO_TO_CAM
 
 
 def photo_to_cam_rotation(R_photo_to_ground):

@@ -42,13 +42,11 @@ from aerotri.exchange.common import (
     write_ids,
 )
 from aerotri.geometry.collinearity import project_mm
-from aerotri.geometry.rotations import matrix_to_quat, quat_to_matrix
+from aerotri.geometry.rotations import P_PHOTO_TO_CAM, matrix_to_quat, quat_to_matrix
 from aerotri.io.atomic import atomic_write_text
 
 log = logging.getLogger(__name__)
 
-P_PHOTO_TO_CAM = np.diag([1.0, -1.0, -1.0])
-"""aerotri's photo frame to COLMAP's camera frame (a half turn about x; its own inverse)."""
 
 DEFAULT_PIXEL_SIZE_UM = 10.0
 """Default pixel size: any frame size given to 0.01 mm is a whole number of pixels."""

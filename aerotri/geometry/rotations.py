@@ -110,6 +110,10 @@ def wrap_angle(angle_rad):
 # Navigation attitudes (IMU): roll, pitch, heading of a body frame x forward, y right,
 # z down, relative to north-east-down axes; the ground frame is east-north-up (X, Y, Z).
 _NED_TO_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+P_PHOTO_TO_CAM = np.diag([1.0, -1.0, -1.0])
+"""aerotri's photo frame (x along the flight, y left, z up; rays (x, y, -f)) to the camera
+frame of gtsam and COLMAP (z forward, y down): a half turn about x, its own inverse."""
+
 _BODY_TO_PHOTO = np.diag([1.0, -1.0, -1.0])   # x forward, y right, z down -> y left, z up
 
 
