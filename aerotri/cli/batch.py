@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import click
 
 from aerotri.cli.options import (
@@ -11,11 +13,10 @@ from aerotri.cli.options import (
     csv_opt,
     json_opt,
     output_path_callback,
-    quiet,
 )
-from aerotri.design.batch import format_batch, run_batch, summary_csv, summary_rows
-from aerotri.io.atomic import atomic_write_text
-from aerotri.report.build import to_json_text, write_json
+from aerotri.cli.output import document, emit_json, emit_text, say, to_stdout
+from aerotri.design.batch import BATCH_SCHEMA, format_batch, run_batch, summary_body, summary_csv
+from aerotri.report.build import write_json
 
 
 @click.command("batch")
@@ -40,9 +41,7 @@ def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
     when any failed."""
     check_outputs({"BLOCK": list(blocks)},
                   {"--out": out_dir, "--json": json_path, "--csv": csv_path})
-    from pathlib import Path
-
-
+    to_stdout(json_path, csv_path)
     out = Path(out_dir) if out_dir else None
     n = len(blocks)
     done = []
@@ -51,26 +50,19 @@ def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
         done.append(item)
         if out is not None and item.report is not None:
             write_json(item.report, out / f"{item.name}.json")
-        if not quiet():
-            state = "ok" if item.ok else "FAILED"
-            click.echo(f"[{len(done)}/{n}] {item.name}: {state} ({item.seconds:.1f} s)",
-                       err=True)
+        say(f"{item.name}: {'ok' if item.ok else 'FAILED'} ({item.seconds:.1f} s)",
+            prefix=f"[{len(done)}/{n}] ")
 
     options = adjust_from(params)
     items = run_batch(list(blocks), options, workers=workers, scheduler=scheduler,
                       on_item=on_item)
-    rows = summary_rows(items)
-    summary = {"method": options.method, "blocks": rows,
-               "failed": [r["block"] for r in rows if not r["ok"]]}
-    click.echo(format_batch(items), nl=False, err=json_path == "-")
+    doc = document(BATCH_SCHEMA, summary_body(items, options.method), inputs=list(blocks),
+                   options={**options.as_dict(), "workers": workers, "scheduler": scheduler})
+    click.echo(format_batch(items), nl=False, err=to_stdout(json_path, csv_path))
     if out is not None:
-        write_json(summary, out / "summary.json")
-        atomic_write_text(out / "summary.csv", summary_csv(items))
-    if json_path == "-":
-        click.echo(to_json_text(summary), nl=False)
-    elif json_path:
-        write_json(summary, json_path)
-    if csv_path:
-        atomic_write_text(csv_path, summary_csv(items))
-    if summary["failed"]:
+        emit_json(out / "summary.json", doc)
+        emit_text(out / "summary.csv", summary_csv(items))
+    emit_json(json_path, doc)
+    emit_text(csv_path, None if csv_path is None else summary_csv(items))
+    if doc["failed"]:
         click.get_current_context().exit(1)

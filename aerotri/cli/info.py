@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from aerotri.cli.options import block_arg, check_outputs, json_opt, load_block
-from aerotri.report.build import to_json_text, write_json
+from aerotri.cli.output import document, emit_json, to_stdout
 from aerotri.report.tables import table
 from aerotri.summary import summarize
 
@@ -20,12 +20,23 @@ def info(block, json_path):
     Problems found on reading go to stderr (-q hides them)."""
     check_outputs({"BLOCK": block}, {"--json": json_path})
     s = summarize(load_block(block))
-    if json_path == "-":
-        click.echo(to_json_text(s), nl=False)
-        return
-    click.echo(format_summary(s))
-    if json_path is not None:
-        write_json(s, json_path)
+    click.echo(format_summary(s), err=to_stdout(json_path))
+    emit_json(json_path, document(INFO_SCHEMA, info_json(s), block=block))
+
+
+INFO_SCHEMA = "aerotri.info/1"
+"""Schema of ``aerotri info --json``: :func:`aerotri.summary.summarize` with units in the
+keys (``ground_extent_m`` or ``ground_extent_crs``: X, Y, Z ranges; ``forward_overlap``:
+fractions)."""
+
+
+def info_json(s: dict) -> dict:
+    """The summary with the unit of the ground extent in its key (metres, or the CRS's
+    units)."""
+    out = dict(s)
+    ext = out.pop("ground_extent", None)
+    out["ground_extent_crs" if s.get("crs") else "ground_extent_m"] = ext
+    return out
 
 
 def format_summary(s) -> str:

@@ -66,7 +66,7 @@ class LazyGroup(click.Group):
             return None
         module, attr, _ = COMMANDS[name]
         try:
-            return getattr(importlib.import_module(module), attr)
+            cmd = getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as e:  # command not built yet
             help_text = COMMANDS[name][2]
             reason = str(e)
@@ -78,6 +78,10 @@ class LazyGroup(click.Group):
                 raise AerotriError(f"'aerotri {name}' is not available in this build ({reason})")
 
             return missing
+        from aerotri.cli.output import add_verbosity
+
+        # -v / -q after the sub-command too (aerotri block X -v)
+        return add_verbosity(cmd)
 
     def format_commands(self, ctx, formatter):
         rows = [(name, COMMANDS[name][2]) for name in COMMANDS]

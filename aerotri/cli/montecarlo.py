@@ -3,11 +3,10 @@ serially or on Dask, resumable, with the spread of m_x, m_y, m_z."""
 
 from __future__ import annotations
 
-import sys
-
 import click
 
 from aerotri.cli.options import check_outputs, csv_opt, json_opt, output_path_callback, quiet
+from aerotri.cli.output import Progress, emit_text, say, to_stdout
 from aerotri.design.montecarlo import (
     Study,
     format_summary,
@@ -15,9 +14,10 @@ from aerotri.design.montecarlo import (
     result_text,
     run_study,
     summary_csv,
+    summary_document,
 )
 from aerotri.design.runner import backend_of, dask_available, local_workers
-from aerotri.io.atomic import atomic_write_text
+from aerotri.report.provenance import provenance
 from aerotri.simulation import PRESETS, preset
 
 
@@ -56,6 +56,7 @@ def montecarlo(preset_name, design_path, runs, seed, workers, serial, scheduler,
     whatever the back end or the number of workers."""
     check_outputs({"--design": design_path},
                   {"--out": out_dir, "--json": json_path, "--csv": csv_path})
+    to_stdout(json_path, csv_path)
 
     if (preset_name is None) == (design_path is None):
         raise click.UsageError("give exactly one of --preset and --design")
@@ -75,34 +76,27 @@ def montecarlo(preset_name, design_path, runs, seed, workers, serial, scheduler,
         click.echo("aerotri: dask.distributed is not installed: running serially "
                    "(pip install 'aerotri[dask]')", err=True)
     backend = backend_of(workers, scheduler)
+    prov = provenance(None, {"preset": preset_name, "design": design_path, "runs": runs,
+                             "seed": seed, "block_only": block_only, "workers": workers,
+                             "scheduler": scheduler, "out": str(out_dir)},
+                      inputs=[design_path] if design_path else [])
     bar = None
 
     def progress(done, total):
         nonlocal bar
-        if quiet():
-            return
         if bar is None:
-            bar = click.progressbar(length=total, label=f"{design.name} ({backend})",
-                                    file=sys.stderr, show_pos=True, show_eta=True)
-            bar.__enter__()
-            bar.update(done)
+            bar = Progress(f"{design.name} ({backend})", total, done=done).__enter__()
         else:
-            bar.update(done - bar.pos)
+            bar.set(done, "realisation done")
 
     try:
         out = run_study(study, out_dir, workers=workers, scheduler=scheduler,
-                        progress=progress)
+                        progress=progress, provenance=prov)
     finally:
         if bar is not None:
             bar.__exit__(None, None, None)
-    if not quiet():
-        click.echo(f"{out.computed} realisation(s) computed, {out.skipped} resumed from "
-                   f"{out.directory}, {out.wall_s:.1f} s ({out.backend})", err=True)
-    text = format_summary(out.summary)
-    click.echo(text, nl=False, err=json_path == "-")
-    if json_path == "-":
-        click.echo(result_text(out.summary), nl=False)
-    elif json_path:
-        atomic_write_text(json_path, result_text(out.summary))
-    if csv_path:
-        atomic_write_text(csv_path, summary_csv(out.summary))
+    say(f"{out.computed} realisation(s) computed, {out.skipped} resumed from "
+        f"{out.directory}, {out.wall_s:.1f} s ({out.backend})", prefix="")
+    click.echo(format_summary(out.summary), nl=False, err=to_stdout(json_path, csv_path))
+    emit_text(json_path, result_text(summary_document(out.summary, prov)))
+    emit_text(csv_path, summary_csv(out.summary))

@@ -237,9 +237,9 @@ def adjust_from(params: dict, **changes) -> AdjustOptions:
 
 
 def quiet() -> bool:
-    """``-q`` given to the ``aerotri`` group."""
+    """``-q`` given before or after the sub-command (:mod:`aerotri.cli.output`)."""
     ctx = click.get_current_context(silent=True)
-    return bool(ctx and ctx.find_root().params.get("quiet", 0) > 0)
+    return bool(ctx and (ctx.find_root().params.get("quiet") or 0) > 0)
 
 
 def load_block(path):

@@ -5,11 +5,11 @@ from __future__ import annotations
 import click
 
 from aerotri.cli.options import check_outputs, csv_opt, json_opt, output_path_callback
-from aerotri.design.plan import format_plan, plan_block
+from aerotri.cli.output import document, emit_json, emit_text, to_stdout
+from aerotri.design.plan import PLAN_COLUMNS, PLAN_SCHEMA, format_plan, plan_block
 from aerotri.design.planned import read_planned_block
-from aerotri.io.atomic import atomic_write_text
 from aerotri.network import footprints
-from aerotri.report.build import to_json_text, write_json
+from aerotri.report.build import rows_csv_text
 from aerotri.report.plan_plot import plot_plan
 
 
@@ -46,19 +46,13 @@ def plan(block, terrain_z_m, dem_path, geometry_only, weakest, json_path, csv_pa
                             dem=dem_path)
     res = plan_block(pb)
     rep = res.report()
-    to_stdout = json_path == "-"
-    click.echo(format_plan(res, weakest=weakest), nl=False, err=to_stdout)
-    if to_stdout:
-        click.echo(to_json_text(rep), nl=False)
-    elif json_path:
-        write_json(rep, json_path)
+    click.echo(format_plan(res, weakest=weakest), nl=False,
+               err=to_stdout(json_path, csv_path))
+    options = {"terrain_z_m": terrain_z_m, "dem": dem_path, "geometry_only": geometry_only}
+    emit_json(json_path, document(PLAN_SCHEMA, rep, block=block, options=options))
     if csv_path:
-        cols = ("point", "role", "X", "Y", "Z", "rays", "sigma_X", "sigma_Y", "sigma_Z",
-                "r_min", "mdb_mm", "effect_xy_m", "effect_z_m", "control_mdb_m")
-        lines = [",".join(cols)]
-        for p in rep["points"]:
-            lines.append(",".join("" if p[c] is None else str(p[c]) for c in cols))
-        atomic_write_text(csv_path, "\n".join(lines) + "\n")
+        emit_text(csv_path, rows_csv_text(rep["points"], PLAN_COLUMNS,
+                                          digits={"_m": 5, "_mm": 4}))
     if plot_path:
         _, fp = footprints(pb.block, pb.planned, Z_m=pb.terrain_Z_local_m, frame=pb.frame)
         plot_plan(plot_path, footprints_xy=fp, XY_m=pb.XYZ_crs_m(res.XYZ_m)[:, :2],

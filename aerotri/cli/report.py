@@ -2,17 +2,19 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict
-
 import click
 
 from aerotri.cli.options import adjust_from, adjust_options, check_outputs, json_opt, load_block
+from aerotri.cli.output import Progress, document, emit_json, to_stdout
 from aerotri.errors import AerotriError
 from aerotri.pipeline.strip import STRIP_METHODS
-from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, table4_row
-from aerotri.report.build import to_json_text, write_json
-from aerotri.report.provenance import input_checksum, provenance
+from aerotri.pipeline.table4 import columns_for, columns_note, paper_for, row_json, table4_row
 from aerotri.report.tables import format_table4
+
+
+TABLE4_SCHEMA = "aerotri.table4/2"
+"""Schema of ``aerotri report table4 --json`` (2: keys with units, the columns of the
+method)."""
 
 
 @click.group("report")
@@ -30,32 +32,30 @@ def report():
 def table4(blocks, strip_method, json_path, **params):
     """Single strips and the block of every BLOCK, with (propagated) and without (equal)
     parallax weights: check-point m_x, m_y, m_z in cm beside the paper's Table 4; with
-    --calibrate a column of the self-calibrating bundle too."""
+    --calibrate a column of the self-calibrating bundle too.  The bundle (default) shows
+    one block column: the weights reach it only through its initial values; with
+    --block-method independent-models the block with and without weights."""
     check_outputs({"BLOCK": list(blocks)}, {"--json": json_path})
     options = adjust_from(params)
     calibrate = options.calibrate
+    columns = columns_for(calibrate, options.method)
     rows = []
-    for path in blocks:
-        b = load_block(path)
-        click.echo(f"{b.name}: running ...", err=True)
-        rows.append(table4_row(b, options, strip_method=strip_method))
-    to_stdout = json_path == "-"
+    progress = Progress("report table4", len(blocks))
+    with progress:
+        for path in blocks:
+            b = load_block(path)
+            rows.append(table4_row(b, options, strip_method=strip_method))
+            progress.step(b.name)
     title = (f"Table 4: check-point RMS errors (cm); single strips by {strip_method}, "
-             f"block by {options.method}; with = propagated parallax weights, without = equal"
+             f"block by {options.method}; {columns_note(options.method)}"
              + (f"; self-calibrated: {calibrate.spec}" if calibrate is not None else ""))
-    click.echo(format_table4(rows, columns=columns_for(calibrate), paper=PAPER_TABLE4,
-                             title=title), nl=False, err=to_stdout)
-    if json_path is not None:
-        prov = provenance(None, {"strip_method": strip_method, **options.as_dict()})
-        prov["inputs"] = [input_checksum(p) for p in blocks]
-        rep = {"schema": "aerotri.table4/1", "provenance": prov,
-               "units": {"m_x, m_y, m_z": "m", "seconds": "s"},
-               "strip_method": strip_method, "block_method": options.method,
-               "rows": [asdict(r) for r in rows]}
-        if to_stdout:
-            click.echo(to_json_text(rep), nl=False)
-        else:
-            write_json(rep, json_path)
+    click.echo(format_table4(rows, columns=columns, paper=paper_for(columns), title=title),
+               nl=False, err=to_stdout(json_path))
+    emit_json(json_path, document(
+        TABLE4_SCHEMA, {"strip_method": strip_method, "block_method": options.method,
+                        "columns": list(columns), "columns_note": columns_note(options.method),
+                        "rows": [row_json(r) for r in rows]},
+        inputs=list(blocks), options={"strip_method": strip_method, **options.as_dict()}))
     cells = [c for r in rows for c in r.cells.values()]
     if cells and all(isinstance(c, str) for c in cells):
         # a table of failures only is no result: scripts must see it in the exit code

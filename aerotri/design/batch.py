@@ -101,7 +101,9 @@ def run_batch(paths: Sequence[str], options: AdjustOptions | None = None, *,
 
 
 def summary_rows(items: Sequence[BatchItem]) -> list[dict]:
-    """One row per block: check-point statistics, sigma0, predicted sigmas (metres)."""
+    """One row per block: photos, image observations (each an x, y pair), check points,
+    their RMS errors ``m_x_m`` ..., sigma0, rejected observations, the predicted a-priori
+    sigmas ``sigma_X_m`` ... (RMS over the check points; metres) and the seconds."""
     rows = []
     for it in items:
         row = {"block": it.name, "path": it.path, "ok": it.ok, "error": it.error or None}
@@ -110,11 +112,12 @@ def summary_rows(items: Sequence[BatchItem]) -> list[dict]:
             cp, adj, pr = r["check_points"], r["adjustment"], r["predicted"]
             # a-priori predicted sigmas (RMS over the check points), as aerotri block prints
             row.update(photos=len(r["photos"]), observations=adj["observations"],
-                       n_check=cp["n"], m_x=cp["m_x_m"], m_y=cp["m_y_m"], m_z=cp["m_z_m"],
-                       sigma0=adj["sigma0"], rejected=len(adj["rejected"]),
-                       sigma_X=pr.get("check_sX_apriori_m"),
-                       sigma_Y=pr.get("check_sY_apriori_m"),
-                       sigma_Z=pr.get("check_sZ_apriori_m"))
+                       n_check=cp["n"], m_x_m=cp["m_x_m"], m_y_m=cp["m_y_m"],
+                       m_z_m=cp["m_z_m"], sigma0=adj["sigma0"],
+                       rejected=len(adj["rejected"]),
+                       sigma_X_m=pr.get("check_sX_apriori_m"),
+                       sigma_Y_m=pr.get("check_sY_apriori_m"),
+                       sigma_Z_m=pr.get("check_sZ_apriori_m"), seconds_s=it.seconds)
         rows.append(row)
     return rows
 
@@ -134,9 +137,10 @@ def format_batch(items: Sequence[BatchItem]) -> str:
             continue
         s0 = r["sigma0"]
         lines.append(f"{r['block']:<16}{r['photos']:>7}{r['observations']:>7}"
-                     f"{r['n_check']:>6} {cm(r['m_x'])} {cm(r['m_y'])} {cm(r['m_z'])} "
-                     f"{'-' if s0 is None else format(s0, '.3f'):>7} {cm(r['sigma_X'])} "
-                     f"{cm(r['sigma_Y'])} {cm(r['sigma_Z'])} {r['rejected']:>4}")
+                     f"{r['n_check']:>6} {cm(r['m_x_m'])} {cm(r['m_y_m'])} "
+                     f"{cm(r['m_z_m'])} {'-' if s0 is None else format(s0, '.3f'):>7} "
+                     f"{cm(r['sigma_X_m'])} {cm(r['sigma_Y_m'])} {cm(r['sigma_Z_m'])} "
+                     f"{r['rejected']:>4}")
     lines.append("-" * len(head))
     bad = [it for it in items if not it.ok]
     lines.append(f"{len(items) - len(bad)} of {len(items)} block(s) adjusted")
@@ -145,9 +149,24 @@ def format_batch(items: Sequence[BatchItem]) -> str:
     return "\n".join(lines) + "\n"
 
 
+BATCH_SCHEMA = "aerotri.batch/1"
+"""Schema of batch ``summary.json`` and ``aerotri batch --json``."""
+SUMMARY_COLUMNS = ("block", "path", "ok", "photos", "observations", "n_check", "m_x_m",
+                   "m_y_m", "m_z_m", "sigma0", "rejected", "sigma_X_m", "sigma_Y_m",
+                   "sigma_Z_m", "seconds_s", "error")
+"""The columns of batch ``summary.csv`` (metres; the screen shows cm)."""
+
+
+def summary_body(items: Sequence[BatchItem], method: str) -> dict:
+    """The content of ``summary.json`` (without schema and provenance)."""
+    rows = summary_rows(items)
+    return {"method": method, "units": {"m_x_m ...": "m", "screen": "cm"},
+            "blocks": rows, "failed": [r["block"] for r in rows if not r["ok"]]}
+
+
 def summary_csv(items: Sequence[BatchItem]) -> str:
-    cols = ("block", "path", "ok", "photos", "observations", "n_check", "m_x", "m_y", "m_z",
-            "sigma0", "rejected", "sigma_X", "sigma_Y", "sigma_Z", "error")
+    """``summary.csv``: :data:`SUMMARY_COLUMNS`, one row per block."""
+    cols = SUMMARY_COLUMNS
     lines = [",".join(cols)]
     for r in summary_rows(items):
         vals = []

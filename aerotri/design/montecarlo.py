@@ -219,13 +219,16 @@ def result_text(result: dict) -> str:
 
 # -- summary -----------------------------------------------------------------------------
 
-def _band(values) -> dict:
+def _band(values, unit: str = "_m") -> dict:
+    """n, median, 5 % and 95 % percentiles and RMS of the finite ``values``; the keys but
+    ``n`` end in ``unit`` (``_m``; ``""`` for sigma0, a number)."""
     a = np.asarray([v for v in values if v is not None and math.isfinite(v)], float)
+    keys = [f"{k}{unit}" for k in ("median", "p5", "p95", "rms")]
     if not a.size:
-        return {"n": 0, "median": None, "p5": None, "p95": None, "rms": None}
+        return {"n": 0, **dict.fromkeys(keys)}
     lo, hi = np.percentile(a, PERCENTILES)
-    return {"n": int(a.size), "median": float(np.median(a)), "p5": float(lo),
-            "p95": float(hi), "rms": float(np.sqrt(np.mean(a * a)))}
+    return {"n": int(a.size), **dict(zip(keys, (float(np.median(a)), float(lo), float(hi),
+                                                float(np.sqrt(np.mean(a * a))))))}
 
 
 def summarise(study: Study, results: list[dict]) -> dict:
@@ -259,14 +262,14 @@ def summarise(study: Study, results: list[dict]) -> dict:
     s0 = [(r["cells"].get(BLOCK_COLUMN) or {}).get("sigma0") for r in results]
     for ax in "XYZ":
         a = [(r.get("predicted") or {}).get(f"sigma_{ax}") for r in results]
-        pred[f"sigma_{ax}"] = _band(a)["median"]
-        post[f"sigma_{ax}"] = _band(None if v is None or s is None else v * s
-                                    for v, s in zip(a, s0))["median"]
+        pred[f"sigma_{ax}_m"] = _band(a)["median_m"]
+        post[f"sigma_{ax}_m"] = _band(None if v is None or s is None else v * s
+                                      for v, s in zip(a, s0))["median_m"]
     out = {"study": study.identity(), "runs": len(results),
            "seeds": [study.seed, study.seed + len(results) - 1],
            "failed": sum(1 for r in results if "error" in r),
            "columns": cols,
-           "predicted": {"a_priori": pred, "a_posteriori": post, "sigma0": _band(s0),
+           "predicted": {"a_priori": pred, "a_posteriori": post, "sigma0": _band(s0, ""),
                          "note": "median over the realisations of the RMS over the check "
                                  "points of the marginal sigmas of the default block "
                                  "bundle; a_priori with sigma0 = 1, a_posteriori times "
@@ -275,15 +278,16 @@ def summarise(study: Study, results: list[dict]) -> dict:
     base = PRESETS.get(study.design.name)
     # the paper's numbers belong to the preset area as it is, not to a variant of it
     if paper is not None and base is not None and replace(study.design, seed=base.seed) == base:
-        out["paper"] = {"columns": {c: dict(zip(AXES, v)) for c, v in zip(COLUMNS, paper[:4])},
-                        "n_check": paper[4], "strips": paper[5], "unit": "cm"}
+        out["paper_cm"] = {"columns": {c: dict(zip(AXES, v))
+                                       for c, v in zip(COLUMNS, paper[:4])},
+                           "n_check": paper[4], "strips": paper[5]}
     return json_ready(out)
 
 
 def summary_csv(summary: dict) -> str:
     """One row per column and axis: median, p5, p95, rms (metres), paper (cm)."""
     lines = ["column,axis,n,median_m,p5_m,p95_m,rms_m,paper_cm"]
-    paper = (summary.get("paper") or {}).get("columns", {})
+    paper = (summary.get("paper_cm") or {}).get("columns", {})
 
     def f(v):
         return "" if v is None else repr(float(v))
@@ -292,12 +296,12 @@ def summary_csv(summary: dict) -> str:
         for ax in AXES:
             b = c[ax]
             p = paper.get(col, {}).get(ax)
-            lines.append(f"\"{col}\",{ax},{b['n']},{f(b['median'])},{f(b['p5'])},"
-                         f"{f(b['p95'])},{f(b['rms'])},{'' if p is None else p}")
+            lines.append(f"\"{col}\",{ax},{b['n']},{f(b['median_m'])},{f(b['p5_m'])},"
+                         f"{f(b['p95_m'])},{f(b['rms_m'])},{'' if p is None else p}")
     for kind in ("a_priori", "a_posteriori"):
         for ax in "XYZ":
             lines.append(f"\"predicted, {kind.replace('_', ' ')}\",sigma_{ax},"
-                         f"{summary['runs']},{f(summary['predicted'][kind][f'sigma_{ax}'])},,,,")
+                         f"{summary['runs']},{f(summary['predicted'][kind][f'sigma_{ax}_m'])},,,,")
     return "\n".join(lines) + "\n"
 
 
@@ -312,12 +316,13 @@ def format_summary(summary: dict) -> str:
     lines = [f"{name}: {summary['runs']} realisations (seeds {summary['seeds'][0]}.."
              f"{summary['seeds'][1]}), pipeline {st['pipeline']}; check-point RMS errors, cm: "
              "median [5 %, 95 %] over the realisations"]
-    paper = (summary.get("paper") or {}).get("columns", {})
+    paper = (summary.get("paper_cm") or {}).get("columns", {})
     head = (f"{'column':<22}{'ok':>5} |" + "|".join(f"{ax:^21}" for ax in AXES)
             + ("| paper m_x m_y m_z" if paper else ""))
     lines += [head, "-" * len(head)]
     for col, c in summary["columns"].items():
-        cells = "|".join(f"{cm(c[ax]['median'])} [{cm(c[ax]['p5'])},{cm(c[ax]['p95'])}] "
+        cells = "|".join(f"{cm(c[ax]['median_m'])} [{cm(c[ax]['p5_m'])},"
+                         f"{cm(c[ax]['p95_m'])}] "
                          for ax in AXES)
         p = paper.get(col)
         ptxt = ("| " + " ".join(f"{p[ax]:g}".rjust(4) for ax in AXES)) if p else ""
@@ -328,7 +333,7 @@ def format_summary(summary: dict) -> str:
                         ("a_posteriori", "predicted x sigma0")):
         vals = pr[kind]
         lines.append(f"{label:<22}{'':>5} |" + "|".join(
-            f"{cm(vals[f'sigma_{ax}'])}{'':16}" for ax in "XYZ"))
+            f"{cm(vals[f'sigma_{ax}_m'])}{'':16}" for ax in "XYZ"))
     s0 = pr["sigma0"]
     if s0["median"] is not None:
         lines.append(f"sigma0 of the block bundle: median {s0['median']:.3f} "
@@ -374,9 +379,20 @@ def timed_realisation(task: Task) -> tuple[str, float]:
     return text, time.perf_counter() - t0
 
 
+MONTECARLO_SCHEMA = "aerotri.montecarlo/1"
+"""Schema of a study's ``summary.json`` and of ``aerotri montecarlo --json``."""
+
+
+def summary_document(summary: dict, provenance: dict | None) -> dict:
+    """``summary.json``: the schema, the provenance of the run that wrote it, then the
+    :func:`summarise` content (every key with its unit)."""
+    return {"schema": MONTECARLO_SCHEMA, "provenance": provenance, **summary}
+
+
 def run_study(study: Study, directory, *, workers: int | None = None,
               scheduler: str | None = None,
-              progress: Callable[[int, int], None] | None = None) -> StudyOutcome:
+              progress: Callable[[int, int], None] | None = None,
+              provenance: dict | None = None) -> StudyOutcome:
     """Run the realisations missing from ``directory`` and summarise them all.
 
     Parameters
@@ -389,6 +405,8 @@ def run_study(study: Study, directory, *, workers: int | None = None,
     progress : callable, optional
         ``progress(done, total)`` after each realisation (``done`` counts those found
         done at the start).
+    provenance : dict, optional
+        The provenance of ``summary.json`` (:func:`summary_document`).
 
     Returns
     -------
@@ -419,7 +437,7 @@ def run_study(study: Study, directory, *, workers: int | None = None,
         raise AerotriError(f"{store.root}: results of realisation(s) "
                            f"{', '.join(map(str, missing[:10]))} missing after the run")
     summary = summarise(study, results)
-    store.write("summary.json", result_text(summary))
+    store.write("summary.json", result_text(summary_document(summary, provenance)))
     store.write("summary.csv", summary_csv(summary))
     wall = time.perf_counter() - t0
     store.write("timings.json", json.dumps(

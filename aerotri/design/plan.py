@@ -39,12 +39,22 @@ from aerotri.report.build import json_ready
 DELTA0 = 4.13
 """Baarda's non-centrality for alpha0 = 0.1 % (two-sided, one dimension), beta0 = 80 %."""
 ALPHA0, BETA0 = 0.001, 0.80
+PLAN_SCHEMA = "aerotri.plan/1"
+"""Schema of ``aerotri plan --json`` (:meth:`PlanResult.report` with its provenance)."""
+PLAN_COLUMNS = ("point", "role", "X_m", "Y_m", "Z_m", "rays", "sigma_X_m", "sigma_Y_m",
+                "sigma_Z_m", "r_min", "uncontrolled", "mdb_mm", "effect_xy_m", "effect_z_m",
+                "control_mdb_m")
+"""The columns of ``aerotri plan --csv`` (one row per point; empty: not computed, or
+uncontrolled)."""
 DENSE_MAX_UNKNOWNS = 6000
 """Largest system inverted densely for the redundancy numbers (the inverse and its
 right-hand side take 2 x 8 u^2 bytes, 0.6 GB at this size; beyond it only the gtsam sigmas
 of the check points are computed)."""
-R_FLOOR = 1e-9
-"""Redundancy numbers below this are uncontrolled observations (MDB infinite)."""
+R_UNCONTROLLED = 0.01
+"""Redundancy numbers below this are uncontrolled observations: a blunder there cannot be
+found (its MDB would exceed delta0 / 0.1 = 41 sigma; the x coordinates of a two-ray tie point
+have r ~ 1e-5), so no MDB and no effect are given for them (None, with the flag
+``uncontrolled``), nor for the points they belong to."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -118,8 +128,8 @@ class PlanResult:
             if not len(s):
                 return {"n": 0}
             r = np.sqrt(np.mean(s ** 2, axis=0))
-            return {"n": int(len(s)), "sigma_X": float(r[0]), "sigma_Y": float(r[1]),
-                    "sigma_Z": float(r[2])}
+            return {"n": int(len(s)), "sigma_X_m": float(r[0]), "sigma_Y_m": float(r[1]),
+                    "sigma_Z_m": float(r[2])}
 
         b = self.planned.block
         every = np.arange(len(self.point_ids))
@@ -143,15 +153,19 @@ class PlanResult:
                                      "topocentric frame" if self.planned.crs else ""),
                           "check": rms(self.select("check")), "all": rms(every)},
             "reliability": self._reliability_summary(),
-            "points": [{"point": p, "role": self.roles[k], "X": XYZ[k, 0],
-                        "Y": XYZ[k, 1], "Z": XYZ[k, 2],
-                        "rays": int(self.rays[k]), "sigma_X": self.sigma_m[k, 0],
-                        "sigma_Y": self.sigma_m[k, 1], "sigma_Z": self.sigma_m[k, 2],
-                        "r_min": self.r_min[k], "mdb_mm": self.mdb_mm[k],
+            "points": [{"point": p, "role": self.roles[k], "X_m": XYZ[k, 0],
+                        "Y_m": XYZ[k, 1], "Z_m": XYZ[k, 2],
+                        "rays": int(self.rays[k]), "sigma_X_m": self.sigma_m[k, 0],
+                        "sigma_Y_m": self.sigma_m[k, 1], "sigma_Z_m": self.sigma_m[k, 2],
+                        "r_min": self.r_min[k],
+                        "uncontrolled": bool(self.dense and self.mdb_mm[k] == np.inf),
+                        "mdb_mm": self.mdb_mm[k],
                         "effect_xy_m": self.effect_xy_m[k], "effect_z_m": self.effect_z_m[k],
                         "control_mdb_m": self.control_mdb_m[k]}
                        for k, p in enumerate(self.point_ids)],
             "observations": [{"photo": a, "point": q, "r_x": r[0], "r_y": r[1],
+                              "uncontrolled_x": bool(m[0] == np.inf),
+                              "uncontrolled_y": bool(m[1] == np.inf),
                               "mdb_x_mm": m[0], "mdb_y_mm": m[1]}
                              for a, q, r, m in zip(self.obs_photo, self.obs_point, self.obs_r,
                                                    self.obs_mdb_mm)],
@@ -165,7 +179,8 @@ class PlanResult:
         r = self.obs_r.ravel()
         m = self.obs_mdb_mm.ravel()
         fin = np.isfinite(m)
-        return {"computed": True, "r_min": float(r.min()), "r_median": float(np.median(r)),
+        return {"computed": True, "uncontrolled_below_r": R_UNCONTROLLED,
+                "r_min": float(r.min()), "r_median": float(np.median(r)),
                 "r_mean": float(r.mean()), "uncontrolled": int((~fin).sum()),
                 "mdb_median_mm": float(np.median(m[fin])) if fin.any() else None,
                 "mdb_max_mm": float(m[fin].max()) if fin.any() else None,
@@ -228,7 +243,8 @@ def _dense_reliability(pb: PlannedBlock, point_pos, photo_pos):
     h = np.einsum("nki,nij,nkj->nk", a, Qs, a)
     r = 1.0 - h
     with np.errstate(divide="ignore", invalid="ignore"):
-        k = np.where(r > R_FLOOR, DELTA0 / np.sqrt(np.clip(r, R_FLOOR, None)), np.inf)
+        k = np.where(r >= R_UNCONTROLLED,
+                     DELTA0 / np.sqrt(np.clip(r, R_UNCONTROLLED, None)), np.inf)
     mdb = k * sig[:, None]
     # effect of each MDB on its own point: Q a^T (nabla / sigma), rows of the point
     pcols = 6 * n_ph + 3 * pt[:, None] + np.arange(3)
@@ -299,7 +315,7 @@ def plan_block(pb: PlannedBlock, *, dense: bool | None = None) -> PlanResult:
         c_mdb = nan_k.copy()
         for (j, _, s), rc in zip(d["ctrl"], d["ctrl_r"]):
             r_pt[j] = min(r_pt[j], rc)
-            m = DELTA0 * s / np.sqrt(rc) if rc > R_FLOOR else np.inf
+            m = DELTA0 * s / np.sqrt(rc) if rc >= R_UNCONTROLLED else np.inf
             c_mdb[j] = m if np.isnan(c_mdb[j]) else max(c_mdb[j], m)
         fields_ = dict(r_min=r_pt, mdb_mm=mdb_pt, effect_xy_m=e_xy, effect_z_m=e_z,
                        control_mdb_m=c_mdb, obs_r=d["r"], obs_mdb_mm=d["mdb"])
@@ -343,27 +359,32 @@ def format_plan(result: PlanResult, *, weakest: int = 10) -> str:
         s = rep["predicted"][what]
         if s.get("n"):
             lines.append(f"predicted sigmas (a priori, RMS of {s['n']} {what} points, cm): "
-                         f"{cm(s['sigma_X'], 0)} {cm(s['sigma_Y'], 0)} {cm(s['sigma_Z'], 0)}")
+                         f"{cm(s['sigma_X_m'], 0)} {cm(s['sigma_Y_m'], 0)} "
+                         f"{cm(s['sigma_Z_m'], 0)}")
     rel = rep["reliability"]
     if rel.get("computed"):
         lines.append(f"redundancy numbers: min {rel['r_min']:.3f}, median {rel['r_median']:.3f}"
                      f"; minimal detectable blunders (delta0 {DELTA0}, alpha0 0.1 %, beta0 "
                      f"80 %): median {1000 * rel['mdb_median_mm']:.0f} um, max "
                      f"{1000 * rel['mdb_max_mm']:.0f} um"
-                     + (f", {rel['uncontrolled']} uncontrolled" if rel["uncontrolled"] else ""))
+                     + (f"; {rel['uncontrolled']} image coordinate(s) uncontrolled (r < "
+                        f"{R_UNCONTROLLED:g}: a blunder there cannot be found)"
+                        if rel["uncontrolled"] else ""))
     head = (f"{'point':<10} {'role':<10} {'rays':>4} {'sX':>6} {'sY':>6} {'sZ':>6} "
-            f"{'r_min':>6} {'MDB um':>7} {'dXY':>6} {'dZ':>6}")
+            f"{'r_min':>6} {'MDB um':>8} {'dXY':>6} {'dZ':>6}")
     lines += ["", "cm unless stated; r_min: smallest redundancy number of the point's "
-              "observations; dXY, dZ: effect of its largest MDB on it", head, "-" * len(head)]
+              "observations; dXY, dZ: effect of its largest MDB on it; uncontr.: an "
+              "observation of the point is uncontrolled (no MDB)", head, "-" * len(head)]
 
     def row(k):
         p = rep["points"][k]
         mdb = p["mdb_mm"]
-        return (f"{p['point']:<10} {p['role']:<10} {p['rays']:>4} {cm(p['sigma_X'])} "
-                f"{cm(p['sigma_Y'])} {cm(p['sigma_Z'])} "
+        mdb_txt = ("uncontr." if p["uncontrolled"] else
+                   "-" if mdb is None else format(1000 * mdb, ".0f"))
+        return (f"{p['point']:<10} {p['role']:<10} {p['rays']:>4} {cm(p['sigma_X_m'])} "
+                f"{cm(p['sigma_Y_m'])} {cm(p['sigma_Z_m'])} "
                 f"{'-' if p['r_min'] is None else format(p['r_min'], '.3f'):>6} "
-                f"{'-' if mdb is None else format(1000 * mdb, '.0f'):>7} "
-                f"{cm(p['effect_xy_m'])} {cm(p['effect_z_m'])}")
+                f"{mdb_txt:>8} {cm(p['effect_xy_m'])} {cm(p['effect_z_m'])}")
 
     for k in result.select("check"):
         lines.append(row(k))

@@ -35,11 +35,12 @@ from scipy.spatial import cKDTree
 
 from aerotri.block import Block, Exterior, GroundPoints, ImageObservations
 from aerotri.crs import LocalFrame
-from aerotri.diagnostics import Diagnostic, warning
+from aerotri.diagnostics import Diagnostic, note, warning
 from aerotri.errors import AerotriError
 from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import opk_to_matrix
 from aerotri.io.planned import PlannedFiles, read_planned_files
+from aerotri.model import intersect_rays
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
 from aerotri.terrain import DemGrid
@@ -228,6 +229,34 @@ def _in_frame(files: PlannedFiles, g_xyz):
     return local.ground, local.exterior, frame
 
 
+def _intersect_measured(files: PlannedFiles, ids, X_all, R, C, m_ph, m_pt, warnings):
+    """The measured points without planned coordinates (the tie points of a measured
+    block), intersected from their measured image coordinates with the planned exterior
+    orientation (least squares over their rays, :func:`aerotri.model.intersect_rays`):
+    ``ids`` and ``X_all`` with them appended.  Points on one photo stay out."""
+    known = set(ids)
+    new = sorted({q for q in m_pt if q not in known})
+    ppos = {p: i for i, p in enumerate(files.photos)}
+    rows = [k for k, (a, q) in enumerate(zip(m_ph, m_pt)) if q in set(new) and a in ppos]
+    if not rows:
+        return ids, X_all
+    npos = {q: j for j, q in enumerate(new)}
+    ph = np.array([ppos[m_ph[k]] for k in rows], int)
+    cams = [files.cameras[files.photos[i]] for i in ph]
+    pp = np.array([[c.x0_mm, c.y0_mm] for c in cams])
+    xy = np.asarray(files.measured["xy"], float)[rows] - pp
+    X = intersect_rays(R[ph], C[ph], xy, np.array([c.f_mm for c in cams]),
+                       np.array([npos[m_pt[k]] for k in rows], int), len(new))
+    ok = np.all(np.isfinite(X), axis=1)
+    if ok.any():
+        warnings.append(note("plan.ties_intersected", f"{int(ok.sum())} measured point(s) "
+                             "without planned coordinates intersected from their image "
+                             "coordinates with the planned exterior orientation",
+                             figures={"n_points": int(ok.sum())}))
+    return (list(ids) + [q for q, g in zip(new, ok) if g],
+            np.vstack([X_all, X[ok]]))
+
+
 def predict_planned_block(files: PlannedFiles, *,
                           terrain_Z_m: float | None = None) -> PlannedBlock:
     """Points, heights, frame and predicted image points of a planned block (module
@@ -254,9 +283,10 @@ def predict_planned_block(files: PlannedFiles, *,
         ph, pt = ph.ravel(), pt.ravel()
     else:
         ppos = {p: i for i, p in enumerate(photos)}
-        qpos = {p: i for i, p in enumerate(ids)}
         m_ph = [measured["photo_ids"][k] for k in measured["photo_idx"]]
         m_pt = [measured["point_ids"][k] for k in measured["point_idx"]]
+        ids, X_all = _intersect_measured(files, ids, X_all, R, C, m_ph, m_pt, warnings)
+        qpos = {p: i for i, p in enumerate(ids)}
         keep = [k for k, (a, b) in enumerate(zip(m_ph, m_pt)) if a in ppos and b in qpos]
         lost = sorted({m_pt[k] for k in range(len(m_pt)) if m_pt[k] not in qpos})
         if lost:

@@ -8,7 +8,13 @@ so they reach the block through the models: with ``--block-method independent-mo
 values (the bundle's observations are the image coordinates themselves, so its result
 hardly depends on them).
 
-With a self-calibration (``calibrate``) a fifth column is the block with propagated weights
+So the table shows only the columns that mean something for the block method
+(:func:`columns_for`): with ``independent-models`` the block with and without weights; with
+``bundle`` one block column (:data:`BUNDLE_COLUMN`, propagated weights for the initial
+values), since with and without would agree by construction (to the convergence
+tolerance); the single strips always both (their models are the relative orientations).
+
+With a self-calibration (``calibrate``) a further column is the block with propagated weights
 adjusted by the self-calibrating bundle (:mod:`aerotri.adjust.selfcal`); every block
 column's sigma0 is kept in ``Table4Row.sigma0``.
 """
@@ -16,7 +22,7 @@ column's sigma0 is kept in ``Table4Row.sigma0``.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 
 from aerotri.accuracy import Accuracy, accuracy, concat
 from aerotri.adjust.options import AdjustOptions
@@ -42,10 +48,57 @@ SELFCAL_COLUMN = "block, self-calibrated"
 """The column of the self-calibrating bundle (propagated weights)."""
 
 
-def columns_for(calibrate: SelfCalOptions | None) -> tuple[str, ...]:
-    """The table's columns: :data:`COLUMNS`, and :data:`SELFCAL_COLUMN` with a
-    self-calibration."""
-    return COLUMNS + ((SELFCAL_COLUMN,) if calibrate is not None else ())
+BUNDLE_COLUMN = "block"
+"""The one block column of a bundle block adjustment (propagated weights for the initial
+values; the bundle's result does not depend on them)."""
+UNITS = {"n": "", "n_x": "", "n_y": "", "n_z": ""}
+"""Fields of :class:`aerotri.accuracy.Accuracy` without a unit; the others are metres."""
+
+
+def columns_for(calibrate: SelfCalOptions | None, method: str = "bundle") -> tuple[str, ...]:
+    """The table's columns for the block ``method``: the single strips with and without
+    weights; the block with and without (independent models) or :data:`BUNDLE_COLUMN`
+    alone (bundle); and :data:`SELFCAL_COLUMN` with a self-calibration."""
+    blocks = (BUNDLE_COLUMN,) if method == "bundle" else COLUMNS[2:]
+    return COLUMNS[:2] + blocks + ((SELFCAL_COLUMN,) if calibrate is not None else ())
+
+
+def columns_note(method: str) -> str:
+    """Which columns the table shows for the block ``method``, and why (its title)."""
+    if method == "bundle":
+        return ("single strips with (propagated) and without (equal) parallax weights; one "
+                "bundle block column: its observations are the image coordinates, the weights "
+                "reach it only through the initial values (the paper's value shown is its "
+                "block with weights)")
+    return ("with = propagated parallax weights, without = equal, for the single strips and "
+            "the block (independent models: the weights act on its models)")
+
+
+def paper_for(columns) -> dict:
+    """The paper's Table 4 with its (m_x, m_y, m_z) triples in the order of ``columns``
+    (for :func:`aerotri.report.tables.format_table4`): the bundle column beside the
+    paper's block with weights, no value for a self-calibrated column."""
+    where = {c: i for i, c in enumerate(COLUMNS)} | {BUNDLE_COLUMN: 2}
+    out = {}
+    for area, p in PAPER_TABLE4.items():
+        cells = [p[where[c]] if c in where else () for c in columns][:4]
+        cells += [()] * (4 - len(cells))
+        out[area] = (*cells, p[4], p[5])
+    return out
+
+
+def row_json(row: "Table4Row") -> dict:
+    """A row as JSON (keys with units: the check-point statistics ``m_x_m`` ..., metres;
+    ``seconds_s``), a failed cell as ``{"error": message}``."""
+    def cell(a):
+        if isinstance(a, str):
+            return {"error": a}
+        return {f"{k}{UNITS.get(k, '_m')}": v for k, v in asdict(a).items()}
+
+    return {"block": row.block, "strips": row.strips, "n_check": row.n_check,
+            "cells": {c: cell(a) for c, a in row.cells.items()},
+            "seconds_s": dict(row.seconds), "notes": list(row.notes),
+            "sigma0": dict(row.sigma0)}
 
 
 @dataclass
@@ -78,7 +131,10 @@ def table4_row(block, options: AdjustOptions | None = None, *,
     for label, weights in WEIGHTS.items():
         which = "with weights" if label == "with" else "without"
         _strips_cell(row, f"single, {which}", block, strip_method, weights)
-        _block_cell(row, f"block, {which}", block, plain, weights)
+        if o.method != "bundle":
+            _block_cell(row, f"block, {which}", block, plain, weights)
+    if o.method == "bundle":
+        _block_cell(row, BUNDLE_COLUMN, block, plain, "propagated")
     if o.calibrate is not None:
         _block_cell(row, SELFCAL_COLUMN, block, o, "propagated")
     return row

@@ -10,6 +10,10 @@ traced to the input files and the options that produced it::
                "files": {"block.toml": "<sha256>", "image_points.csv": "<sha256>", ...},
                "sha256": "<sha256 over the file names and their checksums>"},
      "options": {...}}
+
+A command that reads several inputs (``batch``, ``report table4``) or a file (a Monte
+Carlo design) lists them in ``inputs`` (``input`` is then None); a command that reads
+nothing (``study``, ``montecarlo --preset``) has ``input`` None and ``inputs`` [].
 """
 
 from __future__ import annotations
@@ -36,7 +40,8 @@ def _sha256(path: Path) -> str:
 
 
 def input_checksum(block_dir) -> dict:
-    """SHA-256 of every block file present in ``block_dir`` and one over all of them.
+    """SHA-256 of every block file present in ``block_dir`` and one over all of them (of a
+    file: ``{"path": str, "sha256": hex}``).
 
     Returns
     -------
@@ -46,12 +51,15 @@ def input_checksum(block_dir) -> dict:
         missing optional file changes it too.
     """
     root = Path(block_dir)
+    if root.is_file():
+        return {"path": str(root), "sha256": _sha256(root)}
     files = {name: _sha256(root / name) for name in BLOCK_FILES if (root / name).is_file()}
     total = hashlib.sha256("".join(f"{n}\0{d}\n" for n, d in files.items()).encode())
     return {"path": str(root), "files": files, "sha256": total.hexdigest()}
 
 
-def provenance(block_dir=None, options: dict | None = None, argv=None) -> dict:
+def provenance(block_dir=None, options: dict | None = None, argv=None,
+               inputs=None) -> dict:
     """The ``provenance`` entry of a report.
 
     Parameters
@@ -62,6 +70,8 @@ def provenance(block_dir=None, options: dict | None = None, argv=None) -> dict:
         The options in force, JSON-ready (units in the keys).
     argv : sequence of str, optional
         The command line (default ``sys.argv``, with the program shown as ``aerotri``).
+    inputs : sequence of str or Path, optional
+        Several inputs (block directories or files), each with :func:`input_checksum`.
     """
     args = list(sys.argv if argv is None else argv)
     if args:
@@ -70,4 +80,5 @@ def provenance(block_dir=None, options: dict | None = None, argv=None) -> dict:
             "command": shlex.join(args),
             "created_utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
             "input": None if block_dir is None else input_checksum(block_dir),
+            "inputs": [input_checksum(p) for p in (inputs or ())],
             "options": dict(options or {})}
