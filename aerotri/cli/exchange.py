@@ -4,11 +4,13 @@ COLMAP, BAL and PAT-B to and from a block directory (parsing only; the work is i
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import click
 
 from aerotri.cli.options import check_outputs
+from aerotri.cli.output import say
 from aerotri.errors import AerotriError
 from aerotri.exchange import load_oriented, write_imported
 from aerotri.exchange.bal import export_bal, import_bal
@@ -16,6 +18,7 @@ from aerotri.exchange.colmap import DEFAULT_PIXEL_SIZE_UM, export_colmap, import
 from aerotri.exchange.common import read_strip_file
 from aerotri.exchange.patb import ORI_MATRICES, export_patb, import_patb
 from aerotri.exchange.photomodeler import import_photomodeler
+from aerotri.report.provenance import input_checksum
 
 FORMATS = ("colmap", "bal", "patb")
 IMPORT_FORMATS = FORMATS + ("photomodeler",)
@@ -88,19 +91,48 @@ def import_(fmt, inputs, out_block, pixel_size_um, ori_matrix, strip_file, units
                f"{len(imp.point_ids)} 3-D points")
 
 
+def block_of_report(source) -> str | None:
+    """The block a report directory names (``report.json``'s provenance input), when SOURCE
+    has no block.toml; None for a block directory, or a report without one.  A block
+    whose files changed since the report is used with a warning (the checksums differ)."""
+    src = Path(source)
+    rep = src / "report.json"
+    if (src / "block.toml").is_file() or not rep.is_file():
+        return None
+    try:
+        inp = (json.loads(rep.read_text()).get("provenance") or {}).get("input") or {}
+    except (OSError, ValueError) as e:
+        raise AerotriError(f"{rep}: cannot read the block it names ({e}); give --block BLOCK")
+    path = inp.get("path")
+    if not path:
+        return None
+    cands = [Path(path)] + ([src.parent / path] if not Path(path).is_absolute() else [])
+    found = next((c for c in cands if (c / "block.toml").is_file()), None)
+    if found is None:
+        raise AerotriError(f"{rep}: the block it names, {path}, is not there (from here or "
+                           f"beside the report); give --block BLOCK")
+    if inp.get("sha256") and input_checksum(found)["sha256"] != inp["sha256"]:
+        say(f"{found}: the block's files changed since {rep} was written; the export "
+            "takes the report's orientation with the block's current files",
+            prefix="aerotri: warning: ")
+    return str(found)
+
+
 @click.command("export")
 @click.argument("fmt", metavar="FORMAT", type=click.Choice(FORMATS))
 @click.argument("source", type=click.Path(exists=True, file_okay=False))
 @click.argument("out", type=click.Path())
 @click.option("--block", "block_dir", type=click.Path(exists=True, file_okay=False),
-              default=None, help="The block, when SOURCE is a report directory (exterior.csv, "
-                                 "points.csv) without block.toml.")
+              default=None, help="The block of a report directory SOURCE (exterior.csv, "
+                                 "points.csv; default: the block its report.json names).")
 @pixel_opt
 @ori_opt
 def export(fmt, source, out, block_dir, pixel_size_um, ori_matrix):
     """Write the oriented block SOURCE (exterior.csv; 3-D points from points.csv, else the
     control, else intersected rays) as a COLMAP text model (OUT a directory), a BAL file
     (OUT a file) or PAT-B files (OUT a directory)."""
+    if block_dir is None:
+        block_dir = block_of_report(source)
     check_outputs({"SOURCE": source, "--block": block_dir}, {"OUT": out})
     oriented = load_oriented(source, block_dir)
     if fmt == "colmap":

@@ -83,6 +83,12 @@ class LazyGroup(click.Group):
         # -v / -q after the sub-command too (aerotri block X -v)
         return add_verbosity(cmd)
 
+    def parse_args(self, ctx, args):
+        # the command line as typed, for the provenance of the reports (not sys.argv: a
+        # run inside another program, a test, has its own)
+        ctx.meta["aerotri.argv"] = ["aerotri", *args]
+        return super().parse_args(ctx, args)
+
     def format_commands(self, ctx, formatter):
         rows = [(name, COMMANDS[name][2]) for name in COMMANDS]
         with formatter.section("Commands"):

@@ -29,7 +29,7 @@ from aerotri.simulation import PRESETS, preset
                                  "fields to change).")
 @click.option("--runs", type=click.IntRange(min=1), required=True,
               help="Number of realisations.")
-@click.option("--seed", type=int, default=None,
+@click.option("--seed", type=click.IntRange(min=0), default=None,
               help="First seed: realisation i uses seed + i (default: the design's seed).")
 @click.option("--workers", type=click.IntRange(min=0), default=None,
               help="Worker processes of the embedded Dask LocalCluster (default: the CPU "

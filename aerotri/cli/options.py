@@ -271,7 +271,8 @@ def calibrate_options(f):
                      help="Self-calibration: none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 b2), "
                           "ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
                           "brown:k1,k2,p1,p2), per camera."),
-        click.option("--ap-prior", "ap_prior_mm", type=float, default=PRIOR_MM,
+        click.option("--ap-prior", "ap_prior_mm", type=click.FloatRange(min=0, min_open=True),
+                     default=PRIOR_MM,
                      show_default=True,
                      help="A-priori sigma of every additional parameter, as its displacement "
                           "(mm) at the reference radius (Brown r0, Ebner grid spacing)."),

@@ -39,10 +39,10 @@ DIMENSIONLESS = frozenset({
     "beta0", "uncontrolled_below_r", "chi2", "redundancy", "ratio", "t", "f_test", "p_value",
     "condition", "correlation", "scale", "rho", "k", "rays", "n", "reject_threshold",
     "gtsam_cost_initial", "gtsam_cost_final", "tol", "forward_overlap", "side_overlap",
-    "blunder_rate", "film_affinity", "film_shear", "film_sigma",
+    "blunder_rate", "film_affinity", "film_shear", "film_sigma", "connection_rms",
 })
 """Numeric keys that are numbers without a unit (statistics, counts, redundancy numbers,
-ratios); every other key with a non-integer number carries a suffix of
+ratios, fractions; ``connection_rms`` is in strip units: the first base = 1); every other key with a non-integer number carries a suffix of
 :data:`UNIT_SUFFIXES`."""
 
 

@@ -49,10 +49,11 @@ def _iterations_json(it: dict) -> dict:
               help="--table gnss: presets whose geometry the study simulates (comma-separated).")
 @click.option("--pairs", "n_pairs", type=click.IntRange(1), default=120, show_default=True,
               help="Number of simulated stereo pairs (the paper used 120).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=click.IntRange(min=0), default=0, show_default=True,
+              help="Seed of the simulated pairs.")
 @click.option("--sigma", "sigma_mm", type=click.FloatRange(min=0, min_open=True), default=0.010,
               show_default=True, help="Image-coordinate noise, mm.")
-@click.option("--tilt", "tilt_deg", type=float, default=1.0, show_default=True,
+@click.option("--tilt", "tilt_deg", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Standard deviation of the photo tilts, degrees.")
 @click.option("--weights", type=click.Choice(["equal", "antipov", "propagated"]), default="equal",
               show_default=True, help="Parallax weights for Tables 1-2 (Table 3 compares them).")

@@ -69,10 +69,16 @@ def provenance(block_dir=None, options: dict | None = None, argv=None,
     options : dict, optional
         The options in force, JSON-ready (units in the keys).
     argv : sequence of str, optional
-        The command line (default ``sys.argv``, with the program shown as ``aerotri``).
+        The command line (default: the arguments of the running ``aerotri`` command, else
+        ``sys.argv``; the program shown as ``aerotri``).
     inputs : sequence of str or Path, optional
         Several inputs (block directories or files), each with :func:`input_checksum`.
     """
+    if argv is None:
+        import click
+
+        ctx = click.get_current_context(silent=True)
+        argv = ctx.meta.get("aerotri.argv") if ctx is not None else None
     args = list(sys.argv if argv is None else argv)
     if args:
         args[0] = "aerotri"

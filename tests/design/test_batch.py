@@ -44,7 +44,7 @@ def test_batch_cli_goes_on_after_a_failure(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["failed"] == ["broken"]
     assert [b["ok"] for b in s["blocks"]] == [True, False, True]
-    assert s["blocks"][0]["m_z"] == s["blocks"][2]["m_z"] > 0
+    assert s["blocks"][0]["m_z_m"] == s["blocks"][2]["m_z_m"] > 0
     lines = (tmp_path / "s.csv").read_text().splitlines()
     assert lines[0].startswith("block,path,ok") and len(lines) == 4
 
