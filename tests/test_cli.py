@@ -62,13 +62,15 @@ def test_info_summary(tmp_path):
     assert "3 in 1 strip(s), 2 model(s)" in res.output
     assert "control 1" in res.output and "check 1" in res.output
     res = CliRunner().invoke(cli, ["info", "--json", "-", str(d)])
-    s = json.loads(res.output)
+    s = json.loads(res.stdout)
+    assert s["schema"] == "aerotri.info/1" and s["provenance"]["input"]["sha256"]
     assert s["models"] == 2 and s["strips"][0]["common_points"] == [8, 8]
     assert s["roles"]["horizontal"] == 1 and s["rays_per_point"] == {"3": 8}
     # --json PATH as every other command: the table on stdout, the same JSON in the file
     res = CliRunner().invoke(cli, ["info", "--json", str(tmp_path / "info.json"), str(d)])
     assert res.exit_code == 0 and "3 in 1 strip(s)" in res.output
-    assert json.loads((tmp_path / "info.json").read_text()) == s
+    f = json.loads((tmp_path / "info.json").read_text())
+    assert f.pop("provenance")["command"] != s.pop("provenance")["command"] and f == s
 
 
 def test_info_prints_each_reading_problem_once(tmp_path):

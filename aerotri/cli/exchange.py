@@ -102,7 +102,8 @@ def block_of_report(source) -> str | None:
     try:
         inp = (json.loads(rep.read_text()).get("provenance") or {}).get("input") or {}
     except (OSError, ValueError) as e:
-        raise AerotriError(f"{rep}: cannot read the block it names ({e}); give --block BLOCK")
+        raise AerotriError(f"{rep}: cannot read the block it names ({e}); give --block "
+                           "BLOCK") from None
     path = inp.get("path")
     if not path:
         return None

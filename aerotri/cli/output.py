@@ -42,7 +42,8 @@ DIMENSIONLESS = frozenset({
     "blunder_rate", "film_affinity", "film_shear", "film_sigma", "connection_rms",
 })
 """Numeric keys that are numbers without a unit (statistics, counts, redundancy numbers,
-ratios, fractions; ``connection_rms`` is in strip units: the first base = 1); every other key with a non-integer number carries a suffix of
+ratios, fractions; ``connection_rms`` is in strip units: the first base = 1); every other
+key with a non-integer number carries a suffix of
 :data:`UNIT_SUFFIXES`."""
 
 

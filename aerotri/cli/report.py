@@ -11,7 +11,6 @@ from aerotri.pipeline.strip import STRIP_METHODS
 from aerotri.pipeline.table4 import columns_for, columns_note, paper_for, row_json, table4_row
 from aerotri.report.tables import format_table4
 
-
 TABLE4_SCHEMA = "aerotri.table4/2"
 """Schema of ``aerotri report table4 --json`` (2: keys with units, the columns of the
 method)."""

@@ -8,8 +8,13 @@ from pathlib import Path
 import click
 
 from aerotri.adjust.options import AdjustOptions
-from aerotri.cli.options import calibrate_options, check_outputs, json_opt, load_block, \
-    selfcal_options
+from aerotri.cli.options import (
+    calibrate_options,
+    check_outputs,
+    json_opt,
+    load_block,
+    selfcal_options,
+)
 from aerotri.cli.output import Progress, document, emit_json, say, to_stdout
 from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, paper_for, row_json, table4_row
 from aerotri.relative import ROOptions

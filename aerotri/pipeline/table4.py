@@ -87,7 +87,7 @@ def paper_for(columns) -> dict:
     return out
 
 
-def row_json(row: "Table4Row") -> dict:
+def row_json(row: Table4Row) -> dict:
     """A row as JSON (keys with units: the check-point statistics ``m_x_m`` ..., metres;
     ``seconds_s``), a failed cell as ``{"error": message}``."""
     def cell(a):

@@ -64,8 +64,8 @@ def test_serial_results_and_summary(tmp_path, small):
     col = s["columns"][BLOCK_COLUMN]
     vals = [json.loads((tmp_path / "s" / "results" / f"{i:06d}.json").read_text())
             ["cells"][BLOCK_COLUMN]["m_z"] for i in range(3)]
-    assert col["m_z"]["median"] == pytest.approx(np.median(vals))
-    assert col["m_z"]["p5"] <= col["m_z"]["median"] <= col["m_z"]["p95"]
+    assert col["m_z"]["median_m"] == pytest.approx(np.median(vals))
+    assert col["m_z"]["p5_m"] <= col["m_z"]["median_m"] <= col["m_z"]["p95_m"]
     assert set(s["columns"]) == {BLOCK_COLUMN}
     text = format_summary(s)
     assert "predicted (a priori)" in text and BLOCK_COLUMN in text
@@ -82,11 +82,11 @@ def test_paper_values_beside_a_preset_area():
                                                 for c in COLUMNS},
             "predicted": None, "check_points": []}
     s = summarise(st, [fake])
-    assert s["paper"]["columns"]["block, without"] == {"m_x": 12, "m_y": 12, "m_z": 6.5}
+    assert s["paper_cm"]["columns"]["block, without"] == {"m_x": 12, "m_y": 12, "m_z": 6.5}
     assert "paper" in format_summary(s)
     # a variant of the area is not the paper's design
     variant = Study(preset("area5", control="corners"), runs=1, seed=105)
-    assert "paper" not in summarise(variant, [fake])
+    assert "paper_cm" not in summarise(variant, [fake])
 
 
 def test_resume_recomputes_only_the_missing_realisation(tmp_path, small):
@@ -190,7 +190,7 @@ def test_predicted_and_monte_carlo_sigmas_agree_on_a_correct_model(tmp_path):
         q = float(np.sum((d[:, k] / s[:, k]) ** 2))
         assert lo < q < hi, (ax, q, lo, hi)
         # the same band on the ratio of Monte Carlo RMS to RMS predicted sigma
-        ratio = out.summary["columns"][BLOCK_COLUMN][f"m_{ax}"]["rms"] \
+        ratio = out.summary["columns"][BLOCK_COLUMN][f"m_{ax}"]["rms_m"] \
             / np.sqrt(np.mean(s[:, k] ** 2))
         assert np.sqrt(lo / n) * 0.95 < ratio < np.sqrt(hi / n) * 1.05, (ax, ratio)
     s0 = out.summary["predicted"]["sigma0"]["median"]

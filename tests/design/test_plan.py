@@ -12,7 +12,7 @@ import pytest
 from click.testing import CliRunner
 
 from aerotri.cli.main import cli
-from aerotri.design.plan import DELTA0, _dense_reliability, plan_block
+from aerotri.design.plan import DELTA0, R_UNCONTROLLED, _dense_reliability, format_plan, plan_block
 from aerotri.design.planned import read_planned_block
 from aerotri.diagnostics import with_code
 from aerotri.errors import BlockFormatError
@@ -72,7 +72,7 @@ def test_plan_sigmas_match_the_bundle_on_simulated_measurements(area5_plan):
     assert np.all(np.abs(ratio - 1) < 0.03), ratio
     rep = res.report()
     for ax in "XYZ":
-        assert rep["predicted"]["check"][f"sigma_{ax}"] == pytest.approx(
+        assert rep["predicted"]["check"][f"sigma_{ax}_m"] == pytest.approx(
             run.result.predicted()[f"sigma_{ax}"], rel=0.01)
 
 
@@ -96,8 +96,15 @@ def test_redundancy_numbers_sum_to_the_redundancy(area5_plan):
     assert np.all(d["r"] > -1e-9) and np.all(d["r"] < 1 + 1e-9)
     # Baarda's MDB of an image coordinate
     sig = pb.block.camera_of(pb.block.photos[0]).sigma_mm
-    ok = d["r"] > 1e-6
+    ok = d["r"] >= R_UNCONTROLLED
     np.testing.assert_allclose(d["mdb"][ok], DELTA0 * sig / np.sqrt(d["r"][ok]))
+    # below R_UNCONTROLLED an observation is uncontrolled: no MDB (null and flagged)
+    assert np.all(np.isinf(d["mdb"][~ok])) and (~ok).any()
+    rep = res.report()
+    unc = [o for o in rep["observations"] if o["uncontrolled_x"]]
+    assert unc and all(o["mdb_x_mm"] is None for o in unc)
+    assert all(p["mdb_mm"] is None and p["effect_z_m"] is None
+               for p in rep["points"] if p["uncontrolled"])
     # a point on two photos without control has no check on its x-parallax; 4 rays and
     # more are well checked
     roles = np.array(res.roles, dtype=object)
@@ -171,7 +178,7 @@ def test_crs_design_matches_the_bundle_in_the_same_local_frame(tmp_path):
     truth = dict(zip(t.point_ids, t.XYZ_m))
     rep = {p["point"]: p for p in res.report()["points"]}
     for p in ids:
-        np.testing.assert_allclose([rep[p][c] for c in "XYZ"], truth[p], atol=1e-5)
+        np.testing.assert_allclose([rep[p][f"{c}_m"] for c in "XYZ"], truth[p], atol=1e-5)
     assert "east, north, up" in res.report()["predicted"]["note"]
 
 
@@ -232,8 +239,8 @@ def test_cli_plan_with_dem(tmp_path):
     rep = json.loads((tmp_path / "p.json").read_text())
     assert rep["design"]["dem"] == "slope.asc"
     ties = [p for p in rep["points"] if p["role"] == "tie"]
-    np.testing.assert_allclose([p["Z"] for p in ties],
-                               [100.0 + 0.02 * (p["X"] - lo[0]) for p in ties], atol=1e-9)
+    np.testing.assert_allclose([p["Z_m"] for p in ties],
+                               [100.0 + 0.02 * (p["X_m"] - lo[0]) for p in ties], atol=1e-9)
 
 
 def test_cli_plan(tmp_path):
@@ -276,4 +283,30 @@ def test_standard_tie_points_rebuild_the_simulated_layout(tmp_path, area5_plan):
     assert abs(len(pb.block.image) - len(truth_plan.planned.block.image)) <= 10
     a, b = res.report()["predicted"]["check"], truth_plan.report()["predicted"]["check"]
     for ax in "XYZ":
-        assert a[f"sigma_{ax}"] == pytest.approx(b[f"sigma_{ax}"], rel=0.05)
+        assert a[f"sigma_{ax}_m"] == pytest.approx(b[f"sigma_{ax}_m"], rel=0.05)
+
+
+def test_plan_of_a_measured_block_intersects_its_tie_points(tmp_path):
+    """The demo block with its true exterior orientation and its measured image points:
+    the tie points have no planned coordinates, so they are intersected from their
+    measurements (before: 'the planned normal equations are singular'); the plan then
+    predicts the check-point sigmas of the bundle on the same block."""
+    demo = Path(__file__).resolve().parents[2] / "sample_blocks" / "demo"
+    d = tmp_path / "demo"
+    shutil.copytree(demo, d)
+    shutil.copy(d / "truth" / "exterior.csv", d / "exterior.csv")
+    pb = read_planned_block(d)
+    assert with_code(pb.warnings, "plan.ties_intersected")[0].figures[0][1] == 38
+    res = plan_block(pb)
+    assert len(res.point_ids) == 55 and len(res.obs_photo) == 156
+    run = run_block(read_block(demo), covariance="check")
+    pred = run.result.predicted()
+    rep = res.report()
+    for ax in "XYZ":
+        assert rep["predicted"]["check"][f"sigma_{ax}_m"] == pytest.approx(
+            pred[f"sigma_{ax}"], rel=0.02)
+    # two-ray points: their x coordinates are uncontrolled, shown so (no 10^4 um MDB)
+    two = [p for p in rep["points"] if p["rays"] == 2 and p["role"] == "tie"]
+    assert two and all(p["uncontrolled"] and p["mdb_mm"] is None for p in two)
+    assert "uncontr." in format_plan(res)
+    assert rep["reliability"]["mdb_max_mm"] < 1.0

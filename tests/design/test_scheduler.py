@@ -83,9 +83,13 @@ def test_study_through_an_external_scheduler(tmp_path):
             assert r.exit_code == 0, r.output
             runs[name] = json.loads((tmp_path / name / "timings.json").read_text())
         assert runs["cli-remote"]["backend"] == "scheduler"
-        for f in ("results/000000.json", "results/000001.json", "summary.json"):
+        for f in ("results/000000.json", "results/000001.json"):
             assert (tmp_path / "cli-remote" / f).read_bytes() == \
                 (tmp_path / "cli-serial" / f).read_bytes()
+        # the summaries differ only in their provenance (the command lines)
+        a, b = (json.loads((tmp_path / n / "summary.json").read_text())
+                for n in ("cli-remote", "cli-serial"))
+        assert a.pop("provenance") != b.pop("provenance") and a == b
     finally:
         for p in reversed(procs):
             p.terminate()

@@ -69,9 +69,9 @@ def test_iterations_strategies_reach_same_solution():
 def test_study_cli_json():
     res = CliRunner().invoke(cli, ["study", "--pairs", "8", "--table", "1", "--json", "-"])
     assert res.exit_code == 0, res.output
-    start = res.output.index("{")
-    data = json.loads(res.output[start:res.output.rindex("}") + 1])
-    assert set(data["table1"]) == {"lobanov", "lpi"}
+    data = json.loads(res.stdout)            # the document alone on stdout
+    assert data["schema"] == "aerotri.study/1" and data["provenance"]["options"]
+    assert set(data["table1_rms_arcsec"]) == {"lobanov", "lpi"}
 
 
 def test_study_table4_on_a_block(tmp_path):
@@ -82,8 +82,9 @@ def test_study_table4_on_a_block(tmp_path):
     assert res.exit_code == 0, res.output
     data = json.loads((tmp_path / "t4.json").read_text())
     cells = data["table4"][0]["cells"]
-    assert set(cells) == {"single, with weights", "single, without", "block, with weights",
-                          "block, without"}
+    # the bundle: one block column (the weights reach it only through the initial values)
+    assert set(cells) == {"single, with weights", "single, without", "block"}
+    assert set(cells["block"]) >= {"n", "m_x_m", "m_y_m", "m_z_m"}
     assert "demo" in res.output
 
 
