@@ -6,8 +6,8 @@ What runs (``extract``):
   (continued with ``\\``; ``# comments`` dropped; the ``aerotri`` part of an ``a && b``
   chain, the rest being installation steps); other lines (``printf``, ``mkdir``, ``cp``,
   a ``for ... done`` loop) are shell steps run with bash, in a fence with an aerotri
-  command (the set-up of its data); a fence without one is not the harness's.  Braces (``area{1..6}``) and
-  globs are expanded as bash would.
+  command (the set-up of its data); a fence without one is not the harness's.  Braces
+  (``area{1..6}``) and globs are expanded as bash would.
 * ``console`` fences: ``$ aerotri ...`` lines, with the output that follows them compared
   line by line.
 * ``python`` fences: run statement by statement in one namespace per document; a

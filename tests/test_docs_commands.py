@@ -109,3 +109,20 @@ def test_the_harness_finds_the_commands():
     assert any(s.kind == "python" for s in found["python-api.md"])
     n = sum(len(v) for v in found.values())
     assert n > 40, n
+
+
+def test_doc_figures_are_current():
+    """The figures the docs quote are those ``tests/data/doc_figures.py`` computes now
+    (rerun it without ``--check`` to update them)."""
+    sys.path.insert(0, str(ROOT / "tests" / "data"))
+    import doc_figures
+
+    assert doc_figures.regenerate(check=True) == []
+
+
+@pytest.mark.slow
+def test_slow_doc_figures_are_current():
+    sys.path.insert(0, str(ROOT / "tests" / "data"))
+    import doc_figures
+
+    assert doc_figures.regenerate(check=True, slow=True) == []
