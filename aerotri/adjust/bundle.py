@@ -558,9 +558,9 @@ def _sigma_warnings(prob: _Problem, loop, active) -> list[Diagnostic]:
                 "adjust.control_ray_sigma_optimistic", "rays of control points: block.toml "
                 f"sigma {1000 * s_mm:.1f} um; they show {1000 * s_mm * s0:.1f} um (robust "
                 f"sigma0 {s0:.2f}, tie points {loop.sigma0_test:.2f}): they are tested "
-                "against their own", figures={"sigma_um": 1000 * s_mm,
-                                              "shown_um": 1000 * s_mm * s0, "sigma0": s0,
-                                              "sigma0_ties": loop.sigma0_test}))
+                "against their own variance component, not the tie points'",
+                figures={"sigma_um": 1000 * s_mm, "shown_um": 1000 * s_mm * s0, "sigma0": s0,
+                         "sigma0_ties": loop.sigma0_test}))
     out += control_sigma_warnings(loop)
     return out
 

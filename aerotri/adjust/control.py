@@ -195,6 +195,7 @@ def control_sigma_warnings(loop, observations: str = "image") -> list[Diagnostic
             f"{n} control points; that of the {observations} observations "
             f"{loop.sigma0_test:.2f}): systematic errors of the block (film deformation, "
             "distortion: see --calibrate) or optimistic control sigmas; they are tested "
-            "against their own", figures={"sigma0": float(c.sigma0[axis]), "n_points": n,
+            "against their own variance component, not the image observations'",
+            figures={"sigma0": float(c.sigma0[axis]), "n_points": n,
                                           "sigma0_observations": float(loop.sigma0_test)}))
     return out

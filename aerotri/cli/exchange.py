@@ -18,6 +18,7 @@ from aerotri.exchange.colmap import DEFAULT_PIXEL_SIZE_UM, export_colmap, import
 from aerotri.exchange.common import read_strip_file
 from aerotri.exchange.patb import ORI_MATRICES, export_patb, import_patb
 from aerotri.exchange.photomodeler import import_photomodeler
+from aerotri.exchange.rejected import without_rejected
 from aerotri.report.provenance import input_checksum
 
 FORMATS = ("colmap", "bal", "patb")
@@ -131,11 +132,14 @@ def block_of_report(source) -> str | None:
 def export(fmt, source, out, block_dir, pixel_size_um, ori_matrix):
     """Write the oriented block SOURCE (exterior.csv; 3-D points from points.csv, else the
     control, else intersected rays) as a COLMAP text model (OUT a directory), a BAL file
-    (OUT a file) or PAT-B files (OUT a directory)."""
+    (OUT a file) or PAT-B files (OUT a directory).  From a report directory the block is the
+    one its report.json names (--block to override), and the image observations the
+    adjustment rejected (observations.csv) are left out."""
     if block_dir is None:
         block_dir = block_of_report(source)
     check_outputs({"SOURCE": source, "--block": block_dir}, {"OUT": out})
     oriented = load_oriented(source, block_dir)
+    oriented, n_rejected = without_rejected(oriented)
     if fmt == "colmap":
         path = export_colmap(oriented, out, pixel_size_um)
     elif fmt == "bal":
@@ -143,4 +147,6 @@ def export(fmt, source, out, block_dir, pixel_size_um, ori_matrix):
     else:
         path = export_patb(oriented, out, ori_matrix)
     click.echo(f"wrote {path}: {len(oriented.photo_ids)} oriented photos, "
-               f"{len(oriented.point_ids)} 3-D points")
+               f"{len(oriented.point_ids)} 3-D points"
+               + (f"; {n_rejected} observation(s) rejected by the adjustment left out "
+                  f"({Path(source) / 'observations.csv'})" if n_rejected else ""))

@@ -159,7 +159,9 @@ def _block_cell(row: Table4Row, col: str, block, options: AdjustOptions, weights
         row.cells[col] = run.accuracy
         row.sigma0[col] = run.result.sigma0
         for rj in run.result.rejected:
-            row.notes.append(f"{col}: rejected {rj.point} on {rj.photo}")
+            where = (f"in model {rj.photo}" if options.method == "independent-models"
+                     else f"on {rj.photo}")
+            row.notes.append(f"{col}: rejected {rj.point} {where}")
         for cc in run.result.calibration:
             est = ", ".join(f"{n} {v:.3g} (t {t:.1f})"
                             for n, v, t in zip(cc.model.names, cc.value, cc.t))

@@ -109,7 +109,10 @@ def format_summary(run, report: dict, title: str = "") -> str:
     rms = (f", RMS image residuals vx {_f(adj['rms_vx_um'], '.1f')} um, vy "
            f"{_f(adj['rms_vy_um'], '.1f')} um" if "rms_vx_um" in adj else "")
     lines.append(f"adjustment: {adj['method']}, {s0}{rms}")
-    lines.append(f"  redundancy {adj['redundancy']}, {adj['observations']} observations, "
+    im = adj["method"] == "independent-models"
+    # the redundancy counts coordinates, the observations points (x, y or X, Y, Z each)
+    lines.append(f"  redundancy {adj['redundancy']} (coordinates), {adj['observations']} "
+                 f"{'model points (X, Y, Z)' if im else 'image points (x, y)'}, "
                  f"{adj['iterations']} iterations ({adj['iterations_total']} in all)"
                  f"{'' if adj['converged'] else ', NOT converged'}, {adj['elapsed_s']:.2f} s")
     chk = report["check_points"]
@@ -123,13 +126,15 @@ def format_summary(run, report: dict, title: str = "") -> str:
         po = " ".join(_f(pred[f"check_s{k}_m"], ".1f", 100) for k in "XYZ")
         lines.append(f"predicted check-point sigmas X Y Z (RMS, cm): a posteriori {po}, "
                      f"a priori {ap}")
+    where = _model_label(report) if im else (lambda p: p)
     for rj in adj["rejected"]:
-        lines.append(f"rejected: point {rj['point']} on {rj['photo']} (w = {rj['w']:.1f}, "
-                     f"round {rj['round']})")
+        lines.append(f"rejected: point {rj['point']} {'in' if im else 'on'} "
+                     f"{where(rj['photo'])} (w = {rj['w']:.1f}, round {rj['round']})")
     if adj["rejected"]:
         for what in ("photo", "point"):
             counts = adj[f"rejected_by_{what}"]
-            lines.append(f"rejections by {what}: "
+            label = "model" if im and what == "photo" else what
+            lines.append(f"rejections by {label}: "
                          + ", ".join(f"{k} ({n})" for k, n in counts.items()))
     if "gnss" in report:
         lines.append(format_gnss(report["gnss"]).rstrip("\n"))
@@ -238,6 +243,22 @@ def format_table4(rows, *, columns: Sequence[str], paper: dict | None = None,
         for n in r.notes:
             lines.append(f"{r.block}: {n}")
     return "\n".join(lines) + "\n"
+
+
+def _model_label(report):
+    """``"strip:index"`` of an independent model (0-based, as the adjustment names it) ->
+    ``"model 5:0 (photos 5001-5002)"``, its photos from the report's photo rows."""
+    by_strip: dict = {}
+    for ph in report.get("photos", []):
+        by_strip.setdefault(str(ph.get("strip")), []).append(ph["photo"])
+
+    def label(name):
+        strip, _, k = str(name).rpartition(":")
+        photos = by_strip.get(strip, [])
+        if k.isdigit() and int(k) + 1 < len(photos):
+            return f"model {name} (photos {photos[int(k)]}-{photos[int(k) + 1]})"
+        return f"model {name}"
+    return label
 
 
 def _cm3(s):
