@@ -191,3 +191,66 @@ def test_bad_numbers_exit_2(name, data):
 UNBOUNDED = {"terrain_z_m", "opt_k1_per_mm2", "opt_film_affinity", "opt_film_shear",
              "opt_terrain_Z_m"}
 """Numeric options any finite value of which is valid (a height, a signed coefficient)."""
+
+
+AREA5 = ROOT / "sample_blocks" / "area5"
+
+
+def test_export_of_a_report_finds_its_block_and_leaves_rejected_out(tmp_path):
+    """report.json names its block (no --block needed); the observations the adjustment
+    rejected (observations.csv) are not exported, and the summary line says so."""
+    r = CliRunner().invoke(cli, ["-q", "block", str(AREA5), "--report", str(tmp_path / "r")])
+    assert r.exit_code == 0, r.output
+    rows = list(csv.DictReader(open(tmp_path / "r" / "observations.csv")))
+    rejected = [x for x in rows if x["rejected"] == "1"]
+    assert rejected                       # area5: the data snooping removes some
+    r = CliRunner().invoke(cli, ["export", "colmap", str(tmp_path / "r"), str(tmp_path / "c")])
+    assert r.exit_code == 0, r.output
+    assert f"{len(rejected)} observation(s) rejected by the adjustment left out" in r.stdout
+    lines = (tmp_path / "c" / "images.txt").read_text().splitlines()
+    data = [ln for ln in lines if not ln.startswith("#")]
+    names = {ln.split()[-1]: k for k, ln in enumerate(data) if k % 2 == 0}
+    for x in rejected:
+        ids = data[names[x["photo"]] + 1].split()[2::3]
+        assert str(int(x["point"])) not in ids, x
+    n_obs = sum(len(data[k + 1].split()) // 3 for k in names.values())
+    assert n_obs == len(rows) - len(rejected)
+
+
+def test_independent_models_name_their_models_and_the_redundancy_its_unit():
+    r = CliRunner().invoke(cli, ["-q", "block", str(AREA5), "--method", "independent-models"])
+    assert r.exit_code == 0, r.output
+    assert "rejected: point 11003 in model 5:0 (photos 5001-5002)" in r.stdout
+    assert "rejections by model:" in r.stdout
+    assert "(coordinates), 718 model points (X, Y, Z)" in r.stdout
+    r = CliRunner().invoke(cli, ["-q", "block", str(DEMO)])
+    assert "redundancy 102 (coordinates), 156 image points (x, y)" in r.stdout
+
+
+def test_table4_shows_the_columns_of_the_method():
+    """The bundle: one block column (weights reach it only through its start values);
+    independent models: the block with and without weights."""
+    for method, cols in (("bundle", ["block"]), ("independent-models",
+                                                  ["block, with weights", "block, without"])):
+        r = CliRunner().invoke(cli, ["-q", "report", "table4", str(DEMO), "--block-method",
+                                     method, "--json", "-"])
+        assert r.exit_code == 0, r.output
+        doc = json.loads(r.stdout)
+        assert doc["columns"] == ["single, with weights", "single, without", *cols]
+        assert set(doc["rows"][0]["cells"]) == set(doc["columns"])
+        assert "m_x_m" in doc["rows"][0]["cells"][cols[0]]
+
+
+def test_montecarlo_says_each_realisation(tmp_path):
+    r = CliRunner().invoke(cli, ["montecarlo", "--preset", "demo", "--runs", "2", "--serial",
+                                 "--block-only", "--out", str(tmp_path / "mc")])
+    assert r.exit_code == 0, r.output
+    assert "[1/2] demo (serial): realisation done" in r.stderr
+    assert "[2/2] demo (serial): realisation done" in r.stderr
+
+
+def test_csv_dash_writes_no_file_named_dash(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for args in (["batch", str(DEMO)], ["plan", str(ROOT / "sample_blocks" / "demo")]):
+        CliRunner().invoke(cli, ["-q", *args, "--csv", "-"])
+        assert not (tmp_path / "-").exists()

@@ -22,6 +22,7 @@ from aerotri.cli.options import (
     ro_from,
     stdout_outputs,
 )
+from aerotri.cli.output import say
 from aerotri.pipeline.block import run_block
 from aerotri.pipeline.report import report_covariance, write_report_dir
 from aerotri.report.build import POINT_COLUMNS, rows_csv_text, write_json, write_output
@@ -78,4 +79,4 @@ def block(block, json_path, csv_path, report_dir, **params):
     click.echo(format_summary(run, rep, title), nl=False, err=to_stdout)
     if report_dir is not None:
         d = write_report_dir(run, b, rep, report_dir, title, options.reject_threshold)
-        click.echo(f"report written to {d} (open {Path(d) / 'report.html'})", err=True)
+        say(f"report written to {d} (open {Path(d) / 'report.html'})", prefix="")

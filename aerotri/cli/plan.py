@@ -5,7 +5,7 @@ from __future__ import annotations
 import click
 
 from aerotri.cli.options import check_outputs, csv_opt, json_opt, output_path_callback
-from aerotri.cli.output import document, emit_json, emit_text, to_stdout
+from aerotri.cli.output import document, emit_json, emit_text, say, to_stdout
 from aerotri.design.plan import PLAN_COLUMNS, PLAN_SCHEMA, format_plan, plan_block
 from aerotri.design.planned import read_planned_block
 from aerotri.network import footprints
@@ -60,4 +60,4 @@ def plan(block, terrain_z_m, dem_path, geometry_only, weakest, json_path, csv_pa
                   sigma_m=res.sigma_m, r_min=np.where(np.isfinite(res.r_min), res.r_min,
                                                       np.nan),
                   title=f"{pb.block.name}: plan")
-        click.echo(f"map written to {plot_path}", err=True)
+        say(f"map written to {plot_path}", prefix="")

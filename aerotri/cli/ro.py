@@ -15,6 +15,7 @@ from aerotri.cli.options import (
     ro_from,
     ro_options,
 )
+from aerotri.cli.output import say
 from aerotri.errors import AerotriError
 from aerotri.pipeline import orient_models
 from aerotri.report.build import ro_report, write_json
@@ -65,10 +66,9 @@ def ro(block, strip_id, pair, angles, elements, json_path, **params):
             click.echo(f"warning: {w}", err=True)
     for mr in models:
         for w in dict.fromkeys(mr.result.warnings):
-            click.echo(f"warning: model {mr.left}-{mr.right}: {w}", err=True)
+            say(f"model {mr.left}-{mr.right}: {w}", prefix="warning: ")
         if not mr.result.ok:
-            click.echo(f"warning: model {mr.left}-{mr.right} failed: {mr.result.reason}",
-                       err=True)
+            say(f"model {mr.left}-{mr.right} failed: {mr.result.reason}", prefix="warning: ")
     failed = [f"{mr.left}-{mr.right}" for mr in models if not mr.result.ok]
     if failed:
         # every result is written; the exit code tells scripts that some model failed

@@ -17,6 +17,7 @@ from aerotri.cli.options import (
     ro_from,
     stdout_outputs,
 )
+from aerotri.cli.output import say
 from aerotri.errors import AerotriError
 from aerotri.pipeline.strip import STRIP_METHODS, run_strips
 from aerotri.report.build import STRIP_SCHEMA, write_json, write_points_csv
@@ -63,7 +64,7 @@ def strip(block, strip_ids, method, crs, json_path, csv_path, **params):
             pts = ", ".join(f"{p} (model {m})" for m, p in r.rejected)
             click.echo(f"strip {r.strip}: rejected in RO: {pts}", err=to_stdout)
         for w in r.warnings:
-            click.echo(f"warning: strip {r.strip}: {w}", err=True)
+            say(f"strip {r.strip}: {w}", prefix="warning: ")
     if result.failed:
         for r in result.failed:
             click.echo(f"aerotri: strip {r.strip} failed: {r.error}", err=True)

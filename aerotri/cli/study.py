@@ -49,7 +49,8 @@ def _iterations_json(it: dict) -> dict:
 @click.option("--table", "tables", type=click.Choice(TABLES + ("all", "gnss")), multiple=True,
               default=("all",), show_default=True,
               help="Which experiment (repeatable); gnss: the control-reduction study with "
-                   "GNSS (docs/gnss.md; not part of all, it runs 30 bundles per area).")
+                   f"GNSS (docs/gnss.md; not part of all, it runs "
+                   f"{len(G.LAYOUTS) * len(G.VARIANTS)} bundles per area).")
 @click.option("--areas", "gnss_areas", default="area1,area5", show_default=True,
               help="--table gnss: presets whose geometry the study simulates (comma-separated).")
 @click.option("--pairs", "n_pairs", type=click.IntRange(1), default=120, show_default=True,

@@ -63,6 +63,27 @@ def plan_measured_demo(ctx) -> str:
             f"{100 * ratio:.2f} % of those `aerotri block sample_blocks/demo` predicts")
 
 
+def output_options(ctx) -> str:
+    """Which sub-commands offer --json and --csv (README.md's command table), from the
+    click group."""
+    import click
+
+    from aerotri.cli.main import cli
+
+    c = click.Context(cli)
+    offers = {"--json": [], "--csv": []}
+    for name in cli.list_commands(c):
+        cmd = cli.get_command(c, name)
+        subs = ([(f"{name} {n}", s) for n, s in cmd.commands.items()]
+                if isinstance(cmd, click.Group) else [(name, cmd)])
+        for label, sub in subs:
+            for flag, lst in offers.items():
+                if any(flag in p.opts for p in sub.params):
+                    lst.append(f"`{label}`")
+    return (f"`--json PATH|-`: {', '.join(offers['--json'])}; `--csv PATH|-`: "
+            f"{', '.join(offers['--csv'])}")
+
+
 def _gnss_cells(ctx):
     if ctx.get("cells") is None:
         from aerotri.study import gnss as G
@@ -115,6 +136,7 @@ def gnss_reading(ctx) -> str:
 
 
 FIGURES = {"study-gnss-bundles": (study_gnss_bundles, False),
+           "output-options": (output_options, False),
            "plan-measured-demo": (plan_measured_demo, False),
            "gnss-table": (gnss_table, True),
            "gnss-reading": (gnss_reading, True)}
