@@ -41,6 +41,9 @@ from aerotri.simulation import PRESETS, SimulationConfig, config_as_dict, preset
 from aerotri.simulation.config import SimulationError
 
 AXES = ("m_x", "m_y", "m_z")
+STUDY_SCHEMA = "aerotri.montecarlo-study/1"
+"""Schema of a study directory's ``study.json`` (what the study is; a resume must match
+it, the provenance of the run that started it aside)."""
 BLOCK_COLUMN = "block, with weights"
 """The column of the default ``aerotri block`` run (bundle, propagated weights)."""
 STRIP_METHOD = "polynomial2"
@@ -86,7 +89,7 @@ class Study:
         extended by more runs)."""
         d = config_as_dict(self.design)
         d.pop("seed")
-        return {"design": d, "first_seed": self.seed,
+        return {"schema": STUDY_SCHEMA, "design": d, "first_seed": self.seed,
                 "pipeline": "block" if self.block_only else "table4",
                 "seeds": "realisation i uses first_seed + i"}
 
@@ -265,7 +268,8 @@ def summarise(study: Study, results: list[dict]) -> dict:
         pred[f"sigma_{ax}_m"] = _band(a)["median_m"]
         post[f"sigma_{ax}_m"] = _band(None if v is None or s is None else v * s
                                       for v, s in zip(a, s0))["median_m"]
-    out = {"study": study.identity(), "runs": len(results),
+    ident = {k: v for k, v in study.identity().items() if k != "schema"}
+    out = {"study": ident, "runs": len(results),
            "seeds": [study.seed, study.seed + len(results) - 1],
            "failed": sum(1 for r in results if "error" in r),
            "columns": cols,
@@ -414,7 +418,7 @@ def run_study(study: Study, directory, *, workers: int | None = None,
         ``summary.json``, ``summary.csv`` and ``timings.json`` are written in the directory.
     """
     t0 = time.perf_counter()
-    store = StudyDir(directory, study.identity()).open()
+    store = StudyDir(directory, study.identity(), provenance).open()
     todo = [i for i in range(study.runs) if store.load(i) is None]
     skipped = study.runs - len(todo)
     seconds: dict[int, float] = {}

@@ -35,11 +35,15 @@ class StudyDir:
     root : str or Path
     identity : dict
         JSON-ready description of the study; an existing ``study.json`` must equal it.
+    provenance : dict, optional
+        Written beside the identity in a new ``study.json`` (the run that started the
+        study); not compared on a resume.
     """
 
-    def __init__(self, root, identity: dict):
+    def __init__(self, root, identity: dict, provenance: dict | None = None):
         self.root = Path(root)
         self.identity = identity
+        self.provenance = provenance
 
     def open(self) -> StudyDir:
         f = self.root / "study.json"
@@ -49,12 +53,14 @@ class StudyDir:
             except (OSError, ValueError) as e:
                 raise AerotriError(f"{f}: unreadable ({e}); remove it or use another "
                                    "--out") from None
+            old.pop("provenance", None)
             if old != json.loads(_json(self.identity)):
                 raise AerotriError(f"{self.root} holds a different study (its study.json "
                                    "differs: design, first seed or pipeline); use another "
                                    "--out or remove it")
         else:
-            atomic_write_text(f, _json(self.identity))
+            atomic_write_text(f, _json(self.identity if self.provenance is None else
+                                       {**self.identity, "provenance": self.provenance}))
         return self
 
     def path(self, index: int) -> Path:

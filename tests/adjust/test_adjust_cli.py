@@ -127,14 +127,16 @@ def test_block_with_untied_strip_fails_naming_it(tmp_path):
 @pytest.mark.skipif(not (SAMPLES / "area5").is_dir(), reason="sample blocks not present")
 def test_block_beats_single_strips_on_sample_area():
     from aerotri.io.reader import read_block
-    from aerotri.pipeline.table4 import COLUMNS, PAPER_TABLE4, table4_row
+    from aerotri.pipeline.table4 import columns_for, paper_for, table4_row
     from aerotri.report.tables import format_table4
 
     row = table4_row(read_block(SAMPLES / "area5"))
-    text = format_table4([row], columns=COLUMNS, paper=PAPER_TABLE4)
+    cols = columns_for(None)
+    text = format_table4([row], columns=cols, paper=paper_for(cols))
     assert "paper" in text
     for w in ("with weights", "without"):
-        s, b = row.cells[f"single, {w}"], row.cells[f"block, {w}"]
+        # the bundle: one block column (the weights reach it only through the start values)
+        s, b = row.cells[f"single, {w}"], row.cells["block"]
         assert np.hypot(b.m_x, b.m_y) < np.hypot(s.m_x, s.m_y)
         assert b.m_z < s.m_z
 
@@ -152,17 +154,16 @@ def test_report_table4_command_runs(tmp_path):
     # check errors are of that size in plan and 1-4 times it in height (H / B ~ 1.7)
     noise_m = 0.005e-3 * 800.0 / 0.1
     for col, c in row["cells"].items():
-        for ax in ("m_x", "m_y"):
+        for ax in ("m_x_m", "m_y_m"):
             assert 0.5 * noise_m < c[ax] < 2.5 * noise_m, (col, c)
-        assert 1.0 * noise_m < c["m_z"] < 4.0 * noise_m, (col, c)
+        assert 1.0 * noise_m < c["m_z_m"] < 4.0 * noise_m, (col, c)
     cells = row["cells"]
     # the block is at least as good as the single strips; the weights change little here
     for w in ("with weights", "without"):
-        assert cells[f"block, {w}"]["m_z"] <= cells[f"single, {w}"]["m_z"]
-    for kind in ("single", "block"):
-        a, b = cells[f"{kind}, with weights"], cells[f"{kind}, without"]
-        np.testing.assert_allclose([a["m_x"], a["m_y"], a["m_z"]],
-                                   [b["m_x"], b["m_y"], b["m_z"]], rtol=0.1)
+        assert cells["block"]["m_z_m"] <= cells[f"single, {w}"]["m_z_m"]
+    a, b = cells["single, with weights"], cells["single, without"]
+    np.testing.assert_allclose([a["m_x_m"], a["m_y_m"], a["m_z_m"]],
+                               [b["m_x_m"], b["m_y_m"], b["m_z_m"]], rtol=0.1)
 
 
 def _with_blunders(block, seed=1, fraction=0.02, size_mm=0.1):

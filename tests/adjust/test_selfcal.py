@@ -274,8 +274,8 @@ def test_table4_self_calibration_column(tmp_path):
     assert "block, self-calibrated" in res.output and "sigma0" in res.output
     (row,) = json.loads((tmp_path / "t4.json").read_text())["rows"]
     cell = row["cells"]["block, self-calibrated"]
-    assert cell["m_z"] < row["cells"]["block, with weights"]["m_z"]
-    assert set(row["sigma0"]) >= {"block, with weights", "block, self-calibrated"}
+    assert cell["m_z_m"] < row["cells"]["block"]["m_z_m"]
+    assert set(row["sigma0"]) >= {"block", "block, self-calibrated"}
 
 
 def test_selection_conditions_on_the_dropped_parameters():

@@ -343,7 +343,7 @@ def test_info_shows_camera_model_and_interior_orientation(tmp_path):
     assert row.split()[-1] == "2" and "43.34 (2)" in row  # flagged, and the worst mark
     assert next(ln for ln in res.output.splitlines() if ln.startswith("a ")).split()[-1] == "-"
     out = CliRunner().invoke(cli, ["-q", "info", str(d), "--json", "-"])  # warnings hidden
-    s = json.loads(out.output)
+    s = json.loads(out.stdout)
     assert s["format_version"] == 2 and s["measured_in"] == "pixels"
     assert s["flagged_photos"] == ["b"]
     io_b = next(io for io in s["interior"] if io["photo"] == "b")
