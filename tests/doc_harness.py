@@ -9,7 +9,7 @@ What runs (``extract``):
   command (the set-up of its data); a fence without one is not the harness's.  Braces
   (``area{1..6}``) and globs are expanded as bash would.
 * ``console`` fences: ``$ aerotri ...`` lines, with the output that follows them compared
-  line by line.
+  line by line (trailing blanks ignored; ``...`` matches anything, as in doctest).
 * ``python`` fences: run statement by statement in one namespace per document; a
   ``print(...)`` whose comment is a repr (``# Accuracy(m_x=0.151 m, ...)``) must print
   it (``...`` matches anything, as in doctest).
@@ -181,6 +181,14 @@ def _braces(word: str) -> list[str]:
     else:
         return [word]
     return [x for alt in alts for x in _braces(word[:m.start()] + alt + word[m.end():])]
+
+
+def output_matches(expected: str, got: str) -> bool:
+    """The output of a command against the transcript of a doc (line ends stripped,
+    ``...`` matching anything)."""
+    want = "\n".join(ln.rstrip() for ln in expected.splitlines()) + "\n"
+    have = "\n".join(ln.rstrip() for ln in got.splitlines()) + "\n"
+    return doctest.OutputChecker().check_output(want, have, doctest.ELLIPSIS)
 
 
 def run_python(code: str, namespace: dict, where: str) -> list[str]:

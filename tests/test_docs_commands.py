@@ -17,7 +17,7 @@ from click.testing import CliRunner
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from doc_harness import DOCS, ROOT, expand, extract, run_python  # noqa: E402
+from doc_harness import DOCS, ROOT, expand, extract, output_matches, run_python  # noqa: E402
 
 from aerotri.cli.main import cli  # noqa: E402
 
@@ -53,12 +53,9 @@ def _run_fence(fence, work: Path, namespace: dict) -> list[str]:
             if r.exit_code != 0:
                 problems.append(f"{where}: {step.text}\n  exit {r.exit_code}: "
                                 f"{r.output[-2000:]}")
-            elif step.expected is not None:
-                got = [ln.rstrip() for ln in r.stdout.splitlines()]
-                want = [ln.rstrip() for ln in step.expected.splitlines()]
-                if got != want:
-                    problems.append(f"{where}: {step.text}: the output shown in the doc "
-                                    "differs:\n" + "\n".join(got))
+            elif step.expected is not None and not output_matches(step.expected, r.stdout):
+                problems.append(f"{where}: {step.text}: the output shown in the doc "
+                                "differs:\n" + r.stdout)
     return problems
 
 
