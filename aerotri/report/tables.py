@@ -139,7 +139,9 @@ def format_summary(run, report: dict, title: str = "") -> str:
     if "gnss" in report:
         lines.append(format_gnss(report["gnss"]).rstrip("\n"))
     for w in tuple(adj["initial_warnings"]) + tuple(adj["warnings"]):
-        lines.append(f"warning: {message_of(w)}")
+        # a note (which start values, which GNSS model and why) is no warning
+        sev = w.get("severity", "warning") if isinstance(w, dict) else "warning"
+        lines.append(f"{'note' if sev == 'note' else 'warning'}: {message_of(w)}")
     cal = format_calibration(report.get("calibration"))
     return "\n".join(lines) + "\n" + cal
 

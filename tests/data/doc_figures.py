@@ -84,6 +84,39 @@ def output_options(ctx) -> str:
             f"{', '.join(offers['--csv'])}")
 
 
+def gnss_auto_example(ctx) -> str:
+    """docs/gnss.md: ``aerotri block B --gnss shift`` and ``aerotri block B`` (auto) on the
+    drifting corners-chains area5, as the terminal shows them."""
+    from click.testing import CliRunner
+
+    from aerotri.cli.main import cli
+
+    def run(args):
+        r = CliRunner().invoke(cli, ["-q", *args])
+        assert r.exit_code == 0, r.output
+        return r.stdout
+
+    def figures(out):
+        s0 = re.search(r"sigma0 = ([0-9.]+)", out).group(1)
+        row = next(ln for ln in out.splitlines() if ln.startswith("area5 "))
+        cells = row.split("|")
+        rej = cells[0].split()[1]
+        m = " ".join(cells[2].split()[1:4])
+        return s0, m, rej
+
+    with tempfile.TemporaryDirectory() as tmp:
+        b = str(Path(tmp) / "B")
+        run(["simulate", "--preset", "area5", "--control", "corners-chains", "--gnss",
+             "--gnss-drift", "0.02", "--imu", b])
+        s0s, ms, rs = figures(run(["block", b, "--gnss", "shift"]))
+        out = run(["block", b])
+    s0a, ma, ra = figures(out)
+    chosen = next(ln for ln in out.splitlines() if "shift-drift chosen" in ln)
+    return (f"The shift solution has sigma0 {s0s} and check m_x m_y m_z {ms} cm ({rs} "
+            f"rejections); `auto` prints \"{chosen}\" and lands at sigma0 {s0a}, {ma} cm "
+            f"({ra} rejections).")
+
+
 def _gnss_cells(ctx):
     if ctx.get("cells") is None:
         from aerotri.study import gnss as G
@@ -137,6 +170,7 @@ def gnss_reading(ctx) -> str:
 
 FIGURES = {"study-gnss-bundles": (study_gnss_bundles, False),
            "output-options": (output_options, False),
+           "gnss-auto-example": (gnss_auto_example, False),
            "plan-measured-demo": (plan_measured_demo, False),
            "gnss-table": (gnss_table, True),
            "gnss-reading": (gnss_reading, True)}
