@@ -18,9 +18,11 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
-SEVERITIES = ("note", "warning", "refusal")
+SEVERITIES = ("note", "warning", "failure", "refusal")
 """``note``: information (which start values, which GNSS model was chosen and why);
-``warning``: the result stands but is weaker than it looks; ``refusal``: no result."""
+``warning``: the result stands but is weaker than it looks; ``failure``: a result was
+computed but is not acceptable (the verdict, :class:`aerotri.adjust.verdict.Verdict`: it is
+written, marked failed, and the command exits 3); ``refusal``: no result."""
 
 
 def _names(v) -> tuple[str, ...]:
@@ -46,7 +48,7 @@ class Diagnostic:
     figures : tuple of (str, float) pairs
         Named numbers of the finding, the unit in the name (``sigma0``, ``rms_mm``);
         :meth:`figure` reads one.
-    severity : {"note", "warning", "refusal"}
+    severity : {"note", "warning", "failure", "refusal"}
     """
 
     code: str
@@ -108,6 +110,11 @@ def note(code: str, message: str, **kw) -> Diagnostic:
 def warning(code: str, message: str, **kw) -> Diagnostic:
     """A :class:`Diagnostic` of severity ``warning``."""
     return Diagnostic(code, message, severity="warning", **kw)
+
+
+def failure(code: str, message: str, **kw) -> Diagnostic:
+    """A :class:`Diagnostic` of severity ``failure`` (a verdict against a computed result)."""
+    return Diagnostic(code, message, severity="failure", **kw)
 
 
 def as_diagnostic(w, code: str = "unclassified") -> Diagnostic:

@@ -100,3 +100,20 @@ class NotConvergedError(AerotriError, RuntimeError):
 
     code = "solution.not_converged"
 
+
+
+class ResultFailedError(AerotriError, RuntimeError):
+    """A result was computed and written but failed its verdict
+    (:class:`aerotri.adjust.verdict.Verdict`).  The CLI prints each failure and exits
+    :data:`EXIT_FAILED`."""
+
+    code = "result.failed"
+    exit_code = 3
+
+    def __init__(self, message: str = "", *, failures=(), **kw):
+        super().__init__(message, **kw)
+        self.failures = tuple(failures)
+
+
+EXIT_FAILED = 3
+"""Exit code of a command whose result failed its verdict (written, marked failed)."""

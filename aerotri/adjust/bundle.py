@@ -290,6 +290,12 @@ def _unpack(values, n_photos, alive, X_prev, extra_keys=()):
 ROBUST_ROUND_MAX_ITER = 4
 """Most LM iterations of an exploratory round under a robust kernel (``robust_rounds=
 "first"``)."""
+ROBUST_MAX_ITER = 300
+"""Least iteration limit of an adjustment whose result is a robust kernel's minimum
+(``--reject-threshold 0`` or ``robust_rounds="all"``).  Reweighting converges linearly
+where residuals sit in the kernel's linear part (at a kink of the cost): Huber alone on
+the sample area1 needs 137 iterations (Gauss-Newton as many; 37 leave a point 0.23 m
+from the minimum), where least squares needs 3-6."""
 PHOTO_SIGMA_MAX = 300
 """Most photos whose sigmas come with ``covariance="check"`` (each ``gtsam.Marginals``
 photo marginal costs ~13 ms at 1,000 photos); ``covariance="all"`` computes them always."""
@@ -409,6 +415,8 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     o = AdjustOptions.of(options, **changes)
     robust, reject_threshold, covariance = o.robust_kernel, o.reject_threshold, o.covariance
     centre_sigma_m, max_iter = o.centre_sigma_m, o.max_iter
+    if robust != "none" and (reject_threshold is None or o.robust_rounds == "all"):
+        max_iter = max(max_iter, ROBUST_MAX_ITER)      # the result is the kernel's minimum
     gnss = resolve_gnss_mode(block, o.gnss)
     warnings: list[Diagnostic] = []
     photos = tuple(dict.fromkeys(block.photos)) if photos is None else tuple(photos)

@@ -1,6 +1,8 @@
 """The verdict on an adjustment beside its result: a solution far from the measurements is
-refused, check points far off the others are named, a sigma0 that points to systematic
-image errors says where to look.
+refused, a result that is not acceptable (not converged, an absurd sigma0, photos their
+rays do not fix, rays behind their camera, mass rejection) is judged failed
+(:func:`judge`, a :class:`Verdict`), check points far off the others are named, a sigma0
+that points to systematic image errors says where to look.
 
 Called by the pipeline after every block adjustment; each function names what it found as
 :class:`aerotri.diagnostics.Diagnostic` records or refuses with a coded error.
@@ -8,10 +10,18 @@ Called by the pipeline after every block adjustment; each function names what it
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from aerotri.accuracy import FAR_CHECK_FACTOR, accuracy, far_check_points
-from aerotri.diagnostics import warning
+from aerotri.adjust.determinacy import (
+    MIN_POINTS,
+    RESECTION_SIGMA_FACTOR,
+    behind_camera,
+    photo_strength,
+)
+from aerotri.diagnostics import as_records, failure, warning
 from aerotri.errors import NotConvergedError
 
 IMPLAUSIBLE_SIGMA_FACTOR = 100.0
@@ -149,3 +159,149 @@ def single_strip_calibration(block, calibrate) -> tuple:
                     "the control rather than the camera; compare the check points with and "
                     "without --calibrate, or calibrate on a block of several strips",
                     strips=[s.id for s in block.strips]),)
+
+
+SIGMA0_ABSURD = 10.0
+"""sigma0 above which a result fails: the image residuals are an order of magnitude larger
+than the block declares (the a-priori sigma is wrong, or the model is: uncorrected lens
+distortion, gross errors, a wrong start; measured: the sample areas 0.9-1.9, the real
+film blocks 0.9-4.4, the DBAT close-range calibration project without self-calibration
+16.3, with it 1.6)."""
+MASS_REJECTION_SHARE = 0.10
+"""Share of the observations rejected above which a result fails (measured with the
+defaults: sample areas 0-0.3 %, the LPS strip 1 %, DBAT without self-calibration 6 %)."""
+LISTED = 8
+"""Most photos or observations a failure names in its message (all are in its record)."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether a computed result is acceptable, and why not.
+
+    Attributes
+    ----------
+    failures : tuple of Diagnostic
+        Severity ``failure``; empty for an accepted result.
+    """
+
+    failures: tuple = ()
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    @property
+    def codes(self) -> tuple[str, ...]:
+        return tuple(f.code for f in self.failures)
+
+    def as_dict(self) -> dict:
+        """The ``verdict`` section of the JSON reports."""
+        return {"status": "accepted" if self.ok else "failed",
+                "failures": as_records(self.failures)}
+
+    def headline(self) -> str:
+        """One line for the top of a report: ``accepted`` or what failed."""
+        return "accepted" if self.ok else "FAILED (" + ", ".join(self.codes) + ")"
+
+
+def judge(block, res, options) -> Verdict:
+    """The verdict on adjustment ``res`` of ``block`` (in the frame of the adjustment)
+    with ``options`` (:class:`aerotri.adjust.options.AdjustOptions`)."""
+    out = _convergence(res) + _sigma0(block, res) + _rejection(res)
+    if res.method == "bundle":
+        act = _active(res)
+        out += _undetermined(block, res, act) + _behind(res, act)
+    return Verdict(tuple(out))
+
+
+def _active(res) -> np.ndarray:
+    v = np.asarray(res.residuals, float).reshape(len(res.residual_photo), -1)
+    return np.all(np.isfinite(v), axis=1)
+
+
+def _convergence(res) -> tuple:
+    if res.converged:
+        return ()
+    max_iter = int(res.iterations)
+    return (failure("solution.not_converged",
+                    f"not converged: Levenberg-Marquardt stopped at its limit of {max_iter} "
+                    f"iterations (cost {res.initial_error:.6g} -> {res.final_error:.6g}, sigma0 "
+                    f"{res.sigma0:.2f}); the numbers are those of the last iteration, not a "
+                    "solution.  Likely cause: wrong start values or gross errors; give "
+                    "approximate exterior orientations, check the rejected observations, or "
+                    "adjust without the robust kernel (--robust none) to see whether it "
+                    "converges", figures={"iterations": res.iterations, "max_iter": max_iter,
+                                          "sigma0": res.sigma0}),)
+
+
+def _sigma0(block, res) -> tuple:
+    if not res.sigma0 > SIGMA0_ABSURD:
+        return ()
+    sigma_um = 1000 * float(np.median([c.sigma_mm for c in block.cameras.values()]))
+    return (failure("solution.sigma0_absurd",
+                    f"sigma0 {res.sigma0:.2f} exceeds {SIGMA0_ABSURD:g}: the residuals are "
+                    f"{res.sigma0:.0f} times the a-priori image sigma ({sigma_um:.2g} um), so "
+                    "neither the sigmas nor the tests of this result mean anything.  Either "
+                    "the a-priori sigma is wrong (set [camera] sigma in block.toml to what the "
+                    "measurements reach), or the model is (uncorrected lens distortion: "
+                    "--calibrate; gross errors; a wrong camera)",
+                    figures={"sigma0": res.sigma0, "sigma_apriori_um": sigma_um}),)
+
+
+def _rejection(res) -> tuple:
+    n = len(res.rejected)
+    total = n + int(res.n_observations)
+    if total == 0 or not n > MASS_REJECTION_SHARE * total:
+        return ()
+    return (failure("solution.mass_rejection",
+                    f"{n} of {total} observations rejected ({100 * n / total:.0f} %, over "
+                    f"{100 * MASS_REJECTION_SHARE:.0f} %): the data snooping took out what the "
+                    "model does not explain, not a few blunders.  Likely cause: systematic "
+                    "errors (lens distortion: --calibrate), a wrong a-priori sigma, or wrong "
+                    "start values; the rejections by photo and point show where",
+                    figures={"rejected": n, "observations": total}),)
+
+
+def _undetermined(block, res, act) -> tuple:
+    ph, pt = res.residual_photo, res.residual_point
+    cams = [block.camera_of(p) for p in ph]
+    s = photo_strength(res.network, ph, pt, act, [c.f_mm for c in cams],
+                       [c.sigma_mm for c in cams])
+    bad = s.undetermined()
+    if not bad.size:
+        return ()
+    ratio = s.ratio
+    parts = []
+    for i in bad[:LISTED]:
+        why = (f"{int(s.n_points[i])} point{'' if s.n_points[i] == 1 else 's'}"
+               if s.n_points[i] < MIN_POINTS else
+               "its points do not fix it (on one line, or at one image position)"
+               if not np.isfinite(ratio[i]) else
+               f"resection sigma {ratio[i]:.0f} times the footprint of one image sigma")
+        parts.append(f"{s.photo_ids[i]}: {why}")
+    more = f"; and {bad.size - LISTED} more" if bad.size > LISTED else ""
+    return (failure("photo.undetermined",
+                    f"{bad.size} photo(s) not determined by their own rays: "
+                    + "; ".join(parts) + more + f".  A photo needs {MIN_POINTS} or more "
+                    "well-spread active points, not on one line (here a resection sigma "
+                    f"over {RESECTION_SIGMA_FACTOR:g} times the ground footprint of one "
+                    "image sigma); its orientation is the start value or arbitrary.  Measure "
+                    "more points on it, or leave it out of the block",
+                    photos=[s.photo_ids[i] for i in bad],
+                    figures={"n_undetermined": int(bad.size)}),)
+
+
+def _behind(res, act) -> tuple:
+    ph, pt = res.residual_photo, res.residual_point
+    k = behind_camera(res.network, ph, pt, act)
+    if not k.size:
+        return ()
+    named = ", ".join(f"{pt[i]} on {ph[i]}" for i in k[:LISTED])
+    more = f" and {k.size - LISTED} more" if k.size > LISTED else ""
+    return (failure("solution.behind_camera",
+                    f"{k.size} active observation(s) whose adjusted point lies behind its "
+                    f"camera: {named}{more}.  No collinearity solution puts a point behind "
+                    "the photo that sees it: wrong start values, a wrong point number, or a "
+                    "mirrored axis (pixel_axes in block.toml)",
+                    photos=sorted({ph[i] for i in k}), points=sorted({pt[i] for i in k}),
+                    figures={"n_behind": int(k.size)}),)

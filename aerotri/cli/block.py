@@ -14,6 +14,7 @@ from aerotri.cli.options import (
     block_arg,
     check_outputs,
     csv_opt,
+    exit_on_failed,
     json_opt,
     load_block,
     network_ro_options,
@@ -79,3 +80,5 @@ def block(block, json_path, csv_path, report_dir, **params):
     if report_dir is not None:
         d = write_report_dir(run, b, rep, report_dir, title, options.reject_threshold)
         click.echo(f"report written to {d} (open {Path(d) / 'report.html'})", err=True)
+    exit_on_failed(run.verdict, f"the adjustment of {run.block_name}",
+                   (json_path, csv_path, report_dir))

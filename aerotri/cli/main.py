@@ -2,7 +2,8 @@
 
 Each command lives in its own module and is imported lazily, so that ``aerotri --help``
 and ``aerotri info`` never pay for gtsam.  User errors (:class:`AerotriError`) become a
-one-line message and exit code 1, and so does a failed write (an ``OSError``: the file and
+one-line message and exit code 1 (a result that failed its verdict, written and marked
+failed, exit code 3), and so does a failed write (an ``OSError``: the file and
 the likely cause); bad options exit 2 (click); SIGINT exits 130 and SIGTERM 143, both
 through the clean-up of the outputs being written; ``--debug`` shows the traceback.
 """
@@ -102,7 +103,7 @@ class LazyGroup(click.Group):
                                                                   "failed")]
             for p in problems:
                 click.echo(f"aerotri: error: {p}", err=True)
-            ctx.exit(1)
+            ctx.exit(getattr(e, "exit_code", 1))
         except KeyboardInterrupt:
             click.echo("aerotri: interrupted", err=True)
             ctx.exit(130)

@@ -298,3 +298,18 @@ def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str,
     if not ap_prior_mm > 0:
         raise click.BadParameter(f"must be > 0 mm, got {ap_prior_mm}", param_hint="--ap-prior")
     return SelfCalOptions(calibrate_spec, prior_mm=ap_prior_mm, select=ap_select, per=ap_per)
+
+
+def exit_on_failed(verdict, what: str, written=()) -> None:
+    """Raise :class:`aerotri.errors.ResultFailedError` (exit 3) when ``verdict`` failed;
+    the failures themselves were printed with the result.  ``written``: the outputs, which
+    hold the result marked failed."""
+    if verdict.ok:
+        return
+    from aerotri.errors import ResultFailedError
+
+    where = [str(w) for w in written if w is not None and str(w) != "-"]
+    raise ResultFailedError(
+        f"{what} failed its verdict ({', '.join(verdict.codes)})"
+        + (f"; written, marked failed: {', '.join(where)}" if where else ""),
+        failures=verdict.failures)

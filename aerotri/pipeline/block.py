@@ -28,7 +28,9 @@ from aerotri.adjust.options import AdjustOptions
 from aerotri.adjust.result import AdjustmentResult
 from aerotri.adjust.selfcal import adjust_selfcal
 from aerotri.adjust.verdict import (
+    Verdict,
     far_check_warnings,
+    judge,
     model_warnings,
     refuse_implausible,
     single_strip_calibration,
@@ -67,6 +69,9 @@ class BlockRun:
         and ``control`` are in the block's CRS.
     options : AdjustOptions
         The options the block was adjusted with.
+    verdict : aerotri.adjust.verdict.Verdict
+        Whether the result is acceptable (:func:`aerotri.adjust.verdict.judge`); a failed
+        one is still returned, for the report, and the CLI exits 3.
     """
 
     block_name: str
@@ -77,10 +82,12 @@ class BlockRun:
     initial_warnings: tuple = ()
     frame: LocalFrame | None = None
     options: AdjustOptions | None = None
+    verdict: Verdict = Verdict()
 
     def __repr__(self) -> str:
         return (f"BlockRun({self.block_name!r}, {self.method}, {len(self.check)} check points, "
-                f"sigma0 {self.result.sigma0:.3f}, {len(self.result.rejected)} rejected)")
+                f"sigma0 {self.result.sigma0:.3f}, {len(self.result.rejected)} rejected"
+                f"{'' if self.verdict.ok else ', ' + self.verdict.headline()})")
 
     @property
     def accuracy(self) -> Accuracy:
@@ -159,7 +166,8 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
         refuse_implausible(local, res, failure)
     check, control = _compare(local, block, res.network, frame)
     notes = notes + more + far_check_warnings(check, res, o.method)
-    return BlockRun(local.name, o.method, res, check, control, notes, frame, o)
+    return BlockRun(local.name, o.method, res, check, control, notes, frame, o,
+                    judge(local, res, o))
 
 
 def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):

@@ -497,7 +497,7 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
     photo_rms, strip_rms = photo_rms_rows(run, block, obs)
     frame = run.frame
     out = {"schema": BLOCK_SCHEMA, "provenance": provenance, "block": run.block_name,
-           "method": run.method,
+           "verdict": run.verdict.as_dict(), "method": run.method,
            "crs": frame.crs.to_string() if frame is not None and not frame.is_identity
            else None,
            "units": {"coordinates": "m", "angles": "deg", "image_residuals": "um"},

@@ -136,7 +136,16 @@ def format_summary(run, report: dict, title: str = "") -> str:
     for w in tuple(adj["initial_warnings"]) + tuple(adj["warnings"]):
         lines.append(f"warning: {message_of(w)}")
     cal = format_calibration(report.get("calibration"))
-    return "\n".join(lines) + "\n" + cal
+    return "\n".join(lines) + "\n" + cal + format_verdict(report.get("verdict"))
+
+
+def format_verdict(verdict: dict | None) -> str:
+    """The failures of a result's verdict, one block of lines each (nothing when accepted):
+    printed last, where a reader of the terminal looks."""
+    if not verdict or verdict.get("status") != "failed":
+        return ""
+    return "".join(f"RESULT FAILED ({f['code']}): {f['message']}\n"
+                   for f in verdict["failures"])
 
 
 def format_gnss(section: dict) -> str:
