@@ -30,6 +30,13 @@ DEGENERATE = 0.01
 """Control spread (fraction of the block extent) below which the datum is refused."""
 WEAK = 0.1
 """Control spread (fraction of the block extent) below which the datum is weak (warning)."""
+STRIP_DEGENERATE = 0.05
+"""Height control of a single strip within this share of the strip's half-width of one
+line: refused (a roll about the line is free; measured: 7 m across a 520 m half-width on
+the demo's strip 2 gave check errors of 25 m)."""
+STRIP_WEAK = 0.25
+"""... within this share: weak (warning).  Measured: the sample areas' strips, control in
+pairs at the ends, 0.96-1.01; the real LPS, WHU and RC30 strips 0.79, 0.58 and 0.90."""
 FAR_FACTOR = 2.0
 """Control farther than this many block extents from the block centre: a warning."""
 ABSURD_FACTOR = 1000.0
@@ -102,7 +109,7 @@ def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[Diag
 
 
 def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
-                           attitude_priors: bool = False):
+                           attitude_priors: bool = False, width_m: float | None = None):
     """Refuse control that cannot fix the datum by its geometry; warn where it is weak.
 
     Parameters
@@ -120,6 +127,13 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     attitude_priors : bool
         Photo attitudes are observed (IMU): they fix the tilts, so centres on one line
         are no defect.
+    width_m : float, optional
+        A single strip: the half-width of its points (their largest distance from their
+        line, :func:`line_spread`).  The height control's spread across its line is then
+        judged against it, refused under :data:`STRIP_DEGENERATE` and weak under
+        :data:`STRIP_WEAK` of it (default: against the block extent, :data:`DEGENERATE`
+        and :data:`WEAK`): a strip is ten times longer than wide, and control in pairs at
+        its ends is the standard layout.
 
     Returns
     -------
@@ -179,7 +193,9 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     if len(height_rows) >= 3 and len(C) == 0:
         # no centre priors: a roll about a ground line moves no plan point (flat ground)
         # and no height on it; the height control alone must be off one line
-        warnings += _height_line([names[i] for i in height_rows], xy[height_rows], L)
+        limits = ((L, DEGENERATE, WEAK) if width_m is None else
+                  (max(width_m, 1.0), STRIP_DEGENERATE, STRIP_WEAK))
+        warnings += _height_line([names[i] for i in height_rows], xy[height_rows], *limits)
     return warnings
 
 
@@ -201,19 +217,20 @@ def _plan_spread(ids, xy, L) -> list[Diagnostic]:
     return []
 
 
-def _height_line(ids, xy, L) -> list[Diagnostic]:
-    """Height control alone must be off one line: refused within :data:`DEGENERATE` of the
-    extent ``L`` across it, warned within :data:`WEAK`."""
+def _height_line(ids, xy, L, degenerate=DEGENERATE, weak=WEAK) -> list[Diagnostic]:
+    """Height control alone must be off one line: refused within ``degenerate`` of the
+    extent ``L`` across it, warned within ``weak``."""
     across, _ = line_spread(xy)
     pts = _names(ids)
     figures = {"across_m": across, "extent_m": L}
-    if across < DEGENERATE * L:
+    if across < degenerate * L:
         raise DegenerateGeometryError(
-            f"height control {pts} lies on one line (within {across:.2f} m across a "
-            f"{L:.0f} m block): the block can roll about that line; add height control "
-            "off the line", code="datum.control_collinear", points=ids, figures=figures)
-    if across < WEAK * L:
+            f"height control {pts} lies on one line (within {across:.2f} m, against "
+            f"{L:.0f} m of the points): the block can roll about that line; add height "
+            "control off the line", code="datum.control_collinear", points=ids,
+            figures=figures)
+    if across < weak * L:
         return [warning("datum.control_nearly_collinear", f"height control {pts} is nearly "
-                        f"on one line ({across:.0f} m across a {L:.0f} m block): the tilt "
-                        "across it is weak", points=ids, figures=figures)]
+                        f"on one line ({across:.0f} m, against {L:.0f} m of the points): the "
+                        "tilt across it is weak", points=ids, figures=figures)]
     return []

@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aerotri.adjust.datum import check_control_geometry
+from aerotri.adjust.datum import check_control_geometry, line_spread
 from aerotri.adjust.gnss import GnssCorrections
 from aerotri.diagnostics import Diagnostic, as_records
 from aerotri.errors import DegenerateGeometryError
@@ -302,5 +302,8 @@ def check_datum(photo_ids, photo_strip, obs_photo, obs_point, point_ids, control
             figures={"plan_points": int(plan[c]), "height_points": int(height[c])})
     if point_xyz_m is None:
         return []
+    # one strip is judged against its own width (a strip is ten times longer than wide)
+    width = (line_spread(np.asarray(point_xyz_m, float)[:, :2])[0]
+             if len(strips_all) == 1 and len(point_ids) >= 3 else None)
     return check_control_geometry(point_ids, control_rows, point_xyz_m, centre_xyz_m,
-                                  attitude_priors)
+                                  attitude_priors, width_m=width)

@@ -603,8 +603,7 @@ def adjust_selfcal(block, initial, options=None, **changes):
     if np.isfinite(res.sigma0) and res.sigma0 > SIGMA0_WARN:
         warnings += (warning(
             "selfcal.high_sigma0", f"self-calibration leaves sigma0 at {res.sigma0:.2f}: the "
-            "remaining image errors are not one camera's (or strip's) systematic errors -- "
-            "e.g. a deformation of each film, which the fiducial interior orientation "
-            "removes; parameters estimated from them may harm the block",
+            "remaining image errors are not one camera's (or strip's) systematic errors, "
+            "and parameters estimated from them may harm the block",
             figures={"sigma0": res.sigma0}),)
     return replace(res, calibration=cals, warnings=warnings)

@@ -21,6 +21,7 @@ from aerotri.adjust.determinacy import (
     behind_camera,
     photo_strength,
 )
+from aerotri.adjust.evidence import systematic_tests
 from aerotri.diagnostics import as_records, failure, warning
 from aerotri.errors import NotConvergedError
 
@@ -134,17 +135,63 @@ def model_warnings(block_ro, models, model_covariance) -> tuple:
     return tuple(out)
 
 
-def systematic_hint(res, calibrate) -> tuple:
+def systematic_hint(block, res, calibrate) -> tuple:
     """A bundle without self-calibration whose sigma0 exceeds :data:`SYSTEMATIC_HINT_SIGMA0`:
-    where the image residuals are systematic, a self-calibration may take them up."""
-    if calibrate is not None or not res.sigma0 > SYSTEMATIC_HINT_SIGMA0:
+    what its residuals show (:func:`aerotri.adjust.evidence.systematic_tests`).  A
+    self-calibration is suggested only with the parameters the test finds significant, and
+    the record says what the test showed; where none is, the record says so and points to
+    the a-priori sigma (and, for a film camera, to the fiducial interior orientation)."""
+    if not res.sigma0 > SYSTEMATIC_HINT_SIGMA0:
         return ()
-    return (warning("bundle.sigma0_systematic_hint",
-                    f"sigma0 {res.sigma0:.2f}: where the image residuals are systematic (lens "
-                    "distortion, film affinity: the residual plot of --report shows them), a "
-                    "self-calibration may take them up, e.g. --calibrate brown:k1,b1 "
-                    "(docs/camera.md); a deformation of each film needs the fiducial interior "
-                    "orientation instead", figures={"sigma0": res.sigma0}),)
+    out = []
+    for t in systematic_tests(block, res):
+        figures = {"sigma0": res.sigma0, "share": t.share, "share_all": t.share_all,
+                   "share_photo": t.share_photo, "f_photo": t.f_photo,
+                   "n_observations": t.n_observations}
+        if calibrate is None:
+            out.append(_hint_of(t, res.sigma0, block.cameras[t.camera], figures))
+        elif t.supports_photo_affinity:
+            # self-calibrated: what is left may be each photo's own
+            out.append(warning("bundle.sigma0_photo_affinity",
+                               f"sigma0 {res.sigma0:.2f} after self-calibration"
+                               + _film(t), figures=figures))
+    return tuple(out)
+
+
+def _film(t) -> str:
+    return (f"; each photo's own affinity takes up a further "
+            f"{100 * (t.share_photo - t.share_all):.0f} % of the residuals' sum of squares (F "
+            f"{t.f_photo:.2f}, p {t.p_photo:.1g}): a deformation of each image -- of a film or its "
+            "scan, which the fiducial interior orientation removes (fiducials.csv, "
+            "docs/camera.md), or of a digital camera's sensor or focus from photo to photo"
+            ) if t.supports_photo_affinity else ""
+
+
+def _hint_of(t, sigma0: float, camera, figures):
+    """The record of one camera's :class:`aerotri.adjust.evidence.SystematicTest`."""
+    sig = ", ".join(f"{n} (t {v:.1f})" for n, v in t.significant)
+    held = "fitted to them with each photo's orientation held free"
+    film = _film(t)
+    if t.supports_calibration:
+        return warning("bundle.sigma0_systematic_hint",
+                       f"sigma0 {sigma0:.2f}: the residuals of camera {t.camera} show "
+                       f"systematic image errors: {held}, Brown's parameters {sig} are "
+                       f"significant and take up at least {100 * t.share:.0f} % of their sum "
+                       f"of squares; try --calibrate {t.spec()} (docs/camera.md)",
+                       figures=figures)
+    camera_part = (f"the residuals of camera {t.camera} show no lens or sensor pattern a "
+                   f"self-calibration could take up (Brown's parameters, {held}, take up "
+                   f"{100 * t.share_all:.1f} % of their sum of squares"
+                   + (f"; significant but small: {sig}" if sig else ", none significant")
+                   + ")")
+    if film:
+        return warning("bundle.sigma0_photo_affinity",
+                       f"sigma0 {sigma0:.2f}: {camera_part}{film}", figures=figures)
+    return warning("bundle.sigma0_no_systematic_pattern",
+                   f"sigma0 {sigma0:.2f}: {camera_part}, nor one of each photo's own "
+                   f"(F {t.f_photo:.2f}): the a-priori image sigma "
+                   f"({1000 * camera.sigma_mm:.2g} um in block.toml) is likely optimistic",
+                   figures=figures)
 
 
 def single_strip_calibration(block, calibrate) -> tuple:
@@ -223,7 +270,7 @@ def _convergence(res) -> tuple:
     if res.converged:
         return ()
     max_iter = int(res.iterations)
-    return (failure("solution.not_converged",
+    return (failure("verdict.not_converged",
                     f"not converged: Levenberg-Marquardt stopped at its limit of {max_iter} "
                     f"iterations (cost {res.initial_error:.6g} -> {res.final_error:.6g}, sigma0 "
                     f"{res.sigma0:.2f}); the numbers are those of the last iteration, not a "
@@ -238,7 +285,7 @@ def _sigma0(block, res) -> tuple:
     if not res.sigma0 > SIGMA0_ABSURD:
         return ()
     sigma_um = 1000 * float(np.median([c.sigma_mm for c in block.cameras.values()]))
-    return (failure("solution.sigma0_absurd",
+    return (failure("verdict.sigma0_absurd",
                     f"sigma0 {res.sigma0:.2f} exceeds {SIGMA0_ABSURD:g}: the residuals are "
                     f"{res.sigma0:.0f} times the a-priori image sigma ({sigma_um:.2g} um), so "
                     "neither the sigmas nor the tests of this result mean anything.  Either "
@@ -253,7 +300,7 @@ def _rejection(res) -> tuple:
     total = n + int(res.n_observations)
     if total == 0 or not n > MASS_REJECTION_SHARE * total:
         return ()
-    return (failure("solution.mass_rejection",
+    return (failure("verdict.mass_rejection",
                     f"{n} of {total} observations rejected ({100 * n / total:.0f} %, over "
                     f"{100 * MASS_REJECTION_SHARE:.0f} %): the data snooping took out what the "
                     "model does not explain, not a few blunders.  Likely cause: systematic "
@@ -280,7 +327,7 @@ def _undetermined(block, res, act) -> tuple:
                f"resection sigma {ratio[i]:.0f} times the footprint of one image sigma")
         parts.append(f"{s.photo_ids[i]}: {why}")
     more = f"; and {bad.size - LISTED} more" if bad.size > LISTED else ""
-    return (failure("photo.undetermined",
+    return (failure("verdict.photo_undetermined",
                     f"{bad.size} photo(s) not determined by their own rays: "
                     + "; ".join(parts) + more + f".  A photo needs {MIN_POINTS} or more "
                     "well-spread active points, not on one line (here a resection sigma "
@@ -298,7 +345,7 @@ def _behind(res, act) -> tuple:
         return ()
     named = ", ".join(f"{pt[i]} on {ph[i]}" for i in k[:LISTED])
     more = f" and {k.size - LISTED} more" if k.size > LISTED else ""
-    return (failure("solution.behind_camera",
+    return (failure("verdict.behind_camera",
                     f"{k.size} active observation(s) whose adjusted point lies behind its "
                     f"camera: {named}{more}.  No collinearity solution puts a point behind "
                     "the photo that sees it: wrong start values, a wrong point number, or a "

@@ -17,7 +17,7 @@ from aerotri.cli.options import (
     ro_from,
     stdout_outputs,
 )
-from aerotri.errors import AerotriError
+from aerotri.errors import AerotriError, ResultFailedError
 from aerotri.pipeline.strip import STRIP_METHODS, run_strips
 from aerotri.report.build import STRIP_SCHEMA, write_json, write_points_csv
 from aerotri.report.provenance import provenance
@@ -67,5 +67,12 @@ def strip(block, strip_ids, method, crs, json_path, csv_path, **params):
     if result.failed:
         for r in result.failed:
             click.echo(f"aerotri: strip {r.strip} failed: {r.error}", err=True)
-        raise AerotriError(f"{len(result.failed)} of {len(result.runs)} strip(s) failed: "
-                           f"{', '.join(r.strip for r in result.failed)}")
+        error = AerotriError if len(result.failed) == len(result.runs) else ResultFailedError
+        raise error(
+            f"{len(result.failed)} of {len(result.runs)} strip(s) failed: "
+            f"{', '.join(r.strip for r in result.failed)}" + (
+                "; the others are in the table and the outputs, the failed ones marked"
+                if len(result.failed) < len(result.runs) else ""),
+            code="strip.failed", strips=[r.strip for r in result.failed],
+            **({} if error is AerotriError else
+               {"failures": [r.failure for r in result.failed if r.failure is not None]}))

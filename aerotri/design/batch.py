@@ -48,7 +48,7 @@ def adjust_one(task: tuple[str, str, AdjustOptions]) -> BatchItem:
     t0 = time.perf_counter()
     try:
         block = read_block(path)
-        run = run_block(block, options)
+        run = run_block(block, options).accepted()
         rep = run.report(block, provenance=provenance(path, options.as_dict()))
         return BatchItem(name, path, rep, seconds=time.perf_counter() - t0)
     except _ERRORS as e:

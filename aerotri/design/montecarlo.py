@@ -145,7 +145,8 @@ def _stats(acc: Accuracy) -> dict:
 
 
 def _block_cell(block, weights: str, covariance: str):
-    run = run_block(block, covariance=covariance, ro=ro_options_for(block, weights=weights))
+    run = run_block(block, covariance=covariance,
+                    ro=ro_options_for(block, weights=weights)).accepted()
     cell = {**_stats(run.accuracy), "rejected": len(run.result.rejected),
             "sigma0": float(run.result.sigma0)}
     return cell, run

@@ -39,7 +39,7 @@ from aerotri.adjust.verdict import (
 from aerotri.block import GroundPoints
 from aerotri.chaining.start import StartValues, initial_network, needs_models
 from aerotri.crs import LocalFrame
-from aerotri.errors import DegenerateGeometryError
+from aerotri.errors import DegenerateGeometryError, ResultFailedError
 from aerotri.model import form_models
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
@@ -93,6 +93,17 @@ class BlockRun:
     def accuracy(self) -> Accuracy:
         """Check-point accuracy (m_x, m_y, m_z in metres)."""
         return accuracy(self.check)
+
+    def accepted(self) -> BlockRun:
+        """This run, or :class:`aerotri.errors.ResultFailedError` (its failures as records)
+        when it failed its verdict: the cells of batch, study and Monte Carlo tables are
+        marked failed instead of tabulated."""
+        if not self.verdict.ok:
+            raise ResultFailedError(
+                f"{self.block_name}: failed its verdict: "
+                + "; ".join(f"{f.code}: {f.message}" for f in self.verdict.failures),
+                code=self.verdict.codes[0], failures=self.verdict.failures)
+        return self
 
     def group(self) -> GroupDifferences:
         rejected = [f"{r.point}@{r.photo}" for r in self.result.rejected]
@@ -184,7 +195,7 @@ def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
     fit = adjust_selfcal if o.calibrate is not None else adjust_bundle
     res, gnss_choice = choose_gnss_solution(
         block, o.gnss, lambda mode: fit(block, initial, o, gnss=mode))
-    return res, notes + gnss_choice + systematic_hint(res, o.calibrate)
+    return res, notes + gnss_choice + systematic_hint(block, res, o.calibrate)
 
 
 def _log_result(method: str, res) -> None:

@@ -21,7 +21,10 @@ from aerotri.accuracy import (
     point_differences,
 )
 from aerotri.adjust import strip_bundle
+from aerotri.adjust.datum import check_control_geometry, line_spread
+from aerotri.adjust.noise import control_rows
 from aerotri.adjust.options import AdjustOptions
+from aerotri.adjust.verdict import Verdict, judge
 from aerotri.chaining.orient import orient_strip
 from aerotri.chaining.strip import connect_models, strip_models
 from aerotri.diagnostics import Diagnostic, as_records
@@ -184,14 +187,24 @@ def run_strip(block, strip_id: str, method: str = "similarity",
     oriented = orient_strip(sn, block.ground, "similarity" if method == "bundle" else method)
     net = oriented.network
     warnings = tuple(sn.warnings)
+    if method != "bundle":
+        # the control must fix the strip by its geometry, as the bundle's must (on one
+        # line the strip may roll about it; the fit's residuals would not show it)
+        warnings += tuple(check_control_geometry(
+            net.point_ids, control_rows(block.ground, net.point_ids), net.XYZ_m,
+            width_m=line_spread(net.XYZ_m[:, :2])[0]))
+    verdict = Verdict()
     if method == "bundle":
         res = strip_bundle(block, strip_id, net, STRIP_BUNDLE)
         net = res.network
         warnings += tuple(res.warnings)
+        verdict = judge(block, res, STRIP_BUNDLE)
     return StripRun(strip_id, len(sn.models), tuple((m + 1, p) for m, p in sn.rejected),
                     tuple(c.rms for c in sn.connections), method, net,
                     point_differences(net.point_ids, net.XYZ_m, block.ground, CHECK_ROLES),
                     point_differences(net.point_ids, net.XYZ_m, block.ground, CONTROL_ROLES),
+                    error="; ".join(f.message for f in verdict.failures),
+                    failure=verdict.failures[0] if verdict.failures else None,
                     warnings=warnings, model_details=_model_details(sn))
 
 

@@ -99,7 +99,7 @@ def _strips_cell(row: Table4Row, col: str, block, strip_method: str, weights: st
 def _block_cell(row: Table4Row, col: str, block, options: AdjustOptions, weights: str) -> None:
     t0 = time.perf_counter()
     try:
-        run = run_block(block, options, ro=ro_options_for(block, weights=weights))
+        run = run_block(block, options, ro=ro_options_for(block, weights=weights)).accepted()
         row.cells[col] = run.accuracy
         row.sigma0[col] = run.result.sigma0
         for rj in run.result.rejected:

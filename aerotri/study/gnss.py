@@ -86,7 +86,8 @@ def gnss_study(areas=("area1", "area5"), seed_offset: int = 0, progress=None) ->
                 try:
                     run = run_block(b, gnss=None if variant == "no GNSS"
                                     else variant.removesuffix("+cal"),
-                                    calibrate=SelfCalOptions(spec=CALIBRATE) if cal else None)
+                                    calibrate=SelfCalOptions(spec=CALIBRATE) if cal else None
+                                    ).accepted()
                 except AerotriError as e:
                     out.append(GnssCell(area, layout, variant, refused=str(e),
                                         refused_code=e.code))

@@ -83,7 +83,7 @@ def test_strip_with_too_little_control_fails_naming_it(tmp_path):
     _, path = _write(tmp_path, n_strips=2, n_photos=4, no_control=(1,))
     out_json = tmp_path / "r.json"
     r = CliRunner().invoke(cli, ["strip", str(path), "--json", str(out_json)])
-    assert r.exit_code == 1
+    assert r.exit_code == 3              # a result (strip 1) written, strip 2 marked failed
     assert "strip 2" in r.stderr and "too little control" in r.stderr
     assert "model 1 (201-202)" in r.stderr or "none in any model" in r.stderr
     rep = json.loads(out_json.read_text())           # the good strip is still reported
