@@ -8,6 +8,7 @@ an input is refused before any work (exit 2)."""
 from __future__ import annotations
 
 import errno
+import json
 import os
 import resource
 import shutil
@@ -345,3 +346,48 @@ def test_an_output_inside_the_report_it_would_be_deleted_with_is_refused(tmp_pat
     res = CliRunner().invoke(cli, ["block", str(DEMO), "--report", str(tmp_path / "r"),
                                    "--json", str(tmp_path / "r" / "mine.json")])
     assert res.exit_code == 2 and "replaced as a whole" in res.output
+
+
+# --- batch --out and simulate --force: written whole, never over other data ------------
+
+def test_batch_out_is_replaced_whole_and_marks_a_failed_verdict(tmp_path):
+    bad = tmp_path / "bad"
+    shutil.copytree(DEMO, bad)
+    shutil.copy(bad / "truth" / "exterior.csv", bad / "exterior.csv")
+    text = (bad / "image_points.csv").read_text().splitlines()
+    keep = [ln for ln in text if not ln.startswith("1006,")]
+    keep += [ln for ln in text if ln.startswith("1006,")][:2]    # 1006 left with 2 points
+    (bad / "image_points.csv").write_text("\n".join(keep) + "\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    (out / "old-block.json").write_text("{}")                    # of an older batch
+    r = CliRunner().invoke(cli, ["batch", str(DEMO), str(bad), "--out", str(out)])
+    assert r.exit_code == 1, r.output
+    assert sorted(p.name for p in out.iterdir()) == ["demo.json", "summary.csv",
+                                                      "summary.json"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed"] == ["bad"]
+    (row,) = [b for b in summary["blocks"] if b["block"] == "bad"]
+    assert "verdict.photo_undetermined" in row["error"]
+    (out / "mine").mkdir()                                       # not a batch output now
+    r = CliRunner().invoke(cli, ["batch", str(DEMO), "--out", str(out)])
+    assert r.exit_code == 2 and "not an aerotri batch output (mine/)" in r.output
+    assert (out / "mine").is_dir()
+
+
+def test_simulate_force_replaces_only_a_simulation(tmp_path):
+    sim = tmp_path / "sim"
+    assert CliRunner().invoke(cli, ["simulate", "--preset", "demo", str(sim)]).exit_code == 0
+    (sim / "stale.csv").write_text("x\n")
+    r = CliRunner().invoke(cli, ["simulate", "--preset", "demo", "--seed", "2", str(sim),
+                                 "--force"])
+    assert r.exit_code == 0, r.output
+    assert not (sim / "stale.csv").exists() and (sim / "truth" / "README").is_file()
+    real = tmp_path / "measured"
+    shutil.copytree(DEMO, real)
+    shutil.rmtree(real / "truth")
+    before = {p.name: p.read_bytes() for p in real.iterdir()}
+    r = CliRunner().invoke(cli, ["simulate", "--preset", "demo", str(real), "--force"])
+    assert r.exit_code == 1 and "is not an earlier simulation" in r.stderr
+    assert {p.name: p.read_bytes() for p in real.iterdir()} == before

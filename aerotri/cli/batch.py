@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from contextlib import ExitStack
+
 import click
 
 from aerotri.cli.options import (
@@ -14,7 +16,7 @@ from aerotri.cli.options import (
     quiet,
 )
 from aerotri.design.batch import format_batch, run_batch, summary_csv, summary_rows
-from aerotri.io.atomic import atomic_write_text
+from aerotri.io.atomic import atomic_dir, atomic_write_text
 from aerotri.report.build import to_json_text, write_json
 
 
@@ -39,11 +41,24 @@ def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
     table (cm).  A block that fails is reported and the others carry on; the exit code is 1
     when any failed."""
     check_outputs({"BLOCK": list(blocks)},
-                  {"--out": out_dir, "--json": json_path, "--csv": csv_path})
-    from pathlib import Path
+                  {"--out": out_dir, "--json": json_path, "--csv": csv_path},
+                  replaced={"--out": "batch"})
+    with ExitStack() as stack:
+        # --out is built beside its target and swapped in whole when the batch is done
+        out = stack.enter_context(atomic_dir(out_dir, "batch")) if out_dir else None
+        items, summary = _run(blocks, out, workers, scheduler, json_path, params)
+    if json_path == "-":
+        click.echo(to_json_text(summary), nl=False)
+    elif json_path:
+        write_json(summary, json_path)
+    if csv_path:
+        atomic_write_text(csv_path, summary_csv(items))
+    if summary["failed"]:
+        click.get_current_context().exit(1)
 
 
-    out = Path(out_dir) if out_dir else None
+def _run(blocks, out, workers, scheduler, json_path, params):
+    """The batch, each report written into ``out`` (the temporary directory) as it comes."""
     n = len(blocks)
     done = []
 
@@ -66,11 +81,4 @@ def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
     if out is not None:
         write_json(summary, out / "summary.json")
         atomic_write_text(out / "summary.csv", summary_csv(items))
-    if json_path == "-":
-        click.echo(to_json_text(summary), nl=False)
-    elif json_path:
-        write_json(summary, json_path)
-    if csv_path:
-        atomic_write_text(csv_path, summary_csv(items))
-    if summary["failed"]:
-        click.get_current_context().exit(1)
+    return items, summary

@@ -60,9 +60,12 @@ def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
     whole : iterable of str
         The labels of ``outputs`` that are directories written as a whole (an imported
         block): they must not contain an input either.
-    replaced : iterable of str
-        The labels of directories replaced as a whole (``--report``: ``atomic_dir``).
+    replaced : iterable of str, or dict of str to str
+        The labels of directories replaced as a whole (``--report``: ``atomic_dir``); a
+        dict gives each label's kind (:data:`aerotri.io.atomic.REPLACEABLE_KINDS`, default
+        ``"report"``).
     """
+    kinds = dict(replaced) if isinstance(replaced, dict) else dict.fromkeys(replaced, "report")
     pairs = [(k, p) for k, v in inputs.items()
              for p in (v if isinstance(v, (list, tuple)) else [v])]
     for label, path in outputs.items():
@@ -71,7 +74,8 @@ def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
         except OutputPathError as e:
             msg = str(e).removeprefix(f"{label} ")  # click names the option itself
             raise click.BadParameter(msg, param_hint=label) from None
-        problem = replace_problem(path) if path is not None and label in replaced else None
+        problem = (replace_problem(path, kinds[label]) if path is not None and label in kinds
+                   else None)
         if problem:
             raise click.BadParameter(f"{path}: {problem}", param_hint=label)
     for rep in replaced:

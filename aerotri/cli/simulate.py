@@ -18,6 +18,7 @@ from pathlib import Path
 import click
 
 from aerotri.errors import AerotriError
+from aerotri.io.atomic import atomic_dir
 from aerotri.io.truth import write_simulation
 from aerotri.simulation import CONTROL_LAYOUTS, SimulationConfig
 from aerotri.simulation import preset as get_preset
@@ -180,8 +181,18 @@ def simulate(output, preset, force, **opts):
     """Write a seeded synthetic block with its truth/ to the directory OUTPUT."""
 
     out = Path(output)
-    if out.exists() and any(out.iterdir()) and not force:
-        raise AerotriError(f"{output} exists and is not empty; use --force to overwrite it")
+    if out.exists() and not out.is_dir():
+        raise AerotriError(f"{output} exists and is not a directory", code="io.output_path")
+    if out.exists() and any(out.iterdir()):
+        if not force:
+            raise AerotriError(f"{output} exists and is not empty; use --force to overwrite it",
+                               code="io.output_path")
+        if not (out / "truth" / "README").is_file():
+            # --force replaces an earlier simulation, never a measured block or other data
+            raise AerotriError(
+                f"{output} is not an earlier simulation (it has no truth/README): --force "
+                "only replaces what 'aerotri simulate' wrote; choose another OUTPUT or remove "
+                "it yourself", code="io.output_path")
     given = {}
     parts = ["aerotri", "simulate"] + (["--preset", preset] if preset else [])
     for field, opt, _typ, _ in _OPTIONS:
@@ -208,7 +219,8 @@ def simulate(output, preset, force, **opts):
         raise AerotriError(f"bad simulation option: {e}") from e
     sim = run(cfg)
     parts.append(shlex.quote(out.resolve().name))
-    write_simulation(sim, out, command=" ".join(parts))
+    with atomic_dir(out, "simulation") as d:          # written whole: an interrupted run leaves the old one
+        write_simulation(sim, d, command=" ".join(parts))
     b = sim.block
     click.echo(f"wrote {output}: {len(b.photos)} photos in {len(b.strips)} strips, "
                f"{len(b.image.point_ids)} points ({len(b.ground)} control/check), "

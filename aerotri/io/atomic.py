@@ -215,13 +215,27 @@ REPLACEABLE_SUFFIXES = (".csv", ".json", ".txt", ".png", ".html")
 """The kinds of file in a directory :func:`atomic_dir` may replace (a report's)."""
 
 
-def replace_problem(path) -> str | None:
+REPLACEABLE_KINDS = {
+    "report": ("report.json", (), REPLACEABLE_SUFFIXES, "an aerotri report"),
+    "batch": ("summary.json", (), REPLACEABLE_SUFFIXES, "an aerotri batch output"),
+    "simulation": ("truth/README", ("truth",), (".toml", ".csv", ".tif"),
+                   "an aerotri simulation"),
+}
+"""What :func:`atomic_dir` may replace, by kind: (the file that marks such a directory,
+the subdirectories it may hold, the suffixes of its files, what it is called in a
+refusal)."""
+
+
+def replace_problem(path, kind: str = "report") -> str | None:
     """Why :func:`atomic_dir` may not replace ``path`` (None: it may).
 
-    A missing or empty directory may be replaced, and one that holds ``report.json`` and
-    only files aerotri writes there (``REPLACEABLE_SUFFIXES``, no subdirectory): anything
-    else (a block, a home directory, a report the user added files to) would be deleted.
+    A missing or empty directory may be replaced, and one of the ``kind`` aerotri writes
+    (:data:`REPLACEABLE_KINDS`: a report holds ``report.json``, a batch output
+    ``summary.json``, a simulation ``truth/README``) with only files aerotri writes there
+    (``REPLACEABLE_SUFFIXES``, and the kind's own subdirectories): anything else (a block,
+    a home directory, a report the user added files to) would be deleted.
     """
+    marker, subdirs, suffixes, called = REPLACEABLE_KINDS[kind]
     p = Path(path)
     if not p.exists():
         return None
@@ -231,17 +245,18 @@ def replace_problem(path) -> str | None:
     if not names:
         return None
     foreign = sorted(e.name + ("/" if e.is_dir() else "") for e in names
-                     if e.is_dir() or e.suffix not in REPLACEABLE_SUFFIXES)
-    if foreign or not (p / "report.json").is_file():
+                     if (e.is_dir() and e.name not in subdirs)
+                     or (not e.is_dir() and e.suffix not in suffixes))
+    if foreign or not (p / marker).is_file():
         what = (", ".join(foreign[:3]) + (", ..." if len(foreign) > 3 else "") if foreign
-                else "no report.json")
-        return (f"exists and is not an aerotri report ({what}); a report directory is "
-                f"replaced as a whole: give a new directory or an old report's")
+                else f"no {marker}")
+        return (f"exists and is not {called} ({what}); such a directory is replaced as a "
+                f"whole: give a new directory or an old one of the same kind")
     return None
 
 
 @contextmanager
-def atomic_dir(path):
+def atomic_dir(path, kind: str = "report"):
     """Write the directory ``path`` as a whole: readers see the old one or the new one.
 
     Yields a temporary directory beside ``path`` (same parent, same file system) to write
@@ -255,14 +270,14 @@ def atomic_dir(path):
     Raises
     ------
     OutputPathError
-        ``path`` may not be replaced (:func:`replace_problem`).
+        ``path`` may not be replaced (:func:`replace_problem` of ``kind``).
     BlockIOError
         A write failed (naming the file and the likely cause).
     """
     shown = Path(path)
     real = shown.resolve()  # a symbolic link to a report: the report it points to
     parent, name = real.parent, real.name
-    problem = replace_problem(real)
+    problem = replace_problem(real, kind)
     if problem:
         raise OutputPathError(f"{shown}: {problem}")
     kept = f"{shown} is left as it was" if real.exists() else f"{shown} is not written"
