@@ -141,18 +141,18 @@ def _test(cid, cam, xy, v, pi, R, C, X, redundancy) -> SystematicTest:
         if len(r) >= 6:             # the photo's own affinity: two more than its pose
             Qa = QA[:, aff]
             ga = Ap[:, aff].T @ vw[r].reshape(-1)
-            red_photo += _reduction(Qa.T @ Qa, ga, range(2))
+            red_photo += reduction(Qa.T @ Qa, ga, range(2))
             n_photo += 1
     ss0 = float(np.sum(vw ** 2))
     dof = max(redundancy - k, 1)
     names = model.names
-    full = _reduction(M, g, range(k))
+    full = reduction(M, g, range(k))
     s2 = max(ss0 - full, 1e-300) / dof
     chosen: list[int] = []
     ts: list[float] = []
     base = 0.0
     while len(chosen) < k:
-        gains = [(_reduction(M, g, chosen + [j]) - base, j) for j in range(k) if j not in chosen]
+        gains = [(reduction(M, g, chosen + [j]) - base, j) for j in range(k) if j not in chosen]
         gain, j = max(gains)
         t = float(np.sqrt(max(gain, 0.0) / s2))
         if t < T_SIGNIFICANT:
@@ -177,7 +177,7 @@ def names_index(model, name: str) -> int:
     return model.names.index(name)
 
 
-def _reduction(M, g, cols) -> float:
+def reduction(M, g, cols) -> float:
     """``g_S^T M_SS^-1 g_S`` of the columns ``cols`` (0 where singular)."""
     c = list(cols)
     if not c:

@@ -219,7 +219,8 @@ def simulate(output, preset, force, **opts):
         raise AerotriError(f"bad simulation option: {e}") from e
     sim = run(cfg)
     parts.append(shlex.quote(out.resolve().name))
-    with atomic_dir(out, "simulation") as d:          # written whole: an interrupted run leaves the old one
+    # written whole: an interrupted run leaves the old one
+    with atomic_dir(out, "simulation") as d:
         write_simulation(sim, d, command=" ".join(parts))
     b = sim.block
     click.echo(f"wrote {output}: {len(b.photos)} photos in {len(b.strips)} strips, "

@@ -13,23 +13,22 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from conftest import REPO
 
 import aerotri
 from aerotri.adjust.determinacy import behind_camera, photo_strength
-from aerotri.adjust.evidence import _reduction, systematic_tests
-from aerotri.adjust.verdict import MASS_REJECTION_SHARE, Verdict, judge
+from aerotri.adjust.evidence import reduction, systematic_tests
 from aerotri.adjust.selfcal import SelfCalOptions
+from aerotri.adjust.verdict import MASS_REJECTION_SHARE, Verdict, judge
 from aerotri.cli.main import cli
 from aerotri.diagnostics import codes as diagnostic_codes
 from aerotri.errors import ResultFailedError
-from aerotri.io.truth import write_simulation
-from aerotri.pipeline.frame import localize
-from aerotri.simulation import preset, simulate
 from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import opk_to_matrix, rotvec_to_matrix
+from aerotri.io.truth import write_simulation
 from aerotri.network import Network
-
-from conftest import REPO
+from aerotri.pipeline.frame import localize
+from aerotri.simulation import preset, simulate
 
 DEMO = REPO / "sample_blocks" / "demo"
 F_MM = 100.0
@@ -259,7 +258,7 @@ def test_reduction_is_the_exact_drop_of_the_sum_of_squares():
     JA = np.c_[J, A]
     v2 = lo - JA @ np.linalg.lstsq(JA, lo, rcond=None)[0]
     QA = A - J @ np.linalg.lstsq(J, A, rcond=None)[0]
-    delta = _reduction(QA.T @ QA, A.T @ v, range(3))
+    delta = reduction(QA.T @ QA, A.T @ v, range(3))
     assert delta == pytest.approx(v @ v - v2 @ v2, rel=1e-10)
 
 
