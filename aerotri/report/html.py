@@ -29,6 +29,7 @@ tr:nth-child(even) td { background: #fafafa; }
 .scroll { max-height: 26em; overflow-y: auto; display: inline-block; }
 img { max-width: 100%; border: 1px solid #eee; }
 .warn { color: #8a4b00; }
+.failed { border: 3px solid #b00020; padding: 0 1em; margin: 1em 0; color: #b00020; }
 code { font-size: 0.95em; }
 """
 
@@ -157,6 +158,7 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
         One line describing the run (options).
     """
     parts = _head(report, title)
+    parts += _verdict(report)
     parts += _summary(report)
     parts += _predicted(report)
     parts += _calibration_parts(report.get("calibration"))
@@ -188,6 +190,18 @@ def _head(report, title) -> list[str]:
                "</code>" if inp else "")
             + (f"<br>CRS {esc(report.get('crs'))}" if report.get("crs") else "")
             + "</p>"]
+
+
+def _verdict(report) -> list[str]:
+    """A failed result says so first, whole (docs/outputs.md, the verdict)."""
+    v = report.get("verdict") or {}
+    if v.get("status") != "failed":
+        return []
+    return ['<div class="failed"><h2>RESULT FAILED</h2><p>This adjustment was computed but '
+            "is not acceptable; its numbers below are shown to find the cause, not to be "
+            "used.</p><ul>"
+            + "".join(f"<li><code>{esc(f['code'])}</code>: {esc(f['message'])}</li>"
+                      for f in v.get("failures", ())) + "</ul></div>"]
 
 
 def _summary(report) -> list[str]:

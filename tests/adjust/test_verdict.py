@@ -296,3 +296,18 @@ def test_the_sample_areas_film_deformation_is_named_not_a_lens():
     codes = diagnostic_codes(run.initial_warnings)
     assert "bundle.sigma0_photo_affinity" in codes
     assert "bundle.sigma0_systematic_hint" not in codes
+
+
+def test_a_failed_report_says_so_at_its_top(tmp_path):
+    d = _demo_with_exterior(tmp_path)
+    rows = [r for r in csv.DictReader(open(d / "image_points.csv")) if r["photo"] == "1006"]
+    keep = {r["point"] for r in rows[:2]}
+    _rewrite_photo(d, "1006", lambda r: r["point"] in keep)
+    rep = tmp_path / "rep"
+    res = CliRunner().invoke(cli, ["block", str(d), "--report", str(rep)])
+    assert res.exit_code == 3, res.output
+    html = (rep / "report.html").read_text()
+    assert html.index("RESULT FAILED") < html.index("<h2>Summary</h2>")
+    assert "verdict.photo_undetermined" in html
+    assert json.loads((rep / "report.json").read_text())["verdict"]["status"] == "failed"
+    assert "RESULT FAILED (verdict.photo_undetermined)" in (rep / "summary.txt").read_text()
