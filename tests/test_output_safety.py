@@ -391,3 +391,34 @@ def test_simulate_force_replaces_only_a_simulation(tmp_path):
     r = CliRunner().invoke(cli, ["simulate", "--preset", "demo", str(real), "--force"])
     assert r.exit_code == 1 and "is not an earlier simulation" in r.stderr
     assert {p.name: p.read_bytes() for p in real.iterdir()} == before
+
+
+def test_an_output_that_is_a_pipe_is_written_into_not_replaced(tmp_path):
+    """A rename over a device or a named pipe would replace it (``--json /dev/full`` left a
+    regular file in /dev): such an output is written directly."""
+    import threading
+
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    atomic_write_text(fifo, '{"a": 1}\n')
+    reader.join(10)
+    assert got == [b'{"a": 1}\n'] and stat.S_ISFIFO(os.stat(fifo).st_mode)
+
+
+def test_a_linked_output_replaces_the_file_the_link_points_to(tmp_path):
+    target = tmp_path / "target.json"
+    target.write_text("old\n")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    atomic_write_text(link, "new\n")
+    assert link.is_symlink() and target.read_text() == "new\n"
+
+
+def test_two_outputs_to_one_file_are_refused(tmp_path):
+    out = tmp_path / "same.out"
+    r = CliRunner().invoke(cli, ["block", str(DEMO), "--json", str(out), "--csv", str(out)])
+    assert r.exit_code == 2 and "is also the path of --json" in r.output
+    assert not out.exists()

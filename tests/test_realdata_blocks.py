@@ -132,11 +132,16 @@ def test_lps_independent_models_keep_the_control_and_land_within_their_precision
 
 
 @pytest.mark.skipif(not (LPS.is_dir() and WHU.is_dir()), reason="real data not present")
-def test_the_self_calibration_hint_follows_sigma0():
+def test_the_sigma0_advice_follows_the_evidence():
     """A bundle whose sigma0 is far above 1 (the LPS strip: 4.4, LPS's optimistic a-priori
-    sigma) points to --calibrate; one at sigma0 0.9 (the WHU strip) does not."""
+    sigma) is tested: its residuals show no lens pattern and no affinity of each photo
+    (Brown's parameters take up 8 %, none significant), so it is told that its a-priori
+    sigma is optimistic, not to self-calibrate; one at sigma0 0.9 (the WHU strip) gets no
+    advice."""
     lps = run_block(read_block(LPS / "block"))
     whu = run_block(read_block(WHU / "block"))
     assert lps.result.sigma0 > 3 and whu.result.sigma0 < 1.1
-    assert "bundle.sigma0_systematic_hint" in codes(lps.initial_warnings)
-    assert "bundle.sigma0_systematic_hint" not in codes(whu.initial_warnings)
+    lps_codes = codes(lps.initial_warnings)
+    assert "bundle.sigma0_no_systematic_pattern" in lps_codes
+    assert "bundle.sigma0_systematic_hint" not in lps_codes
+    assert not any(c.startswith("bundle.sigma0_") for c in codes(whu.initial_warnings))

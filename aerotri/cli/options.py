@@ -87,6 +87,17 @@ def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
                 raise click.BadParameter(f"{path} is inside {rep} {outputs[rep]}, which is "
                                          f"replaced as a whole; write it elsewhere",
                                          param_hint=label)
+    seen: dict = {}
+    for label, path in outputs.items():
+        if path in (None, "-"):
+            continue
+        real = Path(path).resolve()
+        if real in seen and not (real.exists() and not real.is_file() and not real.is_dir()):
+            # two outputs to one file: the second would replace the first (a device such
+            # as /dev/null may take both)
+            raise click.BadParameter(f"{path} is also the path of {seen[real]}: each output "
+                                     "needs its own file", param_hint=label)
+        seen[real] = label
 
 
 def stdout_outputs(**paths) -> bool:

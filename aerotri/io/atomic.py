@@ -182,9 +182,16 @@ def atomic_open(path, mode: str = "w", encoding: str | None = "utf-8", newline: 
 
     The data go to a temporary file in the same directory, which is renamed over
     ``path`` only when the ``with`` block ends without an exception.  The new file gets the
-    permissions of the file it replaces, or 0666 less the umask for a new one.
+    permissions of the file it replaces, or 0666 less the umask for a new one.  A symbolic
+    link is followed (the file it points to is replaced, not the link).  A path that is no
+    regular file (``/dev/stdout``, ``/dev/null``, a named pipe) is written directly: a
+    rename would replace the device or pipe itself.
     """
-    path = Path(path)
+    shown = Path(path)
+    path = shown.resolve() if shown.is_symlink() else shown
+    if path.exists() and not path.is_file():
+        yield from _write_special(shown, path, mode, encoding, newline)
+        return
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         remove_leftovers(path.parent)
@@ -209,6 +216,16 @@ def atomic_open(path, mode: str = "w", encoding: str | None = "utf-8", newline: 
         if isinstance(e, OSError) and not isinstance(e, AerotriError):
             raise write_error(path, e) from e
         raise
+
+
+def _write_special(shown, path, mode, encoding, newline):
+    """Write straight into a device or pipe (see :func:`atomic_open`)."""
+    kw = {} if "b" in mode else {"encoding": encoding, "newline": newline}
+    try:
+        with open(path, mode, **kw) as fh:
+            yield fh
+    except OSError as e:
+        raise write_error(shown, e) from e
 
 
 REPLACEABLE_SUFFIXES = (".csv", ".json", ".txt", ".png", ".html")
