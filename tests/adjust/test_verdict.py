@@ -311,3 +311,20 @@ def test_a_failed_report_says_so_at_its_top(tmp_path):
     assert "verdict.photo_undetermined" in html
     assert json.loads((rep / "report.json").read_text())["verdict"]["status"] == "failed"
     assert "RESULT FAILED (verdict.photo_undetermined)" in (rep / "summary.txt").read_text()
+
+
+@pytest.mark.slow
+def test_the_failed_gnss_self_calibration_of_issue_23_exits_3(tmp_path):
+    """area5, corners, GNSS with shift and drift, self-calibration k1, b1: sigma0 59.6, not
+    converged, 168 rejected, check m_z 92 km, and exit 0 before; now four failures."""
+    sim = tmp_path / "c5g"
+    args = ["simulate", "--preset", "area5", "--control", "corners", "--gnss",
+            "--gnss-sigma-xy", "0.05", "--gnss-sigma-z", "0.08", "--gnss-shift", "0.3",
+            "--gnss-drift", "0.005", "--lever-arm", "0", "0", "1.5", str(sim)]
+    assert CliRunner().invoke(cli, args).exit_code == 0
+    out = tmp_path / "r.json"
+    r = CliRunner().invoke(cli, ["block", str(sim), "--gnss", "shift-drift", "--calibrate",
+                                 "brown:k1,b1", "--json", str(out)])
+    assert r.exit_code == 3, r.output
+    codes = [f["code"] for f in json.loads(out.read_text())["verdict"]["failures"]]
+    assert "verdict.not_converged" in codes and "verdict.sigma0_absurd" in codes
