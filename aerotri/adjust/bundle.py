@@ -799,7 +799,12 @@ class _BundleProblem:
                 points=blind))
         extra = self._drop_undetermined()
         if extra.size:
-            whole = sorted({prob.point_ids[oq[r]] for r in extra})
+            whole = {prob.point_ids[oq[r]] for r in extra}
+            # one record for every round's (it was repeated once per round)
+            for i in [i for i, d in enumerate(self.warnings)
+                      if d.code == "adjust.points_removed_whole"][::-1]:
+                whole |= set(self.warnings.pop(i).points)
+            whole = sorted(whole)
             self.warnings.append(warning(
                 "adjust.points_removed_whole", "points removed whole (a blunder on a point "
                 "with two rays cannot be assigned to one photo): " + ", ".join(whole),
