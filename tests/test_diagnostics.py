@@ -58,8 +58,8 @@ def test_errors_carry_codes_and_become_refusal_records():
 
 
 def _used_codes():
-    """Every code aerotri/ gives a warning, note or refusal: the first argument of
-    ``warning(``/``note(``, ``code="..."``, the ``code`` class attributes of the errors, the
+    """Every code aerotri/ gives a warning, note, failure or refusal: the first argument of
+    ``warning(``/``note(``/``failure(``, ``code="..."``, the ``code`` class attributes of the errors, the
     plausibility checks' codes, and dotted literals of a stage of those outside ``io/``
     (a code held in a variable: ``adjust.control_plan_sigma_optimistic``; io/ names
     block.toml keys such as ``gnss.imu_convention``)."""
@@ -69,7 +69,7 @@ def _used_codes():
     from aerotri.plausibility import Check
 
     code = r"[a-z][a-z0-9_]*(?:\.[a-z0-9_]+)+"
-    pats = [re.compile(rf'\b(?:warning|note)\(\s*"({code})"'), re.compile(rf'\bcode="({code})"'),
+    pats = [re.compile(rf'\b(?:warning|note|failure)\(\s*"({code})"'), re.compile(rf'\bcode="({code})"'),
             re.compile(r'^\s+code = "([a-z0-9_.]+)"', re.M)]
     files = {"csv", "toml", "json", "png", "html", "md", "txt", "py", "asc", "tif"}
     out, literals = {c.code for c in Check} | {"unclassified"}, set()
