@@ -211,7 +211,7 @@ def atomic_open(path, mode: str = "w", encoding: str | None = "utf-8", newline: 
         raise
 
 
-REPLACEABLE_SUFFIXES = (".csv", ".json", ".txt", ".png", ".html")
+REPLACEABLE_SUFFIXES = (".csv", ".json", ".txt", ".png", ".html", ".gpkg")
 """The kinds of file in a directory :func:`atomic_dir` may replace (a report's)."""
 
 

@@ -45,6 +45,7 @@ from aerotri.geometry.rotations import matrix_to_opk
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
+from aerotri.report.calibration import with_conventional_units
 from aerotri.report.rows import flat_rows_csv, flat_rows_json
 
 POINT_FIELDS = ("point", "role", "strip", "X_m", "Y_m", "Z_m", "dX_m", "dY_m", "dZ_m")
@@ -471,12 +472,41 @@ def predicted_section(run) -> dict:
     return out
 
 
-def calibration_section(result) -> list | None:
+def calibration_section(result, block=None) -> list | None:
     """The ``calibration`` section: one entry per camera of a self-calibrating bundle
-    (:meth:`aerotri.adjust.selfcal.CameraCalibration.as_dict`; docs/camera.md), None
-    without self-calibration."""
+    (:meth:`aerotri.adjust.selfcal.CameraCalibration.as_dict`; docs/camera.md) with every
+    parameter also in the conventional units and the strong correlations
+    (:func:`aerotri.report.calibration.with_conventional_units`; the principal point from
+    ``block``'s camera), None without self-calibration."""
     cal = getattr(result, "calibration", ())
-    return [c.as_dict() for c in cal] if cal else None
+    if not cal:
+        return None
+    cams = getattr(block, "cameras", {}) or {}
+    return [with_conventional_units(
+        c.as_dict(), (cams[c.camera].x0_mm, cams[c.camera].y0_mm) if c.camera in cams
+        else (0.0, 0.0)) for c in cal]
+
+
+CONTROL_TEST_COLUMNS = ("point", "role", "dX_m", "dY_m", "dZ_m", "w_X", "w_Y", "w_Z", "r_X",
+                        "r_Y", "r_Z", "suspect", "rejected", "kept")
+"""The ``control_tests`` rows: adjusted minus known (m), normalised residual w and
+redundancy number r of each known coordinate, the verdict (docs/reliability.md)."""
+
+
+def control_test_rows(result) -> list[dict]:
+    """One row per control point of ``result.control_tests`` (:data:`CONTROL_TEST_COLUMNS`;
+    None where the role has no such coordinate or the test did not run)."""
+    rows = []
+    for t in getattr(result, "control_tests", ()) or ():
+        row = {"point": t.point, "role": t.role}
+        for key, a in (("d{}_m", t.residual_m), ("w_{}", t.w), ("r_{}", t.redundancy)):
+            a = np.asarray(a, float).reshape(-1)
+            a = a if a.shape == (3,) else np.full(3, np.nan)
+            row.update({key.format(k): (float(x) if math.isfinite(x) else None)
+                        for k, x in zip("XYZ", a)})
+        row.update(suspect=bool(t.suspect), rejected=t.rejected, kept=bool(t.kept))
+        rows.append(row)
+    return rows
 
 
 @gc_paused()
@@ -500,9 +530,11 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
            "method": run.method,
            "crs": frame.crs.to_string() if frame is not None and not frame.is_identity
            else None,
-           "units": {"coordinates": "m", "angles": "deg", "image_residuals": "um"},
+           "units": {"coordinates": "m", "angles": "deg", "angle_sigmas": "deg",
+                     "image_residuals": "um"},
            "adjustment": adjustment_section(run, block, obs),
            "check_points": _stats(run.check), "control_points": _stats(run.control),
+           "control_tests": control_test_rows(run.result),
            "predicted": predicted_section(run),
            "photos": exterior_rows(run, block, photo_rms),
            "strips": strip_rms,
@@ -510,7 +542,7 @@ def block_report(run, block, *, provenance: dict | None = None) -> dict:
            "observations": obs}
     if run.result.gnss is not None:
         out["gnss"] = gnss_section(run.result.gnss)
-    cal = calibration_section(run.result)
+    cal = calibration_section(run.result, block)
     if cal is not None:
         out["calibration"] = cal          # only a self-calibrating bundle has the section
     big = {k: out.pop(k) for k in ("points", "observations")}

@@ -30,7 +30,25 @@ tr:nth-child(even) td { background: #fafafa; }
 img { max-width: 100%; border: 1px solid #eee; }
 .warn { color: #8a4b00; }
 code { font-size: 0.95em; }
+.sus td { background: #fde8e8 !important; }
+""" + """
+@media print {
+  @page { size: A4; margin: 12mm 10mm; }
+  body { max-width: none; margin: 0; padding: 0; font-size: 9pt; }
+  .scroll { max-height: none !important; overflow: visible !important; display: block; }
+  section { break-before: page; }
+  section.first { break-before: auto; }
+  h2 { break-after: avoid; margin-top: 0.4em; }
+  table { font-size: 7.5pt; }
+  table.wide { font-size: 6.4pt; }
+  th, td { padding: 1px 4px; }
+  thead { display: table-header-group; }
+  tr, img { break-inside: avoid; }
+  img { max-width: 100%; max-height: 250mm; width: auto; height: auto; border: none; }
+}
 """
+PRINT_CSS_MARK = "@media print"
+"""Where the print rules start (tests/report: every table row on paper)."""
 
 
 def esc(v) -> str:
@@ -53,14 +71,20 @@ def _num(v, fmt: str, scale: float = 1.0) -> str:
 
 
 def html_table(header: Sequence[str], rows: Sequence[Sequence], *, table_id: str,
-               numeric: Sequence[bool] | None = None, scroll: bool = False) -> str:
-    """A table; cells are escaped strings (format numbers before)."""
+               numeric: Sequence[bool] | None = None, scroll: bool = False,
+               wide: bool = False, marked: Sequence[bool] | None = None) -> str:
+    """A table; cells are escaped strings (format numbers before).  ``scroll``: in a box
+    of 26 lines on screen (every row prints: the print CSS opens the box); ``wide``: the
+    small print type of a table of many columns; ``marked``: rows shaded red."""
     numeric = numeric or [False] * len(header)
-    out = [f'<table id="{esc(table_id)}"><thead><tr>'
+    marked = marked or [False] * len(rows)
+    cls = ' class="wide"' if wide else ""
+    out = [f'<table id="{esc(table_id)}"{cls}><thead><tr>'
            + "".join(f"<th>{esc(h)}</th>" for h in header) + "</tr></thead><tbody>"]
-    for r in rows:
-        out.append("<tr>" + "".join(f'<td class="n">{esc(c)}</td>' if n else f"<td>{esc(c)}</td>"
-                                    for c, n in zip(r, numeric)) + "</tr>")
+    for r, m in zip(rows, marked):
+        out.append(('<tr class="sus">' if m else "<tr>")
+                   + "".join(f'<td class="n">{esc(c)}</td>' if n else f"<td>{esc(c)}</td>"
+                             for c, n in zip(r, numeric)) + "</tr>")
     out.append("</tbody></table>")
     text = "".join(out)
     return f'<div class="scroll">{text}</div>' if scroll else text
@@ -123,27 +147,46 @@ def _gnss_html(g) -> str:
 
 
 def _calibration_parts(section) -> list[str]:
-    """The self-calibration's parameters and the dropped ones (none without)."""
+    """The self-calibration's parameters, normalised and in the conventional units, the
+    strong correlations and the dropped parameters (none without)."""
     out = []
     for cam in section or ():
         out.append(f"<h2>Self-calibration, camera {esc(cam['camera'])}: {esc(cam['model'])}"
                    "</h2>")
-        rows = [[p["name"], p["unit"], _num(p["value"], ".4g"), _num(p["sigma"], ".2g"),
-                 _num(p["t"], ".1f"), _num(p["max_corr_ap"], ".2f"),
-                 f"{_num(p['max_corr_eo'], '.2f')} {p['max_corr_eo_with'] or ''}",
-                 p["flag"] or "ok"] for p in cam["parameters"]]
-        out.append(html_table(["parameter", "unit", "value", "sigma", "t", "max corr AP",
-                               "max corr EO", "test"], rows, table_id="calibration",
-                              numeric=[False, False, True, True, True, True, False, False]))
+        out.append(f'<p class="meta">r0 {_num(cam["r0_mm"], "g")} mm, grid b '
+                   f'{_num(cam["b_mm"], "g")} mm; principal distance '
+                   f'{_num(cam["principal_distance_mm"], ".4f")} mm'
+                   + (f' +- {_num(cam["principal_distance_sigma_mm"], ".4f")}'
+                      if cam.get("principal_distance_sigma_mm") is not None
+                      else " (a priori)") + "</p>")
+        rows = []
+        for p in cam["parameters"]:
+            c = p.get("conventional") or {}
+            rows.append([p["name"], _num(p["value"], ".4g"), _num(p["sigma"], ".2g"),
+                         p["unit"], c.get("name", ""), _num(c.get("value"), ".6g"),
+                         _num(c.get("sigma"), ".2g"), c.get("unit", ""), _num(p["t"], ".1f"),
+                         f"{_num(p['max_corr_ap'], '.2f')} {p.get('max_corr_ap_with') or ''}",
+                         f"{_num(p['max_corr_eo'], '.2f')} {p['max_corr_eo_with'] or ''}",
+                         p["flag"] or "ok"])
+        out.append(html_table(["parameter", "value", "sigma", "unit", "conventional",
+                               "value", "sigma", "unit", "t", "max corr AP", "max corr EO",
+                               "test"], rows, table_id="calibration",
+                              numeric=[False, True, True, False, False, True, True, False,
+                                       True, False, False, False], wide=True))
+        strong = cam.get("strong_correlations") or []
+        out.append('<p class="meta">strong correlations (|rho| &gt; 0.9) between the '
+                   "parameters: " + (esc(", ".join(f"{c['a']} / {c['b']} {c['rho']:+.2f}"
+                                                   for c in strong)) or "none")
+                   + "; t = value / sigma (significant above 3)</p>")
         if cam["dropped"]:
             out.append("<p class=\"meta\">dropped: " + esc("; ".join(
-                f"{d['name']} (t {d['t']:.1f}, {d['reason']})" for d in cam["dropped"]))
-                + "</p>")
+                f"{d['name']} (t {_num(d['t'], '.1f')}, {d['reason']})"
+                for d in cam["dropped"])) + "</p>")
     return out
 
 
 def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
-                       title: str = "") -> str:
+                       title: str = "", notes: Sequence = ()) -> str:
     """report.html of a block report.
 
     Parameters
@@ -151,25 +194,35 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
     report : mapping
         :func:`aerotri.report.build.block_report`.
     images : mapping of str to bytes
-        PNG figures by key: ``residuals`` (vectors over the footprints), ``w_histogram``,
-        ``photo_rms``; a missing key leaves its figure out.
+        PNG figures by key: ``residuals`` (check-point vectors over the footprints),
+        ``control_residuals``, ``w_histogram``, ``photo_rms``, ``image_residuals`` (per
+        photo, over the frame), ``image_residual_field`` (mean field of each camera); a
+        missing key leaves its figure out.
     title : str
         One line describing the run (options).
+    notes : sequence of Diagnostic or str
+        Notes of writing the report directory (block.gpkg without a CRS, or not written).
+
+    Each group of sections is a ``<section>``: on paper each starts a page (print CSS).
     """
     parts = _head(report, title)
-    parts += _summary(report)
-    parts += _predicted(report)
-    parts += _calibration_parts(report.get("calibration"))
-    parts += _points(report, images)
-    parts += _residuals(report, images)
-    parts += _photo_residuals(report, images)
-    if "gnss" in report:
-        parts.append(_gnss_html(report["gnss"]))
-    parts += _exterior(report)
-    parts += _warnings(report)
+    sections = [_summary(report) + _predicted(report),
+                _calibration_parts(report.get("calibration")),
+                _control(report, images), _check(report, images),
+                _photo_residuals(report, images), _residuals(report, images),
+                [_gnss_html(report["gnss"])] if "gnss" in report else [],
+                _exterior(report), _warnings(report)]
+    first = True
+    for body in sections:
+        if body:
+            parts.append('<section class="first">' if first else "<section>")
+            parts += body
+            parts.append("</section>")
+            first = False
     parts.append('<p class="meta">Every adjusted point, photo and observation: points.csv, '
-                 "exterior.csv, observations.csv and report.json beside this file "
-                 "(fields and units: docs/outputs.md).</p>")
+                 "exterior.csv, observations.csv and report.json beside this file; the GIS "
+                 "layers: block.gpkg (fields and units: docs/outputs.md).</p>")
+    parts += [f'<p class="meta">note: {esc(message_of(n))}</p>' for n in notes]
     parts.append("</body></html>")
     return "\n".join(parts) + "\n"
 
@@ -229,16 +282,42 @@ def _predicted(report) -> list[str]:
     return parts
 
 
-def _points(report, images) -> list[str]:
-    """The residual vectors' figure and the tables of the control and check points."""
-    parts = []
+def _control(report, images) -> list[str]:
+    """The control points: their table, the residual arrows and the w-test of each."""
+    parts = ["<h2>Control points</h2>",
+             _points_table(report["points"], ("control", "horizontal", "vertical"),
+                           "control")]
+    if "control_residuals" in images:
+        parts.append(png_img(images["control_residuals"], "control-point residual arrows"))
+    tests = report.get("control_tests") or []
+    if tests:
+        parts.append("<h2>Control points: w-test of the known coordinates</h2>")
+        head = ["point", "role", "dX (cm)", "dY (cm)", "dZ (cm)", "w X", "w Y", "w Z",
+                "r X", "r Y", "r Z", "verdict"]
+        body = [[t["point"], t["role"], *(_num(t[f"d{k}_m"], ".1f", 100) for k in "XYZ"),
+                 *(_num(t[f"w_{k}"], ".2f") for k in "XYZ"),
+                 *(_num(t[f"r_{k}"], ".2f") for k in "XYZ"), _verdict(t)] for t in tests]
+        parts.append(html_table(head, body, table_id="control_tests",
+                                numeric=[False, False] + [True] * 9 + [False],
+                                scroll=len(body) > 25,
+                                marked=[t["suspect"] or bool(t["rejected"]) for t in tests]))
+        parts.append('<p class="meta">w: normalised residual of the known coordinate '
+                     "(Pope's tau with the control's own variance component), r: its "
+                     "redundancy number (docs/reliability.md); red: suspect or rejected.</p>")
+    return parts
+
+
+def _verdict(t) -> str:
+    if t["rejected"]:
+        return f"{t['rejected']} rejected" + ("" if t["kept"] else ", point left out")
+    return "SUSPECT" if t["suspect"] else "ok"
+
+
+def _check(report, images) -> list[str]:
+    """The check points: the residual vectors' figure and their table."""
+    parts = ["<h2>Check points</h2>"]
     if "residuals" in images:
-        parts.append("<h2>Check-point residuals over the photo footprints</h2>")
         parts.append(png_img(images["residuals"], "check-point residual vectors"))
-    parts.append("<h2>Control points</h2>")
-    parts.append(_points_table(report["points"], ("control", "horizontal", "vertical"),
-                               "control"))
-    parts.append("<h2>Check points</h2>")
     parts.append(_points_table(report["points"], ("check",), "check"))
     return parts
 
@@ -264,7 +343,8 @@ def _residuals(report, images) -> list[str]:
 
 
 def _photo_residuals(report, images) -> list[str]:
-    """RMS image residuals per photo (figure) and per strip (table)."""
+    """RMS image residuals per photo (figure) and per strip (table), the residual vectors
+    over the frame of the photos and the mean residual field of each camera."""
     parts = ["<h2>Image residuals per photo and strip</h2>"]
     if "photo_rms" in images:
         parts.append(png_img(images["photo_rms"], "RMS image residuals per photo"))
@@ -274,6 +354,13 @@ def _photo_residuals(report, images) -> list[str]:
             [[s["strip"], s["n_obs"], s["n_rejected"], _num(s["rms_vx_um"], ".1f"),
               _num(s["rms_vy_um"], ".1f")] for s in report["strips"]],
             table_id="strips", numeric=[False, True, True, True, True]))
+    if "image_residuals" in images:
+        parts.append("<h2>Image residuals over the frame</h2>")
+        parts.append(png_img(images["image_residuals"], "image residual vectors per photo"))
+    if "image_residual_field" in images:
+        parts.append("<h2>Mean image residual field of each camera</h2>")
+        parts.append(png_img(images["image_residual_field"],
+                             "mean image residual field over the format"))
     return parts
 
 
@@ -281,17 +368,18 @@ def _exterior(report) -> list[str]:
     """The exterior orientation of every photo with its sigmas and residuals."""
     parts = ["<h2>Exterior orientation</h2>"]
     head = ["photo", "strip", "X (m)", "Y (m)", "Z (m)", "omega (deg)", "phi (deg)",
-            "kappa (deg)", "sX (cm)", "sY (cm)", "sZ (cm)", "s omega (\")", "s phi (\")",
-            "s kappa (\")", "obs", "RMS vx (um)", "RMS vy (um)"]
+            "kappa (deg)", "sX (cm)", "sY (cm)", "sZ (cm)", "s omega (deg)", "s phi (deg)",
+            "s kappa (deg)", "obs", "RMS vx (um)", "RMS vy (um)"]
     body = [[p["photo"], p["strip"], _num(p["X_m"], ".3f"), _num(p["Y_m"], ".3f"),
              _num(p["Z_m"], ".3f"), _num(p["omega_deg"], ".5f"), _num(p["phi_deg"], ".5f"),
              _num(p["kappa_deg"], ".5f"), *(_num(p[f"s{k}_m"], ".1f", 100) for k in "XYZ"),
-             *(_num(p[f"s{k}_deg"], ".1f", 3600) for k in ("omega", "phi", "kappa")),
+             *(_num(p[f"s{k}_deg"], ".5f") for k in ("omega", "phi", "kappa")),
              p.get("n_obs") if p.get("n_obs") is not None else "-",
              _num(p.get("rms_vx_um"), ".1f"), _num(p.get("rms_vy_um"), ".1f")]
             for p in report["photos"]]
     parts.append(html_table(head, body, table_id="photos",
-                            numeric=[False, False] + [True] * 15, scroll=len(body) > 25))
+                            numeric=[False, False] + [True] * 15, scroll=len(body) > 25,
+                            wide=True))
     return parts
 
 

@@ -1,0 +1,164 @@
+"""Image-space residual plots of a bundle (PNG; matplotlib imported lazily, Agg).
+
+* :func:`photo_residuals_png`: residual vectors over the frame, one small panel per photo
+  (every photo of a block of up to :data:`MAX_PHOTO_PANELS`, else the photos with the
+  largest RMS residual, :func:`photos_to_draw`), one exaggeration for all panels, stated
+  in the caption and drawn as a key arrow; rejected observations as red crosses with their
+  (recomputed) residual in red.
+* :func:`residual_field_png`: the format-wide mean residual field of each camera, the
+  mean vector of every cell of a grid over the frame across all photos
+  (:func:`aerotri.report.imagespace.mean_field`): where lens distortion and film
+  deformation show (a radial pattern, a scale difference of x and y).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from aerotri.report.imagespace import ImageResiduals, mean_field
+from aerotri.report.plot import nice_length, pyplot, to_png
+
+MAX_PHOTO_PANELS = 16
+"""Most photos drawn by :func:`photo_residuals_png` (a 4 x 4 page of A4): a block of more
+shows the photos with the largest RMS image residual (the mean field shows every photo)."""
+
+FIELD_BINS = 9
+"""Cells along each side of the frame of :func:`residual_field_png`."""
+
+
+def photos_to_draw(res: ImageResiduals, max_panels: int = MAX_PHOTO_PANELS) -> np.ndarray:
+    """Indices into ``res.photo_ids`` of the photos of :func:`photo_residuals_png`: all (in
+    block order) when there are at most ``max_panels``, else the ``max_panels`` with the
+    largest RMS residual (ties: the most rejected observations), worst first."""
+    n = len(res.photo_ids)
+    if n <= max_panels:
+        return np.arange(n)
+    rms = np.nan_to_num(res.photo_rms_um(), nan=-1.0)
+    n_rej = np.bincount(res.photo[res.rejected], minlength=n)
+    return np.lexsort((-n_rej, -rms))[:max_panels]
+
+
+def exaggeration(lengths_mm, frame_mm: float, share: float) -> float:
+    """A round factor (1, 2, 5 x 10^k) that draws the 95th percentile of ``lengths_mm`` at
+    about ``share`` of ``frame_mm``."""
+    a = np.asarray(lengths_mm, float)
+    a = a[np.isfinite(a) & (a > 0)]
+    if not a.size:
+        return 1.0
+    target = share * frame_mm / float(np.percentile(a, 95))
+    return nice_length(target, down=True)
+
+
+def _frame(ax, fmt):
+    w, h = fmt
+    ax.plot([-w / 2, w / 2, w / 2, -w / 2, -w / 2], [-h / 2, -h / 2, h / 2, h / 2, -h / 2],
+            color="0.6", lw=0.6)
+    ax.set_xlim(-0.55 * w, 0.55 * w)
+    ax.set_ylim(-0.55 * h, 0.55 * h)
+    ax.set_aspect("equal")
+
+
+def significant_cells(mean_mm, count, v_mm, chi2_99: float = 9.21) -> np.ndarray:
+    """Cells whose mean vector differs from zero at 99 %: ``|mean|^2 n / s^2 > chi2``
+    (2 degrees of freedom), s the RMS residual component of all the camera's
+    observations (the standard error of a cell's mean is s / sqrt(n))."""
+    v = np.asarray(v_mm, float).reshape(-1, 2)
+    v = v[np.all(np.isfinite(v), axis=1)]
+    s2 = float(np.mean(v * v)) if len(v) else float("nan")
+    m = np.asarray(mean_mm, float).reshape(-1, 2)
+    if not (np.isfinite(s2) and s2 > 0):
+        return np.zeros(len(m), bool)
+    return np.sum(m * m, axis=1) * np.asarray(count, float) / s2 > chi2_99
+
+
+def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") -> bytes:
+    """Residual vectors over the frame of ``photos`` (indices into ``res.photo_ids``;
+    default :func:`photos_to_draw`) as PNG bytes."""
+    plt = pyplot()
+    photos = photos_to_draw(res) if photos is None else np.asarray(photos, int)
+    ok = ~res.rejected & np.all(np.isfinite(res.v_mm), axis=1)
+    frame = max(max(f) for f in res.format_mm.values()) if res.format_mm else 180.0
+    scale = exaggeration(np.hypot(*res.v_mm[ok].T), frame, 0.09)
+    ncol = min(4, max(1, len(photos)))
+    nrow = max(1, math.ceil(len(photos) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(2.0 * ncol, 2.05 * nrow + 0.6), dpi=110,
+                             squeeze=False)
+    rms = res.photo_rms_um()
+    key_um = nice_length(1000.0 * 0.09 * frame / scale)
+    for ax, i in zip(axes.flat, photos):
+        rows = res.photo == i
+        cam = res.camera[int(np.flatnonzero(rows)[0])] if rows.any() else ""
+        _frame(ax, res.format_mm.get(cam, (180.0, 180.0)))
+        k, rj = rows & ok, rows & res.rejected
+        q = ax.quiver(*res.xy_mm[k].T, *(scale * res.v_mm[k]).T, angles="xy",
+                      scale_units="xy", scale=1.0, width=0.006, color="tab:blue")
+        if rj.any():
+            ax.plot(*res.xy_mm[rj].T, "x", color="tab:red", ms=5, mew=1.2)
+            good = rj & np.all(np.isfinite(res.v_mm), axis=1)
+            ax.quiver(*res.xy_mm[good].T, *(scale * res.v_mm[good]).T, angles="xy",
+                      scale_units="xy", scale=1.0, width=0.006, color="tab:red")
+        ax.set_title(f"{res.photo_ids[i]}: {int(k.sum())} obs, RMS {rms[i]:.1f} um"
+                     + (f", {int(rj.sum())} rej." if rj.any() else ""), fontsize=6.5)
+        ax.tick_params(labelsize=5)
+        if ax is axes.flat[0]:
+            ax.quiverkey(q, 0.3, 1.17, scale * key_um / 1000.0, f"{key_um:g} um",
+                         labelpos="E", coordinates="axes", fontproperties={"size": 6})
+    for ax in list(axes.flat)[len(photos):]:
+        ax.axis("off")
+    n = len(res.photo_ids)
+    which = ("every photo" if len(photos) == n else
+             f"the {len(photos)} of {n} photos with the largest RMS residual, worst first")
+    caption = (f"image residuals (measured - computed) over the frame (mm), {which};\narrows "
+               f"x{scale:g}; red: rejected observations (x) and their residual")
+    fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
+    return to_png(fig)
+
+
+def residual_field_png(res: ImageResiduals, *, bins: int = FIELD_BINS,
+                       title: str = "") -> bytes:
+    """The mean residual field of each camera (kept observations of all its photos) as
+    PNG bytes: one panel per camera, the mean vector of each of ``bins`` x ``bins`` cells
+    (3 observations or more), its exaggeration and a key arrow."""
+    plt = pyplot()
+    cams = sorted(set(res.camera))
+    ok = ~res.rejected & np.all(np.isfinite(res.v_mm), axis=1)
+    cam = np.array(res.camera, object)
+    ncol = min(2, len(cams)) or 1
+    nrow = max(1, math.ceil(len(cams) / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(4.6 * ncol, 4.6 * nrow + 0.5), dpi=110,
+                             squeeze=False)
+    for ax, c in zip(axes.flat, cams):
+        fmt = res.format_mm.get(c, (180.0, 180.0))
+        sel = ok & (cam == c)
+        centres, mean, count = mean_field(res.xy_mm[sel], res.v_mm[sel], fmt, bins)
+        sig = significant_cells(mean, count, res.v_mm[sel])
+        _frame(ax, fmt)
+        scale = exaggeration(np.hypot(*mean.T) if len(mean) else [], max(fmt), 0.45 / bins)
+        key_um = nice_length(1000.0 * 0.45 / bins * max(fmt) / scale)
+        for part, colour in ((~sig, "0.65"), (sig, "tab:purple")):
+            q = ax.quiver(*centres[part].T, *(scale * mean[part]).T, angles="xy",
+                          scale_units="xy", scale=1.0, width=0.005, color=colour,
+                          pivot="middle")
+        ax.quiverkey(q, 0.25, 1.03, scale * key_um / 1000.0, f"{key_um:g} um", labelpos="E",
+                     coordinates="axes", fontproperties={"size": 7})
+        mean_len = (1000.0 * float(np.sqrt(np.mean(np.sum(mean ** 2, axis=1))))
+                    if len(mean) else float("nan"))
+        n_ph = len(set(res.photo[sel].tolist()))
+        ax.set_title(f"camera '{c}': {int(sel.sum())} observations on {n_ph} photos\n"
+                     f"{bins} x {bins} cells, arrows x{scale:g}, RMS of the cell means "
+                     f"{mean_len:.2f} um; {int(sig.sum())} of {len(sig)} cells significant",
+                     fontsize=8, pad=16)
+        ax.set_xlabel("x (mm)", fontsize=8)
+        ax.set_ylabel("y (mm)", fontsize=8)
+        ax.tick_params(labelsize=7)
+    for ax in list(axes.flat)[len(cams):]:
+        ax.axis("off")
+    caption = ("mean image residual (measured - computed) per cell of the format, all photos "
+               "(purple: the mean differs from zero at 99 %, grey: not);\na systematic pattern "
+               "is lens distortion or film deformation left unmodelled")
+    fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=8)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return to_png(fig)

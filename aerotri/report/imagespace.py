@@ -1,0 +1,183 @@
+"""Image residuals where they were measured: every image observation of a bundle with its
+photo coordinates, its residual and whether it was rejected (what the image-space plots of
+report.html and the GeoPackage's rejected observations are drawn from).
+
+A kept observation's residual is the adjustment's (``AdjustmentResult.residuals``,
+measured minus computed, mm).  A rejected one has none there (NaN): it is computed here by
+the same collinearity, the adjusted point projected into the adjusted photo (with the
+camera's self-calibration corrections when the bundle estimated them), so the report can
+show how far off it lies.  :func:`reprojection_mm` is that projection for any rows; on the
+kept observations it reproduces the adjustment's residuals (tests/report).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from aerotri.adjust.calibration import corrections
+from aerotri.geometry.collinearity import project_mm
+
+
+@dataclass(frozen=True, eq=False)
+class ImageResiduals:
+    """The image observations of a bundle adjustment, one row each.
+
+    Attributes
+    ----------
+    photo_ids : tuple of str
+        Photos of the adjusted network; ``photo`` indexes it.
+    photo : ndarray of int, shape (n,)
+    point : tuple of str, shape (n,)
+    camera : tuple of str, shape (n,)
+        Camera id of each row's photo.
+    xy_mm : ndarray, shape (n, 2)
+        Measured photo coordinates reduced to the principal point, mm.
+    v_mm : ndarray, shape (n, 2)
+        Residuals measured - computed, mm (rejected rows: recomputed, NaN where the point
+        or the photo left the adjustment).
+    rejected : ndarray of bool, shape (n,)
+    w : ndarray, shape (n,)
+        Normalised residual of the kept rows (NaN where not computed); for rejected rows
+        the w at rejection.
+    format_mm : dict
+        Camera id -> (width, height) of the frame, mm (180 x 180 where the camera has none).
+    """
+
+    photo_ids: tuple
+    photo: np.ndarray
+    point: tuple
+    camera: tuple
+    xy_mm: np.ndarray
+    v_mm: np.ndarray
+    rejected: np.ndarray
+    w: np.ndarray
+    format_mm: dict
+
+    def __len__(self):
+        return len(self.photo)
+
+    def photo_rms_um(self) -> np.ndarray:
+        """RMS of the kept residual vectors per photo (um, NaN without any), shape
+        (len(photo_ids),): sqrt(mean(vx^2 + vy^2))."""
+        ok = ~self.rejected & np.all(np.isfinite(self.v_mm), axis=1)
+        n = np.bincount(self.photo[ok], minlength=len(self.photo_ids))
+        s = np.bincount(self.photo[ok], np.sum(self.v_mm[ok] ** 2, axis=1),
+                        minlength=len(self.photo_ids))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return 1000.0 * np.sqrt(np.where(n > 0, s / np.maximum(n, 1), np.nan))
+
+
+def _rows_of_pairs(block, photos, points) -> np.ndarray:
+    """Row of block.image of each (photo, point) pair, -1 where the block has none."""
+    img = block.image
+    ph = {p: i for i, p in enumerate(img.photo_ids)}
+    pt = {p: i for i, p in enumerate(img.point_ids)}
+    n_pt = max(len(img.point_ids), 1)
+    key_img = np.asarray(img.photo_idx, np.int64) * n_pt + np.asarray(img.point_idx, np.int64)
+    a = np.fromiter((ph.get(p, -1) for p in photos), np.int64, len(photos))
+    b = np.fromiter((pt.get(p, -1) for p in points), np.int64, len(points))
+    key = a * n_pt + b
+    order = np.argsort(key_img, kind="stable")
+    pos = np.searchsorted(key_img[order], key)
+    pos = np.minimum(pos, max(len(order) - 1, 0))
+    found = (a >= 0) & (b >= 0) & (len(order) > 0)
+    if len(order):
+        found &= key_img[order][pos] == key
+    return np.where(found, order[pos] if len(order) else -1, -1)
+
+
+def reprojection_mm(result, block, photos, points, xy_mm) -> np.ndarray:
+    """Measured minus computed of image observations (photo ids, point ids, reduced
+    measured coordinates (n, 2) mm), the computed ones by projecting the adjusted point
+    into the adjusted photo (collinearity, ``aerotri.geometry.collinearity.project_mm``),
+    plus the self-calibration corrections of the photo's camera; NaN where the photo or
+    the point is not in ``result.network``."""
+    net = result.network
+    xy = np.asarray(xy_mm, float).reshape(-1, 2)
+    out = np.full_like(xy, np.nan)
+    pi = {p: i for i, p in enumerate(net.photo_ids)}
+    qi = {p: i for i, p in enumerate(net.point_ids)}
+    a = np.fromiter((pi.get(p, -1) for p in photos), np.int64, len(xy))
+    b = np.fromiter((qi.get(p, -1) for p in points), np.int64, len(xy))
+    ok = (a >= 0) & (b >= 0)
+    if not ok.any():
+        return out
+    f = np.array([block.camera_of(p).f_mm for p in net.photo_ids])
+    computed = project_mm(net.R_photo_to_frame[a[ok]], net.C_m[a[ok]], net.XYZ_m[b[ok]],
+                          f[a[ok]])
+    cam_of_photo = [block.photo_camera.get(p) for p in net.photo_ids]
+    for cal in getattr(result, "calibration", ()) or ():
+        rows = np.flatnonzero(np.array([cam_of_photo[i] == cal.camera for i in a[ok]], bool))
+        if rows.size and len(cal.model):
+            computed[rows] += corrections(cal.value, computed[rows], cal.model)
+    out[ok] = xy[ok] - computed
+    return out
+
+
+def image_residuals(run, block) -> ImageResiduals | None:
+    """The :class:`ImageResiduals` of a bundle run (None for independent models or a run
+    without image residuals)."""
+    r = run.result
+    v = np.asarray(r.residuals, float)
+    if r.method != "bundle" or v.ndim != 2 or v.shape[1] != 2 or not len(v):
+        return None
+    photos, points = tuple(r.residual_photo), tuple(r.residual_point)
+    rows = _rows_of_pairs(block, photos, points)
+    have = rows >= 0
+    xy = np.full((len(v), 2), np.nan)
+    xy[have] = block.image_xy_reduced(rows[have])
+    rej_w = {(j.photo, j.point): float(j.w) for j in r.rejected}
+    rejected = np.fromiter(((p, q) in rej_w for p, q in zip(photos, points)), bool, len(v))
+    rejected |= ~np.all(np.isfinite(v), axis=1)
+    v = v.copy()
+    w = np.asarray(r.w, float)
+    w = w.copy() if len(w) == len(v) else np.full(len(v), np.nan)
+    if rejected.any():
+        i = np.flatnonzero(rejected & have)
+        v[i] = reprojection_mm(r, block, [photos[k] for k in i], [points[k] for k in i], xy[i])
+        w[rejected] = [rej_w.get((photos[k], points[k]), np.nan) for k in
+                       np.flatnonzero(rejected)]
+    index = {p: i for i, p in enumerate(r.network.photo_ids)}
+    photo = np.fromiter((index.get(p, -1) for p in photos), np.int64, len(v))
+    keep = have & (photo >= 0)
+    cams = tuple(block.photo_camera.get(p, "") for p in photos)
+    fmt = {c: tuple(block.cameras[c].format_mm or (180.0, 180.0)) for c in set(cams)
+           if c in block.cameras}
+    k = np.flatnonzero(keep)
+    return ImageResiduals(tuple(r.network.photo_ids), photo[k], tuple(points[i] for i in k),
+                          tuple(cams[i] for i in k), xy[k], v[k], rejected[k], w[k], fmt)
+
+
+def mean_field(xy_mm, v_mm, format_mm, bins: int = 9, min_count: int = 3):
+    """The mean residual vector of the observations in each cell of a ``bins`` x ``bins``
+    grid over the frame (the format-wide residual field of one camera).
+
+    Returns
+    -------
+    centres : ndarray, shape (m, 2)
+        Cell centres (mm) of the cells with at least ``min_count`` observations.
+    mean_mm : ndarray, shape (m, 2)
+        Mean residual vector of each, mm.
+    count : ndarray of int, shape (m,)
+    """
+    xy = np.asarray(xy_mm, float).reshape(-1, 2)
+    v = np.asarray(v_mm, float).reshape(-1, 2)
+    ok = np.all(np.isfinite(xy), axis=1) & np.all(np.isfinite(v), axis=1)
+    xy, v = xy[ok], v[ok]
+    w, h = format_mm
+    edges_x = np.linspace(-w / 2, w / 2, bins + 1)
+    edges_y = np.linspace(-h / 2, h / 2, bins + 1)
+    ix = np.clip(np.searchsorted(edges_x, xy[:, 0], side="right") - 1, 0, bins - 1)
+    iy = np.clip(np.searchsorted(edges_y, xy[:, 1], side="right") - 1, 0, bins - 1)
+    cell = iy * bins + ix
+    n = np.bincount(cell, minlength=bins * bins)
+    sx = np.bincount(cell, v[:, 0], minlength=bins * bins)
+    sy = np.bincount(cell, v[:, 1], minlength=bins * bins)
+    sel = np.flatnonzero(n >= min_count)
+    cx = 0.5 * (edges_x[:-1] + edges_x[1:])
+    cy = 0.5 * (edges_y[:-1] + edges_y[1:])
+    centres = np.column_stack([cx[sel % bins], cy[sel // bins]])
+    mean = np.column_stack([sx[sel] / n[sel], sy[sel] / n[sel]])
+    return centres, mean, n[sel]
