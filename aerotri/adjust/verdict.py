@@ -131,7 +131,8 @@ def systematic_hint(res, calibrate) -> tuple:
         return ()
     return (warning("bundle.sigma0_systematic_hint",
                     f"sigma0 {res.sigma0:.2f}: where the image residuals are systematic (lens "
-                    "distortion, film affinity: the residual plot of --report shows them), a "
+                    "distortion, film affinity: the mean residual field of --report shows "
+                    "them, image_residual_field.png in report.html), a "
                     "self-calibration may take them up, e.g. --calibrate brown:k1,b1 "
                     "(docs/camera.md); a deformation of each film needs the fiducial interior "
                     "orientation instead", figures={"sigma0": res.sigma0}),)

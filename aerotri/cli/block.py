@@ -77,5 +77,7 @@ def block(block, json_path, csv_path, report_dir, **params):
              + (f", self-calibration {cal.spec}" if cal is not None else ""))
     click.echo(format_summary(run, rep, title), nl=False, err=to_stdout)
     if report_dir is not None:
-        d = write_report_dir(run, b, rep, report_dir, title, options.reject_threshold)
+        d = write_report_dir(run, b, rep, report_dir, title, options.reject_threshold,
+                             on_note=lambda n: quiet() or click.echo(
+                                 f"aerotri: note: {n.message}", err=True))
         click.echo(f"report written to {d} (open {Path(d) / 'report.html'})", err=True)

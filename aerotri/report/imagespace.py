@@ -5,14 +5,14 @@ report.html and the GeoPackage's rejected observations are drawn from).
 A kept observation's residual is the adjustment's (``AdjustmentResult.residuals``,
 measured minus computed, mm).  A rejected one has none there (NaN): it is computed here by
 the same collinearity, the adjusted point projected into the adjusted photo (with the
-camera's self-calibration corrections when the bundle estimated them), so the report can
+camera's self-calibration as the bundle applies it, when it estimated one), so the report can
 show how far off it lies.  :func:`reprojection_mm` is that projection for any rows; on the
 kept observations it reproduces the adjustment's residuals (tests/report).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -91,9 +91,11 @@ def _rows_of_pairs(block, photos, points) -> np.ndarray:
 def reprojection_mm(result, block, photos, points, xy_mm) -> np.ndarray:
     """Measured minus computed of image observations (photo ids, point ids, reduced
     measured coordinates (n, 2) mm), the computed ones by projecting the adjusted point
-    into the adjusted photo (collinearity, ``aerotri.geometry.collinearity.project_mm``),
-    plus the self-calibration corrections of the photo's camera; NaN where the photo or
-    the point is not in ``result.network``."""
+    into the adjusted photo (collinearity, ``aerotri.geometry.collinearity.project_mm``);
+    with self-calibration, the measurement corrected as the bundle does (principal
+    distance f + dc, principal point shifted by dx0, dy0, the displacement of the other
+    parameters at the measured point taken off); NaN where the photo or the point is not
+    in ``result.network``."""
     net = result.network
     xy = np.asarray(xy_mm, float).reshape(-1, 2)
     out = np.full_like(xy, np.nan)
@@ -104,16 +106,32 @@ def reprojection_mm(result, block, photos, points, xy_mm) -> np.ndarray:
     ok = (a >= 0) & (b >= 0)
     if not ok.any():
         return out
-    f = np.array([block.camera_of(p).f_mm for p in net.photo_ids])
-    computed = project_mm(net.R_photo_to_frame[a[ok]], net.C_m[a[ok]], net.XYZ_m[b[ok]],
-                          f[a[ok]])
+    f = np.array([block.camera_of(p).f_mm for p in net.photo_ids])[a[ok]]
+    measured = xy[ok].copy()
     cam_of_photo = [block.photo_camera.get(p) for p in net.photo_ids]
+    cal_rows = []
     for cal in getattr(result, "calibration", ()) or ():
         rows = np.flatnonzero(np.array([cam_of_photo[i] == cal.camera for i in a[ok]], bool))
         if rows.size and len(cal.model):
-            computed[rows] += corrections(cal.value, computed[rows], cal.model)
-    out[ok] = xy[ok] - computed
+            # the bundle's correction form (aerotri.adjust.apfactor): principal distance
+            # f + dc, the measurement reduced by (dx0, dy0) and corrected by the
+            # displacement at it
+            get = dict(zip(cal.model.names, np.asarray(cal.value, float)))
+            f[rows] += get.get("dc", 0.0)
+            measured[rows] -= [get.get("dx0", 0.0), get.get("dy0", 0.0)]
+            cal_rows.append((rows, cal.model, get))
+    for rows, model, get in cal_rows:
+        rest = replace(model, names=tuple(n for n in model.names if n not in _EXACT))
+        if len(rest):
+            measured[rows] -= corrections([get[n] for n in rest.names], measured[rows], rest)
+    computed = project_mm(net.R_photo_to_frame[a[ok]], net.C_m[a[ok]], net.XYZ_m[b[ok]], f)
+    out[ok] = measured - computed
     return out
+
+
+_EXACT = ("dc", "dx0", "dy0")
+"""Brown's parameters that enter exactly (principal distance and point), not as a
+displacement."""
 
 
 def image_residuals(run, block) -> ImageResiduals | None:

@@ -335,22 +335,34 @@ def format_calibration(section) -> str:
         head = (f"self-calibration, camera {cam['camera']}: {cam['model']} (r0 "
                 f"{cam['r0_mm']:g} mm, grid b {cam['b_mm']:g} mm); principal distance "
                 f"{pd:.4f} mm" + (f" +- {s:.4f}" if s is not None else " (a priori)"))
-        rows = [[p["name"], p["unit"], _gs(p["value"]), _gs(p["sigma"], ".2g"),
-                 _gs(p["t"], ".1f"),
-                 f"{_gs(p['max_corr_ap'], '.2f')} {p['max_corr_ap_with'] or ''}".strip(),
-                 f"{_gs(p['max_corr_eo'], '.2f')} {p['max_corr_eo_with'] or ''}".strip(),
-                 p["flag"] or "ok"] for p in cam["parameters"]]
+        rows = []
+        for p in cam["parameters"]:
+            c = p.get("conventional") or {}
+            rows.append([p["name"], _gs(p["value"]), _gs(p["sigma"], ".2g"),
+                         c.get("name", ""), _gs(c.get("value"), ".6g"),
+                         _gs(c.get("sigma"), ".2g"), c.get("unit", ""), _gs(p["t"], ".1f"),
+                         f"{_gs(p['max_corr_ap'], '.2f')} {p['max_corr_ap_with'] or ''}".strip(),
+                         f"{_gs(p['max_corr_eo'], '.2f')} {p['max_corr_eo_with'] or ''}".strip(),
+                         p["flag"] or "ok"])
         lines = [head]
         if rows:
-            lines.append(table(["param", "unit", "value", "sigma", "t", "max corr AP",
-                                "max corr EO", "test"], rows).rstrip("\n"))
+            lines.append(table(["param", "normalised", "sigma", "conv.", "value", "sigma",
+                                "unit", "t", "max corr AP", "max corr EO", "test"],
+                               rows).rstrip("\n"))
+            strong = cam.get("strong_correlations") or []
+            lines.append("  normalised: k, p by r0, b dimensionless (docs/camera.md); strong "
+                         "correlations (|rho| > 0.9): " + (", ".join(
+                             f"{c['a']}/{c['b']} {c['rho']:+.2f}" for c in strong) or "none"))
         else:
             lines.append("  no parameter left")
         for d in cam["dropped"]:
             why = d["reason"]
             if d.get("correlated_with"):
                 why += f" ({d['correlated_with']}, {_gs(d['correlation'], '.2f')})"
-            lines.append(f"  dropped {d['name']}: {_gs(d['value'])} {d['unit']} +- "
-                         f"{_gs(d['sigma'], '.2g')} (t {_gs(d['t'], '.1f')}), {why}")
+            c = d.get("conventional") or {}
+            conv = (f" = {c['name']} {_gs(c.get('value'), '.6g')} +- "
+                    f"{_gs(c.get('sigma'), '.2g')} {c['unit']}" if c else "")
+            lines.append(f"  dropped {d['name']}: {_gs(d['value'])} +- "
+                         f"{_gs(d['sigma'], '.2g')}{conv} (t {_gs(d['t'], '.1f')}), {why}")
         out.append("\n".join(lines))
     return "\n".join(out) + "\n"
