@@ -71,7 +71,7 @@ def _used_codes():
     code = r"[a-z][a-z0-9_]*(?:\.[a-z0-9_]+)+"
     pats = [re.compile(rf'\b(?:warning|note)\(\s*"({code})"'), re.compile(rf'\bcode="({code})"'),
             re.compile(r'^\s+code = "([a-z0-9_.]+)"', re.M)]
-    files = {"csv", "toml", "json", "png", "html", "md", "txt", "py", "asc", "tif"}
+    files = {"csv", "toml", "json", "png", "html", "md", "txt", "py", "asc", "tif", "gpkg"}
     out, literals = {c.code for c in Check} | {"unclassified"}, set()
     for p in sorted((Path(__file__).parents[1] / "aerotri").rglob("*.py")):
         text = p.read_text()
