@@ -139,15 +139,9 @@ def _point_layers(report, res) -> dict:
     tie = [dict(p) for p in pts if p["role"] not in ("control", "horizontal", "vertical",
                                                        "check")]
     if res is not None and tie:
-        ok = ~res.rejected & np.all(np.isfinite(res.v_mm), axis=1)
-        by: dict = {}
-        for q, v, w in zip(np.array(res.point, object)[ok], res.v_mm[ok], res.w[ok]):
-            by.setdefault(q, []).append((float(v @ v), w))
+        rms, max_w = _per_point(res)
         for p in tie:
-            vals = by.get(p["point"], [])
-            p["rms_v_um"] = 1000.0 * np.sqrt(np.mean([a for a, _ in vals])) if vals else None
-            ws = [abs(b) for _, b in vals if np.isfinite(b)]
-            p["max_w"] = max(ws) if ws else None
+            p["rms_v_um"], p["max_w"] = rms.get(p["point"]), max_w.get(p["point"])
 
     def known(rows):
         # the known position: adjusted minus the difference (vertical control: adjusted X, Y)
@@ -170,6 +164,19 @@ def _point_layers(report, res) -> dict:
         tie, [("point", "point", str)] + _XYZ + _SIGMAS + rays
         + [("rms_v_um", "rms_v_um", float), ("max_w", "max_w", float)]))
     return out
+
+
+def _per_point(res) -> tuple[dict, dict]:
+    """RMS residual vector (um) and largest |w| of the kept observations of each point."""
+    ok = ~res.rejected & np.all(np.isfinite(res.v_mm), axis=1)
+    ids, inv = np.unique(np.array(res.point, object)[ok].astype(str), return_inverse=True)
+    n = np.bincount(inv, minlength=len(ids))
+    s = np.bincount(inv, np.sum(res.v_mm[ok] ** 2, axis=1), minlength=len(ids))
+    w = np.abs(res.w[ok])
+    mw = np.full(len(ids), -np.inf)
+    np.maximum.at(mw, inv[np.isfinite(w)], w[np.isfinite(w)])
+    rms = dict(zip(ids.tolist(), (1000.0 * np.sqrt(s / np.maximum(n, 1))).tolist()))
+    return rms, {k: v for k, v in zip(ids.tolist(), mw.tolist()) if np.isfinite(v)}
 
 
 def _rejected_layer(report, res, known_xyz):

@@ -83,8 +83,9 @@ def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") ->
     scale = exaggeration(np.hypot(*res.v_mm[ok].T), frame, 0.09)
     ncol = min(4, max(1, len(photos)))
     nrow = max(1, math.ceil(len(photos) / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(2.0 * ncol, 2.05 * nrow + 0.6), dpi=110,
-                             squeeze=False)
+    size = 2.0 if len(photos) > 4 else min(3.4, 7.0 / ncol)     # a few photos: larger
+    fig, axes = plt.subplots(nrow, ncol, figsize=(size * ncol, (size + 0.05) * nrow + 0.6),
+                             dpi=110, squeeze=False)
     rms = res.photo_rms_um()
     key_um = nice_length(1000.0 * 0.09 * frame / scale)
     for ax, i in zip(axes.flat, photos):

@@ -13,6 +13,7 @@ kept observations it reproduces the adjustment's residuals (tests/report).
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from itertools import repeat
 
 import numpy as np
 
@@ -76,8 +77,8 @@ def _rows_of_pairs(block, photos, points) -> np.ndarray:
     pt = {p: i for i, p in enumerate(img.point_ids)}
     n_pt = max(len(img.point_ids), 1)
     key_img = np.asarray(img.photo_idx, np.int64) * n_pt + np.asarray(img.point_idx, np.int64)
-    a = np.fromiter((ph.get(p, -1) for p in photos), np.int64, len(photos))
-    b = np.fromiter((pt.get(p, -1) for p in points), np.int64, len(points))
+    a = np.fromiter(map(ph.get, photos, repeat(-1)), np.int64, len(photos))
+    b = np.fromiter(map(pt.get, points, repeat(-1)), np.int64, len(points))
     key = a * n_pt + b
     order = np.argsort(key_img, kind="stable")
     pos = np.searchsorted(key_img[order], key)
@@ -101,8 +102,8 @@ def reprojection_mm(result, block, photos, points, xy_mm) -> np.ndarray:
     out = np.full_like(xy, np.nan)
     pi = {p: i for i, p in enumerate(net.photo_ids)}
     qi = {p: i for i, p in enumerate(net.point_ids)}
-    a = np.fromiter((pi.get(p, -1) for p in photos), np.int64, len(xy))
-    b = np.fromiter((qi.get(p, -1) for p in points), np.int64, len(xy))
+    a = np.fromiter(map(pi.get, photos, repeat(-1)), np.int64, len(xy))
+    b = np.fromiter(map(qi.get, points, repeat(-1)), np.int64, len(xy))
     ok = (a >= 0) & (b >= 0)
     if not ok.any():
         return out
@@ -111,7 +112,7 @@ def reprojection_mm(result, block, photos, points, xy_mm) -> np.ndarray:
     cam_of_photo = [block.photo_camera.get(p) for p in net.photo_ids]
     cal_rows = []
     for cal in getattr(result, "calibration", ()) or ():
-        rows = np.flatnonzero(np.array([cam_of_photo[i] == cal.camera for i in a[ok]], bool))
+        rows = np.flatnonzero(np.array([c == cal.camera for c in cam_of_photo], bool)[a[ok]])
         if rows.size and len(cal.model):
             # the bundle's correction form (aerotri.adjust.apfactor): principal distance
             # f + dc, the measurement reduced by (dx0, dy0) and corrected by the
@@ -147,7 +148,7 @@ def image_residuals(run, block) -> ImageResiduals | None:
     xy = np.full((len(v), 2), np.nan)
     xy[have] = block.image_xy_reduced(rows[have])
     rej_w = {(j.photo, j.point): float(j.w) for j in r.rejected}
-    rejected = np.fromiter(((p, q) in rej_w for p, q in zip(photos, points)), bool, len(v))
+    rejected = np.fromiter(map(rej_w.__contains__, zip(photos, points)), bool, len(v))
     rejected |= ~np.all(np.isfinite(v), axis=1)
     v = v.copy()
     w = np.asarray(r.w, float)
@@ -158,14 +159,15 @@ def image_residuals(run, block) -> ImageResiduals | None:
         w[rejected] = [rej_w.get((photos[k], points[k]), np.nan) for k in
                        np.flatnonzero(rejected)]
     index = {p: i for i, p in enumerate(r.network.photo_ids)}
-    photo = np.fromiter((index.get(p, -1) for p in photos), np.int64, len(v))
-    keep = have & (photo >= 0)
-    cams = tuple(block.photo_camera.get(p, "") for p in photos)
-    fmt = {c: tuple(block.cameras[c].format_mm or (180.0, 180.0)) for c in set(cams)
+    photo = np.fromiter(map(index.get, photos, repeat(-1)), np.int64, len(v))
+    k = np.flatnonzero(have & (photo >= 0))
+    cam_of = np.array([block.photo_camera.get(p, "") for p in r.network.photo_ids], object)
+    cams = cam_of[photo[k]] if len(cam_of) else np.zeros(0, object)
+    fmt = {c: tuple(block.cameras[c].format_mm or (180.0, 180.0)) for c in set(cam_of)
            if c in block.cameras}
-    k = np.flatnonzero(keep)
-    return ImageResiduals(tuple(r.network.photo_ids), photo[k], tuple(points[i] for i in k),
-                          tuple(cams[i] for i in k), xy[k], v[k], rejected[k], w[k], fmt)
+    return ImageResiduals(tuple(r.network.photo_ids), photo[k],
+                          tuple(np.array(points, object)[k]), tuple(cams), xy[k], v[k],
+                          rejected[k], w[k], fmt)
 
 
 def mean_field(xy_mm, v_mm, format_mm, bins: int = 9, min_count: int = 3):
