@@ -84,7 +84,7 @@ def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") ->
     ncol = min(4, max(1, len(photos)))
     nrow = max(1, math.ceil(len(photos) / ncol))
     size = 2.0 if len(photos) > 4 else min(3.4, 7.0 / ncol)     # a few photos: larger
-    fig, axes = plt.subplots(nrow, ncol, figsize=(size * ncol, (size + 0.05) * nrow + 0.6),
+    fig, axes = plt.subplots(nrow, ncol, figsize=(size * ncol, (size + 0.05) * nrow + 0.9),
                              dpi=110, squeeze=False)
     rms = res.photo_rms_um()
     key_um = nice_length(1000.0 * 0.09 * frame / scale)
@@ -102,7 +102,10 @@ def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") ->
                       scale_units="xy", scale=1.0, width=0.006, color="tab:red")
         ax.set_title(f"{res.photo_ids[i]}: {int(k.sum())} obs, RMS {rms[i]:.1f} um"
                      + (f", {int(rj.sum())} rej." if rj.any() else ""), fontsize=6.5)
-        ax.tick_params(labelsize=5)
+        # no ticks: the frame outline and the caption give the scale (tick labels on 16
+        # panels cost seconds of layout)
+        ax.set_xticks([])
+        ax.set_yticks([])
         if ax is axes.flat[0]:
             ax.quiverkey(q, 0.3, 1.17, scale * key_um / 1000.0, f"{key_um:g} um",
                          labelpos="E", coordinates="axes", fontproperties={"size": 6})
@@ -111,11 +114,14 @@ def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") ->
     n = len(res.photo_ids)
     which = ("every photo" if len(photos) == n else
              f"the {len(photos)} of {n} photos with the largest RMS residual, worst first")
-    caption = (f"image residuals (measured - computed) over the frame (mm), {which};\narrows "
-               f"x{scale:g}; red: rejected observations (x) and their residual")
+    caption = (f"image residuals (measured - computed) over the frame ({frame:g} mm), "
+               f"{which};\narrows x{scale:g}; red: rejected observations (x) and their "
+               "residual")
     fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=8)
-    fig.tight_layout(rect=(0, 0, 1, 0.96))
-    return to_png(fig)
+    top = 1.0 - 1.0 / fig.get_figheight()
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=top, wspace=0.08,
+                        hspace=0.35)
+    return to_png(fig, tight=False)
 
 
 def residual_field_png(res: ImageResiduals, *, bins: int = FIELD_BINS,

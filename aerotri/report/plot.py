@@ -25,10 +25,11 @@ def pyplot():
     return plt
 
 
-def to_png(fig) -> bytes:
-    """The PNG bytes of a figure (closed after)."""
+def to_png(fig, tight: bool = True) -> bytes:
+    """The PNG bytes of a figure (closed after); ``tight``: cropped to what is drawn (a
+    figure of many panels lays itself out: the crop measures every tick label, seconds)."""
     buf = io.BytesIO()
-    fig.savefig(buf, format="png", bbox_inches="tight")
+    fig.savefig(buf, format="png", bbox_inches="tight" if tight else None)
     pyplot().close(fig)
     return buf.getvalue()
 
