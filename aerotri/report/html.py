@@ -24,7 +24,7 @@ p.meta { color: #555; font-size: 0.85em; margin-top: 0; }
 table { border-collapse: collapse; font-size: 0.82em; margin: 0.4em 0 0.8em; }
 th, td { border: 1px solid #ddd; padding: 2px 7px; }
 th { background: #f2f2f2; text-align: center; }
-td.n { text-align: right; font-variant-numeric: tabular-nums; }
+td.n { text-align: right; font-variant-numeric: tabular-nums; white-space: nowrap; }
 tr:nth-child(even) td { background: #fafafa; }
 .scroll { max-height: 26em; overflow-y: auto; display: inline-block; }
 img { max-width: 100%; border: 1px solid #eee; }
