@@ -17,7 +17,8 @@ Layers (geometry; attributes carry their units, ``_m``, ``_deg``, ``_mm``, ``_um
 * ``rejected_observations`` (Point Z, the observation's ground point: adjusted, or known
   when it left the adjustment): photo, point, w, round, x_mm, y_mm (where it was measured,
   reduced to the principal point), v_x_mm, v_y_mm (measured - computed, recomputed from
-  the adjusted photo and point; None where either left the adjustment).
+  the adjusted photo and point; None where either left the adjustment); independent
+  models: ``model`` (``strip:index``) instead of ``photo``, no image coordinates.
 
 In the block's CRS (the report's ``crs``); a block without one (local Cartesian
 coordinates) gets layers without an SRS and the note ``report.gpkg_no_crs``.  Written
@@ -196,7 +197,9 @@ def _rejected_layer(report, res, known_xyz):
                      "round": r["round"], "x_mm": xy[0], "y_mm": xy[1], "v_x_mm": v[0],
                      "v_y_mm": v[1]})
         xyz.append([np.nan if c is None else c for c in at])
-    spec = [("photo", "photo", str), ("point", "point", str), ("w", "w", float),
+    # independent models reject model points: the id is a model's (strip:index), not a photo
+    who = "photo" if report["adjustment"].get("method", "bundle") == "bundle" else "model"
+    spec = [(who, "photo", str), ("point", "point", str), ("w", "w", float),
             ("round", "round", int), ("x_mm", "x_mm", float), ("y_mm", "y_mm", float),
             ("v_x_mm", "v_x_mm", float), ("v_y_mm", "v_y_mm", float)]
     return ("Point Z", points_wkb(np.array(xyz, float).reshape(-1, 3)), *_layer(rows, spec))

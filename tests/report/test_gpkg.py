@@ -136,3 +136,16 @@ def test_wkb_reads_back():
     (p,) = polygons_wkb(np.array([[[0, 0], [1, 0], [1, 1], [0, 1]]], float))
     assert int.from_bytes(p[1:5], "little") == 3 and int.from_bytes(p[9:13], "little") == 5
     assert len(points_wkb(np.zeros((0, 3)))) == 0
+
+
+def test_independent_models_name_the_model_of_a_rejection():
+    pt = {"point": "p1", "role": "tie", "X_m": 1.0, "Y_m": 2.0, "Z_m": 3.0, "sX_m": None,
+          "sY_m": None, "sZ_m": None, "rays": 2}
+    rep = {"photos": [], "points": [pt], "control_tests": [],
+           "adjustment": {"method": "independent-models",
+                          "rejected": [{"photo": "2:0", "point": "p1", "w": 5.0, "round": 1}]}}
+    gtype, wkb, names, cols = gpkg.layer_tables(rep)["rejected_observations"]
+    assert names[0] == "model" and list(cols[0]) == ["2:0"]
+    assert _xyz(wkb).tolist() == [[1.0, 2.0, 3.0]] and np.isnan(cols[6][0])
+    rep["adjustment"]["method"] = "bundle"
+    assert gpkg.layer_tables(rep)["rejected_observations"][2][0] == "photo"
