@@ -158,12 +158,18 @@ def systematic_hint(block, res, calibrate) -> tuple:
     return tuple(out)
 
 
+RESIDUAL_PICTURE = "image_residual_field.png"
+"""The picture of --report where systematic image residuals show (the mean residual field
+of each camera over the format)."""
+
+
 def _film(t) -> str:
     return (f"; each photo's own affinity takes up a further "
             f"{100 * (t.share_photo - t.share_all):.0f} % of the residuals' sum of squares (F "
             f"{t.f_photo:.2f}, p {t.p_photo:.1g}): a deformation of each image -- of a film or its "
             "scan, which the fiducial interior orientation removes (fiducials.csv, "
-            "docs/camera.md), or of a digital camera's sensor or focus from photo to photo"
+            "docs/camera.md), or of a digital camera's sensor or focus from photo to photo; "
+            "--report draws each photo's residuals: image_residuals.png"
             ) if t.supports_photo_affinity else ""
 
 
@@ -177,7 +183,8 @@ def _hint_of(t, sigma0: float, camera, figures):
                        f"sigma0 {sigma0:.2f}: the residuals of camera {t.camera} show "
                        f"systematic image errors: {held}, Brown's parameters {sig} are "
                        f"significant and take up at least {100 * t.share:.0f} % of their sum "
-                       f"of squares; try --calibrate {t.spec()} (docs/camera.md)",
+                       f"of squares; try --calibrate {t.spec()} (docs/camera.md; --report draws "
+                       f"the residuals over the format: {RESIDUAL_PICTURE})",
                        figures=figures)
     camera_part = (f"the residuals of camera {t.camera} show no lens or sensor pattern a "
                    f"self-calibration could take up (Brown's parameters, {held}, take up "
@@ -190,7 +197,8 @@ def _hint_of(t, sigma0: float, camera, figures):
     return warning("bundle.sigma0_no_systematic_pattern",
                    f"sigma0 {sigma0:.2f}: {camera_part}, nor one of each photo's own "
                    f"(F {t.f_photo:.2f}): the a-priori image sigma "
-                   f"({1000 * camera.sigma_mm:.2g} um in block.toml) is likely optimistic",
+                   f"({1000 * camera.sigma_mm:.2g} um in block.toml) is likely optimistic "
+                   f"(--report draws the residuals over the format: {RESIDUAL_PICTURE})",
                    figures=figures)
 
 

@@ -228,7 +228,7 @@ def _write_special(shown, path, mode, encoding, newline):
         raise write_error(shown, e) from e
 
 
-REPLACEABLE_SUFFIXES = (".csv", ".json", ".txt", ".png", ".html")
+REPLACEABLE_SUFFIXES = (".csv", ".json", ".txt", ".png", ".html", ".gpkg")
 """The kinds of file in a directory :func:`atomic_dir` may replace (a report's)."""
 
 
