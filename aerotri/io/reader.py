@@ -47,6 +47,7 @@ from aerotri.io.text import (
     duplicate_ids,
     float_column,
     id_column,
+    id_problem,
     read_csv,
 )
 from aerotri.io.toml_schema import camera_v2, flag_warnings, key_lines, num, unknown_keys
@@ -137,6 +138,8 @@ def _toml_cameras(doc, problems, file, version) -> dict[str, Camera]:
             problems.add("[cameras] must hold one table per camera id", file, field="cameras")
         else:
             for cid, table in doc["cameras"].items():
+                if not _toml_ids([str(cid)], problems, file, f"cameras.{cid}"):
+                    continue
                 cam = _camera(str(cid), table, problems, file, f"cameras.{cid}", version)
                 if cam is not None:
                     cameras[cam.id] = cam
@@ -149,8 +152,23 @@ def _toml_cameras(doc, problems, file, version) -> dict[str, Camera]:
     return cameras
 
 
-def _toml_strips(doc, problems, file) -> list[Strip]:
-    """The ``[[strips]]`` array: an id and a non-empty list of distinct photos each."""
+def _toml_ids(names, problems, file, field, line=None) -> bool:
+    """A problem for every name of block.toml that cannot be an id
+    (:func:`aerotri.io.text.id_problem`); True when all can."""
+    ok = True
+    for n in names:
+        why = id_problem(n)
+        if why:
+            problems.add(f"id {n!r} {why}", file, line, field)
+            ok = False
+    return ok
+
+
+def _toml_strips(doc, problems, file, lines=None) -> list[Strip]:
+    """The ``[[strips]]`` array: an id and a non-empty list of distinct photos each, a photo
+    in one strip only."""
+    lines = lines or {}
+    strip_of: dict[str, str] = {}
     strips: list[Strip] = []
     raw_strips = doc.get("strips")
     if raw_strips is None:
@@ -180,11 +198,22 @@ def _toml_strips(doc, problems, file) -> list[Strip]:
                          field=f"{key}.photos")
             continue
         photos = [str(p) for p in photos]
+        line = lines.get(("strips", k, "photos"))
+        if not (_toml_ids([sid], problems, file, f"{key}.id", lines.get(("strips", k, "id")))
+                and _toml_ids(photos, problems, file, f"{key}.photos", line)):
+            continue
         if len(set(photos)) != len(photos):
             dup = sorted({p for p in photos if photos.count(p) > 1})
-            problems.add(f"strip {sid}: photo {', '.join(dup)} listed twice", file,
-                         field=f"{key}.photos")
+            problems.add(f"strip {sid}: photo {', '.join(dup)} listed twice", file, line,
+                         f"{key}.photos")
             continue
+        twice = [p for p in photos if p in strip_of]
+        if twice:
+            problems.add(f"strip {sid}: photo(s) {', '.join(twice[:10])} already in strip "
+                         f"{strip_of[twice[0]]}; a photo belongs to one strip (rename the "
+                         "repeated exposure or remove it)", file, line, f"{key}.photos")
+            continue
+        strip_of.update(dict.fromkeys(photos, sid))
         strips.append(Strip(sid, tuple(photos)))
     return strips
 
@@ -197,6 +226,8 @@ def _toml_photo_cameras(doc, cameras, strips, problems, file) -> dict[str, str]:
         problems.add("[photos] must map photo ids to camera ids", file, field="photos")
         mapping = {}
     for pid, v in mapping.items():
+        if not _toml_ids([str(pid)], problems, file, f"photos.{pid}"):
+            continue
         cid = v.get("camera") if isinstance(v, dict) else v
         if not isinstance(cid, str):
             problems.add("expected a camera id (string)", file, field=f"photos.{pid}")
@@ -252,12 +283,12 @@ def _read_toml(path: Path, problems: Problems):
                      _line_of(text, "format_version"), "format_version")
         version = 1
     cameras = _toml_cameras(doc, problems, file, version)
-    strips = _toml_strips(doc, problems, file)
+    lines_of_keys = key_lines(text)
+    strips = _toml_strips(doc, problems, file, lines_of_keys)
     photo_camera = _toml_photo_cameras(doc, cameras, strips, problems, file)
     crs, sxy, sz = _toml_ground(doc, text, problems, file)
     name = doc.get("name", path.parent.name)
     desc = doc.get("description", "")
-    lines_of_keys = key_lines(text)
     return {"name": str(name), "description": str(desc), "cameras": cameras,
             "strips": tuple(strips), "photo_camera": photo_camera, "crs": crs,
             "sigma_xy_m": sxy, "sigma_z_m": sz,

@@ -14,6 +14,7 @@ from __future__ import annotations
 import csv
 import io
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,18 @@ def csv_field(s) -> str:
     if any(c in s for c in ',"\n\r') or s != s.strip():
         return '"' + s.replace('"', '""') + '"'
     return s
+
+
+_FORMULA_CELL = re.compile(r'(?m)(^|,)("?)(?=[=+@\t\r]|-(?![0-9.]*(?:[,"\r\n]|$)))')
+
+
+def spreadsheet_safe(text: str) -> str:
+    """CSV text with every cell that a spreadsheet would run as a formula (CSV injection:
+    a first character ``=``, ``+``, ``@``, tab, carriage return, or ``-`` not before a
+    plain number) prefixed by an apostrophe, which spreadsheets show as text.  One scan in C;
+    the text comes back unchanged when no cell needs it (aerotri's readers refuse such ids,
+    :func:`id_problem`: only a block built in Python can hold them)."""
+    return _FORMULA_CELL.sub(r"\1\2'", text)
 
 
 class Problems:
@@ -143,9 +156,11 @@ def read_csv(path: Path, required, problems: Problems, optional=()):
         width = max(pos.values()) + 1
         cols = {c: [] for c in names}
         lines = []
+        prev = reader.line_num
         try:
             for row in reader:
-                ln = reader.line_num
+                # the first line of the row (a quoted field may hold line breaks)
+                ln, prev = prev + 1, reader.line_num
                 if not row or all(not v.strip() for v in row):
                     continue
                 if len(row) < width:
@@ -192,10 +207,51 @@ def float_column(values, lines, problems, file, field, *, allow_empty=False, lim
     return out, empty
 
 
+_CONTROL = re.compile(r"[\x00-\x1f\x7f-\x9f\u2028\u2029]")
+_NEGATIVE_NUMBER = re.compile(r"-[0-9]+(?:\.[0-9]+)?")
+_LEAD = re.compile(r"\x00[=+@-]")
+FORMULA_LEADS = "=+@-"
+"""First characters a spreadsheet reads as the start of a formula (CSV injection): an id
+may not begin with one, except ``-`` before a plain decimal number (``-12``, ``-3.5``)."""
+
+
+def id_problem(name: str) -> str | None:
+    """Why ``name`` cannot be an id of a photo, point, camera, strip or fiducial (None: it
+    can).
+
+    Ids go into every CSV, TOML and JSON file aerotri writes and into the report's tables:
+    control characters (C0, DEL, C1, the Unicode line and paragraph separators) would break
+    a row or a TOML string, and a first character of :data:`FORMULA_LEADS` makes a
+    spreadsheet run the id as a formula.
+    """
+    m = _CONTROL.search(name)
+    if m:
+        return (f"holds the control character U+{ord(m.group()):04X} (a line break, tab or "
+                "other unprintable character; a corrupt or binary file?); rename it")
+    if name[:1] in FORMULA_LEADS and not _NEGATIVE_NUMBER.fullmatch(name):
+        return (f"begins with {name[0]!r}, which a spreadsheet opening aerotri's CSV files "
+                "would run as a formula; rename it")
+    return None
+
+
+def bad_ids(values) -> np.ndarray:
+    """Positions of the ids of ``values`` that :func:`id_problem` refuses; two joins and two
+    regular-expression scans in C when every id is fine (a million ids in ~50 ms)."""
+    values = list(values)
+    if not values or not (_CONTROL.search("".join(values))
+                          or _LEAD.search("\x00" + "\x00".join(values))):
+        return np.zeros(0, np.int64)
+    return np.array([i for i, v in enumerate(values) if id_problem(v)], np.int64)
+
+
 def id_column(values, lines, problems, file, field, limit=20):
+    """A column of ids; a problem for every empty id and every id :func:`id_problem`
+    refuses (by line)."""
     arr = np.array(values, dtype=object)
     for i in np.flatnonzero(arr == "")[:limit]:
         problems.add("missing id", file, int(lines[i]), field)
+    for i in bad_ids(values)[:limit]:
+        problems.add(f"id {values[i]!r} {id_problem(values[i])}", file, int(lines[i]), field)
     return arr
 
 

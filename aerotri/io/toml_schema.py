@@ -19,6 +19,7 @@ import numpy as np
 from aerotri.block import Camera
 from aerotri.camera import CameraModel, FitDirection, LensDistortion, PixelAxes, Transformation
 from aerotri.diagnostics import Diagnostic, warning
+from aerotri.io.text import id_problem
 
 
 def num(value, problems, file, field, *, positive=False, default=None):
@@ -126,6 +127,10 @@ def camera_v2(cid, table, problems, file, key, base):
                      field=f"{key}.fiducials")
         raw = {}
     for fid, xy in raw.items():
+        why = id_problem(str(fid))
+        if why:
+            problems.add(f"id {str(fid)!r} {why}", file, field=f"{key}.fiducials")
+            continue
         v = _numbers(xy, 2, problems, file, f"{key}.fiducials.{fid}", "[x, y] in mm")
         if v is not None:
             fids[str(fid)] = v

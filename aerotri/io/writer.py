@@ -24,8 +24,9 @@ from aerotri.io.text import float_text as _f
 
 
 def _toml_str(s: str) -> str:
-    # JSON string escapes are valid TOML basic-string escapes
-    return json.dumps(str(s), ensure_ascii=False)
+    # JSON string escapes are valid TOML basic-string escapes; DEL, which JSON leaves as it
+    # is, must be escaped in TOML too (the reader refuses such ids, a description may hold it)
+    return json.dumps(str(s), ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
 def _toml_key(s: str) -> str:

@@ -44,6 +44,7 @@ from aerotri.gc_pause import gc_paused
 from aerotri.geometry.rotations import matrix_to_opk
 from aerotri.io.atomic import atomic_write_text
 from aerotri.io.gnss import gnss_section
+from aerotri.io.text import spreadsheet_safe
 from aerotri.relative.elements import ANGLE_MASK, NAMES, photogrammetric_elements
 from aerotri.report.rows import flat_rows_csv, flat_rows_json
 
@@ -176,7 +177,7 @@ def points_csv_text(groups: Sequence[GroupDifferences], group_field: str = "stri
     for r in point_rows(groups, group_field):
         w.writerow([r[f] if isinstance(r[f], str) else
                     ("" if not math.isfinite(r[f]) else f"{r[f]:.4f}") for f in fields])
-    return buf.getvalue()
+    return spreadsheet_safe(buf.getvalue())
 
 
 def write_points_csv(groups: Sequence[GroupDifferences], path, group_field: str = "strip"):
@@ -544,10 +545,10 @@ def rows_csv_text(rows, columns, digits: dict | None = None) -> str:
     cells = flat_rows_csv(rows, columns, col_digits)
     if cells is not None:
         w.writerows(cells)
-        return buf.getvalue()
+        return spreadsheet_safe(buf.getvalue())
     for r in rows:
         w.writerow([_csv_cell(r.get(c), d) for c, d in zip(columns, col_digits)])
-    return buf.getvalue()
+    return spreadsheet_safe(buf.getvalue())
 
 
 def write_report_files(report: dict, directory) -> dict:
