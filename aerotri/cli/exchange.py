@@ -8,12 +8,12 @@ from pathlib import Path
 
 import click
 
-from aerotri.cli.options import check_outputs
+from aerotri.cli.options import check_outputs, quiet
 from aerotri.errors import AerotriError
-from aerotri.exchange import load_oriented, write_imported
+from aerotri.exchange import load_oriented
 from aerotri.exchange.bal import export_bal, import_bal
 from aerotri.exchange.colmap import DEFAULT_PIXEL_SIZE_UM, export_colmap, import_colmap
-from aerotri.exchange.common import read_strip_file
+from aerotri.exchange.common import read_strip_file, write_imported_checked
 from aerotri.exchange.patb import ORI_MATRICES, export_patb, import_patb
 from aerotri.exchange.photomodeler import import_photomodeler
 
@@ -80,7 +80,10 @@ def import_(fmt, inputs, out_block, pixel_size_um, ori_matrix, strip_file, units
     else:
         imp = import_patb(inputs, units=units, ori_matrix=ori_matrix, sigma_mm=sigma_mm,
                           strips=strips, name=name, camera_constant_mm=camera_constant_mm)
-    root = write_imported(imp, out_block)
+    root, warns = write_imported_checked(imp, out_block)
+    if not quiet():
+        for w in warns:
+            click.echo(f"aerotri: warning: {w}", err=True)
     b = imp.block
     click.echo(f"wrote {root}: {len(b.photos)} photos in {len(b.strips)} strip(s), "
                f"{len(b.image)} image observations, {len(b.image.point_ids)} points, "

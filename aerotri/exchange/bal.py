@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import io
 import logging
+import os
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -29,13 +31,17 @@ from aerotri.exchange.common import (
     Oriented,
     assemble,
     camera,
+    check_magnitude,
+    no_sidecar,
     read_ids,
+    read_text,
     undistort_radial,
     write_ids,
 )
 from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import matrix_to_rotvec, rotvec_to_matrix
 from aerotri.io.atomic import atomic_write_text
+from aerotri.plausibility import COORD_MAX_M, IMAGE_COORD_MAX_MM
 
 log = logging.getLogger(__name__)
 
@@ -102,6 +108,43 @@ def _field(k: int, n_obs: int, n_cam: int) -> str:
     return f"point {k // 3}: {'XYZ'[k % 3]}"
 
 
+MAX_BYTES_PER_NUMBER = 64
+"""A BAL file longer than this many bytes per number its header announces (plus 4 KB) is
+refused before it is read: a corrupt header or another kind of file."""
+
+
+def _check_size(path: Path) -> None:
+    """The header's counts against the file's size, from the first 4 KB only: a file that
+    cannot hold them (at least two bytes a number) or holds far more is refused before the
+    whole file is read or anything is allocated."""
+    file = str(path)
+    try:
+        st = os.stat(path)
+        if not stat.S_ISREG(st.st_mode):
+            raise BlockFormatError("not a regular file (a device or a pipe?); give the BAL "
+                                   "file", file)
+        with open(path, "rb") as fh:
+            head = fh.read(4096).split(maxsplit=3)
+    except FileNotFoundError:
+        raise BlockFormatError("missing BAL file", file) from None
+    except OSError as e:
+        raise BlockFormatError(f"cannot read: {e}", file) from None
+    try:
+        n_cam, n_pts, n_obs = (int(v) for v in head[:3])
+    except ValueError:
+        return  # read_bal names the bad header
+    need = 4 * n_obs + 9 * n_cam + 3 * n_pts + 3
+    if 2 * need - 1 > st.st_size:
+        raise BlockFormatError(f"the header announces {need - 3} numbers after it; a file of "
+                               f"{st.st_size} bytes cannot hold them (truncated, or a corrupt "
+                               "header)", file, 1, "header", code="import.truncated")
+    if st.st_size > MAX_BYTES_PER_NUMBER * need + 4096:
+        raise BlockFormatError(f"the file has {st.st_size} bytes, far more than the "
+                               f"{need - 3} numbers its header announces need (a corrupt "
+                               "header, or not a BAL file)", file, 1, "header",
+                               code="import.truncated")
+
+
 def read_bal(path) -> BALProblem:
     """Read a BAL file.
 
@@ -112,12 +155,8 @@ def read_bal(path) -> BALProblem:
     """
     path = Path(path)
     file = str(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BlockFormatError("missing BAL file", file) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise BlockFormatError(f"cannot read: {e}", file) from None
+    _check_size(path)
+    text = read_text(path, "BAL file")
     tok = text.split()
     if len(tok) < 3:
         raise BlockFormatError("expected the header n_cameras n_points n_observations", file,
@@ -129,6 +168,10 @@ def read_bal(path) -> BALProblem:
                                1, "header") from None
     if min(n_cam, n_pts, n_obs) < 0:
         raise BlockFormatError("negative count in the header", file, 1, "header")
+    if min(n_cam, n_pts, n_obs) == 0:
+        raise BlockFormatError(f"the header announces {n_cam} cameras, {n_pts} points and "
+                               f"{n_obs} observations: nothing to import", file, 1, "header",
+                               code="import.empty")
     need = 4 * n_obs + 9 * n_cam + 3 * n_pts
     body = tok[3:]
     if len(body) < need:
@@ -166,10 +209,14 @@ def read_bal(path) -> BALProblem:
             raise BlockFormatError(f"{what} index {body[4 * k + col]} is not an integer in "
                                    f"0..{n - 1}", file, _locate(text, 3 + 4 * k + col)[0],
                                    _field(4 * k + col, n_obs, n_cam))
+    points = vals[4 * n_obs + 9 * n_cam:].reshape(-1, 3)
+    check_magnitude(points, COORD_MAX_M, "m", file,
+                    lambda r, c: (_locate(text, 3 + 4 * n_obs + 9 * n_cam + 3 * r + c)[0],
+                                  f"point {r}: {'XYZ'[c]}"))
     return BALProblem(camera_idx=obs[:, 0].astype(np.int64), point_idx=obs[:, 1].astype(np.int64),
                       xy_px=obs[:, 2:].copy(),
                       cameras=vals[4 * n_obs:4 * n_obs + 9 * n_cam].reshape(-1, 9),
-                      points=vals[4 * n_obs + 9 * n_cam:].reshape(-1, 3), path=file)
+                      points=points, path=file)
 
 
 def ids_path(bal_file) -> Path:
@@ -227,13 +274,19 @@ def import_bal(path, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
     R_bal = rotvec_to_matrix(prob.cameras[:, :3])
     R = np.swapaxes(R_bal, 1, 2)
     C = -np.einsum("nji,nj->ni", R_bal, prob.cameras[:, 3:6])
+    check_magnitude(C, COORD_MAX_M, "m", prob.path,
+                    lambda r, c: (None, f"camera {r}: t1 t2 t3 (centre {'XYZ'[c]})"))
+    check_magnitude(xy, IMAGE_COORD_MAX_MM, "mm", prob.path,
+                    lambda r, c: (None, f"observation {r}: {'xy'[c]}"))
     blk = assemble(name=name, description=f"imported from the BAL file {prob.path}",
                    cameras=cameras, photo_camera=dict(zip(photo_names, cam_of)),
                    photo_names=photo_names, point_names=point_names,
                    obs=(prob.camera_idx, prob.point_idx, xy), exterior=(R, C, np.arange(n_cam)),
                    strips=strips if strips is not None else (ids.strips if ids and ids.strips
                                                              else None), file=prob.path)
-    return Imported(blk, tuple(point_names), prob.points)
+    warns = () if ids is not None else (no_sidecar(prob.path, ids_path(path),
+                                                   strips is not None, sigma_mm),)
+    return Imported(blk, tuple(point_names), prob.points, warns, prob.path)
 
 
 def export_bal(oriented: Oriented, out, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM):

@@ -21,21 +21,32 @@ import io
 import logging
 import math
 import re
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from aerotri.errors import BlockFormatError
+from aerotri.exchange.colmap_bin import (
+    ID_MAX,
+    MAX_IMAGE_PX,
+    UINT32_MAX,
+    read_cameras_bin,
+    read_images_bin,
+    read_points3d_bin,
+)
 from aerotri.exchange.common import (
     IDS_FILE,
     Imported,
     Oriented,
     assemble,
     camera,
+    check_magnitude,
+    check_name,
     is_float,
+    no_sidecar,
     read_ids,
+    read_text,
     single_camera_ids,
     token,
     undistort_radial,
@@ -44,6 +55,7 @@ from aerotri.exchange.common import (
 from aerotri.geometry.collinearity import project_mm
 from aerotri.geometry.rotations import P_PHOTO_TO_CAM, matrix_to_quat, quat_to_matrix
 from aerotri.io.atomic import atomic_write_text
+from aerotri.plausibility import COORD_MAX_M, IMAGE_COORD_MAX_MM
 
 log = logging.getLogger(__name__)
 
@@ -104,17 +116,18 @@ class ColmapModel:
 
 def _data_lines(path: Path):
     """(line number, text) of the non-comment lines of a text model file."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BlockFormatError(f"missing file {path.name} of the COLMAP model",
-                               str(path)) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise BlockFormatError(f"cannot read: {e}", str(path)) from None
+    text = read_text(path, f"file {path.name} of the COLMAP model")
     parts = text.split("\n")
     if parts and parts[-1] == "":  # the end of the last line, not a line of its own
         parts.pop()
     return [(i, ln.rstrip("\r")) for i, ln in enumerate(parts, 1) if not ln.startswith("#")]
+
+
+_INT_RANGE = {"IMAGE_ID": (0, UINT32_MAX), "CAMERA_ID": (0, UINT32_MAX),
+              "POINT3D_ID": (0, ID_MAX), "WIDTH": (1, MAX_IMAGE_PX),
+              "HEIGHT": (1, MAX_IMAGE_PX)}
+"""The range of every integer field of a text model (COLMAP's own types: uint32 image and
+camera ids, POINT3D_IDs below 2^63, -1 meaning none in POINTS2D)."""
 
 
 def _numbers(tokens, names, file, line, kind=float):
@@ -128,6 +141,10 @@ def _numbers(tokens, names, file, line, kind=float):
         if kind is float and not math.isfinite(v):
             raise BlockFormatError(f"expected a finite number, got {tok!r}", str(file), line,
                                    name)
+        lo, hi = _INT_RANGE.get(name, (0, ID_MAX)) if kind is int else (v, v)
+        if not lo <= v <= hi:
+            raise BlockFormatError(f"{name} {tok} is not in {lo}..{hi}", str(file), line, name,
+                                   code="import.out_of_range")
         out.append(v)
     return out
 
@@ -153,6 +170,11 @@ def read_colmap_text(sparse_dir) -> ColmapModel:
     ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3 = _read_images_txt(root / "images.txt",
                                                                         cams)
     p_ids, xyz = _read_points3d_txt(root / "points3D.txt")
+    return _model(root, cams, ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3, p_ids, xyz)
+
+
+def _model(root, cams, ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3, p_ids, xyz):
+    """The columns of a text or binary model as a :class:`ColmapModel`."""
     qt = np.array(qt, float).reshape(-1, 7)
 
     def cat(a, shape, dt):
@@ -188,6 +210,9 @@ def _read_cameras_txt(f: Path) -> dict:
         if cid in cams:
             raise BlockFormatError(f"camera {cid} listed twice", str(f), line, "CAMERA_ID")
         cams[cid] = (model, w, h, params)
+    if not cams:
+        raise BlockFormatError("no camera in the model (an empty or cut cameras.txt)", str(f),
+                               code="import.empty")
     return cams
 
 
@@ -198,6 +223,7 @@ def _read_images_txt(f: Path, cams: dict):
     hdr_names = ("IMAGE_ID", "QW", "QX", "QY", "QZ", "TX", "TY", "TZ", "CAMERA_ID", "NAME")
     ids, names, cam_ids, qt = [], [], [], []
     obs_img, obs_uv, obs_p3 = [], [], []
+    seen: dict[int, int] = {}
     k = 0
     while k < len(lines):
         line, ln = lines[k]
@@ -207,6 +233,11 @@ def _read_images_txt(f: Path, cams: dict):
         # the name is the rest of the line: it may hold blanks
         tok = _fields(ln, 10, hdr_names, f, line)[:9] + [ln.split(maxsplit=9)[9].strip()]
         iid, cid = _numbers([tok[0], tok[8]], ("IMAGE_ID", "CAMERA_ID"), f, line, int)
+        check_name(tok[9], "photo", f, line, "NAME")
+        if iid in seen:
+            raise BlockFormatError(f"IMAGE_ID {iid} used twice (first on line {seen[iid]})",
+                                   str(f), line, "IMAGE_ID", code="import.duplicate")
+        seen[iid] = line
         qt.append(_numbers(tok[1:8], hdr_names[1:8], f, line))
         if abs(float(np.linalg.norm(qt[-1][:4])) - 1.0) > 1e-6:
             raise BlockFormatError("QW QX QY QZ must be a unit quaternion", str(f), line, "QW")
@@ -216,37 +247,59 @@ def _read_images_txt(f: Path, cams: dict):
         if k + 1 >= len(lines):
             raise BlockFormatError(f"truncated: image {iid} has no POINTS2D line", str(f),
                                    line + 1, "POINTS2D")
-        arr = _points2d(*lines[k + 1], f)
-        has3d = arr[:, 2] >= 0
+        arr, p3 = _points2d(*lines[k + 1], f)
+        has3d = p3 >= 0
         obs_img.append(np.full(int(has3d.sum()), len(ids), np.int64))
         obs_uv.append(arr[has3d, :2])
-        obs_p3.append(arr[has3d, 2].astype(np.int64))
+        obs_p3.append(p3[has3d])
         ids.append(iid)
         names.append(tok[9])
         cam_ids.append(cid)
         k += 2
-    if len(set(ids)) != len(ids):
-        raise BlockFormatError("an IMAGE_ID is used twice", str(f), field="IMAGE_ID")
+    if not ids:
+        raise BlockFormatError("no image in the model (an empty or cut images.txt)", str(f),
+                               code="import.empty")
     return ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3
 
 
-def _points2d(pline: int, pts: str, f: Path) -> np.ndarray:
-    """One POINTS2D line as rows (X, Y, POINT3D_ID), shape (n, 3); -1: no 3-D point."""
+def _int_or(s: str, default: int) -> int:
+    """``int(s)`` when it is an integer in -1..ID_MAX, else ``default``."""
+    try:
+        v = int(s)
+    except ValueError:
+        return default
+    return v if -1 <= v <= ID_MAX else default
+
+
+def _points2d(pline: int, pts: str, f: Path):
+    """One POINTS2D line as rows (X, Y, POINT3D_ID), shape (n, 3), and the POINT3D_IDs as
+    exact integers, shape (n,); -1: no 3-D point."""
     ptok = pts.split()
     if len(ptok) % 3:
         raise BlockFormatError(f"POINTS2D needs triples (X, Y, POINT3D_ID), got "
                                f"{len(ptok)} values", str(f), pline, "POINTS2D")
+    triples = np.array(ptok, dtype=str).reshape(-1, 3)
     try:
-        arr = np.array(ptok, float).reshape(-1, 3)
+        xy = triples[:, :2].astype(float)
     except ValueError:
-        bad = next(i for i, t in enumerate(ptok) if not is_float(t))
-        raise BlockFormatError(f"expected a number, got {ptok[bad]!r}", str(f), pline,
-                               f"POINTS2D[{bad // 3}].{('X', 'Y', 'POINT3D_ID')[bad % 3]}"
-                               ) from None
-    if not np.all(np.isfinite(arr)) or np.any(arr[:, 2] != np.round(arr[:, 2])):
-        raise BlockFormatError("POINTS2D must be finite with integer POINT3D_IDs", str(f),
-                               pline, "POINTS2D")
-    return arr
+        bad = next(i for i, t in enumerate(triples[:, :2].ravel()) if not is_float(t))
+        raise BlockFormatError(f"expected a number, got {triples[:, :2].ravel()[bad]!r}",
+                               str(f), pline, f"POINTS2D[{bad // 2}].{'XY'[bad % 2]}") from None
+    if not np.all(np.isfinite(xy)):
+        k = int(np.flatnonzero(~np.all(np.isfinite(xy), axis=1))[0])
+        raise BlockFormatError("POINTS2D must be finite", str(f), pline, f"POINTS2D[{k}]")
+    # the ids as integers, exactly: a float would round ids beyond 2^53 and wrap 1e20
+    try:
+        ids = triples[:, 2].astype(np.int64)
+    except (ValueError, OverflowError):
+        ids = np.array([_int_or(s, -2) for s in triples[:, 2].tolist()], np.int64)
+    bad = np.flatnonzero(ids < -1)
+    if len(bad):
+        k = int(bad[0])
+        raise BlockFormatError(f"POINT3D_ID {str(triples[k, 2])!r} is not an integer in "
+                               f"-1..{ID_MAX} (-1: no 3-D point)", str(f), pline,
+                               f"POINTS2D[{k}].POINT3D_ID", code="import.out_of_range")
+    return np.column_stack([xy, ids.astype(float)]), ids
 
 
 def _read_points3d_txt(f: Path):
@@ -262,30 +315,30 @@ def _read_points3d_txt(f: Path):
                                    f"{seen[p_ids[-1]]})", str(f), line, "POINT3D_ID")
         seen[p_ids[-1]] = line
         xyz.append(_numbers(tok[1:4], ("X", "Y", "Z"), f, line))
+    lines = list(seen.values())
+    check_magnitude(np.array(xyz).reshape(-1, 3), COORD_MAX_M, "m", f,
+                    lambda r, c: (lines[r], "XYZ"[c]))
     return p_ids, xyz
 
 
+def read_colmap_binary(sparse_dir) -> ColmapModel:
+    """Read cameras.bin, images.bin and points3D.bin (:mod:`aerotri.exchange.colmap_bin`:
+    counts checked against the file sizes before allocating, truncation and trailing bytes
+    refused naming file and record)."""
+    root = Path(sparse_dir)
+    cams = read_cameras_bin(root / "cameras.bin")
+    ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3 = read_images_bin(root / "images.bin",
+                                                                       cams)
+    p_ids, xyz = read_points3d_bin(root / "points3D.bin")
+    return _model(root, cams, ids, names, cam_ids, qt, obs_img, obs_uv, obs_p3, p_ids, xyz)
+
+
 def read_colmap(sparse_dir) -> ColmapModel:
-    """Read a COLMAP sparse model: the text files, or the binary ones through pycolmap."""
+    """Read a COLMAP sparse model: the text files, else the binary ones."""
     root = Path(sparse_dir)
     if (root / "cameras.txt").is_file() or not (root / "cameras.bin").is_file():
         return read_colmap_text(root)
-    try:
-        import pycolmap  # optional: only binary models need it
-    except ImportError:
-        raise BlockFormatError("a binary COLMAP model (cameras.bin) needs pycolmap "
-                               "(pip install pycolmap), or convert it first: colmap "
-                               "model_converter --output_type TXT", str(root / "cameras.bin")
-                               ) from None
-    try:
-        rec = pycolmap.Reconstruction(str(root))
-    except Exception as e:  # pycolmap raises plain RuntimeError / ValueError on bad files
-        raise BlockFormatError(f"pycolmap cannot read the binary model: {e}",
-                               str(root / "cameras.bin")) from None
-    with tempfile.TemporaryDirectory() as tmp:
-        rec.write_text(tmp)
-        model = read_colmap_text(tmp)
-    return ColmapModel(**{**model.__dict__, "path": str(root)})
+    return read_colmap_binary(root)
 
 
 def import_colmap(sparse_dir, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
@@ -355,6 +408,12 @@ def import_colmap(sparse_dir, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
     R_wc = quat_to_matrix(model.q_wc)
     R = np.swapaxes(R_wc, 1, 2) @ P_PHOTO_TO_CAM
     C = -np.einsum("nji,nj->ni", R_wc, model.t_wc)
+    check_magnitude(C, COORD_MAX_M, "m", f_img,
+                    lambda r, c: (None, f"image {model.names[r]}: TX TY TZ (centre "
+                                        f"{'XYZ'[c]})"))
+    check_magnitude(xy, IMAGE_COORD_MAX_MM, "mm", f_img,
+                    lambda r, c: (None, f"image {model.names[model.obs_image[r]]}: "
+                                        f"POINTS2D ({'XY'[c]})"))
     photo_camera = {n: cam_name[str(c)] for n, c in zip(model.names, model.camera_ids.tolist())}
     blk = assemble(name=name, description=f"imported from the COLMAP model {model.path}",
                    cameras=cameras, photo_camera=photo_camera, photo_names=model.names,
@@ -363,7 +422,12 @@ def import_colmap(sparse_dir, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
                    strips=strips if strips is not None else (ids.strips if ids and ids.strips
                                                              else None), file=str(f_img))
     known = pt_idx[:len(model.point3d_ids)]
-    return Imported(blk, tuple(p_names[i] for i in known), model.XYZ)
+    check_magnitude(model.XYZ, COORD_MAX_M, "m", Path(model.path) / "points3D.txt",
+                    lambda r, c: (None, f"point {model.point3d_ids[r]}: {'XYZ'[c]}"))
+    warns = () if ids is not None else (no_sidecar(model.path, IDS_FILE, strips is not None,
+                                                   sigma_mm),)
+    return Imported(blk, tuple(p_names[i] for i in known), model.XYZ, warns,
+                    str(Path(model.path)))
 
 
 # --------------------------------------------------------------------------------------

@@ -12,23 +12,30 @@ format modules.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import logging
+import os
 import re
+import shutil
+import stat
+import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from aerotri.block import Block, Camera, Exterior, ImageObservations, Strip
+from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import BlockFormatError
 from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
-from aerotri.io.atomic import atomic_write_text
+from aerotri.io.atomic import atomic_dir, atomic_write_text, remove_leftovers
 from aerotri.io.reader import read_block
-from aerotri.io.text import Problems, float_column, id_column, read_csv
+from aerotri.io.text import Problems, bad_ids, float_column, id_column, id_problem, read_csv
 from aerotri.io.text import csv_field as _csv
 from aerotri.io.writer import write_block
 from aerotri.model import intersect_rays
+from aerotri.plausibility import COORD_MAX_M
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +57,76 @@ an import (approximations only: no adjustment reads them)."""
 def natural_key(name: str):
     """Sort key that orders ``p2`` before ``p10`` (digit runs compare as numbers)."""
     return [(0, int(t), t) if t.isdigit() else (1, 0, t) for t in re.split(r"(\d+)", name)]
+
+
+def check_name(name: str, what: str, file, line=None, field=None) -> str:
+    """``name`` as the id of a photo, point, camera or strip of the imported block, or a
+    :class:`BlockFormatError` naming file, line and field: a name with a control character
+    or a first character a spreadsheet runs as a formula
+    (:func:`aerotri.io.text.id_problem`) would give a block that does not read."""
+    why = id_problem(name) if name else "is empty"
+    if why:
+        raise BlockFormatError(f"{what} name {name!r} {why}", None if file is None else
+                               str(file), line, field or what, code="import.bad_name")
+    return name
+
+
+def read_text(path, what: str = "file") -> str:
+    """The UTF-8 text of a foreign file; a missing file, a device or FIFO (``/dev/zero``
+    would never end), or bytes that are not UTF-8 (named by line) are a BlockFormatError."""
+    path = Path(path)
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise BlockFormatError(f"not a regular file (a device or a pipe?); give the {what}",
+                                   str(path))
+        data = path.read_bytes()
+    except FileNotFoundError:
+        raise BlockFormatError(f"missing {what}", str(path)) from None
+    except OSError as e:
+        raise BlockFormatError(f"cannot read: {e}", str(path)) from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(b"\n") + 1
+        raise BlockFormatError(f"not UTF-8 text (byte {data[e.start:e.start + 1]!r} at byte "
+                               f"{e.start}); a binary file, or text in another encoding "
+                               "(convert it to UTF-8)", str(path), line) from None
+
+
+def no_sidecar(source, ids_file, strips_given: bool, sigma_mm: float) -> Diagnostic:
+    """The warning ``import.no_sidecar``: no sidecar of names and strips beside the foreign
+    file; what the import assumed instead."""
+    assumed = [] if strips_given else ["one strip '1' of every measured photo in name order "
+                                       "(give the strips with --strip-file photo,strip)"]
+    assumed += [f"an image precision of {sigma_mm * 1000:g} um (--sigma-um)",
+                "one camera per distinct focal length", "the foreign names as the ids"]
+    return warning("import.no_sidecar", f"{source}: no {Path(ids_file).name} beside it "
+                   f"(written by aerotri export); assumed: {'; '.join(assumed)}",
+                   figures={"sigma_mm": sigma_mm})
+
+
+def check_magnitude(values, limit: float, unit: str, file, where) -> None:
+    """Refuse values beyond ``limit`` (finite but absurd: a corrupt file or a wrong unit).
+
+    Parameters
+    ----------
+    values : ndarray, shape (n, k)
+    limit : float
+        Largest plausible magnitude (:data:`aerotri.plausibility.COORD_MAX_M` for ground
+        coordinates, :data:`aerotri.plausibility.IMAGE_COORD_MAX_MM` for image ones).
+    where : callable (row, column) -> (line or None, field)
+        Names the place of a bad value.
+    """
+    v = np.asarray(values, float)
+    v = v.reshape(len(v), -1) if v.size else v.reshape(0, 1)
+    bad = ~(np.abs(v) <= limit)
+    if bad.any():
+        r, c = (int(x[0]) for x in np.nonzero(bad))
+        line, field = where(r, c)
+        raise BlockFormatError(f"{v[r, c]:g} {unit} is beyond any plausible value (|value| > "
+                               f"{limit:g} {unit}): a corrupt file or a wrong unit",
+                               None if file is None else str(file), line, field,
+                               code="import.out_of_range")
 
 
 def token(name: str, what: str, source) -> str:
@@ -350,11 +427,22 @@ def read_ids(path) -> Ids | None:
     get = {c: cols.get(c, [""] * n) for c in IDS_COLUMNS}
     photos, points, cameras, photo_camera, sigma = {}, {}, {}, {}, {}
     strips: dict[str, list[str]] = {}
+    first: dict[tuple, int] = {}
     for i in range(n):
         kind, key, name = get["kind"][i], get["key"][i], get["id"][i]
+        ln = int(lines[i])
         if not name or not key:
-            raise BlockFormatError("empty key or id", str(path), int(lines[i]),
+            raise BlockFormatError("empty key or id", str(path), ln,
                                    "key" if not key else "id")
+        for col in ("id", "strip", "camera"):
+            if get[col][i]:
+                check_name(get[col][i], kind if col == "id" else col, path, ln, col)
+        for col, value in (("key", key), ("id", name)):
+            if (kind, col, value) in first:
+                raise BlockFormatError(f"{kind} {col} {value!r} listed twice (first on line "
+                                       f"{first[kind, col, value]})", str(path), ln, col,
+                                       code="import.duplicate")
+            first[kind, col, value] = ln
         if kind == "photo":
             photos[key] = name
             if get["strip"][i]:
@@ -414,11 +502,21 @@ class Imported:
     point_ids : tuple of str, shape (m,)
     XYZ_m : ndarray, shape (m, 3)
         Approximate 3-D points (the foreign reconstruction), written to points.csv.
+    warnings : tuple of Diagnostic
+        What the import assumed (``import.no_sidecar``: no names or strips beside the file);
+        :func:`write_imported` adds the warnings of reading the written block back.
+    source : str
+        The foreign file, named in the errors of writing the block.
+    hint : str
+        What to try when the written block does not read (an option that may be wrong).
     """
 
     block: Block
     point_ids: tuple[str, ...] = ()
     XYZ_m: np.ndarray | None = None
+    warnings: tuple[Diagnostic, ...] = ()
+    source: str = ""
+    hint: str = ""
 
     def __repr__(self):
         return f"Imported({self.block!r}, {len(self.point_ids)} 3-D points)"
@@ -451,6 +549,14 @@ def assemble(*, name, description, cameras, photo_camera, photo_names, point_nam
     ph, pt, xy = obs
     photo_names = [str(p) for p in photo_names]
     point_names = [str(p) for p in point_names]
+    if len(ph) == 0:
+        raise BlockFormatError("no image observations (an empty model?): nothing to import",
+                               file, code="import.empty")
+    names_of = (("photo", photo_names), ("point", point_names), ("camera", list(cameras)),
+                ("strip", [s.id for s in strips or ()]))
+    for what, names in names_of:
+        for i in bad_ids(names)[:1]:
+            check_name(names[i], what, file)
     for what, names in (("photo", photo_names), ("point", point_names)):
         if len(set(names)) != len(names):
             dup = sorted({n for n in names if names.count(n) > 1})[:5]
@@ -512,8 +618,8 @@ def assemble(*, name, description, cameras, photo_camera, photo_names, point_nam
         raise BlockFormatError(str(e), file) from e
 
 
-def write_imported(imp: Imported, out) -> Path:
-    """Write an imported block (FORMAT v1) and its 3-D points (points.csv) to ``out``."""
+def _write_files(imp: Imported, out) -> Path:
+    """The block files (FORMAT v1) and points.csv of an imported block in ``out``."""
     root = write_block(imp.block, out)
     target = root / POINTS_FILE
     if imp.XYZ_m is not None and len(imp.point_ids):
@@ -525,6 +631,69 @@ def write_imported(imp: Imported, out) -> Path:
     elif target.exists():
         target.unlink()
     return root
+
+
+def _read_back(imp: Imported, tmp: Path, out: Path) -> tuple[Diagnostic, ...]:
+    """Read the block written in ``tmp`` as every command will read it: a refusal is an
+    import error (code ``import.unreadable``) naming the foreign file and what the reader
+    found; its warnings are returned (paths of ``tmp`` shown as ``out``)."""
+    try:
+        blk = read_block(tmp)
+    except BlockFormatError as e:
+        found = str(e).replace(f"{tmp}{os.sep}", "").replace(str(tmp), str(out))
+        hint = f"; {imp.hint}" if imp.hint else ""
+        raise BlockFormatError(f"the imported block would not read, nothing is written: "
+                               f"{found}{hint}", imp.source or None, code="import.unreadable"
+                               ) from None
+    return tuple(dataclasses.replace(w, message=w.message.replace(str(tmp), str(out)))
+                 if isinstance(w, Diagnostic) else w for w in blk.warnings)
+
+
+def write_imported_checked(imp: Imported, out) -> tuple[Path, tuple[Diagnostic, ...]]:
+    """Write an imported block (FORMAT v1) and its 3-D points (points.csv) to ``out``, only
+    after the written block reads back (:func:`aerotri.io.read_block`) in a temporary
+    directory beside ``out``.
+
+    A new (or empty) ``out`` is that directory renamed into place
+    (:func:`aerotri.io.atomic.atomic_dir`); an existing block directory gets its block files
+    replaced one by one (other files, e.g. ``truth/``, are kept).
+
+    Returns
+    -------
+    path : Path of ``out``
+    warnings : tuple of Diagnostic
+        ``imp.warnings`` and those of reading the block back.
+
+    Raises
+    ------
+    BlockFormatError
+        3-D points beyond any plausible coordinate, or a block that does not read: nothing
+        is written.
+    """
+    out = Path(out)
+    if imp.XYZ_m is not None and len(imp.point_ids):
+        check_magnitude(imp.XYZ_m, COORD_MAX_M, "m", imp.source or None,
+                        lambda r, c: (None, f"point {imp.point_ids[r]}: {'XYZ'[c]}"))
+    if not out.exists() or (out.is_dir() and not any(out.iterdir())):
+        with atomic_dir(out) as tmp:
+            _write_files(imp, tmp)
+            warns = _read_back(imp, tmp, out)
+        return out, imp.warnings + warns
+    parent = out.resolve().parent
+    remove_leftovers(parent)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.{os.getpid()}.", suffix=".tmp",
+                                dir=parent))
+    try:
+        _write_files(imp, tmp)
+        warns = _read_back(imp, tmp, out)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return _write_files(imp, out), imp.warnings + warns
+
+
+def write_imported(imp: Imported, out) -> Path:
+    """:func:`write_imported_checked` without the warnings: the path of ``out``."""
+    return write_imported_checked(imp, out)[0]
 
 
 def single_camera_ids(cameras: dict) -> dict:
@@ -544,10 +713,10 @@ def camera(cid, f_mm, x0_mm=0.0, y0_mm=0.0, format_mm=None, sigma_mm=0.005, file
 
 
 __all__ = ["IDS_FILE", "Ids", "Imported", "Oriented", "POINTS_FILE",
-           "assemble", "camera", "intersect_rays", "load_oriented",
-           "natural_key", "read_ids",
-           "read_strip_file", "single_camera_ids", "token", "undistort_radial",
-           "write_ids", "write_imported"]
+           "assemble", "camera", "check_magnitude", "check_name", "intersect_rays",
+           "load_oriented", "natural_key", "no_sidecar", "read_ids", "read_strip_file", "read_text",
+           "single_camera_ids", "token", "undistort_radial",
+           "write_ids", "write_imported", "write_imported_checked"]
 
 
 def is_float(text: str) -> bool:

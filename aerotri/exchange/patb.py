@@ -39,13 +39,18 @@ from aerotri.exchange.common import (
     Oriented,
     assemble,
     camera,
+    check_magnitude,
+    check_name,
     is_float,
+    no_sidecar,
     read_ids,
+    read_text,
     token,
     write_ids,
 )
 from aerotri.geometry.rotations import nearest_rotation
 from aerotri.io.atomic import atomic_write_text
+from aerotri.plausibility import COORD_MAX_M, IMAGE_COORD_MAX_MM
 
 log = logging.getLogger(__name__)
 
@@ -78,12 +83,7 @@ def _id(name: str, what: str, source) -> str:
 # --------------------------------------------------------------------------------------
 
 def _records(path: Path):
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise BlockFormatError("missing file", str(path)) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise BlockFormatError(f"cannot read: {e}", str(path)) from None
+    text = read_text(path, "PAT-B file")
     return [(i, ln.split()) for i, ln in enumerate(text.split("\n"), 1) if ln.strip()]
 
 
@@ -128,7 +128,7 @@ def read_im(path, units: str = "mm", camera_constant_mm: float | None = None):
                 raise BlockFormatError("expected a photo record: photo number and camera "
                                        "constant c (mm); or give the camera constant "
                                        "(--camera-constant-mm)", str(path), line, "c")
-            photos.append(tok[0])
+            photos.append(check_name(tok[0], "photo", path, line, "photo"))
             c.append(_floats(tok[1:2], ("c",), path, line)[0] if len(tok) > 1
                      else float(camera_constant_mm))
             in_photo = True
@@ -139,7 +139,7 @@ def read_im(path, units: str = "mm", camera_constant_mm: float | None = None):
                 raise BlockFormatError("expected a point record: point number, x, y",
                                        str(path), line, ("point", "x", "y")[len(tok)])
             ph.append(len(photos) - 1)
-            pts.append(tok[0])
+            pts.append(check_name(tok[0], "point", path, line, "point"))
             xy.append(tok[1:3])
             lines.append(line)
     if in_photo:
@@ -156,6 +156,7 @@ def read_im(path, units: str = "mm", camera_constant_mm: float | None = None):
     if not np.all(np.isfinite(xy_mm)):
         k = int(np.flatnonzero(~np.all(np.isfinite(xy_mm), axis=1))[0])
         _floats(xy[k], ("x", "y"), path, lines[k])
+    check_magnitude(xy_mm, IMAGE_COORD_MAX_MM, "mm", path, lambda r, k: (lines[r], "xy"[k]))
     return photos, np.array(c), np.array(ph, np.int64), pts, xy_mm
 
 
@@ -169,8 +170,9 @@ def read_points_file(path):
         if len(tok) < 4:
             raise BlockFormatError("expected a point record: point number, X, Y, Z", str(path),
                                    line, ("point", "X", "Y", "Z")[len(tok)])
-        ids.append(tok[0])
+        ids.append(check_name(tok[0], "point", path, line, "point"))
         xyz.append(_floats(tok[1:4], ("X", "Y", "Z"), path, line))
+        check_magnitude([xyz[-1]], COORD_MAX_M, "m", path, lambda r, k, ln=line: (ln, "XYZ"[k]))
     return ids, np.array(xyz, float).reshape(-1, 3)
 
 
@@ -192,8 +194,10 @@ def read_ori(path, ori_matrix: str = "photo-to-ground"):
             bad = (l2, "a11") if len(t2) != 5 else (l3, "a23")
             raise BlockFormatError("expected 5 matrix elements (a11 a12 a13 a21 a22), then 4 "
                                    "(a23 a31 a32 a33)", str(path), *bad)
-        ids.append(t1[0])
+        ids.append(check_name(t1[0], "photo", path, l1, "photo"))
         C.append(_floats(t1[-3:], ("X0", "Y0", "Z0"), path, l1))
+        check_magnitude([C[-1]], COORD_MAX_M, "m", path,
+                        lambda r, k, ln=l1: (ln, ("X0", "Y0", "Z0")[k]))
         A.append(np.concatenate([_floats(t2, names[:5], path, l2),
                                  _floats(t3, names[5:], path, l3)]).reshape(3, 3))
     A = np.array(A).reshape(-1, 3, 3)
@@ -302,10 +306,14 @@ def import_patb(inputs, *, units: str = "mm", ori_matrix: str = "photo-to-ground
                    strips=strips if strips is not None else (ids.strips if ids and ids.strips
                                                              else None), file=str(im),
                    sigma_xy_m=sigma_xy_m, sigma_z_m=sigma_z_m)
+    warns = () if ids is not None else (no_sidecar(im.parent, IDS_FILE, strips is not None,
+                                                   sigma_mm),)
+    hint = ("the image coordinates were read as micrometres (--units um): if the .im file "
+            "holds mm, leave --units out" if units == "um" else "")
     if at is not None:
         a_ids, a_xyz = read_points_file(at)
-        return Imported(blk, tuple(a_ids), a_xyz)
-    return Imported(blk)
+        return Imported(blk, tuple(a_ids), a_xyz, warns, str(im), hint)
+    return Imported(blk, warnings=warns, source=str(im), hint=hint)
 
 
 # --------------------------------------------------------------------------------------

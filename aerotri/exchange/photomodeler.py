@@ -184,7 +184,7 @@ def import_photomodeler(export, control=None, *, name: str = "photomodeler") -> 
                      exterior=(R, eo[:, :3], np.arange(len(eo))), ground=ground,
                      file=str(export), sigma_xy_m=FIXED_SIGMA, sigma_z_m=FIXED_SIGMA)
     ids = tuple(str(int(p)) for p in pm["points"][:, 0])
-    return Imported(block, ids, pm["points"][:, 1:4].copy())
+    return Imported(block, ids, pm["points"][:, 1:4].copy(), source=str(export))
 
 
 def photomodeler_camera(cal, camera) -> dict:

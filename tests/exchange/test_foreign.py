@@ -14,7 +14,9 @@ from aerotri.cli.main import cli
 from aerotri.io import read_block
 
 EVIL = ["../x", "../../etc/passwd", "/abs/name", "a,b\"c", "<script>", "C:\\win",
-        "semi;colon", "n\u00e9e", "=cmd|x", "[x]"]
+        "semi;colon", "n\u00e9e", "x=cmd|x", "[x]", "-12"]
+"""Names that stay data (a name a spreadsheet would run, ``=cmd|x``, is refused:
+tests/exchange/test_hostile.py)."""
 
 
 def invoke(*args):
