@@ -133,6 +133,8 @@ def _check_size(path: Path) -> None:
         n_cam, n_pts, n_obs = (int(v) for v in head[:3])
     except ValueError:
         return  # read_bal names the bad header
+    if min(n_cam, n_pts, n_obs) <= 0:
+        return  # and the empty or negative counts
     need = 4 * n_obs + 9 * n_cam + 3 * n_pts + 3
     if 2 * need - 1 > st.st_size:
         raise BlockFormatError(f"the header announces {need - 3} numbers after it; a file of "
