@@ -224,6 +224,7 @@ def _read_images_txt(f: Path, cams: dict):
     ids, names, cam_ids, qt = [], [], [], []
     obs_img, obs_uv, obs_p3 = [], [], []
     seen: dict[int, int] = {}
+    seen_names: dict[str, int] = {}
     k = 0
     while k < len(lines):
         line, ln = lines[k]
@@ -234,6 +235,11 @@ def _read_images_txt(f: Path, cams: dict):
         tok = _fields(ln, 10, hdr_names, f, line)[:9] + [ln.split(maxsplit=9)[9].strip()]
         iid, cid = _numbers([tok[0], tok[8]], ("IMAGE_ID", "CAMERA_ID"), f, line, int)
         check_name(tok[9], "photo", f, line, "NAME")
+        if tok[9] in seen_names:
+            raise BlockFormatError(f"image name {tok[9]!r} used twice (first on line "
+                                   f"{seen_names[tok[9]]})", str(f), line, "NAME",
+                                   code="import.duplicate")
+        seen_names[tok[9]] = line
         if iid in seen:
             raise BlockFormatError(f"IMAGE_ID {iid} used twice (first on line {seen[iid]})",
                                    str(f), line, "IMAGE_ID", code="import.duplicate")

@@ -73,7 +73,8 @@ def check_name(name: str, what: str, file, line=None, field=None) -> str:
 
 def read_text(path, what: str = "file") -> str:
     """The UTF-8 text of a foreign file; a missing file, a device or FIFO (``/dev/zero``
-    would never end), or bytes that are not UTF-8 (named by line) are a BlockFormatError."""
+    would never end), bytes that are not UTF-8 or a control character other than tab, LF
+    and CR (named by line) are a BlockFormatError."""
     path = Path(path)
     try:
         if not stat.S_ISREG(os.stat(path).st_mode):
@@ -85,12 +86,26 @@ def read_text(path, what: str = "file") -> str:
     except OSError as e:
         raise BlockFormatError(f"cannot read: {e}", str(path)) from None
     try:
-        return data.decode("utf-8")
+        text = data.decode("utf-8")
     except UnicodeDecodeError as e:
         line = data[:e.start].count(b"\n") + 1
         raise BlockFormatError(f"not UTF-8 text (byte {data[e.start:e.start + 1]!r} at byte "
                                f"{e.start}); a binary file, or text in another encoding "
                                "(convert it to UTF-8)", str(path), line) from None
+    m = _TEXT_CONTROL.search(text)
+    if m:
+        line = text.count("\n", 0, m.start()) + 1
+        col = m.start() - (text.rfind("\n", 0, m.start()) + 1) + 1
+        raise BlockFormatError(f"the control character U+{ord(m.group()):04X} in column {col} "
+                               "(a binary or corrupt file?); whitespace-separated records "
+                               "would split or join fields there", str(path), line,
+                               code="import.bad_name")
+    return text
+
+
+_TEXT_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f\u2028\u2029]")
+"""Characters no foreign text file may hold: the control characters other than tab, LF and
+CR (``str.split`` takes several of them, and NEL, for blanks)."""
 
 
 def no_sidecar(source, ids_file, strips_given: bool, sigma_mm: float) -> Diagnostic:

@@ -178,13 +178,44 @@ def test_point3d_ids_beyond_2_to_53_stay_exact(exports, tmp_path):
 
 
 @pytest.mark.parametrize("bad,what", [("s1\x7f1", "U+007F"), ("=1+2", "formula"),
-                                      ("+SUM(A1)", "formula"), ("s1\x1b1", "U+001B")])
+                                      ("+SUM(A1)", "formula"), ("s1\x1b1", "U+001B"),
+                                      ("s1\u00851", "U+0085")])
 def test_colmap_image_names_a_block_cannot_hold_are_refused(exports, tmp_path, bad, what):
     m = copy(exports, "mt", tmp_path / "m")
     line = line_with(m / "images.txt", "1 ")
     sub(m / "images.txt", " s1_1\n", f" {bad}\n")
-    refused(("colmap", m, tmp_path / "o"),
-            f"images.txt:{line}, field 'NAME'", what, out=tmp_path / "o")
+    # a control character is refused wherever it is in the file, a formula lead as a name
+    where = f"images.txt:{line}" + ("" if what.startswith("U+") else ", field 'NAME'")
+    refused(("colmap", m, tmp_path / "o"), where, what, out=tmp_path / "o")
+
+
+def test_binary_image_names_a_block_cannot_hold_are_refused(exports, tmp_path):
+    m = copy(exports, "mb", tmp_path / "m")
+    for bad, what in ((b"s1\x7f1", "U+007F"), (b"=s1_", "formula")):
+        data = (exports / "mb" / "images.bin").read_bytes().replace(b"s1_1\0", bad + b"\0", 1)
+        (m / "images.bin").write_bytes(data)
+        with pytest.raises(BlockFormatError, match=what.replace("+", "\\+")) as e:
+            import_colmap(m)
+        assert e.value.code == "import.bad_name"
+        assert e.value.field == "image record 1 (IMAGE_ID 1): NAME"
+
+
+def test_a_colmap_image_name_used_twice_names_both_lines(exports, tmp_path):
+    m = copy(exports, "mt", tmp_path / "m")
+    first = line_with(m / "images.txt", "1 ")
+    second = line_with(m / "images.txt", "2 ")
+    sub(m / "images.txt", " s1_2\n", " s1_1\n")
+    refused(("colmap", m, tmp_path / "o"), f"images.txt:{second}, field 'NAME'",
+            f"first on line {first}", out=tmp_path / "o")
+
+
+def test_a_form_feed_in_a_patb_record_is_refused_not_split(exports, tmp_path):
+    """str.split takes a form feed for a blank: 'pt\\f0000 x y' would be point 'pt' at
+    x = 0000."""
+    p = copy(exports, "pb", tmp_path / "p")
+    sub(p / "image.im", "pt-0000", "pt\x0c0000")
+    refused(("patb", p, tmp_path / "o"), "image.im:2", "U+000C in column 12",
+            out=tmp_path / "o")
 
 
 def test_a_repeated_sidecar_row_is_refused(exports, tmp_path):
