@@ -20,6 +20,7 @@ import re
 import shutil
 import stat
 import tempfile
+from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -27,7 +28,7 @@ import numpy as np
 
 from aerotri.block import Block, Camera, Exterior, ImageObservations, Strip
 from aerotri.diagnostics import Diagnostic, warning
-from aerotri.errors import BlockFormatError
+from aerotri.errors import BlockFormatError, OutputPathError
 from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
 from aerotri.io.atomic import atomic_dir, atomic_write_text, remove_leftovers
 from aerotri.io.reader import read_block
@@ -71,7 +72,7 @@ def check_name(name: str, what: str, file, line=None, field=None) -> str:
     return name
 
 
-def read_text(path, what: str = "file") -> str:
+def read_text(path, what: str = "file", encoding: str = "utf-8") -> str:
     """The UTF-8 text of a foreign file; a missing file, a device or FIFO (``/dev/zero``
     would never end), bytes that are not UTF-8 or a control character other than tab, LF
     and CR (named by line) are a BlockFormatError."""
@@ -85,6 +86,8 @@ def read_text(path, what: str = "file") -> str:
         raise BlockFormatError(f"missing {what}", str(path)) from None
     except OSError as e:
         raise BlockFormatError(f"cannot read: {e}", str(path)) from None
+    if encoding != "utf-8":  # a single-byte code page: every byte decodes; no control check
+        return data.decode(encoding)
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as e:
@@ -537,6 +540,23 @@ class Imported:
         return f"Imported({self.block!r}, {len(self.point_ids)} 3-D points)"
 
 
+def _check_names(ph, photo_names, point_names, cameras, strips, file) -> None:
+    """Observations there, every name one a block can hold, photo and point names unique."""
+    if len(ph) == 0:
+        raise BlockFormatError("no image observations (an empty model?): nothing to import",
+                               file, code="import.empty")
+    names_of = (("photo", photo_names), ("point", point_names), ("camera", list(cameras)),
+                ("strip", [s.id for s in strips or ()]))
+    for what, names in names_of:
+        for i in bad_ids(names)[:1]:
+            check_name(names[i], what, file)
+    for what, names in (("photo", photo_names), ("point", point_names)):
+        if len(set(names)) != len(names):
+            dup = sorted(n for n, k in Counter(names).items() if k > 1)[:5]
+            raise BlockFormatError(f"two {what}s share the name {', '.join(dup)}", file,
+                                   field=what, code="import.duplicate")
+
+
 def assemble(*, name, description, cameras, photo_camera, photo_names, point_names,
              obs, exterior=None, ground=None, strips=None, file=None, sigma_xy_m=0.05,
              sigma_z_m=0.05):
@@ -564,19 +584,7 @@ def assemble(*, name, description, cameras, photo_camera, photo_names, point_nam
     ph, pt, xy = obs
     photo_names = [str(p) for p in photo_names]
     point_names = [str(p) for p in point_names]
-    if len(ph) == 0:
-        raise BlockFormatError("no image observations (an empty model?): nothing to import",
-                               file, code="import.empty")
-    names_of = (("photo", photo_names), ("point", point_names), ("camera", list(cameras)),
-                ("strip", [s.id for s in strips or ()]))
-    for what, names in names_of:
-        for i in bad_ids(names)[:1]:
-            check_name(names[i], what, file)
-    for what, names in (("photo", photo_names), ("point", point_names)):
-        if len(set(names)) != len(names):
-            dup = sorted({n for n in names if names.count(n) > 1})[:5]
-            raise BlockFormatError(f"two {what}s share the name {', '.join(dup)}", file,
-                                   field=what)
+    _check_names(ph, photo_names, point_names, cameras, strips, file)
     key = np.asarray(ph, np.int64) * (len(point_names) + 1) + np.asarray(pt, np.int64)
     uniq, counts = np.unique(key, return_counts=True)
     if np.any(counts > 1):
@@ -686,6 +694,8 @@ def write_imported_checked(imp: Imported, out) -> tuple[Path, tuple[Diagnostic, 
         is written.
     """
     out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputPathError(f"{out}: exists and is not a directory; give a block directory")
     if imp.XYZ_m is not None and len(imp.point_ids):
         check_magnitude(imp.XYZ_m, COORD_MAX_M, "m", imp.source or None,
                         lambda r, c: (None, f"point {imp.point_ids[r]}: {'XYZ'[c]}"))

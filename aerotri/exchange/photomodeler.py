@@ -32,7 +32,7 @@ import numpy as np
 
 from aerotri.block import GroundPoints
 from aerotri.errors import BlockFormatError
-from aerotri.exchange.common import Imported, assemble, camera
+from aerotri.exchange.common import Imported, assemble, camera, read_text
 from aerotri.geometry.rotations import opk_to_matrix
 
 FIXED_SIGMA = 1e-6
@@ -73,7 +73,8 @@ def read_pmexport(path) -> dict:
         id X Y Z sX sY sZ; ``marks`` (k, 6) photo id u v su sv; ``control`` (c, 7).
     """
     path = Path(path)
-    lines = [ln.rstrip() for ln in path.read_text(encoding="latin-1").splitlines()]
+    lines = [ln.rstrip() for ln in read_text(path, "PhotoModeler export",
+                                             "latin-1").splitlines()]
     if len(lines) < 6:
         raise BlockFormatError("too short for a PhotoModeler export (header, camera and "
                                "photo blocks expected)", str(path))
@@ -110,7 +111,7 @@ def read_control(path) -> dict:
     """A DBAT control file ``id,label,X,Y,Z[,sigma]`` -> {id: (XYZ (3,), sigma or None)}."""
     out = {}
     path = Path(path)
-    for n, line in enumerate(path.read_text(encoding="latin-1").splitlines(), 1):
+    for n, line in enumerate(read_text(path, "control file", "latin-1").splitlines(), 1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         f = [v.strip() for v in line.split(",")]

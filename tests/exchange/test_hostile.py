@@ -522,3 +522,17 @@ def test_a_refused_import_leaves_an_existing_block_as_it_was(exports, tmp_path):
     refused(("colmap", m, out))
     assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]
+
+
+@pytest.mark.skipif(not Path("/dev/zero").exists(), reason="no /dev/zero")
+def test_photomodeler_from_dev_zero_is_refused(tmp_path):
+    refused(("photomodeler", "/dev/zero", tmp_path / "o"), "not a regular file",
+            out=tmp_path / "o")
+
+
+def test_an_import_onto_a_file_is_refused(exports, tmp_path):
+    from aerotri.errors import OutputPathError
+    (tmp_path / "f").write_text("x")
+    with pytest.raises(OutputPathError):
+        write_imported_checked(import_bal(exports / "s.bal"), tmp_path / "f")
+    assert (tmp_path / "f").read_text() == "x"
