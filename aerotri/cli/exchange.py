@@ -50,11 +50,12 @@ ori_opt = click.option("--ori-matrix", type=click.Choice(ORI_MATRICES),
 @click.option("--name", default=None, help="Block name (default: the OUT_BLOCK directory name).")
 def import_(fmt, inputs, out_block, pixel_size_um, ori_matrix, strip_file, units,
             camera_constant_mm, sigma_um, name):
-    """Read a COLMAP model (directory with cameras/images/points3D .txt, or .bin with
-    pycolmap), a BAL file or PAT-B files (a directory, or the .im/.con/.ori/.at files) and
-    write the block directory OUT_BLOCK (with exterior.csv and the foreign 3-D points as
-    points.csv).  photomodeler: a PhotoModeler text export and, optionally, a control file
-    id,label,X,Y,Z[,sigma] (fixed without sigma); docs/camera.md."""
+    """Read a COLMAP model (directory with cameras/images/points3D .txt or .bin), a BAL
+    file or PAT-B files (a directory, or the .im/.con/.ori/.at files) and write the block
+    directory OUT_BLOCK (with exterior.csv and the foreign 3-D points as points.csv), only
+    once the written block reads back (docs/exchange.md).  photomodeler: a PhotoModeler
+    text export and, optionally, a control file id,label,X,Y,Z[,sigma] (fixed without
+    sigma); docs/camera.md."""
     check_outputs({"IN": list(inputs), "--strip-file": strip_file}, {"OUT_BLOCK": out_block},
                   whole=["OUT_BLOCK"])
     if fmt == "photomodeler" and len(inputs) > 2:
