@@ -8,12 +8,12 @@ from pathlib import Path
 
 import click
 
-from aerotri.cli.options import check_outputs
+from aerotri.cli.options import check_outputs, quiet
 from aerotri.errors import AerotriError
-from aerotri.exchange import load_oriented, write_imported
+from aerotri.exchange import load_oriented
 from aerotri.exchange.bal import export_bal, import_bal
 from aerotri.exchange.colmap import DEFAULT_PIXEL_SIZE_UM, export_colmap, import_colmap
-from aerotri.exchange.common import read_strip_file
+from aerotri.exchange.common import read_strip_file, write_imported_checked
 from aerotri.exchange.patb import ORI_MATRICES, export_patb, import_patb
 from aerotri.exchange.photomodeler import import_photomodeler
 
@@ -50,11 +50,12 @@ ori_opt = click.option("--ori-matrix", type=click.Choice(ORI_MATRICES),
 @click.option("--name", default=None, help="Block name (default: the OUT_BLOCK directory name).")
 def import_(fmt, inputs, out_block, pixel_size_um, ori_matrix, strip_file, units,
             camera_constant_mm, sigma_um, name):
-    """Read a COLMAP model (directory with cameras/images/points3D .txt, or .bin with
-    pycolmap), a BAL file or PAT-B files (a directory, or the .im/.con/.ori/.at files) and
-    write the block directory OUT_BLOCK (with exterior.csv and the foreign 3-D points as
-    points.csv).  photomodeler: a PhotoModeler text export and, optionally, a control file
-    id,label,X,Y,Z[,sigma] (fixed without sigma); docs/camera.md."""
+    """Read a COLMAP model (directory with cameras/images/points3D .txt or .bin), a BAL
+    file or PAT-B files (a directory, or the .im/.con/.ori/.at files) and write the block
+    directory OUT_BLOCK (with exterior.csv and the foreign 3-D points as points.csv), only
+    once the written block reads back (docs/exchange.md).  photomodeler: a PhotoModeler
+    text export and, optionally, a control file id,label,X,Y,Z[,sigma] (fixed without
+    sigma); docs/camera.md."""
     check_outputs({"IN": list(inputs), "--strip-file": strip_file}, {"OUT_BLOCK": out_block},
                   whole=["OUT_BLOCK"])
     if fmt == "photomodeler" and len(inputs) > 2:
@@ -80,7 +81,10 @@ def import_(fmt, inputs, out_block, pixel_size_um, ori_matrix, strip_file, units
     else:
         imp = import_patb(inputs, units=units, ori_matrix=ori_matrix, sigma_mm=sigma_mm,
                           strips=strips, name=name, camera_constant_mm=camera_constant_mm)
-    root = write_imported(imp, out_block)
+    root, warns = write_imported_checked(imp, out_block)
+    if not quiet():
+        for w in warns:
+            click.echo(f"aerotri: warning: {w}", err=True)
     b = imp.block
     click.echo(f"wrote {root}: {len(b.photos)} photos in {len(b.strips)} strip(s), "
                f"{len(b.image)} image observations, {len(b.image.point_ids)} points, "
