@@ -8,6 +8,7 @@ an input is refused before any work (exit 2)."""
 from __future__ import annotations
 
 import errno
+import json
 import os
 import resource
 import shutil
@@ -345,3 +346,79 @@ def test_an_output_inside_the_report_it_would_be_deleted_with_is_refused(tmp_pat
     res = CliRunner().invoke(cli, ["block", str(DEMO), "--report", str(tmp_path / "r"),
                                    "--json", str(tmp_path / "r" / "mine.json")])
     assert res.exit_code == 2 and "replaced as a whole" in res.output
+
+
+# --- batch --out and simulate --force: written whole, never over other data ------------
+
+def test_batch_out_is_replaced_whole_and_marks_a_failed_verdict(tmp_path):
+    bad = tmp_path / "bad"
+    shutil.copytree(DEMO, bad)
+    shutil.copy(bad / "truth" / "exterior.csv", bad / "exterior.csv")
+    text = (bad / "image_points.csv").read_text().splitlines()
+    keep = [ln for ln in text if not ln.startswith("1006,")]
+    keep += [ln for ln in text if ln.startswith("1006,")][:2]    # 1006 left with 2 points
+    (bad / "image_points.csv").write_text("\n".join(keep) + "\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "summary.json").write_text("{}")
+    (out / "old-block.json").write_text("{}")                    # of an older batch
+    r = CliRunner().invoke(cli, ["batch", str(DEMO), str(bad), "--out", str(out)])
+    assert r.exit_code == 1, r.output
+    assert sorted(p.name for p in out.iterdir()) == ["demo.json", "summary.csv",
+                                                      "summary.json"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["failed"] == ["bad"]
+    (row,) = [b for b in summary["blocks"] if b["block"] == "bad"]
+    assert "verdict.photo_undetermined" in row["error"]
+    (out / "mine").mkdir()                                       # not a batch output now
+    r = CliRunner().invoke(cli, ["batch", str(DEMO), "--out", str(out)])
+    assert r.exit_code == 2 and "not an aerotri batch output (mine/)" in r.output
+    assert (out / "mine").is_dir()
+
+
+def test_simulate_force_replaces_only_a_simulation(tmp_path):
+    sim = tmp_path / "sim"
+    assert CliRunner().invoke(cli, ["simulate", "--preset", "demo", str(sim)]).exit_code == 0
+    (sim / "stale.csv").write_text("x\n")
+    r = CliRunner().invoke(cli, ["simulate", "--preset", "demo", "--seed", "2", str(sim),
+                                 "--force"])
+    assert r.exit_code == 0, r.output
+    assert not (sim / "stale.csv").exists() and (sim / "truth" / "README").is_file()
+    real = tmp_path / "measured"
+    shutil.copytree(DEMO, real)
+    shutil.rmtree(real / "truth")
+    before = {p.name: p.read_bytes() for p in real.iterdir()}
+    r = CliRunner().invoke(cli, ["simulate", "--preset", "demo", str(real), "--force"])
+    assert r.exit_code == 1 and "is not an earlier simulation" in r.stderr
+    assert {p.name: p.read_bytes() for p in real.iterdir()} == before
+
+
+def test_an_output_that_is_a_pipe_is_written_into_not_replaced(tmp_path):
+    """A rename over a device or a named pipe would replace it (``--json /dev/full`` left a
+    regular file in /dev): such an output is written directly."""
+    import threading
+
+    fifo = tmp_path / "pipe.json"
+    os.mkfifo(fifo)
+    got = []
+    reader = threading.Thread(target=lambda: got.append(fifo.read_bytes()))
+    reader.start()
+    atomic_write_text(fifo, '{"a": 1}\n')
+    reader.join(10)
+    assert got == [b'{"a": 1}\n'] and stat.S_ISFIFO(os.stat(fifo).st_mode)
+
+
+def test_a_linked_output_replaces_the_file_the_link_points_to(tmp_path):
+    target = tmp_path / "target.json"
+    target.write_text("old\n")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    atomic_write_text(link, "new\n")
+    assert link.is_symlink() and target.read_text() == "new\n"
+
+
+def test_two_outputs_to_one_file_are_refused(tmp_path):
+    out = tmp_path / "same.out"
+    r = CliRunner().invoke(cli, ["block", str(DEMO), "--json", str(out), "--csv", str(out)])
+    assert r.exit_code == 2 and "is also the path of --json" in r.output
+    assert not out.exists()

@@ -1,6 +1,8 @@
 """The verdict on an adjustment beside its result: a solution far from the measurements is
-refused, check points far off the others are named, a sigma0 that points to systematic
-image errors says where to look.
+refused, a result that is not acceptable (not converged, an absurd sigma0, photos their
+rays do not fix, rays behind their camera, mass rejection) is judged failed
+(:func:`judge`, a :class:`Verdict`), check points far off the others are named, a sigma0
+that points to systematic image errors says where to look.
 
 Called by the pipeline after every block adjustment; each function names what it found as
 :class:`aerotri.diagnostics.Diagnostic` records or refuses with a coded error.
@@ -8,10 +10,19 @@ Called by the pipeline after every block adjustment; each function names what it
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from aerotri.accuracy import FAR_CHECK_FACTOR, accuracy, far_check_points
-from aerotri.diagnostics import warning
+from aerotri.adjust.determinacy import (
+    MIN_POINTS,
+    RESECTION_SIGMA_FACTOR,
+    behind_camera,
+    photo_strength,
+)
+from aerotri.adjust.evidence import systematic_tests
+from aerotri.diagnostics import as_records, failure, warning
 from aerotri.errors import NotConvergedError
 
 IMPLAUSIBLE_SIGMA_FACTOR = 100.0
@@ -124,17 +135,71 @@ def model_warnings(block_ro, models, model_covariance) -> tuple:
     return tuple(out)
 
 
-def systematic_hint(res, calibrate) -> tuple:
+def systematic_hint(block, res, calibrate) -> tuple:
     """A bundle without self-calibration whose sigma0 exceeds :data:`SYSTEMATIC_HINT_SIGMA0`:
-    where the image residuals are systematic, a self-calibration may take them up."""
-    if calibrate is not None or not res.sigma0 > SYSTEMATIC_HINT_SIGMA0:
+    what its residuals show (:func:`aerotri.adjust.evidence.systematic_tests`).  A
+    self-calibration is suggested only with the parameters the test finds significant, and
+    the record says what the test showed; where none is, the record says so and points to
+    the a-priori sigma (and, for a film camera, to the fiducial interior orientation)."""
+    if not res.sigma0 > SYSTEMATIC_HINT_SIGMA0:
         return ()
-    return (warning("bundle.sigma0_systematic_hint",
-                    f"sigma0 {res.sigma0:.2f}: where the image residuals are systematic (lens "
-                    "distortion, film affinity: the residual plot of --report shows them), a "
-                    "self-calibration may take them up, e.g. --calibrate brown:k1,b1 "
-                    "(docs/camera.md); a deformation of each film needs the fiducial interior "
-                    "orientation instead", figures={"sigma0": res.sigma0}),)
+    out = []
+    for t in systematic_tests(block, res):
+        figures = {"sigma0": res.sigma0, "share": t.share, "share_all": t.share_all,
+                   "share_photo": t.share_photo, "f_photo": t.f_photo,
+                   "n_observations": t.n_observations}
+        if calibrate is None:
+            out.append(_hint_of(t, res.sigma0, block.cameras[t.camera], figures))
+        elif t.supports_photo_affinity:
+            # self-calibrated: what is left may be each photo's own
+            out.append(warning("bundle.sigma0_photo_affinity",
+                               f"sigma0 {res.sigma0:.2f} after self-calibration"
+                               + _film(t), figures=figures))
+    return tuple(out)
+
+
+RESIDUAL_PICTURE = "image_residual_field.png"
+"""The picture of --report where systematic image residuals show (the mean residual field
+of each camera over the format)."""
+
+
+def _film(t) -> str:
+    return (f"; each photo's own affinity takes up a further "
+            f"{100 * (t.share_photo - t.share_all):.0f} % of the residuals' sum of squares (F "
+            f"{t.f_photo:.2f}, p {t.p_photo:.1g}): a deformation of each image -- of a film or its "
+            "scan, which the fiducial interior orientation removes (fiducials.csv, "
+            "docs/camera.md), or of a digital camera's sensor or focus from photo to photo; "
+            "--report draws each photo's residuals: image_residuals.png"
+            ) if t.supports_photo_affinity else ""
+
+
+def _hint_of(t, sigma0: float, camera, figures):
+    """The record of one camera's :class:`aerotri.adjust.evidence.SystematicTest`."""
+    sig = ", ".join(f"{n} (t {v:.1f})" for n, v in t.significant)
+    held = "fitted to them with each photo's orientation held free"
+    film = _film(t)
+    if t.supports_calibration:
+        return warning("bundle.sigma0_systematic_hint",
+                       f"sigma0 {sigma0:.2f}: the residuals of camera {t.camera} show "
+                       f"systematic image errors: {held}, Brown's parameters {sig} are "
+                       f"significant and take up at least {100 * t.share:.0f} % of their sum "
+                       f"of squares; try --calibrate {t.spec()} (docs/camera.md; --report draws "
+                       f"the residuals over the format: {RESIDUAL_PICTURE})",
+                       figures=figures)
+    camera_part = (f"the residuals of camera {t.camera} show no lens or sensor pattern a "
+                   f"self-calibration could take up (Brown's parameters, {held}, take up "
+                   f"{100 * t.share_all:.1f} % of their sum of squares"
+                   + (f"; significant but small: {sig}" if sig else ", none significant")
+                   + ")")
+    if film:
+        return warning("bundle.sigma0_photo_affinity",
+                       f"sigma0 {sigma0:.2f}: {camera_part}{film}", figures=figures)
+    return warning("bundle.sigma0_no_systematic_pattern",
+                   f"sigma0 {sigma0:.2f}: {camera_part}, nor one of each photo's own "
+                   f"(F {t.f_photo:.2f}): the a-priori image sigma "
+                   f"({1000 * camera.sigma_mm:.2g} um in block.toml) is likely optimistic "
+                   f"(--report draws the residuals over the format: {RESIDUAL_PICTURE})",
+                   figures=figures)
 
 
 def single_strip_calibration(block, calibrate) -> tuple:
@@ -149,3 +214,149 @@ def single_strip_calibration(block, calibrate) -> tuple:
                     "the control rather than the camera; compare the check points with and "
                     "without --calibrate, or calibrate on a block of several strips",
                     strips=[s.id for s in block.strips]),)
+
+
+SIGMA0_ABSURD = 10.0
+"""sigma0 above which a result fails: the image residuals are an order of magnitude larger
+than the block declares (the a-priori sigma is wrong, or the model is: uncorrected lens
+distortion, gross errors, a wrong start; measured: the sample areas 0.9-1.9, the real
+film blocks 0.9-4.4, the DBAT close-range calibration project without self-calibration
+16.3, with it 1.6)."""
+MASS_REJECTION_SHARE = 0.10
+"""Share of the observations rejected above which a result fails (measured with the
+defaults: sample areas 0-0.3 %, the LPS strip 1 %, DBAT without self-calibration 6 %)."""
+LISTED = 8
+"""Most photos or observations a failure names in its message (all are in its record)."""
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """Whether a computed result is acceptable, and why not.
+
+    Attributes
+    ----------
+    failures : tuple of Diagnostic
+        Severity ``failure``; empty for an accepted result.
+    """
+
+    failures: tuple = ()
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures
+
+    @property
+    def codes(self) -> tuple[str, ...]:
+        return tuple(f.code for f in self.failures)
+
+    def as_dict(self) -> dict:
+        """The ``verdict`` section of the JSON reports."""
+        return {"status": "accepted" if self.ok else "failed",
+                "failures": as_records(self.failures)}
+
+    def headline(self) -> str:
+        """One line for the top of a report: ``accepted`` or what failed."""
+        return "accepted" if self.ok else "FAILED (" + ", ".join(self.codes) + ")"
+
+
+def judge(block, res, options) -> Verdict:
+    """The verdict on adjustment ``res`` of ``block`` (in the frame of the adjustment)
+    with ``options`` (:class:`aerotri.adjust.options.AdjustOptions`)."""
+    out = _convergence(res) + _sigma0(block, res) + _rejection(res)
+    if res.method == "bundle":
+        act = _active(res)
+        out += _undetermined(block, res, act) + _behind(res, act)
+    return Verdict(tuple(out))
+
+
+def _active(res) -> np.ndarray:
+    v = np.asarray(res.residuals, float).reshape(len(res.residual_photo), -1)
+    return np.all(np.isfinite(v), axis=1)
+
+
+def _convergence(res) -> tuple:
+    if res.converged:
+        return ()
+    max_iter = int(res.iterations)
+    return (failure("verdict.not_converged",
+                    f"not converged: Levenberg-Marquardt stopped at its limit of {max_iter} "
+                    f"iterations (cost {res.initial_error:.6g} -> {res.final_error:.6g}, sigma0 "
+                    f"{res.sigma0:.2f}); the numbers are those of the last iteration, not a "
+                    "solution.  Likely cause: wrong start values or gross errors; give "
+                    "approximate exterior orientations, check the rejected observations, or "
+                    "adjust without the robust kernel (--robust none) to see whether it "
+                    "converges", figures={"iterations": res.iterations, "max_iter": max_iter,
+                                          "sigma0": res.sigma0}),)
+
+
+def _sigma0(block, res) -> tuple:
+    if not res.sigma0 > SIGMA0_ABSURD:
+        return ()
+    sigma_um = 1000 * float(np.median([c.sigma_mm for c in block.cameras.values()]))
+    return (failure("verdict.sigma0_absurd",
+                    f"sigma0 {res.sigma0:.2f} exceeds {SIGMA0_ABSURD:g}: the residuals are "
+                    f"{res.sigma0:.0f} times the a-priori image sigma ({sigma_um:.2g} um), so "
+                    "neither the sigmas nor the tests of this result mean anything.  Either "
+                    "the a-priori sigma is wrong (set [camera] sigma in block.toml to what the "
+                    "measurements reach), or the model is (uncorrected lens distortion: "
+                    "--calibrate; gross errors; a wrong camera)",
+                    figures={"sigma0": res.sigma0, "sigma_apriori_um": sigma_um}),)
+
+
+def _rejection(res) -> tuple:
+    n = len(res.rejected)
+    total = n + int(res.n_observations)
+    if total == 0 or not n > MASS_REJECTION_SHARE * total:
+        return ()
+    return (failure("verdict.mass_rejection",
+                    f"{n} of {total} observations rejected ({100 * n / total:.0f} %, over "
+                    f"{100 * MASS_REJECTION_SHARE:.0f} %): the data snooping took out what the "
+                    "model does not explain, not a few blunders.  Likely cause: systematic "
+                    "errors (lens distortion: --calibrate), a wrong a-priori sigma, or wrong "
+                    "start values; the rejections by photo and point show where",
+                    figures={"rejected": n, "observations": total}),)
+
+
+def _undetermined(block, res, act) -> tuple:
+    ph, pt = res.residual_photo, res.residual_point
+    cams = [block.camera_of(p) for p in ph]
+    s = photo_strength(res.network, ph, pt, act, [c.f_mm for c in cams],
+                       [c.sigma_mm for c in cams])
+    bad = s.undetermined()
+    if not bad.size:
+        return ()
+    ratio = s.ratio
+    parts = []
+    for i in bad[:LISTED]:
+        why = (f"{int(s.n_points[i])} point{'' if s.n_points[i] == 1 else 's'}"
+               if s.n_points[i] < MIN_POINTS else
+               "its points do not fix it (on one line, or at one image position)"
+               if not np.isfinite(ratio[i]) else
+               f"resection sigma {ratio[i]:.0f} times the footprint of one image sigma")
+        parts.append(f"{s.photo_ids[i]}: {why}")
+    more = f"; and {bad.size - LISTED} more" if bad.size > LISTED else ""
+    return (failure("verdict.photo_undetermined",
+                    f"{bad.size} photo(s) not determined by their own rays: "
+                    + "; ".join(parts) + more + f".  A photo needs {MIN_POINTS} or more "
+                    "well-spread active points, not on one line (here a resection sigma "
+                    f"over {RESECTION_SIGMA_FACTOR:g} times the ground footprint of one "
+                    "image sigma); its orientation is the start value or arbitrary.  Measure "
+                    "more points on it, or leave it out of the block",
+                    photos=[s.photo_ids[i] for i in bad],
+                    figures={"n_undetermined": int(bad.size)}),)
+
+
+def _behind(res, act) -> tuple:
+    ph, pt = res.residual_photo, res.residual_point
+    k = behind_camera(res.network, ph, pt, act)
+    if not k.size:
+        return ()
+    named = ", ".join(f"{pt[i]} on {ph[i]}" for i in k[:LISTED])
+    more = f" and {k.size - LISTED} more" if k.size > LISTED else ""
+    return (failure("verdict.behind_camera",
+                    f"{k.size} active observation(s) whose adjusted point lies behind its "
+                    f"camera: {named}{more}.  No collinearity solution puts a point behind "
+                    "the photo that sees it: wrong start values, a wrong point number, or a "
+                    "mirrored axis (pixel_axes in block.toml)",
+                    photos=sorted({ph[i] for i in k}), points=sorted({pt[i] for i in k}),
+                    figures={"n_behind": int(k.size)}),)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from pathlib import Path
+from contextlib import ExitStack
 
 import click
 
@@ -16,6 +16,7 @@ from aerotri.cli.options import (
 )
 from aerotri.cli.output import document, emit_json, emit_text, say, to_stdout
 from aerotri.design.batch import BATCH_SCHEMA, format_batch, run_batch, summary_body, summary_csv
+from aerotri.io.atomic import atomic_dir
 from aerotri.report.build import write_json
 
 
@@ -40,9 +41,22 @@ def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
     table (cm).  A block that fails is reported and the others carry on; the exit code is 1
     when any failed."""
     check_outputs({"BLOCK": list(blocks)},
-                  {"--out": out_dir, "--json": json_path, "--csv": csv_path})
+                  {"--out": out_dir, "--json": json_path, "--csv": csv_path},
+                  replaced={"--out": "batch"})
     to_stdout(json_path, csv_path)
-    out = Path(out_dir) if out_dir else None
+    with ExitStack() as stack:
+        # --out is built beside its target and swapped in whole when the batch is done
+        out = stack.enter_context(atomic_dir(out_dir, "batch")) if out_dir else None
+        items, doc = _run(blocks, out, workers, scheduler, json_path, csv_path, params)
+    emit_json(json_path, doc)
+    emit_text(csv_path, None if csv_path is None else summary_csv(items))
+    if doc["failed"]:
+        click.get_current_context().exit(1)
+
+
+def _run(blocks, out, workers, scheduler, json_path, csv_path, params):
+    """The batch, each report written into ``out`` (the temporary directory) as it comes;
+    the items and the summary document (schema, provenance, units in the keys)."""
     n = len(blocks)
     done = []
 
@@ -62,7 +76,4 @@ def batch(blocks, out_dir, workers, scheduler, json_path, csv_path, **params):
     if out is not None:
         emit_json(out / "summary.json", doc)
         emit_text(out / "summary.csv", summary_csv(items))
-    emit_json(json_path, doc)
-    emit_text(csv_path, None if csv_path is None else summary_csv(items))
-    if doc["failed"]:
-        click.get_current_context().exit(1)
+    return items, doc

@@ -35,7 +35,8 @@ pixels, degrees, radians, arc seconds, seconds, ..., fractions of the base b_x, 
 everything under it (``residuals_mm: {point: value}``)."""
 
 DIMENSIONLESS = frozenset({
-    "sigma0", "r", "w", "r_min", "r_median", "r_mean", "r_x", "r_y", "delta0", "alpha0",
+    "sigma0", "r", "w", "r_min", "r_median", "r_mean", "r_x", "r_y", "r_X", "r_Y", "r_Z",
+    "w_x", "w_y", "w_X", "w_Y", "w_Z", "delta0", "alpha0",
     "beta0", "uncontrolled_below_r", "chi2", "redundancy", "ratio", "t", "f_test", "p_value",
     "condition", "correlation", "scale", "rho", "k", "rays", "n", "reject_threshold",
     "gtsam_cost_initial", "gtsam_cost_final", "tol", "forward_overlap", "side_overlap",

@@ -24,8 +24,9 @@ from aerotri.io.text import float_text as _f
 
 
 def _toml_str(s: str) -> str:
-    # JSON string escapes are valid TOML basic-string escapes
-    return json.dumps(str(s), ensure_ascii=False)
+    # JSON string escapes are valid TOML basic-string escapes; DEL, which JSON leaves as it
+    # is, must be escaped in TOML too (the reader refuses such ids, a description may hold it)
+    return json.dumps(str(s), ensure_ascii=False).replace("\x7f", "\\u007f")
 
 
 def _toml_key(s: str) -> str:
@@ -123,10 +124,12 @@ def image_points_csv(block: Block) -> str:
     buf = io.StringIO()
     xy = obs.xy_mm if block.measured is None else block.measured.xy
     buf.write("photo,point,x,y\n" if block.measured is None else "photo,point,col,row\n")
-    photos = np.array(obs.photo_ids, dtype=object)[obs.photo_idx]
-    points = np.array(obs.point_ids, dtype=object)[obs.point_idx]
-    buf.writelines(f"{_csv(a)},{_csv(b)},{x!r},{y!r}\n"
-                   for a, b, x, y in zip(photos, points, xy[:, 0].tolist(), xy[:, 1].tolist()))
+    # every id quoted once, not once per row (a million rows: 5 s less)
+    photos = np.array([_csv(p) for p in obs.photo_ids], dtype=object)[obs.photo_idx]
+    points = np.array([_csv(p) for p in obs.point_ids], dtype=object)[obs.point_idx]
+    buf.writelines(f"{a},{b},{x!r},{y!r}\n"
+                   for a, b, x, y in zip(photos.tolist(), points.tolist(), xy[:, 0].tolist(),
+                                         xy[:, 1].tolist()))
     return buf.getvalue()
 
 

@@ -28,7 +28,9 @@ from aerotri.adjust.options import AdjustOptions
 from aerotri.adjust.result import AdjustmentResult
 from aerotri.adjust.selfcal import adjust_selfcal
 from aerotri.adjust.verdict import (
+    Verdict,
     far_check_warnings,
+    judge,
     model_warnings,
     refuse_implausible,
     single_strip_calibration,
@@ -37,7 +39,7 @@ from aerotri.adjust.verdict import (
 from aerotri.block import GroundPoints
 from aerotri.chaining.start import StartValues, initial_network, needs_models
 from aerotri.crs import LocalFrame
-from aerotri.errors import DegenerateGeometryError
+from aerotri.errors import DegenerateGeometryError, ResultFailedError
 from aerotri.model import form_models
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
@@ -67,6 +69,9 @@ class BlockRun:
         and ``control`` are in the block's CRS.
     options : AdjustOptions
         The options the block was adjusted with.
+    verdict : aerotri.adjust.verdict.Verdict
+        Whether the result is acceptable (:func:`aerotri.adjust.verdict.judge`); a failed
+        one is still returned, for the report, and the CLI exits 3.
     """
 
     block_name: str
@@ -77,15 +82,28 @@ class BlockRun:
     initial_warnings: tuple = ()
     frame: LocalFrame | None = None
     options: AdjustOptions | None = None
+    verdict: Verdict = Verdict()
 
     def __repr__(self) -> str:
         return (f"BlockRun({self.block_name!r}, {self.method}, {len(self.check)} check points, "
-                f"sigma0 {self.result.sigma0:.3f}, {len(self.result.rejected)} rejected)")
+                f"sigma0 {self.result.sigma0:.3f}, {len(self.result.rejected)} rejected"
+                f"{'' if self.verdict.ok else ', ' + self.verdict.headline()})")
 
     @property
     def accuracy(self) -> Accuracy:
         """Check-point accuracy (m_x, m_y, m_z in metres)."""
         return accuracy(self.check)
+
+    def accepted(self) -> BlockRun:
+        """This run, or :class:`aerotri.errors.ResultFailedError` (its failures as records)
+        when it failed its verdict: the cells of batch, study and Monte Carlo tables are
+        marked failed instead of tabulated."""
+        if not self.verdict.ok:
+            raise ResultFailedError(
+                f"{self.block_name}: failed its verdict: "
+                + "; ".join(f"{f.code}: {f.message}" for f in self.verdict.failures),
+                code=self.verdict.codes[0], failures=self.verdict.failures)
+        return self
 
     def group(self) -> GroupDifferences:
         rejected = [f"{r.point}@{r.photo}" for r in self.result.rejected]
@@ -159,7 +177,8 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
         refuse_implausible(local, res, failure)
     check, control = _compare(local, block, res.network, frame)
     notes = notes + more + far_check_warnings(check, res, o.method)
-    return BlockRun(local.name, o.method, res, check, control, notes, frame, o)
+    return BlockRun(local.name, o.method, res, check, control, notes, frame, o,
+                    judge(local, res, o))
 
 
 def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
@@ -176,7 +195,7 @@ def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
     fit = adjust_selfcal if o.calibrate is not None else adjust_bundle
     res, gnss_choice = choose_gnss_solution(
         block, o.gnss, lambda mode: fit(block, initial, o, gnss=mode))
-    return res, notes + gnss_choice + systematic_hint(res, o.calibrate)
+    return res, notes + gnss_choice + systematic_hint(block, res, o.calibrate)
 
 
 def _log_result(method: str, res) -> None:
