@@ -60,7 +60,7 @@ def plan_measured_demo(ctx) -> str:
     return (f"plans the demo's {len(res.point_ids)} points and {len(res.obs_photo)} image "
             f"points ({n_int:.0f} tie points intersected; {unc} points with an uncontrolled "
             f"observation, the two-ray ones) and predicts check-point sigmas within "
-            f"{100 * ratio:.2f} % of those `aerotri block sample_blocks/demo` predicts")
+            f"{100 * ratio:.2g} % of those `aerotri block sample_blocks/demo` predicts")
 
 
 def output_options(ctx) -> str:
