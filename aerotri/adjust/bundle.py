@@ -775,6 +775,12 @@ class _BundleProblem:
         self.alive = still
         return extra
 
+    def restore(self, rows) -> None:
+        """Put rejected observations ``rows`` back (their points are still adjusted:
+        :func:`aerotri.adjust.loop.restorable`)."""
+        self.active[rows] = True
+        self.graph = None
+
     def reject(self, rows, w, round_: int) -> list[Rejection]:
         prob, active, oq = self.prob, self.active, self.prob.obs_point
         n_pt = self.n_unknowns

@@ -37,12 +37,24 @@ from typing import Protocol
 import numpy as np
 
 from aerotri.adjust.result import Rejection
-from aerotri.adjust.robust import local_redundancy, normalised_residuals, worst_per_point
+from aerotri.adjust.robust import (
+    local_redundancy,
+    normalised_residuals,
+    unlocalisable,
+    worst_per_point,
+)
 from aerotri.geometry.robust import robust_scale
 
 ROBUST_ROUND_FACTOR = 2.0
 """Threshold factor of the rounds under a robust kernel (2: w above 8 for threshold 4)."""
 
+
+AMBIGUOUS_RATIO = 0.95
+"""A point's second-largest w at this fraction of its largest or more: the failing ray
+cannot be told from another one (:func:`aerotri.adjust.robust.unlocalisable`)."""
+AMBIGUOUS_MAX_RAYS = 3
+"""Most active rays of a point taken out whole when its failing ray cannot be told apart
+(three rays of one strip have a single redundancy along the base)."""
 
 GROUP_MIN_REDUNDANCY = 5.0
 """Least summed redundancy of an observation group for a variance component of its own."""
@@ -290,7 +302,9 @@ def _control_tests(problem, act, s0: float) -> ControlTests | None:
 
 def adjust_test_reject(problem: Problem, robust: str, reject_threshold: float | None,
                        max_rounds: int, robust_rounds: str = "first") -> LoopResult:
-    """Adjust, test, reject and re-adjust until no observation fails the test.
+    """Adjust, test, reject and re-adjust until no observation fails the test; then test
+    the rejected observations against the final solution and put back those that fit
+    (:func:`restorable`), and adjust and test again, until nothing changes.
 
     Parameters
     ----------
@@ -300,7 +314,7 @@ def adjust_test_reject(problem: Problem, robust: str, reject_threshold: float | 
         Normalised-residual threshold (None: adjust once, reject nothing; the residuals
         are still tested, for the result's ``w``).
     max_rounds : int
-        Most rejection rounds.
+        Most rejection rounds (of each pass; a pass after a restoration has as many).
     robust_rounds : {"first", "all"}
         Rounds adjusted under the robust kernel: the first only (least squares after it,
         and always a least-squares adjustment last), or all.
@@ -312,53 +326,166 @@ def adjust_test_reject(problem: Problem, robust: str, reject_threshold: float | 
         # Cauchy's cost is not convex: start it at the least-squares minimum (Huber's is
         # convex, and an exploratory Huber round needs no better start)
         total += problem.optimise("none").iterations
+    st = _LoopState(problem, robust, reject_threshold, robust_rounds)
     rounds = max_rounds if reject_threshold is not None else 0
-    rejected: list[Rejection] = []
-    rejected_control: list = []
+    restore = getattr(problem, "restore", None)
+    for pass_ in range(MAX_RESTORE_PASSES + 1):
+        run, complete = _snoop(st, rounds, first_pass=pass_ == 0)
+        if restore is None or not complete or pass_ == MAX_RESTORE_PASSES:
+            break
+        back = restorable(problem, st.res, st.s0_row, reject_threshold, st.rejected_rows,
+                          st.restored)
+        if back.size == 0:
+            break
+        problem.restore(back)
+        st.restore(back)
+    total += st.iterations
+    return LoopResult(run, total, tuple(st.rejected), st.res,
+                      np.where(problem.active, st.w, np.nan),
+                      np.where(problem.active[:, None], st.r, np.nan), st.s0, st.control,
+                      tuple(st.rejected_control))
+
+
+MAX_RESTORE_PASSES = 3
+"""Most restorations of rejected observations that fit the final solution (each followed
+by a pass of adjusting and testing)."""
+
+
+class _LoopState:
+    """What the passes of :func:`adjust_test_reject` share: the rejections so far (with
+    their rows), the rows put back, and the last test."""
+
+    def __init__(self, problem, robust, reject_threshold, robust_rounds):
+        self.problem, self.robust = problem, robust
+        self.reject_threshold, self.robust_rounds = reject_threshold, robust_rounds
+        self.rejected: list[Rejection] = []
+        self.rejected_rows: list[int] = []
+        self.rejected_control: list = []
+        self.restored = np.zeros(len(problem.active), bool)
+        self.iterations = 0
+        self.round = 0
+        self.res = self.r = self.w = self.control = self.s0_row = None
+        self.s0 = 1.0
+
+    def test(self):
+        (self.res, self.act, self.r, self.s0, self.w, self.control,
+         self.s0_row) = _test(self.problem)
+
+    def reject(self, rows, round_):
+        before = self.problem.active.copy()
+        recs = self.problem.reject(rows, self.w, round_)
+        out = np.flatnonzero(before & ~self.problem.active)
+        self.rejected += recs
+        # the records are those of the rows taken out, in row order (both problems)
+        self.rejected_rows += out.tolist() if len(out) == len(recs) else [-1] * len(recs)
+
+    def restore(self, rows):
+        self.restored[rows] = True
+        back = set(np.asarray(rows).tolist())
+        keep = [k for k, row in enumerate(self.rejected_rows) if row not in back]
+        self.rejected = [self.rejected[k] for k in keep]
+        self.rejected_rows = [self.rejected_rows[k] for k in keep]
+
+
+def _snoop(st: _LoopState, rounds: int, first_pass: bool):
+    """One pass of adjusting, testing and rejecting: (the last Solve, whether it ended
+    because nothing failed the test)."""
+    problem, robust, robust_rounds = st.problem, st.robust, st.robust_rounds
+    reject_threshold = st.reject_threshold
     # a least-squares round after a rejection starts at the last solution, a small step
     # from its own minimum: one iteration (``problem.step``) is enough to test it; the
     # round is run to convergence only when its test rejects nothing (it is the last)
     step = getattr(problem, "step", None)
     for rnd in range(rounds + 1):
-        kernel = robust if (rnd == 0 or robust_rounds == "all") else "none"
+        robust_round = first_pass and rnd == 0 or robust_rounds == "all"
+        kernel = robust if robust_round else "none"
         quick = step is not None and kernel == "none" and 0 < rnd < rounds
         run = step() if quick else problem.optimise(kernel)
-        total += run.iterations
+        st.iterations += run.iterations
         while True:
-            res, act, r, s0, w, control = _test(problem)
+            st.test()
             if rnd == rounds:
                 action = "stop"
                 break
             # under the kernel only the gross blunders go: its heavier tails put good
             # observations near systematic errors above the least-squares threshold
             thr = reject_threshold * (ROBUST_ROUND_FACTOR if kernel != "none" else 1.0)
-            action, arg = _decide(problem, w, act, control, reject_threshold, thr)
+            tie = None if st.res.group is None else st.res.group == 0
+            action, arg = _decide(problem, st.w, st.act, st.control, reject_threshold,
+                                  thr, tie)
             if action != "stop" or not quick:
                 break
             more = problem.optimise("none")          # converge the last round
-            total += more.iterations
+            st.iterations += more.iterations
             run = Solve(run.iterations + more.iterations, run.initial_error, more.final_error)
             quick = False
         if action == "stop" and rnd == rounds:
-            break
+            st.round += rnd + 1
+            return run, False
+        round_ = st.round + rnd + 1
         if action == "control":
             k, axes, w_k = arg
-            rejected_control.append((int(control.unknown[k]), axes, w_k,
-                                     control.redundancy[k], rnd + 1))
+            st.rejected_control.append((int(st.control.unknown[k]), axes, w_k,
+                                        st.control.redundancy[k], round_))
             continue
         if action == "stop":
             if kernel != "none" and robust_rounds == "first":
                 continue                 # the final adjustment and test by least squares
-            break
-        rejected += problem.reject(arg, w, rnd + 1)
-    return LoopResult(run, total, tuple(rejected), res, np.where(problem.active, w, np.nan),
-                      np.where(problem.active[:, None], r, np.nan), s0, control,
-                      tuple(rejected_control))
+            st.round += rnd + 1
+            return run, True
+        st.reject(arg, round_)
+    return run, False
+
+
+def restorable(problem, res: Residuals, s0_row, threshold: float | None, rows,
+               restored) -> np.ndarray:
+    """Rejected observations that fit the final solution: the rows of ``rows`` whose
+    predicted normalised residual is under ``threshold``.
+
+    A rejected observation is out of the adjustment, so its residual ``v`` at the final
+    solution is a prediction with covariance ``sigma^2 (I + A Q A^T)``, ``Q`` the
+    covariance of its point; ``w = |v_c| / (sigma sqrt(1 + h_c))`` (divided by the
+    group's sigma0 where that exceeds 1) is the normalised residual it would have once put
+    back (``v_in = r v``, ``r = 1 / (1 + h)``).  ``h`` comes from the point's normal
+    equations with the photos (models) held fixed, which leaves out their share: the test
+    is strict, it puts back fewer than an exact one would.  Rows not testable: those of
+    points with fewer than two active rays and no prior (removed whole), rows already put
+    back once (every restoration is final: the loop ends), and untestable rows.
+
+    Returns
+    -------
+    ndarray of int
+        Rows to put back (ascending).
+    """
+    rows = np.asarray([r for r in rows if r >= 0], np.int64)
+    if threshold is None or rows.size == 0:
+        return np.zeros(0, np.int64)
+    act, oq = problem.active, problem.obs_unknown
+    rows = rows[~act[rows] & ~restored[rows]]
+    if res.untestable is not None:
+        rows = rows[~res.untestable[rows]]
+    info = problem.prior_information()
+    has_prior = np.trace(info, axis1=1, axis2=2) > 0
+    rays = np.bincount(oq[act], minlength=problem.n_unknowns)
+    rows = rows[(rays[oq[rows]] >= 2) | has_prior[oq[rows]]]
+    if rows.size == 0:
+        return rows
+    A = problem.point_jacobians()
+    N = np.array(info, float, copy=True)
+    np.add.at(N, oq[act], np.einsum("nki,nkj->nij", A[act], A[act]))
+    j = oq[rows]
+    Ninv = np.linalg.pinv(N[j])
+    h = np.einsum("nki,nij,nkj->nk", A[rows], Ninv, A[rows])
+    v = res.whitened[rows]
+    w = np.max(np.abs(v) / np.sqrt(1.0 + np.clip(h, 0.0, None)), axis=1) \
+        / np.maximum(1.0, s0_row[rows])
+    return np.sort(rows[w < threshold])
 
 
 def _test(problem):
     """Residuals, redundancy numbers, robust sigma0, w and control tests at the current
-    solution: (res, active rows, r (n, d), sigma0, w (n,), ControlTests or None)."""
+    solution: (res, active rows, r (n, d), sigma0, w (n,), ControlTests or None, the
+    sigma0 each row is tested against (n,))."""
     res = problem.residuals()
     act = problem.active.copy()
     testable = act if res.untestable is None else act & ~res.untestable
@@ -380,10 +507,10 @@ def _test(problem):
         / np.maximum(1.0, s0_row[act])
     if res.untestable is not None:
         w[res.untestable & act] = 0.0
-    return res, act, r, s0, w, _control_tests(problem, act, s0)
+    return res, act, r, s0, w, _control_tests(problem, act, s0), s0_row
 
 
-def _decide(problem, w, act, control, reject_threshold, thr):
+def _decide(problem, w, act, control, reject_threshold, thr, tie=None):
     """What the round's test leads to: ("control", (k, axes, w (3,) it failed with))
     after the problem took those control coordinates out, ("reject", rows) of the image
     observations to take out, or ("stop", None)."""
@@ -397,6 +524,11 @@ def _decide(problem, w, act, control, reject_threshold, thr):
             return "control", (int(k), _worst_axes(control.w[k]), control.w[k])
     bad = worst_per_point(np.nan_to_num(w, nan=-np.inf), problem.obs_unknown, act,
                           thr, problem.obs_group)
+    if bad.size:
+        # a point whose failing rays cannot be told apart goes whole (robust.unlocalisable)
+        bad = np.union1d(bad, unlocalisable(bad, w, problem.obs_unknown, act,
+                                            problem.n_unknowns, AMBIGUOUS_RATIO,
+                                            AMBIGUOUS_MAX_RAYS, tie))
     k = _control_behind_rays(problem, control, bad, act, reject_threshold)
     if k is not None and _reject_control(problem, control, k, control.w_image[k]):
         return "control", (int(k), _worst_axes(control.w_image[k]), control.w_image[k])

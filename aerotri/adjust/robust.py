@@ -145,3 +145,58 @@ def worst_per_point(w, point_idx, active, threshold: float, group_idx=None,
         order = order[np.sort(first)]
     return np.sort(order)
 
+
+
+def second_largest_per_point(w, point_idx, active, n_points: int):
+    """Largest and second-largest ``w`` of the active observations of every point.
+
+    Returns
+    -------
+    first, second : ndarray, shape (n_points,)
+        ``-inf`` where a point has fewer active observations.
+    """
+    w = np.where(active, np.nan_to_num(w, nan=-np.inf), -np.inf)
+    idx = np.asarray(point_idx, np.int64)
+    order = np.lexsort((-w, idx))
+    srt_idx, srt_w = idx[order], w[order]
+    start = np.searchsorted(srt_idx, np.arange(n_points))
+    end = np.searchsorted(srt_idx, np.arange(n_points), side="right")
+    first = np.full(n_points, -np.inf)
+    second = np.full(n_points, -np.inf)
+    has1, has2 = end > start, end > start + 1
+    first[has1] = srt_w[start[has1]]
+    second[has2] = srt_w[start[has2] + 1]
+    return first, second
+
+
+def unlocalisable(rows, w, point_idx, active, n_points: int, ratio: float,
+                  max_rays: int = 3, eligible=None):
+    """Rows of the points whose blunder cannot be assigned to one ray: of ``rows`` (one
+    per point, to be rejected), those on a point with at most ``max_rays`` active rays
+    whose second-largest ``w`` reaches ``ratio`` times the largest.
+
+    A point on three rays of one strip has a single redundancy along the base: a blunder
+    in x shows with the same ``w`` on all three rays, and the snooping picks one by the
+    noise; when it picks a good one the blunder stays, on two rays that cannot show it
+    (issue 23: the masking of a 3-ray point at 3 % blunders).  Such a point is taken out
+    whole, as a point on two rays is.
+
+    Returns
+    -------
+    ndarray of int
+        Every active row of those points (ascending).
+    """
+    rows = np.asarray(rows, np.int64)
+    if rows.size == 0:
+        return rows
+    idx = np.asarray(point_idx, np.int64)
+    first, second = second_largest_per_point(w, idx, active, n_points)
+    nrays = np.bincount(idx[active], minlength=n_points)
+    j = idx[rows]
+    amb = (nrays[j] <= max_rays) & (nrays[j] >= 3) & np.isfinite(second[j]) \
+        & (second[j] >= ratio * first[j])
+    if eligible is not None:
+        amb &= np.asarray(eligible, bool)[rows]
+    pts = np.zeros(n_points, bool)
+    pts[j[amb]] = True
+    return np.flatnonzero(active & pts[idx])
