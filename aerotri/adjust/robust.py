@@ -200,3 +200,102 @@ def unlocalisable(rows, w, point_idx, active, n_points: int, ratio: float,
     pts = np.zeros(n_points, bool)
     pts[j[amb]] = True
     return np.flatnonzero(active & pts[idx])
+
+
+def _pairs_per_point(point_idx, n_points: int):
+    """Every ordered pair (a, b) of observations of the same point, a and b included:
+    two row arrays of length sum(m_j^2)."""
+    idx = np.asarray(point_idx, np.int64)
+    srt = np.argsort(idx, kind="stable")
+    pj = idx[srt]
+    cnt = np.bincount(pj, minlength=n_points)
+    start = np.concatenate([[0], np.cumsum(cnt)[:-1]])
+    m = cnt[pj]
+    a = np.repeat(np.arange(len(pj)), m)
+    offs = np.arange(len(a)) - np.repeat(np.cumsum(m) - m, m)
+    b = start[pj[a]] + offs
+    return srt[a], srt[b]
+
+
+def _sum_blocks(keys, blocks, n_keys: int):
+    """``out[k] = sum of blocks[keys == k]`` for (m, p, q) blocks, by one bincount per
+    entry."""
+    m, p, q = blocks.shape
+    flat = blocks.reshape(m, p * q)
+    out = np.empty((n_keys, p * q))
+    for e in range(p * q):
+        out[:, e] = np.bincount(keys, weights=flat[:, e], minlength=n_keys)
+    return out.reshape(n_keys, p, q)
+
+
+def schur_redundancy(A_pose, A_point, photo_idx, point_idx, n_photos: int, n_points: int,
+                     prior_information=None):
+    """Exact redundancy numbers of image observations with photos and points unknown.
+
+    ``r = 1 - diag(A N^-1 A^T)`` of the whitened design ``A = [A_pose | A_point]`` and
+    ``N = A^T A`` plus the priors on the points, computed by the reduced camera system:
+    the points are eliminated (3 x 3 blocks), the photos' Schur complement ``S`` is
+    inverted (dense, ``6 n_photos`` square), and the blocks of ``N^-1`` each observation
+    needs (its photo's, its point's and theirs together) are formed from ``S^-1``:
+
+        Q_kj = -sum_b Q_k,k(b) N_k(b)j N_jj^-1,
+        Q_jj = N_jj^-1 + N_jj^-1 (sum_ab N_jk(a) Q_k(a)k(b) N_k(b)j) N_jj^-1
+
+    over the rays a, b of point j.  Unlike :func:`local_redundancy` the photos move with
+    the point, so the rays of weakly tied photos get their small numbers.  The pose may
+    be parameterised in any way (the hat matrix depends only on the column space).
+
+    Parameters
+    ----------
+    A_pose : ndarray, shape (n, d, 6)
+        Whitened Jacobians by the pose of each observation's photo.
+    A_point : ndarray, shape (n, d, 3)
+        Whitened Jacobians by its point.
+    photo_idx, point_idx : ndarray of int, shape (n,)
+    n_photos, n_points : int
+    prior_information : ndarray, shape (n_points, 3, 3), optional
+
+    Returns
+    -------
+    r : ndarray, shape (n, d), or None
+        None when the reduced camera system is singular (the points' priors do not fix
+        the datum).
+    """
+    Ap, Ax = np.asarray(A_pose, float), np.asarray(A_point, float)
+    k = np.asarray(photo_idx, np.int64)
+    j = np.asarray(point_idx, np.int64)
+    P = np.zeros((n_points, 3, 3)) if prior_information is None else \
+        np.asarray(prior_information, float)
+    Nxx = _sum_per_point(P, j, np.einsum("nci,ncj->nij", Ax, Ax))
+    seen = np.bincount(j, minlength=n_points) > 0
+    Nxx_inv = np.zeros_like(Nxx)
+    try:
+        Nxx_inv[seen] = np.linalg.inv(Nxx[seen])
+    except np.linalg.LinAlgError:
+        return None
+    Npx = np.einsum("nci,ncj->nij", Ap, Ax)                 # (n, 6, 3)
+    a, b = _pairs_per_point(j, n_points)
+    # S = N_pp - sum_j N_pj N_jj^-1 N_jp, at the photo pairs (k(a), k(b))
+    contrib = -np.einsum("pik,pkl,pjl->pij", Npx[a], Nxx_inv[j[a]], Npx[b])
+    own = _sum_blocks(k, np.einsum("nci,ncj->nij", Ap, Ap), n_photos)
+    pair = k[a] * n_photos + k[b]
+    T = _sum_blocks(pair, contrib, n_photos * n_photos)
+    T[np.arange(n_photos) * (n_photos + 1)] += own
+    idle = np.bincount(k, minlength=n_photos) == 0
+    T[np.flatnonzero(idle) * (n_photos + 1)] += np.eye(6)
+    S = T.reshape(n_photos, n_photos, 6, 6).transpose(0, 2, 1, 3).reshape(
+        6 * n_photos, 6 * n_photos)
+    try:
+        L = np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        return None
+    Linv = np.linalg.inv(L)
+    Q4 = (Linv.T @ Linv).reshape(n_photos, 6, n_photos, 6).transpose(0, 2, 1, 3)
+    G = np.einsum("pik,pkl->pil", Q4[k[a], k[b]], Npx[b])    # Q_k(a)k(b) N_k(b)j
+    Qkj = -np.einsum("nil,nlm->nim", _sum_blocks(a, G, len(k)), Nxx_inv[j])
+    inner = _sum_blocks(j[a], np.einsum("pki,pkl->pil", Npx[a], G), n_points)
+    Qjj = Nxx_inv + np.einsum("nik,nkl,nlm->nim", Nxx_inv, inner, Nxx_inv)
+    h = (np.einsum("nci,nij,ncj->nc", Ap, Q4[k, k], Ap)
+         + 2.0 * np.einsum("nci,nij,ncj->nc", Ap, Qkj, Ax)
+         + np.einsum("nci,nij,ncj->nc", Ax, Qjj[j], Ax))
+    return np.clip(1.0 - h, 0.0, 1.0)
