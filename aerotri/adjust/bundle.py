@@ -792,6 +792,13 @@ class _BundleProblem:
         :func:`aerotri.adjust.loop.restorable`)."""
         self.active[rows] = True
         self.graph = None
+        prob = self.prob
+        said = [f"{prob.point_ids[prob.obs_point[r]]} on {prob.photo_ids[prob.obs_photo[r]]}"
+                for r in rows]
+        self.warnings.append(note(
+            "adjust.observations_restored", f"{len(said)} rejected observation(s) fit the "
+            "final solution (predicted w under the threshold) and were put back: "
+            + ", ".join(said), points=sorted({s.split(" on ")[0] for s in said})))
 
     def reject(self, rows, w, round_: int) -> list[Rejection]:
         prob, active, oq = self.prob, self.active, self.prob.obs_point
@@ -807,6 +814,15 @@ class _BundleProblem:
                 "adjust.control_without_rays", "control point(s) left without any ray by the "
                 "rejection (their control no longer acts on the block): " + ", ".join(blind),
                 points=blind))
+        # several rays of one point at once: its failing ray could not be told from the
+        # others (loop: robust.unlocalisable), the point goes whole
+        gone = np.bincount(oq[rows], minlength=n_pt)
+        tied = [prob.point_ids[j] for j in np.flatnonzero((gone >= 2) & (rays == 0))]
+        if tied:
+            self.warnings.append(warning(
+                "adjust.blunder_not_localised", "points removed whole (a blunder on one of "
+                "their three rays that could not be told from the others: their normalised "
+                "residuals were within 5 %): " + ", ".join(tied), points=tied))
         extra = self._drop_undetermined()
         if extra.size:
             whole = sorted({prob.point_ids[oq[r]] for r in extra})

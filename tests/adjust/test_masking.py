@@ -69,6 +69,10 @@ def test_3x8_block_at_3_percent_finds_every_blunder_on_3_ray_points(seed):
     on3 = [(b.photo, b.point) for b in sim.truth.blunders if n_rays[b.point] >= 3]
     assert len(on3) >= 5
     assert [k for k in on3 if k not in rejected] == []
+    if seed == 5:
+        from aerotri.diagnostics import with_code
+        (said,) = with_code(run.result.warnings, "adjust.blunder_not_localised")
+        assert "02005" in said.points
     clean_sim = simulate(_cfg(0.0, seed))
     clean = run_block(clean_sim.block, covariance="none")
     bad = {b.point for b in sim.truth.blunders}
@@ -224,6 +228,8 @@ def test_bundle_restores_a_good_observation_and_ends_at_the_adjustment_without_i
     monkeypatch.setattr(loop, "_decide", forced)
     res = adjust_bundle(sim.block, _truth(sim), covariance="none")
     assert seen and res.rejected == ()
+    (said,) = [w for w in res.warnings if w.code == "adjust.observations_restored"]
+    assert "were put back" in said.message
     assert res.n_observations == ref.n_observations
     # to the convergence of Levenberg-Marquardt (relative error decrease 1e-8): 2e-8 m
     # in coordinates of 1e4 m
