@@ -17,7 +17,17 @@ observations are still in (``active``); the loop only decides.  Each round:
    observation (its rays only follow it): its failing coordinates leave, it stays a tie
    point;
 4. else reject the worst observations above the threshold, at most one per point and per
-   photo (or model) (:func:`aerotri.adjust.robust.worst_per_point`), and adjust again.
+   photo (or model) (:func:`aerotri.adjust.robust.worst_per_point`), and adjust again.  A
+   point of three rays whose second-largest w is within 5 % of its largest goes whole
+   (:func:`aerotri.adjust.robust.unlocalisable`): its failing ray cannot be told apart,
+   and a good ray taken in its place left the blunder on two rays that cannot show it;
+5. when nothing fails, test the rejected observations against the final solution (their
+   predicted residuals, :func:`restorable`) and put back those that fit, then adjust and
+   test again (at most :data:`MAX_RESTORE_PASSES` times; a row comes back once).
+
+The redundancy numbers are exact for small problems (``exact_redundancy``), else those of
+the reduced camera system (:func:`aerotri.adjust.robust.schur_redundancy`, when the problem
+gives ``pose_jacobians``, up to :data:`SCHUR_MAX_PHOTOS` photos), else the local ones.
 
 With Cauchy (or any kernel in every round) a least-squares adjustment comes first: far
 from the solution every residual looks like a blunder and Cauchy's cost is not convex.
@@ -133,7 +143,8 @@ class Problem(Protocol):
         """Information of the priors on the unknown points, (n_unknowns, 3, 3)."""
 
     def reject(self, rows: np.ndarray, w: np.ndarray, round_: int) -> list[Rejection]:
-        """Take observations ``rows`` out (and whatever that leaves undetermined)."""
+        """Take observations ``rows`` out (and whatever that leaves undetermined); the
+        records in row order."""
 
     # Optional (the loop asks with getattr; a problem without them is tested on its
     # observations only, with the local redundancy numbers):
@@ -142,7 +153,10 @@ class Problem(Protocol):
     #       priors, NaN where none;
     #   exact_prior_redundancy() -> (n_unknowns, 3) or None: their redundancy numbers;
     #   reject_prior(unknown, axes) -> bool: take those control coordinates out (False
-    #       when the datum would not hold without them).
+    #       when the datum would not hold without them);
+    #   restore(rows): put rejected observations back (their points still adjusted);
+    #   pose_jacobians() -> (n, d, 6) or None: whitened Jacobians by the photo's pose
+    #       (``obs_group`` the photo), for the reduced camera system's redundancy numbers.
 
 
 @dataclass(frozen=True, eq=False)
