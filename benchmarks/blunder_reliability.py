@@ -16,8 +16,15 @@ the pipeline's own start values (``--start default``, as a user runs it).  Per c
     PYTHONPATH=. python benchmarks/blunder_reliability.py [--blocks b3x8,area1,...]
         [--rates 0,0.01,0.03,0.05] [--seeds 1,2,3] [--start truth|default|both]
 
-The last lines summarise each block and start: blunders missed, good rejected, worst
-ratio.  ``--json FILE`` writes every row.
+The last lines summarise each block and start: blunders missed (of them: under the
+threshold even alone on the clean block, and not separable from another ray of their
+point there, by :func:`alone`), good rejected, worst ratio.  ``--json FILE`` writes every
+row; ``--markdown`` prints the table of docs/reliability.md (``--compare BEFORE.json``: a
+run of the tree before beside it; ``--from-json FILE`` prints it without running):
+
+    PYTHONPATH=. python benchmarks/blunder_reliability.py --start both --json after.json
+    PYTHONPATH=. python benchmarks/blunder_reliability.py --from-json after.json \
+        --compare before.json --markdown
 """
 
 from __future__ import annotations
@@ -160,10 +167,21 @@ def main(argv=None):
     ap.add_argument("--start", default="truth", choices=("truth", "default", "both"))
     ap.add_argument("--min-mm", type=float, default=0.1)
     ap.add_argument("--max-mm", type=float, default=0.5)
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", default=None, help="write every row to this file")
+    ap.add_argument("--markdown", action="store_true", help="print the table of "
+                    "docs/reliability.md")
+    ap.add_argument("--compare", default=None, help="with --markdown: the --json file of "
+                    "a run on the tree before, beside")
+    ap.add_argument("--from-json", default=None, help="no run: the rows of this --json "
+                    "file (with --markdown)")
     a = ap.parse_args(argv)
     starts = ("truth", "default") if a.start == "both" else (a.start,)
     rates = [float(r) for r in a.rates.split(",")]
+    if a.from_json:
+        rows = json.load(open(a.from_json))
+        before = json.load(open(a.compare)) if a.compare else None
+        print(markdown(rows, before))
+        return
     rows = []
     print("block  start    seed  rate  blunders  >=3 rays found  good rej  check RMS own-clean"
           " cm  ratio  sigma0      s  missed")
@@ -200,6 +218,44 @@ def main(argv=None):
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(rows, fh, indent=1)
+    if a.markdown:
+        before = json.load(open(a.compare)) if a.compare else None
+        print()
+        print(markdown(rows, before))
+
+
+def _cells(sel):
+    """found/total (of blunders on >=3-ray points), good rejected, worst ratio; the missed
+    as: under the threshold alone + not separable + the rest."""
+    b3, found = sum(r["b3"] for r in sel), sum(r["found"] for r in sel)
+    al = [x for r in sel for x in r.get("alone", [])]
+    under = sum(w < THRESHOLD for w, _ in al)
+    tied = sum(w >= THRESHOLD and o >= 0.95 * w for w, o in al)
+    why = f" ({under} + {tied} + {b3 - found - under - tied})" if b3 > found else ""
+    return (f"{found}/{b3}{why}", str(sum(r["good"] for r in sel)),
+            f"{max(r['ratio'] for r in sel):.2f}x")
+
+
+def markdown(rows, before=None) -> str:
+    """The table of docs/reliability.md: per block, start and rate over the seeds."""
+    head = "| block | start | rate | seeds | found | good rejected | worst ratio |"
+    if before is not None:
+        head = ("| block | start | rate | seeds | found before | found | good rejected before"
+                " | good rejected | worst ratio before | worst ratio |")
+    out = [head, "|" + "---|" * (head.count("|") - 1)]
+    keys = list(dict.fromkeys((r["block"], r["start"], r["rate"]) for r in rows))
+    for key in keys:
+        sel = [r for r in rows if (r["block"], r["start"], r["rate"]) == key]
+        seeds = ",".join(str(r["seed"]) for r in sel)
+        now = _cells(sel)
+        cells = list(now)
+        if before is not None:
+            old = _cells([r for r in before if (r["block"], r["start"], r["rate"]) == key
+                          and r["seed"] in {x["seed"] for x in sel}] or sel)
+            cells = [old[0], now[0], old[1], now[1], old[2], now[2]]
+        out.append(f"| {key[0]} | {key[1]} | {100 * key[2]:g} % | {seeds} | "
+                   + " | ".join(cells) + " |")
+    return "\n".join(out)
 
 
 if __name__ == "__main__":
