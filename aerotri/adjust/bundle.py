@@ -61,7 +61,7 @@ from aerotri.adjust.robust import robustify
 from aerotri.adjust.selfcal import calibration_results
 from aerotri.diagnostics import Diagnostic, note, warning
 from aerotri.errors import DegenerateGeometryError
-from aerotri.geometry.collinearity import jacobian_point, jacobian_pose, project_mm
+from aerotri.geometry.collinearity import jacobian_point, project_mm
 from aerotri.geometry.robust import sigma0 as sigma0_of
 from aerotri.model import intersect_rays
 from aerotri.network import Network
@@ -685,18 +685,6 @@ class _BundleProblem:
                 self.R[op], self.C[op], self.X[oq], prob.photo_f[op]) \
                 / prob.photo_sigma[op][:, None, None]
         return self._jacobians
-
-    def pose_jacobians(self) -> np.ndarray | None:
-        """Whitened Jacobians of the observations by their photo's pose, (n, 2, 6), for
-        the loop's redundancy numbers by the reduced camera system
-        (:func:`aerotri.adjust.robust.schur_redundancy`); None when other unknowns or
-        priors act on the photos (GNSS, centre priors, self-calibration), which those
-        numbers leave out."""
-        if self.gnss is not None or self.cal or len(self.cpriors):
-            return None
-        prob, op, oq = self.prob, self.prob.obs_photo, self.prob.obs_point
-        return jacobian_pose(self.R[op], self.C[op], self.X[oq], prob.photo_f[op]) \
-            / prob.photo_sigma[op][:, None, None]
 
     def prior_information(self) -> np.ndarray:
         # the control list is replaced (not changed) when a control point is rejected

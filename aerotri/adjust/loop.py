@@ -50,7 +50,6 @@ from aerotri.adjust.result import Rejection
 from aerotri.adjust.robust import (
     local_redundancy,
     normalised_residuals,
-    schur_redundancy,
     unlocalisable,
     worst_per_point,
 )
@@ -239,28 +238,11 @@ def robust_sigma0(v_whitened, r) -> float:
     return robust_scale(np.asarray(v_whitened, float)[ok] / np.sqrt(r[ok]), center=False)
 
 
-SCHUR_MAX_PHOTOS = 300
-"""Most photos for the redundancy numbers by the reduced camera system (a dense
-``6 n`` square inverse per round: 1,800 unknowns take ~0.1 s); above, the local ones."""
-
-
 def _redundancy(problem, res: Residuals, act) -> np.ndarray:
-    """Redundancy numbers of the active rows: the problem's exact ones, else those of the
-    reduced camera system (:func:`aerotri.adjust.robust.schur_redundancy`) when the
-    problem gives its pose Jacobians, else the local ones."""
     exact = getattr(problem, "exact_redundancy", None)
     r = exact() if exact is not None else None
     if r is not None:
         return np.clip(r[act], 0.0, 1.0)
-    pose = getattr(problem, "pose_jacobians", None)
-    n_photos = int(problem.obs_group.max()) + 1 if len(problem.obs_group) else 0
-    Ap = pose() if pose is not None and n_photos <= SCHUR_MAX_PHOTOS else None
-    if Ap is not None:
-        r = schur_redundancy(Ap[act], problem.point_jacobians()[act],
-                             problem.obs_group[act], problem.obs_unknown[act], n_photos,
-                             problem.n_unknowns, problem.prior_information())
-        if r is not None:
-            return r
     return local_redundancy(problem.point_jacobians()[act], problem.obs_unknown[act],
                             problem.n_unknowns, res.redundancy, problem.prior_information())
 

@@ -235,32 +235,3 @@ def test_bundle_restores_a_good_observation_and_ends_at_the_adjustment_without_i
     # in coordinates of 1e4 m
     np.testing.assert_allclose(res.network.XYZ_m, ref.network.XYZ_m, atol=1e-7, rtol=0)
     np.testing.assert_allclose(res.network.C_m, ref.network.C_m, atol=1e-7, rtol=0)
-
-
-def test_schur_redundancy_is_the_dense_exact_one(monkeypatch):
-    # on the 3 x 8 block (under bundle.EXACT_MAX_UNKNOWNS) the reduced camera system's
-    # numbers equal those of the dense hat matrix of the linearised graph
-    from aerotri.adjust.robust import local_redundancy, schur_redundancy
-
-    sim = simulate(_cfg(0.0, 1))
-    seen = []
-    orig = loop._redundancy
-
-    def spy(problem, res, act):
-        exact = problem.exact_redundancy()
-        n_ph = int(problem.obs_group.max()) + 1
-        A = problem.point_jacobians()[act]
-        r = schur_redundancy(problem.pose_jacobians()[act], A, problem.obs_group[act],
-                             problem.obs_unknown[act], n_ph, problem.n_unknowns,
-                             problem.prior_information())
-        loc = local_redundancy(A, problem.obs_unknown[act], problem.n_unknowns,
-                               res.redundancy, problem.prior_information())
-        seen.append((np.max(np.abs(r - exact[act])), np.max(np.abs(loc - exact[act]))))
-        return orig(problem, res, act)
-
-    monkeypatch.setattr(loop, "_redundancy", spy)
-    adjust_bundle(sim.block, _truth(sim), covariance="none", robust="none")
-    assert seen
-    for schur, local in seen:
-        assert schur < 1e-9
-        assert local > 0.1                       # what the local numbers miss
