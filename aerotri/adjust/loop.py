@@ -25,10 +25,6 @@ observations are still in (``active``); the loop only decides.  Each round:
    predicted residuals, :func:`restorable`) and put back those that fit, then adjust and
    test again (at most :data:`MAX_RESTORE_PASSES` times; a row comes back once).
 
-The redundancy numbers are exact for small problems (``exact_redundancy``), else those of
-the reduced camera system (:func:`aerotri.adjust.robust.schur_redundancy`, when the problem
-gives ``pose_jacobians``, up to :data:`SCHUR_MAX_PHOTOS` photos), else the local ones.
-
 With Cauchy (or any kernel in every round) a least-squares adjustment comes first: far
 from the solution every residual looks like a blunder and Cauchy's cost is not convex.
 ``robust_rounds="first"`` uses the kernel in the first test round only (to expose the
@@ -153,9 +149,7 @@ class Problem(Protocol):
     #   exact_prior_redundancy() -> (n_unknowns, 3) or None: their redundancy numbers;
     #   reject_prior(unknown, axes) -> bool: take those control coordinates out (False
     #       when the datum would not hold without them);
-    #   restore(rows): put rejected observations back (their points still adjusted);
-    #   pose_jacobians() -> (n, d, 6) or None: whitened Jacobians by the photo's pose
-    #       (``obs_group`` the photo), for the reduced camera system's redundancy numbers.
+    #   restore(rows): put rejected observations back (their points still adjusted).
 
 
 @dataclass(frozen=True, eq=False)
