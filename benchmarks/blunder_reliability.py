@@ -224,37 +224,42 @@ def main(argv=None):
         print(markdown(rows, before))
 
 
-def _cells(sel):
-    """found/total (of blunders on >=3-ray points), good rejected, worst ratio; the missed
-    as: under the threshold alone + not separable + the rest."""
+def _agg(sel):
+    """(found, total on >=3-ray points, good rejected, worst ratio, (missed under the
+    threshold alone, not separable alone, the rest))."""
     b3, found = sum(r["b3"] for r in sel), sum(r["found"] for r in sel)
     al = [x for r in sel for x in r.get("alone", [])]
     under = sum(w < THRESHOLD for w, _ in al)
     tied = sum(w >= THRESHOLD and o >= 0.95 * w for w, o in al)
-    why = f" ({under} + {tied} + {b3 - found - under - tied})" if b3 > found else ""
-    return (f"{found}/{b3}{why}", str(sum(r["good"] for r in sel)),
-            f"{max(r['ratio'] for r in sel):.2f}x")
+    return (found, b3, sum(r["good"] for r in sel), max(r["ratio"] for r in sel),
+            (under, tied, b3 - found - under - tied))
 
 
 def markdown(rows, before=None) -> str:
-    """The table of docs/reliability.md: per block, start and rate over the seeds."""
-    head = "| block | start | rate | seeds | found | good rejected | worst ratio |"
-    if before is not None:
-        head = ("| block | start | rate | seeds | found before | found | good rejected before"
-                " | good rejected | worst ratio before | worst ratio |")
-    out = [head, "|" + "---|" * (head.count("|") - 1)]
-    keys = list(dict.fromkeys((r["block"], r["start"], r["rate"]) for r in rows))
-    for key in keys:
-        sel = [r for r in rows if (r["block"], r["start"], r["rate"]) == key]
-        seeds = ",".join(str(r["seed"]) for r in sel)
-        now = _cells(sel)
-        cells = list(now)
-        if before is not None:
-            old = _cells([r for r in before if (r["block"], r["start"], r["rate"]) == key
-                          and r["seed"] in {x["seed"] for x in sel}] or sel)
-            cells = [old[0], now[0], old[1], now[1], old[2], now[2]]
-        out.append(f"| {key[0]} | {key[1]} | {100 * key[2]:g} % | {seeds} | "
-                   + " | ".join(cells) + " |")
+    """The tables of docs/reliability.md, one per start: per block and rate over the
+    seeds, found / total, the missed ones by kind, good rejected, worst ratio (with
+    ``before``: the same of the tree before, as ``before -> now``)."""
+    out = []
+    for start in dict.fromkeys(r["start"] for r in rows):
+        out += ["", f"Start: {start}.", "",
+                "| block | rate | seeds | found | missed: under w 4 alone / not separable "
+                "/ other | good rejected | worst ratio |", "|---|---|---|---|---|---|---|"]
+        keys = list(dict.fromkeys((r["block"], r["rate"]) for r in rows
+                                  if r["start"] == start))
+        for blk, rate in keys:
+            sel = [r for r in rows if (r["block"], r["start"], r["rate"]) == (blk, start, rate)]
+            f, n, g, q, why = _agg(sel)
+            cells = [f"{f}/{n}", " / ".join(map(str, why)) if f < n else "-", str(g),
+                     f"{q:.2f}x"]
+            if before is not None:
+                old = [r for r in before if (r["block"], r["start"], r["rate"])
+                       == (blk, start, rate) and r["seed"] in {x["seed"] for x in sel}]
+                if old:
+                    fo, no, go, qo, _ = _agg(old)
+                    cells = [f"{fo}/{no} -> {f}/{n}", cells[1], f"{go} -> {g}",
+                             f"{qo:.2f}x -> {q:.2f}x"]
+            seeds = ",".join(str(r["seed"]) for r in sel)
+            out.append(f"| {blk} | {100 * rate:g} % | {seeds} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
