@@ -44,6 +44,7 @@ import numpy as np
 
 from aerotri.adjust.result import Rejection
 from aerotri.adjust.robust import (
+    _sum_per_point,
     local_redundancy,
     normalised_residuals,
     unlocalisable,
@@ -479,8 +480,8 @@ def restorable(problem, res: Residuals, s0_row, threshold: float | None, rows,
     if rows.size == 0:
         return rows
     A = problem.point_jacobians()
-    N = np.array(info, float, copy=True)
-    np.add.at(N, oq[act], np.einsum("nki,nkj->nij", A[act], A[act]))
+    N = _sum_per_point(np.asarray(info, float), oq[act],
+                       np.einsum("nki,nkj->nij", A[act], A[act]))
     j = oq[rows]
     Ninv = np.linalg.pinv(N[j])
     h = np.einsum("nki,nij,nkj->nk", A[rows], Ninv, A[rows])
