@@ -98,7 +98,10 @@ def test_corners_and_height_chains_under_heavy_blunders_start_near_the_solution(
     # orientation's rejection leaves 5 of the 6 strips a triple overlap of one point.
     # Every model a piece of its own merged into a start 1.5 km off (median; the bundle
     # was refused); runs of chained models per strip start within metres, and the bundle
-    # reaches the minimum the truth-started bundle reaches (21.7 / 10.0 / 42.0 cm)
+    # reaches the minimum the truth-started bundle with the same options reaches
+    # (21.2 / 14.0 / 41.4 cm; 21.7 / 10.0 / 42.0 cm when this test was written, 20.9 /
+    # 13.7 / 41.2 before the masking rules of docs/reliability.md: at 5 % x 0.5 mm
+    # blunders on corner control the y check RMS moves by cm with single decisions)
     from aerotri.simulation import preset
 
     sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.05,
@@ -110,7 +113,10 @@ def test_corners_and_height_chains_under_heavy_blunders_start_near_the_solution(
     dC = np.linalg.norm(start.network.C_m - t.C_m[idx], axis=1)
     assert np.median(dC) < 50.0
     acc = run_block(sim.block, initial=start.network).accuracy
-    np.testing.assert_array_less(_rms(acc), 1.1 * np.array([0.217, 0.100, 0.420]))
+    from tests.chaining.truth_reference import truth_network
+    ref = run_block(sim.block, initial=truth_network(t)).accuracy
+    np.testing.assert_array_less(_rms(acc), 1.1 * _rms(ref))
+    np.testing.assert_array_less(_rms(ref), np.array([0.25, 0.16, 0.46]))
 
 
 def test_resection_of_a_tilted_photo_recovers_it():
