@@ -8,4 +8,7 @@ without it and solves relative orientations with the numpy engine (same results,
 from setuptools import Extension, setup
 
 setup(ext_modules=[Extension("aerotri.relative._lpi", ["aerotri/relative/_lpi.c"],
+                             extra_compile_args=["-O3", "-ffp-contract=off"], optional=True),
+                   # the Schur bundle engine's kernel (aerotri/adjust/engine.py; optional too)
+                   Extension("aerotri.adjust._schur", ["aerotri/adjust/_schur.c"],
                              extra_compile_args=["-O3", "-ffp-contract=off"], optional=True)])

@@ -418,7 +418,8 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     setup = _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings)
     cal, cal_options = selfcal if selfcal is not None else (None, None)
     # without rejection the one round is the last: run to convergence, not capped
-    adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings,
+    problem = _problem_class(o.engine, setup, cal, warnings)
+    adj = problem(prob, cpriors, centre_sigma_m, max_iter, warnings,
                          o.robust_rounds if reject_threshold is not None else "all",
                          gnss=setup, cal=cal)
     loop = adjust_test_reject(adj, robust, reject_threshold, o.max_reject_rounds,
@@ -437,9 +438,7 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     cov_idx = [j for j in points_for_covariance(covariance, prob.point_ids, block)
                if alive[j]]
     n_ph = len(prob.photo_ids)
-    # the check points' joint marginal, eliminating the rest points first (Schur complement)
-    sig, _ = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
-                             ordering=adj.ordering() if cov_idx else None)
+    sig, _ = adj.point_sigmas(cov_idx)
     corr = _gnss_corrections(adj, prob, sigma0)
     warnings += list(corr.warnings) if corr is not None else []
     if np.isnan(sig).any():
@@ -517,9 +516,26 @@ def _photo_sigma(adj, covariance, n_ph):
     ``none`` on blocks of up to :data:`PHOTO_SIGMA_MAX` photos; NaN otherwise."""
     if covariance == "all" or (covariance is not None and covariance != "none"
                                and n_ph <= PHOTO_SIGMA_MAX):
-        return photo_sigmas(adj.graph, adj.values, [pose_key(i) for i in range(n_ph)],
-                            frames.cam_to_photo_rotation)
+        return adj.photo_sigmas()
     return np.full((n_ph, 6), np.nan)
+
+
+def _problem_class(engine: str, gnss, cal, warnings):
+    """The problem class of ``engine`` (:data:`aerotri.adjust.options.ENGINES`): the Schur
+    engine's unless it cannot model the problem (GNSS/IMU, self-calibration: gtsam
+    adjusts, with a note when the Schur engine was asked for by name)."""
+    if engine == "gtsam":
+        return _BundleProblem
+    from aerotri.adjust.engine import engine_refusal
+    from aerotri.adjust.schur_problem import SchurBundleProblem
+
+    why = engine_refusal(gnss, cal)
+    if why is None:
+        return SchurBundleProblem
+    if engine == "schur":
+        warnings.append(note("adjust.engine_fallback", f"the Schur engine does not model "
+                             f"{why}: gtsam adjusts this block"))
+    return _BundleProblem
 
 
 def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:
@@ -590,11 +606,8 @@ class _BundleProblem:
         self.has_prior = np.zeros(n_pt, bool)
         self.has_prior[[c[0] for c in prob.control]] = True
         self.R, self.C, self.X = prob.R0, prob.C0, prob.X0
-        self.values = _values(self.R, self.C, self.X, self.alive)
-        if gnss is not None:
-            gnss_obs.insert_initial(self.values, gnss)
+        self.values = self._start_values()
         if cal:
-            cal.insert_values(self.values)
             cal.bind(prob.photo_ids, prob.photo_cam, prob.obs_photo, prob.obs_point,
                      prob.xy_mm, n_pt)
         self.graph = None
@@ -607,6 +620,38 @@ class _BundleProblem:
         self._jacobians = None          # point_jacobians of the current solution
         self._prior_info = None         # (control list, its prior_information)
         self.rejected_axes: dict[int, tuple[int, ...]] = {}
+
+    def _start_values(self):
+        """The gtsam Values of the start (photos, points, GNSS and calibration unknowns)."""
+        values = _values(self.R, self.C, self.X, self.alive)
+        if self.gnss is not None:
+            gnss_obs.insert_initial(values, self.gnss)
+        if self.cal:
+            self.cal.insert_values(values)
+        return values
+
+    def _round_max_iter(self, kernel: str, max_iter: int | None) -> int:
+        """Most iterations of a round: an exploratory round under a robust kernel
+        (``robust_rounds="first"``) stops early."""
+        max_iter = self.max_iter if max_iter is None else min(self.max_iter, max_iter)
+        if kernel != "none" and self.robust_rounds == "first":
+            # an exploratory round (least squares follows): LM under a kernel creeps to
+            # its minimum (50 iterations at 1,000 photos); a few expose the blunders
+            max_iter = min(max_iter, ROBUST_ROUND_MAX_ITER)
+        return max_iter
+
+    def point_sigmas(self, idx):
+        """Predicted sigmas (k, 3) and covariances (k, 3, 3) of points ``idx``: the check
+        points' joint marginal, eliminating the rest points first (Schur complement)."""
+        return marginal_sigmas(self.graph, self.values, [point_key(j) for j in idx],
+                               ordering=self.ordering() if len(idx) else None)
+
+    def photo_sigmas(self) -> np.ndarray:
+        """Sigmas of every photo's exterior orientation (n, 6): X, Y, Z (m), omega, phi,
+        kappa (rad)."""
+        return photo_sigmas(self.graph, self.values,
+                            [pose_key(i) for i in range(len(self.prob.photo_ids))],
+                            frames.cam_to_photo_rotation)
 
     def optimise(self, kernel: str, max_iter: int | None = None) -> Solve:
         # the graph and its ordering are rebuilt only when the observations, the control
@@ -625,11 +670,7 @@ class _BundleProblem:
             self._graph_key = key
         n_ph = len(self.prob.photo_ids)
         self._hat = None
-        max_iter = self.max_iter if max_iter is None else min(self.max_iter, max_iter)
-        if kernel != "none" and self.robust_rounds == "first":
-            # an exploratory round (least squares follows): LM under a kernel creeps to
-            # its minimum (50 iterations at 1,000 photos); a few expose the blunders
-            max_iter = min(max_iter, ROBUST_ROUND_MAX_ITER)
+        max_iter = self._round_max_iter(kernel, max_iter)
         self._jacobians = None
         # Python callbacks in the graph: LM driven from Python (no Values copy per call)
         custom = bool(self.cal) or (self.gnss is not None and self.gnss.has_custom_factors)
@@ -770,7 +811,7 @@ class _BundleProblem:
         extra = np.flatnonzero(active & lone[oq])
         active[extra] = False
         still = (np.bincount(oq[active], minlength=n_pt) > 0) | self.has_prior
-        for j in np.flatnonzero(self.alive & ~still):
+        for j in np.flatnonzero(self.alive & ~still) if self.values is not None else ():
             self.values.erase(point_key(j))
         self.alive = still
         return extra

@@ -37,6 +37,12 @@ GNSS_MODES = ("auto", "none", "shift", "shift-drift")
 
 ROBUST_ROUNDS = ("first", "all")
 
+ENGINES = ("auto", "gtsam", "schur")
+"""The bundle's solver: ``gtsam`` (the factor graph and gtsam's Levenberg-Marquardt, the
+reference), ``schur`` (:mod:`aerotri.adjust.engine`: points eliminated in closed form, the
+reduced camera system factored; refused with a note, gtsam running instead, for GNSS/IMU and
+self-calibration), ``auto`` (``schur`` where it models the problem, else gtsam)."""
+
 REJECT_THRESHOLD = 4.0
 """Observations whose normalised residual |w| exceeds this are rejected, one per point and
 photo per round."""
@@ -74,6 +80,8 @@ class AdjustOptions:
         Rounds of the adjust-test-reject loop.
     robust_rounds : {"first", "all"}
         Rounds under the robust kernel.
+    engine : {"auto", "gtsam", "schur"}
+        The bundle's solver (:data:`ENGINES`; independent models always use gtsam).
     """
 
     method: str = "bundle"
@@ -88,10 +96,11 @@ class AdjustOptions:
     max_iter: int = 50
     max_reject_rounds: int = 10
     robust_rounds: str = "first"
+    engine: str = "auto"
 
     def __post_init__(self):
         for name, valid in (("method", METHODS), ("model_covariance", MODEL_COVARIANCES),
-                            ("robust_rounds", ROBUST_ROUNDS)):
+                            ("robust_rounds", ROBUST_ROUNDS), ("engine", ENGINES)):
             _check_choice(name, getattr(self, name), valid)
         if self.robust is not None:
             _check_choice("robust", self.robust, ROBUST_KERNELS)

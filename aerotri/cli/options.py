@@ -11,6 +11,7 @@ from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
 from aerotri.adjust.options import (
     COVARIANCES,
     DEFAULT_ROBUST,
+    ENGINES,
     GNSS_MODES,
     MODEL_COVARIANCES,
     AdjustOptions,
@@ -210,6 +211,11 @@ def adjust_options(*names: str, method_flag: str = "--method"):
                  "(docs/gnss.md)."),
         "calibrate": calibrate_options,
         "crs": crs_opt,
+        "engine": click.option(
+            "--engine", type=click.Choice(ENGINES), default=d["engine"], show_default=True,
+            help="Bundle solver: schur (points eliminated, the reduced camera system "
+                 "factored), gtsam (the factor graph), auto = schur unless GNSS/IMU or "
+                 "self-calibration need gtsam (docs/performance.md)."),
     }
     bad = [n for n in names if n not in table]
     if bad:
@@ -219,7 +225,7 @@ def adjust_options(*names: str, method_flag: str = "--method"):
 
 CALIBRATE_PARAMS = ("calibrate_spec", "ap_prior_mm", "ap_select", "ap_per")
 ADJUST_PARAMS = ("method", "robust", "reject_threshold", "covariance", "model_covariance",
-                 "centre_sigma_m", "gnss", "crs")
+                 "centre_sigma_m", "gnss", "crs", "engine")
 
 
 def adjust_from(params: dict, **changes) -> AdjustOptions:
