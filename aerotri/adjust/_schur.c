@@ -377,7 +377,176 @@ done:
     return ret;
 }
 
+/* 6x6 dense helpers (row-major) */
+static int chol6(double *A) /* lower Cholesky in place (upper part left); 0 ok */
+{
+    for (int j = 0; j < 6; j++) {
+        double d = A[6 * j + j];
+        for (int k = 0; k < j; k++) d -= A[6 * j + k] * A[6 * j + k];
+        if (!(d > 0.0) || !isfinite(d)) return -1;
+        d = sqrt(d);
+        A[6 * j + j] = d;
+        for (int i = j + 1; i < 6; i++) {
+            double t = A[6 * i + j];
+            for (int k = 0; k < j; k++) t -= A[6 * i + k] * A[6 * j + k];
+            A[6 * i + j] = t / d;
+        }
+    }
+    for (int i = 0; i < 6; i++)
+        for (int j = i + 1; j < 6; j++) A[6 * i + j] = 0.0;
+    return 0;
+}
+
+/* B := B Lkk^-T (B 6x6, Lkk lower): solve X Lkk^T = B row by row */
+static void trsm_rt(const double *L, double *B)
+{
+    for (int r = 0; r < 6; r++) {
+        double *b = B + 6 * r;
+        for (int j = 0; j < 6; j++) {
+            double t = b[j];
+            for (int k = 0; k < j; k++) t -= b[k] * L[6 * j + k];
+            b[j] = t / L[6 * j + j];
+        }
+    }
+}
+
+/* block_cholesky(n, colptr, L, upd_ptr, upd_i, upd_l, upd_t) -> 0 ok, else 1 + column
+ * L (nnz_blocks, 36): the lower block pattern by column (the diagonal block first), holding
+ * the matrix on entry and its Cholesky factor on return.  Column k's updates: for u in
+ * upd_ptr[k]..upd_ptr[k+1]: L[upd_t] -= L[upd_i] L[upd_l]^T (positions of blocks). */
+static PyObject *py_block_cholesky(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 7) {
+        PyErr_Format(PyExc_TypeError, "_schur.block_cholesky takes 7 arguments, got %zd",
+                     nargs);
+        return NULL;
+    }
+    Py_ssize_t n = PyLong_AsSsize_t(args[0]);
+    if (PyErr_Occurred()) return NULL;
+    buf_t bf[6];
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL;
+    if (get(args[1], &bf[0], n + 1, 8, 0, "colptr") < 0) goto done;
+    const int64_t *cp = bf[0].b.buf;
+    if (get(args[2], &bf[1], 36 * cp[n], 8, 1, "L") < 0 ||
+        get(args[3], &bf[2], n + 1, 8, 0, "upd_ptr") < 0)
+        goto done;
+    const int64_t *up = bf[2].b.buf;
+    Py_ssize_t nu = up[n];
+    if (get(args[4], &bf[3], nu, 8, 0, "upd_i") < 0 || get(args[5], &bf[4], nu, 8, 0, "upd_l") < 0 ||
+        get(args[6], &bf[5], nu, 8, 0, "upd_t") < 0)
+        goto done;
+    double *L = bf[1].b.buf;
+    const int64_t *ui = bf[3].b.buf, *ul = bf[4].b.buf, *ut = bf[5].b.buf;
+    Py_ssize_t fail = 0;
+    Py_BEGIN_ALLOW_THREADS
+    for (Py_ssize_t k = 0; k < n && !fail; k++) {
+        double *D = L + 36 * cp[k];
+        if (chol6(D) != 0) {
+            fail = k + 1;
+            break;
+        }
+        for (int64_t p = cp[k] + 1; p < cp[k + 1]; p++) trsm_rt(D, L + 36 * p);
+        for (int64_t u = up[k]; u < up[k + 1]; u++) {
+            const double *A = L + 36 * ui[u], *B = L + 36 * ul[u];
+            double *T = L + 36 * ut[u];
+            double Bt[36];   /* B^T, so that the innermost loop runs along rows */
+            for (int j = 0; j < 6; j++)
+                for (int q = 0; q < 6; q++) Bt[6 * q + j] = B[6 * j + q];
+            for (int i = 0; i < 6; i++) {
+                double acc[6] = {0, 0, 0, 0, 0, 0};
+                for (int q = 0; q < 6; q++) {
+                    double a = A[6 * i + q];
+                    for (int j = 0; j < 6; j++) acc[j] += a * Bt[6 * q + j];
+                }
+                for (int j = 0; j < 6; j++) T[6 * i + j] -= acc[j];
+            }
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = PyLong_FromSsize_t(fail);
+done:
+    for (int i = 0; i < 6; i++)
+        if (bf[i].held) PyBuffer_Release(&bf[i].b);
+    return ret;
+}
+
+/* block_solve(n, colptr, rowidx, L, x): x (n, 6) := (L L^T)^-1 x in place */
+static PyObject *py_block_solve(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 5) {
+        PyErr_Format(PyExc_TypeError, "_schur.block_solve takes 5 arguments, got %zd", nargs);
+        return NULL;
+    }
+    Py_ssize_t n = PyLong_AsSsize_t(args[0]);
+    if (PyErr_Occurred()) return NULL;
+    buf_t bf[4];
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL;
+    if (get(args[1], &bf[0], n + 1, 8, 0, "colptr") < 0) goto done;
+    const int64_t *cp = bf[0].b.buf;
+    if (get(args[2], &bf[1], cp[n], 8, 0, "rowidx") < 0 ||
+        get(args[3], &bf[2], 36 * cp[n], 8, 0, "L") < 0 ||
+        get(args[4], &bf[3], 6 * n, 8, 1, "x") < 0)
+        goto done;
+    const int64_t *ri = bf[1].b.buf;
+    const double *L = bf[2].b.buf;
+    double *x = bf[3].b.buf;
+    Py_BEGIN_ALLOW_THREADS
+    /* forward: L y = b */
+    for (Py_ssize_t k = 0; k < n; k++) {
+        const double *D = L + 36 * cp[k];
+        double *xk = x + 6 * k;
+        for (int j = 0; j < 6; j++) {
+            double t = xk[j];
+            for (int q = 0; q < j; q++) t -= D[6 * j + q] * xk[q];
+            xk[j] = t / D[6 * j + j];
+        }
+        for (int64_t p = cp[k] + 1; p < cp[k + 1]; p++) {
+            const double *A = L + 36 * p;
+            double *xi = x + 6 * ri[p];
+            for (int i = 0; i < 6; i++) {
+                double t = 0.0;
+                for (int q = 0; q < 6; q++) t += A[6 * i + q] * xk[q];
+                xi[i] -= t;
+            }
+        }
+    }
+    /* backward: L^T x = y */
+    for (Py_ssize_t k = n - 1; k >= 0; k--) {
+        const double *D = L + 36 * cp[k];
+        double *xk = x + 6 * k;
+        for (int64_t p = cp[k] + 1; p < cp[k + 1]; p++) {
+            const double *A = L + 36 * p, *xi = x + 6 * ri[p];
+            for (int q = 0; q < 6; q++) {
+                double t = 0.0;
+                for (int i = 0; i < 6; i++) t += A[6 * i + q] * xi[i];
+                xk[q] -= t;
+            }
+        }
+        for (int j = 5; j >= 0; j--) {
+            double t = xk[j];
+            for (int q = j + 1; q < 6; q++) t -= D[6 * q + j] * xk[q];
+            xk[j] = t / D[6 * j + j];
+        }
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    for (int i = 0; i < 4; i++)
+        if (bf[i].held) PyBuffer_Release(&bf[i].b);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
+    {"block_cholesky", (PyCFunction)(void (*)(void))py_block_cholesky, METH_FASTCALL,
+     "block_cholesky(n, colptr, L, upd_ptr, upd_i, upd_l, upd_t) -> 0 or 1 + failed column"
+     "\n\nNumeric Cholesky of a 6x6-block sparse matrix in its symbolic pattern."},
+    {"block_solve", (PyCFunction)(void (*)(void))py_block_solve, METH_FASTCALL,
+     "block_solve(n, colptr, rowidx, L, x)\n\nx := (L L^T)^-1 x, x (n, 6)."},
     {"invert3", (PyCFunction)(void (*)(void))py_invert3, METH_FASTCALL,
      "invert3(n, V, lam, Vinv) -> count\n\nInverses of V + lam I (n, 3, 3); rows of the "
      "count not positive definite are NaN."},

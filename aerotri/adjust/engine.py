@@ -136,6 +136,13 @@ class _Segments:
 
 
 @dataclass
+class _Blocks:
+    """The reduced camera system as its upper 6 x 6 blocks (the block-Cholesky path)."""
+
+    blocks: np.ndarray
+
+
+@dataclass
 class _Linear:
     """The whitened linear system at a solution (the rows of the active observations in
     photo order)."""
@@ -151,6 +158,91 @@ class _Linear:
     rp: np.ndarray           # (k, 3) whitened point-prior residuals (0 off the role)
     rc: np.ndarray           # (c, 3) whitened centre-prior residuals
     error0: float            # 0.5 |b|^2 of the system
+
+
+class _BlockCholesky:
+    """The symbolic analysis of a sparse Cholesky of the reduced camera system in 6 x 6
+    blocks, once per pattern (its rounds and iterations refactor numerically only): a
+    fill-reducing order of the photos (METIS nested dissection of the photo graph), the
+    pattern of the factor by the elimination tree, and the list of block updates of a
+    right-looking factorisation; :meth:`factor` and :meth:`solve` run in the compiled kernel."""
+
+    def __init__(self, n, ba, bb):
+        import gtsam
+
+        self.n = n
+        off = ba != bb
+        g = gtsam.SymbolicFactorGraph()
+        for a, b in zip(ba[off].tolist(), bb[off].tolist()):
+            g.push_factor(a, b)
+        for a in range(n):
+            g.push_factor(a)
+        o = gtsam.Ordering.MetisSymbolicFactorGraph(g)
+        self.order = np.array([o.at(i) for i in range(o.size())], np.int64)
+        inv = np.empty(n, np.int64)
+        inv[self.order] = np.arange(n)
+        ia, ib = inv[ba], inv[bb]
+        row, col = np.maximum(ia, ib), np.minimum(ia, ib)
+        # the pattern of the factor, column by column (elimination tree)
+        adj = [[] for _ in range(n)]
+        for r, c in zip(row[off].tolist(), col[off].tolist()):
+            adj[c].append(r)
+        children = [[] for _ in range(n)]
+        pats = []
+        for k in range(n):
+            p = set(adj[k])
+            for c in children[k]:
+                p.update(pats[c])
+            p.discard(k)
+            pk = np.array(sorted(p), np.int64)
+            pats.append(pk)
+            if len(pk):
+                children[int(pk[0])].append(k)
+        counts = np.array([1 + len(p) for p in pats], np.int64)
+        self.colptr = np.r_[0, np.cumsum(counts)].astype(np.int64)
+        self.rowidx = np.concatenate([np.r_[k, p] for k, p in enumerate(pats)]).astype(np.int64)
+        colof = np.repeat(np.arange(n, dtype=np.int64), counts)
+        key = colof * n + self.rowidx              # sorted: by column, the diagonal first
+        # right-looking updates of column k: (i, l) in its pattern, i >= l
+        ui, ul, tk, ptr = [], [], [], [0]
+        for k, p in enumerate(pats):
+            c = len(p)
+            if c:
+                a, b = np.tril_indices(c)
+                ui.append(self.colptr[k] + 1 + a)
+                ul.append(self.colptr[k] + 1 + b)
+                tk.append(p[b] * n + p[a])           # block (row p[a], column p[b])
+            ptr.append(ptr[-1] + (c * (c + 1)) // 2)
+        def cat(x):
+            return np.concatenate(x) if x else np.zeros(0, np.int64)
+
+        self.upd_i, self.upd_l = cat(ui).astype(np.int64), cat(ul).astype(np.int64)
+        self.upd_t = np.searchsorted(key, cat(tk)).astype(np.int64)
+        self.upd_ptr = np.array(ptr, np.int64)
+        # where the blocks of S go: S_(a, b) at (row, column) of the permuted lower part
+        self.src_pos = np.searchsorted(key, col * n + row)
+        self.src_transpose = ia < ib
+        self.nnz = int(self.colptr[-1])
+
+    def factor(self, blocks):
+        """The numeric factor of S given by its upper blocks (as listed at construction);
+        LinAlgError when S is not positive definite."""
+        L = np.zeros((self.nnz, 6, 6))
+        L[self.src_pos] = np.where(self.src_transpose[:, None, None],
+                                   np.swapaxes(blocks, 1, 2), blocks)
+        bad = _schur.block_cholesky(self.n, self.colptr, L, self.upd_ptr, self.upd_i,
+                                    self.upd_l, self.upd_t)
+        if bad:
+            raise np.linalg.LinAlgError("reduced camera system not positive definite")
+        return L
+
+    def solve(self, L, b):
+        """(L L^T)^-1 b for b (6 n,)."""
+        x = np.ascontiguousarray(b.reshape(self.n, 6)[self.order])
+        _schur.block_solve(self.n, self.colptr, self.rowidx, L, x)
+        out = np.empty_like(x)
+        out[self.order] = x
+        return out.reshape(-1)
 
 
 class SchurEngine:
@@ -262,6 +354,7 @@ class SchurEngine:
                                          ).astype(np.int32)
         self._s_perm = perm                     # data = blocks.reshape(-1)[perm]
         self._nb = nb
+        self._chol = None
 
     def _reduction(self, W, Y):
         """sum over pairs of ``Y_a W_b^T`` per block of S, (n_blocks, 6, 6), in chunks."""
@@ -389,11 +482,12 @@ class SchurEngine:
         rhs = -(lin.gc - red).reshape(-1)
         n_ph = self.n_photos
         off = self._off_block
+        if self.compiled and 6 * n_ph > DENSE_MAX:
+            if self._chol is None:
+                self._chol = _BlockCholesky(n_ph, self._block_a, self._block_b)
+            return _Blocks(blocks), rhs, Vinv, Y
         if 6 * n_ph <= DENSE_MAX:
-            S = np.zeros((n_ph, 6, n_ph, 6))
-            S[self._block_a, :, self._block_b, :] = blocks
-            S[self._block_b[off], :, self._block_a[off], :] = np.swapaxes(blocks[off], 1, 2)
-            return S.reshape(6 * n_ph, 6 * n_ph), rhs, Vinv, Y
+            return self._dense(blocks), rhs, Vinv, Y
         import scipy.sparse as sp
 
         full = np.concatenate([blocks.reshape(-1),
@@ -419,9 +513,20 @@ class SchurEngine:
         except np.linalg.LinAlgError:
             return np.linalg.pinv(Vd)
 
+    def _dense(self, blocks):
+        """S as a dense matrix from its upper blocks."""
+        n_ph, off = self.n_photos, self._off_block
+        S = np.zeros((n_ph, 6, n_ph, 6))
+        S[self._block_a, :, self._block_b, :] = blocks
+        S[self._block_b[off], :, self._block_a[off], :] = np.swapaxes(blocks[off], 1, 2)
+        return S.reshape(6 * n_ph, 6 * n_ph)
+
     def _factor(self, S):
         """A solver of S: a callable rhs -> solution, raising LinAlgError when S is not
         positive definite."""
+        if isinstance(S, _Blocks):
+            L = self._chol.factor(S.blocks)
+            return lambda b: self._chol.solve(L, b)
         if isinstance(S, np.ndarray):
             from scipy.linalg import cho_factor, cho_solve
 
@@ -519,7 +624,8 @@ class SchurEngine:
             return None
         lin = self.linearise(R, C, X, kernel)
         S, _, Vinv, Y = self._reduced(lin, 0.0)
-        S = S if isinstance(S, np.ndarray) else S.toarray()
+        S = (self._dense(S.blocks) if isinstance(S, _Blocks)
+             else S if isinstance(S, np.ndarray) else S.toarray())
         cols = (6 * np.asarray(photos, int)[:, None] + np.arange(6)).reshape(-1)
         E = np.zeros((len(S), len(cols)))
         E[cols, np.arange(len(cols))] = 1.0
