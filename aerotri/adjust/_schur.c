@@ -541,7 +541,122 @@ done:
     return ret;
 }
 
+/* the inverse of a lower triangular 6x6 (row-major), lower */
+static void inv_lower6(const double *D, double *O)
+{
+    memset(O, 0, 36 * sizeof(double));
+    for (int j = 0; j < 6; j++) {
+        O[6 * j + j] = 1.0 / D[6 * j + j];
+        for (int i = j + 1; i < 6; i++) {
+            double t = 0.0;
+            for (int q = j; q < i; q++) t += D[6 * i + q] * O[6 * q + j];
+            O[6 * i + j] = -t / D[6 * i + i];
+        }
+    }
+}
+
+/* takahashi(n, colptr, L, upd_ptr, upd_i, upd_l, upd_t, Z) -> 0 or -1 (no memory)
+ * Z (nnz, 36): the blocks of S^-1 = (L L^T)^-1 on the pattern of L (selected inversion,
+ * Takahashi's recurrences from the last column):
+ *   Z_ik = -sum_l Z_il G_lk (i, l in the pattern of column k), G_lk = L_lk L_kk^-1,
+ *   Z_kk = L_kk^-T L_kk^-1 - sum_l Z_lk^T G_lk. */
+static PyObject *py_takahashi(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8) {
+        PyErr_Format(PyExc_TypeError, "_schur.takahashi takes 8 arguments, got %zd", nargs);
+        return NULL;
+    }
+    Py_ssize_t n = PyLong_AsSsize_t(args[0]);
+    if (PyErr_Occurred()) return NULL;
+    buf_t bf[7];
+    memset(bf, 0, sizeof(bf));
+    PyObject *ret = NULL;
+    double *G = NULL;
+    if (get(args[1], &bf[0], n + 1, 8, 0, "colptr") < 0) goto done;
+    const int64_t *cp = bf[0].b.buf;
+    if (get(args[2], &bf[1], 36 * cp[n], 8, 0, "L") < 0 ||
+        get(args[3], &bf[2], n + 1, 8, 0, "upd_ptr") < 0)
+        goto done;
+    const int64_t *up = bf[2].b.buf;
+    Py_ssize_t nu = up[n];
+    if (get(args[4], &bf[3], nu, 8, 0, "upd_i") < 0 || get(args[5], &bf[4], nu, 8, 0, "upd_l") < 0 ||
+        get(args[6], &bf[5], nu, 8, 0, "upd_t") < 0 ||
+        get(args[7], &bf[6], 36 * cp[n], 8, 1, "Z") < 0)
+        goto done;
+    const double *L = bf[1].b.buf;
+    const int64_t *ui = bf[3].b.buf, *ul = bf[4].b.buf, *ut = bf[5].b.buf;
+    double *Z = bf[6].b.buf;
+    Py_ssize_t cmax = 1;
+    for (Py_ssize_t k = 0; k < n; k++)
+        if (cp[k + 1] - cp[k] > cmax) cmax = cp[k + 1] - cp[k];
+    G = malloc(sizeof(double) * 36 * cmax * 2);
+    if (!G) {
+        PyErr_NoMemory();
+        goto done;
+    }
+    Py_BEGIN_ALLOW_THREADS
+    double Dinv[36];
+    for (Py_ssize_t k = n - 1; k >= 0; k--) {
+        int64_t base = cp[k] + 1, c = cp[k + 1] - base;
+        inv_lower6(L + 36 * cp[k], Dinv);
+        double *Gk = G, *Zk = G + 36 * cmax;
+        for (int64_t a = 0; a < c; a++) {
+            const double *La = L + 36 * (base + a);
+            double *g = Gk + 36 * a;
+            for (int i = 0; i < 6; i++)
+                for (int j = 0; j < 6; j++) {
+                    double t = 0.0;
+                    for (int q = j; q < 6; q++) t += La[6 * i + q] * Dinv[6 * q + j];
+                    g[6 * i + j] = t;
+                }
+        }
+        memset(Zk, 0, sizeof(double) * 36 * c);
+        for (int64_t u = up[k]; u < up[k + 1]; u++) {
+            int64_t a = ui[u] - base, b = ul[u] - base;
+            const double *T = Z + 36 * ut[u], *ga = Gk + 36 * a, *gb = Gk + 36 * b;
+            double *za = Zk + 36 * a, *zb = Zk + 36 * b;
+            for (int i = 0; i < 6; i++)
+                for (int j = 0; j < 6; j++) {
+                    double t = 0.0;
+                    for (int q = 0; q < 6; q++) t += T[6 * i + q] * gb[6 * q + j];
+                    za[6 * i + j] -= t;
+                }
+            if (a != b)
+                for (int i = 0; i < 6; i++)
+                    for (int j = 0; j < 6; j++) {
+                        double t = 0.0;
+                        for (int q = 0; q < 6; q++) t += T[6 * q + i] * ga[6 * q + j];
+                        zb[6 * i + j] -= t;
+                    }
+        }
+        double *Zkk = Z + 36 * cp[k];
+        for (int i = 0; i < 6; i++)
+            for (int j = 0; j < 6; j++) {
+                double t = 0.0;
+                for (int q = 0; q < 6; q++) t += Dinv[6 * q + i] * Dinv[6 * q + j];
+                for (int64_t a = 0; a < c; a++) {
+                    const double *za = Zk + 36 * a, *ga = Gk + 36 * a;
+                    for (int q = 0; q < 6; q++) t -= za[6 * q + i] * ga[6 * q + j];
+                }
+                Zkk[6 * i + j] = t;
+            }
+        memcpy(Z + 36 * base, Zk, sizeof(double) * 36 * c);
+    }
+    Py_END_ALLOW_THREADS
+    ret = Py_None;
+    Py_INCREF(ret);
+done:
+    free(G);
+    for (int i = 0; i < 7; i++)
+        if (bf[i].held) PyBuffer_Release(&bf[i].b);
+    return ret;
+}
+
 static PyMethodDef methods[] = {
+    {"takahashi", (PyCFunction)(void (*)(void))py_takahashi, METH_FASTCALL,
+     "takahashi(n, colptr, L, upd_ptr, upd_i, upd_l, upd_t, Z)\n\nThe blocks of (L L^T)^-1 "
+     "on the pattern of L (selected inversion)."},
     {"block_cholesky", (PyCFunction)(void (*)(void))py_block_cholesky, METH_FASTCALL,
      "block_cholesky(n, colptr, L, upd_ptr, upd_i, upd_l, upd_t) -> 0 or 1 + failed column"
      "\n\nNumeric Cholesky of a 6x6-block sparse matrix in its symbolic pattern."},

@@ -236,6 +236,30 @@ class _BlockCholesky:
             raise np.linalg.LinAlgError("reduced camera system not positive definite")
         return L
 
+    def inverse(self, L):
+        """The blocks of S^-1 on the pattern of the factor (selected inversion), as a
+        function ``(A, B) -> (k, 6, 6)`` of photo arrays (pairs in the pattern: photos
+        that share a point, or a photo with itself)."""
+        Z = np.empty_like(L)
+        _schur.takahashi(self.n, self.colptr, L, self.upd_ptr, self.upd_i, self.upd_l,
+                         self.upd_t, Z)
+        inv = np.empty(self.n, np.int64)
+        inv[self.order] = np.arange(self.n)
+        colof = np.repeat(np.arange(self.n, dtype=np.int64), np.diff(self.colptr))
+        key = colof * self.n + self.rowidx
+
+        def blocks(A, B):
+            a, b = inv[np.asarray(A)], inv[np.asarray(B)]
+            lower = a >= b                     # block (row a, column b) is stored
+            k = np.where(lower, b * self.n + a, a * self.n + b)
+            p = np.searchsorted(key, k)
+            if np.any(p >= len(key)) or np.any(key[np.minimum(p, len(key) - 1)] != k):
+                raise ValueError("a block outside the pattern of the factor")
+            out = Z[p]
+            return np.where(lower[:, None, None], out, np.swapaxes(out, 1, 2))
+
+        return blocks
+
     def solve(self, L, b):
         """(L L^T)^-1 b for b (6 n,)."""
         x = np.ascontiguousarray(b.reshape(self.n, 6)[self.order])
@@ -617,33 +641,44 @@ class SchurEngine:
 
     # -- covariances -------------------------------------------------------------------
     def _inverse_blocks(self, R, C, X, kernel, photos):
-        """V^-1, W V^-1 and the columns of ``photos`` (6 each) of the inverse of the
-        undamped reduced camera system at (R, C, X), (6 n_ph, 6 len(photos)); None when
-        the system is larger than :data:`COV_DENSE_MAX`, the columns None when singular."""
-        if 6 * self.n_photos > COV_DENSE_MAX:
+        """V^-1, W V^-1 and a function ``(A, B) -> (k, 6, 6)`` giving the blocks of the
+        inverse of the undamped reduced camera system at (R, C, X) between photos A and B
+        (arrays; any pair of ``photos`` that share a point): the selected inversion of the
+        block Cholesky factor (compiled kernel), or a dense solve for the columns of
+        ``photos``; None when neither applies (no kernel, above :data:`COV_DENSE_MAX`),
+        the function None when the system is singular."""
+        if not (self.compiled and 6 * self.n_photos > DENSE_MAX) \
+                and 6 * self.n_photos > COV_DENSE_MAX:
             return None
         lin = self.linearise(R, C, X, kernel)
         S, _, Vinv, Y = self._reduced(lin, 0.0)
-        S = (self._dense(S.blocks) if isinstance(S, _Blocks)
-             else S if isinstance(S, np.ndarray) else S.toarray())
-        cols = (6 * np.asarray(photos, int)[:, None] + np.arange(6)).reshape(-1)
+        if isinstance(S, _Blocks):
+            try:
+                L = self._chol.factor(S.blocks)
+            except np.linalg.LinAlgError:
+                return Vinv, Y, None
+            return Vinv, Y, self._chol.inverse(L)
+        S = S if isinstance(S, np.ndarray) else S.toarray()
+        photos = np.asarray(photos, int)
+        cols = (6 * photos[:, None] + np.arange(6)).reshape(-1)
         E = np.zeros((len(S), len(cols)))
         E[cols, np.arange(len(cols))] = 1.0
         try:
             from scipy.linalg import cho_factor, cho_solve
 
             c = cho_factor(S, lower=True, check_finite=False)
-            Z = cho_solve(c, E, check_finite=False)
+            Z = cho_solve(c, E, check_finite=False).reshape(self.n_photos, 6, len(photos), 6)
         except np.linalg.LinAlgError:
             return Vinv, Y, None
-        return Vinv, Y, Z
+        col = np.full(self.n_photos, -1)
+        col[photos] = np.arange(len(photos))
+        return Vinv, Y, lambda A, B: Z[A, :, col[B], :]
 
     def point_covariances(self, R, C, X, points, kernel: str | None = None):
         """Marginal covariances of ``points`` (indices), (k, 3, 3) metres^2, from the
         undamped reduced camera system at (R, C, X): ``V_j^-1 + Y_j^T S^-1 Y_j`` with
         ``Y_j = W_j V_j^-1`` over the photos of point j; NaN when it is singular, None
-        when the system is too large for its dense inverse (the caller takes gtsam's
-        route)."""
+        when the engine has no route for this size (the caller takes gtsam's)."""
         points = np.asarray(points, int)
         out = np.full((len(points), 3, 3), np.nan)
         if not len(points):
@@ -651,19 +686,17 @@ class SchurEngine:
         pos = np.full(self.n_points, -1)
         pos[points] = np.arange(len(points))
         sel = np.flatnonzero(pos[self.oq] >= 0)
-        photos = np.unique(self.op[sel])
-        inv = self._inverse_blocks(R, C, X, kernel, photos)
+        inv = self._inverse_blocks(R, C, X, kernel, np.unique(self.op[sel]))
         if inv is None:
             return None
-        Vinv, Y, Z = inv
-        if Z is None:
+        Vinv, Y, blocks_of = inv
+        if blocks_of is None:
             return out
-        col = np.full(self.n_photos, -1)
-        col[photos] = np.arange(len(photos))
         # pairs of observations of one wanted point: Y_a^T (S^-1)_ab Y_b
         order = sel[np.argsort(self.oq[sel], kind="stable")]
         q = self.oq[order]
-        starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]])
+        starts = np.flatnonzero(np.r_[True, q[1:] != q[:-1]]) if len(q) else \
+            np.zeros(0, int)
         counts = np.diff(np.r_[starts, len(q)])
         grp = np.repeat(np.arange(len(starts)), counts)
         first = np.repeat(starts, counts)
@@ -672,8 +705,7 @@ class SchurEngine:
         ia = np.repeat(np.arange(len(q)), rep)
         ib = first[ia] + (np.arange(len(ia)) - np.repeat(np.cumsum(rep) - rep, rep))
         oa, ob = order[ia], order[ib]
-        Sb = Z.reshape(self.n_photos, 6, len(photos), 6)
-        blk = Sb[self.op[oa], :, col[self.op[ob]], :]        # (pairs, 6, 6)
+        blk = blocks_of(self.op[oa], self.op[ob])            # (pairs, 6, 6)
         terms = np.einsum("pki,pkl,plj->pij", Y[oa], blk, Y[ob])
         out = np.array(Vinv[points], copy=True)
         np.add.at(out, pos[q[ia]], terms)
@@ -683,7 +715,7 @@ class SchurEngine:
 
     def photo_covariances(self, R, C, X, kernel: str | None = None):
         """Marginal covariances of every photo's (w_p, dC), (n_ph, 6, 6) (NaN when
-        singular), None when the system is too large for its dense inverse."""
+        singular), None when the engine has no route for this size."""
         n = self.n_photos
         inv = self._inverse_blocks(R, C, X, kernel, np.arange(n))
         if inv is None:
@@ -691,7 +723,7 @@ class SchurEngine:
         if inv[2] is None:
             return np.full((n, 6, 6), np.nan)
         d = np.arange(n)
-        return np.array(inv[2].reshape(n, 6, n, 6)[d, :, d, :])
+        return np.array(inv[2](d, d))
 
     # -- exact redundancy numbers (small problems) -------------------------------------
     def exact_redundancy(self, R, C, X, points, kernel: str | None = None):

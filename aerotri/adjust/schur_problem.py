@@ -88,6 +88,9 @@ class SchurBundleProblem(_BundleProblem):
         if not ctrl or len(ctrl) > JOINT_MAX:
             return None
         cov = self.engine.point_covariances(self.R, self.C, self.X, [j for j, *_ in ctrl])
+        if cov is None:                     # no engine route at this size: gtsam's
+            self._gtsam_graph()
+            return super().exact_prior_redundancy()
         if not np.all(np.isfinite(cov)):
             return None
         r = np.full((self.n_unknowns, 3), np.nan)

@@ -206,10 +206,12 @@ def test_gnss_and_self_calibration_fall_back_to_gtsam_with_a_note():
 
 
 def test_self_calibration_falls_back_to_gtsam():
-    from aerotri.adjust.selfcal import SelfCalOptions
+    from aerotri.adjust.selfcal import Select, SelfCalOptions
 
     syn = make_block(n_strips=3, n_photos=5, sigma_mm=0.003, seed=2)
-    cal = SelfCalOptions("k1")
+    # FLAG keeps the parameter (DROP would drop an insignificant k1, and the final
+    # adjustment, with nothing to calibrate, is the Schur engine's)
+    cal = SelfCalOptions("brown:k1", select=Select.FLAG)
     g, s = (run_block(syn.block, AdjustOptions(engine=e, calibrate=cal), initial=syn.truth)
             .result for e in ("gtsam", "schur"))
     assert "adjust.engine_fallback" in codes(s.warnings)
