@@ -3,7 +3,8 @@
 Blocks:
 
 * ``sim1000``: the simulated 1,000-photo block of ``bench_block_scaling.py`` (20 strips of
-  50 photos, 16-point models, perimeter control; chained initial values).  Rows: the bare
+  50 photos, 16-point models, perimeter control, ``--n-check`` check points, default 2,000
+  as in issue 25; chained initial values).  Rows: the bare
   adjustment (``adjust_bundle`` with ``robust="none"``, ``reject_threshold=None``,
   ``covariance="none"``; ``AdjustmentResult.elapsed_s``) per engine; the default adjustment of
   ``aerotri block`` (Huber round, data snooping, check-point sigmas: ``adjust_bundle`` with
@@ -54,7 +55,7 @@ def colmap_build(op, oq, xy_mm, f_mm, R, C, X, const=None):
     rec = pycolmap.Reconstruction()
     cams = {}
     w = h = 20000
-    for i, f in enumerate(f_mm):
+    for f in f_mm:
         if float(f) not in cams:
             cid = len(cams) + 1
             fpx = float(f) / pix
@@ -121,7 +122,9 @@ def colmap_points(rec, p3d):
 # ---------------------------------------------------------------------------------------
 # the simulated block
 # ---------------------------------------------------------------------------------------
-def sim_block(n_photos, seed):
+def sim_block(n_photos, seed, n_check):
+    import tempfile
+
     from bench_block_scaling import ColmapProblem, config
 
     from aerotri.io.reader import read_block
@@ -129,48 +132,56 @@ def sim_block(n_photos, seed):
     from aerotri.pipeline import ro_options_for
     from aerotri.pipeline.block import start_values
     from aerotri.simulation import simulate
-    import tempfile
 
-    sim = simulate(config(n_photos, seed, 20))
+    sim = simulate(config(n_photos, seed, n_check))
     with tempfile.TemporaryDirectory() as tmp:
         block = read_block(write_block(sim.block, Path(tmp) / "block"))
     net = start_values(block, ro_options_for(block)).network
     return block, net, ColmapProblem(block, net, sim.truth)
 
 
-def bench_sim(n_photos, repeat, seed, colmap):
+def bench_sim(n_photos, repeat, seed, colmap, n_check=2000):
     from aerotri.adjust import adjust_bundle
     from aerotri.adjust.options import AdjustOptions
 
-    block, net, cp = sim_block(n_photos, seed)
+    block, net, cp = sim_block(n_photos, seed, n_check)
     n_obs = len(block.image.photo_idx)
-    print(f"# sim{n_photos}: {len(block.photos)} photos, {len(block.image.point_ids)} points, "
-          f"{n_obs} image points", flush=True)
+    n_chk = sum(r == "check" for r in block.ground.roles)
+    print(f"# sim{n_photos}: {len(block.photos)} photos, {len(block.image.point_ids)} points "
+          f"({n_chk} check), {n_obs} image points", flush=True)
     bare = dict(reject_threshold=None, covariance="none", robust="none")
     t = {k: [] for k in ("bare gtsam", "bare schur", "default gtsam", "default schur",
                          "ceres build", "ceres solve", "ceres build+solve")}
+    cpu = {k: [] for k in t}
     res = {}
+
+    def run(key, options):
+        c0 = time.process_time()
+        r = adjust_bundle(block, net, options)
+        cpu[key].append(time.process_time() - c0)
+        t[key].append(r.elapsed_s)
+        res[key] = r
+
     for _ in range(repeat):
         for eng in ("gtsam", "schur"):
-            r = adjust_bundle(block, net, AdjustOptions(engine=eng, **bare))
-            t[f"bare {eng}"].append(r.elapsed_s)
-            res[f"bare {eng}"] = r
+            run(f"bare {eng}", AdjustOptions(engine=eng, **bare))
         if colmap is not None:
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             rec, cfg, p3d = colmap_build(cp.op, cp.oq, cp.xy_mm,
                                          np.full(len(cp.R), cp.f_mm), cp.R, cp.C, cp.X,
                                          cp.const)
-            t1 = time.perf_counter()
+            c1, t1 = time.process_time(), time.perf_counter()
             summ = colmap_solve(rec, cfg)
-            t2 = time.perf_counter()
+            c2, t2 = time.process_time(), time.perf_counter()
             t["ceres build"].append(t1 - t0)
             t["ceres solve"].append(t2 - t1)
             t["ceres build+solve"].append(t2 - t0)
+            cpu["ceres build"].append(c1 - c0)
+            cpu["ceres solve"].append(c2 - c1)
+            cpu["ceres build+solve"].append(c2 - c0)
             res["ceres"] = (summ, colmap_points(rec, p3d))
         for eng in ("gtsam", "schur"):
-            r = adjust_bundle(block, net, AdjustOptions(engine=eng))
-            t[f"default {eng}"].append(r.elapsed_s)
-            res[f"default {eng}"] = r
+            run(f"default {eng}", AdjustOptions(engine=eng))
     rows = []
     ref = {"bare": Timing(tuple(t["bare gtsam"])).median,
            "default": Timing(tuple(t["default gtsam"])).median}
@@ -183,9 +194,10 @@ def bench_sim(n_photos, repeat, seed, colmap):
         it = r.iterations_total if r is not None and hasattr(r, "iterations_total") else ""
         if k.startswith("ceres"):
             it = res["ceres"][0].ceres_summary.num_successful_steps if k == "ceres solve" else ""
-        rows.append((k, tm.fmt("s"), it, ratio(tm.median, ref.get(k.split()[0], np.nan)),
-                     ratio(tm.median, ceres)))
-    print(table(rows, ("sim%d" % n_photos, "seconds", "iterations", "/ gtsam", "/ ceres")))
+        rows.append((k, tm.fmt("s"), f"{Timing(tuple(cpu[k])).median:.3g}", it,
+                     ratio(tm.median, ref.get(k.split()[0], np.nan)), ratio(tm.median, ceres)))
+    print(table(rows, (f"sim{n_photos}", "wall seconds", "CPU s", "iterations",
+                       "/ gtsam", "/ ceres")))
     for mode in ("bare", "default"):
         a, b = res[f"{mode} gtsam"], res[f"{mode} schur"]
         dX = np.max(np.abs(a.network.XYZ_m - b.network.XYZ_m))
@@ -275,20 +287,25 @@ def bench_bal(name, repeat, colmap):
     t = {"gtsam LM": [], "schur": [], "ceres build": [], "ceres solve": [],
          "ceres build+solve": []}
     out = {}
+    cpu = {k: [] for k in t}
     for _ in range(repeat):
-        s, *out["gtsam LM"] = gtsam_bal(bp)
-        t["gtsam LM"].append(s)
-        s, *out["schur"] = schur_bal(bp)
-        t["schur"].append(s)
+        for key, fn in (("gtsam LM", gtsam_bal), ("schur", schur_bal)):
+            c0 = time.process_time()
+            s, *out[key] = fn(bp)
+            cpu[key].append(time.process_time() - c0)
+            t[key].append(s)
         if colmap is not None:
-            t0 = time.perf_counter()
+            c0, t0 = time.process_time(), time.perf_counter()
             rec, cfg, p3d = colmap_build(bp.op, bp.oq, bp.xy, bp.f, bp.R, bp.C, bp.X)
-            t1 = time.perf_counter()
+            c1, t1 = time.process_time(), time.perf_counter()
             summ = colmap_solve(rec, cfg)
-            t2 = time.perf_counter()
+            c2, t2 = time.process_time(), time.perf_counter()
             t["ceres build"].append(t1 - t0)
             t["ceres solve"].append(t2 - t1)
             t["ceres build+solve"].append(t2 - t0)
+            cpu["ceres build"].append(c1 - c0)
+            cpu["ceres solve"].append(c2 - c1)
+            cpu["ceres build+solve"].append(c2 - c0)
             cs = summ.ceres_summary
             out["ceres"] = (cs.num_successful_steps, cs.initial_cost, cs.final_cost,
                             colmap_points(rec, p3d))
@@ -302,10 +319,11 @@ def bench_bal(name, repeat, colmap):
         key = "ceres" if k.startswith("ceres") else k
         it, e0, e1 = (out[key][:3] if key in out else ("", np.nan, np.nan))
         show = k in ("gtsam LM", "schur", "ceres solve")
-        rows.append((k, tm.fmt("s"), it if show else "", f"{e0:.6f}" if show else "",
+        rows.append((k, tm.fmt("s"), f"{Timing(tuple(cpu[k])).median:.3g}",
+                     it if show else "", f"{e0:.6f}" if show else "",
                      f"{e1:.6f}" if show else "", ratio(tm.median, gt), ratio(tm.median, ceres)))
-    print(table(rows, (name, "seconds", "iterations", "initial cost", "final cost", "/ gtsam",
-                       "/ ceres")))
+    print(table(rows, (name, "wall seconds", "CPU s", "iterations", "initial cost",
+                       "final cost", "/ gtsam", "/ ceres")))
     Xg, Xs = out["gtsam LM"][3], out["schur"][3]
     scale = np.max(np.abs(Xg))
     print(f"schur vs gtsam: largest point difference {np.max(np.abs(Xg - Xs)):.2e} "
@@ -319,12 +337,14 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-colmap", action="store_true")
+    ap.add_argument("--n-check", type=int, default=2000,
+                    help="check points of the simulated block (issue 25: 2,000)")
     a = ap.parse_args(argv)
     header("bundle engines: gtsam, Schur, Ceres (pycolmap); interleaved runs")
     colmap = None if a.no_colmap else optional("pycolmap")
     for b in a.blocks.split(","):
         if b.startswith("sim"):
-            bench_sim(int(b[3:]), a.repeat, a.seed, colmap)
+            bench_sim(int(b[3:]), a.repeat, a.seed, colmap, a.n_check)
         else:
             bench_bal(b, a.repeat, colmap)
         print(flush=True)

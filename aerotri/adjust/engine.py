@@ -219,10 +219,31 @@ class _BlockCholesky:
         self.upd_i, self.upd_l = cat(ui).astype(np.int64), cat(ul).astype(np.int64)
         self.upd_t = np.searchsorted(key, cat(tk)).astype(np.int64)
         self.upd_ptr = np.array(ptr, np.int64)
-        # where the blocks of S go: S_(a, b) at (row, column) of the permuted lower part
-        self.src_pos = np.searchsorted(key, col * n + row)
-        self.src_transpose = ia < ib
+        self._key, self._inv = key, inv
         self.nnz = int(self.colptr[-1])
+        self.src_pos, self.src_transpose = self.mapping(ba, bb)
+
+    def mapping(self, ba, bb):
+        """Where the blocks S_(a, b) (a <= b) go in the factor's pattern (position, and
+        whether transposed), or None when one of them is outside it (a new pattern: the
+        symbolic analysis is redone)."""
+        ia, ib = self._inv[ba], self._inv[bb]
+        k = np.minimum(ia, ib) * self.n + np.maximum(ia, ib)
+        pos = np.searchsorted(self._key, k)
+        if np.any(pos >= len(self._key)) or np.any(self._key[np.minimum(pos, len(self._key) - 1)]
+                                                   != k):
+            return None
+        return pos, ia < ib
+
+    def rebind(self, ba, bb) -> bool:
+        """Use this analysis for the blocks (ba, bb) of a changed set of observations (a
+        rejection round): True when they lie in its pattern (the factor keeps explicit
+        zeros where blocks left)."""
+        m = self.mapping(ba, bb)
+        if m is None:
+            return False
+        self.src_pos, self.src_transpose = m
+        return True
 
     def factor(self, blocks):
         """The numeric factor of S given by its upper blocks (as listed at construction);
@@ -378,6 +399,7 @@ class SchurEngine:
                                          ).astype(np.int32)
         self._s_perm = perm                     # data = blocks.reshape(-1)[perm]
         self._nb = nb
+        self._chol_old = getattr(self, "_chol", None)
         self._chol = None
 
     def _reduction(self, W, Y):
@@ -508,7 +530,13 @@ class SchurEngine:
         off = self._off_block
         if self.compiled and 6 * n_ph > DENSE_MAX:
             if self._chol is None:
-                self._chol = _BlockCholesky(n_ph, self._block_a, self._block_b)
+                old = self._chol_old
+                # a rejection round keeps the symbolic analysis when its pattern holds
+                if old is not None and old.n == n_ph and old.rebind(self._block_a,
+                                                                    self._block_b):
+                    self._chol = old
+                else:
+                    self._chol = _BlockCholesky(n_ph, self._block_a, self._block_b)
             return _Blocks(blocks), rhs, Vinv, Y
         if 6 * n_ph <= DENSE_MAX:
             return self._dense(blocks), rhs, Vinv, Y
@@ -706,7 +734,7 @@ class SchurEngine:
         ib = first[ia] + (np.arange(len(ia)) - np.repeat(np.cumsum(rep) - rep, rep))
         oa, ob = order[ia], order[ib]
         blk = blocks_of(self.op[oa], self.op[ob])            # (pairs, 6, 6)
-        terms = np.einsum("pki,pkl,plj->pij", Y[oa], blk, Y[ob])
+        terms = (np.swapaxes(Y[oa], 1, 2) @ blk) @ Y[ob]
         out = np.array(Vinv[points], copy=True)
         np.add.at(out, pos[q[ia]], terms)
         if not np.all(np.isfinite(out)):
