@@ -52,6 +52,9 @@ KERNEL_CODE = {"none": 0, "huber": 1, "cauchy": 2}
 
 DENSE_MAX = 360
 """Largest reduced camera system (6 per photo) solved by a dense Cholesky."""
+UPDATE_MAX = 40_000_000
+"""Most 6 x 6 block updates of the compiled block Cholesky (its update list: 24 bytes
+each); a larger factor goes to SuperLU."""
 PAIR_CHUNK = 262144
 """Observation pairs per batched product of the reduction (memory: 288 bytes a pair)."""
 COV_DENSE_MAX = 2400
@@ -199,6 +202,12 @@ class _BlockCholesky:
             if len(pk):
                 children[int(pk[0])].append(k)
         counts = np.array([1 + len(p) for p in pats], np.int64)
+        # the right-looking update list grows with the square of the column counts: above
+        # UPDATE_MAX block updates (24 bytes each) the engine factors with SuperLU instead
+        self.n_updates = int(np.sum((counts - 1) * counts // 2))
+        self.too_big = self.n_updates > UPDATE_MAX
+        if self.too_big:
+            return
         self.colptr = np.r_[0, np.cumsum(counts)].astype(np.int64)
         self.rowidx = np.concatenate([np.r_[k, p] for k, p in enumerate(pats)]).astype(np.int64)
         colof = np.repeat(np.arange(n, dtype=np.int64), counts)
@@ -401,6 +410,7 @@ class SchurEngine:
         self._nb = nb
         self._chol_old = getattr(self, "_chol", None)
         self._chol = None
+        self._chol_too_big = False
 
     def _reduction(self, W, Y):
         """sum over pairs of ``Y_a W_b^T`` per block of S, (n_blocks, 6, 6), in chunks."""
@@ -528,15 +538,18 @@ class SchurEngine:
         rhs = -(lin.gc - red).reshape(-1)
         n_ph = self.n_photos
         off = self._off_block
-        if self.compiled and 6 * n_ph > DENSE_MAX:
+        if self.compiled and 6 * n_ph > DENSE_MAX and not self._chol_too_big:
             if self._chol is None:
                 old = self._chol_old
                 # a rejection round keeps the symbolic analysis when its pattern holds
-                if old is not None and old.n == n_ph and old.rebind(self._block_a,
-                                                                    self._block_b):
+                if old is not None and not old.too_big and old.n == n_ph and old.rebind(
+                        self._block_a, self._block_b):
                     self._chol = old
                 else:
                     self._chol = _BlockCholesky(n_ph, self._block_a, self._block_b)
+            if self._chol.too_big:
+                self._chol_too_big, self._chol = True, None
+                return self._reduced(lin, lam)
             return _Blocks(blocks), rhs, Vinv, Y
         if 6 * n_ph <= DENSE_MAX:
             return self._dense(blocks), rhs, Vinv, Y
@@ -675,7 +688,7 @@ class SchurEngine:
         block Cholesky factor (compiled kernel), or a dense solve for the columns of
         ``photos``; None when neither applies (no kernel, above :data:`COV_DENSE_MAX`),
         the function None when the system is singular."""
-        if not (self.compiled and 6 * self.n_photos > DENSE_MAX) \
+        if not (self.compiled and 6 * self.n_photos > DENSE_MAX and not self._chol_too_big) \
                 and 6 * self.n_photos > COV_DENSE_MAX:
             return None
         lin = self.linearise(R, C, X, kernel)
