@@ -51,7 +51,9 @@ except ImportError:              # built without a C compiler: the numpy formula
 KERNEL_CODE = {"none": 0, "huber": 1, "cauchy": 2}
 
 DENSE_MAX = 360
-"""Largest reduced camera system (6 per photo) solved by a dense Cholesky."""
+"""Largest reduced camera system (6 per photo) solved by a dense Cholesky where the
+compiled kernel is absent (with it, every size goes to its block Cholesky: no BLAS
+threads to contend on a shared machine, 2-3 ms for 50 photos)."""
 UPDATE_MAX = 40_000_000
 """Most 6 x 6 block updates of the compiled block Cholesky (its update list: 24 bytes
 each); a larger factor goes to SuperLU."""
@@ -538,7 +540,7 @@ class SchurEngine:
         rhs = -(lin.gc - red).reshape(-1)
         n_ph = self.n_photos
         off = self._off_block
-        if self.compiled and 6 * n_ph > DENSE_MAX and not self._chol_too_big:
+        if self.compiled and not self._chol_too_big:
             if self._chol is None:
                 old = self._chol_old
                 # a rejection round keeps the symbolic analysis when its pattern holds
@@ -688,7 +690,7 @@ class SchurEngine:
         block Cholesky factor (compiled kernel), or a dense solve for the columns of
         ``photos``; None when neither applies (no kernel, above :data:`COV_DENSE_MAX`),
         the function None when the system is singular."""
-        if not (self.compiled and 6 * self.n_photos > DENSE_MAX and not self._chol_too_big) \
+        if not (self.compiled and not self._chol_too_big) \
                 and 6 * self.n_photos > COV_DENSE_MAX:
             return None
         lin = self.linearise(R, C, X, kernel)
