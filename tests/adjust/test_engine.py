@@ -97,8 +97,12 @@ def test_compiled_kernel_and_numpy_formulas_agree():
                                        atol=1e-12 * np.abs(getattr(b, name)).max(), err_msg=name)
         np.testing.assert_allclose(a.error0, b.error0, rtol=1e-12)
         np.testing.assert_allclose(ca, eng.cost(R, C, X), rtol=1e-12)
-        Sa = Sa if isinstance(Sa, np.ndarray) else Sa.toarray()
+        Sa = eng._dense(Sa.blocks) if isinstance(Sa, E._Blocks) else Sa
         Sb = Sb if isinstance(Sb, np.ndarray) else Sb.toarray()
+        # the block Cholesky solves as the dense one
+        eng.compiled = True
+        x = eng._factor(E._Blocks(np.array(eng._reduced(a, 1e-3)[0].blocks)))(ra)
+        np.testing.assert_allclose(Sb @ x, ra, rtol=1e-8, atol=1e-10 * np.abs(ra).max())
         np.testing.assert_allclose(Sa, Sb, rtol=1e-9, atol=1e-12 * np.abs(Sb).max())
         np.testing.assert_allclose(ra, rb, rtol=1e-9, atol=1e-12 * np.abs(rb).max())
 
