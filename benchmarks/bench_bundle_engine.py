@@ -276,7 +276,7 @@ def schur_bal(bp, max_iter=100):
     return time.perf_counter() - t0, run.iterations, run.initial_error, run.final_error, run.X
 
 
-def bench_bal(name, repeat, colmap):
+def bench_bal(name, repeat, colmap, gtsam_repeat=None):
     path = BAL_DIR / BAL_FILES[name]
     if not path.exists():
         print(f"[skip] {path} is absent")
@@ -288,8 +288,10 @@ def bench_bal(name, repeat, colmap):
          "ceres build+solve": []}
     out = {}
     cpu = {k: [] for k in t}
-    for _ in range(repeat):
+    for rep in range(repeat):
         for key, fn in (("gtsam LM", gtsam_bal), ("schur", schur_bal)):
+            if key == "gtsam LM" and gtsam_repeat is not None and rep >= gtsam_repeat:
+                continue
             c0 = time.process_time()
             s, *out[key] = fn(bp)
             cpu[key].append(time.process_time() - c0)
@@ -337,6 +339,8 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=5)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--no-colmap", action="store_true")
+    ap.add_argument("--gtsam-repeat", type=int, default=None,
+                    help="runs of gtsam on the BAL problems (Ladybug takes it 92 iterations)")
     ap.add_argument("--n-check", type=int, default=2000,
                     help="check points of the simulated block (issue 25: 2,000)")
     a = ap.parse_args(argv)
@@ -346,7 +350,7 @@ def main(argv=None):
         if b.startswith("sim"):
             bench_sim(int(b[3:]), a.repeat, a.seed, colmap, a.n_check)
         else:
-            bench_bal(b, a.repeat, colmap)
+            bench_bal(b, a.repeat, colmap, a.gtsam_repeat)
         print(flush=True)
 
 
