@@ -14,6 +14,7 @@ from aerotri.cli.options import (
     block_arg,
     check_outputs,
     csv_opt,
+    exit_on_failed,
     json_opt,
     load_block,
     network_ro_options,
@@ -34,7 +35,7 @@ from aerotri.report.tables import format_summary
 @adjust_options("method")
 @network_ro_options
 @adjust_options("crs", "robust", "reject_threshold", "covariance", "model_covariance",
-                "centre_sigma_m", "gnss", "calibrate")
+                "centre_sigma_m", "gnss", "calibrate", "engine")
 @json_opt
 @csv_opt
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
@@ -77,5 +78,9 @@ def block(block, json_path, csv_path, report_dir, **params):
              + (f", self-calibration {cal.spec}" if cal is not None else ""))
     click.echo(format_summary(run, rep, title), nl=False, err=to_stdout)
     if report_dir is not None:
-        d = write_report_dir(run, b, rep, report_dir, title, options.reject_threshold)
+        d = write_report_dir(run, b, rep, report_dir, title, options.reject_threshold,
+                             on_note=lambda n: quiet() or click.echo(
+                                 f"aerotri: note: {n.message}", err=True))
         click.echo(f"report written to {d} (open {Path(d) / 'report.html'})", err=True)
+    exit_on_failed(run.verdict, f"the adjustment of {run.block_name}",
+                   (json_path, csv_path, report_dir))

@@ -11,6 +11,7 @@ from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
 from aerotri.adjust.options import (
     COVARIANCES,
     DEFAULT_ROBUST,
+    ENGINES,
     GNSS_MODES,
     MODEL_COVARIANCES,
     AdjustOptions,
@@ -60,9 +61,12 @@ def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
     whole : iterable of str
         The labels of ``outputs`` that are directories written as a whole (an imported
         block): they must not contain an input either.
-    replaced : iterable of str
-        The labels of directories replaced as a whole (``--report``: ``atomic_dir``).
+    replaced : iterable of str, or dict of str to str
+        The labels of directories replaced as a whole (``--report``: ``atomic_dir``); a
+        dict gives each label's kind (:data:`aerotri.io.atomic.REPLACEABLE_KINDS`, default
+        ``"report"``).
     """
+    kinds = dict(replaced) if isinstance(replaced, dict) else dict.fromkeys(replaced, "report")
     pairs = [(k, p) for k, v in inputs.items()
              for p in (v if isinstance(v, (list, tuple)) else [v])]
     for label, path in outputs.items():
@@ -71,7 +75,8 @@ def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
         except OutputPathError as e:
             msg = str(e).removeprefix(f"{label} ")  # click names the option itself
             raise click.BadParameter(msg, param_hint=label) from None
-        problem = replace_problem(path) if path is not None and label in replaced else None
+        problem = (replace_problem(path, kinds[label]) if path is not None and label in kinds
+                   else None)
         if problem:
             raise click.BadParameter(f"{path}: {problem}", param_hint=label)
     for rep in replaced:
@@ -83,6 +88,17 @@ def check_outputs(inputs: dict, outputs: dict, whole=(), replaced=()) -> None:
                 raise click.BadParameter(f"{path} is inside {rep} {outputs[rep]}, which is "
                                          f"replaced as a whole; write it elsewhere",
                                          param_hint=label)
+    seen: dict = {}
+    for label, path in outputs.items():
+        if path in (None, "-"):
+            continue
+        real = Path(path).resolve()
+        if real in seen and not (real.exists() and not real.is_file() and not real.is_dir()):
+            # two outputs to one file: the second would replace the first (a device such
+            # as /dev/null may take both)
+            raise click.BadParameter(f"{path} is also the path of {seen[real]}: each output "
+                                     "needs its own file", param_hint=label)
+        seen[real] = label
 
 
 def stdout_outputs(**paths) -> bool:
@@ -210,6 +226,11 @@ def adjust_options(*names: str, method_flag: str = "--method"):
                  "(docs/gnss.md)."),
         "calibrate": calibrate_options,
         "crs": crs_opt,
+        "engine": click.option(
+            "--engine", type=click.Choice(ENGINES), default=d["engine"], show_default=True,
+            help="Bundle solver: schur (points eliminated, the reduced camera system "
+                 "factored), gtsam (the factor graph), auto = schur unless GNSS/IMU or "
+                 "self-calibration need gtsam (docs/performance.md)."),
     }
     bad = [n for n in names if n not in table]
     if bad:
@@ -219,7 +240,7 @@ def adjust_options(*names: str, method_flag: str = "--method"):
 
 CALIBRATE_PARAMS = ("calibrate_spec", "ap_prior_mm", "ap_select", "ap_per")
 ADJUST_PARAMS = ("method", "robust", "reject_threshold", "covariance", "model_covariance",
-                 "centre_sigma_m", "gnss", "crs")
+                 "centre_sigma_m", "gnss", "crs", "engine")
 
 
 def adjust_from(params: dict, **changes) -> AdjustOptions:
@@ -298,3 +319,18 @@ def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str,
     if not ap_prior_mm > 0:
         raise click.BadParameter(f"must be > 0 mm, got {ap_prior_mm}", param_hint="--ap-prior")
     return SelfCalOptions(calibrate_spec, prior_mm=ap_prior_mm, select=ap_select, per=ap_per)
+
+
+def exit_on_failed(verdict, what: str, written=()) -> None:
+    """Raise :class:`aerotri.errors.ResultFailedError` (exit 3) when ``verdict`` failed;
+    the failures themselves were printed with the result.  ``written``: the outputs, which
+    hold the result marked failed."""
+    if verdict.ok:
+        return
+    from aerotri.errors import ResultFailedError
+
+    where = [str(w) for w in written if w is not None and str(w) != "-"]
+    raise ResultFailedError(
+        f"{what} failed its verdict ({', '.join(verdict.codes)})"
+        + (f"; written, marked failed: {', '.join(where)}" if where else ""),
+        failures=verdict.failures)
