@@ -832,10 +832,22 @@ class _BundleProblem:
         prob = self.prob
         said = [f"{prob.point_ids[prob.obs_point[r]]} on {prob.photo_ids[prob.obs_photo[r]]}"
                 for r in rows]
+        # one record for every pass's
+        for i in [i for i, d in enumerate(self.warnings)
+                  if d.code == "adjust.observations_restored"][::-1]:
+            said = self.warnings.pop(i).message.split("put back: ", 1)[1].split(", ") + said
         self.warnings.append(note(
             "adjust.observations_restored", f"{len(said)} rejected observation(s) fit the "
             "final solution (predicted w under the threshold) and were put back: "
             + ", ".join(said), points=sorted({s.split(" on ")[0] for s in said})))
+
+    def _pop_points(self, code: str) -> set:
+        """The points of the records of ``code`` so far, the records taken out (one record
+        for all rounds)."""
+        out: set = set()
+        for i in [i for i, d in enumerate(self.warnings) if d.code == code][::-1]:
+            out |= set(self.warnings.pop(i).points)
+        return out
 
     def reject(self, rows, w, round_: int) -> list[Rejection]:
         prob, active, oq = self.prob, self.active, self.prob.obs_point
@@ -854,8 +866,9 @@ class _BundleProblem:
         # several rays of one point at once: its failing ray could not be told from the
         # others (loop: robust.unlocalisable), the point goes whole
         gone = np.bincount(oq[rows], minlength=n_pt)
-        tied = [prob.point_ids[j] for j in np.flatnonzero((gone >= 2) & (rays == 0))]
+        tied = {prob.point_ids[j] for j in np.flatnonzero((gone >= 2) & (rays == 0))}
         if tied:
+            tied = sorted(tied | self._pop_points("adjust.blunder_not_localised"))
             self.warnings.append(warning(
                 "adjust.blunder_not_localised", "points removed whole (a blunder on one of "
                 "their three rays that could not be told from the others: their normalised "
