@@ -130,17 +130,21 @@ def test_block_names_a_two_ray_check_point_with_a_blunder():
 
 def test_a_bundle_far_from_any_solution_is_refused_not_reported():
     # corners and height chains at 10 % x 1 mm blunders (seed 1): strip chaining fails,
-    # block growing starts far off, and LM stalls with image residuals of 2.6 mm; that was
-    # exit 0 with check errors of kilometres and a self-calibration hint (the 5 % x 0.5 mm
-    # block of session 5 adjusts since block growing chains runs of each strip)
-    from aerotri.errors import NotConvergedError
+    # block growing starts far off, and LM stalls; that was exit 0 with check errors of
+    # kilometres and a self-calibration hint.  Before the loop put back the observations
+    # that fit (issue 23), LM stalled at image residuals of 2.6 mm and the run was refused
+    # as implausible (solution.implausible, above 1 % of the format); it now stalls at
+    # 1.2 mm, below that share, and the verdict refuses it: not converged, naming the
+    # chaining failure as the likely cause, and sigma0 absurd.
     from aerotri.pipeline.block import run_block
     from aerotri.simulation import preset, simulate
 
     sim = simulate(preset("area5", control="corners-chains", blunder_rate=0.1,
                           blunder_mm=1.0, seed=1))
-    with pytest.raises(NotConvergedError, match=r"far from any solution.*start values "
-                       r"\(strip chaining failed at strip\(s\) 1, and block growing") as e:
-        run_block(sim.block)
-    assert e.value.code == "solution.implausible" and e.value.strips == ("1",)
-    assert e.value.figures["residual_rms_mm"] > 1.0
+    run = run_block(sim.block)
+    assert not run.verdict.ok
+    assert {"verdict.not_converged", "verdict.sigma0_absurd"} <= set(run.verdict.codes)
+    (nc,) = [f for f in run.verdict.failures if f.code == "verdict.not_converged"]
+    assert "strip chaining failed at strip(s) 1, and block growing" in nc.message
+    assert nc.strips == ("1",)
+    assert run.accuracy.m_y > 100.0         # what an accepted result would have reported

@@ -259,10 +259,12 @@ class Verdict:
         return "accepted" if self.ok else "FAILED (" + ", ".join(self.codes) + ")"
 
 
-def judge(block, res, options) -> Verdict:
+def judge(block, res, options, chaining_failure=None) -> Verdict:
     """The verdict on adjustment ``res`` of ``block`` (in the frame of the adjustment)
-    with ``options`` (:class:`aerotri.adjust.options.AdjustOptions`)."""
-    out = _convergence(res) + _sigma0(block, res) + _rejection(res)
+    with ``options`` (:class:`aerotri.adjust.options.AdjustOptions`); ``chaining_failure``
+    (a Diagnostic naming the strips whose chaining broke) is named as the likely cause of
+    a non-convergence."""
+    out = _convergence(res, chaining_failure) + _sigma0(block, res) + _rejection(res)
     if res.method == "bundle":
         act = _active(res)
         out += _undetermined(block, res, act) + _behind(res, act)
@@ -274,19 +276,25 @@ def _active(res) -> np.ndarray:
     return np.all(np.isfinite(v), axis=1)
 
 
-def _convergence(res) -> tuple:
+def _convergence(res, chaining_failure=None) -> tuple:
     if res.converged:
         return ()
     max_iter = int(res.iterations)
+    strips = tuple(chaining_failure.strips) if chaining_failure is not None else ()
+    start = ("wrong start values (strip chaining failed"
+             + (" at strip(s) " + ", ".join(strips) if strips else "")
+             + ", and block growing from the models gave them)"
+             if chaining_failure is not None else "wrong start values")
     return (failure("verdict.not_converged",
                     f"not converged: Levenberg-Marquardt stopped at its limit of {max_iter} "
                     f"iterations (cost {res.initial_error:.6g} -> {res.final_error:.6g}, sigma0 "
                     f"{res.sigma0:.2f}); the numbers are those of the last iteration, not a "
-                    "solution.  Likely cause: wrong start values or gross errors; give "
+                    f"solution.  Likely cause: {start} or gross errors; give "
                     "approximate exterior orientations, check the rejected observations, or "
                     "adjust without the robust kernel (--robust none) to see whether it "
-                    "converges", figures={"iterations": res.iterations, "max_iter": max_iter,
-                                          "sigma0": res.sigma0}),)
+                    "converges", strips=strips,
+                    figures={"iterations": res.iterations, "max_iter": max_iter,
+                             "sigma0": res.sigma0}),)
 
 
 def _sigma0(block, res) -> tuple:

@@ -178,7 +178,7 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     check, control = _compare(local, block, res.network, frame)
     notes = notes + more + far_check_warnings(check, res, o.method)
     return BlockRun(local.name, o.method, res, check, control, notes, frame, o,
-                    judge(local, res, o))
+                    judge(local, res, o, failure))
 
 
 def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
