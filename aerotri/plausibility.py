@@ -150,6 +150,8 @@ def check_block(block: Block) -> tuple[Finding, ...]:
     for check in (check_sigmas, check_huge_coordinates, check_image_units, check_focal_length,
                   check_xy_swapped, check_mirrored_ground, check_far_ground_points):
         out += check(block)
+        if check is check_huge_coordinates and any(f.severity is Severity.ERROR for f in out):
+            break         # the geometric checks would only compute on the absurd values
     if any(f.check is Check.XY_SWAPPED for f in out):
         # swapping image x and y is itself a reflection: the ground looks mirrored through it
         out = [f for f in out if f.check is not Check.MIRRORED_GROUND]

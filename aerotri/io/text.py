@@ -119,58 +119,65 @@ def read_csv(path: Path, required, problems: Problems, optional=()):
     """
     file = str(path)
     try:
-        fh = open(path, newline="", encoding="utf-8-sig")  # noqa: SIM115 (closed by with below)
+        raw = Path(path).read_bytes()
     except FileNotFoundError:
         problems.add(f"missing file {path.name}", file)
         return None, None
     except OSError as e:
         problems.add(f"cannot read: {e}", file)
         return None, None
-    with fh:
-        try:
-            text = fh.read()
-        except UnicodeDecodeError as e:
-            problems.add(f"not a CSV file: {e}", file, 1)
-            return None, None
-        fast = _read_plain_csv(text, required, optional)
-        if fast is not None:
-            return fast
-        reader = csv.reader(io.StringIO(text, newline=""))
-        try:
-            header = next(reader)
-        except StopIteration:
-            problems.add(f"empty file; expected the header {','.join(required)}", file, 1)
-            return None, None
-        except (csv.Error, UnicodeDecodeError) as e:
-            problems.add(f"not a CSV file: {e}", file, 1)
-            return None, None
-        header = [h.strip() for h in header]
-        missing = [c for c in required if c not in header]
-        if missing:
-            for c in missing:
-                problems.add(f"missing column '{c}' (header must have {','.join(required)})",
-                             file, 1, c)
-            return None, None
-        names = list(required) + [c for c in optional if c in header]
-        pos = {c: header.index(c) for c in names}
-        width = max(pos.values()) + 1
-        cols = {c: [] for c in names}
-        lines = []
-        prev = reader.line_num
-        try:
-            for row in reader:
-                # the first line of the row (a quoted field may hold line breaks)
-                ln, prev = prev + 1, reader.line_num
-                if not row or all(not v.strip() for v in row):
-                    continue
-                if len(row) < width:
-                    row = row + [""] * (width - len(row))
-                for c in names:
-                    cols[c].append(row[pos[c]].strip())
-                lines.append(ln)
-        except (csv.Error, UnicodeDecodeError) as e:
-            problems.add(f"cannot parse CSV: {e}", file, reader.line_num)
-            return None, None
+    raw = raw[3:] if raw.startswith(b"\xef\xbb\xbf") else raw
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        problems.add(f"not UTF-8 text: byte 0x{raw[e.start]:02x} cannot be decoded (likely "
+                     "cause: a file saved in a legacy code page such as Latin-1 or "
+                     "Windows-1252; save it as UTF-8)", file, raw[: e.start].count(b"\n") + 1)
+        return None, None
+    fast = _read_plain_csv(text, required, optional)
+    if fast is not None:
+        return fast
+    reader = csv.reader(io.StringIO(text, newline=""))
+    try:
+        header = next(reader)
+    except StopIteration:
+        problems.add(f"empty file; expected the header {','.join(required)}", file, 1)
+        return None, None
+    except (csv.Error, UnicodeDecodeError) as e:
+        problems.add(f"not a CSV file: {e}", file, 1)
+        return None, None
+    header = [h.strip() for h in header]
+    missing = [c for c in required if c not in header]
+    if missing:
+        for c in missing:
+            problems.add(f"missing column '{c}' (header must have {','.join(required)})",
+                         file, 1, c)
+        return None, None
+    names = list(required) + [c for c in optional if c in header]
+    pos = {c: header.index(c) for c in names}
+    width = max(pos.values()) + 1
+    cols = {c: [] for c in names}
+    lines = []
+    prev = reader.line_num
+    try:
+        for row in reader:
+            # the first line of the row (a quoted field may hold line breaks)
+            ln, prev = prev + 1, reader.line_num
+            if not row or all(not v.strip() for v in row):
+                continue
+            if len(row) < width:
+                row = row + [""] * (width - len(row))
+            elif len(row) > len(header) and any(v.strip() for v in row[len(header):]):
+                problems.add(f"{len(row)} fields, the header has {len(header)} (likely "
+                             "cause: a decimal comma, or a separator inside an unquoted "
+                             "name)", file, ln)
+                continue
+            for c in names:
+                cols[c].append(row[pos[c]].strip())
+            lines.append(ln)
+    except (csv.Error, UnicodeDecodeError) as e:
+        problems.add(f"cannot parse CSV: {e}", file, reader.line_num)
+        return None, None
     return cols, np.array(lines, dtype=np.int64)
 
 

@@ -172,6 +172,38 @@ def test_non_finite_ground(tmp_path):
     expect_error(d, "expected a finite number", file="ground_points.csv", line=5, field="Y")
 
 
+def test_decimal_comma_row_refused(tmp_path):
+    # a row with more fields than the header would have been read by position: a decimal
+    # comma ("12,5") shifts every field after it
+    rows = _image_rows()
+    rows[5] = "a,p5,12,5,-3,25"
+    d = make_block(tmp_path, image=rows)
+    expect_error(d, "6 fields, the header has 4 (likely cause: a decimal comma",
+                 file="image_points.csv", line=7)
+
+
+def test_trailing_empty_field_accepted(tmp_path):
+    rows = [r + "," for r in _image_rows()]
+    assert len(read_block(make_block(tmp_path, image=rows)).image.point_idx) == 24
+
+
+def test_legacy_code_page_named_with_its_line(tmp_path):
+    d = make_block(tmp_path)
+    f = d / "image_points.csv"
+    lines = f.read_bytes().split(b"\n")
+    lines[9] = lines[9].replace(b"p", "\u00e9".encode("latin-1"), 1)   # line 10: Latin-1
+    f.write_bytes(b"\n".join(lines))
+    expect_error(d, "not UTF-8 text: byte 0xe9", file="image_points.csv", line=10)
+
+
+def test_absurd_coordinate_refused_without_numeric_warnings(tmp_path, recwarn):
+    rows = _image_rows()
+    rows[2] = "a,p2,1.0,1e300"
+    d = make_block(tmp_path, image=rows)
+    expect_error(d, "y = 1e+300 mm is no image coordinate", line=4, field="y")
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
 def test_missing_value_for_role(tmp_path):
     d = make_block(tmp_path,
                    ground=GROUND.replace("p0,control,0.0,0.0,10.0", "p0,control,0.0,0.0,"))
