@@ -260,7 +260,11 @@ def _summary(report) -> list[str]:
     """The adjustment's figures and the point statistics."""
     adj = report["adjustment"]
     parts = ["<h2>Summary</h2>"]
-    summ = [("method", adj["method"]),
+    v = report.get("verdict") or {}
+    status = v.get("status")
+    summ = [("verdict", "-" if status is None else "accepted" if status == "accepted"
+             else "FAILED (" + ", ".join(f["code"] for f in v.get("failures", ())) + ")"),
+            ("method", adj["method"]),
             ("sigma0 (a posteriori, ratio)", _num(adj["sigma0"], ".3f")),
             ("sigma0 (um in the image)", _num(adj["sigma0_um"], ".1f")),
             ("a-priori image sigma (um)", _num(adj["image_sigma_apriori_um"], ".1f"))]

@@ -309,6 +309,7 @@ def test_a_failed_report_says_so_at_its_top(tmp_path):
     html = (rep / "report.html").read_text()
     assert html.index("RESULT FAILED") < html.index("<h2>Summary</h2>")
     assert "verdict.photo_undetermined" in html
+    assert "<td>verdict</td><td class=\"n\">FAILED (verdict.photo_undetermined)</td>" in html
     assert json.loads((rep / "report.json").read_text())["verdict"]["status"] == "failed"
     assert "RESULT FAILED (verdict.photo_undetermined)" in (rep / "summary.txt").read_text()
 
