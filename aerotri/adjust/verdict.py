@@ -180,13 +180,13 @@ def _hint_of(t, sigma0: float, camera, figures):
     film = _film(t)
     if t.supports_calibration:
         return warning("bundle.sigma0_systematic_hint",
-                       f"sigma0 {sigma0:.2f}: the residuals of camera {t.camera} show "
+                       f"sigma0 {sigma0:.2f}: the residuals of camera {t.camera!r} show "
                        f"systematic image errors: {held}, Brown's parameters {sig} are "
                        f"significant and take up at least {100 * t.share:.0f} % of their sum "
                        f"of squares; try --calibrate {t.spec()} (docs/camera.md; --report draws "
                        f"the residuals over the format: {RESIDUAL_PICTURE})",
                        figures=figures)
-    camera_part = (f"the residuals of camera {t.camera} show no lens or sensor pattern a "
+    camera_part = (f"the residuals of camera {t.camera!r} show no lens or sensor pattern a "
                    f"self-calibration could take up (Brown's parameters, {held}, take up "
                    f"{100 * t.share_all:.1f} % of their sum of squares"
                    + (f"; significant but small: {sig}" if sig else ", none significant")
