@@ -67,7 +67,7 @@ def make_block(out: Path, n_points: int, noise_um: float, seed: int) -> dict:
     X = np.c_[xy, z]
     half = np.asarray(cam.format_mm, float) / 2.0
     obs = []
-    for i, pid in enumerate(e.photo_ids):
+    for i in range(len(e.photo_ids)):
         p, v = project_mm(R[i], C[i], X, cam.f_mm, return_ray=True)
         inside = (v[:, 2] < 0) & np.all(np.abs(p) < half, axis=1)
         k = np.flatnonzero(inside)
