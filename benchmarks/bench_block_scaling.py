@@ -259,7 +259,7 @@ def measure(n_photos, a, colmap, rows, notes):
             t_chain = time.perf_counter() - t0 - t_read
             print(f"#   read {t_read:.2f} s, chain {t_chain:.2f} s", flush=True)
             t1 = time.perf_counter()
-            run = run_block(block, ro=opts, initial=net)
+            run = run_block(block, ro=opts, initial=net, engine=a.engine)
             t_adj_cli = time.perf_counter() - t1
             print(f"#   adjust (CLI defaults) {t_adj_cli:.2f} s ({run.result.iterations_total} LM "
                   f"iterations, {len(run.result.rejected)} rejected)", flush=True)
@@ -284,7 +284,8 @@ def measure(n_photos, a, colmap, rows, notes):
             if a.cli_process:
                 t1 = time.perf_counter()
                 exe = shutil.which("aerotri", path=os.path.dirname(sys.executable)) or "aerotri"
-                cp = subprocess.run([exe, "block", str(bdir), "--report", str(work / "report_cli")],
+                cp = subprocess.run([exe, "block", str(bdir), "--report", str(work / "report_cli"),
+                                     "--engine", a.engine],
                                     check=False, capture_output=True, text=True)
                 t_proc = time.perf_counter() - t1
                 if cp.returncode != 0:
@@ -296,7 +297,8 @@ def measure(n_photos, a, colmap, rows, notes):
         for _ in range(a.repeat):
             t1 = time.perf_counter()
             pk, bs, res = peak_rss_during(lambda: adjust_bundle(block, net, reject_threshold=None,
-                                                                covariance="none", robust="none"))
+                                                                covariance="none", robust="none",
+                                                                engine=a.engine))
             runs.append(time.perf_counter() - t1)
             peak_a = max(peak_a, pk)
             base_a = bs
@@ -358,6 +360,8 @@ def main(argv=None):
     ap.add_argument("--no-cli-process", dest="cli_process", action="store_false",
                     help="do not also time `aerotri block` in a fresh process")
     ap.add_argument("--no-colmap", action="store_true")
+    ap.add_argument("--engine", choices=("auto", "gtsam", "schur"), default="auto",
+                    help="the bundle's solver (AdjustOptions.engine) of the aerotri rows")
     ap.add_argument("--init", choices=("chain", "perturbed"), default="chain",
                     help="initial values: aerotri's chaining (and the whole block path), or "
                          "the truth perturbed (LM vs Ceres only; for 20,000 photos)")

@@ -427,9 +427,18 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     cal, cal_options = selfcal if selfcal is not None else (None, None)
     # without rejection the one round is the last: run to convergence, not capped
     problem = _problem_class(o.engine, setup, cal, warnings)
-    adj = problem(prob, cpriors, centre_sigma_m, max_iter, warnings,
-                         o.robust_rounds if reject_threshold is not None else "all",
-                         gnss=setup, cal=cal)
+    rounds = o.robust_rounds if reject_threshold is not None else "all"
+    adj = problem(prob, cpriors, centre_sigma_m, max_iter, warnings, rounds, gnss=setup,
+                  cal=cal)
+    if o.engine == "auto" and not adj.factors_fast():
+        # the compiled block Cholesky cannot take the reduced camera system (SuperLU
+        # would: 384 s against gtsam's 210 s at 20,000 photos, docs/performance.md)
+        warnings.append(note("adjust.engine_auto_gtsam",
+                             f"the reduced camera system of {len(prob.photo_ids)} photos is "
+                             "too large for the Schur engine's block Cholesky: gtsam adjusts "
+                             "this block (faster there)"))
+        adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings, rounds,
+                             gnss=setup, cal=cal)
     loop = adjust_test_reject(adj, robust, reject_threshold, o.max_reject_rounds,
                               o.robust_rounds)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
@@ -647,6 +656,10 @@ class _BundleProblem:
             # its minimum (50 iterations at 1,000 photos); a few expose the blunders
             max_iter = min(max_iter, ROBUST_ROUND_MAX_ITER)
         return max_iter
+
+    def factors_fast(self) -> bool:
+        """gtsam's problem takes any block (the Schur problem's answer differs)."""
+        return True
 
     def point_sigmas(self, idx):
         """Predicted sigmas (k, 3) and covariances (k, 3, 3) of points ``idx``: the check

@@ -540,18 +540,7 @@ class SchurEngine:
         rhs = -(lin.gc - red).reshape(-1)
         n_ph = self.n_photos
         off = self._off_block
-        if self.compiled and not self._chol_too_big:
-            if self._chol is None:
-                old = self._chol_old
-                # a rejection round keeps the symbolic analysis when its pattern holds
-                if old is not None and not old.too_big and old.n == n_ph and old.rebind(
-                        self._block_a, self._block_b):
-                    self._chol = old
-                else:
-                    self._chol = _BlockCholesky(n_ph, self._block_a, self._block_b)
-            if self._chol.too_big:
-                self._chol_too_big, self._chol = True, None
-                return self._reduced(lin, lam)
+        if self.block_cholesky_fits():
             return _Blocks(blocks), rhs, Vinv, Y
         if 6 * n_ph <= DENSE_MAX:
             return self._dense(blocks), rhs, Vinv, Y
@@ -563,6 +552,27 @@ class SchurEngine:
         # symmetric: the CSR arrays are those of the CSC matrix too
         S = sp.csc_matrix((data, self._s_indices, self._s_indptr), shape=(6 * n_ph,) * 2)
         return S, rhs, Vinv, Y
+
+    def block_cholesky_fits(self) -> bool:
+        """Whether the compiled block Cholesky factors the reduced camera system of the
+        current observations (:meth:`set_problem`): False without the compiled kernel, or
+        when its factor would need more than :data:`UPDATE_MAX` block updates (then
+        SuperLU factors it, measured 1.8x slower than gtsam's whole adjustment at 20,000
+        photos).  The symbolic analysis is made once per pattern and kept."""
+        if not self.compiled or self._chol_too_big:
+            return False
+        if self._chol is None:
+            old, n_ph = self._chol_old, self.n_photos
+            # a rejection round keeps the symbolic analysis when its pattern holds
+            if old is not None and not old.too_big and old.n == n_ph and old.rebind(
+                    self._block_a, self._block_b):
+                self._chol = old
+            else:
+                self._chol = _BlockCholesky(n_ph, self._block_a, self._block_b)
+        if self._chol.too_big:
+            self._chol_too_big, self._chol = True, None
+            return False
+        return True
 
     def _inv_points(self, V, lam):
         """(V + lam I)^-1 of every point, (n_pt, 3, 3); pseudo-inverses where singular (a

@@ -36,6 +36,12 @@ class SchurBundleProblem(_BundleProblem):
                                   prob.photo_sigma, len(prob.point_ids))
         self.kernel = "none"
 
+    def factors_fast(self) -> bool:
+        """Whether the engine's compiled block Cholesky takes this block (``auto`` hands
+        it to gtsam otherwise: :meth:`SchurEngine.block_cholesky_fits`)."""
+        self._set(self.kernel)
+        return self.engine.block_cholesky_fits()
+
     def _start_values(self):
         return None                   # no gtsam Values: the engine holds R, C, X
 

@@ -222,6 +222,23 @@ def test_self_calibration_falls_back_to_gtsam():
     np.testing.assert_array_equal(s.network.XYZ_m, g.network.XYZ_m)
 
 
+def test_auto_hands_a_system_too_large_for_the_block_cholesky_to_gtsam(monkeypatch):
+    # at 20,000 photos the factor needs 72 million block updates (> UPDATE_MAX): SuperLU
+    # took 384 s where gtsam took 210 s; auto gives such blocks to gtsam, with a note
+    blk = read_block(ROOT / "sample_blocks" / "demo")
+    net = start_values(blk).network
+    g = run_block(blk, AdjustOptions(engine="gtsam"), initial=net).result
+    fast = run_block(blk, AdjustOptions(), initial=net).result
+    assert "adjust.engine_auto_gtsam" not in codes(fast.warnings)
+    monkeypatch.setattr(E, "UPDATE_MAX", 10)
+    big = run_block(blk, AdjustOptions(), initial=net).result
+    assert "adjust.engine_auto_gtsam" in codes(big.warnings)
+    np.testing.assert_array_equal(big.network.XYZ_m, g.network.XYZ_m)   # gtsam's, bit for bit
+    asked = run_block(blk, AdjustOptions(engine="schur"), initial=net).result
+    assert "adjust.engine_auto_gtsam" not in codes(asked.warnings)        # SuperLU, as asked
+    _compare(g, asked)
+
+
 def test_engine_option_is_validated_and_recorded():
     assert AdjustOptions().engine == "auto"
     assert AdjustOptions(engine="schur").as_dict()["engine"] == "schur"
