@@ -206,6 +206,11 @@ MAX_PHOTO_LABELS = 90
 """Most photo labels on :func:`photo_rms_png` (every k-th beyond)."""
 
 
+MAX_CONTROL_LABELS = 60
+"""Most control points labelled on :func:`control_residuals_png` (the largest residuals
+and the suspects beyond)."""
+
+
 def control_residuals_png(*, XY, dXYZ, points, suspect=(), footprints_xy=(),
                           title: str = "") -> bytes:
     """Control-point residuals (adjusted minus known) as a plan plot, PNG bytes: plan
@@ -265,16 +270,27 @@ def control_residuals_png(*, XY, dXYZ, points, suspect=(), footprints_xy=(),
                 label="suspect or rejected (w-test)", zorder=4)
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), fontsize=8,
                   frameon=False)
-    for (x, yv), p, z in zip(XY, points, dz):
-        label = f"{p}" + (f"\n{100 * z:+.1f}" if np.isfinite(z) else "")
-        ax.annotate(label, (x, yv), xytext=(4, 4), textcoords="offset points", fontsize=6,
-                    color="0.2")
+    # every point labelled on a block with few control points; beyond
+    # MAX_CONTROL_LABELS only the largest residuals and the suspects (thousands of labels
+    # are unreadable and took 24 s to draw at 5,000 photos)
+    size = np.where(np.isfinite(d), np.abs(d), 0.0).max(axis=1)
+    shown = np.arange(len(XY))
+    if len(XY) > MAX_CONTROL_LABELS:
+        shown = np.union1d(np.argsort(-size, kind="stable")[:MAX_CONTROL_LABELS],
+                           np.flatnonzero(sus))[:2 * MAX_CONTROL_LABELS]
+    for k in shown:
+        z = dz[k]
+        label = f"{points[k]}" + (f"\n{100 * z:+.1f}" if np.isfinite(z) else "")
+        ax.annotate(label, tuple(XY[k]), xytext=(4, 4), textcoords="offset points",
+                    fontsize=6, color="0.2")
     ax.ticklabel_format(useOffset=False, style="plain")
     ax.set_aspect("equal")
     ax.autoscale_view()
     ax.set_xlabel("X (m)")
     ax.set_ylabel("Y (m)")
     caption = (f"control-point residuals (adjusted - known): arrows x{scale:g} (plan), "
-               "colour and number = dZ (cm); squares: plan-only control")
+               "colour and number = dZ (cm); squares: plan-only control"
+               + (f"; labels: the {MAX_CONTROL_LABELS} largest residuals and the suspects "
+                  f"of {len(XY)} points" if len(XY) > MAX_CONTROL_LABELS else ""))
     fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=9)
     return to_png(fig)

@@ -85,3 +85,35 @@ def test_nice_length():
     assert nice_length(0.034) == 0.05 and nice_length(0.034, down=True) == 0.02
     assert nice_length(730, down=True) == 500 and nice_length(1000, down=True) == 1000
     assert nice_length(float("nan")) == 1.0
+
+
+def test_control_plot_labels_the_largest_residuals_of_a_large_block(monkeypatch):
+    # thousands of labels are unreadable (and took 24 s at 5,000 photos): beyond
+    # MAX_CONTROL_LABELS the largest residuals and the suspects are labelled
+    pytest.importorskip("matplotlib")
+    import matplotlib.axes
+
+    from aerotri.report import plot
+
+    rng = np.random.default_rng(3)
+    n = 400
+    d = rng.normal(0, 0.02, (n, 3))
+    d[7] = [0.5, 0.0, 0.3]                            # the largest residual
+    suspect = np.zeros(n, bool)
+    suspect[11] = True                                # a suspect with a small residual
+    d[11] = 0.0
+    labels = []
+    orig = matplotlib.axes.Axes.annotate
+    monkeypatch.setattr(matplotlib.axes.Axes, "annotate",
+                        lambda self, text, *a, **k: labels.append(text) or orig(self, text,
+                                                                                 *a, **k))
+    png = plot.control_residuals_png(XY=rng.uniform(0, 1000, (n, 2)), dXYZ=d,
+                                     points=[f"p{k}" for k in range(n)], suspect=suspect)
+    assert png[:4] == b"\x89PNG"
+    names = {t.split("\n")[0] for t in labels}
+    assert len(names) == plot.MAX_CONTROL_LABELS + 1
+    assert {"p7", "p11"} <= names
+    labels.clear()
+    plot.control_residuals_png(XY=rng.uniform(0, 1000, (20, 2)), dXYZ=d[:20],
+                               points=[f"p{k}" for k in range(20)])
+    assert len(labels) == 20                          # a small block: every point
