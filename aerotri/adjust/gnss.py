@@ -508,13 +508,19 @@ class DriftTest:
 
     ``F = ((chi2_shift - chi2_drift) / q) / (chi2_drift / r_drift)``, with ``q`` the number
     of drift parameters (3 per strip) and ``chi2 = sigma0^2 r`` of each solution; under the
-    null hypothesis (no drift) F follows Fisher's F(q, r_drift).
+    null hypothesis (no drift) F follows Fisher's F(q, r_drift).  That compares the two
+    solutions on the same observations only: when their data snooping rejected different
+    observations (a drift the shift model cannot take up is rejected as image blunders,
+    which lowers its chi2), the test is the equivalent one on the drift solution alone,
+    ``F = d^T Sigma_dd^-1 d / q`` with the drifts ``d`` and their a-posteriori covariance
+    (``kind`` ``"wald"``; ``"lr"`` for the chi2 difference).
     """
 
     F: float
     q: int
     redundancy: int
     p_value: float
+    kind: str = "lr"
 
     @property
     def significant(self) -> bool:
@@ -528,12 +534,51 @@ def drift_test(shift, drift) -> DriftTest:
 
     q = 3 * int(np.sum(np.isfinite(drift.gnss.drift_m[:, 0])))
     r = int(drift.redundancy)
+    if not _same_rejections(shift, drift):
+        F = _wald_drifts(drift.gnss, q)
+        if F is not None:
+            return DriftTest(F, q, r, float(fisher.sf(F, q, r)) if r > 0 else 1.0, "wald")
     c_s = float(shift.sigma0) ** 2 * int(shift.redundancy)
     c_d = float(drift.sigma0) ** 2 * r
     if q <= 0 or r <= 0 or not np.isfinite(c_s + c_d) or c_d <= 0:
         return DriftTest(float("nan"), q, r, 1.0)
     F = max(c_s - c_d, 0.0) / q / (c_d / r)
     return DriftTest(float(F), q, r, float(fisher.sf(F, q, r)))
+
+
+def _same_rejections(a, b) -> bool:
+    """Whether two results rejected the same observations (results without the record
+    count as the same)."""
+    ra, rb = getattr(a, "rejected", None), getattr(b, "rejected", None)
+    if ra is None or rb is None:
+        return True
+    return {(x.photo, x.point) for x in ra} == {(x.photo, x.point) for x in rb}
+
+
+def _wald_drifts(g, q: int) -> float | None:
+    """``d^T Sigma^-1 d / q`` of the drifts of corrections ``g`` (their a-posteriori sigmas
+    and correlations); None when they are not all finite or the covariance is singular."""
+    names = list(g.parameter_names)
+    idx, d, s = [], [], []
+    for k, sid in enumerate(g.strip_ids):
+        for a, ax in enumerate("XYZ"):
+            name = f"drift_{ax}[{sid}]"
+            if name in names and np.isfinite(g.drift_m[k, a]):
+                idx.append(names.index(name))
+                d.append(g.drift_m[k, a])
+                s.append(g.drift_sigma_m[k, a])
+    if len(idx) != q or q == 0:
+        return None
+    d, s = np.asarray(d), np.asarray(s)
+    C = np.asarray(g.correlation, float)[np.ix_(idx, idx)]
+    cov = C * np.outer(s, s)
+    if not (np.all(np.isfinite(cov)) and np.all(s > 0)):
+        return None
+    try:
+        x = np.linalg.solve(cov, d)
+    except np.linalg.LinAlgError:
+        return None
+    return float(d @ x) / q
 
 
 def end_sigmas(setup: GnssSetup, cov) -> np.ndarray:

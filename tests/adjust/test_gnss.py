@@ -132,6 +132,49 @@ def test_drift_test_is_fishers_f():
         NS(sigma0=1.2, redundancy=412), drift).significant
 
 
+def test_drift_test_on_different_rejections_is_the_drift_solutions_own():
+    # the shift solution's snooping took out what the drift did to the images: its chi2
+    # fell, and the chi2 difference said "no drift" (F 0.0) on a block drifting 0.3 m per
+    # strip; on different observations the test is d^T Sigma^-1 d / q of the drifts
+    from types import SimpleNamespace as NS
+
+    from scipy.stats import f as fisher
+
+    rng = np.random.default_rng(5)
+    d = rng.normal(0, 1, (2, 3))
+    A = rng.normal(0, 1, (6, 6))
+    cov = A @ A.T + 6 * np.eye(6)
+    s = np.sqrt(np.diag(cov))
+    names = [f"{c}_{a}[{k}]" for k in "12" for c in ("shift", "drift") for a in "XYZ"]
+    corr = np.eye(len(names))
+    at = [names.index(f"drift_{a}[{k}]") for k in "12" for a in "XYZ"]
+    corr[np.ix_(at, at)] = cov / np.outer(s, s)
+    g = NS(strip_ids=("1", "2"), parameter_names=tuple(names), correlation=corr,
+           drift_m=d, drift_sigma_m=s.reshape(2, 3))
+    rej = [NS(photo="a", point=str(k)) for k in range(30)]
+    drift = NS(sigma0=1.0, redundancy=500, gnss=g, rejected=rej[:5])
+    shift = NS(sigma0=0.99, redundancy=480, rejected=rej)
+    t = G.drift_test(shift, drift)
+    expect = d.reshape(-1) @ np.linalg.solve(cov, d.reshape(-1)) / 6
+    assert t.kind == "wald" and t.q == 6
+    assert t.F == pytest.approx(expect, rel=1e-10)
+    assert t.p_value == pytest.approx(fisher.sf(expect, 6, 500), rel=1e-10)
+    same = G.drift_test(NS(sigma0=0.99, redundancy=480, rejected=rej[:5]), drift)
+    assert same.kind == "lr"
+
+
+def test_auto_says_the_data_drift_where_the_shift_model_rejected_the_drift():
+    from aerotri.simulation import preset
+
+    sim = simulate(preset("area5", control="corners", gnss=True, gnss_sigma_xy_m=0.05,
+                          gnss_sigma_z_m=0.08, gnss_shift_m=0.3, gnss_drift_m_per_s=0.005,
+                          gnss_lever_arm_m=(0.0, 0.0, 1.5)))
+    run = run_block(sim.block)
+    (w,) = with_code(run.initial_warnings, "gnss.drift_undetermined")
+    assert w.figure("p_value") < 1e-3                # was F 0.0, p 1.0: "not significant"
+    assert not run.verdict.ok                         # the shift solution carries the drift
+
+
 def test_noise_free_recovery():
     cfg = SimulationConfig(control="corners-chains", imu=True, sigma_mm=0.0,
                            imu_sigma_deg=0.0, imu_boresight_deg=(0.05, -0.03, 0.1),
