@@ -37,6 +37,7 @@ COMMANDS = {
     "montecarlo": ("aerotri.cli.montecarlo", "montecarlo",
                    "Monte Carlo study of a design (serial or on Dask)."),
     "batch": ("aerotri.cli.batch", "batch", "Many blocks through the block adjustment."),
+    "measure": ("aerotri.cli.measure", "measure", "Tie points measured from the photographs."),
 }
 
 

@@ -237,6 +237,8 @@ REPLACEABLE_KINDS = {
     "batch": ("summary.json", (), REPLACEABLE_SUFFIXES, "an aerotri batch output"),
     "simulation": ("truth/README", ("truth",), (".toml", ".csv", ".tif"),
                    "an aerotri simulation"),
+    "measure": ("measure.json", (), (".toml", ".csv", ".json"),
+                "a block written by aerotri measure"),
 }
 """What :func:`atomic_dir` may replace, by kind: (the file that marks such a directory,
 the subdirectories it may hold, the suffixes of its files, what it is called in a
