@@ -11,6 +11,7 @@ matches are read back pair by pair.
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 from dataclasses import dataclass
@@ -68,6 +69,10 @@ def _quiet():
     # COLMAP logs every image through glog on stderr; the progress bar says enough
     os.environ.setdefault("GLOG_minloglevel", "2")
     logging.getLogger("pycolmap").setLevel(logging.WARNING)
+    import pycolmap
+
+    with contextlib.suppress(AttributeError, TypeError):
+        pycolmap.logging.minloglevel = 2  # warnings and errors only
 
 
 def extract(database: Path, image_dir: Path, names: list[str], settings: SiftSettings):

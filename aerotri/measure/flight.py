@@ -7,9 +7,10 @@ as the receiver gives them.
 Strips from the track: the photos of each camera (a camera is one flight) in time order
 (name order without times); the heading of every leg between successive photos; a strip is
 a run of legs whose headings stay within ``turn_deg`` of the run's mean heading and whose
-lengths stay below ``gap_factor`` times the median leg.  A leg alone between two runs is a
-turn: its photos belong to the runs on either side.  A photo where two runs meet is the
-last photo of the first run; a photo in no run (between two turns) is a strip of its own.
+lengths stay below ``gap_factor`` times the median leg.  A run of one leg more than
+``turn_deg`` off the flight's main axis (the length-weighted axial mean of the legs) is a
+turn: its photos belong to the runs on either side.  Longer runs claim their photos first
+(a photo where two runs meet goes to the longer); a photo in no run is a strip of its own.
 """
 
 from __future__ import annotations
@@ -87,6 +88,16 @@ def _runs(xy: np.ndarray, turn_deg: float, gap_factor: float) -> list[list[int]]
     return runs
 
 
+def _axis_offset(xy: np.ndarray, runs) -> np.ndarray:
+    """Angle of each run's mean heading from the flight's main axis (mod 180 deg), rad."""
+    legs = np.diff(xy, axis=0)
+    length = np.hypot(legs[:, 0], legs[:, 1])
+    heading = np.arctan2(legs[:, 1], legs[:, 0])
+    axis = 0.5 * np.angle(np.sum(length * np.exp(2j * heading)))
+    mean = np.array([np.angle(np.mean(np.exp(1j * heading[r]))) for r in runs])
+    return np.abs(0.5 * np.angle(np.exp(2j * (mean - axis))))
+
+
 def strips_from_track(xy_m, order, turn_deg: float = 30.0,
                       gap_factor: float = 3.0) -> list[list[int]]:
     """Strips (lists of photo indices in flight order) of one flight (module docstring).
@@ -101,15 +112,20 @@ def strips_from_track(xy_m, order, turn_deg: float = 30.0,
     order = list(order)
     xy = np.asarray(xy_m, float)[order]
     runs = _runs(xy, turn_deg, gap_factor)
-    long_runs = [r for r in runs if len(r) >= 2]
+    if runs:
+        off = _axis_offset(xy, runs)
+        # a run of one leg across the main axis is a turn; longer runs claim photos first
+        keep = [k for k, r in enumerate(runs) if len(r) >= 2 or off[k] <= np.radians(turn_deg)]
+        keep.sort(key=lambda k: (-len(runs[k]), off[k]))
+        runs = [runs[k] for k in keep]
     taken = np.zeros(len(order), bool)
     strips: list[list[int]] = []
-    for r in long_runs:
+    for r in runs:
         photos = [k for k in range(r[0], r[-1] + 2) if not taken[k]]
         taken[photos] = True
-        strips.append(photos)
-    # photos left (turns and lone photos): a turn leg's photo joins nothing; alone it is a strip
-    for k in np.flatnonzero(~taken):
-        strips.append([int(k)])
+        if photos:
+            strips.append(photos)
+    # photos left (at turns): each a strip of its own
+    strips += [[int(k)] for k in np.flatnonzero(~taken)]
     strips.sort(key=lambda s: s[0])
     return [[order[k] for k in s] for s in strips]

@@ -6,10 +6,15 @@ two share: the right photo's centre lies at ``c + bvec`` in the left one (``c`` 
 centre).  With ``u = bvec / |bvec|`` and ``n`` perpendicular to it, the standard positions
 of :func:`aerotri.study.pairs.standard_positions` are ``c + s u + t n`` for the layout's
 columns ``s`` (0, b/2, b; 0, b/3, 2b/3, b) and rows ``t`` (-d, 0, d; -d, -d/3, d/3, d),
-``d = band`` times the half extent of the frame across the base (the measured band).
+``d = band`` times the half extent of the frame across the base (the measured band:
+0.85; a position without a point is moved toward the strip axis, to 0.65 and then 0.45,
+as an operator moves a point off a field without texture).
 
-For each position the tracks the model shares that lie within ``radius`` (0.45 of the
-layout's smallest spacing) of it, in the left photo, are candidates; the best is the one
+For each position the tracks the model shares that lie within ``radius`` of it in the left
+photo are candidates (0.45 of the 16-point layout's smallest spacing, at least a tenth of
+the shorter frame side: with a short base the positions are areas, as the von Gruber
+areas of a plotter operator); each track serves one position of a model (the position
+with the best candidate chooses first); the best is the one
 with the lowest ``distance / radius - 0.25 min(rays - 2, 4)``: a track on more photos
 (triple overlap, neighbouring strips) is preferred over a nearer one of two rays when it
 is at most a quarter radius farther per extra ray (up to four).
@@ -25,7 +30,10 @@ from aerotri.study.pairs import standard_positions
 
 LAYOUTS = (6, 9, 12, 16)
 BAND = 0.85
+BANDS = (BAND, 0.65, 0.45)
 RAY_BONUS = 0.25
+RADIUS_FRAME = 0.1
+N_POSITIONS = len(standard_positions(1.0, 1.0)[0])  # the union of the layouts
 
 
 @dataclass(frozen=True)
@@ -85,20 +93,28 @@ def select_model(tracks, rays, a: int, b: int, size_px) -> ModelPoints:
     common, xa, xb = common_tracks(tracks, a, b)
     nan = np.full(2, np.nan)
     if len(common) < 2:
-        return ModelPoints(a, b, nan, len(common), np.full(22, -1),
+        return ModelPoints(a, b, nan, len(common), np.full(N_POSITIONS, -1),
                            {k: 0 for k in LAYOUTS})
     base = np.median(xa - xb, axis=0)
-    pos, subsets = positions_px(base, size_px)
-    # spacing of the densest layout (16: b/3 and 2d/3) bounds the search radius
-    spacing = min(np.hypot(*base) / 3.0, np.linalg.norm(pos[subsets[16][4]]
-                                                        - pos[subsets[16][0]]))
-    radius = 0.45 * max(spacing, 1.0)
-    d = np.linalg.norm(xa[None, :, :] - pos[:, None, :], axis=2)  # positions x tracks
-    score = d / radius - RAY_BONUS * np.minimum(rays[common] - 2, 4)[None, :]
-    score[d > radius] = np.inf
-    best = np.argmin(score, axis=1)
-    ok = np.isfinite(score[np.arange(len(pos)), best])
-    chosen = np.where(ok, common[best], -1)
+    chosen = np.full(N_POSITIONS, -1)
+    free = np.ones(len(common), bool)
+    for band in BANDS:  # a position with no point moves toward the strip axis
+        pos, subsets = positions_px(base, size_px, band)
+        # spacing of the densest layout (16: b/3 and 2d/3) bounds the search radius, and a
+        # tenth of the shorter frame side keeps it useful when the base is short
+        spacing = min(np.hypot(*base) / 3.0, np.linalg.norm(pos[subsets[16][4]]
+                                                            - pos[subsets[16][0]]))
+        radius = max(0.45 * spacing, RADIUS_FRAME * min(size_px))
+        d = np.linalg.norm(xa[None, :, :] - pos[:, None, :], axis=2)  # positions x tracks
+        score = d / radius - RAY_BONUS * np.minimum(rays[common] - 2, 4)[None, :]
+        score[(d > radius) | ~free[None, :]] = np.inf
+        score[chosen >= 0] = np.inf
+        for k in np.argsort(score.min(axis=1)):  # the best-served position first
+            j = int(np.argmin(score[k]))
+            if np.isfinite(score[k, j]):
+                chosen[k] = common[j]
+                free[j] = False
+                score[:, j] = np.inf  # one position per track in a model
     filled = {k: int(np.sum(chosen[subsets[k]] >= 0)) for k in LAYOUTS}
     return ModelPoints(a, b, base, len(common), chosen, filled)
 

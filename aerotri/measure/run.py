@@ -12,7 +12,7 @@ import contextlib
 import re
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,10 +20,12 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from aerotri.diagnostics import Diagnostic, note, warning
-from aerotri.errors import AerotriError
+from aerotri.errors import AerotriError, OutputPathError
+from aerotri.io.atomic import replace_problem
 from aerotri.io.exif import PhotoExif, list_images, read_exif
 from aerotri.io.measured import MeasuredBlock, MeasuredCamera, write_measured
 from aerotri.measure import features
+from aerotri.measure.axes import orient
 from aerotri.measure.flight import project, strips_from_track
 from aerotri.measure.gruber import LAYOUTS, layout_tracks, select_model, spread_tracks
 from aerotri.measure.options import MeasureOptions, parse_points
@@ -196,6 +198,9 @@ def measure(images, out, opts: MeasureOptions | None = None, workdir=None, given
     """
     opts = opts or MeasureOptions()
     parse_points(opts.points)
+    problem = replace_problem(Path(out).resolve(), "measure")
+    if problem:  # before any work, not after the matching
+        raise OutputPathError(f"{out}: {problem}")
     given = given or {}
     t = {"start": time.perf_counter()}
     files, exif = read_photos(images, progress)
@@ -213,11 +218,21 @@ def measure(images, out, opts: MeasureOptions | None = None, workdir=None, given
         kp, matches, _ = match_block(files, plan.pairs, opts, Path(wd), progress)
     t["matching"] = time.perf_counter()
     tracks = build_tracks(kp, matches)
+    tracks, strips, turned = orient(tracks, strips, [c.id for c in cam_of],
+                                    [c.height_px for c in cam_of])
+    cams = {k: (replace(c, width_px=c.height_px, height_px=c.width_px) if k in turned else c)
+            for k, c in cams.items()}
+    cam_of = [cams[c.id] for c in cam_of]
     sizes = [(c.width_px, c.height_px) for c in cam_of]
     chosen, models = choose_points(tracks, strips, plan, matches, sizes, opts)
     t["tracks"] = time.perf_counter()
+    if turned:
+        diags.append(note("measure.turned", f"camera(s) {', '.join(sorted(turned))} "
+                          "turned by 90 degrees: their strips overlap along image rows, and "
+                          "x must run along the flight; measurements are (H - row, column) "
+                          "of the turned H x W frame", figures={"cameras": len(turned)}))
     return _finish(out, opts, exif, ids, cams, cam_of, crs, gnss, strips, plan, matches,
-                   tracks, chosen, models, diags, t)
+                   tracks, chosen, models, diags, t, turned)
 
 
 def _given_strips(strips, ids):
@@ -245,7 +260,7 @@ def _workdir(workdir):
 
 
 def _finish(out, opts, exif, ids, cams, cam_of, crs, gnss, strips, plan, matches, tracks,
-            chosen, models, diags, t) -> MeasureResult:
+            chosen, models, diags, t, turned) -> MeasureResult:
     labels = components(chosen, len(ids))
     n_comp = int(labels.max()) + 1 if len(labels) else 0
     diags = diags + model_diagnostics(models, ids, None)
@@ -266,6 +281,7 @@ def _finish(out, opts, exif, ids, cams, cam_of, crs, gnss, strips, plan, matches
     secs = {"flight": t["flight"] - t["start"], "matching": t["matching"] - t["flight"],
             "tracks": t["tracks"] - t["matching"]}
     summary = {"photos": len(ids), "points_option": opts.points,
+               "turned_cameras": sorted(turned),
                "pairs_planned": {k: plan.count(k) for k in ("model", "triple", "cross")},
                "pairs_verified": len(matches), "tracks": tracks.n_tracks,
                "tracks_inconsistent": tracks.n_inconsistent, "points": chosen.n_tracks,
@@ -278,7 +294,9 @@ def _finish(out, opts, exif, ids, cams, cam_of, crs, gnss, strips, plan, matches
                "warnings": [d.as_dict() for d in diags]}
     mb = MeasuredBlock(
         name=Path(out).name, description=f"measured by aerotri measure from {len(ids)} "
-        "photographs (SIFT, matching and verification by pycolmap)",
+        "photographs (SIFT, matching and verification by pycolmap)"
+        + (f"; camera(s) {', '.join(sorted(turned))} turned by 90 degrees (col, row = "
+           "H - row, column of the photograph)" if turned else ""),
         cameras=tuple(cams.values()), photos=ids, photo_camera=[c.id for c in cam_of],
         strips=strip_list, obs_photo=chosen.photo,
         obs_point=np.array([f"t{k + 1}" for k in chosen.track], dtype=object),

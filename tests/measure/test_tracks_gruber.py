@@ -94,9 +94,10 @@ def test_every_layout_is_filled_near_its_positions_and_multi_ray_points_win():
 
 
 def test_a_three_ray_track_wins_within_a_quarter_radius_only():
-    # positions of a 400 px base: radius 0.45 * min(133, 2 * 0.85 * 900 / 3) = 60 px;
-    # a two-ray track on the 6-point position (1200, 900), a three-ray one dx px away
-    for dx, winner in ((10.0, 1), (25.0, 0)):
+    # positions of a 400 px base: radius max(0.45 * min(133, 2 * 0.85 * 900 / 3), 0.1 *
+    # 1800) = 180 px; a two-ray track on the 6-point position (1200, 900), a three-ray one
+    # dx px away wins when dx < 180 / 4
+    for dx, winner in ((40.0, 1), (50.0, 0)):
         left = np.array([[1200.0, 900.0], [1200.0 + dx, 900.0]])
         track = np.array([0, 0, 1, 1, 1])
         photo = np.array([0, 1, 0, 1, 2])
