@@ -64,7 +64,19 @@ def test_the_block_is_measured_written_and_read_back(measured):
     assert all(m["filled"]["6"] >= 5 and m["filled"]["9"] >= 8 for m in detail)
     assert res.models_complete["6"] >= 1
     cam = b.cameras["DJI_FC350"]
-    assert cam.model.image_size_px == (600, 450)
+    # the strips overlap along the rows of these photos: the camera is turned so that x runs
+    # along the flight (a 450 x 600 frame), and every model's parallax is positive along x
+    assert cam.model.image_size_px == (450, 600)
+    assert "measure.turned" in [d.code for d in res.diagnostics]
+    for s in b.strips:
+        for left, right in zip(s.photos[:-1], s.photos[1:]):
+            il, ir = (b.image.photo_ids.index(p) for p in (left, right))
+            pl = dict(zip(b.image.point_idx[b.image.photo_idx == il],
+                          b.image.xy_mm[b.image.photo_idx == il, 0]))
+            pr = dict(zip(b.image.point_idx[b.image.photo_idx == ir],
+                          b.image.xy_mm[b.image.photo_idx == ir, 0]))
+            common = sorted(set(pl) & set(pr))
+            assert np.median([pl[k] - pr[k] for k in common]) > 0
     # the 35 mm equivalent of the downscaled copy: 4 times the full image's 2.6 um
     assert cam.model.pixel_size_mm == pytest.approx(4 * 0.0026032, rel=1e-4)
     assert (out / "gnss.csv").is_file() and (out / "measure.json").is_file()
@@ -74,8 +86,8 @@ def test_the_block_is_measured_written_and_read_back(measured):
 def test_observations_lie_in_the_frames_and_tracks_are_consistent(measured):
     _, out = measured
     b = read_block(out)
-    m = b.measured.xy
-    assert np.all((m[:, 0] >= 0) & (m[:, 0] <= 600) & (m[:, 1] >= 0) & (m[:, 1] <= 450))
+    m = b.measured.xy  # in the turned 450 x 600 frame
+    assert np.all((m[:, 0] >= 0) & (m[:, 0] <= 450) & (m[:, 1] >= 0) & (m[:, 1] <= 600))
     key = b.image.point_idx.astype(np.int64) * 100 + b.image.photo_idx
     assert len(np.unique(key)) == len(key)  # one observation per photo per point
 
