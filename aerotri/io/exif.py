@@ -45,7 +45,7 @@ _GPS_DOP, _GPS_HPOS_ERROR = 11, 31
 class ExifError(AerotriError):
     """A photograph that cannot be read, or whose EXIF cannot give what is needed."""
 
-    def __init__(self, message: str, code: str = "measure.exif"):
+    def __init__(self, message: str, code: str = "measure.unreadable"):
         super().__init__(message, code=code)
 
 
