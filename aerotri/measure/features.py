@@ -111,6 +111,13 @@ def match(database: Path, names: list[str], pairs: np.ndarray, settings: SiftSet
                                verification_options=vopt, device=pycolmap.Device.cpu)
 
 
+def _config_name(pycolmap, config) -> str:
+    try:
+        return pycolmap.TwoViewGeometryConfiguration(int(config)).name
+    except (TypeError, ValueError, AttributeError):
+        return str(config).split(".")[-1]
+
+
 def read_features(database: Path, names: list[str], pairs: np.ndarray):
     """Keypoints of every photo and verified matches of every listed pair.
 
@@ -144,10 +151,9 @@ def read_features(database: Path, names: list[str], pairs: np.ndarray):
             m = np.asarray(tvg.inlier_matches, int).reshape(-1, 2)
             if len(m) == 0:
                 continue
-            if pycolmap.should_swap_image_pair(ia, ib):  # stored as (ib, ia)? read is (ia, ib)
-                pass
+            # read_two_view_geometry(ia, ib) gives the matches in the order asked for
             matches[(int(a), int(b))] = m
-            config[(int(a), int(b))] = str(tvg.config).split(".")[-1]
+            config[(int(a), int(b))] = _config_name(pycolmap, tvg.config)
         return keypoints, matches, config
     finally:
         db.close()

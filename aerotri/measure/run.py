@@ -12,6 +12,7 @@ import contextlib
 import re
 import tempfile
 import time
+from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -215,7 +216,7 @@ def measure(images, out, opts: MeasureOptions | None = None, workdir=None, given
     plan = plan_pairs(xyz_plan[:, :2], radius, strips, opts.neighbours, opts.min_overlap)
     t["flight"] = time.perf_counter()
     with _workdir(workdir) as wd:
-        kp, matches, _ = match_block(files, plan.pairs, opts, Path(wd), progress)
+        kp, matches, configs = match_block(files, plan.pairs, opts, Path(wd), progress)
     t["matching"] = time.perf_counter()
     tracks = build_tracks(kp, matches)
     tracks, strips, turned = orient(tracks, strips, [c.id for c in cam_of],
@@ -231,6 +232,7 @@ def measure(images, out, opts: MeasureOptions | None = None, workdir=None, given
                           "turned by 90 degrees: their strips overlap along image rows, and "
                           "x must run along the flight; measurements are (H - row, column) "
                           "of the turned H x W frame", figures={"cameras": len(turned)}))
+    t["verified_by"] = dict(Counter(configs.values()))
     return _finish(out, opts, exif, ids, cams, cam_of, crs, gnss, strips, plan, matches,
                    tracks, chosen, models, diags, t, turned)
 
@@ -283,7 +285,8 @@ def _finish(out, opts, exif, ids, cams, cam_of, crs, gnss, strips, plan, matches
     summary = {"photos": len(ids), "points_option": opts.points,
                "turned_cameras": sorted(turned),
                "pairs_planned": {k: plan.count(k) for k in ("model", "triple", "cross")},
-               "pairs_verified": len(matches), "tracks": tracks.n_tracks,
+               "pairs_verified": len(matches), "pairs_verified_by": t["verified_by"],
+               "tracks": tracks.n_tracks,
                "tracks_inconsistent": tracks.n_inconsistent, "points": chosen.n_tracks,
                "observations": len(chosen.track), "models": len(models),
                "models_complete": complete, "components": n_comp, "seconds": secs,
