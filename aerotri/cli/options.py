@@ -11,6 +11,7 @@ from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
 from aerotri.adjust.options import (
     COVARIANCES,
     DEFAULT_ROBUST,
+    ENGINES,
     GNSS_MODES,
     MODEL_COVARIANCES,
     AdjustOptions,
@@ -225,6 +226,11 @@ def adjust_options(*names: str, method_flag: str = "--method"):
                  "(docs/gnss.md)."),
         "calibrate": calibrate_options,
         "crs": crs_opt,
+        "engine": click.option(
+            "--engine", type=click.Choice(ENGINES), default=d["engine"], show_default=True,
+            help="Bundle solver: schur (points eliminated, the reduced camera system "
+                 "factored), gtsam (the factor graph), auto = schur unless GNSS/IMU or "
+                 "self-calibration need gtsam (docs/performance.md)."),
     }
     bad = [n for n in names if n not in table]
     if bad:
@@ -234,7 +240,7 @@ def adjust_options(*names: str, method_flag: str = "--method"):
 
 CALIBRATE_PARAMS = ("calibrate_spec", "ap_prior_mm", "ap_select", "ap_per")
 ADJUST_PARAMS = ("method", "robust", "reject_threshold", "covariance", "model_covariance",
-                 "centre_sigma_m", "gnss", "crs")
+                 "centre_sigma_m", "gnss", "crs", "engine")
 
 
 def adjust_from(params: dict, **changes) -> AdjustOptions:
@@ -252,9 +258,9 @@ def adjust_from(params: dict, **changes) -> AdjustOptions:
 
 
 def quiet() -> bool:
-    """``-q`` given to the ``aerotri`` group."""
+    """``-q`` given before or after the sub-command (:mod:`aerotri.cli.output`)."""
     ctx = click.get_current_context(silent=True)
-    return bool(ctx and ctx.find_root().params.get("quiet", 0) > 0)
+    return bool(ctx and (ctx.find_root().params.get("quiet") or 0) > 0)
 
 
 def load_block(path):
@@ -286,7 +292,8 @@ def calibrate_options(f):
                      help="Self-calibration: none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 b2), "
                           "ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
                           "brown:k1,k2,p1,p2), per camera."),
-        click.option("--ap-prior", "ap_prior_mm", type=float, default=PRIOR_MM,
+        click.option("--ap-prior", "ap_prior_mm", type=click.FloatRange(min=0, min_open=True),
+                     default=PRIOR_MM,
                      show_default=True,
                      help="A-priori sigma of every additional parameter, as its displacement "
                           "(mm) at the reference radius (Brown r0, Ebner grid spacing)."),
