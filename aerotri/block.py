@@ -56,6 +56,10 @@ class Camera:
     tolerance_um : float or None
         Fiducial residual above which a mark is flagged; None: 1.5 pixels
         (:func:`aerotri.camera.interior_orientation`).
+    calibrated : bool
+        False: f, the principal point and the distortion are nominal (a camera read from
+        EXIF by ``aerotri measure``), not a calibration; the bundle's default
+        self-calibrates such a camera (:func:`aerotri.adjust.selfcal.resolve_calibration`).
     """
 
     id: str
@@ -68,8 +72,10 @@ class Camera:
     transformation: Transformation = Transformation.AFFINE
     fit_direction: FitDirection = FitDirection.PIXEL_TO_PHOTO
     tolerance_um: float | None = None
+    calibrated: bool = True
 
     def __post_init__(self):
+        object.__setattr__(self, "calibrated", bool(self.calibrated))
         for name in ("f_mm", "x0_mm", "y0_mm", "sigma_mm"):
             v = getattr(self, name)
             if not np.isfinite(v):

@@ -12,7 +12,7 @@ import math
 from dataclasses import asdict, dataclass, fields, replace
 
 from aerotri.adjust.robust import ROBUST_KERNELS
-from aerotri.adjust.selfcal import SelfCalOptions
+from aerotri.adjust.selfcal import AUTO_CALIBRATE, SelfCalOptions
 
 METHODS = ("bundle", "independent-models")
 """Block adjustment: the bundle (collinearity of every image ray) or independent models
@@ -71,7 +71,10 @@ class AdjustOptions:
         Per-strip corrections of gnss.csv positions (bundle; ignored without gnss.csv);
         None: GNSS/IMU not used at all.
     calibrate : SelfCalOptions or None
-        Self-calibration of the bundle (None, or spec ``none``: the plain bundle).
+        Self-calibration of the bundle (None, or spec ``none``: the plain bundle); default
+        ``auto`` (:data:`aerotri.adjust.selfcal.AUTO_CALIBRATE`): the cameras the block
+        marks uncalibrated are self-calibrated, a block of calibrated cameras gets the
+        plain bundle (:func:`aerotri.adjust.selfcal.resolve_calibration`).
     crs : str or None
         Overrides the block's ground CRS.
     max_iter : int
@@ -91,7 +94,7 @@ class AdjustOptions:
     model_covariance: str = "intersection"
     centre_sigma_m: float | None = None
     gnss: str | None = "auto"
-    calibrate: SelfCalOptions | None = None
+    calibrate: SelfCalOptions | None = AUTO_CALIBRATE
     crs: str | None = None
     max_iter: int = 50
     max_reject_rounds: int = 10
@@ -124,7 +127,7 @@ class AdjustOptions:
         cal = self.calibrate
         if cal is not None and cal.spec.strip().lower() in ("", "none"):
             object.__setattr__(self, "calibrate", None)
-        if self.calibrate is not None and self.method != "bundle":
+        if self.calibrate is not None and not self.calibrate.auto and self.method != "bundle":
             raise ValueError("self-calibration (--calibrate) needs the bundle method")
 
     @property
@@ -153,6 +156,8 @@ class AdjustOptions:
             c = self.calibrate
             d["calibrate"] = {"spec": c.spec, "prior_mm": c.prior_mm, "select": c.select.value,
                               "per": c.per.value, "t_min": c.t_min, "corr_max": c.corr_max}
+            if c.cameras is not None:
+                d["calibrate"]["cameras"] = list(c.cameras)
         if isinstance(self.covariance, tuple):
             d["covariance"] = list(self.covariance)
         return d

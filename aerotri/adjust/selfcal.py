@@ -34,7 +34,7 @@ from aerotri.adjust.calibration import (
     jacobian,
     model_for_camera,
 )
-from aerotri.diagnostics import warning
+from aerotri.diagnostics import note, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.robust import sigma0 as sigma0_of
 
@@ -53,6 +53,15 @@ alike, so that it regularises without biasing."""
 SIGMA0_WARN = 1.3
 """sigma0 of the self-calibrated block above which the output warns that its remaining
 errors are not what block-invariant parameters model."""
+AUTO = "auto"
+"""``--calibrate`` default: :data:`AUTO_SPEC` for the cameras the block marks uncalibrated
+(``calibrated = false``), none for the others (:func:`resolve_calibration`)."""
+AUTO_SPEC = "brown:k1,k2,p1,p2"
+"""What ``auto`` estimates for an uncalibrated camera: radial (k1, k2) and decentring (p1,
+p2) distortion.  The principal distance and point stay at their nominal values: with nadir
+photos over flat ground and GNSS centres they are nearly inseparable from the flying height
+and the centres (docs/measure.md).  On odm_dji_block all four are significant for both
+cameras (FC350 k1 t = -78, k2 t = 349) and the residuals drop to about a pixel."""
 MAX_PASSES = 3
 """Most adjustments of the selection: all parameters, then those the backward elimination
 on that solution keeps (:func:`to_drop`), and once more if that adjustment still drops one
@@ -102,6 +111,8 @@ class SelfCalOptions:
         Thresholds of the tests (:data:`T_MIN`, :data:`CORR_MAX`).
     per : Per
         One parameter set per camera (default) or per strip.
+    cameras : tuple of str or None
+        The cameras calibrated; None: every camera of the block.
     """
 
     spec: str = "none"
@@ -110,13 +121,61 @@ class SelfCalOptions:
     t_min: float = T_MIN
     corr_max: float = CORR_MAX
     per: Per = Per.CAMERA
+    cameras: tuple[str, ...] | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "select", Select(self.select))
         object.__setattr__(self, "per", Per(self.per))
+        if self.cameras is not None:
+            object.__setattr__(self, "cameras", tuple(str(c) for c in self.cameras))
         if not (np.isfinite(self.prior_mm) and self.prior_mm > 0):
             raise CalibrationSpecError(f"the a-priori sigma of the additional parameters must "
                                        f"be > 0 mm, got {self.prior_mm}")
+
+    @property
+    def auto(self) -> bool:
+        """The default: decided per camera by :func:`resolve_calibration`."""
+        return self.spec.strip().lower() == AUTO
+
+
+AUTO_CALIBRATE = SelfCalOptions(AUTO)
+"""The default self-calibration of :class:`aerotri.adjust.options.AdjustOptions`."""
+
+
+def resolve_calibration(block, calibrate: SelfCalOptions | None, method: str = "bundle"):
+    """The self-calibration to run on ``block``: ``calibrate`` itself unless it is ``auto``.
+
+    ``auto`` calibrates the cameras with ``calibrated = false`` (nominal EXIF values, as
+    ``aerotri measure`` writes them) by :data:`AUTO_SPEC`, each with its own parameters,
+    and leaves calibrated cameras as they are: a block of calibrated cameras gets the plain
+    bundle, exactly as with ``--calibrate none``.
+
+    Returns
+    -------
+    (SelfCalOptions or None, tuple of Diagnostic)
+        The options (None: no self-calibration) and the note saying what ``auto`` chose.
+    """
+    if calibrate is None or not calibrate.auto:
+        return calibrate, ()
+    nominal = tuple(c for c, cam in block.cameras.items() if not cam.calibrated)
+    if not nominal:
+        return None, ()
+    figures = {"n_cameras": len(nominal)}
+    if method != "bundle":
+        return None, (note("selfcal.auto_not_possible",
+                           f"camera{'s' if len(nominal) > 1 else ''} {', '.join(nominal)} "
+                           f"{'are' if len(nominal) > 1 else 'is'} not calibrated "
+                           "(block.toml calibrated = false) but the independent-model method "
+                           "cannot self-calibrate: adjust with the bundle (the default) to "
+                           f"estimate {AUTO_SPEC}", figures=figures),)
+    which = ", ".join(nominal)
+    return replace(calibrate, spec=AUTO_SPEC, cameras=nominal), (note(
+        "selfcal.auto",
+        f"camera{'s' if len(nominal) > 1 else ''} {which} "
+        f"{'are' if len(nominal) > 1 else 'is'} not calibrated (block.toml calibrated = "
+        f"false: nominal values from EXIF): self-calibrating {AUTO_SPEC} (radial and "
+        "decentring distortion) per camera; --calibrate none adjusts without, --calibrate "
+        "MODEL:p,q chooses the parameters", figures=figures),)
 
 
 # --- the hook object the bundle calls ---------------------------------------------------
@@ -526,13 +585,13 @@ def groups_for_block(block, options: SelfCalOptions):
     """The parameter sets of a block: (group -> APModel, group -> f_mm, photo -> group or
     None).  Per camera the group is the camera id; per strip ``"<camera> strip <id>"``
     for every camera of every strip (a photo in two strips takes its first)."""
-    models = models_for_block(block, options.spec)
+    models = models_for_block(block, options.spec, options.cameras)
     if options.per is Per.CAMERA:
         return models, {c: block.cameras[c].f_mm for c in models}, None
     photo_group, out, f_mm = {}, {}, {}
     for s in block.strips:
         for p in s.photos:
-            if p in photo_group:
+            if p in photo_group or block.photo_camera[p] not in models:
                 continue
             cid = block.photo_camera[p]
             g = f"{cid} strip {s.id}"

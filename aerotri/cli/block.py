@@ -66,6 +66,7 @@ def block(block, json_path, csv_path, report_dir, **params):
             click.echo(f"[{time.perf_counter() - t0:7.1f} s] {msg}", err=True)
 
     run = run_block(b, options, ro=ro, progress=progress)
+    options = run.options  # --calibrate auto resolved for this block
     rep = run.report(b, provenance=provenance(block, {**options.as_dict(),
                                                        "ro": asdict(ro)}))
     if json_path is not None:

@@ -69,9 +69,9 @@ def measure(images, out, points, cross_points, camera_file, neighbours, max_feat
                f"connected group(s); models with all 6/9/12/16 standard points: "
                f"{mc['6']}/{mc['9']}/{mc['12']}/{mc['16']} of {res.models}; "
                f"{sum(res.seconds.values()):.0f} s")
-    # the cameras are written without distortion: the adjustment must calibrate them
-    click.echo(f"next: aerotri block {res.out} --calibrate brown:k1,k2,p1,p2 "
-               "(the lens distortion is left to the self-calibration; docs/measure.md)")
+    # the cameras are written calibrated = false: aerotri block self-calibrates them
+    click.echo(f"next: aerotri block {res.out} (its cameras are marked calibrated = false: "
+               "the bundle self-calibrates their lens distortion; docs/measure.md)")
 
 
 def _no_bar(stage, items):

@@ -18,7 +18,7 @@ from aerotri.adjust.options import (
 )
 from aerotri.adjust.options import METHODS as ADJUST_METHODS
 from aerotri.adjust.robust import ROBUST_KERNELS
-from aerotri.adjust.selfcal import PRIOR_MM, SelfCalOptions
+from aerotri.adjust.selfcal import AUTO, AUTO_SPEC, PRIOR_MM, SelfCalOptions
 from aerotri.errors import OutputPathError
 from aerotri.io.atomic import check_not_input, check_output_path, replace_problem
 from aerotri.io.reader import read_block
@@ -276,6 +276,8 @@ def load_block(path):
 def _calibrate_callback(ctx, param, value):
     """Check the ``--calibrate`` text when the options are parsed (bad: exit 2, listing the
     valid models and parameters)."""
+    if str(value).strip().lower() == AUTO:
+        return value
     try:
         parse_calibrate(value)
     except CalibrationSpecError as e:
@@ -287,10 +289,12 @@ def calibrate_options(f):
     """``--calibrate``, ``--ap-prior``, ``--ap-select``, ``--ap-per``: the self-calibrating bundle
     (docs/camera.md); the command gets ``calibrate`` (a SelfCalOptions or None)."""
     opts = [
-        click.option("--calibrate", "calibrate_spec", default="none", show_default=True,
+        click.option("--calibrate", "calibrate_spec", default=AUTO, show_default=True,
                      callback=_calibrate_callback,
-                     help="Self-calibration: none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 b2), "
-                          "ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
+                     help=f"Self-calibration: auto ({AUTO_SPEC} for the cameras block.toml "
+                          "marks calibrated = false, as aerotri measure writes them; none for "
+                          "calibrated cameras), none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 "
+                          "b2), ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
                           "brown:k1,k2,p1,p2), per camera."),
         click.option("--ap-prior", "ap_prior_mm", type=click.FloatRange(min=0, min_open=True),
                      default=PRIOR_MM,
@@ -315,7 +319,7 @@ def calibrate_options(f):
 def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str,
                     ap_per: str = "camera"):
     """The SelfCalOptions of the ``calibrate_options`` values (None for ``none``)."""
-    if parse_calibrate(calibrate_spec) is None:
+    if str(calibrate_spec).strip().lower() != AUTO and parse_calibrate(calibrate_spec) is None:
         return None
     if not ap_prior_mm > 0:
         raise click.BadParameter(f"must be > 0 mm, got {ap_prior_mm}", param_hint="--ap-prior")

@@ -8,7 +8,14 @@ from aerotri.cli.options import adjust_from, adjust_options, check_outputs, json
 from aerotri.cli.output import Progress, document, emit_json, to_stdout
 from aerotri.errors import AerotriError
 from aerotri.pipeline.strip import STRIP_METHODS
-from aerotri.pipeline.table4 import columns_for, columns_note, paper_for, row_json, table4_row
+from aerotri.pipeline.table4 import (
+    columns_for,
+    columns_note,
+    explicit,
+    paper_for,
+    row_json,
+    table4_row,
+)
 from aerotri.report.tables import format_table4
 
 TABLE4_SCHEMA = "aerotri.table4/2"
@@ -47,7 +54,7 @@ def table4(blocks, strip_method, json_path, **params):
             progress.step(b.name)
     title = (f"Table 4: check-point RMS errors (cm); single strips by {strip_method}, "
              f"block by {options.method}; {columns_note(options.method)}"
-             + (f"; self-calibrated: {calibrate.spec}" if calibrate is not None else ""))
+             + (f"; self-calibrated: {calibrate.spec}" if explicit(calibrate) else ""))
     click.echo(format_table4(rows, columns=columns, paper=paper_for(columns), title=title),
                nl=False, err=to_stdout(json_path))
     emit_json(json_path, document(

@@ -16,7 +16,14 @@ from aerotri.cli.options import (
     selfcal_options,
 )
 from aerotri.cli.output import Progress, document, emit_json, say, to_stdout
-from aerotri.pipeline.table4 import PAPER_TABLE4, columns_for, paper_for, row_json, table4_row
+from aerotri.pipeline.table4 import (
+    PAPER_TABLE4,
+    columns_for,
+    explicit,
+    paper_for,
+    row_json,
+    table4_row,
+)
 from aerotri.relative import ROOptions
 from aerotri.report.tables import format_table4
 from aerotri.simulation import preset, simulate
@@ -130,7 +137,7 @@ def study(tables, n_pairs, seed, sigma_mm, tilt_deg, weights, block_dirs, gnss_a
                     rows, columns=cols, paper=paper_for(cols),
                     title="Table 4: check-point RMS errors (cm), single strips (polynomial2) "
                           "and blocks (bundle)" + (f"; self-calibrated: {calibrate_spec}"
-                                                   if calibrate is not None else "")))
+                                                   if explicit(calibrate) else "")))
             else:
                 big = make_pairs(n_pairs, seed=seed + 1, sigma_mm=sigma_mm,
                                  tilt_sigma_deg=min(tilt_deg, 1.0), kappa_range_deg=(20.0, 25.0))

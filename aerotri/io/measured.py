@@ -2,7 +2,8 @@
 
 The files (docs/formats.md): ``block.toml`` (``format_version = 2``; one camera table per
 EXIF camera with ``f``, ``format``, ``pixel_size_mm``, ``image_size``, ``pixel_axes =
-"row_down"`` and no distortion, which is left to the self-calibration; the ``[photos]``
+"row_down"``, no distortion and ``calibrated = false``: EXIF values, left to the bundle's
+default self-calibration; the ``[photos]``
 mapping; ``[ground] crs``; ``[gnss]`` sigmas; the strips), ``image_points.csv``
 (``photo,point,col,row`` as measured), ``gnss.csv`` (the EXIF positions in the CRS with
 their sigmas and the exposure time) and ``measure.json`` (what was measured and how).  The
@@ -90,7 +91,8 @@ def measured_toml(mb: MeasuredBlock) -> str:
                   f"{float_text(c.height_px * c.pixel_mm)}]",
                   f"sigma = {float_text(c.sigma_px * c.pixel_mm)}",
                   f"pixel_size_mm = {float_text(c.pixel_mm)}",
-                  f"image_size = [{c.width_px}, {c.height_px}]", 'pixel_axes = "row_down"', ""]
+                  f"image_size = [{c.width_px}, {c.height_px}]", 'pixel_axes = "row_down"',
+                  "calibrated = false", ""]
     lines.append("[photos]")
     lines += [f"{toml_key(p)} = {toml_str(c)}" for p, c in zip(mb.photos, mb.photo_camera)]
     lines += ["", "[ground]"]

@@ -120,6 +120,10 @@ def camera_v2(cid, table, problems, file, key, base):
     fit = _choice(table.get("fit"), FitDirection, problems, file, f"{key}.fit",
                   FitDirection.PIXEL_TO_PHOTO)
     tol = num(table.get("tolerance_um"), problems, file, f"{key}.tolerance_um", positive=True)
+    calibrated = table.get("calibrated", True)
+    if not isinstance(calibrated, bool):
+        problems.add(f"expected true or false, got {calibrated!r}", file,
+                     field=f"{key}.calibrated")
     fids = {}
     raw = table.get("fiducials", {})
     if not isinstance(raw, dict):
@@ -146,7 +150,7 @@ def camera_v2(cid, table, problems, file, key, base):
         problems.add(str(e), file, field=key)
         return None
     return Camera(**base, model=model, transformation=kind, fit_direction=fit,
-                  tolerance_um=tol)
+                  tolerance_um=tol, calibrated=calibrated)
 
 
 # valid keys of every table of block.toml; "*" stands for any camera or photo id
@@ -163,7 +167,7 @@ _SCHEMA = {
 }
 _CAMERA_V2 = ("f", "x0", "y0", "format", "sigma", "symmetry_point", "pixel_size_mm",
               "image_size", "pixel_axes", "transformation", "fit", "tolerance_um",
-              "fiducials", "distortion")
+              "fiducials", "distortion", "calibrated")
 _DISTORTION = ("r0", "k0", "k1", "k2", "k3", "p1", "p2", "radius_mm", "distortion_um",
                "terms", "balanced")
 _SCHEMA_V2 = {**_SCHEMA, ("camera",): _CAMERA_V2, ("cameras", "*"): _CAMERA_V2,

@@ -55,6 +55,8 @@ def _camera_lines(cam: Camera, table: str):
     if m.image_size_px is not None:
         out.append(f"image_size = [{m.image_size_px[0]}, {m.image_size_px[1]}]")
     out.append(f"pixel_axes = {_toml_str(m.pixel_axes.value)}")
+    if not cam.calibrated:
+        out.append("calibrated = false")
     if m.fiducials_mm:
         out.append(f"transformation = {_toml_str(cam.transformation.value)}")
         out.append(f"fit = {_toml_str(cam.fit_direction.value)}")

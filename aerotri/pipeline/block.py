@@ -9,7 +9,7 @@ them) -> start values -> adjustment -> verdict -> comparison with the check poin
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -26,7 +26,7 @@ from aerotri.adjust.gnss_mode import choose_gnss_solution, gnss_notes
 from aerotri.adjust.independent import adjust_independent_models
 from aerotri.adjust.options import AdjustOptions
 from aerotri.adjust.result import AdjustmentResult
-from aerotri.adjust.selfcal import adjust_selfcal
+from aerotri.adjust.selfcal import adjust_selfcal, resolve_calibration
 from aerotri.adjust.verdict import (
     Verdict,
     far_check_warnings,
@@ -68,7 +68,8 @@ class BlockRun:
         The local frame of the adjustment; the network in ``result`` is in it, ``check``
         and ``control`` are in the block's CRS.
     options : AdjustOptions
-        The options the block was adjusted with.
+        The options the block was adjusted with (``calibrate`` resolved for the block:
+        never ``auto``, :func:`aerotri.adjust.selfcal.resolve_calibration`).
     verdict : aerotri.adjust.verdict.Verdict
         Whether the result is acceptable (:func:`aerotri.adjust.verdict.judge`); a failed
         one is still returned, for the report, and the CLI exits 3.
@@ -147,6 +148,9 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
         Called with a short message as each stage starts (else the messages are logged).
     """
     o = AdjustOptions.of(options, **changes)
+    # --calibrate auto: the cameras the block marks uncalibrated, or none at all
+    calibrate, calibrate_notes = resolve_calibration(block, o.calibrate, o.method)
+    o = replace(o, calibrate=calibrate)
     ro = ro if ro is not None else ro_options_for(block)
     stage = progress if progress is not None else log.info
     if block.ground is None and (block.navigation is None or o.gnss is None):
@@ -155,7 +159,7 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     # map coordinates are not Cartesian (earth curvature, projection scale): adjust in the
     # local topocentric frame, report in the CRS
     local, frame = localize(block, crs_override=o.crs)
-    notes = tuple(w for w in local.warnings if w not in block.warnings)
+    notes = tuple(w for w in local.warnings if w not in block.warnings) + calibrate_notes
     models = block_ro = None
     if (initial is None and needs_models(local)) or o.method == "independent-models":
         stage(f"relative orientation and model formation of {len(local.models)} "

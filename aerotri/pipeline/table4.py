@@ -55,12 +55,18 @@ UNITS = {"n": "", "n_x": "", "n_y": "", "n_z": ""}
 """Fields of :class:`aerotri.accuracy.Accuracy` without a unit; the others are metres."""
 
 
+def explicit(calibrate: SelfCalOptions | None) -> bool:
+    """Whether a self-calibration was asked for: the default ``auto`` (which calibrates
+    cameras marked uncalibrated) gives the paper's columns only."""
+    return calibrate is not None and not calibrate.auto
+
+
 def columns_for(calibrate: SelfCalOptions | None, method: str = "bundle") -> tuple[str, ...]:
     """The table's columns for the block ``method``: the single strips with and without
     weights; the block with and without (independent models) or :data:`BUNDLE_COLUMN`
     alone (bundle); and :data:`SELFCAL_COLUMN` with a self-calibration."""
     blocks = (BUNDLE_COLUMN,) if method == "bundle" else COLUMNS[2:]
-    return COLUMNS[:2] + blocks + ((SELFCAL_COLUMN,) if calibrate is not None else ())
+    return COLUMNS[:2] + blocks + ((SELFCAL_COLUMN,) if explicit(calibrate) else ())
 
 
 def columns_note(method: str) -> str:
@@ -135,7 +141,7 @@ def table4_row(block, options: AdjustOptions | None = None, *,
             _block_cell(row, f"block, {which}", block, plain, weights)
     if o.method == "bundle":
         _block_cell(row, BUNDLE_COLUMN, block, plain, "propagated")
-    if o.calibrate is not None:
+    if explicit(o.calibrate):
         _block_cell(row, SELFCAL_COLUMN, block, o, "propagated")
     return row
 

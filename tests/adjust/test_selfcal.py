@@ -182,6 +182,56 @@ def test_calibrate_none_is_the_plain_bundle():
     assert b.calibration == () and a.sigma0 == pytest.approx(b.sigma0, rel=1e-12)
 
 
+def _nominal(block):
+    """``block`` with its cameras marked uncalibrated (as aerotri measure writes them)."""
+    return replace(block, cameras={c: replace(cam, calibrated=False)
+                                   for c, cam in block.cameras.items()})
+
+
+def test_auto_calibrates_the_uncalibrated_cameras_and_leaves_calibrated_ones():
+    from aerotri.adjust.selfcal import AUTO_SPEC
+
+    # a lens with radial and decentring distortion the block does not declare
+    sim = _sim(systematic="brown:p1=2e-4,p2=-1.5e-4", k1_per_mm2=3e-8, film_affinity=0.0)
+    init = _truth_network(sim)
+    kw = dict(initial=init, reject_threshold=None, robust="none")
+    plain = run_block(sim.block, **kw)                           # calibrated: default = none
+    none = run_block(sim.block, calibrate=None, **kw)
+    assert plain.result.calibration == () and plain.options.calibrate is None
+    assert plain.result.sigma0 == none.result.sigma0
+    assert "selfcal.auto" not in [w.code for w in plain.initial_warnings]
+    auto = run_block(_nominal(sim.block), **kw)
+    explicit = run_block(sim.block, calibrate=SelfCalOptions(AUTO_SPEC), **kw)
+    (cc,) = auto.result.calibration
+    assert auto.options.calibrate.spec == AUTO_SPEC
+    assert auto.result.sigma0 == pytest.approx(explicit.result.sigma0, rel=1e-9)
+    assert plain.result.sigma0 > 1.3 and 0.85 < auto.result.sigma0 < 1.15
+    for name, want in (("k1", 3e-8 * cc.model.r0_mm ** 2), ("p1", 2e-4), ("p2", -1.5e-4)):
+        v, sd = cc.get(name)
+        assert abs(v - want) < 3 * sd and sd < 0.3 * abs(want), (name, v, sd)
+    (n,) = [w for w in auto.initial_warnings if w.code == "selfcal.auto"]
+    assert n.severity == "note" and AUTO_SPEC in n.message and "camera" in n.message
+
+
+def test_auto_resolves_per_camera_and_never_for_independent_models():
+    from types import SimpleNamespace
+
+    from aerotri.adjust.selfcal import AUTO_CALIBRATE, AUTO_SPEC, resolve_calibration
+    from aerotri.block import Camera
+
+    blk = SimpleNamespace(cameras={"drone": Camera("drone", 3.6, calibrated=False),
+                                   "rc30": Camera("rc30", 153.0)})
+    cal, (n,) = resolve_calibration(blk, AUTO_CALIBRATE)
+    assert cal.spec == AUTO_SPEC and cal.cameras == ("drone",) and n.code == "selfcal.auto"
+    assert resolve_calibration(blk, SelfCalOptions("brown:k1")) == (
+        SelfCalOptions("brown:k1"), ())                      # an explicit choice is kept
+    assert resolve_calibration(blk, None) == (None, ())
+    off, (m,) = resolve_calibration(blk, AUTO_CALIBRATE, "independent-models")
+    assert off is None and m.code == "selfcal.auto_not_possible" and "drone" in m.message
+    calibrated = SimpleNamespace(cameras={"rc30": Camera("rc30", 153.0)})
+    assert resolve_calibration(calibrated, AUTO_CALIBRATE) == (None, ())
+
+
 def test_cli_block_calibrate_outputs(tmp_path):
     sim = _sim()
     from aerotri.io.truth import write_simulation

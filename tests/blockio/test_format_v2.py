@@ -131,6 +131,18 @@ def test_v2_round_trip_is_byte_identical(tmp_path):
     assert "format_version = 2" in (out / "block.toml").read_text()
 
 
+def test_an_uncalibrated_camera_round_trips_and_a_bad_flag_is_refused(tmp_path):
+    a = read_block(make_v2(tmp_path, _v2_toml("calibrated = false")))
+    assert not a.cameras["camera"].calibrated
+    assert read_block(make_v2(tmp_path, name="cal")).cameras["camera"].calibrated
+    out = write_block(a, tmp_path / "copy")
+    assert "calibrated = false" in (out / "block.toml").read_text()
+    assert not read_block(out).cameras["camera"].calibrated
+    d = make_v2(tmp_path, _v2_toml('calibrated = "no"'), name="bad")
+    expect_error(d, "expected true or false, got 'no'", file="block.toml",
+                 field="camera.calibrated")
+
+
 def test_certificate_table_round_trips(tmp_path):
     dist = ("\n[camera.distortion]\nr0 = 100.0\nradius_mm = [0, 20, 40, 60, 80, 100, 120]\n"
             "distortion_um = [0, 1, 2, 2, 1, 0, -2]\n")
