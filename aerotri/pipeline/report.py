@@ -17,8 +17,8 @@ from aerotri.pipeline.block import BlockRun
 from aerotri.report.build import write_report_files
 from aerotri.report.gpkg import write_geopackage
 from aerotri.report.html import render_report_html
-from aerotri.report.image_plot import photo_residuals_png, residual_field_png
-from aerotri.report.imagespace import image_residuals
+from aerotri.report.image_plot import photo_residuals_png, residual_field_png, tie_points_png
+from aerotri.report.imagespace import image_residuals, photo_points
 from aerotri.report.plot import (
     control_residuals_png,
     photo_rms_png,
@@ -109,6 +109,10 @@ def _figures(run, block_obj, report, fp, res, title, reject_threshold) -> dict:
                                             [p["rms_vx_um"] for p in ph],
                                             [p["rms_vy_um"] for p in ph],
                                             strips=[p["strip"] for p in ph])
+    if len(block_obj.image):
+        rejected = [(r.photo, r.point) for r in run.result.rejected]
+        images["tie_point_distribution"] = tie_points_png(photo_points(block_obj, rejected),
+                                              title=run.block_name)
     if res is not None and len(res):
         # the run's title is the report's heading: a line that wide would shrink the panels
         images["image_residuals"] = photo_residuals_png(res, title=run.block_name)

@@ -197,8 +197,9 @@ def render_report_html(report: Mapping, images: Mapping[str, bytes], *,
     images : mapping of str to bytes
         PNG figures by key: ``residuals`` (check-point vectors over the footprints),
         ``control_residuals``, ``w_histogram``, ``photo_rms``, ``image_residuals`` (per
-        photo, over the frame), ``image_residual_field`` (mean field of each camera); a
-        missing key leaves its figure out.
+        photo, over the frame), ``image_residual_field`` (mean field of each camera),
+        ``tie_point_distribution`` (the points on each photo); a missing key leaves its
+        figure out.
     title : str
         One line describing the run (options).
     notes : sequence of Diagnostic or str
@@ -367,6 +368,10 @@ def _photo_residuals(report, images) -> list[str]:
             [[s["strip"], s["n_obs"], s["n_rejected"], _num(s["rms_vx_um"], ".1f"),
               _num(s["rms_vy_um"], ".1f")] for s in report["strips"]],
             table_id="strips", numeric=[False, True, True, True, True]))
+    if "tie_point_distribution" in images:
+        parts.append("<h2>Tie-point distribution per photo</h2>")
+        parts.append(png_img(images["tie_point_distribution"],
+                             "points measured on each photo over its frame"))
     if "image_residuals" in images:
         parts.append("<h2>Image residuals over the frame</h2>")
         parts.append(png_img(images["image_residuals"], "image residual vectors per photo"))

@@ -9,6 +9,10 @@
   mean vector of every cell of a grid over the frame across all photos
   (:func:`aerotri.report.imagespace.mean_field`): where lens distortion and film
   deformation show (a radial pattern, a scale difference of x and y).
+* :func:`tie_points_png`: the tie-point distribution, the points measured on each photo
+  over its frame (one small panel per photo, from the block's observations: any block,
+  any method), coloured by their rays, with the 3 x 3 areas of the standard positions
+  and how many of them hold a point.
 """
 
 from __future__ import annotations
@@ -17,12 +21,20 @@ import math
 
 import numpy as np
 
-from aerotri.report.imagespace import ImageResiduals, mean_field
+from aerotri.report.imagespace import GRUBER_CELLS, ImageResiduals, PhotoPoints, mean_field
 from aerotri.report.plot import nice_length, pyplot, to_png
 
 MAX_PHOTO_PANELS = 16
 """Most photos drawn by :func:`photo_residuals_png` (a 4 x 4 page of A4): a block of more
 shows the photos with the largest RMS image residual (the mean field shows every photo)."""
+
+MAX_POINT_PANELS = 64
+"""Most photos drawn by :func:`tie_points_png` (8 x 8 panels); a block of more shows the
+photos whose points cover the fewest areas (then the fewest points), weakest first."""
+RAY_CLASSES = ((2, 2, "2 rays", "0.55"), (3, 3, "3", "tab:blue"), (4, 6, "4-6", "tab:green"),
+               (7, None, "7+", "tab:purple"))
+"""Colours of :func:`tie_points_png` by the point's rays (low, high or None, label,
+colour); a point of one ray (not tied) is drawn hollow."""
 
 FIELD_BINS = 9
 """Cells along each side of the frame of :func:`residual_field_png`."""
@@ -169,3 +181,80 @@ def residual_field_png(res: ImageResiduals, *, bins: int = FIELD_BINS,
     fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=8)
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     return to_png(fig)
+
+
+def points_to_draw(pp: PhotoPoints, max_panels: int = MAX_POINT_PANELS) -> np.ndarray:
+    """Indices into ``pp.photo_ids`` of the photos of :func:`tie_points_png`: all (in block
+    order) up to ``max_panels``, else the ``max_panels`` whose points cover the fewest
+    areas, then the fewest points, weakest first."""
+    n = len(pp.photo_ids)
+    if n <= max_panels:
+        return np.arange(n)
+    return np.lexsort((pp.points_per_photo(), pp.areas_covered()))[:max_panels]
+
+
+def tie_points_png(pp: PhotoPoints, photos=None, *, title: str = "") -> bytes:
+    """The points measured on ``photos`` (indices into ``pp.photo_ids``; default
+    :func:`points_to_draw`) over their frames as PNG bytes: one panel per photo, the
+    points by their rays (:data:`RAY_CLASSES`), control and check points as triangles,
+    rejected observations as red crosses, the 3 x 3 areas of the standard positions
+    dashed; the panel title gives the points kept and the areas holding one."""
+    plt = pyplot()
+    photos = points_to_draw(pp) if photos is None else np.asarray(photos, int)
+    ncol = min(8 if len(photos) > 16 else 4, max(1, len(photos)))
+    nrow = max(1, math.ceil(len(photos) / ncol))
+    size = 1.7 if len(photos) > 16 else (2.0 if len(photos) > 4 else min(3.4, 7.0 / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(size * ncol, (size + 0.05) * nrow + 1.0),
+                             dpi=110, squeeze=False)
+    n_kept, areas = pp.points_per_photo(), pp.areas_covered()
+    ok = ~pp.rejected
+    ground = ok & (pp.role != "tie")
+    # dots as large as a photo's points leave room for: 9 film points, hundreds measured
+    ms = float(np.clip(14.0 / math.sqrt(max(float(np.median(n_kept[photos])), 1.0)), 1.2, 4.5))
+    for ax, i in zip(axes.flat, photos):
+        rows = pp.photo == i
+        fmt = pp.format_mm.get(pp.photo_camera[i], (180.0, 180.0))
+        _frame(ax, fmt)
+        for k in range(1, GRUBER_CELLS):        # the areas of the standard positions
+            ax.axvline((k / GRUBER_CELLS - 0.5) * fmt[0], color="0.8", lw=0.5, ls="--")
+            ax.axhline((k / GRUBER_CELLS - 0.5) * fmt[1], color="0.8", lw=0.5, ls="--")
+        tie = rows & ok & ~ground
+        single = tie & (pp.rays < 2)
+        if single.any():
+            ax.plot(*pp.xy_mm[single].T, "o", ms=0.8 * ms, mfc="none", mec="0.4", mew=0.5)
+        for low, high, _, colour in RAY_CLASSES:
+            sel = tie & (pp.rays >= low) & (pp.rays <= (high if high else np.inf))
+            if sel.any():
+                ax.plot(*pp.xy_mm[sel].T, "o", ms=ms, color=colour, mew=0)
+        g = rows & ground
+        if g.any():
+            ax.plot(*pp.xy_mm[g].T, "^", ms=max(4.0, 1.3 * ms), mfc="gold", mec="k", mew=0.5)
+        rj = rows & pp.rejected
+        if rj.any():
+            ax.plot(*pp.xy_mm[rj].T, "x", color="tab:red", ms=max(3.5, 1.2 * ms), mew=0.9)
+        ax.set_title(f"{pp.photo_ids[i]}: {int(n_kept[i])} pts, "
+                     f"{int(areas[i])}/{GRUBER_CELLS ** 2} areas", fontsize=6.5)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        for side in ax.spines.values():   # the frame outline is the border
+            side.set_visible(False)
+    for ax in list(axes.flat)[len(photos):]:
+        ax.axis("off")
+    handles = [plt.Line2D([], [], ls="", marker=".", ms=7, color=c, label=lab)
+               for _, _, lab, c in RAY_CLASSES]
+    handles += [plt.Line2D([], [], ls="", marker="^", ms=5, mfc="gold", mec="k",
+                           label="control / check"),
+                plt.Line2D([], [], ls="", marker="x", ms=5, color="tab:red", label="rejected")]
+    fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=7,
+               frameon=False, bbox_to_anchor=(0.5, 1.0 - 0.62 / fig.get_figheight()))
+    n = len(pp.photo_ids)
+    which = ("every photo" if len(photos) == n else
+             f"the {len(photos)} of {n} photos whose points cover the fewest areas")
+    caption = (f"points measured on each photo over its frame (x along the flight), {which}; "
+               f"colour: rays of the point;\nareas: the {GRUBER_CELLS} x {GRUBER_CELLS} "
+               "fields of the standard positions (dashed) holding a point of two rays or more")
+    fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=8)
+    top = 1.0 - 1.0 / fig.get_figheight()
+    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=top, wspace=0.08,
+                        hspace=0.35)
+    return to_png(fig, tight=False)

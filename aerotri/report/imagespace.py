@@ -201,3 +201,90 @@ def mean_field(xy_mm, v_mm, format_mm, bins: int = 9, min_count: int = 3):
     centres = np.column_stack([cx[sel % bins], cy[sel // bins]])
     mean = np.column_stack([sx[sel] / n[sel], sy[sel] / n[sel]])
     return centres, mean, n[sel]
+
+
+GRUBER_CELLS = 3
+"""Cells along each side of the frame whose occupation :meth:`PhotoPoints.areas_covered`
+counts: the 3 x 3 areas of the standard (von Gruber) positions of a model, the columns
+of the left photo, the base and the right photo and the rows above, at and below the
+base (the areas an operator fills)."""
+
+
+@dataclass(frozen=True, eq=False)
+class PhotoPoints:
+    """Where the points of every photo were measured: the block's observations, one row
+    each (any block and method; what the tie-point distribution picture is drawn from).
+
+    Attributes
+    ----------
+    photo_ids : tuple of str
+        Photos of the block's observations; ``photo`` indexes it.
+    photo_camera : tuple of str
+        Camera id of each photo ("" where the block names none).
+    photo : ndarray of int, shape (n,)
+    xy_mm : ndarray, shape (n, 2)
+        Measured photo coordinates reduced to the principal point, mm.
+    rays : ndarray of int, shape (n,)
+        Kept observations of the row's point in the whole block (its rays).
+    role : ndarray of str, shape (n,)
+        ``tie``, or the point's role in ground_points.csv (``control``, ``check``, ...).
+    rejected : ndarray of bool, shape (n,)
+        Rejected by the adjustment (bundle: the photo and point of a rejection).
+    format_mm : dict
+        Camera id -> (width, height) of the frame, mm (180 x 180 where the camera has none).
+    """
+
+    photo_ids: tuple
+    photo_camera: tuple
+    photo: np.ndarray
+    xy_mm: np.ndarray
+    rays: np.ndarray
+    role: np.ndarray
+    rejected: np.ndarray
+    format_mm: dict
+
+    def __len__(self):
+        return len(self.photo)
+
+    def points_per_photo(self) -> np.ndarray:
+        """Kept observations of each photo, shape (len(photo_ids),)."""
+        return np.bincount(self.photo[~self.rejected], minlength=len(self.photo_ids))
+
+    def areas_covered(self, cells: int = GRUBER_CELLS) -> np.ndarray:
+        """Cells of a ``cells`` x ``cells`` grid over each photo's frame that hold a kept
+        point of two rays or more, shape (len(photo_ids),) (0 .. cells^2)."""
+        n = len(self.photo_ids)
+        keep = ~self.rejected & (self.rays >= 2) & np.all(np.isfinite(self.xy_mm), axis=1)
+        fmt = np.array([self.format_mm.get(c, (180.0, 180.0)) for c in self.photo_camera],
+                       float).reshape(-1, 2)
+        ph = self.photo[keep]
+        if not len(ph):
+            return np.zeros(n, int)
+        # position in the frame as a share 0..1 of its width and height, then the cell
+        u = np.clip((self.xy_mm[keep] / fmt[ph] + 0.5) * cells, 0, cells - 1e-9).astype(int)
+        cell = ph * cells * cells + u[:, 1] * cells + u[:, 0]
+        occupied = np.unique(cell) // (cells * cells)
+        return np.bincount(occupied, minlength=n)
+
+
+def photo_points(block, rejected_pairs=()) -> PhotoPoints:
+    """The :class:`PhotoPoints` of ``block``'s observations; ``rejected_pairs``: (photo id,
+    point id) of the observations the adjustment rejected."""
+    img = block.image
+    n_pt = max(len(img.point_ids), 1)
+    key = np.asarray(img.photo_idx, np.int64) * n_pt + np.asarray(img.point_idx, np.int64)
+    ph = {p: i for i, p in enumerate(img.photo_ids)}
+    pt = {p: i for i, p in enumerate(img.point_ids)}
+    rej_key = np.array([ph[a] * n_pt + pt[b] for a, b in rejected_pairs
+                        if a in ph and b in pt], np.int64)
+    rejected = np.isin(key, rej_key)
+    rays = np.bincount(img.point_idx[~rejected], minlength=len(img.point_ids))[img.point_idx]
+    roles = np.full(len(img.point_ids), "tie", dtype=object)
+    if block.ground is not None:
+        where = {p: r for p, r in zip(block.ground.ids, block.ground.roles)}
+        roles = np.array([where.get(p, "tie") for p in img.point_ids], dtype=object)
+    cams = tuple(block.photo_camera.get(p, "") for p in img.photo_ids)
+    fmt = {c: tuple(block.cameras[c].format_mm or (180.0, 180.0)) for c in set(cams)
+           if c in block.cameras}
+    return PhotoPoints(tuple(img.photo_ids), cams, np.asarray(img.photo_idx, np.int64),
+                       block.image_xy_reduced(), rays, roles[img.point_idx], rejected, fmt)

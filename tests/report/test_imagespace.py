@@ -85,3 +85,62 @@ def test_nice_length():
     assert nice_length(0.034) == 0.05 and nice_length(0.034, down=True) == 0.02
     assert nice_length(730, down=True) == 500 and nice_length(1000, down=True) == 1000
     assert nice_length(float("nan")) == 1.0
+
+
+def test_photo_points_against_a_loop(area5):
+    from aerotri.report.imagespace import GRUBER_CELLS, photo_points
+
+    block, run = area5
+    rejected = [(r.photo, r.point) for r in run.result.rejected]
+    pp = photo_points(block, rejected)
+    img = block.image
+    assert len(pp) == len(img) and pp.rejected.sum() == len(rejected) == 2
+    # rays, roles and the occupied 3 x 3 areas of every photo, one observation at a time
+    kept = [(img.photo_ids[a], img.point_ids[b], xy) for a, b, xy, r in
+            zip(img.photo_idx, img.point_idx, block.image_xy_reduced(), pp.rejected) if not r]
+    rays = {}
+    for _, q, _ in kept:
+        rays[q] = rays.get(q, 0) + 1
+    role = dict(zip(block.ground.ids, block.ground.roles))
+    cells = {p: set() for p in img.photo_ids}
+    for p, q, (x, y) in kept:
+        w, h = block.camera_of(p).format_mm
+        if rays[q] >= 2:
+            cells[p].add((min(int((x / w + 0.5) * 3), 2), min(int((y / h + 0.5) * 3), 2)))
+    assert GRUBER_CELLS == 3
+    assert pp.areas_covered().tolist() == [len(cells[p]) for p in img.photo_ids]
+    assert pp.points_per_photo().tolist() == [sum(k[0] == p for k in kept)
+                                              for p in img.photo_ids]
+    for i in range(0, len(img), 37):
+        q = img.point_ids[img.point_idx[i]]
+        if not pp.rejected[i]:
+            assert pp.rays[i] == rays[q]
+        assert pp.role[i] == role.get(q, "tie")
+    # the strip-end photos of a 60 % overlap block miss one column of areas
+    assert set(pp.areas_covered().tolist()) <= {6, 9} and (pp.areas_covered() == 6).any()
+
+
+def test_the_weakest_covered_photos_are_drawn_and_the_picture_is_made_for_any_method(
+        tmp_path):
+    from aerotri.pipeline.report import write_report_dir
+    from aerotri.report.image_plot import points_to_draw
+    from aerotri.report.imagespace import PhotoPoints
+    from aerotri.simulation import SimulationConfig, simulate
+
+    # photo 0: one area (its points in a corner); photo 1: all nine; photo 2: none tied
+    xy = np.array([[-80.0, -80.0], [-75.0, -70.0]] + [[x, y] for x in (-70, 0, 70)
+                                                       for y in (-70, 0, 70)] + [[0.0, 0.0]])
+    photo = np.array([0, 0] + [1] * 9 + [2])
+    pp = PhotoPoints(("a", "b", "c"), ("k",) * 3, photo, xy,
+                     np.array([2] * 11 + [1]), np.full(12, "tie", object),
+                     np.zeros(12, bool), {"k": (230.0, 230.0)})
+    assert pp.areas_covered().tolist() == [1, 9, 0]
+    assert points_to_draw(pp, max_panels=2).tolist() == [2, 0]
+    assert points_to_draw(pp).tolist() == [0, 1, 2]
+    sim = simulate(SimulationConfig(n_strips=2, photos_per_strip=4, seed=3, control="block"))
+    run = run_block(sim.block, method="independent-models")
+    title = "independent models"
+    write_report_dir(run, sim.block, run.report(sim.block), tmp_path / "rep", title)
+    png = (tmp_path / "rep" / "tie_point_distribution.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "Tie-point distribution per photo" in (tmp_path / "rep" / "report.html").read_text()
