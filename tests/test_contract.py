@@ -53,7 +53,30 @@ def data(tmp_path_factory):
     r = CliRunner().invoke(cli, ["-q", "block", str(DEMO), "--report", str(d / "rep")])
     assert r.exit_code == 0, r.output
     (d / "design.toml").write_text('preset = "demo"\n')
+    _photos(d / "photos")
     return d
+
+
+def _photos(folder: Path) -> None:
+    """Six small rendered photographs with EXIF for ``measure`` (tests/measure's scene),
+    when Pillow and a pycolmap that extracts and matches are there."""
+    try:
+        import PIL  # noqa: F401
+        import pycolmap
+    except ImportError:
+        return
+    if not all(hasattr(pycolmap, n) for n in ("extract_features", "match_image_pairs")):
+        return
+    import importlib.util
+    import sys
+
+    spec = importlib.util.spec_from_file_location(
+        "synthetic_images", ROOT / "tests" / "measure" / "synthetic_images.py")
+    mod = sys.modules.setdefault("synthetic_images", importlib.util.module_from_spec(spec))
+    if not hasattr(mod, "make_scene"):
+        spec.loader.exec_module(mod)
+    folder.mkdir()
+    mod.write_photos(mod.make_scene(photos_per_strip=3), folder)
 
 
 def _args(name: str, d: Path) -> list[str] | None:
@@ -74,6 +97,8 @@ def _args(name: str, d: Path) -> list[str] | None:
         "montecarlo": ["montecarlo", "--preset", "demo", "--runs", "1", "--serial",
                        "--block-only", "--out", str(d / "mc")],
         "batch": ["batch", demo],
+        "measure": ["measure", str(d / "photos"), str(d / "measured"), "--points",
+                    "gruber:6"],
     }.get(name)
 
 
@@ -125,6 +150,8 @@ def test_every_command_is_walked():
 def test_output_contract(name, data):
     cmd = COMMANDS[name]
     args = _args(name, data)
+    if name == "measure" and not (data / "photos").is_dir():
+        pytest.skip("aerotri measure needs Pillow and pycolmap")
     runner = CliRunner()
     # -q and -v after the sub-command (and -q silences stderr but for errors)
     r = runner.invoke(cli, args + ["-q"])
@@ -188,8 +215,8 @@ def test_bad_numbers_exit_2(name, data):
                         f"{[p.opts[0] for p in numeric]}"
 
 
-UNBOUNDED = {"terrain_z_m", "opt_k1_per_mm2", "opt_film_affinity", "opt_film_shear",
-             "opt_terrain_Z_m"}
+UNBOUNDED = {"terrain_z_m", "ground_height_m", "opt_k1_per_mm2", "opt_film_affinity",
+             "opt_film_shear", "opt_terrain_Z_m"}
 """Numeric options any finite value of which is valid (a height, a signed coefficient)."""
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import click
 
+from aerotri.cli.output import is_quiet, say
 from aerotri.io.measured import read_camera_file
 from aerotri.measure.features import SiftSettings
 from aerotri.measure.options import DEFAULT_POINTS, MeasureOptions, parse_points
@@ -36,19 +37,20 @@ def _progress(stage, items):
 @click.option("--neighbours", type=click.IntRange(0), default=6, show_default=True,
               help="Photos of other strips matched with each photo.")
 @click.option("--max-features", type=click.IntRange(100), default=8192, show_default=True)
-@click.option("--max-image-size", type=int, default=-1, show_default=True,
+@click.option("--max-image-size", type=click.IntRange(min=-1), default=-1, show_default=True,
               help="Downscale larger images for SIFT (pixels; -1: never).")
 @click.option("--first-octave", type=click.IntRange(-1, 2), default=0, show_default=True,
               help="-1 upsamples for finer features (4x slower).")
 @click.option("--sigma-px", type=click.FloatRange(min=0.01), default=0.5, show_default=True,
               help="Precision of a measured coordinate, pixels.")
-@click.option("--ground-height", type=float, default=0.0, show_default=True,
+@click.option("--ground-height", "ground_height_m", type=float, default=0.0, show_default=True,
               help="Terrain height in the GPS altitude's datum, m (sizes the footprints).")
 @click.option("--workdir", type=click.Path(file_okay=False, path_type=Path),
               help="Keep the feature database here (default: a temporary directory).")
-@click.option("--threads", type=int, default=-1, show_default=True)
+@click.option("--threads", type=click.IntRange(min=-1), default=-1, show_default=True,
+              help="SIFT and matching threads (-1: all cores).")
 def measure(images, out, points, cross_points, camera_file, neighbours, max_features,
-            max_image_size, first_octave, sigma_px, ground_height, workdir, threads):
+            max_image_size, first_octave, sigma_px, ground_height_m, workdir, threads):
     """Measure tie points on the photographs in IMAGES; write the block OUT."""
     from aerotri.measure.run import measure as run
 
@@ -57,11 +59,11 @@ def measure(images, out, points, cross_points, camera_file, neighbours, max_feat
     sift = SiftSettings(max_features=max_features, max_image_size=max_image_size,
                         first_octave=first_octave, threads=threads)
     opts = MeasureOptions(points=points, cross_points=cross_points, neighbours=neighbours,
-                          sigma_px=sigma_px, ground_height_m=ground_height, sift=sift)
+                          sigma_px=sigma_px, ground_height_m=ground_height_m, sift=sift)
     res = run(images, out, opts, workdir=workdir, given=given,
-              progress=_progress if sys.stderr.isatty() else _no_bar)
+              progress=_no_bar if is_quiet() or not sys.stderr.isatty() else _progress)
     for d in res.diagnostics:
-        click.echo(f"{'warning' if d.severity == 'warning' else 'note'}: {d}", err=True)
+        say(f"{'warning' if d.severity == 'warning' else 'note'}: {d}")
     mc = res.models_complete
     click.echo(f"{res.out}: {res.photos} photos, {res.points} tie points, "
                f"{res.observations} observations; {res.pairs_verified} of "
@@ -75,5 +77,5 @@ def measure(images, out, points, cross_points, camera_file, neighbours, max_feat
 
 
 def _no_bar(stage, items):
-    click.echo(f"{stage} ...", err=True)
+    say(f"{stage} ...", prefix="")
     return contextlib.nullcontext(items)
