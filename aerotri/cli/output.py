@@ -41,9 +41,11 @@ DIMENSIONLESS = frozenset({
     "condition", "correlation", "scale", "rho", "k", "rays", "n", "reject_threshold",
     "gtsam_cost_initial", "gtsam_cost_final", "tol", "forward_overlap", "side_overlap",
     "blunder_rate", "film_affinity", "film_shear", "film_sigma", "connection_rms",
+    "t_min", "corr_max",
 })
 """Numeric keys that are numbers without a unit (statistics, counts, redundancy numbers,
-ratios, fractions; ``connection_rms`` is in strip units: the first base = 1); every other
+ratios, fractions, the self-calibration's test thresholds ``t_min`` and ``corr_max``;
+``connection_rms`` is in strip units: the first base = 1); every other
 key with a non-integer number carries a suffix of
 :data:`UNIT_SUFFIXES`."""
 
