@@ -37,16 +37,24 @@ from aerotri.geometry.similarity import fit_similarity
 from aerotri.io.reader import read_block
 
 
-def run_sfm(images: Path, database: Path, sfm_dir: Path):
-    """pycolmap's incremental mapping on a copy of ``database``: (reconstructions, s)."""
+def run_sfm(images: Path, database: Path, sfm_dir: Path, refine_focal: bool = False):
+    """pycolmap's incremental mapping on a copy of ``database``: (reconstructions, s).
+
+    The database holds one SIMPLE_RADIAL camera per image with the EXIF focal length as
+    its prior (``aerotri.measure.features``).  By default the mapping keeps that focal
+    length, as aerotri's bundle keeps the principal distance (``refine_focal``: COLMAP's
+    default, refined per image; on odm_dji_block the focal lengths then drift from 1387
+    px to 300-2804 px and the centres deform by tens of metres, docs/measure.md)."""
     import pycolmap
 
     sfm_dir.mkdir(parents=True, exist_ok=True)
     db = sfm_dir / "database.db"
     shutil.copy(database, db)
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.ba_refine_focal_length = refine_focal
     t = time.perf_counter()
     recs = pycolmap.incremental_mapping(str(db), str(images), str(sfm_dir / "sparse"),
-                                        options=pycolmap.IncrementalPipelineOptions())
+                                        options=opts)
     return recs, time.perf_counter() - t
 
 
@@ -95,6 +103,12 @@ def _fmt_fit(common, fit) -> str:
             f"{np.max(np.linalg.norm(v, axis=1)):.3f} m ({len(common)} photos)")
 
 
+def focal_px(rec) -> np.ndarray:
+    """The focal length of every registered image's camera, pixels."""
+    return np.array([rec.cameras[im.camera_id].params[0] for im in rec.images.values()
+                     if im.has_pose])
+
+
 def compare(block_dir: Path, block_json: Path, rec, n_models: int, sfm_seconds: float,
             aerotri_seconds: float | None) -> list[tuple[str, str, str]]:
     """The rows of the table: (what, aerotri, pycolmap)."""
@@ -131,6 +145,11 @@ def compare(block_dir: Path, block_json: Path, rec, n_models: int, sfm_seconds: 
         ("wall time after the shared features and matching",
          f"{aerotri_seconds:.0f} s" if aerotri_seconds else "-", f"{sfm_seconds:.0f} s"),
     ]
+    f = focal_px(rec)
+    f_ours = sorted({f"{cam.f_mm / cam.model.pixel_size_mm:.0f}" for cam in
+                     block.cameras.values()})
+    rows.append(("focal length (px)", f"{', '.join(f_ours)} (EXIF, kept)",
+                 f"{f.min():.0f}-{f.max():.0f} over the images"))
     common, fit = _centres_fit(theirs, ours)
     rows.append(("photo centres, SfM onto aerotri's by a similarity", "-",
                  f"{_fmt_fit(common, fit)}; scale {fit.transform.scale:.4f}"))
@@ -151,6 +170,8 @@ def main():
     ap.add_argument("--sfm-dir", type=Path, default=Path("sfm_bench"))
     ap.add_argument("--reuse", type=float, metavar="SECONDS",
                     help="read the models in SFM_DIR/sparse (an earlier run that took SECONDS)")
+    ap.add_argument("--refine-focal", action="store_true",
+                    help="let COLMAP refine each image's focal length (its default)")
     ap.add_argument("--aerotri-seconds", type=float,
                     help="wall time of measure (with its features and matches reused) + block")
     a = ap.parse_args()
@@ -161,7 +182,7 @@ def main():
                 for d in sorted((a.sfm_dir / "sparse").iterdir()) if d.is_dir()}
         secs = a.reuse
     else:
-        recs, secs = run_sfm(a.images, a.database, a.sfm_dir)
+        recs, secs = run_sfm(a.images, a.database, a.sfm_dir, a.refine_focal)
     rec = max(recs.values(), key=lambda r: r.num_reg_images())
     rows = compare(a.block, a.block_json, rec, len(recs), secs, a.aerotri_seconds)
     print("| | aerotri measure + block | pycolmap incremental SfM |")
