@@ -149,7 +149,8 @@ def compare(block_dir: Path, block_json: Path, rec, n_models: int, sfm_seconds: 
     f_ours = sorted({f"{cam.f_mm / cam.model.pixel_size_mm:.0f}" for cam in
                      block.cameras.values()})
     rows.append(("focal length (px)", f"{', '.join(f_ours)} (EXIF, kept)",
-                 f"{f.min():.0f}-{f.max():.0f} over the images"))
+                 f"{f.min():.0f} (EXIF, kept)" if np.ptp(f) < 0.5 else
+                 f"{f.min():.0f}-{f.max():.0f} over the images (refined per image)"))
     common, fit = _centres_fit(theirs, ours)
     rows.append(("photo centres, SfM onto aerotri's by a similarity", "-",
                  f"{_fmt_fit(common, fit)}; scale {fit.transform.scale:.4f}"))
