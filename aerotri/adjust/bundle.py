@@ -46,6 +46,7 @@ from aerotri.adjust.covariance import (
     photo_sigmas,
     points_for_covariance,
 )
+from aerotri.adjust.datum import choose_datum, free_covariances, inner_similarity
 from aerotri.adjust.gnss_mode import resolve_gnss_mode
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import (
@@ -56,12 +57,18 @@ from aerotri.adjust.loop import (
     robust_sigma0,
 )
 from aerotri.adjust.options import AdjustOptions
-from aerotri.adjust.result import AdjustmentResult, ControlTest, Rejection, check_datum
+from aerotri.adjust.result import (
+    AdjustmentResult,
+    ControlTest,
+    Rejection,
+    check_datum,
+    components,
+)
 from aerotri.adjust.robust import robustify
 from aerotri.adjust.selfcal import calibration_results
 from aerotri.diagnostics import Diagnostic, note, warning
 from aerotri.errors import DegenerateGeometryError
-from aerotri.geometry.collinearity import jacobian_point, project_mm
+from aerotri.geometry.collinearity import jacobian_point, photo_ray, project_mm
 from aerotri.geometry.robust import sigma0 as sigma0_of
 from aerotri.model import intersect_rays
 from aerotri.network import Network
@@ -95,7 +102,7 @@ def _photo_strip(block):
 class _Problem:
     """The observations and unknowns of one bundle adjustment, as flat numpy arrays."""
 
-    def __init__(self, block, initial: Network, photos, warnings):
+    def __init__(self, block, initial: Network, photos, warnings, use_control: bool = True):
         img = block.image
         photo_set = [p for p in dict.fromkeys(photos)]
         have = set(initial.photo_ids)
@@ -128,7 +135,7 @@ class _Problem:
         used_pts, inv = np.unique(img.point_idx[rows], return_inverse=True)
         pt_ids = [img.point_ids[q] for q in used_pts]
         rays = np.bincount(inv, minlength=len(used_pts))
-        ctrl_all = noise.control_rows(block.ground, pt_ids)
+        ctrl_all = noise.control_rows(block.ground, pt_ids) if use_control else []
         has_prior = np.zeros(len(pt_ids), bool)
         has_prior[[r[0] for r in ctrl_all]] = True
         keep = (rays >= 2) | (has_prior & (rays >= 1))
@@ -157,7 +164,7 @@ class _Problem:
         self.photo_f = np.array([c.f_mm for c in cams])
         self.photo_sigma = np.array([c.sigma_mm for c in cams])
         self.photo_cam = [c.id for c in cams]
-        self.control = noise.control_rows(block.ground, self.point_ids)
+        self.control = noise.control_rows(block.ground, self.point_ids) if use_control else []
         self.R0 = np.array([initial.R_photo_to_frame[initial.photo_index(p)]
                             for p in self.photo_ids])
         self.C0 = np.array([initial.C_m[initial.photo_index(p)] for p in self.photo_ids])
@@ -197,7 +204,7 @@ def _centre_priors(block, photo_ids, centre_sigma_m):
 
 
 def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m, gnss=None,
-                 cal=None):
+                 cal=None, gauge=()):
     """The factor graph; with ``cal`` (:class:`aerotri.adjust.selfcal.SelfCalibration`)
     the observations of calibrated photos are factors on their additional parameters too
     and the parameters' priors follow the centre priors; with ``gnss`` (a
@@ -239,6 +246,9 @@ def _build_graph(prob: _Problem, active, robust, centre_priors, centre_sigma_m, 
             graph.add(gtsam.PoseTranslationPrior3D(pose_key(i), C, nc))
     if cal:
         cal.add_priors(graph)
+    for factor in gauge:
+        # a free network: the working datum's minimal gauge priors (rows after the APs')
+        graph.add(factor)
     if gnss is not None:
         return graph, gnss_obs.add_factors(graph, gnss, pose_key)
     return graph
@@ -418,19 +428,28 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     if robust != "none" and (reject_threshold is None or o.robust_rounds == "all"):
         max_iter = max(max_iter, ROBUST_MAX_ITER)      # the result is the kernel's minimum
     gnss = resolve_gnss_mode(block, o.gnss)
-    warnings: list[Diagnostic] = []
+    datum, datum_note = choose_datum(block, o.datum, centre_sigma_m, gnss)
+    free = datum in FREE_DATUMS
+    if free:
+        gnss, centre_sigma_m = None, None       # no external datum: none of its priors
+    warnings: list[Diagnostic] = [datum_note] if datum_note is not None else []
     photos = tuple(dict.fromkeys(block.photos)) if photos is None else tuple(photos)
-    prob = _Problem(block, initial, photos, warnings)
+    prob = _Problem(block, initial, photos, warnings, use_control=datum == "control")
     strip_of = _photo_strip(block)
     cpriors = _centre_priors(block, prob.photo_ids, centre_sigma_m)
-    setup = _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings)
+    warnings += _unused_control(block, prob, datum)
+    setup = (_check_free(prob, datum) if free else
+             _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings))
     cal, cal_options = selfcal if selfcal is not None else (None, None)
     # without rejection the one round is the last: run to convergence, not capped
     adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings,
                          o.robust_rounds if reject_threshold is not None else "all",
-                         gnss=setup, cal=cal)
+                         gnss=setup, cal=cal, gauge=_gauge_factors(prob) if free else ())
+    warnings += _leave_out_behind(block, adj)
     loop = adjust_test_reject(adj, robust, reject_threshold, o.max_reject_rounds,
                               o.robust_rounds)
+    if free:
+        _to_inner_datum(adj, datum)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
     tests = _control_tests(adj, loop, reject_threshold)
     warnings += _control_warnings(tests)
@@ -446,14 +465,16 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
                if alive[j]]
     n_ph = len(prob.photo_ids)
     # the check points' joint marginal, eliminating the rest points first (Schur complement)
-    sig, _ = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
-                             ordering=adj.ordering() if cov_idx else None)
+    sig, cov = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
+                               ordering=adj.ordering() if cov_idx else None)
+    if free and cov_idx and np.isfinite(cov).all():
+        sig = _free_point_sigmas(adj, cov_idx, cov, datum)
     corr = _gnss_corrections(adj, prob, sigma0)
     warnings += list(corr.warnings) if corr is not None else []
     if np.isnan(sig).any():
         warnings.append(warning("adjust.covariance_indeterminate",
                                 "marginal covariances are indeterminate (weak geometry)"))
-    psig = _photo_sigma(adj, covariance, n_ph)
+    psig = _photo_sigma(adj, covariance, n_ph, datum if free else None)
     v_out = np.where(active[:, None], adj.v, np.nan)
     calibration, redundancy = (), res.redundancy
     if cal:
@@ -520,14 +541,156 @@ def _chi2(res, adj, prob, cpriors, centre_sigma_m) -> float:
     return chi2
 
 
-def _photo_sigma(adj, covariance, n_ph):
+def _photo_sigma(adj, covariance, n_ph, free=None):
     """Sigmas of the exterior orientation (n, 6): with ``covariance`` ``all``, or any but
-    ``none`` on blocks of up to :data:`PHOTO_SIGMA_MAX` photos; NaN otherwise."""
+    ``none`` on blocks of up to :data:`PHOTO_SIGMA_MAX` photos; NaN otherwise.  ``free``
+    (a free datum): those of its minimum-trace datum."""
     if covariance == "all" or (covariance is not None and covariance != "none"
                                and n_ph <= PHOTO_SIGMA_MAX):
-        return photo_sigmas(adj.graph, adj.values, [pose_key(i) for i in range(n_ph)],
-                            frames.cam_to_photo_rotation)
+        keys = [pose_key(i) for i in range(n_ph)]
+        cov = None if free is None else _free_pose_covariances(adj, free)
+        return photo_sigmas(adj.graph, adj.values, keys, frames.cam_to_photo_rotation,
+                            cov=cov)
     return np.full((n_ph, 6), np.nan)
+
+
+# --- a free network (datum "free", "free-centres") -------------------------------------
+
+FREE_DATUMS = ("free", "free-centres")
+"""Datums by inner constraints: over every point, over the projection centres."""
+GAUGE_SIGMA_RAD = 1e-3
+"""Sigma of the working datum's attitude prior on the anchor photo, radians (any value
+gives the same adjusted shape: the seven gauge priors are minimal, their residuals vanish
+at the minimum)."""
+GAUGE_SIGMA_SHARE = 1e-3
+"""Sigma of its position prior and of the anchor distance, as a share of that distance."""
+
+
+def _gauge_factors(prob: _Problem):
+    """The working datum of a free network: a prior on the pose of the photo with the
+    most observations and on its distance to the farthest photo centre (6 + 1 minimal
+    constraints: they fix the gauge and not the shape).  The result is then taken to the
+    minimum-norm datum (:func:`_to_inner_datum`)."""
+    import gtsam
+
+    n_obs = np.bincount(prob.obs_photo, minlength=len(prob.photo_ids))
+    a = int(np.argmax(n_obs))
+    d = np.linalg.norm(prob.C0 - prob.C0[a], axis=1)
+    b = int(np.argmax(d))
+    if not d[b] > 0:
+        raise DegenerateGeometryError(
+            "a free network needs two photo centres apart (its scale is a distance): every "
+            "start centre coincides (a panorama has no scale)", code="datum.free_no_base")
+    s_t = GAUGE_SIGMA_SHARE * float(d[b])
+    pose_noise = gtsam.noiseModel.Diagonal.Sigmas(np.r_[np.full(3, GAUGE_SIGMA_RAD),
+                                                        np.full(3, s_t)])
+    return (gtsam.PriorFactorPose3(pose_key(a), frames.pose3(prob.R0[a], prob.C0[a]),
+                                   pose_noise),
+            gtsam.RangeFactorPose3(pose_key(a), pose_key(b), float(d[b]),
+                                   gtsam.noiseModel.Isotropic.Sigma(1, s_t)))
+
+
+GAUGE_ROWS = 7
+"""Rows of the working datum's gauge priors (a pose prior and a distance)."""
+
+
+def _check_free(prob: _Problem, datum: str):
+    """A free network must be one connected block (each part has a gauge of its own)."""
+    labels = components(len(prob.photo_ids), prob.obs_photo, prob.obs_point,
+                        len(prob.point_ids))
+    n = int(labels.max()) + 1 if len(labels) else 0
+    if n > 1:
+        parts = [[p for p, lab in zip(prob.photo_ids, labels) if lab == c] for c in range(n)]
+        named = "; ".join(", ".join(p[:5]) + (" ..." if len(p) > 5 else "") for p in parts)
+        raise DegenerateGeometryError(
+            f"datum {datum}: the photos form {n} parts without a common point ({named}): "
+            "each part has its own 7-parameter gauge; measure tie points between them or "
+            "adjust them apart", code="datum.free_parts",
+            photos=[p for part in parts[1:] for p in part], figures={"parts": n})
+    return None
+
+
+def _unused_control(block, prob: _Problem, datum: str) -> list[Diagnostic]:
+    """A note when the datum leaves the block's control points out of it."""
+    if datum == "control" or block.ground is None:
+        return []
+    ids = [p for p in prob.point_ids if block.point_role(p) in ("control", "horizontal",
+                                                               "vertical")]
+    if not ids:
+        return []
+    return [note("datum.control_not_used", f"datum {datum}: {len(ids)} control point(s) "
+                 "adjusted as tie points (their known coordinates do not act on the block)",
+                 points=ids)]
+
+
+def _leave_out_behind(block, adj) -> list[Diagnostic]:
+    """Observations whose point lies behind its camera in start values given in full
+    (exterior.csv for every photo: an import) are left out before the adjustment, named.
+
+    No collinearity solution has a point behind the photo that sees it; a bundle that
+    keeps such a ray pulls the point through the camera (or, as Ceres through COLMAP,
+    gives it zero residual).  Start values from chaining are the adjustment's own: there
+    the verdict judges the result (``verdict.behind_camera``)."""
+    prob = adj.prob
+    if block.exterior is None or not set(prob.photo_ids) <= set(block.exterior.photo_ids):
+        return []
+    op, oq = prob.obs_photo, prob.obs_point
+    v = photo_ray(prob.R0[op], prob.C0[op], prob.X0[oq])
+    bad = np.flatnonzero(adj.active & ~(v[:, 2] < 0))
+    if not bad.size:
+        return []
+    adj.active[bad] = False
+    adj._drop_undetermined()
+    named = [f"{prob.point_ids[oq[r]]} on {prob.photo_ids[op[r]]}" for r in bad]
+    return [warning("adjust.behind_camera_start",
+                    f"{bad.size} observation(s) whose point lies behind its camera in the "
+                    "start values left out (no collinearity solution has them): "
+                    + ", ".join(named[:20]) + (" ..." if bad.size > 20 else ""),
+                    points=sorted({prob.point_ids[oq[r]] for r in bad}),
+                    photos=sorted({prob.photo_ids[op[r]] for r in bad}),
+                    figures={"n_behind": int(bad.size)})]
+
+
+def _to_inner_datum(adj, datum: str) -> None:
+    """Take the adjusted free network to its minimum-norm datum: the similarity that fits
+    the adjusted points (``free``) or projection centres (``free-centres``) best onto their
+    start values (:func:`aerotri.adjust.datum.inner_similarity`), applied to every photo
+    and point and to the solution's values (where the covariances are computed)."""
+    prob, alive = adj.prob, adj.alive
+    if datum == "free":
+        s, Rs, T = inner_similarity(adj.X[alive], prob.X0[alive])
+    else:
+        s, Rs, T = inner_similarity(adj.C, prob.C0)
+    adj.X = T + s * adj.X @ Rs.T
+    adj.C = T + s * adj.C @ Rs.T
+    adj.R = Rs @ adj.R
+    adj.values.update(_values(adj.R, adj.C, adj.X, alive))
+
+
+def _free_point_sigmas(adj, cov_idx, cov, datum: str) -> np.ndarray:
+    """Point sigmas (k, 3) of the free network's minimum-trace datum."""
+    pts, _ = free_covariances(
+        adj.graph, adj.values, [pose_key(i) for i in range(len(adj.prob.photo_ids))],
+        [point_key(j) for j in np.flatnonzero(adj.alive)], [point_key(j) for j in cov_idx],
+        cov, over="points" if datum == "free" else "centres")
+    return np.sqrt(np.clip(np.diagonal(pts, axis1=1, axis2=2), 0.0, None))
+
+
+def _free_pose_covariances(adj, datum: str):
+    """Pose covariances (n, 6, 6, gtsam tangent space) of the minimum-trace datum."""
+    import gtsam
+
+    keys = [pose_key(i) for i in range(len(adj.prob.photo_ids))]
+    try:
+        marg = gtsam.Marginals(adj.graph, adj.values)
+        cov = np.array([marg.marginalCovariance(k) for k in keys])
+    except RuntimeError:
+        return None
+    _, poses = free_covariances(
+        adj.graph, adj.values, keys, [point_key(j) for j in np.flatnonzero(adj.alive)], [],
+        np.zeros((0, 3, 3)), pose_blocks=cov,
+        over="points" if datum == "free" else "centres")
+    return poses
 
 
 def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:
@@ -578,9 +741,10 @@ class _BundleProblem:
     start the next one (less the points that left)."""
 
     def __init__(self, prob: _Problem, cpriors, centre_sigma_m, max_iter: int, warnings,
-                 robust_rounds: str = "all", gnss=None, cal=None):
+                 robust_rounds: str = "all", gnss=None, cal=None, gauge=()):
         self.prob, self.cpriors, self.centre_sigma_m = prob, cpriors, centre_sigma_m
         self.gnss, self.cal = gnss, cal
+        self.gauge = tuple(gauge)       # a free network's working-datum priors
         # variables besides photos and points (GNSS corrections, boresight, additional
         # parameters): eliminated last with the photos, left out when unpacking
         self.extra_keys = ((gnss.extra_keys if gnss is not None else [])
@@ -625,6 +789,8 @@ class _BundleProblem:
             args = (self.prob, self.active, kernel, self.cpriors, self.centre_sigma_m)
             # the hooks only when asked (the plain call stays as it was)
             extra = {"cal": self.cal} if self.cal else {}
+            if self.gauge:
+                extra["gauge"] = self.gauge
             if self.gnss is None:
                 self.graph = _build_graph(*args, **extra)
             else:
@@ -672,8 +838,9 @@ class _BundleProblem:
         n_prior = noise.n_prior_components(prob.control) + 3 * len(self.cpriors)
         if self.gnss is not None:
             n_prior += self.gnss.redundancy_delta
+        # a free network: the 7 gauge parameters are not determined by the observations
         redundancy = int(2 * self.active.sum() + n_prior - 6 * len(prob.photo_ids)
-                         - 3 * self.alive.sum())
+                         - 3 * self.alive.sum() + (GAUGE_ROWS if self.gauge else 0))
         # the rays of control points (measured by hand) have a variance component of
         # their own; the last ray of a control point is never rejected (its control
         # would no longer act on the block)
@@ -715,7 +882,7 @@ class _BundleProblem:
         n_act = len(self.graph_rows)
         n_ctrl = len(self.prob.control)
         n_extra = (self.gnss.n_rows if self.gnss is not None else 0) \
-            + (self.cal.n_prior_rows if self.cal else 0)
+            + (self.cal.n_prior_rows if self.cal else 0) + (GAUGE_ROWS if self.gauge else 0)
         if out is None or len(out) != 2 * n_act + 3 * n_ctrl + 3 * len(self.cpriors) + n_extra:
             return None
         r_obs = np.full((len(self.prob.rows), 2), np.nan)

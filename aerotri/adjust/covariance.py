@@ -262,7 +262,8 @@ def points_for_covariance(covariance, point_ids, block) -> list[int]:
     return [j for j, p in enumerate(point_ids) if p in wanted]
 
 
-def photo_sigmas(graph, values, pose_keys, to_photo_rotation, step_rad: float = 1e-6):
+def photo_sigmas(graph, values, pose_keys, to_photo_rotation, step_rad: float = 1e-6,
+                 cov=None):
     """A-priori marginal sigmas of ``Pose3`` variables as X, Y, Z (metres) and omega, phi,
     kappa (radians), shape (k, 6); NaN where gtsam cannot factor the system.
 
@@ -279,6 +280,9 @@ def photo_sigmas(graph, values, pose_keys, to_photo_rotation, step_rad: float = 
     to_photo_rotation : callable
         Camera-to-ground rotations (k, 3, 3) -> photo-to-ground rotations (see
         :func:`aerotri.adjust.frames.cam_to_photo_rotation`).
+    cov : ndarray, shape (k, 6, 6), optional
+        The poses' covariances in their tangent space (a free network's, S-transformed);
+        default: gtsam's marginals.
     """
     import gtsam
 
@@ -286,11 +290,12 @@ def photo_sigmas(graph, values, pose_keys, to_photo_rotation, step_rad: float = 
     out = np.full((len(keys), 6), np.nan)
     if not keys:
         return out
-    try:
-        marg = gtsam.Marginals(graph, values)
-        cov = np.array([marg.marginalCovariance(k) for k in keys])
-    except RuntimeError:
-        return out
+    if cov is None:
+        try:
+            marg = gtsam.Marginals(graph, values)
+            cov = np.array([marg.marginalCovariance(k) for k in keys])
+        except RuntimeError:
+            return out
     poses = [values.atPose3(k) for k in keys]
     Rc = np.array([p.rotation().matrix() for p in poses])
     t = np.array([p.translation() for p in poses])

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from aerotri.adjust.noise import AXES_OF_ROLE
-from aerotri.diagnostics import Diagnostic, warning
+from aerotri.diagnostics import Diagnostic, note, warning
 from aerotri.errors import DegenerateGeometryError
 
 DEGENERATE = 0.01
@@ -234,3 +234,220 @@ def _height_line(ids, xy, L, degenerate=DEGENERATE, weak=WEAK) -> list[Diagnosti
                         f"on one line ({across:.0f} m, against {L:.0f} m of the points): the "
                         "tilt across it is weak", points=ids, figures=figures)]
     return []
+
+
+# --- free networks: the gauge, the S-transformation and the choice of the datum ----------
+
+GAUGE_NAMES = ("tX", "tY", "tZ", "rX", "rY", "rZ", "scale")
+"""The seven gauge parameters of a similarity increment ``dX = t + r x X + s X`` (shift,
+small rotation about the frame's origin, scale), in the column order of
+:func:`gauge_points` and :func:`gauge_poses`."""
+
+
+def gauge_points(X_m, scale: bool = True) -> np.ndarray:
+    """The gauge vectors of points: how a similarity increment of the frame moves them.
+
+    Parameters
+    ----------
+    X_m : array_like, shape (n, 3)
+    scale : bool
+        Include the scale column (7 parameters); False: 6 (the scale is known).
+
+    Returns
+    -------
+    G : ndarray, shape (n, 3, 7) or (n, 3, 6)
+        ``dX = G @ [t, r, s]``: the columns ``I``, ``-[X]x`` and ``X``.
+    """
+    X = np.asarray(X_m, float).reshape(-1, 3)
+    n = len(X)
+    G = np.zeros((n, 3, 7))
+    G[:, :, :3] = np.eye(3)
+    x, y, z = X.T
+    # r x X as a matrix of r: -[X]x
+    G[:, 0, 4], G[:, 0, 5] = z, -y
+    G[:, 1, 3], G[:, 1, 5] = -z, x
+    G[:, 2, 3], G[:, 2, 4] = y, -x
+    G[:, :, 6] = X
+    return G if scale else G[:, :, :6]
+
+
+def gauge_poses(R_cam_to_frame, C_m, scale: bool = True) -> np.ndarray:
+    """The gauge vectors of camera poses in gtsam's ``Pose3`` tangent space (rotation then
+    translation, both in the camera frame: ``R' = R Exp(w)``, ``t' = t + R v``).
+
+    A similarity increment rotates every camera by ``r`` (``w = R^T r``) and moves its
+    centre like a point (``v = R^T dC``); the scale leaves the rotation alone.
+
+    Returns
+    -------
+    G : ndarray, shape (n, 6, 7) or (n, 6, 6)
+    """
+    R = np.asarray(R_cam_to_frame, float).reshape(-1, 3, 3)
+    Rt = np.swapaxes(R, 1, 2)
+    G = np.zeros((len(R), 6, 7))
+    G[:, :3, 3:6] = Rt
+    G[:, 3:, :] = Rt @ gauge_points(C_m)
+    return G if scale else G[:, :, :6]
+
+
+def s_transform(Q, G, weights=None) -> np.ndarray:
+    """S-transformation of a covariance matrix to the datum of minimum weighted trace.
+
+    ``S = I - G (G^T W G)^-1 G^T W``; returns ``S Q S^T``.  For any generalised inverse
+    ``Q`` of the normal matrix (the covariance of any datum, minimal constraints or soft
+    gauge priors), ``S Q S^T`` is the covariance of the datum whose inner constraints are
+    ``G^T W dx = 0``: with ``W = I`` the pseudo-inverse (minimum trace over every
+    unknown), with ``W`` selecting the points the minimum trace over the points (the
+    free network "over all points"), with ``W`` selecting the projection centres the
+    minimum trace over them.
+
+    Parameters
+    ----------
+    Q : array_like, shape (n, n)
+    G : array_like, shape (n, d)
+        The gauge vectors (the null space of the normal matrix, e.g. :func:`gauge_points`
+        and :func:`gauge_poses` stacked in the order of ``Q``).
+    weights : array_like, shape (n,), optional
+        The diagonal of ``W`` (default 1): 0 for unknowns outside the datum.
+    """
+    Q = np.asarray(Q, float)
+    G = np.asarray(G, float)
+    w = np.ones(len(G)) if weights is None else np.asarray(weights, float)
+    WG = G * w[:, None]
+    S = np.eye(len(G)) - G @ np.linalg.solve(G.T @ WG, WG.T)
+    return S @ Q @ S.T
+
+
+def inner_similarity(X_adjusted, X_approx, weights=None):
+    """The similarity that takes an adjusted free network to its minimum-norm datum: the
+    least-squares fit of the adjusted datum points (all points, or the projection centres)
+    onto their approximate values (the nonlinear form of the inner constraints
+    ``G^T W dx = 0``: the corrections have no shift, rotation or scale).
+
+    Returns
+    -------
+    s, R, T : float, ndarray (3, 3), ndarray (3,)
+        ``X_min_norm = T + s R X_adjusted``.
+    """
+    from aerotri.geometry.similarity import umeyama
+
+    s, R, T = umeyama(np.asarray(X_adjusted, float), np.asarray(X_approx, float), weights)
+    return float(s), np.asarray(R), np.asarray(T)
+
+
+def choose_datum(block, datum: str, centre_sigma_m=None, gnss=None):
+    """The datum of ``datum`` (:data:`aerotri.adjust.options.DATUMS`) for ``block``, and a
+    note saying why (None when it was asked for, or is the control).
+
+    ``auto``: ``control`` when the block has control points (roles control, horizontal,
+    vertical); else ``centres`` when projection-centre priors (``centre_sigma_m`` with
+    exterior.csv) or GNSS positions (gnss.csv, ``gnss`` not None) are given; else
+    ``free`` when the block has no ground CRS (an imported model, a close-range project:
+    the minimum-norm solution over all points); else ``control`` (an aerial block in a
+    ground CRS without control: refused by the datum check, which names the ways out).
+    """
+    if datum != "auto":
+        return datum, None
+    ground = block.ground
+    n_ctrl = 0 if ground is None else sum(r in PLAN_ROLES + ("vertical",)
+                                          for r in ground.roles)
+    if n_ctrl:
+        return "control", None
+    centres = (centre_sigma_m is not None and block.exterior is not None) or (
+        block.navigation is not None and gnss is not None)
+    if centres:
+        return "centres", note("datum.auto_centres", "no control point: the datum is the "
+                               "projection-centre priors (exterior.csv with --centre-sigma, "
+                               "or gnss.csv)")
+    if getattr(block, "crs", None) is not None:
+        return "control", None
+    return "free", note("datum.auto_free", "no control point, no projection-centre prior "
+                        "and no ground CRS: a free network (inner constraints, the "
+                        "minimum-norm solution over all points; coordinates in the frame of "
+                        "the start values; covariances of the minimum-trace datum)")
+
+
+def _sparse_normal(graph, values):
+    """The normal matrix ``A^T A`` of the whitened, linearised ``graph`` (scipy CSC), the
+    keys in its column order (gtsam's sparse Jacobian: sorted keys) and each key's first
+    column and dimension."""
+    from scipy.sparse import csc_matrix
+
+    lin = graph.linearize(values)
+    ijs = lin.sparseJacobian_()
+    i, j, s = ijs[0].astype(int) - 1, ijs[1].astype(int) - 1, ijs[2]
+    grad = lin.gradientAtZero()
+    keys = sorted(lin.keys())
+    dims = np.array([np.size(grad.at(k)) for k in keys], int)
+    start = np.concatenate([[0], np.cumsum(dims)])
+    n = int(start[-1])
+    keep = j < n                                  # the last column is the right-hand side
+    A = csc_matrix((s[keep], (i[keep], j[keep])), shape=(int(i.max()) + 1, n))
+    return (A.T @ A).tocsc(), keys, dict(zip(keys, zip(start[:-1], dims)))
+
+
+def free_covariances(graph, values, pose_keys, point_keys, wanted_keys, point_blocks,
+                     pose_blocks=None, over: str = "points"):
+    """Covariances of a free network in its minimum-trace datum, from those of the
+    adjustment's working datum (soft gauge priors: any datum will do).
+
+    The S-transformation (:func:`s_transform`) of single blocks needs only ``Y = Q W G``
+    (seven solves with the sparse normal matrix) and ``H = G^T W Q W G``:
+    ``Q'_AA = Q_AA - Y_A M^-1 G_A^T - G_A M^-1 Y_A^T + G_A M^-1 H M^-1 G_A^T`` with
+    ``M = G^T W G``.
+
+    Parameters
+    ----------
+    graph, values : gtsam.NonlinearFactorGraph, gtsam.Values
+        The adjustment with its gauge priors, at the solution.
+    pose_keys, point_keys : sequence of int
+        Every photo's and every point's key (the gauge acts on all of them).
+    wanted_keys : sequence of int
+        The points whose covariances are transformed.
+    point_blocks : ndarray, shape (k, 3, 3)
+        Their working-datum covariances.
+    pose_blocks : ndarray, shape (p, 6, 6), optional
+        Working-datum covariances of every pose (gtsam tangent space).
+    over : {"points", "centres"}
+        The datum's inner constraints: over every point, or over the projection centres.
+
+    Returns
+    -------
+    points : ndarray, shape (k, 3, 3)
+    poses : ndarray, shape (p, 6, 6) or None
+    """
+    from scipy.sparse.linalg import splu
+
+    N, keys, where = _sparse_normal(graph, values)
+    n = N.shape[0]
+    G = np.zeros((n, 7))
+    w = np.zeros(n)
+    X = np.array([values.atPoint3(k) for k in point_keys]).reshape(-1, 3)
+    poses = [values.atPose3(k) for k in pose_keys]
+    Rc = np.array([p.rotation().matrix() for p in poses])
+    C = np.array([p.translation() for p in poses]).reshape(-1, 3)
+    pcol = np.array([where[k][0] for k in point_keys], int)
+    qcol = np.array([where[k][0] for k in pose_keys], int)
+    G[pcol[:, None] + np.arange(3)] = gauge_points(X)
+    G[qcol[:, None] + np.arange(6)] = gauge_poses(Rc, C)
+    if over == "points":
+        w[(pcol[:, None] + np.arange(3)).ravel()] = 1.0
+    else:
+        w[(qcol[:, None] + np.arange(3, 6)).ravel()] = 1.0   # |v| = |dC|
+    WG = G * w[:, None]
+    Y = splu(N).solve(WG)
+    Minv = np.linalg.inv(G.T @ WG)
+    H = WG.T @ Y
+
+    def blocks(Q, cols, d):
+        idx = cols[:, None] + np.arange(d)
+        Ga, Ya = G[idx], Y[idx]                               # (k, d, 7)
+        GM = Ga @ Minv
+        YMG = Ya @ Minv @ np.swapaxes(Ga, 1, 2)
+        return (Q - YMG - np.swapaxes(YMG, 1, 2)
+                + GM @ H @ Minv @ np.swapaxes(Ga, 1, 2))
+
+    wcol = np.array([where[k][0] for k in wanted_keys], int)
+    pts = blocks(np.asarray(point_blocks, float).reshape(-1, 3, 3), wcol, 3)
+    pos = None if pose_blocks is None else blocks(np.asarray(pose_blocks, float), qcol, 6)
+    return pts, pos

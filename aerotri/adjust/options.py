@@ -37,6 +37,14 @@ GNSS_MODES = ("auto", "none", "shift", "shift-drift")
 
 ROBUST_ROUNDS = ("first", "all")
 
+DATUMS = ("auto", "control", "centres", "free", "free-centres")
+"""Datum of a bundle adjustment: ``control`` (control-point priors), ``centres``
+(projection-centre priors from exterior.csv, ``centre_sigma_m``, or GNSS antenna
+positions), ``free`` (inner constraints, the minimum-norm solution over all points: the
+7-parameter gauge of a similarity), ``free-centres`` (inner constraints over the photo
+centres); ``auto``: :func:`aerotri.adjust.datum.choose_datum` (control when the block has
+control, else centres when it has centre priors or GNSS, else free)."""
+
 REJECT_THRESHOLD = 4.0
 """Observations whose normalised residual |w| exceeds this are rejected, one per point and
 photo per round."""
@@ -74,6 +82,9 @@ class AdjustOptions:
         Rounds of the adjust-test-reject loop.
     robust_rounds : {"first", "all"}
         Rounds under the robust kernel.
+    datum : {"auto", "control", "centres", "free", "free-centres"}
+        How the datum is fixed (:data:`DATUMS`); a free network's covariances are those of
+        its minimum-trace datum (over the points, or over the photo centres).
     """
 
     method: str = "bundle"
@@ -88,10 +99,12 @@ class AdjustOptions:
     max_iter: int = 50
     max_reject_rounds: int = 10
     robust_rounds: str = "first"
+    datum: str = "auto"
 
     def __post_init__(self):
         for name, valid in (("method", METHODS), ("model_covariance", MODEL_COVARIANCES),
-                            ("robust_rounds", ROBUST_ROUNDS)):
+                            ("robust_rounds", ROBUST_ROUNDS),
+                            ("datum", DATUMS)):
             _check_choice(name, getattr(self, name), valid)
         if self.robust is not None:
             _check_choice("robust", self.robust, ROBUST_KERNELS)

@@ -35,7 +35,7 @@ from aerotri.report.tables import format_summary
 @adjust_options("method")
 @network_ro_options
 @adjust_options("crs", "robust", "reject_threshold", "covariance", "model_covariance",
-                "centre_sigma_m", "gnss", "calibrate")
+                "centre_sigma_m", "gnss", "calibrate", "datum")
 @json_opt
 @csv_opt
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,

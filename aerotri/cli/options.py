@@ -10,6 +10,7 @@ import click
 from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
 from aerotri.adjust.options import (
     COVARIANCES,
+    DATUMS,
     DEFAULT_ROBUST,
     GNSS_MODES,
     MODEL_COVARIANCES,
@@ -225,6 +226,13 @@ def adjust_options(*names: str, method_flag: str = "--method"):
                  "(docs/gnss.md)."),
         "calibrate": calibrate_options,
         "crs": crs_opt,
+        "datum": click.option(
+            "--datum", type=click.Choice(DATUMS), default=d["datum"], show_default=True,
+            help="Datum of the bundle: control points, projection-centre priors "
+                 "(--centre-sigma, gnss.csv), or free (inner constraints: the minimum-norm "
+                 "solution over all points; free-centres over the photo centres; for an "
+                 "imported or close-range model without control); auto = control when the "
+                 "block has control, else centres, else free (docs/adjustment.md)."),
     }
     bad = [n for n in names if n not in table]
     if bad:
@@ -234,7 +242,7 @@ def adjust_options(*names: str, method_flag: str = "--method"):
 
 CALIBRATE_PARAMS = ("calibrate_spec", "ap_prior_mm", "ap_select", "ap_per")
 ADJUST_PARAMS = ("method", "robust", "reject_threshold", "covariance", "model_covariance",
-                 "centre_sigma_m", "gnss", "crs")
+                 "centre_sigma_m", "gnss", "crs", "datum")
 
 
 def adjust_from(params: dict, **changes) -> AdjustOptions:

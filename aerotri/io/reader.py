@@ -636,7 +636,10 @@ def _connection_warnings(root: Path, blk: Block) -> list[str]:
         warns.append(warning("read.single_ray_points", f"{img_file}: {len(once)} point(s) "
                              f"measured on one photo only, unusable: {', '.join(names)}{more}",
                              points=[obs.point_ids[i] for i in once]))
-    for m, k in zip(blk.models, _common_counts(obs, blk.models)):
+    # with exterior.csv for every photo no relative orientation runs: the models of
+    # consecutive photos are no concern (an imported model, a close-range project)
+    given = blk.exterior is not None and set(blk.photos) <= set(blk.exterior.photo_ids)
+    for m, k in zip(() if given else blk.models, _common_counts(obs, blk.models)):
         if k < MIN_MODEL_POINTS:
             warns.append(warning("read.model_few_points", f"{toml_file}: model {m.left}-"
                                  f"{m.right} of strip {m.strip} has only {k} common point(s); "

@@ -22,6 +22,7 @@ from aerotri.accuracy import (
     point_differences,
 )
 from aerotri.adjust.bundle import adjust_bundle
+from aerotri.adjust.datum import choose_datum
 from aerotri.adjust.gnss_mode import choose_gnss_solution, gnss_notes
 from aerotri.adjust.independent import adjust_independent_models
 from aerotri.adjust.options import AdjustOptions
@@ -149,13 +150,20 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     o = AdjustOptions.of(options, **changes)
     ro = ro if ro is not None else ro_options_for(block)
     stage = progress if progress is not None else log.info
-    if block.ground is None and (block.navigation is None or o.gnss is None):
-        raise DegenerateGeometryError(f"block {block.name} has no ground_points.csv: a block "
-                                      "adjustment needs control", code="datum.no_control")
+    datum, datum_note = choose_datum(block, o.datum, o.centre_sigma_m, o.gnss)
+    if datum == "control" and block.ground is None and (block.navigation is None
+                                                       or o.gnss is None):
+        raise DegenerateGeometryError(
+            f"block {block.name} has no ground_points.csv: a block adjustment needs control "
+            "(or --datum centres with --centre-sigma, or --datum free: a free network)",
+            code="datum.no_control")
+    # the datum chosen on the block as given (the local block has no CRS)
+    o = AdjustOptions.of(o, datum=datum)
     # map coordinates are not Cartesian (earth curvature, projection scale): adjust in the
     # local topocentric frame, report in the CRS
     local, frame = localize(block, crs_override=o.crs)
     notes = tuple(w for w in local.warnings if w not in block.warnings)
+    notes += (datum_note,) if datum_note is not None else ()
     models = block_ro = None
     if (initial is None and needs_models(local)) or o.method == "independent-models":
         stage(f"relative orientation and model formation of {len(local.models)} "

@@ -1,0 +1,126 @@
+"""An imported BAL problem adjusted end to end as a free network (issue 26): ``aerotri
+import bal`` then ``aerotri block OUT --datum free``, with no invented control, reaches
+Ceres' minimum on the same observations (f and k held at the file's values)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from conftest import REALDATA
+
+from aerotri.cli.main import cli
+from aerotri.io import read_block
+from aerotri.pipeline.block import run_block, start_values
+
+BAL = REALDATA / "bal_trafalgar_ladybug"
+PIXEL_MM = 0.01          # the importer's default pixel (10 um)
+SIGMA_PX = 0.5           # its default image sigma (5 um)
+
+pytestmark = pytest.mark.skipif(not BAL.is_dir(), reason=f"no {BAL}")
+
+
+def _import(tmp_path, name):
+    out = tmp_path / name
+    res = CliRunner().invoke(cli, ["-q", "import", "bal", str(BAL / name), str(out)])
+    assert res.exit_code == 0, res.output
+    assert not (out / "ground_points.csv").exists()          # no invented control
+    return out
+
+
+def _block_json(tmp_path, blk, *args):
+    js = tmp_path / "out.json"
+    res = CliRunner().invoke(cli, ["-q", "block", str(blk), "--datum", "free", "--json",
+                                   str(js), *args])
+    assert res.exit_code == 0, res.output
+    return json.loads(js.read_text())
+
+
+def _cost_px2(report) -> float:
+    """Ceres' cost (1/2 sum of squared pixel residuals) of the adjustment: gtsam's cost
+    is 1/2 the whitened sum, whitened by the image sigma."""
+    return report["adjustment"]["gtsam_cost_final"] * SIGMA_PX ** 2
+
+
+@pytest.mark.slow
+def test_trafalgar_free_network_reaches_ceres(tmp_path):
+    """README: Ceres (pycolmap 4.2.1), f, k1, k2 held, all 36,455 observations (none
+    behind its camera): final cost 151,703.65 px^2 (RMS 2.885 px)."""
+    blk = _import(tmp_path, "problem-21-11315-pre.txt")
+    rep = _block_json(tmp_path, blk, "--robust", "none", "--reject-threshold", "0")
+    assert rep["verdict"]["status"] == "accepted"
+    assert rep["adjustment"]["observations"] == 36455
+    cost = _cost_px2(rep)
+    assert abs(cost / 151703.65 - 1) < 1e-3, cost
+    rms = np.sqrt(2 * cost / 36455)
+    assert abs(rms / 2.885 - 1) < 1e-3
+    codes = {w["code"] for w in rep.get("warnings", [])}
+    # a Y-up world: no Z-up aerial datum checks ("centres nearly on one line in plan")
+    assert not {c for c in codes if c.startswith("datum.") and "collinear" in c}
+
+
+def _ceres_cost(block_dir, result, start) -> tuple[float, int]:
+    """Ceres through pycolmap on exactly the observations the bundle kept, from the same
+    start values, pinhole with the file's f (the importer removed k1, k2), no loss."""
+    pycolmap = pytest.importorskip("pycolmap")
+    blk = read_block(block_dir)
+    ok = np.flatnonzero(np.isfinite(result.residuals[:, 0]))
+    ph = np.array(result.residual_photo)[ok]
+    pt = np.array(result.residual_point)[ok]
+    img = blk.image
+    row = {(img.photo_ids[a], img.point_ids[b]): k
+           for k, (a, b) in enumerate(zip(img.photo_idx, img.point_idx))}
+    xy = blk.image_xy_reduced(np.array([row[(a, b)] for a, b in zip(ph, pt)]))
+    rec = pycolmap.Reconstruction()
+    flip = np.diag([1.0, -1.0, -1.0])        # aerotri photo (y up, looks -z) -> COLMAP
+    where = {}
+    for k, p in enumerate(start.photo_ids):
+        f_px = blk.camera_of(p).f_mm / PIXEL_MM
+        rec.add_camera_with_trivial_rig(pycolmap.Camera(
+            model="SIMPLE_PINHOLE", width=4000, height=4000, params=[f_px, 0.0, 0.0],
+            camera_id=k + 1))
+        Rcw = flip @ start.R_photo_to_frame[k].T
+        sel = np.flatnonzero(ph == p)
+        pts = [pycolmap.Point2D(np.array([x / PIXEL_MM, -y / PIXEL_MM])) for x, y in xy[sel]]
+        rec.add_image_with_trivial_frame(
+            pycolmap.Image(name=p, points2D=pts, camera_id=k + 1, image_id=k + 1),
+            pycolmap.Rigid3d(pycolmap.Rotation3d(Rcw), -Rcw @ start.C_m[k]))
+        where.update({int(r): (k + 1, n) for n, r in enumerate(sel)})
+    for q in dict.fromkeys(pt):
+        track = pycolmap.Track()
+        for r in np.flatnonzero(pt == q):
+            track.add_element(*where[int(r)])
+        rec.add_point3D(start.XYZ_m[start.point_index(q)], track)
+    opt = pycolmap.BundleAdjustmentOptions()
+    opt.refine_focal_length = opt.refine_extra_params = opt.refine_principal_point = False
+    so = opt.ceres.solver_options
+    so.function_tolerance, so.gradient_tolerance, so.parameter_tolerance = 1e-10, 1e-12, 1e-12
+    so.max_num_iterations = 200
+    cfg = pycolmap.BundleAdjustmentConfig()
+    for i in range(len(start.photo_ids)):
+        cfg.add_image(i + 1)
+    cfg.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
+    summary = pycolmap.create_default_ceres_bundle_adjuster(opt, cfg, rec).solve()
+    return float(summary.final_cost), rec.compute_num_observations()
+
+
+@pytest.mark.slow
+def test_ladybug_behind_camera_named_and_ceres_reached(tmp_path):
+    """Ladybug: the observations whose point lies behind its camera in the start values
+    are left out before the adjustment and named; the rest reach Ceres' minimum on the
+    same observations.  (Kept, the least-squares bundle ends at 19.95e6 px^2 with 31
+    observations behind their camera, refused by the verdict; left out, 15,929.8 px^2.)"""
+    blk_dir = _import(tmp_path, "problem-49-7776-pre.txt")
+    blk = read_block(blk_dir)
+    start = start_values(blk).network
+    run = run_block(blk, datum="free", robust="none", reject_threshold=0,
+                    covariance="none", initial=start)
+    assert run.verdict.ok
+    (w,) = [d for d in run.result.warnings if d.code == "adjust.behind_camera_start"]
+    assert w.figure("n_behind") >= 31 and "188 on 0" in w.message
+    cost = run.result.final_error * SIGMA_PX ** 2
+    ceres, n_obs = _ceres_cost(blk_dir, run.result, start)
+    assert n_obs == run.result.n_observations
+    assert abs(cost / ceres - 1) < 1e-3, (cost, ceres)
