@@ -35,6 +35,11 @@ Ebner (grid spacing b of the standard 3 x 3 positions, ``s = x / b``, ``t = y / 
 This is Ebner's (1976) set with the coordinates divided by b (the classical coefficient of
 a term of degree d is ``e / b^d``); its 12 columns are orthogonal over the nine positions
 ``(s, t) in {-1, 0, 1}^2``.
+
+``bal`` (BAL's and Snavely's camera, per camera f, k1, k2): Brown's ``dc``, ``k1``, ``k2``
+with the normalisation radius ``r0 = f``, i.e. the radial terms in normalised image
+coordinates ``x / f`` as Bundle Adjustment in the Large publishes them
+(``x_measured = x (1 + k1 |x/f|^2 + k2 |x/f|^4)``): the estimated k1, k2 are BAL's.
 """
 
 from __future__ import annotations
@@ -191,9 +196,20 @@ def corrections(params, xy_mm, model: APModel) -> np.ndarray:
     return np.einsum("nik,nk->ni", J, np.broadcast_to(p, (len(J), len(model))))
 
 
+BAL_SPEC = "bal"
+"""``--calibrate bal``: Brown's dc, k1, k2 normalised by the principal distance (BAL's
+camera model; :func:`model_for_camera` sets ``r0 = f``)."""
+BAL_PARAMS = ("dc", "k1", "k2")
+
+
+def _is_bal(spec) -> bool:
+    return str(spec).strip().lower() == BAL_SPEC
+
+
 def parse_calibrate(spec: str) -> tuple[APFamily, tuple[str, ...]] | None:
     """Parse a ``--calibrate`` value: ``none``, ``brown``, ``ebner`` (every parameter of the
-    family) or ``family:name,name,...`` (those only, e.g. ``brown:k1,k2,p1``).
+    family), ``family:name,name,...`` (those only, e.g. ``brown:k1,k2,p1``) or ``bal``
+    (Brown's dc, k1, k2 in BAL's normalisation, ``r0 = f``).
 
     Returns
     -------
@@ -207,11 +223,13 @@ def parse_calibrate(spec: str) -> tuple[APFamily, tuple[str, ...]] | None:
     text = str(spec).strip().lower()
     if text in ("", "none"):
         return None
+    if text == BAL_SPEC:
+        return APFamily.BROWN, BAL_PARAMS
     family_text, _, names_text = text.partition(":")
     try:
         family = APFamily(family_text.strip())
     except ValueError:
-        valid = ", ".join(["none"] + [f.value for f in APFamily])
+        valid = ", ".join(["none"] + [f.value for f in APFamily] + [BAL_SPEC])
         raise CalibrationSpecError(f"unknown calibration model {family_text.strip()!r}; "
                                    f"valid: {valid} (optionally ':' and parameter names, "
                                    "e.g. brown:k1,k2,p1)") from None
@@ -236,12 +254,15 @@ def model_for_camera(spec: str, f_mm: float, format_mm=None, r0_mm: float | None
     frame; 100 mm without a format), the largest radius of the points in the standard
     positions; b = 0.4 times the format along x, the image base at 60 % overlap, i.e. the
     spacing of the standard positions (92 mm for 23 cm; 72 mm for 18 cm; 92 mm without a
-    format).  Pass the distortion's r0 to keep its coefficients comparable.
+    format).  Pass the distortion's r0 to keep its coefficients comparable.  ``bal``:
+    r0 = f (BAL's normalised coordinates), whatever is passed.
     """
     parsed = parse_calibrate(spec)
     if parsed is None:
         return None
     family, names = parsed
+    if _is_bal(spec):
+        r0_mm = f_mm
     if r0_mm is None:
         r0_mm = 0.5 * max(format_mm) if format_mm else 100.0
     if b_mm is None:

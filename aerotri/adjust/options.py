@@ -128,6 +128,8 @@ class AdjustOptions:
         cal = self.calibrate
         if cal is not None and cal.spec.strip().lower() in ("", "none"):
             object.__setattr__(self, "calibrate", None)
+        if self.datum.startswith("free") and self.method != "bundle":
+            raise ValueError(f"datum {self.datum} (a free network) needs the bundle method")
         if self.calibrate is not None and self.method != "bundle":
             raise ValueError("self-calibration (--calibrate) needs the bundle method")
 

@@ -202,10 +202,32 @@ def _hint_of(t, sigma0: float, camera, figures):
                    figures=figures)
 
 
-def single_strip_calibration(block, calibrate) -> tuple:
+CONVERGENT_DEG = 20.0
+"""Largest angle (degrees) between a photo's optical axis and the block's mean axis above
+which one "strip" is a convergent close-range block, not a strip (a strip's photos look
+within a few degrees of one direction: the real film strips within 3; the DBAT
+calibration project's convergent photos 40 and more)."""
+
+
+def is_convergent(initial) -> bool:
+    """Whether the photos of ``initial`` (a Network) look in directions more than
+    :data:`CONVERGENT_DEG` apart from their mean: a close-range block, not a strip."""
+    if initial is None or len(initial.photo_ids) < 2:
+        return False
+    axes = -np.asarray(initial.R_photo_to_frame, float)[:, :, 2]      # the viewing direction
+    mean = axes.sum(axis=0)
+    if not np.linalg.norm(mean) > 0:
+        return True
+    mean /= np.linalg.norm(mean)
+    return bool(np.degrees(np.arccos(np.clip(axes @ mean, -1, 1))).max() > CONVERGENT_DEG)
+
+
+def single_strip_calibration(block, calibrate, initial=None) -> tuple:
     """Self-calibration of one strip: its parameters are barely separable from the strip's
-    exterior orientation."""
-    if calibrate is None or len(block.strips) != 1:
+    exterior orientation.  Not for a convergent close-range block given as one "strip"
+    (:func:`is_convergent` of the start values ``initial``): its convergent rays are what
+    separates the calibration from the orientation."""
+    if calibrate is None or len(block.strips) != 1 or is_convergent(initial):
         return ()
     return (warning("selfcal.single_strip",
                     "self-calibration of a single strip: the principal distance, distortion "

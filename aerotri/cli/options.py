@@ -293,7 +293,8 @@ def calibrate_options(f):
                      callback=_calibrate_callback,
                      help="Self-calibration: none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 b2), "
                           "ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
-                          "brown:k1,k2,p1,p2), per camera."),
+                          "brown:k1,k2,p1,p2), per camera; bal: dc, k1, k2 normalised by f "
+                          "(BAL's camera, r0 = f)."),
         click.option("--ap-prior", "ap_prior_mm", type=float, default=PRIOR_MM,
                      show_default=True,
                      help="A-priori sigma of every additional parameter, as its displacement "

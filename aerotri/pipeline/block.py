@@ -150,7 +150,8 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     o = AdjustOptions.of(options, **changes)
     ro = ro if ro is not None else ro_options_for(block)
     stage = progress if progress is not None else log.info
-    datum, datum_note = choose_datum(block, o.datum, o.centre_sigma_m, o.gnss)
+    datum, datum_note = (choose_datum(block, o.datum, o.centre_sigma_m, o.gnss)
+                         if o.method == "bundle" else ("control", None))
     if datum == "control" and block.ground is None and (block.navigation is None
                                                        or o.gnss is None):
         raise DegenerateGeometryError(
@@ -158,7 +159,7 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
             "(or --datum centres with --centre-sigma, or --datum free: a free network)",
             code="datum.no_control")
     # the datum chosen on the block as given (the local block has no CRS)
-    o = AdjustOptions.of(o, datum=datum)
+    o = AdjustOptions.of(o, datum=datum) if o.method == "bundle" else o
     # map coordinates are not Cartesian (earth curvature, projection scale): adjust in the
     # local topocentric frame, report in the CRS
     local, frame = localize(block, crs_override=o.crs)
@@ -199,7 +200,7 @@ def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
         c = o.calibrate
         stage(f"self-calibration {c.spec} (failing parameters "
               f"{'dropped' if c.select.value == 'drop' else 'flagged'})")
-        notes += single_strip_calibration(block, c)
+        notes += single_strip_calibration(block, c, initial)
     fit = adjust_selfcal if o.calibrate is not None else adjust_bundle
     res, gnss_choice = choose_gnss_solution(
         block, o.gnss, lambda mode: fit(block, initial, o, gnss=mode))

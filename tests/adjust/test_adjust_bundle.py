@@ -177,7 +177,12 @@ def test_projection_centre_priors_fix_the_datum_without_control():
     t = syn.truth
     b2 = without_control(syn)  # check points only: no control at all
     with pytest.raises(DegenerateGeometryError):
-        adjust_bundle(b2, perturb(t), covariance="none", robust="none", reject_threshold=None)
+        adjust_bundle(b2, perturb(t), covariance="none", robust="none", reject_threshold=None,
+                      datum="control")
+    # the default (datum auto) without control, centre priors or CRS: a free network, said
+    free = adjust_bundle(b2, perturb(t), covariance="none", robust="none",
+                         reject_threshold=None)
+    assert [w for w in free.warnings if w.code == "datum.auto_free"]
     res = adjust_bundle(b2, perturb(t), covariance="none", centre_sigma_m=0.05, robust="none",
                         reject_threshold=None)
     assert np.abs(res.network.XYZ_m - _truth_xyz(syn, res.network.point_ids)).max() < 1e-3

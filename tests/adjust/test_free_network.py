@@ -229,3 +229,22 @@ def test_run_block_without_control_is_a_free_network(noisy):
     assert run.options.datum == "free" and run.verdict.ok
     a = run.accuracy
     assert a.n > 10 and max(a.m_x, a.m_y, a.m_z) < 0.5
+
+
+def test_convergent_block_is_not_a_strip():
+    """One "strip" of convergent photos (close range) gets no single-strip calibration
+    warning; an aerial strip does."""
+    from aerotri.adjust.selfcal import SelfCalOptions
+    from aerotri.adjust.verdict import is_convergent, single_strip_calibration
+    from aerotri.geometry.rotations import opk_to_matrix
+
+    syn = make_block(n_strips=1, n_photos=5)
+    cal = SelfCalOptions("brown:k1")
+    assert not is_convergent(syn.truth)
+    assert single_strip_calibration(syn.block, cal, syn.truth)
+    # eight photos on a ring, each turned 45 degrees towards the centre
+    R = np.array([opk_to_matrix(0.0, 0.0, a) @ opk_to_matrix(0.0, np.radians(45), 0.0)
+                  for a in np.linspace(0, 2 * np.pi, 8, endpoint=False)])
+    ring = Network(tuple(str(i) for i in range(8)), R, np.zeros((8, 3)), (), np.zeros((0, 3)))
+    assert is_convergent(ring)
+    assert single_strip_calibration(syn.block, cal, ring) == ()

@@ -103,7 +103,8 @@ def _ceres_cost(block_dir, result, start) -> tuple[float, int]:
         cfg.add_image(i + 1)
     cfg.fix_gauge(pycolmap.BundleAdjustmentGauge.TWO_CAMS_FROM_WORLD)
     summary = pycolmap.create_default_ceres_bundle_adjuster(opt, cfg, rec).solve()
-    return float(summary.final_cost), rec.compute_num_observations()
+    ceres = getattr(summary, "ceres_summary", summary)
+    return float(ceres.final_cost), rec.compute_num_observations()
 
 
 @pytest.mark.slow
