@@ -519,12 +519,53 @@ def _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings):
         if setup.mode == "none":
             # uncorrected antenna positions fix the datum like projection-centre priors
             gnss_centres = [(int(i), A) for i, A in zip(setup.photo, setup.antenna_m)]
+        elif _gnss_geometry_fixes_datum(block, prob, setup, cpriors):
+            # corrected GNSS (and IMU) with the control fix every gauge motion: the
+            # datum is judged by its geometry, not by counting control points
+            gnss_centres = [(int(i), A) for i, A in zip(setup.photo, setup.antenna_m)]
     warnings += check_datum(prob.photo_ids, [strip_of.get(p, "?") for p in prob.photo_ids],
                             prob.obs_photo, prob.obs_point, prob.point_ids, prob.control,
                             [i for i, _ in cpriors + gnss_centres], point_xyz_m=prob.X0,
                             centre_xyz_m=[c for _, c in cpriors + gnss_centres],
                             attitude_priors=setup is not None and len(setup.imu_photo) > 0)
     return setup
+
+
+def _gauge_information(prob, setup, cpriors, centre_sigma_m=None, mode=None):
+    """The datum observations' information on the gauge (:func:`datum_information`) and
+    the block extent; ``mode`` replaces the GNSS mode of ``setup``."""
+    from aerotri.adjust.datum import block_extent, datum_information
+
+    _, L = block_extent(np.vstack([prob.X0, prob.C0]))
+    g = setup if mode is None else replace(setup, mode=mode)
+    Rc = frames.photo_to_cam_rotation(prob.R0)
+    M = datum_information(prob.X0, L, prob.control, [c for _, c in cpriors],
+                          centre_sigma_m, g, prob.C0, Rc)
+    return M, L
+
+
+def _gnss_geometry_fixes_datum(block, prob, setup, cpriors) -> bool:
+    """Whether the control, the corrected GNSS positions and the IMU attitudes fix all
+    seven gauge motions (:func:`aerotri.adjust.datum.undetermined_motions`); when they do
+    not, the refusal names what is free and the GNSS models that would fix it."""
+    from aerotri.adjust.datum import undetermined_motions
+
+    M, L = _gauge_information(prob, setup, cpriors)
+    free = undetermined_motions(M, L)
+    if not free:
+        return True
+    works = [m for m in ("none", "shift", "shift-drift") if m != setup.mode
+             and not undetermined_motions(_gauge_information(prob, setup, cpriors, mode=m)[0],
+                                          L)]
+    what = "; ".join(f"{d} (sigma {s:.3g} m at the {L:.0f} m extent)" for d, s in free)
+    raise DegenerateGeometryError(
+        f"--gnss {setup.mode}: the control, the GNSS positions with a {setup.mode} per strip"
+        + (" and the IMU attitudes" if setup.has_imu else "") + f" leave the datum free: "
+        f"{what}.  " + (f"--gnss {' or --gnss '.join(works)} fixes it; " if works else "")
+        + "or add control (plan control apart, height control off the strips' lines)"
+        + ("" if setup.has_imu else ", or attitudes (imu.csv)"),
+        code="datum.gnss_undetermined", strips=list(setup.strip_ids),
+        figures={"sigma_m": float(max(s for _, s in free)), "extent_m": float(L)})
 
 
 def _chi2(res, adj, prob, cpriors, centre_sigma_m) -> float:

@@ -451,3 +451,121 @@ def free_covariances(graph, values, pose_keys, point_keys, wanted_keys, point_bl
     pts = blocks(np.asarray(point_blocks, float).reshape(-1, 3, 3), wcol, 3)
     pos = None if pose_blocks is None else blocks(np.asarray(pose_blocks, float), qcol, 6)
     return pts, pos
+
+
+# --- the datum by geometry: what the datum observations fix of the gauge ------------------
+
+GAUGE_UNDETERMINED_SHARE = 1e-3
+"""A gauge motion whose sigma from the datum observations exceeds this share of the block
+extent (metres of movement at the extent; 3 m for a 3 km block) leaves the datum
+undetermined: refused.  Measured: a 3-strip GNSS block without IMU, one control point,
+--gnss shift: the roll about the flight direction is absorbed by the strip shifts (sigma
+of the order of the extent); with IMU and opposite flight directions it is fixed to
+centimetres."""
+GAUGE_MOTIONS = ("shift in X", "shift in Y", "shift in Z", "rotation about X",
+                 "rotation about Y", "rotation about Z", "scale")
+
+
+def _eliminate(rows, w, nuisance):
+    """Information ``A^T W A - A^T W B (B^T W B)^-1 B^T W A`` of ``rows`` (m, 7) with weights
+    ``w`` (m,) after the nuisance parameters of design ``nuisance`` (m, q)."""
+    AW = rows * w[:, None]
+    M = rows.T @ AW
+    if nuisance is None or nuisance.shape[1] == 0:
+        return M
+    BWB = nuisance.T @ (nuisance * w[:, None])
+    BWA = nuisance.T @ AW
+    return M - BWA.T @ np.linalg.lstsq(BWB, BWA, rcond=None)[0]
+
+
+def datum_information(X_m, extent_m: float, control_rows=(), centres=(),
+                      centre_sigma_m=None, gnss=None, C_m=None, R_cam=None) -> np.ndarray:
+    """The information (7 x 7) that the datum observations carry on the gauge of the image
+    block (a similarity of every photo and point, which the images do not see), with
+    their own nuisance parameters eliminated: a strip's GNSS shift (and drift) takes out
+    the strip's mean (and linear trend) of the centres' motion, the boresight the common
+    part of the attitudes' motion in the camera frames.
+
+    The columns are the gauge parameters of :data:`GAUGE_NAMES` about the centroid of the
+    points, the rotations and the scale in metres at ``extent_m`` (so every eigenvalue is
+    in 1/m^2 and an eigenvector names a motion of the block about its middle).
+
+    Parameters
+    ----------
+    X_m : ndarray, shape (n, 3)
+        Points of the adjustment (the control rows index them).
+    control_rows : list of (j, role, known, sigma)
+    centres : array_like, shape (k, 3)
+        Projection-centre priors (sigma ``centre_sigma_m``).
+    gnss : aerotri.adjust.gnss.GnssSetup, optional
+        GNSS positions (their strips, times and mode) and IMU attitudes.
+    C_m, R_cam : ndarray, shapes (p, 3) and (p, 3, 3)
+        The photos' centres and camera-to-ground rotations (gtsam camera frame), with
+        ``gnss``.
+    """
+    from aerotri.adjust.noise import AXES_OF_ROLE
+
+    L = float(extent_m)
+    scale = np.r_[np.ones(3), np.full(4, 1.0 / L)]
+    M = np.zeros((7, 7))
+    X = np.asarray(X_m, float).reshape(-1, 3)
+    mid = X.mean(axis=0) if len(X) else np.zeros(3)
+    X = X - mid
+    for j, role, _, sigma in control_rows:
+        ax = list(AXES_OF_ROLE[role])
+        A = gauge_points(X[j:j + 1])[0][ax] * scale
+        M += _eliminate(A, 1.0 / np.asarray(sigma, float)[ax] ** 2, None)
+    C = np.asarray(centres, float).reshape(-1, 3) - mid
+    if len(C):
+        A = gauge_points(C).reshape(-1, 7) * scale
+        M += _eliminate(A, np.full(len(A), 1.0 / float(centre_sigma_m) ** 2), None)
+    if gnss is not None:
+        M += _gnss_information(gnss, np.asarray(C_m, float) - mid, scale)
+        if len(gnss.imu_photo):
+            M += _imu_information(gnss, np.asarray(R_cam, float), scale)
+    return M
+
+
+def _gnss_information(g, C, scale):
+    M = np.zeros((7, 7))
+    for s in range(len(g.strip_ids)):
+        k = np.flatnonzero(g.strip == s)
+        if not k.size:
+            continue
+        G = gauge_points(C[g.photo[k]]) * scale                    # (k, 3, 7)
+        for a in range(3):
+            B = {"none": np.zeros((k.size, 0)), "shift": np.ones((k.size, 1)),
+                 "shift-drift": np.column_stack([np.ones(k.size), g.t[k]])}[g.mode]
+            M += _eliminate(G[:, a, :], 1.0 / g.sigma_m[k, a] ** 2, B)
+    return M
+
+
+def _imu_information(g, R_cam, scale):
+    """Attitudes: a rotation r of the frame turns photo i by ``R_i^T r`` in its camera
+    frame; the boresight (a-priori sigma) takes up the part common to every photo."""
+    R = R_cam[g.imu_photo]
+    A = np.zeros((len(R), 3, 7))
+    A[:, :, 3:6] = np.swapaxes(R, 1, 2)
+    A = (A * scale).reshape(-1, 7)
+    w = np.tile(1.0 / np.asarray(g.imu_sigma_rad, float) ** 2, len(R))
+    B = np.tile(-np.eye(3), (len(R), 1))
+    # the boresight's prior: three more rows on the nuisance alone
+    A = np.vstack([A, np.zeros((3, 7))])
+    B = np.vstack([B, np.eye(3)])
+    w = np.r_[w, np.full(3, 1.0 / max(float(g.boresight_sigma_rad), 1e-12) ** 2)]
+    return _eliminate(A, w, B)
+
+
+def undetermined_motions(M, extent_m: float):
+    """The gauge motions the datum information ``M`` leaves undetermined: a list of
+    (description, sigma in metres at the extent) for every eigenvalue whose sigma exceeds
+    :data:`GAUGE_UNDETERMINED_SHARE` of the extent, strongest component named."""
+    lam, vec = np.linalg.eigh(M)
+    out = []
+    for k in range(7):
+        sig = np.inf if not lam[k] > 0 else 1.0 / np.sqrt(lam[k])
+        if sig > GAUGE_UNDETERMINED_SHARE * extent_m:
+            v = np.abs(vec[:, k])
+            top = [GAUGE_MOTIONS[i] for i in np.argsort(-v)[:2] if v[i] > 0.3]
+            out.append((" with ".join(top) or GAUGE_MOTIONS[int(np.argmax(v))], float(sig)))
+    return out

@@ -15,6 +15,7 @@ import numpy as np
 
 from aerotri.adjust.gnss import drift_test
 from aerotri.diagnostics import Diagnostic, note, warning, with_code
+from aerotri.errors import DegenerateGeometryError
 
 WEAK_CORRECTION_CODES = ("gnss.weak_correction", "gnss.indeterminate_correction")
 """Codes of the warnings that a GNSS correction is weakly determined or indeterminate."""
@@ -77,7 +78,13 @@ def choose_gnss_solution(block, gnss: str | None, solve: Callable[[str | None], 
 
 
 def _drift_if_the_data_drift(res, solve_drift):
-    alt = solve_drift()
+    try:
+        alt = solve_drift()
+    except DegenerateGeometryError as e:
+        # the control cannot carry a drift per strip (one control point): shift it is
+        return res, (note("gnss.drift_not_posable", "GNSS: shift kept; a drift per strip "
+                          f"cannot be determined with this control ({e.code})",
+                          figures={"refusal": e.code}),)
     test = drift_test(res, alt)
     figures = (f"F {test.F:.1f} on {test.q} and {test.redundancy} degrees of freedom, "
                f"p {test.p_value:.1e}; sigma0 {res.sigma0:.2f} with shift, "
