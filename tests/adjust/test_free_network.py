@@ -248,3 +248,17 @@ def test_convergent_block_is_not_a_strip():
     ring = Network(tuple(str(i) for i in range(8)), R, np.zeros((8, 3)), (), np.zeros((0, 3)))
     assert is_convergent(ring)
     assert single_strip_calibration(syn.block, cal, ring) == ()
+
+
+def test_calibrate_bal_is_brown_normalised_by_f():
+    """``--calibrate bal``: dc, k1, k2 with r0 = f, so that the radial terms are BAL's
+    ``x (1 + k1 |x/f|^2 + k2 |x/f|^4)``."""
+    from aerotri.adjust.calibration import corrections, model_for_camera, parse_calibrate
+
+    assert parse_calibrate("bal")[1] == ("dc", "k1", "k2")
+    m = model_for_camera("bal", 4.0, (10.0, 8.0), r0_mm=7.0)
+    assert m.r0_mm == 4.0 and m.names == ("dc", "k1", "k2")
+    xy = np.array([[1.0, -2.0], [3.0, 0.5]])
+    k1, k2 = -0.12, 0.03
+    p2 = np.sum((xy / 4.0) ** 2, axis=1, keepdims=True)
+    np.testing.assert_allclose(corrections([0.0, k1, k2], xy, m), xy * (k1 * p2 + k2 * p2 ** 2))
