@@ -481,6 +481,7 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
         calibration, sigma0, redundancy = calibration_results(
             cal, adj.graph, adj.values, chi2, res.redundancy, prob.photo_ids, pose_key,
             cal_options)
+        warnings += cal.covariance_warnings
     keep = np.flatnonzero(alive)
     net = Network(prob.photo_ids, R, C, [prob.point_ids[j] for j in keep], X[keep],
                   frame="ground")

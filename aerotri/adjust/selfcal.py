@@ -160,6 +160,7 @@ class SelfCalibration:
         self.prior_sigma = {c: _prior_sigmas(self.layouts[c].model, prior_mm)
                             for c in self.cameras}
         self.prior_mm = float(prior_mm)
+        self.covariance_warnings: list = []     # of calibration_results (weak points)
 
     def __bool__(self):
         return bool(self.cameras)
@@ -365,7 +366,7 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
     import gtsam
 
     try:
-        marg = gtsam.Marginals(graph, values)
+        marg = _marginals_despite_weak_points(cal, graph, values)
     except RuntimeError as e:      # gtsam's IndeterminateSystemException
         names = sorted({n for c in cal.cameras for n in cal.layouts[c].model.names})
         raise DegenerateGeometryError(
@@ -411,6 +412,77 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
                                      _flags(t, corr, ce, options), joint_cov=S,
                                      eo_labels=labels))
     return tuple(out), sigma0, red
+
+
+WEAK_RAY_ANGLE_DEG = 1.0
+"""A point whose rays spread less than this (degrees) is weak: its depth is barely
+determined (a rig's cameras at one position, a short base), and gtsam's marginals may
+find the normal equations singular there."""
+
+
+def _marginals_despite_weak_points(cal: SelfCalibration, graph, values):
+    """``gtsam.Marginals`` of the adjustment; where gtsam finds the system singular, again
+    without the weak points (rays spread under :data:`WEAK_RAY_ANGLE_DEG`), which are
+    named in ``cal.covariance_warnings``: they take no part in the parameters' sigmas."""
+    import gtsam
+
+    cal.covariance_warnings = []
+    try:
+        return gtsam.Marginals(graph, values)
+    except RuntimeError:
+        pass
+    weak = weak_points(graph, values, WEAK_RAY_ANGLE_DEG)
+    if not weak:
+        raise RuntimeError("singular without weak points")
+    reduced = gtsam.NonlinearFactorGraph()
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is not None and not any(k in weak for k in f.keys()):
+            reduced.add(f)
+    vals = gtsam.Values(values)
+    for k in weak:
+        vals.erase(k)
+    marg = gtsam.Marginals(reduced, vals)
+    cal.covariance_warnings = [warning(
+        "selfcal.weak_points_left_out", f"{len(weak)} weak point(s) (rays spread under "
+        f"{WEAK_RAY_ANGLE_DEG:g} degrees: depth barely determined) made the normal "
+        "equations singular; the parameters' sigmas and correlations are computed without "
+        "them (their adjusted coordinates stand, without sigmas)",
+        figures={"n_points": len(weak)})]
+    return marg
+
+
+def weak_points(graph, values, angle_deg: float) -> set:
+    """Keys of the points (plain integer keys) whose rays, from the photos (``x`` keys)
+    of the factors on them, spread less than ``angle_deg`` from their mean direction
+    (twice the largest angle to it)."""
+    import gtsam
+
+    pairs = []
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is None:
+            continue
+        ks = list(f.keys())
+        pts = [k for k in ks if gtsam.symbolChr(k) == 0]
+        pos = [k for k in ks if gtsam.symbolChr(k) == ord("x")]
+        if len(pts) == 1 and len(pos) == 1:
+            pairs.append((pts[0], pos[0]))
+    if not pairs:
+        return set()
+    q = np.array([a for a, _ in pairs])
+    X = np.array([values.atPoint3(int(a)) for a in q])
+    C = np.array([values.atPose3(int(b)).translation() for _, b in pairs])
+    d = X - C
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    keys, inv = np.unique(q, return_inverse=True)
+    mean = np.zeros((len(keys), 3))
+    np.add.at(mean, inv, d)
+    mean /= np.linalg.norm(mean, axis=1, keepdims=True)
+    ang = np.degrees(np.arccos(np.clip(np.sum(d * mean[inv], axis=1), -1, 1)))
+    spread = np.zeros(len(keys))
+    np.maximum.at(spread, inv, 2 * ang)
+    return {int(k) for k in keys[spread < angle_deg]}
 
 
 def _statistics(value, cov, k: int, eo_labels):

@@ -262,3 +262,61 @@ def test_calibrate_bal_is_brown_normalised_by_f():
     k1, k2 = -0.12, 0.03
     p2 = np.sum((xy / 4.0) ** 2, axis=1, keepdims=True)
     np.testing.assert_allclose(corrections([0.0, k1, k2], xy, m), xy * (k1 * p2 + k2 * p2 ** 2))
+
+
+def test_weak_points_do_not_stop_the_calibration_covariances(monkeypatch):
+    """A point seen only from one centre (two photos of a rig at one position) leaves its
+    depth undetermined: gtsam's marginals find the normal equations singular.  The
+    calibration's sigmas are computed without it, and it is named (issue 26: BAL's Ladybug
+    rig)."""
+    from aerotri.adjust.selfcal import SelfCalOptions, adjust_selfcal
+    from aerotri.block import ImageObservations, Strip
+
+    syn = make_block(n_strips=2, n_photos=4, sigma_mm=0.005, seed=3)
+    b, t = syn.block, syn.truth
+    rng = np.random.default_rng(7)
+    i0 = 0
+    R0, C0 = t.R_photo_to_frame[i0], t.C_m[i0]
+    Rd = R0 @ rot_z(0.05)                                    # the rig's second camera
+    f = b.camera_of(t.photo_ids[i0]).f_mm
+    img = b.image
+    on0 = np.flatnonzero(img.photo_idx == img.photo_ids.index(t.photo_ids[i0]))
+    Xw = C0 + R0 @ np.array([10.0, 5.0, -800.0])             # the weak point
+    X = np.vstack([t.XYZ_m[[t.point_index(img.point_ids[q]) for q in img.point_idx[on0]]],
+                   [Xw]])
+    xy_d = project_mm(np.repeat(Rd[None], len(X), 0), np.repeat(C0[None], len(X), 0), X, f)
+    xy_w0 = project_mm(R0[None], C0[None], Xw[None], f)
+    photo_ids = img.photo_ids + ("dup",)
+    point_ids = img.point_ids + ("w",)
+    pidx = np.r_[img.photo_idx, np.full(len(X), len(photo_ids) - 1), img.photo_ids.index(
+        t.photo_ids[i0])]
+    qidx = np.r_[img.point_idx, img.point_idx[on0], len(point_ids) - 1, len(point_ids) - 1]
+    xy = np.vstack([img.xy_mm, xy_d + rng.normal(0, 0.005, xy_d.shape), xy_w0])
+    image = ImageObservations(photo_ids, point_ids, pidx, qidx, xy)
+    strips = (Strip(b.strips[0].id, b.strips[0].photos + ("dup",)),) + b.strips[1:]
+    blk = Block(b.name, b.cameras, {**b.photo_camera, "dup": "c"}, strips, image, b.ground)
+    start = Network(t.photo_ids + ("dup",), np.vstack([t.R_photo_to_frame, Rd[None]]),
+                    np.vstack([t.C_m, C0[None]]), t.point_ids + ("w",),
+                    np.vstack([t.XYZ_m, Xw[None] + [0.0, 0.0, 5.0]]))
+
+    import gtsam
+
+    # gtsam factors this tiny block despite the rank-2 point (rounding leaves a positive
+    # pivot); on Ladybug it does not: the refusal is simulated for graphs holding point w
+    real = gtsam.Marginals
+    w_key = len(start.point_ids) - 1       # the adjustment's key of w (its last point)
+
+    def marginals(graph, values):
+        keys = {k for i in range(graph.size()) for k in graph.at(i).keys()}
+        if w_key in keys:
+            raise RuntimeError("IndeterminateSystemException (simulated)")
+        return real(graph, values)
+
+    monkeypatch.setattr(gtsam, "Marginals", marginals)
+    res = adjust_selfcal(blk, start, calibrate=SelfCalOptions("brown:k1", select="flag"),
+                         covariance="none", **LS)
+    assert res.network.point_ids[-1] == "w"
+    (w,) = with_code(res.warnings, "selfcal.weak_points_left_out")
+    assert w.figure("n_points") == 1
+    (cc,) = res.calibration
+    assert np.all(np.isfinite(cc.sigma)) and cc.sigma[0] > 0
