@@ -427,19 +427,14 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     centre_sigma_m, max_iter = o.centre_sigma_m, o.max_iter
     if robust != "none" and (reject_threshold is None or o.robust_rounds == "all"):
         max_iter = max(max_iter, ROBUST_MAX_ITER)      # the result is the kernel's minimum
-    gnss = resolve_gnss_mode(block, o.gnss)
-    datum, datum_note = choose_datum(block, o.datum, centre_sigma_m, gnss)
-    free = datum in FREE_DATUMS
-    if free:
-        gnss, centre_sigma_m = None, None       # no external datum: none of its priors
-    warnings: list[Diagnostic] = [datum_note] if datum_note is not None else []
+    datum, free, gnss, centre_sigma_m, warnings = _datum_setup(
+        block, o.datum, centre_sigma_m, resolve_gnss_mode(block, o.gnss))
     photos = tuple(dict.fromkeys(block.photos)) if photos is None else tuple(photos)
     prob = _Problem(block, initial, photos, warnings, use_control=datum == "control")
-    strip_of = _photo_strip(block)
     cpriors = _centre_priors(block, prob.photo_ids, centre_sigma_m)
     warnings += _unused_control(block, prob, datum)
     setup = (_check_free(prob, datum) if free else
-             _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings))
+             _gnss_and_datum(block, prob, _photo_strip(block), cpriors, gnss, warnings))
     cal, cal_options = selfcal if selfcal is not None else (None, None)
     # without rejection the one round is the last: run to convergence, not capped
     adj = _BundleProblem(prob, cpriors, centre_sigma_m, max_iter, warnings,
@@ -449,7 +444,7 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     loop = adjust_test_reject(adj, robust, reject_threshold, o.max_reject_rounds,
                               o.robust_rounds)
     if free:
-        _to_inner_datum(adj, datum)
+        _to_inner_datum(adj, free)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
     tests = _control_tests(adj, loop, reject_threshold)
     warnings += _control_warnings(tests)
@@ -463,18 +458,10 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
         warnings.append(iteration_limit_warning(max_iter))
     cov_idx = [j for j in points_for_covariance(covariance, prob.point_ids, block)
                if alive[j]]
-    n_ph = len(prob.photo_ids)
-    # the check points' joint marginal, eliminating the rest points first (Schur complement)
-    sig, cov = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
-                               ordering=adj.ordering() if cov_idx else None)
-    if free and cov_idx and np.isfinite(cov).all():
-        sig = _free_point_sigmas(adj, cov_idx, cov, datum)
+    sig = _point_sigmas(adj, cov_idx, free, warnings)
     corr = _gnss_corrections(adj, prob, sigma0)
     warnings += list(corr.warnings) if corr is not None else []
-    if np.isnan(sig).any():
-        warnings.append(warning("adjust.covariance_indeterminate",
-                                "marginal covariances are indeterminate (weak geometry)"))
-    psig = _photo_sigma(adj, covariance, n_ph, datum if free else None)
+    psig = _photo_sigma(adj, covariance, len(prob.photo_ids), free)
     v_out = np.where(active[:, None], adj.v, np.nan)
     calibration, redundancy = (), res.redundancy
     if cal:
@@ -581,6 +568,31 @@ def _chi2(res, adj, prob, cpriors, centre_sigma_m) -> float:
     if adj.cal:
         chi2 += adj.cal.prior_chi2()
     return chi2
+
+
+def _datum_setup(block, datum, centre_sigma_m, gnss):
+    """The datum (:func:`aerotri.adjust.datum.choose_datum`), the free datum or None, the
+    GNSS mode and centre sigma it keeps (a free network uses neither) and the warnings
+    list, with the note of an automatic choice."""
+    datum, why = choose_datum(block, datum, centre_sigma_m, gnss)
+    free = datum if datum in FREE_DATUMS else None
+    if free:
+        gnss, centre_sigma_m = None, None       # no external datum: none of its priors
+    return datum, free, gnss, centre_sigma_m, [why] if why is not None else []
+
+
+def _point_sigmas(adj, cov_idx, free, warnings) -> np.ndarray:
+    """Sigmas (k, 3) of the points ``cov_idx``: their joint marginal, eliminating the rest
+    points first (Schur complement); ``free`` (a free datum): of its minimum-trace datum.
+    ``warnings`` gains one when they are indeterminate."""
+    sig, cov = marginal_sigmas(adj.graph, adj.values, [point_key(j) for j in cov_idx],
+                               ordering=adj.ordering() if cov_idx else None)
+    if free is not None and cov_idx and np.isfinite(cov).all():
+        sig = _free_point_sigmas(adj, cov_idx, cov, free)
+    if np.isnan(sig).any():
+        warnings.append(warning("adjust.covariance_indeterminate",
+                                "marginal covariances are indeterminate (weak geometry)"))
+    return sig
 
 
 def _photo_sigma(adj, covariance, n_ph, free=None):

@@ -150,16 +150,7 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     o = AdjustOptions.of(options, **changes)
     ro = ro if ro is not None else ro_options_for(block)
     stage = progress if progress is not None else log.info
-    datum, datum_note = (choose_datum(block, o.datum, o.centre_sigma_m, o.gnss)
-                         if o.method == "bundle" else ("control", None))
-    if datum == "control" and block.ground is None and (block.navigation is None
-                                                       or o.gnss is None):
-        raise DegenerateGeometryError(
-            f"block {block.name} has no ground_points.csv: a block adjustment needs control "
-            "(or --datum centres with --centre-sigma, or --datum free: a free network)",
-            code="datum.no_control")
-    # the datum chosen on the block as given (the local block has no CRS)
-    o = AdjustOptions.of(o, datum=datum) if o.method == "bundle" else o
+    o, datum_note = _resolve_datum(block, o)
     # map coordinates are not Cartesian (earth curvature, projection scale): adjust in the
     # local topocentric frame, report in the CRS
     local, frame = localize(block, crs_override=o.crs)
@@ -188,6 +179,21 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     notes = notes + more + far_check_warnings(check, res, o.method)
     return BlockRun(local.name, o.method, res, check, control, notes, frame, o,
                     judge(local, res, o))
+
+
+def _resolve_datum(block, o: AdjustOptions):
+    """The options with the datum chosen on the block as given (the local block has no
+    CRS; :func:`aerotri.adjust.datum.choose_datum`) and the note of the choice; a
+    control datum without ground_points.csv (nor GNSS) is refused, naming the others."""
+    datum, datum_note = (choose_datum(block, o.datum, o.centre_sigma_m, o.gnss)
+                         if o.method == "bundle" else ("control", None))
+    if datum == "control" and block.ground is None and (block.navigation is None
+                                                       or o.gnss is None):
+        raise DegenerateGeometryError(
+            f"block {block.name} has no ground_points.csv: a block adjustment needs control "
+            "(or --datum centres with --centre-sigma, or --datum free: a free network)",
+            code="datum.no_control")
+    return (AdjustOptions.of(o, datum=datum) if o.method == "bundle" else o), datum_note
 
 
 def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
