@@ -578,6 +578,11 @@ def _datum_setup(block, datum, centre_sigma_m, gnss):
     free = datum if datum in FREE_DATUMS else None
     if free:
         gnss, centre_sigma_m = None, None       # no external datum: none of its priors
+        over = "all points" if free == "free" else "the projection centres"
+        why = why or note("datum.free", f"datum {free}: a free network (inner constraints "
+                          f"over {over}); coordinates in the frame of the start values, "
+                          f"covariances of the minimum-trace datum over {over}",
+                          figures={"datum": free})
     return datum, free, gnss, centre_sigma_m, [why] if why is not None else []
 
 

@@ -62,6 +62,8 @@ def test_free_network_equals_minimal_control_after_a_similarity(noisy):
                          **LS)
     free = adjust_bundle(_without_ground(syn), start, datum="free", covariance="none", **LS)
     assert not with_code(free.warnings, "datum.auto_free")      # asked for, not chosen
+    (said,) = with_code(free.warnings, "datum.free")              # which datum, said
+    assert "minimum-trace datum over all points" in said.message
     a, b = free.network, ctrl.network
     pts = [p for p in a.point_ids if p in set(b.point_ids)]
     xa = a.XYZ_m[[a.point_index(p) for p in pts]]
