@@ -45,6 +45,12 @@ positions), ``free`` (inner constraints, the minimum-norm solution over all poin
 centres); ``auto``: :func:`aerotri.adjust.datum.choose_datum` (control when the block has
 control, else centres when it has centre priors or GNSS, else free)."""
 
+ENGINES = ("auto", "gtsam", "schur")
+"""The bundle's solver: ``gtsam`` (the factor graph and gtsam's Levenberg-Marquardt, the
+reference), ``schur`` (:mod:`aerotri.adjust.engine`: points eliminated in closed form, the
+reduced camera system factored; refused with a note, gtsam running instead, for GNSS/IMU and
+self-calibration), ``auto`` (``schur`` where it models the problem, else gtsam)."""
+
 REJECT_THRESHOLD = 4.0
 """Observations whose normalised residual |w| exceeds this are rejected, one per point and
 photo per round."""
@@ -85,6 +91,8 @@ class AdjustOptions:
     datum : {"auto", "control", "centres", "free", "free-centres"}
         How the datum is fixed (:data:`DATUMS`); a free network's covariances are those of
         its minimum-trace datum (over the points, or over the photo centres).
+    engine : {"auto", "gtsam", "schur"}
+        The bundle's solver (:data:`ENGINES`; independent models always use gtsam).
     """
 
     method: str = "bundle"
@@ -100,11 +108,12 @@ class AdjustOptions:
     max_reject_rounds: int = 10
     robust_rounds: str = "first"
     datum: str = "auto"
+    engine: str = "auto"
 
     def __post_init__(self):
         for name, valid in (("method", METHODS), ("model_covariance", MODEL_COVARIANCES),
-                            ("robust_rounds", ROBUST_ROUNDS),
-                            ("datum", DATUMS)):
+                            ("robust_rounds", ROBUST_ROUNDS), ("datum", DATUMS),
+                            ("engine", ENGINES)):
             _check_choice(name, getattr(self, name), valid)
         if self.robust is not None:
             _check_choice("robust", self.robust, ROBUST_KERNELS)

@@ -23,6 +23,7 @@ from aerotri.cli.options import (
     ro_from,
     stdout_outputs,
 )
+from aerotri.cli.output import say
 from aerotri.pipeline.block import run_block
 from aerotri.pipeline.report import report_covariance, write_report_dir
 from aerotri.report.build import POINT_COLUMNS, rows_csv_text, write_json, write_output
@@ -35,7 +36,7 @@ from aerotri.report.tables import format_summary
 @adjust_options("method")
 @network_ro_options
 @adjust_options("crs", "robust", "reject_threshold", "covariance", "model_covariance",
-                "centre_sigma_m", "gnss", "calibrate", "datum")
+                "centre_sigma_m", "gnss", "calibrate", "datum", "engine")
 @json_opt
 @csv_opt
 @click.option("--report", "report_dir", type=click.Path(file_okay=False), default=None,
@@ -81,6 +82,6 @@ def block(block, json_path, csv_path, report_dir, **params):
         d = write_report_dir(run, b, rep, report_dir, title, options.reject_threshold,
                              on_note=lambda n: quiet() or click.echo(
                                  f"aerotri: note: {n.message}", err=True))
-        click.echo(f"report written to {d} (open {Path(d) / 'report.html'})", err=True)
+        say(f"report written to {d} (open {Path(d) / 'report.html'})", prefix="")
     exit_on_failed(run.verdict, f"the adjustment of {run.block_name}",
                    (json_path, csv_path, report_dir))

@@ -67,7 +67,7 @@ class LazyGroup(click.Group):
             return None
         module, attr, _ = COMMANDS[name]
         try:
-            return getattr(importlib.import_module(module), attr)
+            cmd = getattr(importlib.import_module(module), attr)
         except (ImportError, AttributeError) as e:  # command not built yet
             help_text = COMMANDS[name][2]
             reason = str(e)
@@ -79,6 +79,16 @@ class LazyGroup(click.Group):
                 raise AerotriError(f"'aerotri {name}' is not available in this build ({reason})")
 
             return missing
+        from aerotri.cli.output import add_verbosity
+
+        # -v / -q after the sub-command too (aerotri block X -v)
+        return add_verbosity(cmd)
+
+    def parse_args(self, ctx, args):
+        # the command line as typed, for the provenance of the reports (not sys.argv: a
+        # run inside another program, a test, has its own)
+        ctx.meta["aerotri.argv"] = ["aerotri", *args]
+        return super().parse_args(ctx, args)
 
     def format_commands(self, ctx, formatter):
         rows = [(name, COMMANDS[name][2]) for name in COMMANDS]
