@@ -56,6 +56,12 @@ class Camera:
     tolerance_um : float or None
         Fiducial residual above which a mark is flagged; None: 1.5 pixels
         (:func:`aerotri.camera.interior_orientation`).
+    mounting_kappa_rad : float
+        The camera's mounting rotation in the aircraft, radians (block.toml
+        ``mounting_kappa_deg``): the photo frame (x along the flight) is the camera's
+        measuring (sensor, fiducial) frame turned by it about the principal point,
+        ``x_photo = cos k x - sin k y``, ``y_photo = sin k x + cos k y``
+        (:meth:`Block.image_xy_reduced`).  0: the camera's x runs along the flight.
     """
 
     id: str
@@ -68,9 +74,10 @@ class Camera:
     transformation: Transformation = Transformation.AFFINE
     fit_direction: FitDirection = FitDirection.PIXEL_TO_PHOTO
     tolerance_um: float | None = None
+    mounting_kappa_rad: float = 0.0
 
     def __post_init__(self):
-        for name in ("f_mm", "x0_mm", "y0_mm", "sigma_mm"):
+        for name in ("f_mm", "x0_mm", "y0_mm", "sigma_mm", "mounting_kappa_rad"):
             v = getattr(self, name)
             if not np.isfinite(v):
                 raise ValueError(f"camera {self.id}: {name} must be finite, got {v}")
@@ -94,6 +101,21 @@ class Camera:
                 self.f_mm, (self.x0_mm, self.y0_mm), self.format_mm):
             raise ValueError(f"camera {self.id}: its interior model disagrees with f, x0, y0 "
                              "or format")
+
+    @property
+    def mounting_matrix(self) -> np.ndarray | None:
+        """The 2 x 2 rotation from the camera's measuring frame to the photo frame (see
+        ``mounting_kappa_rad``), None for a camera mounted unturned.  Multiples of 90
+        degrees are exact (the coordinates only swap and change sign)."""
+        k = float(self.mounting_kappa_rad)
+        if k == 0.0:
+            return None
+        quarter = k / (np.pi / 2)
+        if abs(quarter - round(quarter)) < 1e-12:
+            c, s = ((1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0))[round(quarter) % 4]
+        else:
+            c, s = np.cos(k), np.sin(k)
+        return np.array([[c, -s], [s, c]])
 
     @property
     def measures_pixels(self) -> bool:
@@ -567,8 +589,24 @@ class Block:
         return self.cameras[self.photo_camera[photo]]
 
     def image_xy_reduced(self, rows=None) -> np.ndarray:
-        """Image coordinates reduced to the principal point, shape (n, 2), mm."""
+        """Photo coordinates reduced to the principal point, shape (n, 2), mm: every
+        computation's image coordinates.  The one place where a camera's mounting
+        rotation (``Camera.mounting_kappa_rad``) turns the coordinates as measured
+        (``image.xy_mm``, the camera's frame) into the photo frame, x along the flight."""
         rows = np.arange(len(self.image)) if rows is None else np.asarray(rows)
+        xy = self._xy_minus_pp(rows)
+        turn = self.__dict__.get("_turn")
+        if turn is None:  # mounting rotation of every measured photo, built once
+            mats = [self.camera_of(p).mounting_matrix if p in self.photo_camera else None
+                    for p in self.image.photo_ids]
+            turn = (np.array([np.eye(2) if m is None else m for m in mats]).reshape(-1, 2, 2)
+                    if any(m is not None for m in mats) else False)
+            object.__setattr__(self, "_turn", turn)
+        if turn is not False:
+            xy = np.einsum("nij,nj->ni", turn[self.image.photo_idx[rows]], xy)
+        return xy
+
+    def _xy_minus_pp(self, rows) -> np.ndarray:
         xy = self.image.xy_mm[rows]
         pp = self.__dict__.get("_pp")
         if pp is None:  # principal point of every measured photo, built once

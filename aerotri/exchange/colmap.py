@@ -503,7 +503,15 @@ def export_colmap(oriented: Oriented, out, pixel_size_um: float = DEFAULT_PIXEL_
     v = half[:, 1] - xy[:, 1] / pix
     starts = np.searchsorted(ph, np.arange(len(names) + 1))
     idx2d = np.arange(len(rows)) - starts[ph]
-    R_wc = P_PHOTO_TO_CAM @ np.swapaxes(oriented.R_photo_to_ground, 1, 2)
+    # the image coordinates go out as measured (the camera's frame), so the camera's
+    # mounting rotation joins the photo's: R_camera_to_ground = R_photo_to_ground M
+    turn = np.tile(np.eye(3), (len(cam_ids), 1, 1))
+    for k, c in enumerate(cam_ids):
+        m = blk.cameras[c].mounting_matrix
+        if m is not None:
+            turn[k, :2, :2] = m
+    R_cg = np.einsum("nij,njk->nik", oriented.R_photo_to_ground, turn[photo_cam])
+    R_wc = P_PHOTO_TO_CAM @ np.swapaxes(R_cg, 1, 2)
     q = matrix_to_quat(R_wc)
     t = -np.einsum("nij,nj->ni", R_wc, oriented.C_m)
     buf = io.StringIO()

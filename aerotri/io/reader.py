@@ -89,12 +89,16 @@ def _camera(cid, table, problems, file, key, version=1):
             fmt = None
         else:
             fmt = (float(fmt[0]), float(fmt[1]))
+    # the camera turned in its mount: degrees in the file, radians inside
+    kappa = num(table.get("mounting_kappa_deg", 0.0), problems, file,
+                f"{key}.mounting_kappa_deg", default=0.0)
     if f is None:
         return None
+    base = dict(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma,
+                mounting_kappa_rad=math.radians(kappa))
     if version < 2:
-        return Camera(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma)
-    return camera_v2(cid, table, problems, file, key,
-                      dict(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma))
+        return Camera(**base)
+    return camera_v2(cid, table, problems, file, key, base)
 
 
 def _line_of(text: str, key: str):

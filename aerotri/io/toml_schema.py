@@ -153,17 +153,17 @@ def camera_v2(cid, table, problems, file, key, base):
 _SCHEMA = {
     (): ("name", "description", "camera", "cameras", "photos", "ground", "strips",
          "format_version", "gnss"),
-    ("camera",): ("f", "x0", "y0", "format", "sigma"),
-    ("cameras", "*"): ("f", "x0", "y0", "format", "sigma"),
+    ("camera",): ("f", "x0", "y0", "format", "sigma", "mounting_kappa_deg"),
+    ("cameras", "*"): ("f", "x0", "y0", "format", "sigma", "mounting_kappa_deg"),
     ("photos", "*"): ("camera",),
     ("ground",): ("crs", "sigma_xy", "sigma_z"),
     ("gnss",): ("sigma_xy", "sigma_z", "lever_arm", "imu_sigma_deg", "boresight_deg",
                 "boresight_sigma_deg", "imu_convention"),
     ("strips",): ("id", "photos"),
 }
-_CAMERA_V2 = ("f", "x0", "y0", "format", "sigma", "symmetry_point", "pixel_size_mm",
-              "image_size", "pixel_axes", "transformation", "fit", "tolerance_um",
-              "fiducials", "distortion")
+_CAMERA_V2 = ("f", "x0", "y0", "format", "sigma", "mounting_kappa_deg", "symmetry_point",
+              "pixel_size_mm", "image_size", "pixel_axes", "transformation", "fit",
+              "tolerance_um", "fiducials", "distortion")
 _DISTORTION = ("r0", "k0", "k1", "k2", "k3", "p1", "p2", "radius_mm", "distortion_um",
                "terms", "balanced")
 _SCHEMA_V2 = {**_SCHEMA, ("camera",): _CAMERA_V2, ("cameras", "*"): _CAMERA_V2,

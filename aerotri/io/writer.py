@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import io
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -45,6 +46,8 @@ def _camera_lines(cam: Camera, table: str):
     if cam.format_mm is not None:
         out.append(f"format = [{_f(cam.format_mm[0])}, {_f(cam.format_mm[1])}]")
     out.append(f"sigma = {_f(cam.sigma_mm)}")
+    if cam.mounting_kappa_rad != 0.0:
+        out.append(f"mounting_kappa_deg = {_f(math.degrees(cam.mounting_kappa_rad))}")
     m = cam.model
     if m is None:
         return out
