@@ -9,7 +9,10 @@ In gtsam's image coordinates (u, v) = (x, -y), mm::
 
 q the ground point in the camera frame, (x, y) the measurement reduced to the camera's
 a-priori principal point, D the model's displacement without dc, dx0, dy0 (the correction
-form: D at the measured point; docs/camera.md).
+form: D at the measured point; docs/camera.md).  BAL's form (``APModel.at_projection``,
+``--calibrate bal``) distorts the projection instead and leaves the measurement as it is::
+
+    e = (f + dc) s p - (x, -y),   s = 1 + k1 |p|^2 + k2 |p|^4 + k3 |p|^6,   p = (qx, qy) / qz
 """
 
 from __future__ import annotations
@@ -48,6 +51,9 @@ class Layout:
         The parameters of the displacement D (all but dc, dx0, dy0).
     d_index : ndarray of int
         Their indices in the vector.
+    i_k : tuple of int
+        Index of k1, k2, k3 in the vector (-1 where not selected); used by BAL's form
+        (``model.at_projection``), where they distort the projection.
     """
 
     model: APModel
@@ -57,6 +63,7 @@ class Layout:
     i_dy0: int
     d_model: APModel
     d_index: np.ndarray
+    i_k: tuple = (-1, -1, -1)
 
     @classmethod
     def of(cls, model: APModel, f_mm: float) -> Layout:
@@ -64,9 +71,10 @@ class Layout:
         brown = model.family is APFamily.BROWN
         idx = {n: (names.index(n) if brown and n in names else -1) for n in EXACT}
         rest = tuple(n for n in names if not (brown and n in EXACT))
+        i_k = tuple(names.index(n) if n in names else -1 for n in ("k1", "k2", "k3"))
         return cls(model, float(f_mm), idx["dc"], idx["dx0"], idx["dy0"],
                    replace(model, names=rest),
-                   np.array([names.index(n) for n in rest], int))
+                   np.array([names.index(n) for n in rest], int), i_k)
 
     def __len__(self):
         return len(self.model)
@@ -165,6 +173,8 @@ def residual_uv(q_cam, xy_mm, params, layout: Layout):
     a = np.asarray(params, float)
     f = layout.f_mm + (a[layout.i_dc] if layout.i_dc >= 0 else 0.0)
     ray = q[:, :2] / q[:, 2:3]
+    if layout.model.at_projection:
+        return _residual_bal(q, ray, f, xy_mm, a, layout)
     xy_c, d = corrected(xy_mm, a, layout)
     e = f * ray - np.column_stack([xy_c[:, 0], -xy_c[:, 1]])
     dq = np.zeros((len(q), 2, 3))
@@ -175,6 +185,32 @@ def residual_uv(q_cam, xy_mm, params, layout: Layout):
     if layout.i_dc >= 0:
         dp[:, :, layout.i_dc] = ray
     return e, dq, dp
+
+
+def _residual_bal(q, ray, f, xy_mm, a, layout: Layout):
+    """BAL's observation (``APModel.at_projection``): the projection distorted in
+    normalised coordinates minus the measurement, ``e = f s(|p|^2) p - (x, -y)`` with
+    ``s = 1 + k1 r^2 + k2 r^4 + k3 r^6``, ``r^2 = |p|^2``, ``p`` the ray: Snavely's camera
+    as Ceres' BAL example computes it, in gtsam's (u, v)."""
+    xy = np.asarray(xy_mm, float).reshape(-1, 2)
+    k = [a[i] if i >= 0 else 0.0 for i in layout.i_k]
+    r2 = np.einsum("ni,ni->n", ray, ray)
+    s = 1.0 + r2 * (k[0] + r2 * (k[1] + r2 * k[2]))
+    ds = k[0] + r2 * (2.0 * k[1] + 3.0 * r2 * k[2])            # ds / d(r^2)
+    e = (f * s)[:, None] * ray - np.column_stack([xy[:, 0], -xy[:, 1]])
+    # de/dp = f (s I + 2 ds p p^T);  dp/dq = [I / z, -p / z]
+    de_dp = f * (s[:, None, None] * np.eye(2) + 2.0 * ds[:, None, None]
+                 * np.einsum("ni,nj->nij", ray, ray))
+    dp_dq = np.zeros((len(q), 2, 3))
+    dp_dq[:, 0, 0] = dp_dq[:, 1, 1] = 1.0 / q[:, 2]
+    dp_dq[:, :, 2] = -ray / q[:, 2:3]
+    dp = np.zeros((len(q), 2, len(a)))
+    if layout.i_dc >= 0:
+        dp[:, :, layout.i_dc] = s[:, None] * ray
+    for m, i in enumerate(layout.i_k):
+        if i >= 0:
+            dp[:, :, i] = (f * r2 ** (m + 1))[:, None] * ray
+    return e, de_dp @ dp_dq, dp
 
 
 def pose_jacobians(R_cam_to_ground, q_cam):

@@ -37,9 +37,11 @@ a term of degree d is ``e / b^d``); its 12 columns are orthogonal over the nine 
 ``(s, t) in {-1, 0, 1}^2``.
 
 ``bal`` (BAL's and Snavely's camera, per camera f, k1, k2): Brown's ``dc``, ``k1``, ``k2``
-with the normalisation radius ``r0 = f``, i.e. the radial terms in normalised image
-coordinates ``x / f`` as Bundle Adjustment in the Large publishes them
-(``x_measured = x (1 + k1 |x/f|^2 + k2 |x/f|^4)``): the estimated k1, k2 are BAL's.
+with the normalisation radius ``r0 = f``, in BAL's own form (``APModel.at_projection``):
+the radial terms distort the projected point in normalised image coordinates,
+``x_measured = (f + dc) p (1 + k1 |p|^2 + k2 |p|^4)``, ``p = (X/Z, Y/Z)`` the ray, and the
+residual is that of the measured coordinates, as Bundle Adjustment in the Large and Ceres
+pose it: the estimated f, k1, k2 are BAL's, and the cost is Ceres'.
 """
 
 from __future__ import annotations
@@ -65,6 +67,8 @@ class APFamily(enum.Enum):
     EBNER = "ebner"
 
 
+PROJECTION_PARAMS = ("dc", "k1", "k2", "k3")
+"""Brown's parameters that BAL's form (``APModel.at_projection``) can take."""
 BROWN_PARAMS = ("dc", "dx0", "dy0", "k1", "k2", "k3", "p1", "p2", "b1", "b2")
 EBNER_PARAMS = tuple(f"e{i}" for i in range(1, 13))
 PARAMS = {APFamily.BROWN: BROWN_PARAMS, APFamily.EBNER: EBNER_PARAMS}
@@ -90,6 +94,12 @@ class APModel:
     b_mm : float
         Grid spacing of the standard positions (Ebner), mm: about a third of the frame
         (the base in the image at 60 % overlap, 92 mm for a 23 cm frame, 72 mm for 18 cm).
+    at_projection : bool
+        BAL's form (``--calibrate bal``; Brown's dc and radial k only): the radial terms
+        distort the *projected* point in normalised coordinates, ``x = (f + dc) p (1 + k1
+        |p|^2 + k2 |p|^4 + k3 |p|^6)`` with ``p`` the ray ``(X/Z, Y/Z)``, and the residual
+        is in the measured coordinates (Ceres' BAL cost).  False: the correction form
+        (the displacement at the measured point, as PhotoModeler and DBAT).
     """
 
     family: APFamily
@@ -97,6 +107,7 @@ class APModel:
     f_mm: float = 153.0
     r0_mm: float = 100.0
     b_mm: float = 92.0
+    at_projection: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "family", APFamily(self.family))
@@ -106,6 +117,10 @@ class APModel:
             raise CalibrationSpecError(f"unknown {self.family.value} parameter(s) "
                                        f"{', '.join(bad)}; valid: {', '.join(valid)}")
         object.__setattr__(self, "names", tuple(n for n in valid if n in set(self.names)))
+        if self.at_projection and not set(self.names) <= set(PROJECTION_PARAMS):
+            raise CalibrationSpecError(
+                "BAL's form (the distortion at the projected point) takes "
+                f"{', '.join(PROJECTION_PARAMS)} only, got {', '.join(self.names)}")
         for name in ("f_mm", "r0_mm", "b_mm"):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v > 0):
@@ -261,13 +276,14 @@ def model_for_camera(spec: str, f_mm: float, format_mm=None, r0_mm: float | None
     if parsed is None:
         return None
     family, names = parsed
-    if _is_bal(spec):
+    bal = _is_bal(spec)
+    if bal:
         r0_mm = f_mm
     if r0_mm is None:
         r0_mm = 0.5 * max(format_mm) if format_mm else 100.0
     if b_mm is None:
         b_mm = 0.4 * format_mm[0] if format_mm else 92.0
-    return APModel(family, names, f_mm=f_mm, r0_mm=r0_mm, b_mm=b_mm)
+    return APModel(family, names, f_mm=f_mm, r0_mm=r0_mm, b_mm=b_mm, at_projection=bal)
 
 
 def parse_ap_values(text: str) -> tuple[APFamily, tuple[str, ...], np.ndarray] | None:

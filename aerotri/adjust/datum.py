@@ -435,7 +435,12 @@ def free_covariances(graph, values, pose_keys, point_keys, wanted_keys, point_bl
     else:
         w[(qcol[:, None] + np.arange(3, 6)).ravel()] = 1.0   # |v| = |dC|
     WG = G * w[:, None]
-    Y = splu(N).solve(WG)
+    # N is symmetric positive definite (the working datum's gauge priors): a Cholesky in
+    # effect (no pivoting) in a minimum-degree order of N, which eliminates the points
+    # (3 x 3 blocks) first; SuperLU's default column order with partial pivoting took
+    # 30 s for Trafalgar's 34,000 unknowns (BAL, 21 photos), this under a second
+    Y = splu(N, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+             options={"SymmetricMode": True}).solve(WG)
     Minv = np.linalg.inv(G.T @ WG)
     H = WG.T @ Y
 

@@ -27,6 +27,7 @@ import numpy as np
 
 from aerotri.adjust.apfactor import AP_KEY_BASE, Batch, Layout, residual_uv
 from aerotri.adjust.calibration import (
+    BAL_SPEC,
     UNITS,
     APFamily,
     APModel,
@@ -96,8 +97,10 @@ class SelfCalOptions:
         ``--calibrate`` text (:func:`aerotri.adjust.calibration.parse_calibrate`).
     prior_mm : float
         A-priori sigma of each parameter as its displacement at the reference radius, mm.
-    select : Select
-        Drop the parameters that fail the tests and re-solve, or only flag them.
+    select : Select or None
+        Drop the parameters that fail the tests and re-solve, or only flag them.  None
+        (the default): drop, but flag for ``bal`` (BAL's problem estimates every camera's
+        f, k1, k2, as Ceres does; a dropped k would pose another problem).
     t_min, corr_max : float
         Thresholds of the tests (:data:`T_MIN`, :data:`CORR_MAX`).
     per : Per
@@ -106,12 +109,15 @@ class SelfCalOptions:
 
     spec: str = "none"
     prior_mm: float = PRIOR_MM
-    select: Select = Select.DROP
+    select: Select | None = None
     t_min: float = T_MIN
     corr_max: float = CORR_MAX
     per: Per = Per.CAMERA
 
     def __post_init__(self):
+        if self.select is None:
+            bal = str(self.spec).strip().lower() == BAL_SPEC
+            object.__setattr__(self, "select", Select.FLAG if bal else Select.DROP)
         object.__setattr__(self, "select", Select(self.select))
         object.__setattr__(self, "per", Per(self.per))
         if not (np.isfinite(self.prior_mm) and self.prior_mm > 0):
@@ -121,9 +127,25 @@ class SelfCalOptions:
 
 # --- the hook object the bundle calls ---------------------------------------------------
 
+BAL_K_PRIOR = 10.0
+"""A-priori sigma of BAL's k1, k2, k3 (dimensionless, normalised coordinates) at the
+default ``prior_mm`` (it scales with ``--ap-prior``).  A displacement at r0 = f, as for
+Brown, would pin k to 1/f: a lens of f = 12,000 px sees its points within |p| < 0.05,
+where k2's term is 6e-6 of the radius, and Ceres' k2 there is -4.3 (Trafalgar camera 13);
+held to 0.008 by such a prior, the block's cost stayed 0.8 % above Ceres'.  A k of 10
+moves a point at 45 degrees off the axis by ten times its radius: the prior regularises
+only a k that the points do not determine."""
+
+
 def _prior_sigmas(model: APModel, prior_mm: float) -> np.ndarray:
     """Sigma of each parameter whose largest displacement on the reference circle (radius
-    r0 for Brown, one grid spacing b for Ebner, at 8 directions) is ``prior_mm``."""
+    r0 for Brown, one grid spacing b for Ebner, at 8 directions) is ``prior_mm``; BAL's k
+    (``model.at_projection``): :data:`BAL_K_PRIOR` scaled by ``prior_mm / PRIOR_MM``."""
+    if model.at_projection:
+        k = np.array([n.startswith("k") for n in model.names])
+        out = np.full(len(model), float(prior_mm))        # dc: displacement at r0 = f
+        out[k] = BAL_K_PRIOR * prior_mm / PRIOR_MM
+        return out
     rad = model.r0_mm if model.family is APFamily.BROWN else model.b_mm
     t = np.arange(8) * np.pi / 4
     pts = rad * np.column_stack([np.cos(t), np.sin(t)])

@@ -299,19 +299,20 @@ def calibrate_options(f):
                      callback=_calibrate_callback,
                      help="Self-calibration: none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 b2), "
                           "ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
-                          "brown:k1,k2,p1,p2), per camera; bal: dc, k1, k2 normalised by f "
-                          "(BAL's camera, r0 = f)."),
+                          "brown:k1,k2,p1,p2), per camera; bal: BAL's camera (f, and k1, k2 "
+                          "distorting the projection in coordinates normalised by f)."),
         click.option("--ap-prior", "ap_prior_mm", type=click.FloatRange(min=0, min_open=True),
                      default=PRIOR_MM,
                      show_default=True,
                      help="A-priori sigma of every additional parameter, as its displacement "
                           "(mm) at the reference radius (Brown r0, Ebner grid spacing)."),
-        click.option("--ap-select", type=click.Choice(["drop", "flag"]), default="drop",
-                     show_default=True,
+        click.option("--ap-select", type=click.Choice(["drop", "flag"]), default=None,
                      help="Parameters correlated > 0.9 with the exterior orientation, then "
                           "insignificant ones (|t| < 3; of a pair correlated > 0.9 the weaker "
                           "first): drop them and re-solve, or keep and flag them.  A "
-                          "significant parameter correlated with another is kept, flagged."),
+                          "significant parameter correlated with another is kept, flagged.  "
+                          "[default: drop; flag for bal, whose problem keeps every camera's "
+                          "f, k1, k2]"),
         click.option("--ap-per", type=click.Choice(["camera", "strip"]), default="camera",
                      show_default=True,
                      help="One set of additional parameters per camera or per strip."),
@@ -321,7 +322,7 @@ def calibrate_options(f):
     return f
 
 
-def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str,
+def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str | None,
                     ap_per: str = "camera"):
     """The SelfCalOptions of the ``calibrate_options`` values (None for ``none``)."""
     if parse_calibrate(calibrate_spec) is None:

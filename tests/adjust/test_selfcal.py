@@ -31,6 +31,9 @@ BROWN = APModel(APFamily.BROWN, ("dc", "dx0", "dy0", "k1", "k2", "k3", "p1", "p2
                 f_mm=100.0, r0_mm=90.0)
 BROWN_P = np.array([0.05, 0.02, -0.03, 3e-4, -1e-4, 5e-5, 2e-5, -3e-5, 2e-4, -1e-4])
 EBNER = APModel(APFamily.EBNER, tuple(f"e{i}" for i in range(1, 13)), b_mm=72.0)
+BAL = APModel(APFamily.BROWN, ("dc", "k1", "k2", "k3"), f_mm=100.0, r0_mm=100.0,
+              at_projection=True)
+BAL_P = np.array([0.7, -0.12, 0.05, -0.02])
 
 
 def _fd(fun, x, h):
@@ -44,7 +47,8 @@ def _fd(fun, x, h):
 
 
 @pytest.mark.parametrize("model, params", [(BROWN, BROWN_P),
-                                            (EBNER, np.linspace(-0.01, 0.012, 12))])
+                                            (EBNER, np.linspace(-0.01, 0.012, 12)),
+                                            (BAL, BAL_P)])
 def test_residual_jacobians_match_finite_differences(model, params):
     rng = np.random.default_rng(1)
     lay = Layout.of(model, model.f_mm)
@@ -59,6 +63,24 @@ def test_residual_jacobians_match_finite_differences(model, params):
                     1e-6 * np.maximum(1.0, np.abs(params)))
         np.testing.assert_allclose(dq[n], num_q, rtol=1e-6, atol=1e-9)
         np.testing.assert_allclose(dp[n], num_p, rtol=1e-6, atol=1e-8)
+
+
+def test_bal_form_is_snavelys_camera():
+    """``--calibrate bal``: the projection distorted in normalised coordinates, minus the
+    measurement as it is (Ceres' BAL residual, written out here in aerotri's frame: the
+    camera looks down -z with y up, gtsam's camera frame is diag(1, -1, -1) of it)."""
+    rng = np.random.default_rng(2)
+    lay = Layout.of(BAL, BAL.f_mm)
+    P = np.column_stack([rng.uniform(-300, 300, (6, 2)), -rng.uniform(700, 900, 6)])
+    xy = rng.uniform(-30, 30, (6, 2))
+    p = -P[:, :2] / P[:, 2:3]                                # BAL's p = -P / P_z
+    r2 = (p ** 2).sum(1, keepdims=True)
+    dc, k1, k2, k3 = BAL_P
+    proj = (BAL.f_mm + dc) * (1 + k1 * r2 + k2 * r2 ** 2 + k3 * r2 ** 3) * p
+    q = P * np.array([1.0, -1.0, -1.0])                      # gtsam's camera frame
+    e, _, _ = residual_uv(q, xy, BAL_P, lay)
+    np.testing.assert_allclose(np.column_stack([e[:, 0], -e[:, 1]]), proj - xy,
+                               rtol=0, atol=1e-12)
 
 
 def test_brown_gradient_matches_finite_differences():
