@@ -507,7 +507,8 @@ def check_xy_swapped(block: Block) -> list[Finding]:
                                f"{float(np.median(sx[swapped])):.4g} mm in {swapped.sum()} "
                                f"of {vote.sum()} models)",
                                "x and y swapped (image x must run along the flight), or the "
-                               "camera turned 90 degrees: give x along the flight",
+                               "camera turned in its mount: give its turn as "
+                               "mounting_kappa_deg (90 or 270) in block.toml",
                                "image_points.csv", None, "x"))
     return out
 

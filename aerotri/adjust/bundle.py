@@ -352,18 +352,19 @@ def _ordering(graph, n_photos, extra_keys=()):
     return gtsam.Ordering.ColamdConstrainedLastNonlinearFactorGraph(graph, poses)
 
 
-def _optimise(graph, values, n_photos, alive, max_iter, ordering=None, python_lm=False):
+def _optimise(graph, values, n_photos, alive, max_iter, ordering=None, python_lm=False,
+              damping="gtsam"):
     """Levenberg-Marquardt on ``graph``: gtsam's optimiser, or with ``python_lm`` the same
-    iteration driven from Python (:func:`aerotri.adjust.lm.levenberg_marquardt`), for
-    graphs with ``CustomFactor``s (self-calibration, GNSS corrections, IMU): inside gtsam's
-    optimiser every callback gets a copy of the whole Values."""
+    iteration driven from Python (:func:`aerotri.adjust.lm.levenberg_marquardt`, with
+    ``damping``), for graphs with ``CustomFactor``s (self-calibration, GNSS corrections,
+    IMU): inside gtsam's optimiser every callback gets a copy of the whole Values."""
     import gtsam
 
     if ordering is None:
         ordering = _ordering(graph, n_photos)
     if python_lm:
         run = levenberg_marquardt(graph, values, ordering, max_iter=int(max_iter),
-                                  rel_tol=REL_ERROR_TOL, abs_tol=1e-12)
+                                  rel_tol=REL_ERROR_TOL, abs_tol=1e-12, damping=damping)
         return run.values, run.iterations, run.initial_error, run.final_error
 
     params = gtsam.LevenbergMarquardtParams()
@@ -911,8 +912,11 @@ class _BundleProblem:
         self._jacobians = None
         # Python callbacks in the graph: LM driven from Python (no Values copy per call)
         custom = bool(self.cal) or (self.gnss is not None and self.gnss.has_custom_factors)
+        # BAL's camera is Ceres' problem: Ceres' damping schedule (aerotri.adjust.lm)
+        damping = "marquardt" if self.cal and self.cal.at_projection else "gtsam"
         self.values, iters, e0, e1 = _optimise(self.graph, self.values, n_ph, self.alive,
-                                               max_iter, self.ordering(), python_lm=custom)
+                                               max_iter, self.ordering(), python_lm=custom,
+                                               damping=damping)
         self.R, self.C, self.X = _unpack(self.values, n_ph, self.alive, self.X,
                                          self.extra_keys)
         if self.cal:

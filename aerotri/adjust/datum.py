@@ -367,7 +367,7 @@ def choose_datum(block, datum: str, centre_sigma_m=None, gnss=None):
                         "the start values; covariances of the minimum-trace datum)")
 
 
-def _sparse_normal(graph, values):
+def sparse_normal(graph, values):
     """The normal matrix ``A^T A`` of the whitened, linearised ``graph`` (scipy CSC), the
     keys in its column order (gtsam's sparse Jacobian: sorted keys) and each key's first
     column and dimension."""
@@ -418,7 +418,7 @@ def free_covariances(graph, values, pose_keys, point_keys, wanted_keys, point_bl
     """
     from scipy.sparse.linalg import splu
 
-    N, keys, where = _sparse_normal(graph, values)
+    N, keys, where = sparse_normal(graph, values)
     n = N.shape[0]
     G = np.zeros((n, 7))
     w = np.zeros(n)

@@ -24,6 +24,17 @@ LAMBDA_INITIAL = 1e-5
 LAMBDA_FACTOR = 10.0
 LAMBDA_UPPER = 1e5
 MIN_MODEL_FIDELITY = 1e-3
+DAMPINGS = ("gtsam", "marquardt")
+"""``gtsam``: ``lambda I`` with lambda divided or multiplied by 10 (gtsam's defaults).
+``marquardt``: ``lambda diag(A^T A)`` (the diagonal clamped to [1e-6, 1e32], as Ceres'
+``min/max_lm_diagonal``) with Nielsen's update (on a step, lambda times ``max(1/3,
+1 - (2 rho - 1)^3)``, rho the gain ratio; on a failure times nu, nu doubled): Ceres'
+Levenberg-Marquardt, starting at lambda 1e-4 (its trust radius 1e4).  Measured on BAL's
+Ladybug with BAL's camera free (--calibrate bal): gtsam's schedule steps a point through
+two cameras at iteration 4 and stops at 15,450 px^2 (18.7 % above Ceres); this one reaches
+Ceres' 13,014 px^2 to 4e-5 in about 40 iterations (docs/adjustment.md)."""
+MARQUARDT_LAMBDA_INITIAL = 1e-4
+DIAGONAL_CLAMP = (1e-6, 1e32)
 
 
 @dataclass(frozen=True)
@@ -36,8 +47,22 @@ class LMRun:
     final_error: float
 
 
+def _hessian_diagonal(lin, dims) -> dict:
+    """Diagonal of ``A^T A`` of the linearised graph, per key (from its sparse Jacobian,
+    whose columns follow the sorted keys)."""
+    i_j_v = lin.sparseJacobian_()
+    j, v = i_j_v[1].astype(np.int64) - 1, i_j_v[2]
+    keys = sorted(dims)
+    start = np.concatenate([[0], np.cumsum([dims[k] for k in keys])])
+    n = int(start[-1])
+    m = j < n                                     # the last column is the right-hand side
+    diag = np.clip(np.bincount(j[m], v[m] ** 2, minlength=n), *DIAGONAL_CLAMP)
+    return {k: diag[start[a]:start[a + 1]] for a, k in enumerate(keys)}
+
+
 def levenberg_marquardt(graph, values, ordering, *, max_iter: int = 50,
-                        rel_tol: float = 1e-10, abs_tol: float = 1e-12) -> LMRun:
+                        rel_tol: float = 1e-10, abs_tol: float = 1e-12,
+                        damping: str = "gtsam") -> LMRun:
     """Minimise ``graph.error`` from ``values`` (gtsam's LM iteration, driven from Python).
 
     Parameters
@@ -53,6 +78,8 @@ def levenberg_marquardt(graph, values, ordering, *, max_iter: int = 50,
     rel_tol, abs_tol : float
         Stop when an iteration lowers the error by less than ``rel_tol`` relative or
         ``abs_tol`` absolute (gtsam's ``checkConvergence``).
+    damping : {"gtsam", "marquardt"}
+        The damping and its schedule (:data:`DAMPINGS`).
 
     Returns
     -------
@@ -64,19 +91,25 @@ def levenberg_marquardt(graph, values, ordering, *, max_iter: int = 50,
     dims = {int(k): len(zero.at(k)) for k in values.keys()}
     unit = {d: gtsam.noiseModel.Unit.Create(d) for d in set(dims.values())}
     eye = {d: np.eye(d) for d in unit}
+    if damping not in DAMPINGS:
+        raise ValueError(f"damping {damping!r}; valid: {', '.join(DAMPINGS)}")
+    marquardt = damping == "marquardt"
     err0 = err = float(graph.error(values))
-    lam = LAMBDA_INITIAL
+    lam = MARQUARDT_LAMBDA_INITIAL if marquardt else LAMBDA_INITIAL
+    nu = 2.0
     it = 0
     while it < max_iter and err > 0.0:
         lin = graph.linearize(values)
         lin_err0 = float(lin.error(zero))       # 0.5 |b|^2 of the whitened system
+        scale = _hessian_diagonal(lin, dims) if marquardt else None
         new, new_err = values, err
         while True:
             damped = lin.clone()
             root = np.sqrt(lam)
             for k, d in dims.items():
-                # Marquardt's damping 0.5 lambda |delta|^2: a unit-noise row block per key
-                damped.add(k, root * eye[d], np.zeros(d), unit[d])
+                # the damping 0.5 lambda |D delta|^2: a unit-noise row block per key
+                rows = root * (np.diag(np.sqrt(scale[k])) if marquardt else eye[d])
+                damped.add(k, rows, np.zeros(d), unit[d])
             try:
                 delta = damped.optimize(ordering)
             except RuntimeError:                  # indeterminate: damp more
@@ -92,11 +125,19 @@ def levenberg_marquardt(graph, values, ordering, *, max_iter: int = 50,
                 if (lin_change > np.finfo(float).eps * lin_err0 and np.isfinite(trial_err)
                         and change / lin_change > MIN_MODEL_FIDELITY):
                     new, new_err = trial, trial_err
-                    lam /= LAMBDA_FACTOR
+                    if marquardt:               # Nielsen: by the gain ratio
+                        lam *= max(1.0 / 3.0, 1.0 - (2.0 * change / lin_change - 1.0) ** 3)
+                        nu = 2.0
+                    else:
+                        lam /= LAMBDA_FACTOR
                     break
                 if abs(change) < rel_tol * err:
                     break
-            lam *= LAMBDA_FACTOR
+            if marquardt:
+                lam *= nu
+                nu *= 2.0
+            else:
+                lam *= LAMBDA_FACTOR
             if lam >= LAMBDA_UPPER:
                 break                             # no step lowers the error
         if new is values:

@@ -25,7 +25,13 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from aerotri.adjust.apfactor import AP_KEY_BASE, Batch, Layout, residual_uv
+from aerotri.adjust.apfactor import (
+    AP_KEY_BASE,
+    POINT_KEY_LIMIT,
+    Batch,
+    Layout,
+    residual_uv,
+)
 from aerotri.adjust.calibration import (
     BAL_SPEC,
     UNITS,
@@ -186,6 +192,11 @@ class SelfCalibration:
 
     def __bool__(self):
         return bool(self.cameras)
+
+    @property
+    def at_projection(self) -> bool:
+        """Whether a camera has BAL's form (``APModel.at_projection``)."""
+        return any(self.layouts[c].model.at_projection for c in self.cameras)
 
     def group_of(self, photo: str, camera: str):
         """The parameter group of a photo, None when it has none."""
@@ -454,8 +465,6 @@ def _marginals_despite_weak_points(cal: SelfCalibration, graph, values):
     except RuntimeError:
         pass
     weak = weak_points(graph, values, WEAK_RAY_ANGLE_DEG)
-    if not weak:
-        raise RuntimeError("singular without weak points")
     reduced = gtsam.NonlinearFactorGraph()
     for i in range(graph.size()):
         f = graph.at(i)
@@ -464,14 +473,86 @@ def _marginals_despite_weak_points(cal: SelfCalibration, graph, values):
     vals = gtsam.Values(values)
     for k in weak:
         vals.erase(k)
-    marg = gtsam.Marginals(reduced, vals)
-    cal.covariance_warnings = [warning(
+    try:
+        marg = gtsam.Marginals(reduced, vals) if weak else None
+    except RuntimeError:
+        marg = None
+    if marg is None:
+        # gtsam's Cholesky of the whole system gives up on a near-singular pivot (BAL's
+        # Ladybug at Ceres' minimum): the points eliminated in closed form instead, each
+        # 3 x 3 block inverted on the directions its rays determine
+        marg = SchurMarginals(reduced, vals)
+        if marg.n_deficient:
+            cal.covariance_warnings.append(warning(
+                "selfcal.points_depth_left_out", f"{marg.n_deficient} point(s) whose "
+                "position the rays do not determine in every direction (a 3 x 3 normal "
+                "block of rank below 3): the parameters' sigmas and correlations are "
+                "computed without the undetermined direction of each",
+                figures={"n_points": marg.n_deficient}))
+        if not weak:
+            return marg
+    cal.covariance_warnings.insert(0, warning(
         "selfcal.weak_points_left_out", f"{len(weak)} weak point(s) (rays spread under "
         f"{WEAK_RAY_ANGLE_DEG:g} degrees: depth barely determined) made the normal "
         "equations singular; the parameters' sigmas and correlations are computed without "
         "them (their adjusted coordinates stand, without sigmas)",
-        figures={"n_points": len(weak)})]
+        figures={"n_points": len(weak)}))
     return marg
+
+
+class SchurMarginals:
+    """Joint marginal covariances of the non-point variables of a graph (photos,
+    additional parameters), from its sparse normal matrix with the points eliminated:
+    ``S = N_cc - sum_j N_cj N_jj^+ N_jc`` (the reduced camera system), ``Q_cc = S^-1``.
+    A point's 3 x 3 block is inverted on its eigen-directions above ``RANK_TOL`` of its
+    largest (``n_deficient`` counts the points with a direction left out).  The same
+    interface as ``gtsam.Marginals`` for :func:`calibration_results`."""
+
+    RANK_TOL = 1e-12
+
+    def __init__(self, graph, values):
+        from aerotri.adjust.datum import sparse_normal
+
+        N, keys, where = sparse_normal(graph, values)
+        pts = [k for k in keys if k < POINT_KEY_LIMIT and where[k][1] == 3]
+        pcol = np.array([where[k][0] for k in pts], int).reshape(-1)
+        is_p = np.zeros(N.shape[0], bool)
+        is_p[(pcol[:, None] + np.arange(3)).ravel()] = True
+        ccols = np.flatnonzero(~is_p)
+        pidx = (pcol[:, None] + np.arange(3)).ravel()
+        N = N.tocsr()
+        Ncc = N[ccols][:, ccols].toarray()
+        Ncp = N[ccols][:, pidx].toarray().reshape(len(ccols), len(pts), 3)
+        sub = N[pidx][:, pidx].tocoo()        # block diagonal: points meet no point
+        Npp = np.zeros((len(pts), 3, 3))
+        same = sub.row // 3 == sub.col // 3
+        Npp[sub.row[same] // 3, sub.row[same] % 3, sub.col[same] % 3] = sub.data[same]
+        w, V = np.linalg.eigh(Npp)
+        keep = w > self.RANK_TOL * np.maximum(w[:, -1:], 1e-300)
+        self.n_deficient = int(np.sum(~keep.all(axis=1)))
+        inv_w = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+        Vs = V * np.sqrt(inv_w)[:, None, :]                  # N_jj^+ = Vs Vs^T
+        B = np.einsum("cjk,jkl->cjl", Ncp, Vs).reshape(len(ccols), -1)
+        try:
+            self.Q = np.linalg.inv(Ncc - B @ B.T)
+        except np.linalg.LinAlgError as e:     # as gtsam's IndeterminateSystemException
+            raise RuntimeError(f"reduced camera system singular: {e}") from e
+        pos = np.full(N.shape[0], -1)
+        pos[ccols] = np.arange(len(ccols))
+        self._cols = {k: pos[where[k][0]:where[k][0] + where[k][1]] for k in keys
+                      if not (k < POINT_KEY_LIMIT and where[k][1] == 3)}
+
+    def jointMarginalCovariance(self, keys):  # noqa: N802 -- gtsam.Marginals' name
+        idx = np.concatenate([self._cols[int(k)] for k in keys])
+        return _Full(self.Q[np.ix_(idx, idx)])
+
+
+@dataclass(frozen=True, eq=False)
+class _Full:
+    matrix: np.ndarray
+
+    def fullMatrix(self):  # noqa: N802 -- gtsam's name
+        return self.matrix
 
 
 def weak_points(graph, values, angle_deg: float) -> set:

@@ -328,3 +328,28 @@ def test_indeterminate_calibration_is_a_clear_error_not_a_traceback():
     cfg = replace(preset("area5"), control="corners", gnss=True, gnss_drift_m_per_s=0.005)
     with pytest.raises(DegenerateGeometryError, match="singular normal equations.*fewer"):
         run_block(simulate(cfg).block, gnss="shift-drift", calibrate=SelfCalOptions("brown"))
+
+
+def test_schur_marginals_equal_gtsams(monkeypatch):
+    """Where gtsam cannot factor the system (forced here), the parameters' sigmas,
+    correlations and correlations with the exterior orientation come from the reduced
+    camera system (selfcal.SchurMarginals): on a regular block they are gtsam's."""
+    import gtsam
+
+    sim = _sim(k1_per_mm2=1.5e-8, film_affinity=3e-4)
+    kw = dict(calibrate=SelfCalOptions("brown:dc,k1,b1", select="flag"),
+              reject_threshold=None, robust="none", covariance="none")
+    (ref,) = adjust_selfcal(sim.block, _truth_network(sim), **kw).calibration
+
+    def refuse(graph, values):
+        raise RuntimeError("IndeterminateSystemException (simulated)")
+
+    monkeypatch.setattr(gtsam, "Marginals", refuse)
+    res = adjust_selfcal(sim.block, _truth_network(sim), **kw)
+    (cc,) = res.calibration
+    assert not [w for w in res.warnings if w.code.startswith("selfcal.")
+                and "left_out" in w.code]                  # nothing undetermined here
+    np.testing.assert_allclose(cc.sigma, ref.sigma, rtol=1e-6)
+    np.testing.assert_allclose(cc.correlation, ref.correlation, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(cc.corr_eo, ref.corr_eo, rtol=0, atol=1e-6)
+    assert cc.corr_eo_with == ref.corr_eo_with

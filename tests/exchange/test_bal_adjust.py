@@ -11,6 +11,7 @@ import pytest
 from click.testing import CliRunner
 from conftest import REALDATA
 
+from aerotri.adjust.selfcal import SelfCalOptions
 from aerotri.cli.main import cli
 from aerotri.io import read_block
 from aerotri.pipeline.block import run_block, start_values
@@ -61,9 +62,11 @@ def test_trafalgar_free_network_reaches_ceres(tmp_path):
     assert not {c for c in codes if c.startswith("datum.") and "collinear" in c}
 
 
-def _ceres_cost(block_dir, result, start) -> tuple[float, int]:
+def _ceres_cost(block_dir, result, start, calibrate=False) -> tuple[float, int]:
     """Ceres through pycolmap on exactly the observations the bundle kept, from the same
-    start values, pinhole with the file's f (the importer removed k1, k2), no loss."""
+    start values, pinhole with the file's f (the importer removed k1, k2), no loss; with
+    ``calibrate`` BAL's problem: COLMAP's RADIAL camera (f, k1, k2 of each camera refined,
+    k from 0: the importer divided the file's out)."""
     pycolmap = pytest.importorskip("pycolmap")
     blk = read_block(block_dir)
     ok = np.flatnonzero(np.isfinite(result.residuals[:, 0]))
@@ -78,9 +81,10 @@ def _ceres_cost(block_dir, result, start) -> tuple[float, int]:
     where = {}
     for k, p in enumerate(start.photo_ids):
         f_px = blk.camera_of(p).f_mm / PIXEL_MM
+        model, params = (("RADIAL", [f_px, 0.0, 0.0, 0.0, 0.0]) if calibrate else
+                         ("SIMPLE_PINHOLE", [f_px, 0.0, 0.0]))
         rec.add_camera_with_trivial_rig(pycolmap.Camera(
-            model="SIMPLE_PINHOLE", width=4000, height=4000, params=[f_px, 0.0, 0.0],
-            camera_id=k + 1))
+            model=model, width=4000, height=4000, params=params, camera_id=k + 1))
         Rcw = flip @ start.R_photo_to_frame[k].T
         sel = np.flatnonzero(ph == p)
         pts = [pycolmap.Point2D(np.array([x / PIXEL_MM, -y / PIXEL_MM])) for x, y in xy[sel]]
@@ -94,10 +98,11 @@ def _ceres_cost(block_dir, result, start) -> tuple[float, int]:
             track.add_element(*where[int(r)])
         rec.add_point3D(start.XYZ_m[start.point_index(q)], track)
     opt = pycolmap.BundleAdjustmentOptions()
-    opt.refine_focal_length = opt.refine_extra_params = opt.refine_principal_point = False
+    opt.refine_principal_point = False
+    opt.refine_focal_length = opt.refine_extra_params = calibrate
     so = opt.ceres.solver_options
     so.function_tolerance, so.gradient_tolerance, so.parameter_tolerance = 1e-10, 1e-12, 1e-12
-    so.max_num_iterations = 200
+    so.max_num_iterations = 500
     cfg = pycolmap.BundleAdjustmentConfig()
     for i in range(len(start.photo_ids)):
         cfg.add_image(i + 1)
@@ -124,4 +129,32 @@ def test_ladybug_behind_camera_named_and_ceres_reached(tmp_path):
     cost = run.result.final_error * SIGMA_PX ** 2
     ceres, n_obs = _ceres_cost(blk_dir, run.result, start)
     assert n_obs == run.result.n_observations
+    assert abs(cost / ceres - 1) < 1e-3, (cost, ceres)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["problem-21-11315-pre.txt", "problem-49-7776-pre.txt"])
+def test_bal_problem_with_its_cameras_free_reaches_ceres(tmp_path, name):
+    """BAL's own problem (per-camera f, k1, k2 free, ``--calibrate bal``) with the default
+    options otherwise, as a user runs it: the cost of the observations equals Ceres' on
+    the same observations from the same start to 1e-3 (measured 4e-5; the correction
+    form of Brown's terms, a distortion at the measured point, stopped 0.8 % above on
+    Trafalgar, and gtsam's damping schedule 18.7 % above on Ladybug, with a point pulled
+    behind two cameras)."""
+    blk_dir = _import(tmp_path, name)
+    blk = read_block(blk_dir)
+    assert len(blk.cameras) == len(blk.photos)           # BAL: one camera per photo
+    start = start_values(blk).network
+    run = run_block(blk, datum="free", robust="none", reject_threshold=0,
+                    initial=start, calibrate=SelfCalOptions("bal"))
+    assert run.verdict.ok, run.verdict
+    cal = run.result.calibration
+    assert len(cal) == len(blk.cameras)
+    assert all(c.model.names == ("dc", "k1", "k2") and not c.dropped for c in cal)
+    # the observations' cost: gtsam's, less the additional parameters' weak priors
+    res = run.result.residuals[np.isfinite(run.result.residuals[:, 0])] / PIXEL_MM
+    cost = 0.5 * float(np.sum(res ** 2))
+    assert cost <= run.result.final_error * SIGMA_PX ** 2
+    ceres, n_obs = _ceres_cost(blk_dir, run.result, start, calibrate=True)
+    assert n_obs == run.result.n_observations == len(res)
     assert abs(cost / ceres - 1) < 1e-3, (cost, ceres)
