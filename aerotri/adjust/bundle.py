@@ -306,6 +306,11 @@ ROBUST_MAX_ITER = 300
 where residuals sit in the kernel's linear part (at a kink of the cost): Huber alone on
 the sample area1 needs 137 iterations (Gauss-Newton as many; 37 leave a point 0.23 m
 from the minimum), where least squares needs 3-6."""
+BAL_MAX_ITER = 300
+"""Least iteration limit of an adjustment with BAL's camera (``--calibrate bal``, Ceres'
+damping schedule): its minimum lies in a long, flat valley of focal lengths, k and depths.
+Measured on Ladybug: 50 iterations end 5e-6 above Ceres' cost, still moving by 1e-8 of it
+per iteration; the schedule stops by itself after about 100 (Ceres takes 131)."""
 PHOTO_SIGMA_MAX = 300
 """Most photos whose sigmas come with ``covariance="check"`` (each ``gtsam.Marginals``
 photo marginal costs ~13 ms at 1,000 photos); ``covariance="all"`` computes them always."""
@@ -428,6 +433,8 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     centre_sigma_m, max_iter = o.centre_sigma_m, o.max_iter
     if robust != "none" and (reject_threshold is None or o.robust_rounds == "all"):
         max_iter = max(max_iter, ROBUST_MAX_ITER)      # the result is the kernel's minimum
+    if selfcal is not None and selfcal[0] and selfcal[0].at_projection:
+        max_iter = max(max_iter, BAL_MAX_ITER)
     datum, free, gnss, centre_sigma_m, warnings = _datum_setup(
         block, o.datum, centre_sigma_m, resolve_gnss_mode(block, o.gnss))
     photos = tuple(dict.fromkeys(block.photos)) if photos is None else tuple(photos)

@@ -105,3 +105,38 @@ def test_turned_block_adjusts_as_the_unturned(tmp_path, sim):
     # the residuals are in the photo frame in both
     np.testing.assert_allclose(a.residuals, b.residuals, rtol=0, atol=1e-9)
     np.testing.assert_allclose(runs[0].check.dXYZ_m, runs[1].check.dXYZ_m, rtol=0, atol=1e-6)
+
+
+def _colmap_errors_px(tmp_path, blk, truth, name):
+    """Reprojection error of every exported observation, as pycolmap computes it from the
+    exported cameras, poses and points (pixels, sorted)."""
+    pycolmap = pytest.importorskip("pycolmap")
+    from aerotri.exchange import Oriented
+    from aerotri.exchange.colmap import export_colmap
+
+    ori = Oriented(blk, truth.photo_ids, truth.R_photo_to_ground, truth.C_m, truth.point_ids,
+                   truth.XYZ_m, "sim")
+    export_colmap(ori, tmp_path / name)
+    rec = pycolmap.Reconstruction()
+    rec.read_text(str(tmp_path / name))
+    err = []
+    for im in rec.images.values():
+        cam = rec.cameras[im.camera_id]
+        T = im.cam_from_world() if callable(im.cam_from_world) else im.cam_from_world
+        for p2 in im.points2D:
+            if p2.has_point3D():
+                uv = cam.img_from_cam(T * rec.points3D[p2.point3D_id].xyz)
+                err.append(float(np.hypot(*(uv - p2.xy))))
+    return np.sort(err)
+
+
+def test_colmap_export_of_a_turned_camera_keeps_the_geometry(tmp_path, sim):
+    """COLMAP gets the pixels as measured, so its camera rotation carries the mounting:
+    the exported model reprojects as the unturned block's (a photo rotation without the
+    mounting would miss by the whole image)."""
+    plain = _colmap_errors_px(tmp_path, sim.block, sim.truth, "plain")
+    turned = _colmap_errors_px(tmp_path, _as_mounted(sim.block, 90.0), sim.truth,
+                               "turned")
+    assert len(plain) == len(turned) == len(sim.block.image)
+    assert plain.max() < 5.0                                     # pixels of 10 um: noise
+    np.testing.assert_allclose(turned, plain, rtol=0, atol=1e-6)
