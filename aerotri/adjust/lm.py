@@ -31,8 +31,9 @@ DAMPINGS = ("gtsam", "marquardt")
 1 - (2 rho - 1)^3)``, rho the gain ratio; on a failure times nu, nu doubled): Ceres'
 Levenberg-Marquardt, starting at lambda 1e-4 (its trust radius 1e4).  Measured on BAL's
 Ladybug with BAL's camera free (--calibrate bal): gtsam's schedule steps a point through
-two cameras at iteration 4 and stops at 15,450 px^2 (18.7 % above Ceres); this one reaches
-Ceres' 13,014 px^2 to 4e-5 in about 40 iterations (docs/adjustment.md)."""
+two cameras at iteration 4 and stops at 15,450 px^2 (18.7 % above Ceres); Marquardt's
+diagonal with factors of 10 creeps (13,487 px^2 after 50 iterations); this one reaches
+Ceres' 13,014 px^2 to 1e-6 and converges in 92 iterations (docs/adjustment.md)."""
 MARQUARDT_LAMBDA_INITIAL = 1e-4
 DIAGONAL_CLAMP = (1e-6, 1e32)
 

@@ -493,7 +493,7 @@ def _marginals_despite_weak_points(cal: SelfCalibration, graph, values):
             return marg
     cal.covariance_warnings.insert(0, warning(
         "selfcal.weak_points_left_out", f"{len(weak)} weak point(s) (rays spread under "
-        f"{WEAK_RAY_ANGLE_DEG:g} degrees: depth barely determined) made the normal "
+        f"{WEAK_RAY_ANGLE_DEG:g} degree: depth barely determined) made the normal "
         "equations singular; the parameters' sigmas and correlations are computed without "
         "them (their adjusted coordinates stand, without sigmas)",
         figures={"n_points": len(weak)}))

@@ -137,10 +137,10 @@ def test_ladybug_behind_camera_named_and_ceres_reached(tmp_path):
 def test_bal_problem_with_its_cameras_free_reaches_ceres(tmp_path, name):
     """BAL's own problem (per-camera f, k1, k2 free, ``--calibrate bal``) with the default
     options otherwise, as a user runs it: the cost of the observations equals Ceres' on
-    the same observations from the same start to 1e-3 (measured 4e-5; the correction
-    form of Brown's terms, a distortion at the measured point, stopped 0.8 % above on
-    Trafalgar, and gtsam's damping schedule 18.7 % above on Ladybug, with a point pulled
-    behind two cameras)."""
+    the same observations from the same start to 1e-3 (measured 4e-8 and 1e-6; the
+    correction form of Brown's terms, a distortion at the measured point, stopped 4.9 %
+    above on Trafalgar, k priors of 1 mm at r0 = f 0.8 % above, and gtsam's damping
+    schedule 18.7 % above on Ladybug, with a point pulled behind two cameras)."""
     blk_dir = _import(tmp_path, name)
     blk = read_block(blk_dir)
     assert len(blk.cameras) == len(blk.photos)           # BAL: one camera per photo
