@@ -118,6 +118,16 @@ class Camera:
         return np.array([[c, -s], [s, c]])
 
     @property
+    def photo_format_mm(self) -> tuple[float, float] | None:
+        """The frame's extent along the photo axes (x along the flight), mm: ``format_mm``
+        turned by the mounting rotation (its bounding box for an oblique angle)."""
+        m = self.mounting_matrix
+        if self.format_mm is None or m is None:
+            return self.format_mm
+        w, h = self.format_mm
+        return (abs(m[0, 0]) * w + abs(m[0, 1]) * h, abs(m[1, 0]) * w + abs(m[1, 1]) * h)
+
+    @property
     def measures_pixels(self) -> bool:
         """Whether the camera can turn measured pixels into photo coordinates: a model with
         fiducials (film) or with pixel and image size (digital)."""

@@ -85,8 +85,11 @@ def footprints(block, net, Z_m: float | None = None, frame=None):
     for p, R, C in zip(net.photo_ids, net.R_photo_to_frame, net.C_m):
         cam = block.camera_of(p)
         w, h = cam.format_mm or (180.0, 180.0)
-        rays = np.array([[sx * w / 2, sy * h / 2, -cam.f_mm]
-                         for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]) @ R.T
+        xy = np.array([[sx * w / 2, sy * h / 2] for sx, sy in ((-1, -1), (1, -1), (1, 1),
+                                                                 (-1, 1))])
+        turn = cam.mounting_matrix          # the frame's corners in the photo frame
+        xy = xy if turn is None else xy @ turn.T
+        rays = np.column_stack([xy, np.full(4, -cam.f_mm)]) @ R.T
         lam = (Z_m - C[2]) / rays[:, 2]
         out.append(C[:2] + lam[:, None] * rays[:, :2])
     corners = np.array(out).reshape(-1, 4, 2)

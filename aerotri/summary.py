@@ -91,7 +91,7 @@ def summarize(block: Block) -> dict:
             if len(idx):
                 cam = block.camera_of(m.left)
                 xs = block.image_xy_reduced(obs.rows_of_photo(m.left))[:, 0]
-                width = cam.format_mm[0] if cam.format_mm else float(np.ptp(xs)) or 1.0
+                width = cam.photo_format_mm[0] if cam.format_mm else float(np.ptp(xs)) or 1.0
                 overlap.append(float(1.0 - np.median(xl[:, 0] - xr[:, 0]) / width))
         for i in pts:
             r = block.point_role(obs.point_ids[i])

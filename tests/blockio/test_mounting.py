@@ -140,3 +140,12 @@ def test_colmap_export_of_a_turned_camera_keeps_the_geometry(tmp_path, sim):
     assert len(plain) == len(turned) == len(sim.block.image)
     assert plain.max() < 5.0                                     # pixels of 10 um: noise
     np.testing.assert_allclose(turned, plain, rtol=0, atol=1e-6)
+
+
+def test_frame_extent_along_the_photo_axes(sim):
+    cam = _as_mounted(sim.block, 90.0).cameras["camera"]
+    assert cam.format_mm == (160.0, 180.0)                # the camera's own: turned
+    assert cam.photo_format_mm == pytest.approx((180.0, 160.0), abs=1e-12)
+    oblique = replace(cam, mounting_kappa_rad=math.radians(30.0))
+    c, s = math.cos(math.radians(30.0)), math.sin(math.radians(30.0))
+    assert oblique.photo_format_mm == pytest.approx((c * 160 + s * 180, s * 160 + c * 180))
