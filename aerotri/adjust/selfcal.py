@@ -509,6 +509,11 @@ class SchurMarginals:
     interface as ``gtsam.Marginals`` for :func:`calibration_results`."""
 
     RANK_TOL = 1e-12
+    CONDITION_MAX = 1e14
+    """Largest condition number of the reduced camera system taken as regular.  Measured:
+    1.1e11 for a regular simulated block with dc, k1, b1 (the covariances equal gtsam's
+    to 1e-6); 3e16 for area5 with 4 corner points, GNSS shift and drift and Brown's ten
+    (refused, ``selfcal.singular``)."""
 
     def __init__(self, graph, values):
         from aerotri.adjust.datum import sparse_normal
@@ -533,10 +538,13 @@ class SchurMarginals:
         inv_w = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
         Vs = V * np.sqrt(inv_w)[:, None, :]                  # N_jj^+ = Vs Vs^T
         B = np.einsum("cjk,jkl->cjl", Ncp, Vs).reshape(len(ccols), -1)
-        try:
-            self.Q = np.linalg.inv(Ncc - B @ B.T)
-        except np.linalg.LinAlgError as e:     # as gtsam's IndeterminateSystemException
-            raise RuntimeError(f"reduced camera system singular: {e}") from e
+        S = Ncc - B @ B.T
+        w_s = np.linalg.eigvalsh(S)
+        self.condition = float(w_s[-1] / w_s[0]) if w_s[0] > 0 else np.inf
+        if not self.condition < self.CONDITION_MAX:    # as gtsam's IndeterminateSystem
+            raise RuntimeError(f"reduced camera system singular (condition "
+                               f"{self.condition:.3g})")
+        self.Q = np.linalg.inv(S)
         pos = np.full(N.shape[0], -1)
         pos[ccols] = np.arange(len(ccols))
         self._cols = {k: pos[where[k][0]:where[k][0] + where[k][1]] for k in keys
