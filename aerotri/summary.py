@@ -17,6 +17,8 @@ def camera_summary(cam: Camera) -> dict:
     out = {"id": cam.id, "f_mm": cam.f_mm, "x0_mm": cam.x0_mm, "y0_mm": cam.y0_mm,
            "format_mm": list(cam.format_mm) if cam.format_mm else None,
            "sigma_mm": cam.sigma_mm}
+    if cam.mounting_kappa_rad:                # only a turned camera: the key as in block.toml
+        out["mounting_kappa_deg"] = float(np.degrees(cam.mounting_kappa_rad))
     m = cam.model
     if m is None:
         return out

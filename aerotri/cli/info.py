@@ -57,7 +57,9 @@ def format_summary(s) -> str:
         name = "" if len(s["cameras"]) == 1 and c["id"] == "camera" else f"{c['id']}: "
         lines.append(f"camera     {name}f = {c['f_mm']:g} mm, principal point "
                      f"({c['x0_mm']:g}, {c['y0_mm']:g}) mm, format {fmt}, "
-                     f"sigma {c['sigma_mm'] * 1000:g} um")
+                     f"sigma {c['sigma_mm'] * 1000:g} um"
+                     + (f", mounted turned {c['mounting_kappa_deg']:g} deg"
+                        if "mounting_kappa_deg" in c else ""))
         if c.get("model"):
             lines += _model_lines(c["model"])
     lines.append(f"photos     {s['photos']} in {len(s['strips'])} strip(s), "

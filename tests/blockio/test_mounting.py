@@ -80,6 +80,7 @@ def test_info_accepts_a_turned_camera_and_refuses_it_unturned(tmp_path, sim):
     res = CliRunner().invoke(cli, ["info", str(tmp_path / "turned")])
     assert res.exit_code == 0, res.output
     assert "along image y" not in res.output
+    assert "mounted turned 90 deg" in res.output
     toml = tmp_path / "turned" / "block.toml"
     toml.write_text(toml.read_text().replace("mounting_kappa_deg = 90.0\n", ""))
     res = CliRunner().invoke(cli, ["info", str(tmp_path / "turned")])
