@@ -17,6 +17,8 @@ def camera_summary(cam: Camera) -> dict:
     out = {"id": cam.id, "f_mm": cam.f_mm, "x0_mm": cam.x0_mm, "y0_mm": cam.y0_mm,
            "format_mm": list(cam.format_mm) if cam.format_mm else None,
            "sigma_mm": cam.sigma_mm}
+    if cam.mounting_kappa_rad:                # only a turned camera: the key as in block.toml
+        out["mounting_kappa_deg"] = float(np.degrees(cam.mounting_kappa_rad))
     m = cam.model
     if m is None:
         return out
@@ -91,7 +93,7 @@ def summarize(block: Block) -> dict:
             if len(idx):
                 cam = block.camera_of(m.left)
                 xs = block.image_xy_reduced(obs.rows_of_photo(m.left))[:, 0]
-                width = cam.format_mm[0] if cam.format_mm else float(np.ptp(xs)) or 1.0
+                width = cam.photo_format_mm[0] if cam.format_mm else float(np.ptp(xs)) or 1.0
                 overlap.append(float(1.0 - np.median(xl[:, 0] - xr[:, 0]) / width))
         for i in pts:
             r = block.point_role(obs.point_ids[i])

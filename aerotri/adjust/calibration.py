@@ -35,6 +35,13 @@ Ebner (grid spacing b of the standard 3 x 3 positions, ``s = x / b``, ``t = y / 
 This is Ebner's (1976) set with the coordinates divided by b (the classical coefficient of
 a term of degree d is ``e / b^d``); its 12 columns are orthogonal over the nine positions
 ``(s, t) in {-1, 0, 1}^2``.
+
+``bal`` (BAL's and Snavely's camera, per camera f, k1, k2): Brown's ``dc``, ``k1``, ``k2``
+with the normalisation radius ``r0 = f``, in BAL's own form (``APModel.at_projection``):
+the radial terms distort the projected point in normalised image coordinates,
+``x_measured = (f + dc) p (1 + k1 |p|^2 + k2 |p|^4)``, ``p = (X/Z, Y/Z)`` the ray, and the
+residual is that of the measured coordinates, as Bundle Adjustment in the Large and Ceres
+pose it: the estimated f, k1, k2 are BAL's, and the cost is Ceres'.
 """
 
 from __future__ import annotations
@@ -60,6 +67,8 @@ class APFamily(enum.Enum):
     EBNER = "ebner"
 
 
+PROJECTION_PARAMS = ("dc", "k1", "k2", "k3")
+"""Brown's parameters that BAL's form (``APModel.at_projection``) can take."""
 BROWN_PARAMS = ("dc", "dx0", "dy0", "k1", "k2", "k3", "p1", "p2", "b1", "b2")
 EBNER_PARAMS = tuple(f"e{i}" for i in range(1, 13))
 PARAMS = {APFamily.BROWN: BROWN_PARAMS, APFamily.EBNER: EBNER_PARAMS}
@@ -85,6 +94,12 @@ class APModel:
     b_mm : float
         Grid spacing of the standard positions (Ebner), mm: about a third of the frame
         (the base in the image at 60 % overlap, 92 mm for a 23 cm frame, 72 mm for 18 cm).
+    at_projection : bool
+        BAL's form (``--calibrate bal``; Brown's dc and radial k only): the radial terms
+        distort the *projected* point in normalised coordinates, ``x = (f + dc) p (1 + k1
+        |p|^2 + k2 |p|^4 + k3 |p|^6)`` with ``p`` the ray ``(X/Z, Y/Z)``, and the residual
+        is in the measured coordinates (Ceres' BAL cost).  False: the correction form
+        (the displacement at the measured point, as PhotoModeler and DBAT).
     """
 
     family: APFamily
@@ -92,6 +107,7 @@ class APModel:
     f_mm: float = 153.0
     r0_mm: float = 100.0
     b_mm: float = 92.0
+    at_projection: bool = False
 
     def __post_init__(self):
         object.__setattr__(self, "family", APFamily(self.family))
@@ -101,6 +117,10 @@ class APModel:
             raise CalibrationSpecError(f"unknown {self.family.value} parameter(s) "
                                        f"{', '.join(bad)}; valid: {', '.join(valid)}")
         object.__setattr__(self, "names", tuple(n for n in valid if n in set(self.names)))
+        if self.at_projection and not set(self.names) <= set(PROJECTION_PARAMS):
+            raise CalibrationSpecError(
+                "BAL's form (the distortion at the projected point) takes "
+                f"{', '.join(PROJECTION_PARAMS)} only, got {', '.join(self.names)}")
         for name in ("f_mm", "r0_mm", "b_mm"):
             v = float(getattr(self, name))
             if not (np.isfinite(v) and v > 0):
@@ -191,9 +211,20 @@ def corrections(params, xy_mm, model: APModel) -> np.ndarray:
     return np.einsum("nik,nk->ni", J, np.broadcast_to(p, (len(J), len(model))))
 
 
+BAL_SPEC = "bal"
+"""``--calibrate bal``: Brown's dc, k1, k2 normalised by the principal distance (BAL's
+camera model; :func:`model_for_camera` sets ``r0 = f``)."""
+BAL_PARAMS = ("dc", "k1", "k2")
+
+
+def _is_bal(spec) -> bool:
+    return str(spec).strip().lower() == BAL_SPEC
+
+
 def parse_calibrate(spec: str) -> tuple[APFamily, tuple[str, ...]] | None:
     """Parse a ``--calibrate`` value: ``none``, ``brown``, ``ebner`` (every parameter of the
-    family) or ``family:name,name,...`` (those only, e.g. ``brown:k1,k2,p1``).
+    family), ``family:name,name,...`` (those only, e.g. ``brown:k1,k2,p1``) or ``bal``
+    (Brown's dc, k1, k2 in BAL's normalisation, ``r0 = f``).
 
     Returns
     -------
@@ -207,11 +238,13 @@ def parse_calibrate(spec: str) -> tuple[APFamily, tuple[str, ...]] | None:
     text = str(spec).strip().lower()
     if text in ("", "none"):
         return None
+    if text == BAL_SPEC:
+        return APFamily.BROWN, BAL_PARAMS
     family_text, _, names_text = text.partition(":")
     try:
         family = APFamily(family_text.strip())
     except ValueError:
-        valid = ", ".join(["none"] + [f.value for f in APFamily])
+        valid = ", ".join(["none"] + [f.value for f in APFamily] + [BAL_SPEC])
         raise CalibrationSpecError(f"unknown calibration model {family_text.strip()!r}; "
                                    f"valid: {valid} (optionally ':' and parameter names, "
                                    "e.g. brown:k1,k2,p1)") from None
@@ -236,17 +269,21 @@ def model_for_camera(spec: str, f_mm: float, format_mm=None, r0_mm: float | None
     frame; 100 mm without a format), the largest radius of the points in the standard
     positions; b = 0.4 times the format along x, the image base at 60 % overlap, i.e. the
     spacing of the standard positions (92 mm for 23 cm; 72 mm for 18 cm; 92 mm without a
-    format).  Pass the distortion's r0 to keep its coefficients comparable.
+    format).  Pass the distortion's r0 to keep its coefficients comparable.  ``bal``:
+    r0 = f (BAL's normalised coordinates), whatever is passed.
     """
     parsed = parse_calibrate(spec)
     if parsed is None:
         return None
     family, names = parsed
+    bal = _is_bal(spec)
+    if bal:
+        r0_mm = f_mm
     if r0_mm is None:
         r0_mm = 0.5 * max(format_mm) if format_mm else 100.0
     if b_mm is None:
         b_mm = 0.4 * format_mm[0] if format_mm else 92.0
-    return APModel(family, names, f_mm=f_mm, r0_mm=r0_mm, b_mm=b_mm)
+    return APModel(family, names, f_mm=f_mm, r0_mm=r0_mm, b_mm=b_mm, at_projection=bal)
 
 
 def parse_ap_values(text: str) -> tuple[APFamily, tuple[str, ...], np.ndarray] | None:

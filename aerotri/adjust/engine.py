@@ -64,13 +64,16 @@ COV_DENSE_MAX = 2400
 bundle takes gtsam's selected inversion of its Bayes tree)."""
 
 
-def engine_refusal(gnss, cal) -> str | None:
-    """Why the Schur engine cannot adjust this problem (None: it can)."""
+def engine_refusal(gnss, cal, free=None) -> str | None:
+    """Why the Schur engine cannot adjust this problem (None: it can): GNSS/IMU,
+    self-calibration, or ``free`` (a free network: its working datum is gtsam factors)."""
     parts = []
     if gnss is not None:
         parts.append("GNSS/IMU observations")
     if cal:
         parts.append("self-calibration")
+    if free:
+        parts.append("a free network's working datum")
     return " and ".join(parts) or None
 
 

@@ -37,6 +37,14 @@ GNSS_MODES = ("auto", "none", "shift", "shift-drift")
 
 ROBUST_ROUNDS = ("first", "all")
 
+DATUMS = ("auto", "control", "centres", "free", "free-centres")
+"""Datum of a bundle adjustment: ``control`` (control-point priors), ``centres``
+(projection-centre priors from exterior.csv, ``centre_sigma_m``, or GNSS antenna
+positions), ``free`` (inner constraints, the minimum-norm solution over all points: the
+7-parameter gauge of a similarity), ``free-centres`` (inner constraints over the photo
+centres); ``auto``: :func:`aerotri.adjust.datum.choose_datum` (control when the block has
+control, else centres when it has centre priors or GNSS, else free)."""
+
 ENGINES = ("auto", "gtsam", "schur")
 """The bundle's solver: ``gtsam`` (the factor graph and gtsam's Levenberg-Marquardt, the
 reference), ``schur`` (:mod:`aerotri.adjust.engine`: points eliminated in closed form, the
@@ -83,6 +91,9 @@ class AdjustOptions:
         Rounds of the adjust-test-reject loop.
     robust_rounds : {"first", "all"}
         Rounds under the robust kernel.
+    datum : {"auto", "control", "centres", "free", "free-centres"}
+        How the datum is fixed (:data:`DATUMS`); a free network's covariances are those of
+        its minimum-trace datum (over the points, or over the photo centres).
     engine : {"auto", "gtsam", "schur"}
         The bundle's solver (:data:`ENGINES`; independent models always use gtsam).
     """
@@ -99,11 +110,13 @@ class AdjustOptions:
     max_iter: int = 50
     max_reject_rounds: int = 10
     robust_rounds: str = "first"
+    datum: str = "auto"
     engine: str = "auto"
 
     def __post_init__(self):
         for name, valid in (("method", METHODS), ("model_covariance", MODEL_COVARIANCES),
-                            ("robust_rounds", ROBUST_ROUNDS), ("engine", ENGINES)):
+                            ("robust_rounds", ROBUST_ROUNDS), ("datum", DATUMS),
+                            ("engine", ENGINES)):
             _check_choice(name, getattr(self, name), valid)
         if self.robust is not None:
             _check_choice("robust", self.robust, ROBUST_KERNELS)
@@ -127,6 +140,8 @@ class AdjustOptions:
         cal = self.calibrate
         if cal is not None and cal.spec.strip().lower() in ("", "none"):
             object.__setattr__(self, "calibrate", None)
+        if self.datum.startswith("free") and self.method != "bundle":
+            raise ValueError(f"datum {self.datum} (a free network) needs the bundle method")
         if self.calibrate is not None and not self.calibrate.auto and self.method != "bundle":
             raise ValueError("self-calibration (--calibrate) needs the bundle method")
 

@@ -28,9 +28,10 @@ class SchurBundleProblem(_BundleProblem):
     """The bundle problem adjusted by :class:`aerotri.adjust.engine.SchurEngine`."""
 
     def __init__(self, prob, cpriors, centre_sigma_m, max_iter, warnings, robust_rounds="all",
-                 gnss=None, cal=None):
-        if gnss is not None or cal:
-            raise ValueError("the Schur engine models neither GNSS/IMU nor self-calibration")
+                 gnss=None, cal=None, gauge=()):
+        if gnss is not None or cal or gauge:
+            raise ValueError("the Schur engine models neither GNSS/IMU, self-calibration "
+                             "nor a free network's working datum")
         super().__init__(prob, cpriors, centre_sigma_m, max_iter, warnings, robust_rounds)
         self.engine = SchurEngine(prob.obs_photo, prob.obs_point, prob.xy_mm, prob.photo_f,
                                   prob.photo_sigma, len(prob.point_ids))

@@ -25,8 +25,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from aerotri.adjust.apfactor import AP_KEY_BASE, Batch, Layout, residual_uv
+from aerotri.adjust.apfactor import (
+    AP_KEY_BASE,
+    POINT_KEY_LIMIT,
+    Batch,
+    Layout,
+    residual_uv,
+)
 from aerotri.adjust.calibration import (
+    BAL_SPEC,
     UNITS,
     APFamily,
     APModel,
@@ -105,8 +112,10 @@ class SelfCalOptions:
         ``--calibrate`` text (:func:`aerotri.adjust.calibration.parse_calibrate`).
     prior_mm : float
         A-priori sigma of each parameter as its displacement at the reference radius, mm.
-    select : Select
-        Drop the parameters that fail the tests and re-solve, or only flag them.
+    select : Select or None
+        Drop the parameters that fail the tests and re-solve, or only flag them.  None
+        (the default): drop, but flag for ``bal`` (BAL's problem estimates every camera's
+        f, k1, k2, as Ceres does; a dropped k would pose another problem).
     t_min, corr_max : float
         Thresholds of the tests (:data:`T_MIN`, :data:`CORR_MAX`).
     per : Per
@@ -117,13 +126,16 @@ class SelfCalOptions:
 
     spec: str = "none"
     prior_mm: float = PRIOR_MM
-    select: Select = Select.DROP
+    select: Select | None = None
     t_min: float = T_MIN
     corr_max: float = CORR_MAX
     per: Per = Per.CAMERA
     cameras: tuple[str, ...] | None = None
 
     def __post_init__(self):
+        if self.select is None:
+            bal = str(self.spec).strip().lower() == BAL_SPEC
+            object.__setattr__(self, "select", Select.FLAG if bal else Select.DROP)
         object.__setattr__(self, "select", Select(self.select))
         object.__setattr__(self, "per", Per(self.per))
         if self.cameras is not None:
@@ -180,9 +192,25 @@ def resolve_calibration(block, calibrate: SelfCalOptions | None, method: str = "
 
 # --- the hook object the bundle calls ---------------------------------------------------
 
+BAL_K_PRIOR = 10.0
+"""A-priori sigma of BAL's k1, k2, k3 (dimensionless, normalised coordinates) at the
+default ``prior_mm`` (it scales with ``--ap-prior``).  A displacement at r0 = f, as for
+Brown, would pin k to 1/f: a lens of f = 12,000 px sees its points within |p| < 0.05,
+where k2's term is 6e-6 of the radius, and Ceres' k2 there is -4.3 (Trafalgar camera 13);
+held to 0.008 by such a prior, the block's cost stayed 0.8 % above Ceres'.  A k of 10
+moves a point at 45 degrees off the axis by ten times its radius: the prior regularises
+only a k that the points do not determine."""
+
+
 def _prior_sigmas(model: APModel, prior_mm: float) -> np.ndarray:
     """Sigma of each parameter whose largest displacement on the reference circle (radius
-    r0 for Brown, one grid spacing b for Ebner, at 8 directions) is ``prior_mm``."""
+    r0 for Brown, one grid spacing b for Ebner, at 8 directions) is ``prior_mm``; BAL's k
+    (``model.at_projection``): :data:`BAL_K_PRIOR` scaled by ``prior_mm / PRIOR_MM``."""
+    if model.at_projection:
+        k = np.array([n.startswith("k") for n in model.names])
+        out = np.full(len(model), float(prior_mm))        # dc: displacement at r0 = f
+        out[k] = BAL_K_PRIOR * prior_mm / PRIOR_MM
+        return out
     rad = model.r0_mm if model.family is APFamily.BROWN else model.b_mm
     t = np.arange(8) * np.pi / 4
     pts = rad * np.column_stack([np.cos(t), np.sin(t)])
@@ -219,9 +247,15 @@ class SelfCalibration:
         self.prior_sigma = {c: _prior_sigmas(self.layouts[c].model, prior_mm)
                             for c in self.cameras}
         self.prior_mm = float(prior_mm)
+        self.covariance_warnings: list = []     # of calibration_results (weak points)
 
     def __bool__(self):
         return bool(self.cameras)
+
+    @property
+    def at_projection(self) -> bool:
+        """Whether a camera has BAL's form (``APModel.at_projection``)."""
+        return any(self.layouts[c].model.at_projection for c in self.cameras)
 
     def group_of(self, photo: str, camera: str):
         """The parameter group of a photo, None when it has none."""
@@ -424,7 +458,7 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
     import gtsam
 
     try:
-        marg = gtsam.Marginals(graph, values)
+        marg = _marginals_despite_weak_points(cal, graph, values)
     except RuntimeError as e:      # gtsam's IndeterminateSystemException
         names = sorted({n for c in cal.cameras for n in cal.layouts[c].model.names})
         raise DegenerateGeometryError(
@@ -470,6 +504,155 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
                                      _flags(t, corr, ce, options), joint_cov=S,
                                      eo_labels=labels))
     return tuple(out), sigma0, red
+
+
+WEAK_RAY_ANGLE_DEG = 1.0
+"""A point whose rays spread less than this (degrees) is weak: its depth is barely
+determined (a rig's cameras at one position, a short base), and gtsam's marginals may
+find the normal equations singular there."""
+
+
+def _marginals_despite_weak_points(cal: SelfCalibration, graph, values):
+    """``gtsam.Marginals`` of the adjustment; where gtsam finds the system singular, again
+    without the weak points (rays spread under :data:`WEAK_RAY_ANGLE_DEG`), which are
+    named in ``cal.covariance_warnings``: they take no part in the parameters' sigmas."""
+    import gtsam
+
+    cal.covariance_warnings = []
+    try:
+        return gtsam.Marginals(graph, values)
+    except RuntimeError:
+        pass
+    weak = weak_points(graph, values, WEAK_RAY_ANGLE_DEG)
+    reduced = gtsam.NonlinearFactorGraph()
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is not None and not any(k in weak for k in f.keys()):
+            reduced.add(f)
+    vals = gtsam.Values(values)
+    for k in weak:
+        vals.erase(k)
+    try:
+        marg = gtsam.Marginals(reduced, vals) if weak else None
+    except RuntimeError:
+        marg = None
+    if marg is None:
+        # gtsam's Cholesky of the whole system gives up on a near-singular pivot (BAL's
+        # Ladybug at Ceres' minimum): the points eliminated in closed form instead, each
+        # 3 x 3 block inverted on the directions its rays determine
+        marg = SchurMarginals(reduced, vals)
+        if marg.n_deficient:
+            cal.covariance_warnings.append(warning(
+                "selfcal.points_depth_left_out", f"{marg.n_deficient} point(s) whose "
+                "position the rays do not determine in every direction (a 3 x 3 normal "
+                "block of rank below 3): the parameters' sigmas and correlations are "
+                "computed without the undetermined direction of each",
+                figures={"n_points": marg.n_deficient}))
+        if not weak:
+            return marg
+    cal.covariance_warnings.insert(0, warning(
+        "selfcal.weak_points_left_out", f"{len(weak)} weak point(s) (rays spread under "
+        f"{WEAK_RAY_ANGLE_DEG:g} degree: depth barely determined) made the normal "
+        "equations singular; the parameters' sigmas and correlations are computed without "
+        "them (their adjusted coordinates stand, without sigmas)",
+        figures={"n_points": len(weak)}))
+    return marg
+
+
+class SchurMarginals:
+    """Joint marginal covariances of the non-point variables of a graph (photos,
+    additional parameters), from its sparse normal matrix with the points eliminated:
+    ``S = N_cc - sum_j N_cj N_jj^+ N_jc`` (the reduced camera system), ``Q_cc = S^-1``.
+    A point's 3 x 3 block is inverted on its eigen-directions above ``RANK_TOL`` of its
+    largest (``n_deficient`` counts the points with a direction left out).  The same
+    interface as ``gtsam.Marginals`` for :func:`calibration_results`."""
+
+    RANK_TOL = 1e-12
+    CONDITION_MAX = 1e14
+    """Largest condition number of the reduced camera system taken as regular.  Measured:
+    1.1e11 for a regular simulated block with dc, k1, b1 (the covariances equal gtsam's
+    to 1e-6); 3e16 for area5 with 4 corner points, GNSS shift and drift and Brown's ten
+    (refused, ``selfcal.singular``)."""
+
+    def __init__(self, graph, values):
+        from aerotri.adjust.datum import sparse_normal
+
+        N, keys, where = sparse_normal(graph, values)
+        pts = [k for k in keys if k < POINT_KEY_LIMIT and where[k][1] == 3]
+        pcol = np.array([where[k][0] for k in pts], int).reshape(-1)
+        is_p = np.zeros(N.shape[0], bool)
+        is_p[(pcol[:, None] + np.arange(3)).ravel()] = True
+        ccols = np.flatnonzero(~is_p)
+        pidx = (pcol[:, None] + np.arange(3)).ravel()
+        N = N.tocsr()
+        Ncc = N[ccols][:, ccols].toarray()
+        Ncp = N[ccols][:, pidx].toarray().reshape(len(ccols), len(pts), 3)
+        sub = N[pidx][:, pidx].tocoo()        # block diagonal: points meet no point
+        Npp = np.zeros((len(pts), 3, 3))
+        same = sub.row // 3 == sub.col // 3
+        Npp[sub.row[same] // 3, sub.row[same] % 3, sub.col[same] % 3] = sub.data[same]
+        w, V = np.linalg.eigh(Npp)
+        keep = w > self.RANK_TOL * np.maximum(w[:, -1:], 1e-300)
+        self.n_deficient = int(np.sum(~keep.all(axis=1)))
+        inv_w = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
+        Vs = V * np.sqrt(inv_w)[:, None, :]                  # N_jj^+ = Vs Vs^T
+        B = np.einsum("cjk,jkl->cjl", Ncp, Vs).reshape(len(ccols), -1)
+        S = Ncc - B @ B.T
+        w_s = np.linalg.eigvalsh(S)
+        self.condition = float(w_s[-1] / w_s[0]) if w_s[0] > 0 else np.inf
+        if not self.condition < self.CONDITION_MAX:    # as gtsam's IndeterminateSystem
+            raise RuntimeError(f"reduced camera system singular (condition "
+                               f"{self.condition:.3g})")
+        self.Q = np.linalg.inv(S)
+        pos = np.full(N.shape[0], -1)
+        pos[ccols] = np.arange(len(ccols))
+        self._cols = {k: pos[where[k][0]:where[k][0] + where[k][1]] for k in keys
+                      if not (k < POINT_KEY_LIMIT and where[k][1] == 3)}
+
+    def jointMarginalCovariance(self, keys):  # noqa: N802 -- gtsam.Marginals' name
+        idx = np.concatenate([self._cols[int(k)] for k in keys])
+        return _Full(self.Q[np.ix_(idx, idx)])
+
+
+@dataclass(frozen=True, eq=False)
+class _Full:
+    matrix: np.ndarray
+
+    def fullMatrix(self):  # noqa: N802 -- gtsam's name
+        return self.matrix
+
+
+def weak_points(graph, values, angle_deg: float) -> set:
+    """Keys of the points (plain integer keys) whose rays, from the photos (``x`` keys)
+    of the factors on them, spread less than ``angle_deg`` from their mean direction
+    (twice the largest angle to it)."""
+    import gtsam
+
+    pairs = []
+    for i in range(graph.size()):
+        f = graph.at(i)
+        if f is None:
+            continue
+        ks = list(f.keys())
+        pts = [k for k in ks if gtsam.symbolChr(k) == 0]
+        pos = [k for k in ks if gtsam.symbolChr(k) == ord("x")]
+        if len(pts) == 1 and len(pos) == 1:
+            pairs.append((pts[0], pos[0]))
+    if not pairs:
+        return set()
+    q = np.array([a for a, _ in pairs])
+    X = np.array([values.atPoint3(int(a)) for a in q])
+    C = np.array([values.atPose3(int(b)).translation() for _, b in pairs])
+    d = X - C
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    keys, inv = np.unique(q, return_inverse=True)
+    mean = np.zeros((len(keys), 3))
+    np.add.at(mean, inv, d)
+    mean /= np.linalg.norm(mean, axis=1, keepdims=True)
+    ang = np.degrees(np.arccos(np.clip(np.sum(d * mean[inv], axis=1), -1, 1)))
+    spread = np.zeros(len(keys))
+    np.maximum.at(spread, inv, 2 * ang)
+    return {int(k) for k in keys[spread < angle_deg]}
 
 
 def _statistics(value, cov, k: int, eo_labels):

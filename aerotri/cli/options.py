@@ -10,6 +10,7 @@ import click
 from aerotri.adjust.calibration import CalibrationSpecError, parse_calibrate
 from aerotri.adjust.options import (
     COVARIANCES,
+    DATUMS,
     DEFAULT_ROBUST,
     ENGINES,
     GNSS_MODES,
@@ -226,6 +227,13 @@ def adjust_options(*names: str, method_flag: str = "--method"):
                  "(docs/gnss.md)."),
         "calibrate": calibrate_options,
         "crs": crs_opt,
+        "datum": click.option(
+            "--datum", type=click.Choice(DATUMS), default=d["datum"], show_default=True,
+            help="Datum of the bundle: control points, projection-centre priors "
+                 "(--centre-sigma, gnss.csv), or free (inner constraints: the minimum-norm "
+                 "solution over all points; free-centres over the photo centres; for an "
+                 "imported or close-range model without control); auto = control when the "
+                 "block has control, else centres, else free (docs/adjustment.md)."),
         "engine": click.option(
             "--engine", type=click.Choice(ENGINES), default=d["engine"], show_default=True,
             help="Bundle solver: schur (points eliminated, the reduced camera system "
@@ -240,7 +248,7 @@ def adjust_options(*names: str, method_flag: str = "--method"):
 
 CALIBRATE_PARAMS = ("calibrate_spec", "ap_prior_mm", "ap_select", "ap_per")
 ADJUST_PARAMS = ("method", "robust", "reject_threshold", "covariance", "model_covariance",
-                 "centre_sigma_m", "gnss", "crs", "engine")
+                 "centre_sigma_m", "gnss", "crs", "datum", "engine")
 
 
 def adjust_from(params: dict, **changes) -> AdjustOptions:
@@ -295,18 +303,20 @@ def calibrate_options(f):
                           "marks calibrated = false, as aerotri measure writes them; none for "
                           "calibrated cameras), none, brown (dc dx0 dy0 k1 k2 k3 p1 p2 b1 "
                           "b2), ebner (e1..e12), or MODEL:p,q,... for some (e.g. "
-                          "brown:k1,k2,p1,p2), per camera."),
+                          "brown:k1,k2,p1,p2), per camera; bal: BAL's camera (f, and k1, k2 "
+                          "distorting the projection in coordinates normalised by f)."),
         click.option("--ap-prior", "ap_prior_mm", type=click.FloatRange(min=0, min_open=True),
                      default=PRIOR_MM,
                      show_default=True,
                      help="A-priori sigma of every additional parameter, as its displacement "
                           "(mm) at the reference radius (Brown r0, Ebner grid spacing)."),
-        click.option("--ap-select", type=click.Choice(["drop", "flag"]), default="drop",
-                     show_default=True,
+        click.option("--ap-select", type=click.Choice(["drop", "flag"]), default=None,
                      help="Parameters correlated > 0.9 with the exterior orientation, then "
                           "insignificant ones (|t| < 3; of a pair correlated > 0.9 the weaker "
                           "first): drop them and re-solve, or keep and flag them.  A "
-                          "significant parameter correlated with another is kept, flagged."),
+                          "significant parameter correlated with another is kept, flagged.  "
+                          "[default: drop; flag for bal, whose problem keeps every camera's "
+                          "f, k1, k2]"),
         click.option("--ap-per", type=click.Choice(["camera", "strip"]), default="camera",
                      show_default=True,
                      help="One set of additional parameters per camera or per strip."),
@@ -316,7 +326,7 @@ def calibrate_options(f):
     return f
 
 
-def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str,
+def selfcal_options(calibrate_spec: str, ap_prior_mm: float, ap_select: str | None,
                     ap_per: str = "camera"):
     """The SelfCalOptions of the ``calibrate_options`` values (None for ``none``)."""
     if str(calibrate_spec).strip().lower() != AUTO and parse_calibrate(calibrate_spec) is None:

@@ -89,12 +89,16 @@ def _camera(cid, table, problems, file, key, version=1):
             fmt = None
         else:
             fmt = (float(fmt[0]), float(fmt[1]))
+    # the camera turned in its mount: degrees in the file, radians inside
+    kappa = num(table.get("mounting_kappa_deg", 0.0), problems, file,
+                f"{key}.mounting_kappa_deg", default=0.0)
     if f is None:
         return None
+    base = dict(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma,
+                mounting_kappa_rad=math.radians(kappa))
     if version < 2:
-        return Camera(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma)
-    return camera_v2(cid, table, problems, file, key,
-                      dict(id=cid, f_mm=f, x0_mm=x0, y0_mm=y0, format_mm=fmt, sigma_mm=sigma))
+        return Camera(**base)
+    return camera_v2(cid, table, problems, file, key, base)
 
 
 def _line_of(text: str, key: str):
@@ -636,7 +640,10 @@ def _connection_warnings(root: Path, blk: Block) -> list[str]:
         warns.append(warning("read.single_ray_points", f"{img_file}: {len(once)} point(s) "
                              f"measured on one photo only, unusable: {', '.join(names)}{more}",
                              points=[obs.point_ids[i] for i in once]))
-    for m, k in zip(blk.models, _common_counts(obs, blk.models)):
+    # with exterior.csv for every photo no relative orientation runs: the models of
+    # consecutive photos are no concern (an imported model, a close-range project)
+    given = blk.exterior is not None and set(blk.photos) <= set(blk.exterior.photo_ids)
+    for m, k in zip(() if given else blk.models, _common_counts(obs, blk.models)):
         if k < MIN_MODEL_POINTS:
             warns.append(warning("read.model_few_points", f"{toml_file}: model {m.left}-"
                                  f"{m.right} of strip {m.strip} has only {k} common point(s); "

@@ -22,6 +22,7 @@ from aerotri.accuracy import (
     point_differences,
 )
 from aerotri.adjust.bundle import adjust_bundle
+from aerotri.adjust.datum import choose_datum
 from aerotri.adjust.gnss_mode import choose_gnss_solution, gnss_notes
 from aerotri.adjust.independent import adjust_independent_models
 from aerotri.adjust.options import AdjustOptions
@@ -153,13 +154,12 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     o = replace(o, calibrate=calibrate)
     ro = ro if ro is not None else ro_options_for(block)
     stage = progress if progress is not None else log.info
-    if block.ground is None and (block.navigation is None or o.gnss is None):
-        raise DegenerateGeometryError(f"block {block.name} has no ground_points.csv: a block "
-                                      "adjustment needs control", code="datum.no_control")
+    o, datum_note = _resolve_datum(block, o)
     # map coordinates are not Cartesian (earth curvature, projection scale): adjust in the
     # local topocentric frame, report in the CRS
     local, frame = localize(block, crs_override=o.crs)
     notes = tuple(w for w in local.warnings if w not in block.warnings) + calibrate_notes
+    notes += (datum_note,) if datum_note is not None else ()
     models = block_ro = None
     if (initial is None and needs_models(local)) or o.method == "independent-models":
         stage(f"relative orientation and model formation of {len(local.models)} "
@@ -185,6 +185,21 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
                     judge(local, res, o, failure))
 
 
+def _resolve_datum(block, o: AdjustOptions):
+    """The options with the datum chosen on the block as given (the local block has no
+    CRS; :func:`aerotri.adjust.datum.choose_datum`) and the note of the choice; a
+    control datum without ground_points.csv (nor GNSS) is refused, naming the others."""
+    datum, datum_note = (choose_datum(block, o.datum, o.centre_sigma_m, o.gnss)
+                         if o.method == "bundle" else ("control", None))
+    if datum == "control" and block.ground is None and (block.navigation is None
+                                                       or o.gnss is None):
+        raise DegenerateGeometryError(
+            f"block {block.name} has no ground_points.csv: a block adjustment needs control "
+            "(or --datum centres with --centre-sigma, or --datum free: a free network)",
+            code="datum.no_control")
+    return (AdjustOptions.of(o, datum=datum) if o.method == "bundle" else o), datum_note
+
+
 def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
     """The adjustment of ``o.method`` and the notes of its choices."""
     notes = gnss_notes(block, o.gnss, o.method)
@@ -195,7 +210,7 @@ def _adjust(block, initial, o: AdjustOptions, block_ro, models, stage):
         c = o.calibrate
         stage(f"self-calibration {c.spec} (failing parameters "
               f"{'dropped' if c.select.value == 'drop' else 'flagged'})")
-        notes += single_strip_calibration(block, c)
+        notes += single_strip_calibration(block, c, initial)
     fit = adjust_selfcal if o.calibrate is not None else adjust_bundle
     res, gnss_choice = choose_gnss_solution(
         block, o.gnss, lambda mode: fit(block, initial, o, gnss=mode))
