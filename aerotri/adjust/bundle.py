@@ -797,10 +797,14 @@ def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:
                          adj.alive, loop, threshold)
 
 
+MAX_CAMERA_WARNINGS = 5
+"""More cameras than this with an optimistic sigma get one warning for all of them."""
+
+
 def _sigma_warnings(prob: _Problem, loop, active) -> list[Diagnostic]:
     """Name the cameras (and the rays of control points) whose a-priori sigma the
     residuals show to be optimistic."""
-    out = []
+    out, cams = [], []
     cam = np.array(prob.photo_cam)[prob.obs_photo]
     for cid in dict.fromkeys(prob.photo_cam):
         rows = np.flatnonzero(active & (cam == cid))
@@ -810,12 +814,27 @@ def _sigma_warnings(prob: _Problem, loop, active) -> list[Diagnostic]:
         vw = loop.residuals.whitened[rows]
         s0 = robust_sigma0(vw, loop.redundancy[rows])
         if np.isfinite(s0) and s0 > OPTIMISTIC_SIGMA0:
-            out.append(warning(
-                "adjust.camera_sigma_optimistic", f"camera {cid}: block.toml sigma "
-                f"{1000 * s_mm:.1f} um; the adjustment shows {1000 * s_mm * s0:.1f} um "
-                f"(robust sigma0 {s0:.2f}): the tests use the estimate",
-                figures={"sigma_um": 1000 * s_mm, "shown_um": 1000 * s_mm * s0,
-                         "sigma0": s0}))
+            cams.append((cid, s_mm, s0))
+    if len(cams) > MAX_CAMERA_WARNINGS:
+        # one record for many cameras (a BAL import has one per photo)
+        s_um = np.array([1000 * c[1] for c in cams])
+        s0s = np.array([c[2] for c in cams])
+        named = ", ".join(str(c[0]) for c in cams[:8]) + (" ..." if len(cams) > 8 else "")
+        out.append(warning(
+            "adjust.camera_sigma_optimistic", f"{len(cams)} cameras ({named}): block.toml "
+            f"sigma {np.min(s_um):.1f}-{np.max(s_um):.1f} um; the adjustment shows "
+            f"{np.min(s_um * s0s):.1f}-{np.max(s_um * s0s):.1f} um (robust sigma0 "
+            f"{np.min(s0s):.2f}-{np.max(s0s):.2f}): the tests use each camera's estimate",
+            figures={"n_cameras": len(cams), "shown_um_min": float(np.min(s_um * s0s)),
+                     "shown_um_max": float(np.max(s_um * s0s)),
+                     "sigma0_min": float(np.min(s0s)), "sigma0_max": float(np.max(s0s))}))
+    else:
+        out += [warning(
+            "adjust.camera_sigma_optimistic", f"camera {cid}: block.toml sigma "
+            f"{1000 * s_mm:.1f} um; the adjustment shows {1000 * s_mm * s0:.1f} um "
+            f"(robust sigma0 {s0:.2f}): the tests use the estimate",
+            figures={"sigma_um": 1000 * s_mm, "shown_um": 1000 * s_mm * s0, "sigma0": s0})
+            for cid, s_mm, s0 in cams]
     group = loop.residuals.group
     rows = np.flatnonzero(active & (group == 1)) if group is not None else []
     if len(rows) >= 10:

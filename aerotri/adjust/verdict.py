@@ -21,7 +21,7 @@ from aerotri.adjust.determinacy import (
     behind_camera,
     photo_strength,
 )
-from aerotri.adjust.evidence import systematic_tests
+from aerotri.adjust.evidence import CANDIDATES, systematic_tests
 from aerotri.diagnostics import as_records, failure, warning
 from aerotri.errors import NotConvergedError
 
@@ -149,13 +149,49 @@ def systematic_hint(block, res, calibrate) -> tuple:
                    "share_photo": t.share_photo, "f_photo": t.f_photo,
                    "n_observations": t.n_observations}
         if calibrate is None:
-            out.append(_hint_of(t, res.sigma0, block.cameras[t.camera], figures))
+            out.append((t, _hint_of(t, res.sigma0, block.cameras[t.camera], figures)))
         elif t.supports_photo_affinity:
             # self-calibrated: what is left may be each photo's own
-            out.append(warning("bundle.sigma0_photo_affinity",
-                               f"sigma0 {res.sigma0:.2f} after self-calibration"
-                               + _film(t), figures=figures))
-    return tuple(out)
+            out.append((t, warning("bundle.sigma0_photo_affinity",
+                                   f"sigma0 {res.sigma0:.2f} after self-calibration"
+                                   + _film(t), figures=figures)))
+    return _merged_hints(block, res.sigma0, out)
+
+
+MAX_CAMERA_HINTS = 5
+"""More cameras than this with a self-calibration hint get one record for all of them (a
+BAL import has a camera per photo: 21 lines of advice on Trafalgar)."""
+
+
+def _merged_hints(block, sigma0: float, hints) -> tuple:
+    """The records of ``hints`` ((test, record) pairs), the self-calibration hints of more
+    than :data:`MAX_CAMERA_HINTS` cameras merged into one."""
+    cal = [(t, r) for t, r in hints if r.code == "bundle.sigma0_systematic_hint"]
+    if len(cal) <= MAX_CAMERA_HINTS:
+        return tuple(r for _, r in hints)
+    order = CANDIDATES.split(":")[1].split(",")
+    count = {n: 0 for n in order}
+    for t, _ in cal:
+        for n, _v in t.significant:
+            count[n] += 1
+    names = [n for n in order if count[n]]
+    often = ", ".join(f"{n} ({count[n]})" for n in sorted(names, key=lambda n: -count[n]))
+    cams = [t.camera for t, _ in cal]
+    shown = ", ".join(repr(c) for c in cams[:8]) + (" ..." if len(cams) > 8 else "")
+    per_photo = len(block.cameras) == len(block.photos)
+    bal = (" or, as each camera has one photo (a BAL problem), BAL's own camera: "
+           "--calibrate bal (f, k1, k2 per camera)" if per_photo else "")
+    merged = warning(
+        "bundle.sigma0_systematic_hint",
+        f"sigma0 {sigma0:.2f}: the residuals of {len(cal)} cameras ({shown}) show systematic "
+        "image errors: fitted to them with each photo's orientation held free, Brown's "
+        f"parameters are significant on each; how many cameras each is significant on: "
+        f"{often}; try --calibrate brown:{','.join(names)}{bal} (docs/camera.md; --report "
+        f"draws the residuals over the format: {RESIDUAL_PICTURE})",
+        figures={"sigma0": sigma0, "n_cameras": len(cal),
+                 **{f"n_cameras_{n}": count[n] for n in names}})
+    rest = [r for _, r in hints if r.code != "bundle.sigma0_systematic_hint"]
+    return (merged, *rest)
 
 
 RESIDUAL_PICTURE = "image_residual_field.png"

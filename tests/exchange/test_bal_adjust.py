@@ -169,3 +169,21 @@ def test_bal_problem_with_its_cameras_free_reaches_ceres(tmp_path, name):
     ceres, n_obs = _ceres_cost(blk_dir, run.result, start, calibrate=True)
     assert n_obs == run.result.n_observations == len(res)
     assert abs(cost / ceres - 1) < 1e-3, (cost, ceres)
+
+
+def test_default_block_of_a_bal_import_gives_one_advice_for_all_cameras(tmp_path):
+    # a BAL import has a camera per photo: the sigma0 advice and the optimistic-sigma
+    # warning were 21 records each on Trafalgar; one each now, naming the cameras and
+    # BAL's own camera model
+    from aerotri.diagnostics import with_code
+
+    blk = read_block(_import(tmp_path, "problem-21-11315-pre.txt"))
+    run = run_block(blk)
+    assert run.verdict.ok
+    (hint,) = with_code(run.initial_warnings, "bundle.sigma0_systematic_hint")
+    assert hint.figure("n_cameras") == 21
+    assert "--calibrate bal" in hint.message and "21 cameras ('1', '2'" in hint.message
+    assert 0 < hint.figure("n_cameras_k1") <= 21
+    (opt,) = with_code(run.result.warnings, "adjust.camera_sigma_optimistic")
+    assert opt.message.startswith("21 cameras") and opt.figure("n_cameras") == 21
+    assert 1.5 < opt.figure("sigma0_min") <= opt.figure("sigma0_max")
