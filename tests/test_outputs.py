@@ -250,11 +250,29 @@ def test_table4_keeps_its_columns_on_long_block_names():
 
 
 def test_table4_fails_when_every_run_failed(tmp_path):
+    # a block in a ground CRS without control: no strip orients and the bundle's datum
+    # (control: an aerial block) is refused
+    d = tmp_path / "noground"
+    shutil.copytree(DEMO, d, ignore=shutil.ignore_patterns("truth", "ground_points.csv"))
+    toml = d / "block.toml"
+    toml.write_text(toml.read_text().replace("[ground]\n", '[ground]\ncrs = "EPSG:32637"\n'))
+    res = CliRunner().invoke(cli, ["report", "table4", str(d)])
+    assert res.exit_code == 1, res.output
+    assert "every run failed (3 of 3)" in res.output
+
+
+def test_table4_of_a_block_without_ground_points(tmp_path):
+    # the strips cannot be oriented without control (failed cells, the reason printed);
+    # the block adjusts as a free network (datum auto, issue 26) and has no check point to
+    # compare: its cells are empty, not numbers (before free networks every run failed)
     d = tmp_path / "noground"
     shutil.copytree(DEMO, d, ignore=shutil.ignore_patterns("truth", "ground_points.csv"))
     res = CliRunner().invoke(cli, ["report", "table4", str(d)])
-    assert res.exit_code == 1, res.output
-    assert "every run failed" in res.output
+    assert res.exit_code == 0, res.output
+    row = next(ln for ln in res.stdout.splitlines() if ln.startswith("demo "))
+    assert row.split("|")[1].split() == ["failed"] and row.split("|")[2].split() == ["failed"]
+    assert row.split("|")[3].split() == ["-", "-", "-"]
+    assert "strips cannot be oriented without control" in res.output
 
 
 @pytest.mark.skipif(not (REALDATA / "engo431_ro_testdata").is_dir(),

@@ -361,10 +361,8 @@ def choose_datum(block, datum: str, centre_sigma_m=None, gnss=None):
                                "or gnss.csv)")
     if getattr(block, "crs", None) is not None:
         return "control", None
-    return "free", note("datum.auto_free", "no control point, no projection-centre prior "
-                        "and no ground CRS: a free network (inner constraints, the "
-                        "minimum-norm solution over all points; coordinates in the frame of "
-                        "the start values; covariances of the minimum-trace datum)")
+    return "free", note("datum.auto_free", "--datum auto chose a free network: the block "
+                        "has no control point, no projection-centre prior and no ground CRS")
 
 
 def sparse_normal(graph, values):

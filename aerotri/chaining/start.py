@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from aerotri.chaining.block import assemble_block_detailed
 from aerotri.chaining.gnss import navigation_start
 from aerotri.chaining.grow import StartFrom, grow_block
@@ -59,11 +61,14 @@ def _navigation_with_imu(block) -> bool:
 
 
 def initial_network(block, block_ro: BlockRO | None = None,
-                    models: Sequence[StereoModel] | None = None) -> StartValues:
+                    models: Sequence[StereoModel] | None = None, *,
+                    free: bool = False) -> StartValues:
     """Initial values of a block adjustment (see the module docstring).
 
     ``block_ro`` and ``models``: the relative orientations and models (needed unless
-    :func:`needs_models` is False).
+    :func:`needs_models` is False).  ``free``: the datum is a free network, so a block
+    without any known point (no control, GNSS or exterior.csv: a relative-orientation
+    project) starts in the frame of its strongest model (:func:`model_seed`).
 
     Raises
     ------
@@ -82,11 +87,35 @@ def initial_network(block, block_ro: BlockRO | None = None,
     if block_ro is None or models is None:
         raise ValueError("initial_network needs the relative orientations and models of "
                          "a block without exterior.csv or GNSS/IMU")
+    if free and not _has_known_points(block) and block.navigation is None and models:
+        seed = model_seed(models)
+        g = grow_block(block, models, seeds=(seed,))
+        grown = len(block.photos) > 2
+        w = note("start.model_frame", f"start values in the frame of model {seed.photo_ids[0]}"
+                 f"-{seed.photo_ids[1]} (its base is the unit of length: no control, GNSS or "
+                 "exterior.csv gives a scale)" + (", the other photos grown from it"
+                                                  if grown else ""),
+                 photos=list(seed.photo_ids))
+        return StartValues(g.network, tuple(block_ro.warnings) + (w,) + tuple(g.warnings))
     try:
         a = assemble_block_detailed(block, block_ro=block_ro, models=models)
     except DegenerateGeometryError as e:
         return _after_chaining_failed(block, block_ro, models, e)
     return StartValues(a.network, tuple(block_ro.warnings) + tuple(a.warnings))
+
+
+def _has_known_points(block) -> bool:
+    """Whether the block knows any ground coordinate of a point (control of any role)."""
+    g = block.ground
+    return g is not None and bool(np.any(g.used_mask()))
+
+
+def model_seed(models: Sequence[StereoModel]) -> Network:
+    """The model with the most points as a network in its own frame (base 1): the start of
+    a free network that knows no point, centre or orientation."""
+    m = max(models, key=lambda m: len(m.point_ids))
+    return Network((m.left, m.right), np.stack([m.R_left, m.R_right]),
+                   np.stack([m.C_left, m.C_right]), m.point_ids, m.XYZ, frame="model")
 
 
 def _after_chaining_failed(block, block_ro, models, e: DegenerateGeometryError) -> StartValues:

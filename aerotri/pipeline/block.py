@@ -171,7 +171,7 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     if initial is None:
         stage("initial values: " + ("chaining of the models into strips and the block"
                                     if needs_models(local) else "from exterior.csv or GNSS/IMU"))
-        start = initial_network(local, block_ro, models)
+        start = initial_network(local, block_ro, models, free=o.datum.startswith("free"))
         initial, failure, notes = start.network, start.chaining_failure, notes + start.warnings
     stage(f"{o.method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(local.image)} observations")

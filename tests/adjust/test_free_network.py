@@ -233,6 +233,31 @@ def test_run_block_without_control_is_a_free_network(noisy):
     assert a.n > 10 and max(a.m_x, a.m_y, a.m_z) < 0.5
 
 
+def test_a_relative_orientation_project_starts_in_a_models_frame():
+    """No control, GNSS or exterior.csv at all (a block measured for relative orientation):
+    the free network starts in the frame of its strongest model (its base the unit), grows
+    the other photos from it, and its shape is the truth's: noise-free, the adjusted points
+    equal the true ones after a 7-parameter similarity to 1e-6 of the block."""
+    syn = make_block(n_strips=2, n_photos=5, sigma_mm=0.0, seed=3)
+    b = syn.block
+    blk = Block(b.name, b.cameras, b.photo_camera, b.strips, b.image, None, None)
+    run = run_block(blk, robust="none", reject_threshold=0, covariance="none")
+    assert run.options.datum == "free" and run.verdict.ok
+    (seed,) = with_code(run.initial_warnings, "start.model_frame")
+    assert len(seed.photos) == 2
+    net, t = run.result.network, syn.truth
+    assert set(net.photo_ids) == set(t.photo_ids)
+    ids = [p for p in t.point_ids if p in set(net.point_ids)]
+    assert len(ids) > 0.9 * len(t.point_ids)
+    X = net.XYZ_m[[net.point_ids.index(p) for p in ids]]
+    T = t.XYZ_m[[t.point_ids.index(p) for p in ids]]
+    sc, R, tr = umeyama(X, T)
+    fit = tr + sc * X @ np.asarray(R).T
+    ext = np.ptp(T, axis=0).max()
+    assert np.abs(fit - T).max() < 1e-6 * ext
+    assert np.ptp(X, axis=0).max() < 50          # model units (base 1), not metres
+
+
 def test_convergent_block_is_not_a_strip():
     """One "strip" of convergent photos (close range) gets no single-strip calibration
     warning; an aerial strip does."""
