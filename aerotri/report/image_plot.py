@@ -129,11 +129,7 @@ def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") ->
     caption = (f"image residuals (measured - computed) over the frame ({frame:g} mm), "
                f"{which};\narrows x{scale:g}; red: rejected observations (x) and their "
                "residual")
-    fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=8)
-    top = 1.0 - 1.0 / fig.get_figheight()
-    fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=top, wspace=0.08,
-                        hspace=0.35)
-    return to_png(fig, tight=False)
+    return _frames_png(fig, title, caption)
 
 
 def residual_field_png(res: ImageResiduals, *, bins: int = FIELD_BINS,
@@ -253,6 +249,11 @@ def tie_points_png(pp: PhotoPoints, photos=None, *, title: str = "") -> bytes:
     caption = (f"points measured on each photo over its frame (x along the flight), {which}; "
                f"colour: rays of the point;\nareas: the {GRUBER_CELLS} x {GRUBER_CELLS} "
                "fields of the standard positions (dashed) holding a point of two rays or more")
+    return _frames_png(fig, title, caption)
+
+
+def _frames_png(fig, title: str, caption: str) -> bytes:
+    """A figure of one frame per photo, its title and caption above, as PNG bytes."""
     fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=8)
     top = 1.0 - 1.0 / fig.get_figheight()
     fig.subplots_adjust(left=0.02, right=0.98, bottom=0.02, top=top, wspace=0.08,
