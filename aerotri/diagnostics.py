@@ -25,6 +25,19 @@ computed but is not acceptable (the verdict, :class:`aerotri.adjust.verdict.Verd
 written, marked failed, and the command exits 3); ``refusal``: no result."""
 
 
+LISTED = 8
+"""Most names a message lists before `` ...``."""
+MANY_CAMERAS = 5
+"""More cameras than this with the same per-camera warning get one record for all (a BAL
+import has a camera per photo)."""
+
+
+def listed(ids, limit: int = LISTED) -> str:
+    """``ids`` as a comma-separated list in a message, the first ``limit`` and `` ...``."""
+    ids = [str(i) for i in ids]
+    return ", ".join(ids[:limit]) + (" ..." if len(ids) > limit else "")
+
+
 def _names(v) -> tuple[str, ...]:
     if v is None:
         return ()

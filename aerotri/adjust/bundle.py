@@ -66,7 +66,7 @@ from aerotri.adjust.result import (
 )
 from aerotri.adjust.robust import robustify
 from aerotri.adjust.selfcal import calibration_results
-from aerotri.diagnostics import Diagnostic, note, warning
+from aerotri.diagnostics import MANY_CAMERAS, Diagnostic, listed, note, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.collinearity import jacobian_point, photo_ray, project_mm
 from aerotri.geometry.robust import sigma0 as sigma0_of
@@ -797,10 +797,6 @@ def _control_tests(adj, loop, threshold) -> tuple[ControlTest, ...]:
                          adj.alive, loop, threshold)
 
 
-MAX_CAMERA_WARNINGS = 5
-"""More cameras than this with an optimistic sigma get one warning for all of them."""
-
-
 def _sigma_warnings(prob: _Problem, loop, active) -> list[Diagnostic]:
     """Name the cameras (and the rays of control points) whose a-priori sigma the
     residuals show to be optimistic."""
@@ -815,11 +811,11 @@ def _sigma_warnings(prob: _Problem, loop, active) -> list[Diagnostic]:
         s0 = robust_sigma0(vw, loop.redundancy[rows])
         if np.isfinite(s0) and s0 > OPTIMISTIC_SIGMA0:
             cams.append((cid, s_mm, s0))
-    if len(cams) > MAX_CAMERA_WARNINGS:
+    if len(cams) > MANY_CAMERAS:
         # one record for many cameras (a BAL import has one per photo)
         s_um = np.array([1000 * c[1] for c in cams])
         s0s = np.array([c[2] for c in cams])
-        named = ", ".join(str(c[0]) for c in cams[:8]) + (" ..." if len(cams) > 8 else "")
+        named = listed(c[0] for c in cams)
         out.append(warning(
             "adjust.camera_sigma_optimistic", f"{len(cams)} cameras ({named}): block.toml "
             f"sigma {np.min(s_um):.1f}-{np.max(s_um):.1f} um; the adjustment shows "

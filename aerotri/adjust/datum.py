@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from aerotri.adjust.noise import AXES_OF_ROLE
-from aerotri.diagnostics import Diagnostic, note, warning
+from aerotri.diagnostics import Diagnostic, listed, note, warning
 from aerotri.errors import DegenerateGeometryError
 
 DEGENERATE = 0.01
@@ -59,11 +59,6 @@ def block_extent(XYZ_m):
     return np.median(X[:, :2], axis=0), float(max(np.max(hi - lo), 1.0))
 
 
-def _names(ids, limit=8):
-    ids = list(ids)
-    return ", ".join(ids[:limit]) + (" ..." if len(ids) > limit else "")
-
-
 def line_spread(xy):
     """Largest distance (metres) of plan points from their best-fitting line, and the
     largest distance between two of them.
@@ -90,7 +85,7 @@ def _centre_line(control_rows, height_rows, XYZ_m, C, L, point_ids) -> list[Diag
     carriers = np.vstack([C[:, :2]] + ([np.array(xy)] if xy else []))
     across, _ = line_spread(carriers)
     ids = [point_ids[control_rows[k][0]] for k in height_rows]
-    names = _names(ids)
+    names = listed(ids)
     figures = {"across_m": across, "extent_m": L, "centres": len(C)}
     what = (f"the height datum is {len(C)} projection-centre priors"
             + (f" and the height control {names}" if height_rows else ""))
@@ -165,7 +160,7 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     used = np.array([[ax in AXES_OF_ROLE[r] for ax in range(3)] for r in roles])
     bad = [n for n, k, u in zip(names, known, used) if not np.all(np.isfinite(k[u]))]
     if bad:
-        raise DegenerateGeometryError(f"control point(s) {_names(bad)}: a known coordinate "
+        raise DegenerateGeometryError(f"control point(s) {listed(bad)}: a known coordinate "
                                       "is not a finite number", code="datum.control_not_finite",
                                       points=bad)
     plan_known = np.array([u[0] and u[1] for u in used])
@@ -177,7 +172,7 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     absurd = [n for n, d in zip(names, dist) if d > ABSURD_FACTOR * L]
     if absurd:
         raise DegenerateGeometryError(
-            f"control point(s) {_names(absurd)} lie {dist.max():.3g} m from the block, "
+            f"control point(s) {listed(absurd)} lie {dist.max():.3g} m from the block, "
             f"whose extent is {L:.0f} m: a wrong coordinate (units, a typo, swapped X/Y?)",
             code="datum.control_absurd", points=absurd,
             figures={"distance_m": float(dist.max()), "extent_m": L})
@@ -185,7 +180,7 @@ def check_control_geometry(point_ids, control_rows, XYZ_m, centre_xyz_m=(),
     if far:
         warnings.append(warning(
             "datum.control_far", f"control far outside the block (extent {L:.0f} m, "
-            f"distance from its centre): {_names(far)}",
+            f"distance from its centre): {listed(far)}",
             points=[n for n, d in zip(names, dist) if d > FAR_FACTOR * L],
             figures={"extent_m": L, "distance_m": float(dist.max())}))
     if len(plan_rows) >= 2:
@@ -203,7 +198,7 @@ def _plan_spread(ids, xy, L) -> list[Diagnostic]:
     """Plan control must span the block to fix its scale and rotation: refused when it
     spans under :data:`DEGENERATE` of the extent ``L``, warned under :data:`WEAK`."""
     _, span = line_spread(xy)
-    pts = _names(ids)
+    pts = listed(ids)
     figures = {"span_m": span, "extent_m": L}
     if span < DEGENERATE * L:
         raise DegenerateGeometryError(
@@ -221,7 +216,7 @@ def _height_line(ids, xy, L, degenerate=DEGENERATE, weak=WEAK) -> list[Diagnosti
     """Height control alone must be off one line: refused within ``degenerate`` of the
     extent ``L`` across it, warned within ``weak``."""
     across, _ = line_spread(xy)
-    pts = _names(ids)
+    pts = listed(ids)
     figures = {"across_m": across, "extent_m": L}
     if across < degenerate * L:
         raise DegenerateGeometryError(

@@ -22,7 +22,7 @@ from aerotri.adjust.determinacy import (
     photo_strength,
 )
 from aerotri.adjust.evidence import CANDIDATES, systematic_tests
-from aerotri.diagnostics import as_records, failure, warning
+from aerotri.diagnostics import MANY_CAMERAS, as_records, failure, listed, warning
 from aerotri.errors import NotConvergedError
 
 IMPLAUSIBLE_SIGMA_FACTOR = 100.0
@@ -158,16 +158,12 @@ def systematic_hint(block, res, calibrate) -> tuple:
     return _merged_hints(block, res.sigma0, out)
 
 
-MAX_CAMERA_HINTS = 5
-"""More cameras than this with a self-calibration hint get one record for all of them (a
-BAL import has a camera per photo: 21 lines of advice on Trafalgar)."""
-
-
 def _merged_hints(block, sigma0: float, hints) -> tuple:
     """The records of ``hints`` ((test, record) pairs), the self-calibration hints of more
-    than :data:`MAX_CAMERA_HINTS` cameras merged into one."""
+    than :data:`aerotri.diagnostics.MANY_CAMERAS` cameras merged into one (21 lines of
+    advice on a BAL import of Trafalgar)."""
     cal = [(t, r) for t, r in hints if r.code == "bundle.sigma0_systematic_hint"]
-    if len(cal) <= MAX_CAMERA_HINTS:
+    if len(cal) <= MANY_CAMERAS:
         return tuple(r for _, r in hints)
     order = CANDIDATES.split(":")[1].split(",")
     count = {n: 0 for n in order}
@@ -177,7 +173,7 @@ def _merged_hints(block, sigma0: float, hints) -> tuple:
     names = [n for n in order if count[n]]
     often = ", ".join(f"{n} ({count[n]})" for n in sorted(names, key=lambda n: -count[n]))
     cams = [t.camera for t, _ in cal]
-    shown = ", ".join(repr(c) for c in cams[:8]) + (" ..." if len(cams) > 8 else "")
+    shown = listed(repr(c) for c in cams)
     per_photo = len(block.cameras) == len(block.photos)
     bal = (" or, as each camera has one photo (a BAL problem), BAL's own camera: "
            "--calibrate bal (f, k1, k2 per camera)" if per_photo else "")

@@ -125,12 +125,7 @@ def residuals_png(*, footprints_xy, check_XY, check_dXYZ, control_XY=(), control
         # below the axes: inside, the legend hides points of the block's corner
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.09), ncol=4, fontsize=8,
                   frameon=False)
-    # map coordinates (UTM northings of 4.5e6 m) in full, not as an offset of 1e6
-    ax.ticklabel_format(useOffset=False, style="plain")
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    ax.set_xlabel("X (m)")
-    ax.set_ylabel("Y (m)")
+    _plan_axes(ax)
     caption = (f"check-point residuals: arrows x{arrow_scale:.0f} (plan), colour = dZ "
                "(adjusted - known height)")
     fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=9)
@@ -283,14 +278,20 @@ def control_residuals_png(*, XY, dXYZ, points, suspect=(), footprints_xy=(),
         label = f"{points[k]}" + (f"\n{100 * z:+.1f}" if np.isfinite(z) else "")
         ax.annotate(label, tuple(XY[k]), xytext=(4, 4), textcoords="offset points",
                     fontsize=6, color="0.2")
-    ax.ticklabel_format(useOffset=False, style="plain")
-    ax.set_aspect("equal")
-    ax.autoscale_view()
-    ax.set_xlabel("X (m)")
-    ax.set_ylabel("Y (m)")
+    _plan_axes(ax)
     caption = (f"control-point residuals (adjusted - known): arrows x{scale:g} (plan), "
                "colour and number = dZ (cm); squares: plan-only control"
                + (f"; labels: the {MAX_CONTROL_LABELS} largest residuals and the suspects "
                   f"of {len(XY)} points" if len(XY) > MAX_CONTROL_LABELS else ""))
     fig.suptitle(f"{title}\n{caption}" if title else caption, fontsize=9)
     return to_png(fig)
+
+
+def _plan_axes(ax) -> None:
+    """A plan plot's axes: X, Y in metres at equal scale, map coordinates (UTM northings
+    of 4.5e6 m) in full, not as an offset of 1e6."""
+    ax.ticklabel_format(useOffset=False, style="plain")
+    ax.set_aspect("equal")
+    ax.autoscale_view()
+    ax.set_xlabel("X (m)")
+    ax.set_ylabel("Y (m)")
