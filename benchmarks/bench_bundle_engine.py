@@ -166,19 +166,9 @@ def bench_sim(n_photos, repeat, seed, colmap, n_check=2000):
         for eng in ("gtsam", "schur"):
             run(f"bare {eng}", AdjustOptions(engine=eng, **bare))
         if colmap is not None:
-            c0, t0 = time.process_time(), time.perf_counter()
-            rec, cfg, p3d = colmap_build(cp.op, cp.oq, cp.xy_mm,
-                                         np.full(len(cp.R), cp.f_mm), cp.R, cp.C, cp.X,
-                                         cp.const)
-            c1, t1 = time.process_time(), time.perf_counter()
-            summ = colmap_solve(rec, cfg)
-            c2, t2 = time.process_time(), time.perf_counter()
-            t["ceres build"].append(t1 - t0)
-            t["ceres solve"].append(t2 - t1)
-            t["ceres build+solve"].append(t2 - t0)
-            cpu["ceres build"].append(c1 - c0)
-            cpu["ceres solve"].append(c2 - c1)
-            cpu["ceres build+solve"].append(c2 - c0)
+            rec, p3d, summ = _timed_ceres(
+                lambda: colmap_build(cp.op, cp.oq, cp.xy_mm, np.full(len(cp.R), cp.f_mm),
+                                     cp.R, cp.C, cp.X, cp.const), t, cpu)
             res["ceres"] = (summ, colmap_points(rec, p3d))
         for eng in ("gtsam", "schur"):
             run(f"default {eng}", AdjustOptions(engine=eng))
@@ -297,17 +287,8 @@ def bench_bal(name, repeat, colmap, gtsam_repeat=None):
             cpu[key].append(time.process_time() - c0)
             t[key].append(s)
         if colmap is not None:
-            c0, t0 = time.process_time(), time.perf_counter()
-            rec, cfg, p3d = colmap_build(bp.op, bp.oq, bp.xy, bp.f, bp.R, bp.C, bp.X)
-            c1, t1 = time.process_time(), time.perf_counter()
-            summ = colmap_solve(rec, cfg)
-            c2, t2 = time.process_time(), time.perf_counter()
-            t["ceres build"].append(t1 - t0)
-            t["ceres solve"].append(t2 - t1)
-            t["ceres build+solve"].append(t2 - t0)
-            cpu["ceres build"].append(c1 - c0)
-            cpu["ceres solve"].append(c2 - c1)
-            cpu["ceres build+solve"].append(c2 - c0)
+            rec, p3d, summ = _timed_ceres(
+                lambda: colmap_build(bp.op, bp.oq, bp.xy, bp.f, bp.R, bp.C, bp.X), t, cpu)
             cs = summ.ceres_summary
             out["ceres"] = (cs.num_successful_steps, cs.initial_cost, cs.final_cost,
                             colmap_points(rec, p3d))
@@ -331,6 +312,22 @@ def bench_bal(name, repeat, colmap, gtsam_repeat=None):
     print(f"schur vs gtsam: largest point difference {np.max(np.abs(Xg - Xs)):.2e} "
           f"(coordinates up to {scale:.3g}); final costs relative "
           f"{abs(out['gtsam LM'][2] - out['schur'][2]) / out['gtsam LM'][2]:.1e}")
+
+
+def _timed_ceres(build, t, cpu):
+    """Build a pycolmap problem (``build()`` -> reconstruction, config, point ids) and
+    solve it with Ceres, appending the wall and CPU seconds of the build, the solve and
+    both to ``t`` and ``cpu``; returns the reconstruction, point ids and summary."""
+    c0, t0 = time.process_time(), time.perf_counter()
+    rec, cfg, p3d = build()
+    c1, t1 = time.process_time(), time.perf_counter()
+    summ = colmap_solve(rec, cfg)
+    c2, t2 = time.process_time(), time.perf_counter()
+    for key, a, b, ca, cb in (("ceres build", t0, t1, c0, c1), ("ceres solve", t1, t2, c1, c2),
+                              ("ceres build+solve", t0, t2, c0, c2)):
+        t[key].append(b - a)
+        cpu[key].append(cb - ca)
+    return rec, p3d, summ
 
 
 def main(argv=None):
