@@ -135,11 +135,16 @@ def _rewrite_photo(d, photo, keep):
         w.writerows(rows)
 
 
-def test_a_photo_left_with_two_points_fails_with_exit_3_and_is_written_marked(tmp_path):
+def _demo_with_photo_1006_on_two_points(tmp_path):
     d = _demo_with_exterior(tmp_path)
     rows = [r for r in csv.DictReader(open(d / "image_points.csv")) if r["photo"] == "1006"]
     keep = {r["point"] for r in rows[:2]}
     _rewrite_photo(d, "1006", lambda r: r["point"] in keep)
+    return d
+
+
+def test_a_photo_left_with_two_points_fails_with_exit_3_and_is_written_marked(tmp_path):
+    d = _demo_with_photo_1006_on_two_points(tmp_path)
     out = tmp_path / "r.json"
     res = CliRunner().invoke(cli, ["block", str(d), "--json", str(out)])
     assert res.exit_code == 3, res.output
@@ -299,10 +304,7 @@ def test_the_sample_areas_film_deformation_is_named_not_a_lens():
 
 
 def test_a_failed_report_says_so_at_its_top(tmp_path):
-    d = _demo_with_exterior(tmp_path)
-    rows = [r for r in csv.DictReader(open(d / "image_points.csv")) if r["photo"] == "1006"]
-    keep = {r["point"] for r in rows[:2]}
-    _rewrite_photo(d, "1006", lambda r: r["point"] in keep)
+    d = _demo_with_photo_1006_on_two_points(tmp_path)
     rep = tmp_path / "rep"
     res = CliRunner().invoke(cli, ["block", str(d), "--report", str(rep)])
     assert res.exit_code == 3, res.output
