@@ -46,7 +46,12 @@ from aerotri.adjust.covariance import (
     photo_sigmas,
     points_for_covariance,
 )
-from aerotri.adjust.datum import choose_datum, free_covariances, inner_similarity
+from aerotri.adjust.datum import (
+    WEAK_RAY_ANGLE_DEG,
+    choose_datum,
+    free_covariances,
+    inner_similarity,
+)
 from aerotri.adjust.gnss_mode import resolve_gnss_mode
 from aerotri.adjust.lm import levenberg_marquardt
 from aerotri.adjust.loop import (
@@ -68,7 +73,7 @@ from aerotri.adjust.robust import robustify
 from aerotri.adjust.selfcal import calibration_results
 from aerotri.diagnostics import MANY_CAMERAS, Diagnostic, listed, note, warning
 from aerotri.errors import DegenerateGeometryError
-from aerotri.geometry.collinearity import jacobian_point, photo_ray, project_mm
+from aerotri.geometry.collinearity import jacobian_point, photo_ray, project_mm, ray_spread_deg
 from aerotri.geometry.robust import sigma0 as sigma0_of
 from aerotri.model import intersect_rays
 from aerotri.network import Network
@@ -463,7 +468,7 @@ def adjust_bundle(block, initial: Network, options: AdjustOptions | None = None,
     loop = adjust_test_reject(adj, robust, reject_threshold, o.max_reject_rounds,
                               o.robust_rounds)
     if free:
-        _to_inner_datum(adj, free)
+        warnings += _to_inner_datum(adj, free)
     R, C, X, alive, active = adj.R, adj.C, adj.X, adj.alive, adj.active
     tests = _control_tests(adj, loop, reject_threshold)
     warnings += _control_warnings(tests)
@@ -729,28 +734,58 @@ def _leave_out_behind(block, adj) -> list[Diagnostic]:
                     figures={"n_behind": int(bad.size)})]
 
 
-def _to_inner_datum(adj, datum: str) -> None:
+def _to_inner_datum(adj, datum: str) -> list[Diagnostic]:
     """Take the adjusted free network to its minimum-norm datum: the similarity that fits
     the adjusted points (``free``) or projection centres (``free-centres``) best onto their
     start values (:func:`aerotri.adjust.datum.inner_similarity`), applied to every photo
-    and point and to the solution's values (where the covariances are computed)."""
+    and point and to the solution's values (where the covariances are computed).
+
+    The points of ``free``'s inner constraints (``adj.datum_points``) are the adjusted
+    points whose active rays spread at least :data:`~aerotri.adjust.datum.WEAK_RAY_ANGLE_DEG`
+    (all points where fewer than 3 do): a weak point may drift far along its rays, and a
+    fit over it would move and scale the whole block.  Returns a note naming the weak
+    points left out of the datum, if any."""
     prob, alive = adj.prob, adj.alive
+    adj.datum_points = alive.copy()
+    out = []
     if datum == "free":
-        s, Rs, T = inner_similarity(adj.X[alive], prob.X0[alive])
+        act = adj.active
+        spread = ray_spread_deg(adj.C[prob.obs_photo[act]], adj.X[prob.obs_point[act]],
+                                prob.obs_point[act], len(prob.point_ids))
+        strong = alive & (spread >= WEAK_RAY_ANGLE_DEG)
+        weak = np.flatnonzero(alive & ~strong)
+        if weak.size and strong.sum() >= 3:
+            adj.datum_points = strong
+            out.append(note(
+                "datum.free_weak_points", f"datum free: {weak.size} weak point(s) (rays "
+                f"spread under {WEAK_RAY_ANGLE_DEG:g} degree: depth barely determined) left "
+                f"out of the inner constraints, which are over the other "
+                f"{int(strong.sum())} points", points=[prob.point_ids[j] for j in weak],
+                figures={"n_weak": int(weak.size), "n_datum_points": int(strong.sum())}))
+        use = adj.datum_points
+        s, Rs, T = inner_similarity(adj.X[use], prob.X0[use])
     else:
         s, Rs, T = inner_similarity(adj.C, prob.C0)
     adj.X = T + s * adj.X @ Rs.T
     adj.C = T + s * adj.C @ Rs.T
     adj.R = Rs @ adj.R
     adj.values.update(_values(adj.R, adj.C, adj.X, alive))
+    return out
+
+
+def _free_keys(adj):
+    """Every pose's and alive point's key, and the keys of the datum's points."""
+    return ([pose_key(i) for i in range(len(adj.prob.photo_ids))],
+            [point_key(j) for j in np.flatnonzero(adj.alive)],
+            [point_key(j) for j in np.flatnonzero(adj.datum_points)])
 
 
 def _free_point_sigmas(adj, cov_idx, cov, datum: str) -> np.ndarray:
     """Point sigmas (k, 3) of the free network's minimum-trace datum."""
+    poses, points, datum_points = _free_keys(adj)
     pts, _ = free_covariances(
-        adj.graph, adj.values, [pose_key(i) for i in range(len(adj.prob.photo_ids))],
-        [point_key(j) for j in np.flatnonzero(adj.alive)], [point_key(j) for j in cov_idx],
-        cov, over="points" if datum == "free" else "centres")
+        adj.graph, adj.values, poses, points, [point_key(j) for j in cov_idx], cov,
+        over="points" if datum == "free" else "centres", datum_point_keys=datum_points)
     return np.sqrt(np.clip(np.diagonal(pts, axis1=1, axis2=2), 0.0, None))
 
 
@@ -758,16 +793,15 @@ def _free_pose_covariances(adj, datum: str):
     """Pose covariances (n, 6, 6, gtsam tangent space) of the minimum-trace datum."""
     import gtsam
 
-    keys = [pose_key(i) for i in range(len(adj.prob.photo_ids))]
+    keys, points, datum_points = _free_keys(adj)
     try:
         marg = gtsam.Marginals(adj.graph, adj.values)
         cov = np.array([marg.marginalCovariance(k) for k in keys])
     except RuntimeError:
         return None
     _, poses = free_covariances(
-        adj.graph, adj.values, keys, [point_key(j) for j in np.flatnonzero(adj.alive)], [],
-        np.zeros((0, 3, 3)), pose_blocks=cov,
-        over="points" if datum == "free" else "centres")
+        adj.graph, adj.values, keys, points, [], np.zeros((0, 3, 3)), pose_blocks=cov,
+        over="points" if datum == "free" else "centres", datum_point_keys=datum_points)
     return poses
 
 

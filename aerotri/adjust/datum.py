@@ -239,6 +239,16 @@ small rotation about the frame's origin, scale), in the column order of
 :func:`gauge_points` and :func:`gauge_poses`."""
 
 
+WEAK_RAY_ANGLE_DEG = 1.0
+"""A point whose rays spread less than this (degrees,
+:func:`aerotri.geometry.collinearity.ray_spread_deg`) is weak: its depth is barely
+determined (a rig's cameras at one position, a short base, a point far away).  Weak points
+take no part in a free network's inner constraints (one such point drifted 10^5 times the
+block's size along its rays on Ladybug with the cameras calibrated, and the fit over all
+points shrank the block 10^5 times), nor in the calibration's covariances where gtsam
+finds the system singular with them."""
+
+
 def gauge_points(X_m, scale: bool = True) -> np.ndarray:
     """The gauge vectors of points: how a similarity increment of the frame moves them.
 
@@ -380,7 +390,7 @@ def sparse_normal(graph, values):
 
 
 def free_covariances(graph, values, pose_keys, point_keys, wanted_keys, point_blocks,
-                     pose_blocks=None, over: str = "points"):
+                     pose_blocks=None, over: str = "points", datum_point_keys=None):
     """Covariances of a free network in its minimum-trace datum, from those of the
     adjustment's working datum (soft gauge priors: any datum will do).
 
@@ -403,6 +413,9 @@ def free_covariances(graph, values, pose_keys, point_keys, wanted_keys, point_bl
         Working-datum covariances of every pose (gtsam tangent space).
     over : {"points", "centres"}
         The datum's inner constraints: over every point, or over the projection centres.
+    datum_point_keys : sequence of int, optional
+        With ``over="points"``: the points of the inner constraints (default every point
+        of ``point_keys``; a free network leaves its weak points out).
 
     Returns
     -------
@@ -424,7 +437,9 @@ def free_covariances(graph, values, pose_keys, point_keys, wanted_keys, point_bl
     G[pcol[:, None] + np.arange(3)] = gauge_points(X)
     G[qcol[:, None] + np.arange(6)] = gauge_poses(Rc, C)
     if over == "points":
-        w[(pcol[:, None] + np.arange(3)).ravel()] = 1.0
+        dcol = pcol if datum_point_keys is None else np.array(
+            [where[k][0] for k in datum_point_keys], int)
+        w[(dcol[:, None] + np.arange(3)).ravel()] = 1.0
     else:
         w[(qcol[:, None] + np.arange(3, 6)).ravel()] = 1.0   # |v| = |dC|
     WG = G * w[:, None]

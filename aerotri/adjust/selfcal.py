@@ -41,8 +41,10 @@ from aerotri.adjust.calibration import (
     jacobian,
     model_for_camera,
 )
+from aerotri.adjust.datum import WEAK_RAY_ANGLE_DEG
 from aerotri.diagnostics import note, warning
 from aerotri.errors import DegenerateGeometryError
+from aerotri.geometry.collinearity import ray_spread_deg
 from aerotri.geometry.robust import sigma0 as sigma0_of
 
 T_MIN = 3.0
@@ -506,12 +508,6 @@ def calibration_results(cal: SelfCalibration, graph, values, chi2: float, redund
     return tuple(out), sigma0, red
 
 
-WEAK_RAY_ANGLE_DEG = 1.0
-"""A point whose rays spread less than this (degrees) is weak: its depth is barely
-determined (a rig's cameras at one position, a short base), and gtsam's marginals may
-find the normal equations singular there."""
-
-
 def _marginals_despite_weak_points(cal: SelfCalibration, graph, values):
     """``gtsam.Marginals`` of the adjustment; where gtsam finds the system singular, again
     without the weak points (rays spread under :data:`WEAK_RAY_ANGLE_DEG`), which are
@@ -624,8 +620,8 @@ class _Full:
 
 def weak_points(graph, values, angle_deg: float) -> set:
     """Keys of the points (plain integer keys) whose rays, from the photos (``x`` keys)
-    of the factors on them, spread less than ``angle_deg`` from their mean direction
-    (twice the largest angle to it)."""
+    of the factors on them, spread less than ``angle_deg``
+    (:func:`aerotri.geometry.collinearity.ray_spread_deg`)."""
     import gtsam
 
     pairs = []
@@ -643,15 +639,8 @@ def weak_points(graph, values, angle_deg: float) -> set:
     q = np.array([a for a, _ in pairs])
     X = np.array([values.atPoint3(int(a)) for a in q])
     C = np.array([values.atPose3(int(b)).translation() for _, b in pairs])
-    d = X - C
-    d /= np.linalg.norm(d, axis=1, keepdims=True)
     keys, inv = np.unique(q, return_inverse=True)
-    mean = np.zeros((len(keys), 3))
-    np.add.at(mean, inv, d)
-    mean /= np.linalg.norm(mean, axis=1, keepdims=True)
-    ang = np.degrees(np.arccos(np.clip(np.sum(d * mean[inv], axis=1), -1, 1)))
-    spread = np.zeros(len(keys))
-    np.maximum.at(spread, inv, 2 * ang)
+    spread = ray_spread_deg(C, X, inv, len(keys))
     return {int(k) for k in keys[spread < angle_deg]}
 
 

@@ -44,6 +44,35 @@ def photo_ray(R_photo_to_ground, C_m, X_m):
     return np.einsum("...ji,...j->...i", R, d)
 
 
+def ray_spread_deg(C_m, X_m, obs_point, n_points: int):
+    """How widely each point's rays spread: twice the largest angle of a ray to their
+    mean direction, degrees (0 for one ray, NaN for a point without any).
+
+    A point whose rays spread little has a barely determined depth (a short base, a
+    rig's cameras at one position, a point far away).
+
+    Parameters
+    ----------
+    C_m, X_m : array_like, shape (m, 3)
+        Projection centre and point of each observation.
+    obs_point : array_like of int, shape (m,)
+        The point index of each observation.
+    n_points : int
+    """
+    d = np.asarray(X_m, float) - np.asarray(C_m, float)
+    d = d / np.linalg.norm(d, axis=1, keepdims=True)
+    q = np.asarray(obs_point, int)
+    mean = np.zeros((n_points, 3))
+    np.add.at(mean, q, d)
+    norm = np.linalg.norm(mean, axis=1, keepdims=True)
+    mean = mean / np.where(norm > 0, norm, 1.0)
+    ang = np.degrees(np.arccos(np.clip(np.sum(d * mean[q], axis=1), -1.0, 1.0)))
+    spread = np.full(n_points, np.nan)
+    spread[np.unique(q)] = 0.0
+    np.fmax.at(spread, q, 2 * ang)
+    return spread
+
+
 def project_mm(R_photo_to_ground, C_m, X_m, f_mm, *, return_ray: bool = False):
     """Collinearity projection of ground points into photos.
 

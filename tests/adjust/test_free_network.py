@@ -347,3 +347,42 @@ def test_weak_points_do_not_stop_the_calibration_covariances(monkeypatch):
     assert w.figure("n_points") == 1
     (cc,) = res.calibration
     assert np.all(np.isfinite(cc.sigma)) and cc.sigma[0] > 0
+
+
+def test_a_far_weak_point_does_not_move_the_free_datum(noisy):
+    """A point seen from two neighbouring photos with rays 0.3 degree apart (115 km below
+    them) has a barely determined depth: started 50 km off, it ends far from where it
+    began.  The free datum's inner constraints leave it out (named): the other points and
+    photos are where they are without it, to the little its rays add.  (A similarity
+    fitted over every point moved the block by 554 m; on Ladybug with the cameras
+    calibrated it shrank it 10^5 times.)"""
+    from aerotri.block import ImageObservations
+
+    syn, start = noisy
+    blk = _without_ground(syn)
+    t, img = syn.truth, blk.image
+    i0, i1 = img.photo_ids.index(t.photo_ids[0]), img.photo_ids.index(t.photo_ids[1])
+    C = t.C_m[[i0, i1]]
+    Xw = C.mean(axis=0) - [0.0, 0.0, 200 * np.linalg.norm(C[1] - C[0])]
+    f = blk.camera_of(t.photo_ids[0]).f_mm
+    xy = project_mm(t.R_photo_to_frame[[i0, i1]], C, np.repeat(Xw[None], 2, 0), f)
+    xy += np.random.default_rng(11).normal(0, 0.005, xy.shape)
+    image = ImageObservations(img.photo_ids, img.point_ids + ("w",),
+                              np.r_[img.photo_idx, i0, i1],
+                              np.r_[img.point_idx, len(img.point_ids), len(img.point_ids)],
+                              np.vstack([img.xy_mm, xy]))
+    weak = Block(blk.name, blk.cameras, blk.photo_camera, blk.strips, image, None)
+    s_w = Network(start.photo_ids, start.R_photo_to_frame, start.C_m,
+                  start.point_ids + ("w",), np.vstack([start.XYZ_m, Xw + [0, 0, -5e4]]))
+    with_w = adjust_bundle(weak, s_w, datum="free", covariance="none", **LS)
+    without = adjust_bundle(blk, start, datum="free", covariance="none", **LS)
+    (said,) = with_code(with_w.warnings, "datum.free_weak_points")
+    assert said.points == ("w",) and said.figure("n_weak") == 1
+    assert not with_code(without.warnings, "datum.free_weak_points")
+    a, b = with_w.network, without.network
+    moved = np.linalg.norm(a.XYZ_m[a.point_index("w")] - s_w.XYZ_m[-1])
+    assert moved > 1000.0                      # it went far: a fit over it would follow
+    pts = list(b.point_ids)
+    d = a.XYZ_m[[a.point_index(p) for p in pts]] - b.XYZ_m
+    assert np.abs(d).max() < 0.05, np.abs(d).max()
+    assert np.abs(a.C_m - b.C_m).max() < 0.05

@@ -13,7 +13,6 @@ from conftest import REALDATA
 
 from aerotri.adjust.selfcal import SelfCalOptions
 from aerotri.cli.main import cli
-from aerotri.errors import DegenerateGeometryError
 from aerotri.io import read_block
 from aerotri.pipeline.block import run_block, start_values
 
@@ -133,18 +132,8 @@ def test_ladybug_behind_camera_named_and_ceres_reached(tmp_path):
     assert abs(cost / ceres - 1) < 1e-3, (cost, ceres)
 
 
-LADYBUG_COVARIANCE_DEFECT = pytest.mark.xfail(
-    raises=DegenerateGeometryError, strict=False,
-    reason="known defect (issue 26, docs/adjustment.md): after the adjustment reaches "
-           "Ceres' cost, the calibration's covariances on Ladybug sometimes find the system "
-           "singular (selfcal.singular; a common y-shift of the photos, a gauge motion, at "
-           "condition 1e16) and nothing is written; any other failure still fails")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["problem-21-11315-pre.txt",
-                                  pytest.param("problem-49-7776-pre.txt",
-                                               marks=LADYBUG_COVARIANCE_DEFECT)])
+@pytest.mark.parametrize("name", ["problem-21-11315-pre.txt", "problem-49-7776-pre.txt"])
 def test_bal_problem_with_its_cameras_free_reaches_ceres(tmp_path, name):
     """BAL's own problem (per-camera f, k1, k2 free, ``--calibrate bal``) with the default
     options otherwise, as a user runs it: the cost of the observations equals Ceres' on
