@@ -270,16 +270,32 @@ def _mean_rotations(groups):
 
 def _connection_warnings(models, connections,
                          factor: float = 10.0) -> tuple[Diagnostic, ...]:
-    """Connections whose residuals stand out: a point the robust estimate downweighted, or
-    an RMS ``factor`` times the strip's median (a blunder left in the triple overlap)."""
+    """Connections whose residuals stand out against the strip's: a point the robust
+    estimate downweighted whose residual is ``factor`` times the strip's median point
+    residual, or a connection RMS ``factor`` times the strip's median (a blunder left in
+    the triple overlap).
+
+    The robust weights alone are no test: most connections fit 4 common points and the
+    projection centre, whose median scale is that of 4 residuals, and the model
+    coordinates' precision varies across a model.  On clean simulated blocks a third of
+    the connections downweighted a point (65 of 192 in a 4 x 50-photo block, 3,281 of
+    9,980 at 20 x 500), while no point's residual exceeded 8.6 times the strip's median
+    (45,025 points); a 0.2 mm image blunder at 1:8000 is 1.6 m in the model, some 40
+    times it."""
     out = []
     med = float(np.median([c.rms for c in connections])) if connections else 0.0
-    for m, c in zip(models[1:], connections):    # connection k joins models[k] (k >= 1)
+    q = [np.sqrt(np.mean(c.residuals ** 2, axis=1)) for c in connections]
+    q_med = float(np.median(np.concatenate(q))) if q else 0.0
+    for m, c, qc in zip(models[1:], connections, q):  # connection k joins models[k]
         label, named = m.label, {"strips": [m.strip], "models": [m.name]}
-        if c.downweighted:
+        far = [(p, x / q_med) for p, x in zip(c.points, qc)
+               if p in c.downweighted and q_med > 0 and x > factor * q_med]
+        if far:
             out.append(warning("chaining.connection_downweighted", f"connection of {label}: "
-                               f"point(s) {', '.join(c.downweighted)} downweighted by the "
-                               "robust estimate", points=c.downweighted, **named))
+                               f"point(s) {', '.join(p for p, _ in far)} downweighted by the "
+                               f"robust estimate, residual {max(r for _, r in far):.0f} "
+                               "times the strip's median", points=[p for p, _ in far],
+                               figures={"ratio_to_median": max(r for _, r in far)}, **named))
         if med > 0 and c.rms > factor * med and len(connections) >= 3:
             worst = c.points[int(np.argmax(np.sum(c.residuals ** 2, axis=1)))]
             out.append(warning("chaining.connection_outlier", f"connection of {label}: "
