@@ -30,11 +30,11 @@ from aerotri.block import Block, Camera, Exterior, ImageObservations, Strip
 from aerotri.diagnostics import Diagnostic, warning
 from aerotri.errors import BlockFormatError, OutputPathError
 from aerotri.geometry.rotations import matrix_to_opk, opk_to_matrix
-from aerotri.io.atomic import atomic_dir, atomic_write_text, remove_leftovers
+from aerotri.io.atomic import atomic_dir, atomic_write_text, remove_leftovers, replace_files
 from aerotri.io.reader import read_block
 from aerotri.io.text import Problems, bad_ids, float_column, id_column, id_problem, read_csv
 from aerotri.io.text import csv_field as _csv
-from aerotri.io.writer import write_block
+from aerotri.io.writer import BLOCK_FILE_NAMES, write_block
 from aerotri.model import intersect_rays
 from aerotri.plausibility import COORD_MAX_M
 
@@ -678,8 +678,10 @@ def write_imported_checked(imp: Imported, out) -> tuple[Path, tuple[Diagnostic, 
     directory beside ``out``.
 
     A new (or empty) ``out`` is that directory renamed into place
-    (:func:`aerotri.io.atomic.atomic_dir`); an existing block directory gets its block files
-    replaced one by one (other files, e.g. ``truth/``, are kept).
+    (:func:`aerotri.io.atomic.atomic_dir`); in an existing block directory the block files
+    and points.csv, written and read back beside it, replace the old ones together
+    (:func:`aerotri.io.atomic.replace_files`: an interrupted import leaves the old block
+    or the new one); other files (e.g. ``truth/``) are kept.
 
     Returns
     -------
@@ -711,9 +713,10 @@ def write_imported_checked(imp: Imported, out) -> tuple[Path, tuple[Diagnostic, 
     try:
         _write_files(imp, tmp)
         warns = _read_back(imp, tmp, out)
+        replace_files(tmp, out, BLOCK_FILE_NAMES + (POINTS_FILE,))
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    return _write_files(imp, out), imp.warnings + warns
+    return out, imp.warnings + warns
 
 
 def write_imported(imp: Imported, out) -> Path:

@@ -131,17 +131,30 @@ def remove_leftovers(directory, *, again: bool = False) -> list[Path]:
 
 @contextmanager
 def _signals_held():
-    """SIGINT and SIGTERM wait until the block ends (a swap or a clean-up is not cut)."""
-    held = {signal.SIGINT, signal.SIGTERM}
-    try:
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, held)
-    except (AttributeError, OSError, ValueError):  # pragma: no cover - not POSIX
-        yield
+    """SIGINT and SIGTERM wait until the block ends (a swap or a clean-up is not cut): a
+    signal that arrives meanwhile is recorded and raised again, to the handler it would
+    have met, when the block is done.
+
+    Python handlers, not the thread's signal mask: a process-directed signal goes to any
+    thread that does not block it (numpy's BLAS threads), and Python then runs its handler
+    in the main thread at once, whatever the main thread's mask."""
+    import threading
+
+    held = (signal.SIGINT, signal.SIGTERM)
+    if threading.current_thread() is not threading.main_thread():
+        yield                       # only the main thread receives Python's signals
         return
+    pending: list[int] = []
+    old = {s: signal.getsignal(s) for s in held}
+    for s in held:
+        signal.signal(s, lambda signum, frame: pending.append(signum))
     try:
         yield
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+        for s in held:
+            signal.signal(s, signal.SIG_DFL if old[s] is None else old[s])
+        if pending:
+            signal.raise_signal(pending[0])
 
 
 @contextmanager
@@ -331,6 +344,29 @@ def atomic_dir(path, kind: str = "report"):
             raise BlockIOError(str(err).replace(str(tmp), str(shown))
                                + f"; {kept}", code=err.code) from e
         raise
+
+
+def replace_files(src, dst, names) -> None:
+    """Move the files ``names`` of the directory ``src`` into ``dst`` together: each is
+    renamed over its namesake (a name ``src`` lacks is removed from ``dst``), one after the
+    other with SIGINT and SIGTERM held and under the lock of :func:`atomic_dir`, so that
+    neither an interrupt nor a second writer leaves a mix of two sets; only a SIGKILL
+    within the renames (microseconds) could.  ``src`` must be on the file system of
+    ``dst`` (a temporary directory beside it); its files are written in full beforehand.
+    Each file keeps the mode of the one it replaces (else 0666 less the umask).
+    """
+    src, real = Path(src), Path(dst).resolve()
+    try:
+        with _signals_held(), _locked(real.parent, real.name):
+            for n in names:
+                new, old = src / n, real / n
+                if new.is_file():
+                    os.chmod(new, _final_mode(old))
+                    os.replace(new, old)
+                elif old.is_file():
+                    old.unlink()
+    except OSError as e:
+        raise write_error(Path(dst), e) from e
 
 
 def atomic_write_text(path, text: str) -> None:

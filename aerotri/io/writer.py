@@ -171,6 +171,11 @@ def exterior_csv(block: Block) -> str:
     return buf.getvalue()
 
 
+BLOCK_FILE_NAMES = ("block.toml", "image_points.csv", "ground_points.csv", "exterior.csv",
+                    "fiducials.csv", "gnss.csv", "imu.csv")
+"""Every file :func:`write_block` may write (it removes those a block lacks)."""
+
+
 def write_block(block: Block, path) -> Path:
     """Write a block as a FORMAT v2 directory when a camera has an interior model, else v1.
 

@@ -110,3 +110,39 @@ def test_check_output_path_not_writable_message(tmp_path, monkeypatch):
         check_output_path(tmp_path / "r.json", "--json")
     with pytest.raises(OutputPathError, match="directory is not writable"):
         check_output_path(tmp_path, "OUT", directory=True)
+
+
+def test_replace_files_moves_a_set_together_and_an_interrupt_waits(tmp_path, monkeypatch):
+    """The files of a new block replace the old ones together: a SIGINT that arrives
+    between two renames is delivered only after the last, a name the new set lacks is
+    removed, other files stay, and a replaced file keeps its mode."""
+    import signal
+
+    from aerotri.io import atomic
+
+    old, new = tmp_path / "blk", tmp_path / ".new.tmp"
+    old.mkdir()
+    new.mkdir()
+    for n in ("a.csv", "b.csv", "gone.csv", "other.txt"):
+        (old / n).write_text("old " + n)
+    os.chmod(old / "a.csv", 0o640)
+    for n in ("a.csv", "b.csv", "c.csv"):
+        (new / n).write_text("new " + n)
+    seen = []
+    real = os.replace
+
+    def replace(a, b):
+        if not seen:
+            os.kill(os.getpid(), signal.SIGINT)     # held: not raised here
+        seen.append([p.read_text() for p in sorted(old.glob("*.csv"))])
+        real(a, b)
+
+    monkeypatch.setattr(atomic.os, "replace", replace)
+    with pytest.raises(KeyboardInterrupt):
+        atomic.replace_files(new, old, ("a.csv", "b.csv", "c.csv", "gone.csv"))
+    assert len(seen) == 3                          # every rename ran before the interrupt
+    assert {p.name: p.read_text() for p in old.iterdir()} == {
+        "a.csv": "new a.csv", "b.csv": "new b.csv", "c.csv": "new c.csv",
+        "other.txt": "old other.txt"}
+    assert _mode(old / "a.csv") == 0o640
+    assert not list(new.iterdir())
