@@ -592,3 +592,18 @@ def test_simulate_cli_writes_a_pixel_block(tmp_path):
     text = (tmp_path / "px" / "truth" / "README").read_text()
     assert "--fiducials 8 --pixel-size 0.015" in text and "Fiducials: 8 marks" in text
     assert (tmp_path / "px" / "fiducials.csv").exists()
+
+
+def test_ids_stay_unique_beyond_their_digits():
+    """A 200 x 500-photo block has 1,500 point columns: five-digit ids (RRCCC) collided
+    there (row 10's column 1234 and row 101's column 234), the rays of two points became
+    one point's and the chained start values were 50 km off; photo ids SNNN collide beyond
+    999 photos a strip.  The short forms stay where they are unique."""
+    from aerotri.simulation import photo_id, point_id
+
+    pts = [point_id(r, c) for r in range(1, 151) for c in range(1, 1201)]
+    assert len(set(pts)) == len(pts)
+    assert point_id(3, 17) == "03017" and point_id(101, 234) != point_id(10, 1234)
+    photos = [photo_id(s, n) for s in range(1, 121) for n in range(1, 1101)]
+    assert len(set(photos)) == len(photos)
+    assert photo_id(2, 5) == "2005"

@@ -256,6 +256,8 @@ def _grid_points(cfg: SimulationConfig, streams, surface, XY_cross, ids_cross) -
         pids = np.concatenate([pids, ids_cross])
         role = np.concatenate([role, np.full(len(ids_cross), "", dtype=object)])
         gap = np.concatenate([gap, np.zeros(len(ids_cross), bool)])
+    if len(set(pids.tolist())) != len(pids):     # two points under one id: one point's rays
+        raise SimulationError("point ids are not unique (aerotri.simulation.point_id)")
     # photo number of the physical column j of strip s (westward strips are flown back)
     n = cfg.photos_per_strip
     gap_photos = tuple(photo_id(s, n + 1 - j if cfg.alternate and s % 2 == 0 else j)

@@ -46,13 +46,18 @@ def _terrain(rng, cfg: SimulationConfig, extent_m):
 
 
 def photo_id(strip: int, number: int) -> str:
-    """Id of the ``number``-th photo (1-based, flight order) of strip ``strip`` (1-based)."""
-    return f"{strip}{number:03d}"
+    """Id of the ``number``-th photo (1-based, flight order) of strip ``strip`` (1-based):
+    ``SNNN`` up to 999 photos a strip, ``S-N`` beyond (strip 1's photo 1001 and strip 11's
+    photo 1 would both be ``11001``)."""
+    return f"{strip}{number:03d}" if number <= 999 else f"{strip}-{number}"
 
 
 def point_id(row: int, col: int) -> str:
-    """Id of the grid point in row ``row`` (1 = south) and column ``col`` (1 = west)."""
-    return f"{row:02d}{col:03d}"
+    """Id of the grid point in row ``row`` (1 = south) and column ``col`` (1 = west):
+    ``RRCCC`` (five digits) up to row 99 and column 999, ``R-C`` beyond (row 10's column
+    1234 and row 101's column 234 would both be ``101234``; a 200 x 500-photo block has
+    1,500 columns)."""
+    return f"{row:02d}{col:03d}" if row <= 99 and col <= 999 else f"{row}-{col}"
 
 
 def cross_strip_plan(cfg: SimulationConfig):
@@ -78,7 +83,8 @@ def cross_strip_plan(cfg: SimulationConfig):
         Standard plan positions of their tie points (before the jitter).
     point_ids : ndarray of str, shape (q,)
         ``SSJJJR``: strip, position along the flight (1-based), position across (1-based);
-        six characters, never a grid point's id (:func:`point_id`, five).
+        six characters, never a grid point's id (:func:`point_id`, five); ``S-J-R`` where
+        a part outgrows its digits.
     """
     if not cfg.cross_strips:
         return [], np.zeros((0, 3)), np.zeros(0), np.zeros((0, 2)), np.zeros(0, object)
@@ -99,7 +105,8 @@ def cross_strip_plan(cfg: SimulationConfig):
             for r, frac in enumerate(rows):
                 # photo y (left of a northward flight) is -X
                 XY.append((X - frac * A / 2, Y[0] + key * B / 6))
-                ids.append(f"{sid:02d}{a + 1:03d}{r + 1}")
+                ids.append(f"{sid:02d}{a + 1:03d}{r + 1}" if sid <= 99 and a < 999 and r < 9
+                           else f"{sid}-{a + 1}-{r + 1}")
     C = np.array(C)
     return (strips, C, np.full(len(C), 0.5 * np.pi), np.array(XY),
             np.array(ids, dtype=object))
