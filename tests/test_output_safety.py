@@ -317,6 +317,14 @@ def test_output_over_a_file_a_block_links_to_is_refused(blk, tmp_path):
         check_not_input(elsewhere, "--json", [("BLOCK", blk)])
 
 
+def test_output_that_is_a_hard_link_to_a_block_file_is_refused(blk, tmp_path):
+    # the atomic rename would spare the block's file, but the user named it as the output
+    os.link(blk / "image_points.csv", tmp_path / "same.csv")
+    res = CliRunner().invoke(cli, ["info", str(blk), "--json", str(tmp_path / "same.csv")])
+    assert res.exit_code == 2 and "is (a hard link to) the input BLOCK" in res.output
+    assert (tmp_path / "same.csv").read_bytes() == (blk / "image_points.csv").read_bytes()
+
+
 def test_outputs_beside_the_block_are_accepted(blk, tmp_path):
     check_not_input(tmp_path / "r", "--report", [("BLOCK", blk)], whole=True)
     check_not_input(tmp_path / "d.json", "--json", [("BLOCK", blk)])

@@ -472,10 +472,14 @@ def check_not_input(output, label: str, inputs, *, whole: bool = False) -> None:
             hit = "contains"
         elif src.is_dir():
             # a block's file may be a link to a file elsewhere: that file is read too
+            # and an output may be a hard link to a block's file
             for e in src.iterdir():
                 if e.is_symlink() and (_same(out, e.resolve())
                                        or (e.is_dir() and _within(out, e.resolve()))):
                     given, hit = e, "is (through a link)"
+                    break
+                if out.is_file() and e.is_file() and _same(out, e):
+                    given, hit = e, "is (a hard link to)"
                     break
         if hit:
             raise OutputPathError(
