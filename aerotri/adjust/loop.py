@@ -51,6 +51,7 @@ from aerotri.adjust.robust import (
     worst_per_point,
 )
 from aerotri.geometry.robust import robust_scale
+from aerotri.progress import report
 
 ROBUST_ROUND_FACTOR = 2.0
 """Threshold factor of the rounds under a robust kernel (2: w above 8 for threshold 4)."""
@@ -346,6 +347,8 @@ def adjust_test_reject(problem: Problem, robust: str, reject_threshold: float | 
                           st.restored)
         if back.size == 0:
             break
+        report(f"  {back.size} rejected observation(s) fit the solution: put back, "
+               "adjusting again")
         problem.restore(back)
         st.restore(back)
     total += st.iterations
@@ -428,6 +431,10 @@ def _snoop(st: _LoopState, rounds: int, first_pass: bool):
             st.iterations += more.iterations
             run = Solve(run.iterations + more.iterations, run.initial_error, more.final_error)
             quick = False
+        said = {"stop": "no observation fails the test", "control": "a control point "
+                "fails its test"}.get(action) or f"{np.size(arg)} observation(s) fail it: rejected"
+        report(f"  round {st.round + rnd + 1}" + (f" ({kernel})" if kernel != "none" else "")
+               + f": {run.iterations} iteration(s), robust sigma0 {st.s0:.3f}; {said}")
         if action == "stop" and rnd == rounds:
             st.round += rnd + 1
             return run, False

@@ -45,6 +45,7 @@ from aerotri.model import form_models
 from aerotri.network import Network
 from aerotri.pipeline.frame import localize
 from aerotri.pipeline.ro import ro_options_for
+from aerotri.progress import reporting
 from aerotri.relative import ROOptions
 from aerotri.relative.block import orient_block
 from aerotri.report.build import GroupDifferences, block_report
@@ -175,7 +176,8 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
         initial, failure, notes = start.network, start.chaining_failure, notes + start.warnings
     stage(f"{o.method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(local.image)} observations")
-    res, more = _adjust(local, initial, o, block_ro, models, stage)
+    with reporting(stage):
+        res, more = _adjust(local, initial, o, block_ro, models, stage)
     _log_result(o.method, res)
     if o.method == "bundle":
         refuse_implausible(local, res, failure)
