@@ -232,8 +232,8 @@ def import_bal(path, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
     """A block from a BAL file.
 
     Photos are named by the camera index and points by the point index, unless the
-    sidecar :func:`ids_path` gives names.  Photos with the same f share a camera (or as the
-    sidecar says).  Radial distortion (k1, k2) is removed from the image coordinates.
+    sidecar :func:`ids_path` gives names.  Photos with the same f, k1 and k2 share a camera
+    (or as the sidecar says): equal f with other radial terms is another lens.  Radial distortion (k1, k2) is removed from the image coordinates.
 
     Returns
     -------
@@ -255,8 +255,9 @@ def import_bal(path, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
     if ids is not None and all(p in ids.photo_camera for p in photo_names):
         cam_of = [ids.photo_camera[p] for p in photo_names]
     else:
-        groups = {v: k for k, v in enumerate(dict.fromkeys(f_px.tolist()), 1)}
-        cam_of = [str(groups[v]) for v in f_px.tolist()]
+        intr = [tuple(c) for c in prob.cameras[:, 6:9].tolist()]     # f, k1, k2
+        groups = {v: k for k, v in enumerate(dict.fromkeys(intr), 1)}
+        cam_of = [str(groups[v]) for v in intr]
         if len(groups) == 1:
             cam_of = ["camera"] * n_cam
     cameras = {}

@@ -103,3 +103,21 @@ def test_dubrovnik_reexport_keeps_residuals(tmp_path):
     assert np.all(b.cameras[:, 7:] == 0)
     ra, rb = residuals_px(a), residuals_px(b)
     assert np.sqrt(np.mean(rb ** 2)) == pytest.approx(np.sqrt(np.mean(ra ** 2)), rel=0.05)
+
+
+def test_cameras_grouped_by_f_k1_k2_not_f_alone(tmp_path):
+    """Two of Dubrovnik's three cameras given one f and k1, k2: they share a camera; the
+    third with that f but its own k1 is another lens (grouping by f alone merged it)."""
+    tok = (BAL / "dubrovnik-3-7-pre.txt").read_text().split()
+    n_cam, n_pts, n_obs = map(int, tok[:3])
+    c0 = 3 + 4 * n_obs                                 # 9 parameters per camera from here
+    f, k1, k2 = tok[c0 + 6:c0 + 9]
+    tok[c0 + 15:c0 + 18] = [f, k1, k2]
+    tok[c0 + 24:c0 + 27] = [f, repr(float(k1) * 1.5 + 1e-3), k2]
+    out = [" ".join(tok[:3])] + [" ".join(tok[3 + 4 * i:7 + 4 * i]) for i in range(n_obs)]
+    out += tok[c0:]
+    path = tmp_path / "three.txt"
+    path.write_text("\n".join(out))
+    blk = import_bal(path).block
+    cam = [blk.photo_camera[p] for p in blk.photos]
+    assert cam[0] == cam[1] != cam[2] and len(blk.cameras) == 2
