@@ -36,6 +36,20 @@ def _files(d):
             if p.is_file() and p.name != "timings.json"}
 
 
+def _without_provenance(d):
+    """:func:`_files`, the JSON files without their ``provenance`` (command, time, options
+    as given: what differs between two runs of one study by design)."""
+    out = {}
+    for name, data in _files(d).items():
+        if name.endswith(".json"):
+            doc = json.loads(data)
+            if isinstance(doc, dict):
+                doc.pop("provenance", None)
+            data = json.dumps(doc, sort_keys=True).encode()
+        out[name] = data
+    return out
+
+
 def test_realisation_i_uses_first_seed_plus_i(small):
     st = Study(small, runs=3, seed=40)
     assert [st.task(i).config.seed for i in range(3)] == [40, 41, 42]
@@ -206,7 +220,8 @@ def test_area5_eight_runs_one_and_two_workers_byte_identical(tmp_path):
         r = CliRunner().invoke(cli, ["-q", "montecarlo", "--preset", "area5", "--runs", "8",
                                      "--workers", w, "--out", str(tmp_path / w)])
         assert r.exit_code == 0, r.output
-    assert _files(tmp_path / "1") == _files(tmp_path / "2")
+    # the same to the byte but for the provenance: the command, its time and --workers
+    assert _without_provenance(tmp_path / "1") == _without_provenance(tmp_path / "2")
 
 
 def test_serial_path_and_one_worker_never_import_dask(tmp_path):
