@@ -233,7 +233,8 @@ def import_bal(path, *, pixel_size_um: float = DEFAULT_PIXEL_SIZE_UM,
 
     Photos are named by the camera index and points by the point index, unless the
     sidecar :func:`ids_path` gives names.  Photos with the same f, k1 and k2 share a camera
-    (or as the sidecar says): equal f with other radial terms is another lens.  Radial distortion (k1, k2) is removed from the image coordinates.
+    (or as the sidecar says): equal f with other radial terms is another lens.  Radial
+    distortion (k1, k2) is removed from the image coordinates.
 
     Returns
     -------
