@@ -25,6 +25,7 @@ import numpy as np
 
 from aerotri.block import Block
 from aerotri.crs import CRSError, resolve_crs
+from aerotri.diagnostics import listed
 
 IMAGE_SIGMA_MAX_MM = 1.0
 """An image sigma above this is implausible (micrometres or pixels given as mm)."""
@@ -609,16 +610,16 @@ def _mirror_findings(block, e_p, e_r, file, what):
     if not n_m:
         return []
     photos = [block.image.photo_ids[i] for i in np.flatnonzero(mirrored)]
-    listed = ", ".join(photos[:MAX_LISTED]) + (" ..." if n_m > MAX_LISTED else "")
+    names = listed(photos, MAX_LISTED)
     if n_m > n_p:
         return [Finding(Check.MIRRORED_GROUND, Severity.ERROR,
                         f"the ground frame looks mirrored: on {n_m} of {n_m + n_p} photos "
-                        f"that decide ({listed}), {what} match the image only through a "
+                        f"that decide ({names}), {what} match the image only through a "
                         f"reflection", "X and Y swapped, or one axis reversed (a southing "
                         "or westing); the ground frame must be right-handed (east, north, up)",
                         file, None, "X")]
     return [Finding(Check.MIRRORED_GROUND, Severity.WARNING,
-                    f"on {n_m} of {n_m + n_p} photos that decide ({listed}), {what} match "
+                    f"on {n_m} of {n_m + n_p} photos that decide ({names}), {what} match "
                     f"the image only through a reflection",
                     "those photos' image coordinates mirrored (a scan from the wrong side), "
                     "or wrong ground coordinates", file, None, "X", photos=tuple(photos))]

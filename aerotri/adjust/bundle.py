@@ -684,7 +684,7 @@ def _check_free(prob: _Problem, datum: str):
     n = int(labels.max()) + 1 if len(labels) else 0
     if n > 1:
         parts = [[p for p, lab in zip(prob.photo_ids, labels) if lab == c] for c in range(n)]
-        named = "; ".join(", ".join(p[:5]) + (" ..." if len(p) > 5 else "") for p in parts)
+        named = "; ".join(listed(p, 5) for p in parts)
         raise DegenerateGeometryError(
             f"datum {datum}: the photos form {n} parts without a common point ({named}): "
             "each part has its own 7-parameter gauge; measure tie points between them or "
@@ -728,7 +728,7 @@ def _leave_out_behind(block, adj) -> list[Diagnostic]:
     return [warning("adjust.behind_camera_start",
                     f"{bad.size} observation(s) whose point lies behind its camera in the "
                     "start values left out (no collinearity solution has them): "
-                    + ", ".join(named[:20]) + (" ..." if bad.size > 20 else ""),
+                    + listed(named, 20),
                     points=sorted({prob.point_ids[oq[r]] for r in bad}),
                     photos=sorted({prob.photo_ids[op[r]] for r in bad}),
                     figures={"n_behind": int(bad.size)})]

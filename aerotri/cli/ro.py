@@ -16,6 +16,7 @@ from aerotri.cli.options import (
     ro_options,
 )
 from aerotri.cli.output import say
+from aerotri.diagnostics import listed
 from aerotri.errors import AerotriError
 from aerotri.pipeline import orient_models
 from aerotri.report.build import ro_report, write_json
@@ -73,4 +74,4 @@ def ro(block, strip_id, pair, angles, elements, json_path, **params):
     if failed:
         # every result is written; the exit code tells scripts that some model failed
         raise AerotriError(f"{len(failed)} of {len(models)} model(s) failed: "
-                           + ", ".join(failed[:10]) + (" ..." if len(failed) > 10 else ""))
+                           + listed(failed, 10))

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aerotri.diagnostics import Diagnostic, as_records, warning
+from aerotri.diagnostics import Diagnostic, as_records, listed, warning
 from aerotri.geometry.rotations import matrix_to_opk, matrix_to_rph, opk_to_matrix, rph_to_matrix
 from aerotri.io.text import (
     csv_field,
@@ -218,8 +218,7 @@ def read_navigation(root: Path, table, problems, key_lines: dict,
     if missing:
         warnings.append(warning("read.photos_without_gnss",
                                 f"{gfile}: {len(missing)} photo(s) without a GNSS position: "
-                                f"{', '.join(sorted(missing)[:10])}"
-                                + (" ..." if len(missing) > 10 else ""),
+                                + listed(sorted(missing), 10),
                                 photos=sorted(missing)))
     return Navigation(gnss, imu, settings), warnings
 

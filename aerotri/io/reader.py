@@ -37,7 +37,7 @@ from aerotri.block import (
 )
 from aerotri.camera import block_photo_coordinates
 from aerotri.crs import CRSError, resolve_crs
-from aerotri.diagnostics import warning
+from aerotri.diagnostics import listed, warning
 from aerotri.errors import AerotriError
 from aerotri.gc_pause import gc_paused
 from aerotri.io.gnss import read_navigation
@@ -656,8 +656,7 @@ def _connection_warnings(root: Path, blk: Block) -> list[str]:
         if unmeasured:
             warns.append(warning("read.unmeasured_ground_points", f"{gfile}: {len(unmeasured)} "
                                  f"ground point(s) measured on no photo: "
-                                 f"{', '.join(unmeasured[:10])}"
-                                 + (" ..." if len(unmeasured) > 10 else ""), points=unmeasured))
+                                 + listed(unmeasured, 10), points=unmeasured))
     return warns
 
 
