@@ -41,7 +41,7 @@ from aerotri.adjust.calibration import (
     jacobian,
     model_for_camera,
 )
-from aerotri.adjust.datum import WEAK_RAY_ANGLE_DEG
+from aerotri.adjust.datum import WEAK_RAY_ANGLE_DEG, sparse_normal
 from aerotri.diagnostics import note, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.collinearity import ray_spread_deg
@@ -571,7 +571,7 @@ class SchurMarginals:
     (refused, ``selfcal.singular``)."""
 
     def __init__(self, graph, values):
-        from aerotri.adjust.datum import sparse_normal
+        from scipy.sparse import csr_matrix
 
         N, keys, where = sparse_normal(graph, values)
         pts = [k for k in keys if k < POINT_KEY_LIMIT and where[k][1] == 3]
@@ -582,7 +582,7 @@ class SchurMarginals:
         pidx = (pcol[:, None] + np.arange(3)).ravel()
         N = N.tocsr()
         Ncc = N[ccols][:, ccols].toarray()
-        Ncp = N[ccols][:, pidx].toarray().reshape(len(ccols), len(pts), 3)
+        Ncp = N[ccols][:, pidx]                # sparse: a photo sees few of the points
         sub = N[pidx][:, pidx].tocoo()        # block diagonal: points meet no point
         Npp = np.zeros((len(pts), 3, 3))
         same = sub.row // 3 == sub.col // 3
@@ -592,8 +592,12 @@ class SchurMarginals:
         self.n_deficient = int(np.sum(~keep.all(axis=1)))
         inv_w = np.where(keep, 1.0 / np.where(keep, w, 1.0), 0.0)
         Vs = V * np.sqrt(inv_w)[:, None, :]                  # N_jj^+ = Vs Vs^T
-        B = np.einsum("cjk,jkl->cjl", Ncp, Vs).reshape(len(ccols), -1)
-        S = Ncc - B @ B.T
+        # B = N_cp blockdiag(Vs), the block diagonal as a sparse matrix
+        j, r, c = np.meshgrid(np.arange(len(pts)), np.arange(3), np.arange(3), indexing="ij")
+        D = csr_matrix((Vs.ravel(), ((3 * j + r).ravel(), (3 * j + c).ravel())),
+                       shape=(3 * len(pts), 3 * len(pts)))
+        B = Ncp @ D
+        S = Ncc - (B @ B.T).toarray()
         w_s = np.linalg.eigvalsh(S)
         self.condition = float(w_s[-1] / w_s[0]) if w_s[0] > 0 else np.inf
         if not self.condition < self.CONDITION_MAX:    # as gtsam's IndeterminateSystem
