@@ -48,9 +48,12 @@ from aerotri.adjust.covariance import (
 )
 from aerotri.adjust.datum import (
     WEAK_RAY_ANGLE_DEG,
+    block_extent,
     choose_datum,
+    datum_information,
     free_covariances,
     inner_similarity,
+    undetermined_motions,
 )
 from aerotri.adjust.gnss_mode import resolve_gnss_mode
 from aerotri.adjust.lm import levenberg_marquardt
@@ -155,7 +158,7 @@ class _Problem:
         if dropped:
             warnings.append(warning(
                 "adjust.single_ray_points", f"{len(dropped)} point(s) on a single photo left "
-                f"out: {', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}",
+                "out: " + listed(dropped, 10),
                 points=dropped))
         new_index = np.cumsum(keep) - 1
         rows = rows[keep[inv]]
@@ -546,8 +549,6 @@ def _gnss_and_datum(block, prob, strip_of, cpriors, gnss, warnings):
 def _gauge_information(prob, setup, cpriors, centre_sigma_m=None, mode=None):
     """The datum observations' information on the gauge (:func:`datum_information`) and
     the block extent; ``mode`` replaces the GNSS mode of ``setup``."""
-    from aerotri.adjust.datum import block_extent, datum_information
-
     _, L = block_extent(np.vstack([prob.X0, prob.C0]))
     g = setup if mode is None else replace(setup, mode=mode)
     Rc = frames.photo_to_cam_rotation(prob.R0)
@@ -560,8 +561,6 @@ def _gnss_geometry_fixes_datum(block, prob, setup, cpriors) -> bool:
     """Whether the control, the corrected GNSS positions and the IMU attitudes fix all
     seven gauge motions (:func:`aerotri.adjust.datum.undetermined_motions`); when they do
     not, the refusal names what is free and the GNSS models that would fix it."""
-    from aerotri.adjust.datum import undetermined_motions
-
     M, L = _gauge_information(prob, setup, cpriors)
     free = undetermined_motions(M, L)
     if not free:

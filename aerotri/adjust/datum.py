@@ -499,7 +499,7 @@ def datum_information(X_m, extent_m: float, control_rows=(), centres=(),
     the strip's mean (and linear trend) of the centres' motion, the boresight the common
     part of the attitudes' motion in the camera frames.
 
-    The columns are the gauge parameters of :data:`GAUGE_NAMES` about the centroid of the
+    The columns are the gauge parameters of :data:`GAUGE_MOTIONS` about the centroid of the
     points, the rotations and the scale in metres at ``extent_m`` (so every eigenvalue is
     in 1/m^2 and an eigenvector names a motion of the block about its middle).
 
@@ -516,8 +516,6 @@ def datum_information(X_m, extent_m: float, control_rows=(), centres=(),
         The photos' centres and camera-to-ground rotations (gtsam camera frame), with
         ``gnss``.
     """
-    from aerotri.adjust.noise import AXES_OF_ROLE
-
     L = float(extent_m)
     scale = np.r_[np.ones(3), np.full(4, 1.0 / L)]
     M = np.zeros((7, 7))
@@ -546,9 +544,9 @@ def _gnss_information(g, C, scale):
         if not k.size:
             continue
         G = gauge_points(C[g.photo[k]]) * scale                    # (k, 3, 7)
+        B = {"none": np.zeros((k.size, 0)), "shift": np.ones((k.size, 1)),
+             "shift-drift": np.column_stack([np.ones(k.size), g.t[k]])}[g.mode]
         for a in range(3):
-            B = {"none": np.zeros((k.size, 0)), "shift": np.ones((k.size, 1)),
-                 "shift-drift": np.column_stack([np.ones(k.size), g.t[k]])}[g.mode]
             M += _eliminate(G[:, a, :], 1.0 / g.sigma_m[k, a] ** 2, B)
     return M
 

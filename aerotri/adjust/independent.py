@@ -53,7 +53,7 @@ from aerotri.adjust.loop import OPTIMISTIC_SIGMA0, Residuals, Solve, adjust_test
 from aerotri.adjust.options import AdjustOptions
 from aerotri.adjust.result import AdjustmentResult, Rejection, check_datum
 from aerotri.adjust.robust import robustify
-from aerotri.diagnostics import Diagnostic, warning
+from aerotri.diagnostics import Diagnostic, listed, warning
 from aerotri.errors import DegenerateGeometryError
 from aerotri.geometry.robust import sigma0 as sigma0_of
 from aerotri.geometry.rotations import skew
@@ -425,7 +425,7 @@ class _Observations:
         if dropped:
             warnings.append(warning(
                 "adjust.points_in_no_model", f"{len(dropped)} point(s) in no model left out: "
-                f"{', '.join(dropped[:10])}{' ...' if len(dropped) > 10 else ''}",
+                + listed(dropped, 10),
                 points=dropped))
         point_ids = [p for p, k in zip(all_ids, keep_pt) if k]
         pindex = {p: j for j, p in enumerate(point_ids)}

@@ -20,7 +20,7 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from aerotri.diagnostics import Diagnostic, note, warning
+from aerotri.diagnostics import Diagnostic, listed, note, warning
 from aerotri.errors import AerotriError, OutputPathError
 from aerotri.io.atomic import replace_problem
 from aerotri.io.exif import PhotoExif, list_images, read_exif
@@ -110,7 +110,7 @@ def flight_of(exif: list[PhotoExif], opts: MeasureOptions, strips_given=None):
     if not has.all():
         miss = [e.photo_id for e, h in zip(exif, has) if not h]
         diags.append(warning("measure.no_gps", f"{len(miss)} photo(s) without EXIF GPS "
-                             f"({', '.join(miss[:5])}): placed at the block's median for "
+                             f"({listed(miss, 5)}): placed at the block's median for "
                              "pair planning, adjusted without GNSS", photos=miss))
     lon = np.array([e.lon_deg if e.has_gps else np.nan for e in exif], float)
     lat = np.array([e.lat_deg if e.has_gps else np.nan for e in exif], float)
@@ -183,9 +183,8 @@ def model_diagnostics(models, ids, strip_ids) -> list[Diagnostic]:
         return []
     names = [f"{ids[m.left]}-{ids[m.right]}" for m in weak]
     return [warning("measure.weak_model", f"{len(weak)} of {len(models)} models have fewer "
-                    f"than the 6 von Gruber points ({', '.join(names[:6])}"
-                    f"{', ...' if len(names) > 6 else ''}) (likely cause: too little texture "
-                    "or overlap there; more features (--max-features) or a lower "
+                    f"than the 6 von Gruber points ({listed(names, 6)}) (likely cause: too little "
+                    "texture or overlap there; more features (--max-features) or a lower "
                     "--first-octave may find them)", models=names,
                     figures={"weak_models": len(weak)})]
 
@@ -244,10 +243,10 @@ def _given_strips(strips, ids):
     unknown = [p for s in strips for p in s if p not in pos]
     if unknown:
         raise AerotriError(f"the strips of the camera file name photos that are not in the "
-                           f"folder: {', '.join(unknown[:5])}", code="measure.unknown_photo",
+                           f"folder: {listed(unknown, 5)}", code="measure.unknown_photo",
                            photos=unknown)
-    listed = {p for s in strips for p in s}
-    rest = [[pos[p]] for p in ids if p not in listed]
+    in_strips = {p for s in strips for p in s}
+    rest = [[pos[p]] for p in ids if p not in in_strips]
     return [[pos[p] for p in s] for s in strips] + rest
 
 
