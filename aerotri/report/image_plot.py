@@ -93,11 +93,7 @@ def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") ->
     ok = ~res.rejected & np.all(np.isfinite(res.v_mm), axis=1)
     frame = max(max(f) for f in res.format_mm.values()) if res.format_mm else 180.0
     scale = exaggeration(np.hypot(*res.v_mm[ok].T), frame, 0.09)
-    ncol = min(4, max(1, len(photos)))
-    nrow = max(1, math.ceil(len(photos) / ncol))
-    size = 2.0 if len(photos) > 4 else min(3.4, 7.0 / ncol)     # a few photos: larger
-    fig, axes = plt.subplots(nrow, ncol, figsize=(size * ncol, (size + 0.05) * nrow + 0.9),
-                             dpi=110, squeeze=False)
+    fig, axes = _frame_panels(plt, len(photos), 0.9)
     rms = res.photo_rms_um()
     key_um = nice_length(1000.0 * 0.09 * frame / scale)
     for ax, i in zip(axes.flat, photos):
@@ -121,11 +117,7 @@ def photo_residuals_png(res: ImageResiduals, photos=None, *, title: str = "") ->
         if ax is axes.flat[0]:
             ax.quiverkey(q, 0.3, 1.17, scale * key_um / 1000.0, f"{key_um:g} um",
                          labelpos="E", coordinates="axes", fontproperties={"size": 6})
-    for ax in list(axes.flat)[len(photos):]:
-        ax.axis("off")
-    n = len(res.photo_ids)
-    which = ("every photo" if len(photos) == n else
-             f"the {len(photos)} of {n} photos with the largest RMS residual, worst first")
+    which = _which(len(photos), len(res.photo_ids), "with the largest RMS residual, worst first")
     caption = (f"image residuals (measured - computed) over the frame ({frame:g} mm), "
                f"{which};\narrows x{scale:g}; red: rejected observations (x) and their "
                "residual")
@@ -197,11 +189,7 @@ def tie_points_png(pp: PhotoPoints, photos=None, *, title: str = "") -> bytes:
     dashed; the panel title gives the points kept and the areas holding one."""
     plt = pyplot()
     photos = points_to_draw(pp) if photos is None else np.asarray(photos, int)
-    ncol = min(8 if len(photos) > 16 else 4, max(1, len(photos)))
-    nrow = max(1, math.ceil(len(photos) / ncol))
-    size = 1.7 if len(photos) > 16 else (2.0 if len(photos) > 4 else min(3.4, 7.0 / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(size * ncol, (size + 0.05) * nrow + 1.0),
-                             dpi=110, squeeze=False)
+    fig, axes = _frame_panels(plt, len(photos), 1.0)
     n_kept, areas = pp.points_per_photo(), pp.areas_covered()
     ok = ~pp.rejected
     ground = ok & (pp.role != "tie")
@@ -234,8 +222,6 @@ def tie_points_png(pp: PhotoPoints, photos=None, *, title: str = "") -> bytes:
         ax.set_yticks([])
         for side in ax.spines.values():   # the frame outline is the border
             side.set_visible(False)
-    for ax in list(axes.flat)[len(photos):]:
-        ax.axis("off")
     handles = [plt.Line2D([], [], ls="", marker=".", ms=7, color=c, label=lab)
                for _, _, lab, c in RAY_CLASSES]
     handles += [plt.Line2D([], [], ls="", marker="^", ms=5, mfc="gold", mec="k",
@@ -243,13 +229,30 @@ def tie_points_png(pp: PhotoPoints, photos=None, *, title: str = "") -> bytes:
                 plt.Line2D([], [], ls="", marker="x", ms=5, color="tab:red", label="rejected")]
     fig.legend(handles=handles, loc="upper center", ncol=len(handles), fontsize=7,
                frameon=False, bbox_to_anchor=(0.5, 1.0 - 0.62 / fig.get_figheight()))
-    n = len(pp.photo_ids)
-    which = ("every photo" if len(photos) == n else
-             f"the {len(photos)} of {n} photos whose points cover the fewest areas")
+    which = _which(len(photos), len(pp.photo_ids), "whose points cover the fewest areas")
     caption = (f"points measured on each photo over its frame (x along the flight), {which}; "
                f"colour: rays of the point;\nareas: the {GRUBER_CELLS} x {GRUBER_CELLS} "
                "fields of the standard positions (dashed) holding a point of two rays or more")
     return _frames_png(fig, title, caption)
+
+
+def _frame_panels(plt, n: int, head_in: float):
+    """A figure of one panel a photo for ``n`` photos, ``head_in`` inches above them for
+    the title and caption: 4 panels a row (larger when there are a few), 8 smaller ones
+    past 16; the spare panels hidden.  Returns (fig, axes)."""
+    ncol = min(8 if n > 16 else 4, max(1, n))
+    nrow = max(1, math.ceil(n / ncol))
+    size = 1.7 if n > 16 else (2.0 if n > 4 else min(3.4, 7.0 / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(size * ncol, (size + 0.05) * nrow + head_in),
+                             dpi=110, squeeze=False)
+    for ax in list(axes.flat)[n:]:
+        ax.axis("off")
+    return fig, axes
+
+
+def _which(shown: int, n: int, criterion: str) -> str:
+    """Which photos a figure of frames shows, for its caption."""
+    return "every photo" if shown == n else f"the {shown} of {n} photos {criterion}"
 
 
 def _frames_png(fig, title: str, caption: str) -> bytes:
