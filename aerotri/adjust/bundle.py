@@ -64,7 +64,7 @@ from aerotri.adjust.loop import (
     adjust_test_reject,
     robust_sigma0,
 )
-from aerotri.adjust.options import AdjustOptions
+from aerotri.adjust.options import FREE_DATUMS, AdjustOptions
 from aerotri.adjust.result import (
     AdjustmentResult,
     ControlTest,
@@ -638,8 +638,6 @@ def _photo_sigma(adj, covariance, n_ph, free=None):
 
 # --- a free network (datum "free", "free-centres") -------------------------------------
 
-FREE_DATUMS = ("free", "free-centres")
-"""Datums by inner constraints: over every point, over the projection centres."""
 GAUGE_SIGMA_RAD = 1e-3
 """Sigma of the working datum's attitude prior on the anchor photo, radians (any value
 gives the same adjusted shape: the seven gauge priors are minimal, their residuals vanish

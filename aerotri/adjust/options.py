@@ -38,6 +38,8 @@ GNSS_MODES = ("auto", "none", "shift", "shift-drift")
 ROBUST_ROUNDS = ("first", "all")
 
 DATUMS = ("auto", "control", "centres", "free", "free-centres")
+FREE_DATUMS = ("free", "free-centres")
+"""Datums by inner constraints: over every point, over the projection centres."""
 """Datum of a bundle adjustment: ``control`` (control-point priors), ``centres``
 (projection-centre priors from exterior.csv, ``centre_sigma_m``, or GNSS antenna
 positions), ``free`` (inner constraints, the minimum-norm solution over all points: the
@@ -140,7 +142,7 @@ class AdjustOptions:
         cal = self.calibrate
         if cal is not None and cal.spec.strip().lower() in ("", "none"):
             object.__setattr__(self, "calibrate", None)
-        if self.datum.startswith("free") and self.method != "bundle":
+        if self.datum in FREE_DATUMS and self.method != "bundle":
             raise ValueError(f"datum {self.datum} (a free network) needs the bundle method")
         if self.calibrate is not None and not self.calibrate.auto and self.method != "bundle":
             raise ValueError("self-calibration (--calibrate) needs the bundle method")

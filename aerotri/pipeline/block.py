@@ -25,7 +25,7 @@ from aerotri.adjust.bundle import adjust_bundle
 from aerotri.adjust.datum import choose_datum
 from aerotri.adjust.gnss_mode import choose_gnss_solution, gnss_notes
 from aerotri.adjust.independent import adjust_independent_models
-from aerotri.adjust.options import AdjustOptions
+from aerotri.adjust.options import FREE_DATUMS, AdjustOptions
 from aerotri.adjust.result import AdjustmentResult
 from aerotri.adjust.selfcal import adjust_selfcal, resolve_calibration
 from aerotri.adjust.verdict import (
@@ -172,7 +172,7 @@ def run_block(block, options: AdjustOptions | None = None, *, ro: ROOptions | No
     if initial is None:
         stage("initial values: " + ("chaining of the models into strips and the block"
                                     if needs_models(local) else "from exterior.csv or GNSS/IMU"))
-        start = initial_network(local, block_ro, models, free=o.datum.startswith("free"))
+        start = initial_network(local, block_ro, models, free=o.datum in FREE_DATUMS)
         initial, failure, notes = start.network, start.chaining_failure, notes + start.warnings
     stage(f"{o.method} adjustment of {len(initial.photo_ids)} photos, "
           f"{len(local.image)} observations")
